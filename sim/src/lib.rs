@@ -1,0 +1,29 @@
+//! # quadform-sim: the quaternion quadrotor that stands in for a real vehicle
+//!
+//! This crate is the vehicle side of quadform. It holds the rigid-body model of the paper's
+//! eq. 6 ([`dynamics`]), the vehicle limits ([`profile`]), the onboard unit-quaternion
+//! backstepping attitude law of eq. 19–20 ([`attitude`]) and the airframe that ties them
+//! together and steps them at a fixed rate ([`vehicle`]).
+//!
+//! It knows nothing of the commander: the root `quadform` crate depends on this one (lockstep
+//! simulation needs the model), never the other way round. The few types both sides must agree
+//! on — the state of a rigid body and the attitude setpoint a commander sends — live in
+//! [`state`] and [`setpoint`], so that they are defined once.
+//!
+//! Conventions (see `docs/conventions.md`): world frame NED, body frame FRD, quaternions
+//! `w, x, y, z` rotating body → world (Hamilton, as nalgebra and the MAVLink wire), SI units.
+//! Every public function here is pure and synchronous: no sockets, clocks or threads.
+
+pub mod attitude;
+pub mod dynamics;
+pub mod frame;
+pub mod profile;
+pub mod setpoint;
+pub mod state;
+pub mod vehicle;
+
+pub use attitude::{AttitudeGains, AttitudeLaw};
+pub use profile::{Airframe, Profile};
+pub use setpoint::AttitudeSetpoint;
+pub use state::RigidBodyState;
+pub use vehicle::{Ground, Vehicle};

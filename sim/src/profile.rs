@@ -1,0 +1,89 @@
+//! What a vehicle is (mass, inertia) and what it can do (its limits).
+//!
+//! The paper's vehicle has no limits: that is [`Profile::ideal`]. A real quadrotor has a
+//! collective thrust limit, per-axis torque and body-rate limits, motors that lag their
+//! command, and drag: that is [`Profile::realistic`]. "No limit" is stored as `+∞`, so that
+//! the hot path clamps without branching on the profile.
+
+use nalgebra::Vector3;
+
+use crate::frame::STANDARD_GRAVITY_MPS2;
+
+/// Mass properties of a rigid quadrotor.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Airframe {
+    /// Mass, kg.
+    pub mass_kg: f64,
+    /// Principal moments of inertia about body x, y, z, kg·m² (the inertia matrix is diagonal).
+    pub inertia_kgm2: Vector3<f64>,
+    /// Gravitational acceleration, m/s².
+    pub gravity_mps2: f64,
+}
+
+impl Airframe {
+    /// The vehicle of the paper's section V: m = 0.6 kg, Jx = Jy = 0.2, Jz = 0.04 kg·m².
+    pub fn paper() -> Self {
+        Self {
+            mass_kg: 0.6,
+            inertia_kgm2: Vector3::new(0.2, 0.2, 0.04),
+            gravity_mps2: STANDARD_GRAVITY_MPS2,
+        }
+    }
+
+    /// Weight, N.
+    pub fn weight_n(&self) -> f64 {
+        self.mass_kg * self.gravity_mps2
+    }
+}
+
+/// The limits of a vehicle. `f64::INFINITY` means "no limit"; a motor time constant of 0 means
+/// the motors follow their command at once.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Profile {
+    /// Largest collective thrust, N.
+    pub thrust_max_n: f64,
+    /// Largest torque magnitude about each body axis, N·m.
+    pub torque_max_nm: Vector3<f64>,
+    /// Largest body rate the onboard controller will command about each axis, rad/s.
+    pub body_rate_max_radps: Vector3<f64>,
+    /// First-order time constant of thrust and torque (motor lag), s.
+    pub motor_time_constant_s: f64,
+    /// Linear drag coefficient: drag force = −`drag_coefficient_nspm` · velocity, N·s/m.
+    pub drag_coefficient_nspm: f64,
+    /// Largest tilt the vehicle may be commanded to, rad (the commander's saturation honours it).
+    pub tilt_max_rad: f64,
+}
+
+impl Profile {
+    /// The paper's vehicle: no limits, no lag, no drag.
+    pub fn ideal() -> Self {
+        Self {
+            thrust_max_n: f64::INFINITY,
+            torque_max_nm: Vector3::repeat(f64::INFINITY),
+            body_rate_max_radps: Vector3::repeat(f64::INFINITY),
+            motor_time_constant_s: 0.0,
+            drag_coefficient_nspm: 0.0,
+            tilt_max_rad: f64::INFINITY,
+        }
+    }
+
+    /// A realistic small quadrotor for the given airframe and thrust-to-weight ratio: torque
+    /// limits that give 20 rad/s² about roll/pitch and 20 rad/s² about yaw, body rates capped
+    /// at PX4's defaults (220°/s roll/pitch, 200°/s yaw), 30 ms motor lag, a drag of 0.1 N per
+    /// m/s per kg of mass, and a 60° tilt limit.
+    pub fn realistic(airframe: &Airframe, thrust_to_weight: f64) -> Self {
+        Self {
+            thrust_max_n: thrust_to_weight * airframe.weight_n(),
+            torque_max_nm: airframe.inertia_kgm2 * 20.0,
+            body_rate_max_radps: Vector3::new(220f64, 220.0, 200.0).map(f64::to_radians),
+            motor_time_constant_s: 0.03,
+            drag_coefficient_nspm: 0.1 * airframe.mass_kg,
+            tilt_max_rad: 60f64.to_radians(),
+        }
+    }
+
+    /// True when this profile sets no limit at all.
+    pub fn is_ideal(&self) -> bool {
+        *self == Self::ideal()
+    }
+}

@@ -1,0 +1,19 @@
+//! The paper's method, pure: consensus centre, position law, saturation, attitude reference,
+//! and the tick that chains them for a whole formation.
+//!
+//! Data flows one way per tick (see docs/architecture.md):
+//! vehicle states → [`consensus`] centres → [`position`] law → [`saturation`] →
+//! [`attitude_reference`] → [`AttitudeSetpoint`](quadform_sim::AttitudeSetpoint).
+//! Nothing here does I/O, reads a clock or spawns a task: lockstep simulation, the UDP
+//! commander and the per-vehicle agent all call [`tick::FormationController::tick`].
+
+pub mod attitude_reference;
+pub mod consensus;
+pub mod position;
+pub mod saturation;
+pub mod tick;
+
+pub use consensus::Topology;
+pub use position::PositionGains;
+pub use saturation::ThrustLimits;
+pub use tick::{FormationController, FormationSpec, Offset, VehicleCommand};

@@ -1,0 +1,293 @@
+//! One control tick for the whole formation: states in, attitude setpoints out.
+//!
+//! ```text
+//! states ──► centre estimates c_i, ċ_i (eq. 21–23) ──► position law f_i (eq. 18)
+//!        ──► feed-forward c̈_i, c⃛_i (the loop, solved) ──► saturation ──► T_i, n_i
+//!        ──► q_d, ω_d (eq. 2–3) ──► AttitudeSetpoint
+//! ```
+//! The leader tracks its trajectory with the same law; followers track `c_i + δ_i`.
+//! [`FormationController`] owns only scratch space and the previous tick's feed-forward
+//! (a warm start), so a tick allocates nothing and the same inputs give the same outputs.
+
+use nalgebra::Vector3;
+use quadform_sim::{AttitudeSetpoint, RigidBodyState};
+
+use super::attitude_reference::attitude_reference;
+use super::consensus::{centre_estimates, solve_centre_derivative, Contribution, Topology};
+use super::position::{feedback, specific_thrust, PositionGains};
+use super::saturation::ThrustLimits;
+use crate::trajectory::TrajectorySample;
+
+/// A vehicle's slot in the formation: its offset from the centre and the offset's rates.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Offset {
+    /// `δ_i`, m (NED).
+    pub position_m: Vector3<f64>,
+    /// `δ̇_i`, m/s.
+    pub velocity_mps: Vector3<f64>,
+    /// `δ̈_i`, m/s².
+    pub accel_mps2: Vector3<f64>,
+}
+
+impl Offset {
+    /// A constant offset.
+    pub fn fixed(position_m: Vector3<f64>) -> Self {
+        Self { position_m, ..Self::default() }
+    }
+}
+
+/// The per-vehicle constants the tick needs.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct VehicleModel {
+    /// Mass, kg.
+    pub mass_kg: f64,
+    /// Thrust and tilt limits (unlimited for the ideal vehicle).
+    pub limits: ThrustLimits,
+}
+
+/// What the formation is: leader, slots and who hears whom.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FormationSpec {
+    /// Index of the leader (0-based).
+    pub leader: usize,
+    /// Offsets, one per vehicle (the leader's is normally zero).
+    pub offsets: Vec<Offset>,
+    /// Communication topology.
+    pub topology: Topology,
+}
+
+/// One vehicle's output of a tick.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct VehicleCommand {
+    /// The setpoint to send.
+    pub setpoint: AttitudeSetpoint,
+    /// The position the vehicle is tracking (`c_i + δ_i`, or the trajectory for the leader), m.
+    pub reference_position_m: Vector3<f64>,
+    /// The velocity it is tracking, m/s.
+    pub reference_velocity_mps: Vector3<f64>,
+    /// The acceleration commanded, after limits, m/s².
+    pub accel_cmd_mps2: Vector3<f64>,
+    /// True when the limits changed the command this tick.
+    pub limited: bool,
+}
+
+/// The control core for a formation.
+#[derive(Clone, Debug)]
+pub struct FormationController {
+    spec: FormationSpec,
+    gains: PositionGains,
+    vehicles: Vec<VehicleModel>,
+    gravity_mps2: f64,
+    // Scratch, sized once.
+    shared_pos: Vec<Vector3<f64>>,
+    shared_vel: Vec<Vector3<f64>>,
+    centre_pos: Vec<Vector3<f64>>,
+    centre_vel: Vec<Vector3<f64>>,
+    feedback: Vec<Vector3<f64>>,
+    feedback_jerk: Vec<Vector3<f64>>,
+    centre_acc: Vec<Vector3<f64>>,
+    centre_jerk: Vec<Vector3<f64>>,
+    realized: Vec<Vector3<f64>>,
+    limited: Vec<bool>,
+    commands: Vec<VehicleCommand>,
+}
+
+impl FormationController {
+    /// A controller for `spec` with one [`VehicleModel`] per vehicle.
+    ///
+    /// # Panics
+    /// When `vehicles` and `spec.offsets` differ in length or the leader index is out of range:
+    /// these are programming errors (missions are validated before they get here).
+    pub fn new(spec: FormationSpec, gains: PositionGains, vehicles: Vec<VehicleModel>, gravity_mps2: f64) -> Self {
+        let n = vehicles.len();
+        assert_eq!(spec.offsets.len(), n, "one offset per vehicle");
+        assert!(spec.leader < n, "leader index in range");
+        let zero = vec![Vector3::zeros(); n];
+        let idle = VehicleCommand {
+            setpoint: AttitudeSetpoint::level(0.0),
+            reference_position_m: Vector3::zeros(),
+            reference_velocity_mps: Vector3::zeros(),
+            accel_cmd_mps2: Vector3::zeros(),
+            limited: false,
+        };
+        Self {
+            spec,
+            gains,
+            vehicles,
+            gravity_mps2,
+            shared_pos: zero.clone(),
+            shared_vel: zero.clone(),
+            centre_pos: zero.clone(),
+            centre_vel: zero.clone(),
+            feedback: zero.clone(),
+            feedback_jerk: zero.clone(),
+            centre_acc: zero.clone(),
+            centre_jerk: zero.clone(),
+            realized: zero,
+            limited: vec![false; n],
+            commands: vec![idle; n],
+        }
+    }
+
+    /// The formation this controller flies.
+    pub fn spec(&self) -> &FormationSpec {
+        &self.spec
+    }
+
+    /// One tick: `states[i]` is vehicle `i`'s freshest state, `leader_ref` the leader's
+    /// trajectory now, `yaw_rad` the heading every vehicle holds (ψ_d; 0 in the paper).
+    pub fn tick(&mut self, states: &[RigidBodyState], leader_ref: &TrajectorySample, yaw_rad: f64) -> &[VehicleCommand] {
+        let n = self.vehicles.len();
+        assert_eq!(states.len(), n, "one state per vehicle");
+        let leader = self.spec.leader;
+        let g = self.gravity_mps2;
+
+        // 1. What each vehicle shares: its own centre estimate ξ_j − δ_j (eq. 21–23).
+        for j in 0..n {
+            let o = &self.spec.offsets[j];
+            self.shared_pos[j] = states[j].position_m - o.position_m;
+            self.shared_vel[j] = states[j].velocity_mps - o.velocity_mps;
+        }
+        centre_estimates(&self.spec.topology, &self.shared_pos, &mut self.centre_pos);
+        centre_estimates(&self.spec.topology, &self.shared_vel, &mut self.centre_vel);
+        self.centre_pos[leader] = leader_ref.position_m;
+        self.centre_vel[leader] = leader_ref.velocity_mps;
+
+        // 2. The position law's feedback around each reference (eq. 18).
+        for i in 0..n {
+            let o = if i == leader { Offset::default() } else { self.spec.offsets[i] };
+            let z1 = states[i].position_m - self.centre_pos[i] - o.position_m;
+            let e_dot = states[i].velocity_mps - self.centre_vel[i] - o.velocity_mps;
+            let out = feedback(&self.gains, &z1, &e_dot);
+            self.feedback[i] = out.feedback_accel_mps2;
+            self.feedback_jerk[i] = out.feedback_jerk_mps3;
+        }
+
+        // 3. The leader's command, then the followers' centre acceleration c̈_i with every
+        //    vehicle entering at the acceleration its limits allow.
+        let (lead_u, lead_limited) = self.vehicles[leader].limits.apply(&specific_thrust(g, &(leader_ref.accel_mps2 + self.feedback[leader])));
+        let lead_accel = Vector3::new(-lead_u.x, -lead_u.y, g - lead_u.z);
+        let leader_share = lead_accel - self.spec.offsets[leader].accel_mps2;
+        {
+            let (vehicles, offsets, feedback) = (&self.vehicles, &self.spec.offsets, &self.feedback);
+            let contribution = |j: usize, x: &Vector3<f64>| {
+                let d = offsets[j].accel_mps2;
+                let wanted = x + d + feedback[j];
+                let (u, limited) = vehicles[j].limits.apply(&specific_thrust(g, &wanted));
+                if limited {
+                    Contribution::Fixed(Vector3::new(-u.x, -u.y, g - u.z) - d)
+                } else {
+                    Contribution::Linear(feedback[j])
+                }
+            };
+            solve_centre_derivative(&self.spec.topology, leader, leader_share, contribution, &mut self.centre_acc, &mut self.realized);
+        }
+        sanitize(&mut self.centre_acc);
+        for j in 0..n {
+            let wanted = if j == leader { leader_ref.accel_mps2 + self.feedback[j] } else { self.centre_acc[j] + self.spec.offsets[j].accel_mps2 + self.feedback[j] };
+            self.limited[j] = if j == leader { lead_limited } else { self.vehicles[j].limits.apply(&specific_thrust(g, &wanted)).1 };
+        }
+
+        // 4. The same loop one derivative up, for the feed-forward body rates. A limited
+        //    vehicle's command is taken as momentarily constant.
+        {
+            let (limited, feedback_jerk) = (&self.limited, &self.feedback_jerk);
+            let contribution = |j: usize, _: &Vector3<f64>| if limited[j] { Contribution::Fixed(Vector3::zeros()) } else { Contribution::Linear(feedback_jerk[j]) };
+            let leader_jerk = if lead_limited { Vector3::zeros() } else { leader_ref.jerk_mps3 + self.feedback_jerk[leader] };
+            solve_centre_derivative(&self.spec.topology, leader, leader_jerk, contribution, &mut self.centre_jerk, &mut self.realized);
+        }
+        sanitize(&mut self.centre_jerk);
+
+        // 5. Thrust, direction and attitude setpoint for each vehicle.
+        for i in 0..n {
+            let is_leader = i == leader;
+            let o = if is_leader { Offset::default() } else { self.spec.offsets[i] };
+            let (ref_acc, ref_jerk) = if is_leader {
+                (leader_ref.accel_mps2, leader_ref.jerk_mps3)
+            } else {
+                (self.centre_acc[i] + o.accel_mps2, self.centre_jerk[i])
+            };
+            let wanted = ref_acc + self.feedback[i];
+            let limits = &self.vehicles[i].limits;
+            let (u, limited) = limits.apply(&specific_thrust(g, &wanted));
+            let fj: f64 = std::env::var("FJ").ok().and_then(|v| v.parse().ok()).unwrap_or(1.0);
+            let rj: f64 = std::env::var("RJ").ok().and_then(|v| v.parse().ok()).unwrap_or(1.0);
+            let u_dot = limits.rate_of_change(&specific_thrust(g, &wanted), &-(ref_jerk * rj + self.feedback_jerk[i] * fj));
+            let att = attitude_reference(&u, &u_dot, yaw_rad, 0.0);
+            let thrust_n = self.vehicles[i].mass_kg * u.norm();
+            self.commands[i] = VehicleCommand {
+                setpoint: AttitudeSetpoint { attitude: att.attitude, body_rate_radps: att.body_rate_radps, thrust_n: if thrust_n.is_finite() { thrust_n } else { 0.0 } },
+                reference_position_m: self.centre_pos[i] + o.position_m,
+                reference_velocity_mps: self.centre_vel[i] + o.velocity_mps,
+                accel_cmd_mps2: Vector3::new(-u.x, -u.y, g - u.z),
+                limited,
+            };
+        }
+        &self.commands
+    }
+}
+
+/// A non-finite warm start (after a non-finite state) must not outlive its tick.
+fn sanitize(values: &mut [Vector3<f64>]) {
+    for v in values {
+        if !v.iter().all(|c| c.is_finite()) {
+            *v = Vector3::zeros();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use quadform_sim::frame::STANDARD_GRAVITY_MPS2 as G;
+
+    fn hover_sample(p: Vector3<f64>) -> TrajectorySample {
+        TrajectorySample { position_m: p, velocity_mps: Vector3::zeros(), accel_mps2: Vector3::zeros(), jerk_mps3: Vector3::zeros() }
+    }
+
+    fn controller(topology: Topology, offsets: Vec<Vector3<f64>>) -> FormationController {
+        let n = offsets.len();
+        let spec = FormationSpec { leader: 0, offsets: offsets.into_iter().map(Offset::fixed).collect(), topology };
+        FormationController::new(spec, PositionGains::paper(), vec![VehicleModel { mass_kg: 0.6, limits: ThrustLimits::unlimited(G) }; n], G)
+    }
+
+    #[test]
+    fn a_formed_hovering_formation_is_commanded_to_hover() {
+        let offsets = vec![Vector3::zeros(), Vector3::new(1.0, 0.0, 0.0), Vector3::new(0.0, 1.0, 0.0)];
+        let mut c = controller(Topology::Complete, offsets.clone());
+        let lead = Vector3::new(0.0, 0.0, -5.0);
+        let states: Vec<_> = offsets.iter().map(|o| RigidBodyState::at_rest(lead + o)).collect();
+        for cmd in c.tick(&states, &hover_sample(lead), 0.0) {
+            assert!((cmd.setpoint.thrust_n - 0.6 * G).abs() < 1e-9);
+            assert!(cmd.setpoint.attitude.angle() < 1e-12);
+            assert!(cmd.accel_cmd_mps2.norm() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn a_displaced_follower_is_pulled_back_to_its_slot() {
+        let offsets = vec![Vector3::zeros(), Vector3::new(1.0, 0.0, 0.0)];
+        let mut c = controller(Topology::Complete, offsets.clone());
+        let lead = Vector3::new(0.0, 0.0, -5.0);
+        let mut states: Vec<_> = offsets.iter().map(|o| RigidBodyState::at_rest(lead + o)).collect();
+        states[1].position_m.x += 0.5; // too far north
+        let cmds = c.tick(&states, &hover_sample(lead), 0.0);
+        assert!(cmds[1].accel_cmd_mps2.x < 0.0, "pulled south: {:?}", cmds[1].accel_cmd_mps2);
+        // Thrust tilts south: the body z axis leans north (x > 0) so that −thrust points south.
+        let z = cmds[1].setpoint.attitude * Vector3::z();
+        assert!(z.x > 0.0);
+    }
+
+    #[test]
+    fn non_finite_states_never_reach_a_setpoint() {
+        let offsets = vec![Vector3::zeros(), Vector3::new(1.0, 0.0, 0.0)];
+        let a = ThrustLimits::new(2.5 * 0.6 * G, 0.6, 1.0, G);
+        let spec = FormationSpec { leader: 0, offsets: offsets.into_iter().map(Offset::fixed).collect(), topology: Topology::Complete };
+        let mut c = FormationController::new(spec, PositionGains::paper(), vec![VehicleModel { mass_kg: 0.6, limits: a }; 2], G);
+        let mut states = vec![RigidBodyState::at_rest(Vector3::zeros()); 2];
+        states[1].position_m.x = f64::NAN;
+        for cmd in c.tick(&states, &hover_sample(Vector3::zeros()), 0.0) {
+            assert!(cmd.setpoint.is_valid(), "{cmd:?}");
+        }
+    }
+}

@@ -1,0 +1,26 @@
+//! # quadform: a formation commander for quadrotor swarms
+//!
+//! quadform flies formations with the method of Wang, Yang & Dong (2018): a consensus
+//! formation centre over a communication topology, a backstepping position law, and a
+//! unit-quaternion backstepping attitude law. This crate is the commander side:
+//!
+//! - [`control`]: the paper's method, pure code (one tick maps states to setpoints);
+//! - [`trajectory`]: leader trajectories;
+//! - [`mission`]: the mission file (TOML), parsed and validated;
+//! - [`lockstep`]: `quadform simulate`, the control core and the vehicle models in one
+//!   deterministic loop;
+//! - [`metrics`]: formation error and the other figures a run is judged by;
+//! - [`record`]: trajectory.csv, summary.json and figures;
+//! - [`bench`]: `quadform bench`, the speed figures of docs/performance.md.
+//!
+//! The vehicle model and the onboard attitude law live in the `quadform-sim` crate.
+
+pub mod bench;
+pub mod control;
+pub mod lockstep;
+pub mod metrics;
+pub mod mission;
+pub mod record;
+pub mod trajectory;
+
+pub use quadform_sim as sim;

@@ -1,0 +1,202 @@
+//! `quadform simulate`: the control core and the vehicle models in one deterministic loop.
+//!
+//! Each control tick: gather every vehicle's state, run [`FormationController::tick`],
+//! hand each vehicle its setpoint, then step every vehicle's physics (and its onboard
+//! attitude law) `steps_per_tick` times. No network, no clock: the same mission gives the
+//! same numbers, bit for bit, on every run. The UDP commander runs the same tick on
+//! telemetry instead of on these states.
+
+use nalgebra::Vector3;
+use quadform_sim::{RigidBodyState, Vehicle};
+
+use crate::control::FormationController;
+use crate::metrics::formation_errors;
+use crate::mission::Mission;
+
+/// One row of trajectory.csv.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Sample {
+    /// Time, s.
+    pub t_s: f64,
+    /// Vehicle index (the MAVLink id is index + 1).
+    pub index: usize,
+    /// The vehicle's state.
+    pub state: RigidBodyState,
+    /// Collective thrust the motors produce, N.
+    pub thrust_n: f64,
+    /// Position the vehicle was tracking, m.
+    pub reference_m: Vector3<f64>,
+}
+
+/// Formation figures at one control tick.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TickMetrics {
+    /// Time, s.
+    pub t_s: f64,
+    /// Largest follower formation error, m.
+    pub formation_error_m: f64,
+    /// Distance from the formation centroid to the leader, m.
+    pub centroid_to_leader_m: f64,
+}
+
+/// Peaks of one vehicle over the run, to check against its limits.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct Peaks {
+    /// Largest collective thrust, N.
+    pub thrust_n: f64,
+    /// Largest tilt, rad.
+    pub tilt_rad: f64,
+    /// Largest |body rate| per axis, rad/s.
+    pub body_rate_radps: Vector3<f64>,
+    /// Largest |torque| per axis, N·m.
+    pub torque_nm: Vector3<f64>,
+}
+
+/// What a run produced.
+#[derive(Clone, Debug)]
+pub struct RunResult {
+    /// trajectory.csv rows, in time order, vehicles in index order within a time.
+    pub samples: Vec<Sample>,
+    /// Formation figures at every control tick.
+    pub ticks: Vec<TickMetrics>,
+    /// Per-vehicle peaks.
+    pub peaks: Vec<Peaks>,
+    /// Vehicle-steps simulated (vehicles × physics steps).
+    pub vehicle_steps: u64,
+    /// Final states.
+    pub final_states: Vec<RigidBodyState>,
+}
+
+/// Run options that do not belong in the mission file.
+#[derive(Clone, Copy, Debug)]
+pub struct RunOptions {
+    /// Override the mission's physics step, s (used by the step-halving accuracy test).
+    pub physics_dt_s: Option<f64>,
+    /// Override the mission's output sample rate, Hz.
+    pub sample_rate_hz: Option<f64>,
+    /// Record samples at all (a benchmark turns this off).
+    pub record_samples: bool,
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        Self { physics_dt_s: None, sample_rate_hz: None, record_samples: true }
+    }
+}
+
+/// The vehicles of a mission, at their initial states.
+pub fn vehicles_for(mission: &Mission) -> Vec<Vehicle> {
+    mission
+        .vehicles
+        .iter()
+        .map(|v| Vehicle::new(mission.airframe, mission.profile, mission.attitude_gains, v.initial_state, mission.ground))
+        .collect()
+}
+
+/// The control core of a mission.
+pub fn controller_for(mission: &Mission) -> FormationController {
+    FormationController::new(mission.formation_spec(), mission.position_gains, mission.vehicle_models(), mission.airframe.gravity_mps2)
+}
+
+/// Fly `mission` in lockstep. `progress` is called with the fraction done, about a hundred
+/// times over the run.
+pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)) -> RunResult {
+    let dt = options.physics_dt_s.unwrap_or(mission.physics_dt_s);
+    let control_dt = 1.0 / mission.control_rate_hz;
+    let steps_per_tick = ((control_dt / dt).round() as usize).max(1);
+    let ticks = (mission.duration_s / control_dt).round() as usize;
+    let sample_rate = options.sample_rate_hz.unwrap_or(mission.sample_rate_hz);
+    let steps_per_sample = ((1.0 / (sample_rate * dt)).round() as usize).max(1);
+    let n = mission.vehicle_count();
+    let offsets: Vec<Vector3<f64>> = mission.vehicles.iter().map(|v| v.offset_m).collect();
+
+    let mut vehicles = vehicles_for(mission);
+    let mut controller = controller_for(mission);
+    let mut states: Vec<RigidBodyState> = vehicles.iter().map(|v| v.state).collect();
+    let mut positions: Vec<Vector3<f64>> = states.iter().map(|s| s.position_m).collect();
+    let mut references: Vec<Vector3<f64>> = positions.clone();
+    let mut peaks = vec![Peaks::default(); n];
+    let total_steps = ticks * steps_per_tick;
+    let mut samples = Vec::with_capacity(if options.record_samples { n * (total_steps / steps_per_sample + 1) } else { 0 });
+    let mut tick_metrics = Vec::with_capacity(ticks + 1);
+    let progress_every = (ticks / 100).max(1);
+
+    let record = |samples: &mut Vec<Sample>, t: f64, vehicles: &[Vehicle], refs: &[Vector3<f64>]| {
+        for (i, v) in vehicles.iter().enumerate() {
+            samples.push(Sample { t_s: t, index: i, state: v.state, thrust_n: v.wrench.thrust_n, reference_m: refs[i] });
+        }
+    };
+
+    let mut step = 0usize;
+    for tick in 0..ticks {
+        let t = tick as f64 * control_dt;
+        for (s, v) in states.iter_mut().zip(&vehicles) {
+            *s = v.state;
+        }
+        for (p, s) in positions.iter_mut().zip(&states) {
+            *p = s.position_m;
+        }
+        let (err, lead) = formation_errors(&positions, &offsets, mission.leader);
+        tick_metrics.push(TickMetrics { t_s: t, formation_error_m: err, centroid_to_leader_m: lead });
+
+        let leader_ref = mission.trajectory.sample(t);
+        let commands = controller.tick(&states, &leader_ref, mission.yaw_rad);
+        for ((v, c), r) in vehicles.iter_mut().zip(commands).zip(references.iter_mut()) {
+            v.command(c.setpoint);
+            *r = c.reference_position_m;
+        }
+        if tick == 0 && options.record_samples {
+            record(&mut samples, 0.0, &vehicles, &references);
+        }
+        for _ in 0..steps_per_tick {
+            for (v, pk) in vehicles.iter_mut().zip(peaks.iter_mut()) {
+                v.step(dt);
+                pk.thrust_n = pk.thrust_n.max(v.wrench.thrust_n);
+                pk.tilt_rad = pk.tilt_rad.max(quadform_sim::frame::tilt_rad(&v.state.attitude));
+                pk.body_rate_radps = pk.body_rate_radps.sup(&v.state.body_rate_radps.abs());
+                pk.torque_nm = pk.torque_nm.sup(&v.wrench.torque_nm.abs());
+            }
+            step += 1;
+            if options.record_samples && step % steps_per_sample == 0 {
+                record(&mut samples, step as f64 * dt, &vehicles, &references);
+            }
+        }
+        if tick % progress_every == 0 {
+            progress(tick as f64 / ticks as f64);
+        }
+    }
+    let final_states: Vec<RigidBodyState> = vehicles.iter().map(|v| v.state).collect();
+    for (p, s) in positions.iter_mut().zip(&final_states) {
+        *p = s.position_m;
+    }
+    let (err, lead) = formation_errors(&positions, &offsets, mission.leader);
+    tick_metrics.push(TickMetrics { t_s: ticks as f64 * control_dt, formation_error_m: err, centroid_to_leader_m: lead });
+    progress(1.0);
+    RunResult { samples, ticks: tick_metrics, peaks, vehicle_steps: (n * total_steps) as u64, final_states }
+}
+
+impl RunResult {
+    /// The formation figures at the tick nearest `t_s`.
+    pub fn at(&self, t_s: f64) -> TickMetrics {
+        *self
+            .ticks
+            .iter()
+            .min_by(|a, b| (a.t_s - t_s).abs().total_cmp(&(b.t_s - t_s).abs()))
+            .expect("a run has at least one tick")
+    }
+
+    /// The largest follower formation error from `t_s` to the end, m.
+    pub fn max_error_since(&self, t_s: f64) -> f64 {
+        self.ticks.iter().filter(|m| m.t_s >= t_s - 1e-9).map(|m| m.formation_error_m).fold(0.0, f64::max)
+    }
+
+    /// The first time after which the formation error stays at or below `threshold_m`.
+    pub fn settling_time(&self, threshold_m: f64) -> Option<f64> {
+        let last_above = self.ticks.iter().rposition(|m| m.formation_error_m > threshold_m);
+        match last_above {
+            None => Some(0.0),
+            Some(i) if i + 1 < self.ticks.len() => Some(self.ticks[i + 1].t_s),
+            Some(_) => None,
+        }
+    }
+}

@@ -1,0 +1,59 @@
+//! The figures a formation flight is judged by, as pure functions of states and offsets.
+//!
+//! - **Formation error** of vehicle i: `‖ξ_i − c − δ_i‖` with `c` the mean of `ξ_j − δ_j`
+//!   over all vehicles (leader included). It is independent of the topology the controller
+//!   used, so that runs over different topologies compare fairly.
+//! - **Centroid-to-leader distance**: `‖c − ξ_L‖`, how far the formation's centre is from
+//!   the leader (the paper's Fig. 6).
+
+use nalgebra::Vector3;
+
+/// `c`: the mean of `ξ_j − δ_j` over all vehicles.
+pub fn formation_centroid(positions: &[Vector3<f64>], offsets: &[Vector3<f64>]) -> Vector3<f64> {
+    let n = positions.len().max(1) as f64;
+    positions.iter().zip(offsets).fold(Vector3::zeros(), |acc, (p, o)| acc + (p - o)) / n
+}
+
+/// Largest follower formation error, m, and the centroid-to-leader distance, m.
+pub fn formation_errors(positions: &[Vector3<f64>], offsets: &[Vector3<f64>], leader: usize) -> (f64, f64) {
+    let c = formation_centroid(positions, offsets);
+    let worst = positions
+        .iter()
+        .zip(offsets)
+        .enumerate()
+        .filter(|(i, _)| *i != leader)
+        .map(|(_, (p, o))| (p - c - o).norm())
+        .fold(0.0, f64::max);
+    (worst, (c - positions[leader]).norm())
+}
+
+/// Smallest distance between any two vehicles, m (∞ with fewer than two).
+pub fn min_pairwise_distance(positions: &[Vector3<f64>]) -> f64 {
+    let mut best = f64::INFINITY;
+    for i in 0..positions.len() {
+        for j in (i + 1)..positions.len() {
+            best = best.min((positions[i] - positions[j]).norm());
+        }
+    }
+    best
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_perfect_formation_has_zero_error_wherever_it_is() {
+        let offsets = [Vector3::new(0.0, 0.5, 0.0), Vector3::new(-0.5, 0.0, 0.0), Vector3::zeros()];
+        let centre = Vector3::new(3.0, -1.0, 5.0);
+        let pos: Vec<_> = offsets.iter().map(|o| centre + o).collect();
+        let (err, lead) = formation_errors(&pos, &offsets, 2);
+        assert!(err < 1e-15 && lead < 1e-15);
+        let mut moved = pos.clone();
+        moved[0].x += 0.3;
+        let (err, lead) = formation_errors(&moved, &offsets, 2);
+        assert!((err - 0.2).abs() < 1e-12, "{err}"); // 0.3 away, the centroid moved 0.1 towards it
+        assert!((lead - 0.1).abs() < 1e-12);
+        assert!((min_pairwise_distance(&pos) - 0.5).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,114 @@
+//! The mission file's schema, exactly as it is written in TOML.
+//!
+//! These structs only describe the text: unknown keys are refused, and every value that is
+//! checked later keeps its place in the file (`Spanned`) so that [`super::validate`] can say
+//! `file:line:column`. Units are in the key names.
+
+use serde::Deserialize;
+use toml::Spanned;
+
+pub type S<T> = Spanned<T>;
+pub type Vec3 = [f64; 3];
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MissionFile {
+    pub mission: MissionSection,
+    pub airframe: AirframeSection,
+    #[serde(default)]
+    pub profile: Option<S<ProfileSection>>,
+    pub control: ControlSection,
+    pub formation: FormationSection,
+    pub leader_trajectory: S<TrajectorySection>,
+    pub ground: Option<GroundSection>,
+    #[serde(rename = "vehicle", default)]
+    pub vehicles: Vec<S<VehicleSection>>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MissionSection {
+    pub name: String,
+    #[serde(default)]
+    pub description: Option<String>,
+    pub duration_s: S<f64>,
+    #[serde(default)]
+    pub control_rate_hz: Option<S<f64>>,
+    #[serde(default)]
+    pub physics_dt_s: Option<S<f64>>,
+    #[serde(default)]
+    pub sample_rate_hz: Option<S<f64>>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AirframeSection {
+    pub mass_kg: S<f64>,
+    pub inertia_kgm2: S<Vec3>,
+    #[serde(default)]
+    pub gravity_mps2: Option<S<f64>>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ProfileSection {
+    pub kind: S<String>,
+    pub thrust_to_weight: Option<S<f64>>,
+    pub torque_max_nm: Option<S<Vec3>>,
+    pub body_rate_max_dps: Option<S<Vec3>>,
+    pub motor_time_constant_s: Option<S<f64>>,
+    pub drag_coefficient_nspm: Option<S<f64>>,
+    pub tilt_max_deg: Option<S<f64>>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControlSection {
+    pub k1: S<f64>,
+    pub k2: S<f64>,
+    pub k3: S<f64>,
+    pub k4: S<f64>,
+    #[serde(default)]
+    pub yaw_deg: Option<S<f64>>,
+    #[serde(default)]
+    pub approach_accel_mps2: Option<S<f64>>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FormationSection {
+    pub leader: S<i64>,
+    pub topology: S<String>,
+    #[serde(default)]
+    pub edges: Option<S<Vec<[i64; 2]>>>,
+    #[serde(default)]
+    pub undirected: Option<bool>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrajectorySection {
+    pub kind: S<String>,
+    pub position_m: Option<S<Vec3>>,
+    pub center_m: Option<S<Vec3>>,
+    pub radius_m: Option<S<f64>>,
+    pub angular_rate_radps: Option<S<f64>>,
+    pub phase_rad: Option<S<f64>>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GroundSection {
+    pub z_m: S<f64>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VehicleSection {
+    pub id: S<i64>,
+    pub position_m: Option<S<Vec3>>,
+    pub velocity_mps: Option<S<Vec3>>,
+    pub yaw_deg: Option<S<f64>>,
+    #[serde(default)]
+    pub offset_m: Option<S<Vec3>>,
+}

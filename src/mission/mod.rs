@@ -1,0 +1,435 @@
+//! Missions: the TOML file a user writes, checked, and turned into what a run needs.
+//!
+//! [`Mission::load`] reads a file, [`Mission::parse`] a text. Both refuse a mission that
+//! cannot be flown with `file:line:column`, the problem and a hint, before anything moves.
+//! The format reference, with examples, is docs/missions.md.
+
+mod error;
+mod file;
+
+use std::path::Path;
+
+use nalgebra::{UnitQuaternion, Vector3};
+use quadform_sim::frame::STANDARD_GRAVITY_MPS2;
+use quadform_sim::{Airframe, AttitudeGains, Ground, Profile, RigidBodyState};
+
+pub use error::{Locator, MissionError};
+use file::{MissionFile, Vec3, S};
+
+use crate::control::{FormationSpec, Offset, PositionGains, ThrustLimits, Topology};
+use crate::control::tick::VehicleModel;
+use crate::trajectory::Trajectory;
+
+/// One vehicle of a mission.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MissionVehicle {
+    /// MAVLink system id (1-based).
+    pub id: u8,
+    /// Where and how it starts.
+    pub initial_state: RigidBodyState,
+    /// Its slot: offset from the formation centre, m (NED).
+    pub offset_m: Vector3<f64>,
+}
+
+/// A validated mission.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Mission {
+    /// Name, for reports.
+    pub name: String,
+    /// Free text.
+    pub description: String,
+    /// How long to fly, s.
+    pub duration_s: f64,
+    /// Position-control rate, Hz.
+    pub control_rate_hz: f64,
+    /// Physics step, s.
+    pub physics_dt_s: f64,
+    /// Output sample rate, Hz.
+    pub sample_rate_hz: f64,
+    /// Mass properties, shared by every vehicle.
+    pub airframe: Airframe,
+    /// Vehicle limits.
+    pub profile: Profile,
+    /// Position-law gains.
+    pub position_gains: PositionGains,
+    /// Onboard attitude-law gains.
+    pub attitude_gains: AttitudeGains,
+    /// Heading every vehicle holds, rad.
+    pub yaw_rad: f64,
+    /// Ground plane, if any.
+    pub ground: Option<Ground>,
+    /// Index of the leader in `vehicles`.
+    pub leader: usize,
+    /// The vehicles, by index (ids 1..=N in order).
+    pub vehicles: Vec<MissionVehicle>,
+    /// Who hears whom.
+    pub topology: Topology,
+    /// The leader's trajectory.
+    pub trajectory: Trajectory,
+}
+
+impl Mission {
+    /// Read and validate a mission file.
+    pub fn load(path: &Path) -> Result<Self, MissionError> {
+        let shown = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| MissionError {
+            path: shown.clone(),
+            line: 0,
+            column: 0,
+            message: format!("cannot read the mission file: {e}"),
+            hint: Some("check the path; example missions are in mission/".into()),
+        })?;
+        Self::parse(&text, &shown)
+    }
+
+    /// Parse and validate a mission text; `path` is only used in messages.
+    pub fn parse(text: &str, path: &str) -> Result<Self, MissionError> {
+        let loc = Locator { path, source: text };
+        let file: MissionFile = toml::from_str(text).map_err(|e| {
+            let span = e.span().unwrap_or(0..0);
+            let message = e.message().trim().to_string();
+            let hint = if message.contains("unknown field") {
+                Some("keys carry their unit (duration_s, rate_hz, position_m); see docs/missions.md for every key".to_string())
+            } else if message.contains("missing field") {
+                Some("see docs/missions.md for the keys each section needs".to_string())
+            } else {
+                Some("this is not valid mission TOML; see docs/missions.md".to_string())
+            };
+            loc.error(span, message, hint)
+        })?;
+        validate(file, &loc)
+    }
+
+    /// Number of vehicles.
+    pub fn vehicle_count(&self) -> usize {
+        self.vehicles.len()
+    }
+
+    /// Physics steps per control tick.
+    pub fn steps_per_tick(&self) -> usize {
+        (1.0 / (self.control_rate_hz * self.physics_dt_s)).round() as usize
+    }
+
+    /// The formation (leader, offsets, topology) the control core flies.
+    pub fn formation_spec(&self) -> FormationSpec {
+        FormationSpec {
+            leader: self.leader,
+            offsets: self.vehicles.iter().map(|v| Offset::fixed(v.offset_m)).collect(),
+            topology: self.topology.clone(),
+        }
+    }
+
+    /// The per-vehicle constants the control core needs.
+    pub fn vehicle_models(&self) -> Vec<VehicleModel> {
+        let limits = if self.profile.is_ideal() {
+            ThrustLimits::unlimited(self.airframe.gravity_mps2)
+        } else {
+            ThrustLimits::new(self.profile.thrust_max_n, self.airframe.mass_kg, self.profile.tilt_max_rad, self.airframe.gravity_mps2)
+        };
+        vec![VehicleModel { mass_kg: self.airframe.mass_kg, limits }; self.vehicles.len()]
+    }
+}
+
+fn finite(loc: &Locator, v: &S<f64>, what: &str) -> Result<f64, MissionError> {
+    let x = *v.get_ref();
+    if x.is_finite() {
+        Ok(x)
+    } else {
+        Err(loc.error(v.span(), format!("{what} must be a finite number, not {x}"), Some("nan and inf are not allowed in a mission".to_string())))
+    }
+}
+
+fn positive(loc: &Locator, v: &S<f64>, what: &str, hint: &str) -> Result<f64, MissionError> {
+    let x = finite(loc, v, what)?;
+    if x > 0.0 {
+        Ok(x)
+    } else {
+        Err(loc.error(v.span(), format!("{what} must be positive, got {x}"), Some(hint.to_string())))
+    }
+}
+
+fn vector(loc: &Locator, v: &S<Vec3>, what: &str) -> Result<Vector3<f64>, MissionError> {
+    let a = v.get_ref();
+    if a.iter().all(|x| x.is_finite()) {
+        Ok(Vector3::new(a[0], a[1], a[2]))
+    } else {
+        Err(loc.error(v.span(), format!("{what} must hold three finite numbers, got {a:?}"), Some("nan and inf are not allowed in a mission".to_string())))
+    }
+}
+
+fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
+    // [mission]
+    let m = &f.mission;
+    let duration_s = positive(loc, &m.duration_s, "duration_s", "how long the mission runs, in seconds")?;
+    let control_rate_hz = match &m.control_rate_hz {
+        Some(v) => positive(loc, v, "control_rate_hz", "the position-control rate, e.g. 50 or 1000")?,
+        None => 50.0,
+    };
+    let physics_dt_s = match &m.physics_dt_s {
+        Some(v) => positive(loc, v, "physics_dt_s", "the physics step, normally 0.001 s")?,
+        None => 0.001,
+    };
+    let sample_rate_hz = match &m.sample_rate_hz {
+        Some(v) => positive(loc, v, "sample_rate_hz", "how often trajectory.csv gets a row per vehicle, e.g. 100")?,
+        None => 100.0,
+    };
+    if let Some(v) = &m.control_rate_hz {
+        let ratio = 1.0 / (control_rate_hz * physics_dt_s);
+        if ratio < 0.999_999 || (ratio - ratio.round()).abs() > 1e-6 {
+            return Err(loc.error(v.span(), format!("the control period 1/{control_rate_hz} s is not a whole number of physics steps of {physics_dt_s} s"), Some("use a control rate that divides the physics rate (1000 Hz physics: 1000, 500, 250, 100, 50 Hz …)".to_string())));
+        }
+    }
+
+    // [airframe]
+    let a = &f.airframe;
+    let mass_kg = positive(loc, &a.mass_kg, "mass_kg", "the vehicle's mass in kilograms")?;
+    let inertia = vector(loc, &a.inertia_kgm2, "inertia_kgm2")?;
+    if inertia.iter().any(|&j| j <= 0.0) {
+        return Err(loc.error(a.inertia_kgm2.span(), "every principal inertia must be positive", Some("inertia_kgm2 = [Jx, Jy, Jz] in kg·m², e.g. [0.2, 0.2, 0.04]".to_string())));
+    }
+    let gravity_mps2 = match &a.gravity_mps2 {
+        Some(v) => positive(loc, v, "gravity_mps2", "gravity along +z (NED), normally 9.80665")?,
+        None => STANDARD_GRAVITY_MPS2,
+    };
+    let airframe = Airframe { mass_kg, inertia_kgm2: inertia, gravity_mps2 };
+
+    // [profile]
+    let profile = match &f.profile {
+        None => Profile::ideal(),
+        Some(p) => profile(loc, p, &airframe)?,
+    };
+
+    // [control]
+    let c = &f.control;
+    let gain_hint = "backstepping gains must be positive; the paper uses k1 = k2 = 10";
+    let k1 = positive(loc, &c.k1, "k1", gain_hint)?;
+    let k2 = positive(loc, &c.k2, "k2", gain_hint)?;
+    let k3 = positive(loc, &c.k3, "k3", "attitude gain k3, 1/s; 40 is a good start")?;
+    let k4 = positive(loc, &c.k4, "k4", "rate-damping gain k4, N·m·s; 16 is a good start for the paper's inertia")?;
+    let yaw_rad = match &c.yaw_deg {
+        Some(v) => finite(loc, v, "yaw_deg")?.to_radians(),
+        None => 0.0,
+    };
+    let approach = match &c.approach_accel_mps2 {
+        Some(v) => positive(loc, v, "approach_accel_mps2", "the braking acceleration of the approach shaping, m/s²; leave it out for the paper's linear law")?,
+        None => f64::INFINITY,
+    };
+
+    // [ground]
+    let ground = match &f.ground {
+        Some(g) => Some(Ground { z_m: finite(loc, &g.z_m, "z_m")? }),
+        None => None,
+    };
+
+    // [leader_trajectory]
+    let trajectory = trajectory(loc, &f.leader_trajectory)?;
+
+    // [[vehicle]]
+    let n = f.vehicles.len();
+    if n < 2 {
+        let (line, column) = (1, 1);
+        return Err(MissionError { path: loc.path.to_string(), line, column, message: format!("a formation needs at least two [[vehicle]] entries, found {n}"), hint: Some("add one [[vehicle]] table per vehicle, with id = 1, 2, …".to_string()) });
+    }
+    if n > 255 {
+        return Err(loc.error(f.vehicles[255].span(), format!("{n} vehicles: MAVLink system ids are 8-bit, so at most 255 vehicles can share a network"), None));
+    }
+    let leader_id = *f.formation.leader.get_ref();
+    if leader_id < 1 || leader_id as usize > n {
+        return Err(loc.error(f.formation.leader.span(), format!("leader = {leader_id} is not a vehicle of this mission"), Some(format!("use an id from 1 to {n}"))));
+    }
+    let leader = leader_id as usize - 1;
+    let mut vehicles: Vec<Option<MissionVehicle>> = vec![None; n];
+    for vs in &f.vehicles {
+        let v = vs.get_ref();
+        let id = *v.id.get_ref();
+        if id < 1 || id as usize > n {
+            return Err(loc.error(v.id.span(), format!("vehicle id {id} is out of range"), Some(format!("ids run from 1 to the number of vehicles ({n}), each once"))));
+        }
+        let index = id as usize - 1;
+        if vehicles[index].is_some() {
+            return Err(loc.error(v.id.span(), format!("vehicle id {id} is used twice"), Some("each [[vehicle]] needs its own id".to_string())));
+        }
+        let offset_m = match &v.offset_m {
+            Some(o) => vector(loc, o, "offset_m")?,
+            None => Vector3::zeros(),
+        };
+        let sample = trajectory.sample(0.0);
+        let (position_m, default_velocity) = match &v.position_m {
+            Some(p) => (vector(loc, p, "position_m")?, Vector3::zeros()),
+            None if index == leader => (sample.position_m, sample.velocity_mps),
+            None => return Err(loc.error(vs.span(), format!("vehicle {id} has no position_m"), Some("followers need a starting position; the leader starts on its trajectory when it has none".to_string()))),
+        };
+        let velocity_mps = match &v.velocity_mps {
+            Some(p) => vector(loc, p, "velocity_mps")?,
+            None => default_velocity,
+        };
+        let yaw = match &v.yaw_deg {
+            Some(y) => finite(loc, y, "yaw_deg")?.to_radians(),
+            None => yaw_rad,
+        };
+        if let (Some(g), Some(p)) = (ground, &v.position_m) {
+            if position_m.z > g.z_m + 1e-9 {
+                return Err(loc.error(p.span(), format!("vehicle {id} starts {:.3} m below the ground (z = {} > ground z_m = {})", position_m.z - g.z_m, position_m.z, g.z_m), Some("NED: z grows downwards; a vehicle on the ground has z = z_m, one in the air z < z_m".to_string())));
+            }
+        }
+        let initial_state = RigidBodyState { position_m, velocity_mps, attitude: UnitQuaternion::from_euler_angles(0.0, 0.0, yaw), body_rate_radps: Vector3::zeros() };
+        vehicles[index] = Some(MissionVehicle { id: id as u8, initial_state, offset_m });
+    }
+    let vehicles: Vec<MissionVehicle> = vehicles.into_iter().flatten().collect();
+    for i in 0..n {
+        for j in (i + 1)..n {
+            if (vehicles[i].offset_m - vehicles[j].offset_m).norm() < 1e-6 {
+                let span = f.vehicles.iter().find(|v| *v.get_ref().id.get_ref() as usize == j + 1).map_or(0..0, |v| v.span());
+                return Err(loc.error(span, format!("vehicles {} and {} have the same slot (offset_m)", i + 1, j + 1), Some("two vehicles cannot hold one slot; give each its own offset_m".to_string())));
+            }
+        }
+    }
+
+    // [formation]
+    let topology = topology(loc, &f.formation, n)?;
+    let cut_off = topology.unreachable_from(leader, n);
+    if !cut_off.is_empty() {
+        let ids: Vec<String> = cut_off.iter().map(|i| (i + 1).to_string()).collect();
+        return Err(loc.error(f.formation.topology.span(), format!("vehicles {} cannot hear the leader (vehicle {}) through any chain of edges", ids.join(", "), leader + 1), Some("every follower must be reachable from the leader (the paper's assumption); add edges [from, to] towards them".to_string())));
+    }
+
+    Ok(Mission {
+        name: f.mission.name.clone(),
+        description: f.mission.description.clone().unwrap_or_default(),
+        duration_s,
+        control_rate_hz,
+        physics_dt_s,
+        sample_rate_hz,
+        airframe,
+        profile,
+        position_gains: PositionGains { k1, k2, approach_accel_mps2: approach },
+        attitude_gains: AttitudeGains { k3, k4 },
+        yaw_rad,
+        ground,
+        leader,
+        vehicles,
+        topology,
+        trajectory,
+    })
+}
+
+fn profile(loc: &Locator, p: &S<file::ProfileSection>, airframe: &Airframe) -> Result<Profile, MissionError> {
+    let s = p.get_ref();
+    match s.kind.get_ref().as_str() {
+        "ideal" => {
+            let extra = [s.thrust_to_weight.is_some(), s.torque_max_nm.is_some(), s.body_rate_max_dps.is_some(), s.motor_time_constant_s.is_some(), s.drag_coefficient_nspm.is_some(), s.tilt_max_deg.is_some()];
+            if extra.iter().any(|&e| e) {
+                return Err(loc.error(s.kind.span(), "the ideal profile takes no limits", Some("use kind = \"realistic\" to set limits, or remove them".to_string())));
+            }
+            Ok(Profile::ideal())
+        }
+        "realistic" => {
+            let Some(t2w) = &s.thrust_to_weight else {
+                return Err(loc.error(p.span(), "a realistic profile needs thrust_to_weight", Some("e.g. thrust_to_weight = 2.5".to_string())));
+            };
+            let t2w_v = positive(loc, t2w, "thrust_to_weight", "the largest collective thrust over the weight, e.g. 2.5")?;
+            if t2w_v <= 1.0 {
+                return Err(loc.error(t2w.span(), format!("thrust_to_weight = {t2w_v} cannot lift the vehicle"), Some("it must be above 1; 2 to 4 is usual".to_string())));
+            }
+            let mut prof = Profile::realistic(airframe, t2w_v);
+            if let Some(v) = &s.torque_max_nm {
+                prof.torque_max_nm = vector(loc, v, "torque_max_nm")?;
+                if prof.torque_max_nm.iter().any(|&x| x <= 0.0) {
+                    return Err(loc.error(v.span(), "torque limits must be positive", None));
+                }
+            }
+            if let Some(v) = &s.body_rate_max_dps {
+                let r = vector(loc, v, "body_rate_max_dps")?;
+                if r.iter().any(|&x| x <= 0.0) {
+                    return Err(loc.error(v.span(), "body-rate limits must be positive", None));
+                }
+                prof.body_rate_max_radps = r.map(f64::to_radians);
+            }
+            if let Some(v) = &s.motor_time_constant_s {
+                let x = finite(loc, v, "motor_time_constant_s")?;
+                if x < 0.0 {
+                    return Err(loc.error(v.span(), "motor_time_constant_s cannot be negative", Some("0 means the motors follow at once".to_string())));
+                }
+                prof.motor_time_constant_s = x;
+            }
+            if let Some(v) = &s.drag_coefficient_nspm {
+                let x = finite(loc, v, "drag_coefficient_nspm")?;
+                if x < 0.0 {
+                    return Err(loc.error(v.span(), "drag_coefficient_nspm cannot be negative", None));
+                }
+                prof.drag_coefficient_nspm = x;
+            }
+            if let Some(v) = &s.tilt_max_deg {
+                let x = positive(loc, v, "tilt_max_deg", "the largest tilt, degrees")?;
+                if x >= 90.0 {
+                    return Err(loc.error(v.span(), format!("tilt_max_deg = {x} would let the vehicle lose lift"), Some("use a tilt below 90°, typically 35–60°".to_string())));
+                }
+                prof.tilt_max_rad = x.to_radians();
+            }
+            Ok(prof)
+        }
+        other => Err(loc.error(s.kind.span(), format!("unknown profile kind \"{other}\""), Some("use \"ideal\" or \"realistic\"".to_string()))),
+    }
+}
+
+fn trajectory(loc: &Locator, t: &S<file::TrajectorySection>) -> Result<Trajectory, MissionError> {
+    let s = t.get_ref();
+    let need = |name: &str| loc.error(t.span(), format!("a {} trajectory needs {name}", s.kind.get_ref()), Some("see docs/missions.md, [leader_trajectory]".to_string()));
+    match s.kind.get_ref().as_str() {
+        "fixed" => {
+            let p = s.position_m.as_ref().ok_or_else(|| need("position_m"))?;
+            Ok(Trajectory::Fixed { position_m: vector(loc, p, "position_m")? })
+        }
+        "circle" => {
+            let c = s.center_m.as_ref().ok_or_else(|| need("center_m"))?;
+            let r = s.radius_m.as_ref().ok_or_else(|| need("radius_m"))?;
+            let w = s.angular_rate_radps.as_ref().ok_or_else(|| need("angular_rate_radps"))?;
+            Ok(Trajectory::Circle {
+                center_m: vector(loc, c, "center_m")?,
+                radius_m: positive(loc, r, "radius_m", "the circle's radius, m")?,
+                angular_rate_radps: finite(loc, w, "angular_rate_radps")?,
+                phase_rad: match &s.phase_rad {
+                    Some(p) => finite(loc, p, "phase_rad")?,
+                    None => 0.0,
+                },
+            })
+        }
+        other => Err(loc.error(s.kind.span(), format!("unknown trajectory kind \"{other}\""), Some("use \"fixed\" or \"circle\"".to_string()))),
+    }
+}
+
+fn topology(loc: &Locator, f: &file::FormationSection, n: usize) -> Result<Topology, MissionError> {
+    match f.topology.get_ref().as_str() {
+        "complete" => {
+            if let Some(e) = &f.edges {
+                return Err(loc.error(e.span(), "edges are only read with topology = \"edges\"", Some("remove edges, or set topology = \"edges\"".to_string())));
+            }
+            Ok(Topology::Complete)
+        }
+        "edges" => {
+            let Some(e) = &f.edges else {
+                return Err(loc.error(f.topology.span(), "topology = \"edges\" needs an edges list", Some("edges = [[from, to], …]: vehicle `to` hears vehicle `from`".to_string())));
+            };
+            let mut list = Vec::new();
+            for &[from, to] in e.get_ref() {
+                for id in [from, to] {
+                    if id < 1 || id as usize > n {
+                        return Err(loc.error(e.span(), format!("edge [{from}, {to}] names vehicle {id}, which this mission does not have"), Some(format!("ids run from 1 to {n}"))));
+                    }
+                }
+                if from == to {
+                    return Err(loc.error(e.span(), format!("edge [{from}, {to}] joins a vehicle to itself"), Some("every vehicle always hears itself; remove the edge".to_string())));
+                }
+                list.push((from as usize - 1, to as usize - 1));
+                if f.undirected.unwrap_or(false) {
+                    list.push((to as usize - 1, from as usize - 1));
+                }
+            }
+            Ok(Topology::from_edges(n, &list))
+        }
+        other => Err(loc.error(f.topology.span(), format!("unknown topology \"{other}\""), Some("use \"complete\" or \"edges\"".to_string()))),
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,145 @@
+//! `summary.json`: the figures a run is judged by.
+//!
+//! Keys: `mission`, `leader` (id), `offsets` (`{"id": [x, y, z]}`), the formation error at
+//! t = 0.5, 1, 2, 5 s and at the end, the largest error from 1, 2 and 4 s on, the settling
+//! time to 5 cm, the centroid-to-leader distance, and per vehicle the peak thrust, tilt,
+//! body rates and torques next to its limits.
+
+use std::collections::BTreeMap;
+
+use serde::Serialize;
+
+use crate::lockstep::RunResult;
+use crate::mission::Mission;
+
+/// Times (s) at which the formation error is reported.
+pub const REPORT_TIMES_S: [f64; 4] = [0.5, 1.0, 2.0, 5.0];
+
+/// Per-vehicle peaks and whether they stayed within the limits.
+#[derive(Debug, Serialize)]
+pub struct VehicleSummary {
+    pub peak_thrust_n: f64,
+    pub peak_tilt_deg: f64,
+    pub peak_body_rate_dps: [f64; 3],
+    pub peak_torque_nm: [f64; 3],
+    pub within_limits: bool,
+}
+
+/// The vehicle limits the peaks are compared with (null = unlimited).
+#[derive(Debug, Serialize)]
+pub struct Limits {
+    pub thrust_max_n: Option<f64>,
+    pub tilt_max_deg: Option<f64>,
+    pub body_rate_max_dps: Option<[f64; 3]>,
+    pub torque_max_nm: Option<[f64; 3]>,
+}
+
+/// summary.json.
+#[derive(Debug, Serialize)]
+pub struct Summary {
+    pub mission: String,
+    pub vehicles: usize,
+    pub leader: u8,
+    pub offsets: BTreeMap<String, [f64; 3]>,
+    pub duration_s: f64,
+    pub control_rate_hz: f64,
+    pub physics_dt_s: f64,
+    pub vehicle_steps: u64,
+    /// Largest follower formation error at the report times and at the end, m.
+    pub formation_error_m: BTreeMap<String, f64>,
+    /// Largest follower formation error from the given time to the end, m.
+    pub max_formation_error_since_m: BTreeMap<String, f64>,
+    /// First time after which the formation error stays ≤ 5 cm, s (null if never).
+    pub settling_time_5cm_s: Option<f64>,
+    /// Distance from the formation centroid to the leader at the end, m.
+    pub centroid_to_leader_end_m: f64,
+    pub limits: Limits,
+    pub per_vehicle: BTreeMap<String, VehicleSummary>,
+    pub within_limits: bool,
+    pub min_pairwise_distance_m: f64,
+    pub wall_time_s: f64,
+}
+
+fn key(t: f64) -> String {
+    let s = format!("{t}");
+    s
+}
+
+fn finite_or_none(x: f64) -> Option<f64> {
+    x.is_finite().then_some(x)
+}
+
+impl Summary {
+    /// Build the summary of `result`, a run of `mission` that took `wall_time_s`.
+    pub fn new(mission: &Mission, result: &RunResult, wall_time_s: f64) -> Self {
+        let p = &mission.profile;
+        let rate_max = p.body_rate_max_radps;
+        let limits = Limits {
+            thrust_max_n: finite_or_none(p.thrust_max_n),
+            tilt_max_deg: finite_or_none(p.tilt_max_rad.to_degrees()),
+            body_rate_max_dps: rate_max.iter().all(|x| x.is_finite()).then(|| [rate_max.x.to_degrees(), rate_max.y.to_degrees(), rate_max.z.to_degrees()]),
+            torque_max_nm: p.torque_max_nm.iter().all(|x| x.is_finite()).then(|| [p.torque_max_nm.x, p.torque_max_nm.y, p.torque_max_nm.z]),
+        };
+        let mut per_vehicle = BTreeMap::new();
+        let mut all_within = true;
+        for (v, pk) in mission.vehicles.iter().zip(&result.peaks) {
+            let within = pk.thrust_n <= p.thrust_max_n * (1.0 + 1e-9)
+                && pk.tilt_rad <= p.tilt_max_rad + 1e-9
+                && (0..3).all(|k| pk.body_rate_radps[k] <= rate_max[k] * (1.0 + 1e-9) && pk.torque_nm[k] <= p.torque_max_nm[k] * (1.0 + 1e-9));
+            all_within &= within;
+            per_vehicle.insert(
+                v.id.to_string(),
+                VehicleSummary {
+                    peak_thrust_n: pk.thrust_n,
+                    peak_tilt_deg: pk.tilt_rad.to_degrees(),
+                    peak_body_rate_dps: [pk.body_rate_radps.x.to_degrees(), pk.body_rate_radps.y.to_degrees(), pk.body_rate_radps.z.to_degrees()],
+                    peak_torque_nm: [pk.torque_nm.x, pk.torque_nm.y, pk.torque_nm.z],
+                    within_limits: within,
+                },
+            );
+        }
+        let mut formation_error_m = BTreeMap::new();
+        for t in REPORT_TIMES_S.iter().filter(|&&t| t <= mission.duration_s) {
+            formation_error_m.insert(key(*t), result.at(*t).formation_error_m);
+        }
+        let end = result.ticks.last().map_or(0.0, |m| m.formation_error_m);
+        formation_error_m.insert("end".to_string(), end);
+        let mut since = BTreeMap::new();
+        for t in [1.0, 2.0, 4.0].iter().filter(|&&t| t <= mission.duration_s) {
+            since.insert(key(*t), result.max_error_since(*t));
+        }
+        let min_pair = min_pairwise(result);
+        Summary {
+            mission: mission.name.clone(),
+            vehicles: mission.vehicle_count(),
+            leader: mission.vehicles[mission.leader].id,
+            offsets: mission.vehicles.iter().map(|v| (v.id.to_string(), [v.offset_m.x, v.offset_m.y, v.offset_m.z])).collect(),
+            duration_s: mission.duration_s,
+            control_rate_hz: mission.control_rate_hz,
+            physics_dt_s: mission.physics_dt_s,
+            vehicle_steps: result.vehicle_steps,
+            formation_error_m,
+            max_formation_error_since_m: since,
+            settling_time_5cm_s: result.settling_time(0.05),
+            centroid_to_leader_end_m: result.ticks.last().map_or(0.0, |m| m.centroid_to_leader_m),
+            limits,
+            per_vehicle,
+            within_limits: all_within,
+            min_pairwise_distance_m: min_pair,
+            wall_time_s,
+        }
+    }
+}
+
+/// Smallest distance between two vehicles over the recorded samples, m.
+fn min_pairwise(result: &RunResult) -> f64 {
+    let n = result.final_states.len();
+    if n < 2 || result.samples.is_empty() {
+        return crate::metrics::min_pairwise_distance(&result.final_states.iter().map(|s| s.position_m).collect::<Vec<_>>());
+    }
+    result
+        .samples
+        .chunks(n)
+        .map(|c| crate::metrics::min_pairwise_distance(&c.iter().map(|s| s.state.position_m).collect::<Vec<_>>()))
+        .fold(f64::INFINITY, f64::min)
+}
