@@ -1,1 +1,136 @@
-pub fn x(){}
+//! `quadform bench`: how fast the lockstep loop is, honestly measured.
+//!
+//! The unit is the **vehicle-step**: one vehicle's share of a control tick plus one physics
+//! step (with its onboard attitude law). A synthetic formation of N vehicles on a grid,
+//! complete topology, leader on the paper's circle, runs through the real lockstep loop
+//! ([`crate::lockstep::run`], sample recording off) for at least the requested wall time.
+//! The figures go in docs/performance.md with the command that produced them.
+
+use std::time::Instant;
+
+use nalgebra::{UnitQuaternion, Vector3};
+use quadform_sim::{Airframe, AttitudeGains, Profile, RigidBodyState};
+
+use crate::control::{PositionGains, Topology};
+use crate::lockstep::{self, RunOptions};
+use crate::mission::{Mission, MissionVehicle};
+use crate::trajectory::Trajectory;
+
+/// A formation of `n` vehicles (n ≥ 2) on a square grid 2 m apart around the leader, each
+/// starting 0.3 m off its slot, flown at 1 kHz for `duration_s`.
+pub fn synthetic_mission(n: usize, realistic: bool, duration_s: f64) -> Mission {
+    let n = n.max(2);
+    let side = (n as f64).sqrt().ceil() as usize;
+    let airframe = Airframe::paper();
+    let trajectory = Trajectory::Circle {
+        center_m: Vector3::new(0.0, 0.0, -10.0),
+        radius_m: 1.0,
+        angular_rate_radps: std::f64::consts::PI,
+        phase_rad: 0.0,
+    };
+    let start = trajectory.sample(0.0);
+    let vehicles = (0..n)
+        .map(|i| {
+            let offset = if i == 0 {
+                Vector3::zeros()
+            } else {
+                Vector3::new(2.0 * (i % side) as f64, 2.0 * (i / side) as f64 + 2.0, 0.0)
+            };
+            let nudge = Vector3::new(0.3 * ((i * 7) % 5) as f64 / 5.0, -0.2, 0.1);
+            let position_m = start.position_m + offset + if i == 0 { Vector3::zeros() } else { nudge };
+            let initial_state = RigidBodyState {
+                position_m,
+                velocity_mps: if i == 0 { start.velocity_mps } else { Vector3::zeros() },
+                attitude: UnitQuaternion::identity(),
+                body_rate_radps: Vector3::zeros(),
+            };
+            MissionVehicle { id: (i + 1).min(255) as u8, initial_state, offset_m: offset }
+        })
+        .collect();
+    Mission {
+        name: format!("bench-{n}"),
+        description: String::new(),
+        duration_s,
+        control_rate_hz: 1000.0,
+        physics_dt_s: 0.001,
+        sample_rate_hz: 100.0,
+        airframe,
+        profile: if realistic { Profile::realistic(&airframe, 2.5) } else { Profile::ideal() },
+        position_gains: if realistic {
+            PositionGains { approach_accel_mps2: 3.0, ..PositionGains::paper() }
+        } else {
+            PositionGains::paper()
+        },
+        attitude_gains: AttitudeGains::default(),
+        yaw_rad: 0.0,
+        ground: None,
+        leader: 0,
+        vehicles,
+        topology: Topology::Complete,
+        trajectory,
+    }
+}
+
+/// One measurement.
+#[derive(Clone, Copy, Debug)]
+pub struct Timing {
+    /// Vehicles in the formation.
+    pub vehicles: usize,
+    /// Vehicle-steps timed.
+    pub vehicle_steps: u64,
+    /// Lockstep runs timed.
+    pub runs: usize,
+    /// Wall time of the fastest run, s.
+    pub best_run_s: f64,
+    /// Median wall time of a run, s.
+    pub median_run_s: f64,
+    /// ns per vehicle-step, from the median run.
+    pub ns_per_vehicle_step: f64,
+}
+
+/// Run `mission` in lockstep (no recording) until `min_seconds` of wall time have passed,
+/// at least three times; report the median and best run.
+pub fn time_runs(mission: &Mission, min_seconds: f64) -> Timing {
+    let options = RunOptions { record_samples: false, ..RunOptions::default() };
+    let mut times = Vec::new();
+    let mut steps = 0;
+    let started = Instant::now();
+    while times.len() < 3 || started.elapsed().as_secs_f64() < min_seconds {
+        let t0 = Instant::now();
+        let r = lockstep::run(mission, options, &mut |_| {});
+        times.push(t0.elapsed().as_secs_f64());
+        steps = r.vehicle_steps;
+        if times.len() >= 10_000 {
+            break;
+        }
+    }
+    times.sort_by(f64::total_cmp);
+    let median = times[times.len() / 2];
+    Timing {
+        vehicles: mission.vehicle_count(),
+        vehicle_steps: steps,
+        runs: times.len(),
+        best_run_s: times[0],
+        median_run_s: median,
+        ns_per_vehicle_step: median * 1e9 / steps.max(1) as f64,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn synthetic_formations_are_valid_and_fly() {
+        for n in [2, 10, 37] {
+            let m = synthetic_mission(n, true, 0.05);
+            assert_eq!(m.vehicle_count(), n);
+            let mut offsets: Vec<_> = m.vehicles.iter().map(|v| v.offset_m).collect();
+            offsets.dedup();
+            assert_eq!(offsets.len(), n, "distinct slots");
+            let t = time_runs(&m, 0.0);
+            assert_eq!(t.vehicle_steps, (n * 50) as u64);
+            assert!(t.ns_per_vehicle_step > 0.0);
+        }
+    }
+}

@@ -16,6 +16,8 @@
 //! The vehicle model and the onboard attitude law live in the `quadform-sim` crate.
 
 pub mod bench;
+pub mod cli;
+pub mod commands;
 pub mod control;
 pub mod lockstep;
 pub mod metrics;

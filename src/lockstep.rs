@@ -10,7 +10,7 @@ use nalgebra::Vector3;
 use quadform_sim::{RigidBodyState, Vehicle};
 
 use crate::control::FormationController;
-use crate::metrics::formation_errors;
+use crate::metrics::{formation_errors, max_nan};
 use crate::mission::Mission;
 
 /// One row of trajectory.csv.
@@ -40,7 +40,7 @@ pub struct TickMetrics {
 }
 
 /// Peaks of one vehicle over the run, to check against its limits.
-#[derive(Clone, Copy, Debug, PartialEq, Default)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Peaks {
     /// Largest collective thrust, N.
     pub thrust_n: f64,
@@ -50,6 +50,8 @@ pub struct Peaks {
     pub body_rate_radps: Vector3<f64>,
     /// Largest |torque| per axis, N·m.
     pub torque_nm: Vector3<f64>,
+    /// Smallest cos(tilt) seen (the hot loop tracks this; `tilt_rad` is derived at the end).
+    min_cos_tilt: f64,
 }
 
 /// What a run produced.
@@ -65,6 +67,8 @@ pub struct RunResult {
     pub vehicle_steps: u64,
     /// Final states.
     pub final_states: Vec<RigidBodyState>,
+    /// Set when a vehicle's state stopped being finite: `(index, time s)`. The run stops there.
+    pub diverged: Option<(usize, f64)>,
 }
 
 /// Run options that do not belong in the mission file.
@@ -89,13 +93,20 @@ pub fn vehicles_for(mission: &Mission) -> Vec<Vehicle> {
     mission
         .vehicles
         .iter()
-        .map(|v| Vehicle::new(mission.airframe, mission.profile, mission.attitude_gains, v.initial_state, mission.ground))
+        .map(|v| {
+            Vehicle::new(mission.airframe, mission.profile, mission.attitude_gains, v.initial_state, mission.ground)
+        })
         .collect()
 }
 
 /// The control core of a mission.
 pub fn controller_for(mission: &Mission) -> FormationController {
-    FormationController::new(mission.formation_spec(), mission.position_gains, mission.vehicle_models(), mission.airframe.gravity_mps2)
+    FormationController::new(
+        mission.formation_spec(),
+        mission.position_gains,
+        mission.vehicle_models(),
+        mission.airframe.gravity_mps2,
+    )
 }
 
 /// Fly `mission` in lockstep. `progress` is called with the fraction done, about a hundred
@@ -115,19 +126,36 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
     let mut states: Vec<RigidBodyState> = vehicles.iter().map(|v| v.state).collect();
     let mut positions: Vec<Vector3<f64>> = states.iter().map(|s| s.position_m).collect();
     let mut references: Vec<Vector3<f64>> = positions.clone();
-    let mut peaks = vec![Peaks::default(); n];
+    let mut peaks = vec![
+        Peaks {
+            thrust_n: 0.0,
+            tilt_rad: 0.0,
+            body_rate_radps: Vector3::zeros(),
+            torque_nm: Vector3::zeros(),
+            min_cos_tilt: 1.0
+        };
+        n
+    ];
     let total_steps = ticks * steps_per_tick;
-    let mut samples = Vec::with_capacity(if options.record_samples { n * (total_steps / steps_per_sample + 1) } else { 0 });
+    let mut samples =
+        Vec::with_capacity(if options.record_samples { n * (total_steps / steps_per_sample + 1) } else { 0 });
     let mut tick_metrics = Vec::with_capacity(ticks + 1);
     let progress_every = (ticks / 100).max(1);
 
     let record = |samples: &mut Vec<Sample>, t: f64, vehicles: &[Vehicle], refs: &[Vector3<f64>]| {
         for (i, v) in vehicles.iter().enumerate() {
-            samples.push(Sample { t_s: t, index: i, state: v.state, thrust_n: v.wrench.thrust_n, reference_m: refs[i] });
+            samples.push(Sample {
+                t_s: t,
+                index: i,
+                state: v.state,
+                thrust_n: v.wrench.thrust_n,
+                reference_m: refs[i],
+            });
         }
     };
 
     let mut step = 0usize;
+    let mut diverged = None;
     for tick in 0..ticks {
         let t = tick as f64 * control_dt;
         for (s, v) in states.iter_mut().zip(&vehicles) {
@@ -152,7 +180,8 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
             for (v, pk) in vehicles.iter_mut().zip(peaks.iter_mut()) {
                 v.step(dt);
                 pk.thrust_n = pk.thrust_n.max(v.wrench.thrust_n);
-                pk.tilt_rad = pk.tilt_rad.max(quadform_sim::frame::tilt_rad(&v.state.attitude));
+                // cos(tilt) is the body z axis's world z component; acos once, at the end.
+                pk.min_cos_tilt = pk.min_cos_tilt.min(quadform_sim::frame::body_z_in_world(&v.state.attitude).z);
                 pk.body_rate_radps = pk.body_rate_radps.sup(&v.state.body_rate_radps.abs());
                 pk.torque_nm = pk.torque_nm.sup(&v.wrench.torque_nm.abs());
             }
@@ -164,15 +193,22 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
         if tick % progress_every == 0 {
             progress(tick as f64 / ticks as f64);
         }
+        if let Some(i) = vehicles.iter().position(|v| !v.state.is_finite()) {
+            diverged = Some((i, step as f64 * dt));
+            break;
+        }
+    }
+    for pk in &mut peaks {
+        pk.tilt_rad = pk.min_cos_tilt.clamp(-1.0, 1.0).acos();
     }
     let final_states: Vec<RigidBodyState> = vehicles.iter().map(|v| v.state).collect();
     for (p, s) in positions.iter_mut().zip(&final_states) {
         *p = s.position_m;
     }
     let (err, lead) = formation_errors(&positions, &offsets, mission.leader);
-    tick_metrics.push(TickMetrics { t_s: ticks as f64 * control_dt, formation_error_m: err, centroid_to_leader_m: lead });
+    tick_metrics.push(TickMetrics { t_s: step as f64 * dt, formation_error_m: err, centroid_to_leader_m: lead });
     progress(1.0);
-    RunResult { samples, ticks: tick_metrics, peaks, vehicle_steps: (n * total_steps) as u64, final_states }
+    RunResult { samples, ticks: tick_metrics, peaks, vehicle_steps: (n * step) as u64, final_states, diverged }
 }
 
 impl RunResult {
@@ -185,14 +221,17 @@ impl RunResult {
             .expect("a run has at least one tick")
     }
 
-    /// The largest follower formation error from `t_s` to the end, m.
+    /// The largest follower formation error from `t_s` to the end, m (NaN if it diverged).
     pub fn max_error_since(&self, t_s: f64) -> f64 {
-        self.ticks.iter().filter(|m| m.t_s >= t_s - 1e-9).map(|m| m.formation_error_m).fold(0.0, f64::max)
+        self.ticks.iter().filter(|m| m.t_s >= t_s - 1e-9).map(|m| m.formation_error_m).fold(0.0, max_nan)
     }
 
     /// The first time after which the formation error stays at or below `threshold_m`.
     pub fn settling_time(&self, threshold_m: f64) -> Option<f64> {
-        let last_above = self.ticks.iter().rposition(|m| m.formation_error_m > threshold_m);
+        if self.diverged.is_some() {
+            return None;
+        }
+        let last_above = self.ticks.iter().rposition(|m| m.formation_error_m.is_nan() || m.formation_error_m > threshold_m);
         match last_above {
             None => Some(0.0),
             Some(i) if i + 1 < self.ticks.len() => Some(self.ticks[i + 1].t_s),

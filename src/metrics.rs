@@ -15,6 +15,7 @@ pub fn formation_centroid(positions: &[Vector3<f64>], offsets: &[Vector3<f64>]) 
 }
 
 /// Largest follower formation error, m, and the centroid-to-leader distance, m.
+/// A non-finite position makes both NaN: a diverged run must not look formed.
 pub fn formation_errors(positions: &[Vector3<f64>], offsets: &[Vector3<f64>], leader: usize) -> (f64, f64) {
     let c = formation_centroid(positions, offsets);
     let worst = positions
@@ -23,8 +24,17 @@ pub fn formation_errors(positions: &[Vector3<f64>], offsets: &[Vector3<f64>], le
         .enumerate()
         .filter(|(i, _)| *i != leader)
         .map(|(_, (p, o))| (p - c - o).norm())
-        .fold(0.0, f64::max);
+        .fold(0.0, max_nan);
     (worst, (c - positions[leader]).norm())
+}
+
+/// `max` that keeps NaN (`f64::max` drops it).
+pub fn max_nan(a: f64, b: f64) -> f64 {
+    if a.is_nan() || b.is_nan() {
+        f64::NAN
+    } else {
+        a.max(b)
+    }
 }
 
 /// Smallest distance between any two vehicles, m (∞ with fewer than two).
@@ -55,5 +65,13 @@ mod tests {
         assert!((err - 0.2).abs() < 1e-12, "{err}"); // 0.3 away, the centroid moved 0.1 towards it
         assert!((lead - 0.1).abs() < 1e-12);
         assert!((min_pairwise_distance(&pos) - 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_diverged_vehicle_is_not_reported_as_formed() {
+        let offsets = [Vector3::zeros(), Vector3::new(1.0, 0.0, 0.0)];
+        let pos = [Vector3::zeros(), Vector3::new(f64::NAN, 0.0, 0.0)];
+        let (err, lead) = formation_errors(&pos, &offsets, 0);
+        assert!(err.is_nan() && lead.is_nan());
     }
 }

@@ -65,7 +65,12 @@ mod tests {
 
     #[test]
     fn circle_derivatives_are_consistent() {
-        let t = Trajectory::Circle { center_m: Vector3::new(0.0, 0.0, 5.0), radius_m: 1.0, angular_rate_radps: std::f64::consts::PI, phase_rad: 0.0 };
+        let t = Trajectory::Circle {
+            center_m: Vector3::new(0.0, 0.0, 5.0),
+            radius_m: 1.0,
+            angular_rate_radps: std::f64::consts::PI,
+            phase_rad: 0.0,
+        };
         let s0 = t.sample(0.0);
         assert!((s0.position_m - Vector3::new(1.0, 0.0, 5.0)).norm() < 1e-15);
         let h = 1e-6;

@@ -8,9 +8,11 @@
 //! τ  = ω × Jω + J (R̃ᵀ ω̇_d − S(ω̃) R̃ᵀ ω_d + α̇2) − k4 z4 − z3,   α̇2 = −½ k3 (η̃ I + S(z3)) ω̃
 //! V  = 2 (1 − η̃) + ½ z4ᵀ J z4,   V̇ = −k3 ‖z3‖² − k4 ‖z4‖²
 //! ```
-//! With a rate-limited profile the rate reference `R̃ᵀ ω_d + α2` is clamped per axis (as PX4
-//! clamps its rate setpoint) and its derivative is dropped on a clamped axis; the torque is
-//! then clamped to the profile's torque limit.
+//! With a rate-limited profile the rate reference `R̃ᵀ ω_d + α2` is clamped per axis to 90 %
+//! of the limit (as PX4 clamps its rate setpoint, with room for overshoot) and its derivative
+//! is dropped on a clamped axis; the torque is then clamped to the profile's torque limit. On
+//! a torque-limited profile `α2` is shaped so that the vehicle can always brake in time
+//! ([`AttitudeLaw::virtual_rate`]).
 //!
 //! A law is a pure function of the state and the setpoint: it keeps no memory between calls.
 
@@ -19,6 +21,10 @@ use nalgebra::{UnitQuaternion, Vector3};
 use crate::profile::{Airframe, Profile};
 use crate::setpoint::AttitudeSetpoint;
 use crate::state::RigidBodyState;
+
+/// The rate reference is clamped to this fraction of the body-rate limit, so that the rate
+/// itself, which overshoots its reference a little in a hard manoeuvre, stays within it.
+pub const RATE_SETPOINT_FRACTION: f64 = 0.9;
 
 /// Gains of the attitude backstepping law.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -62,6 +68,9 @@ pub struct AttitudeLaw {
     pub body_rate_max_radps: Vector3<f64>,
     /// Torque limit per axis, N·m (∞ = none).
     pub torque_max_nm: Vector3<f64>,
+    /// `τ_max/J` per axis, rad/s² (∞ = none): the angular acceleration the shaping of α2
+    /// plans with.
+    pub angular_accel_max_radps2: Vector3<f64>,
 }
 
 impl AttitudeLaw {
@@ -72,6 +81,7 @@ impl AttitudeLaw {
             gains,
             body_rate_max_radps: profile.body_rate_max_radps,
             torque_max_nm: profile.torque_max_nm,
+            angular_accel_max_radps2: profile.torque_max_nm.component_div(&airframe.inertia_kgm2),
         }
     }
 
@@ -86,24 +96,23 @@ impl AttitudeLaw {
         body_accel_ff_radps2: &Vector3<f64>,
     ) -> (Vector3<f64>, AttitudeError) {
         let j = self.inertia_kgm2;
-        let k3 = self.gains.k3;
         let k4 = self.gains.k4;
         let w = state.body_rate_radps;
-        let _ = k3;
 
         let (eta, z3, r_err) = error_quaternion(&state.attitude, &setpoint.attitude);
         // R̃ᵀ ω_d: the desired rate seen in the current body frame.
         let wd_body = r_err.inverse_transform_vector(&setpoint.body_rate_radps);
         let w_err = w - wd_body; // ω̃
-        // ż3 = ½ (η̃ I + S(z3)) ω̃
+                                 // ż3 = ½ (η̃ I + S(z3)) ω̃
         let z3_dot = 0.5 * (eta * w_err + z3.cross(&w_err));
         let (alpha2, slope) = self.virtual_rate(&z3);
         let alpha2_dot = -slope.component_mul(&z3_dot);
         // Rate reference and its derivative, clamped per axis on rate-limited vehicles.
         let mut rate_ref = wd_body + alpha2;
-        let mut rate_ref_dot = r_err.inverse_transform_vector(body_accel_ff_radps2) - w_err.cross(&wd_body) + alpha2_dot;
+        let mut rate_ref_dot =
+            r_err.inverse_transform_vector(body_accel_ff_radps2) - w_err.cross(&wd_body) + alpha2_dot;
         for i in 0..3 {
-            let lim = self.body_rate_max_radps[i];
+            let lim = RATE_SETPOINT_FRACTION * self.body_rate_max_radps[i];
             if rate_ref[i].abs() > lim {
                 rate_ref[i] = rate_ref[i].clamp(-lim, lim);
                 rate_ref_dot[i] = 0.0;
@@ -126,19 +135,21 @@ impl AttitudeLaw {
     ///
     /// `α2 = −k3 z3` (the paper's law) while the braking it implies is within the torque
     /// the vehicle has. On a torque-limited vehicle each axis is shaped like the position
-    /// law's approach: beyond `r* = a/k3²` the rate asked for is `√(2a(|z3| − r*/2))`, the
-    /// rate the vehicle can still stop from with half its angular acceleration
-    /// (`a = ½ · ½ τ_max/J` in `z3` units, since `ż3 ≈ ω/2`). Then `z3ᵀ α2 ≤ 0` still holds,
-    /// so V̇ stays negative, and a large error no longer winds the rate up into an overshoot.
+    /// law's approach: with `a = τ_max/J` and `r* = a/k3²`, beyond `r*` the rate asked for is
+    /// `√(2a(|z3| − r*/2))` (C¹ at `r*`). Since the remaining angle is `θ ≈ 2|z3|`, that is
+    /// `ω ≈ √(2 (a/2) θ)`: a rate the vehicle can stop from within the remaining angle using
+    /// half its angular acceleration, the other half being kept for motor lag, gyroscopic
+    /// torque and the other axes. `z3ᵀ α2 ≤ 0` still holds, so V̇ stays negative, and a large
+    /// error no longer winds the rate up into an overshoot.
     fn virtual_rate(&self, z3: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
         let k3 = self.gains.k3;
         let mut alpha = Vector3::zeros();
         let mut slope = Vector3::zeros();
         for i in 0..3 {
-            let sh: f64 = std::env::var("SH").ok().and_then(|v| v.parse().ok()).unwrap_or(0.25); let a = sh * self.torque_max_nm[i] / self.inertia_kgm2[i];
+            let a = self.angular_accel_max_radps2[i];
             let r = z3[i].abs();
             let r_star = a / (k3 * k3);
-            if !(r > r_star) {
+            if r <= r_star || r.is_nan() {
                 alpha[i] = -k3 * z3[i];
                 slope[i] = k3;
             } else {
@@ -153,7 +164,10 @@ impl AttitudeLaw {
 
 /// Error quaternion `q̃ = q_d* ⊗ q` with the sign chosen so that `η̃ ≥ 0` (shortest rotation).
 /// Returns `(η̃, vec(q̃), q̃ as a rotation)`.
-pub fn error_quaternion(q: &UnitQuaternion<f64>, q_d: &UnitQuaternion<f64>) -> (f64, Vector3<f64>, UnitQuaternion<f64>) {
+pub fn error_quaternion(
+    q: &UnitQuaternion<f64>,
+    q_d: &UnitQuaternion<f64>,
+) -> (f64, Vector3<f64>, UnitQuaternion<f64>) {
     let mut e = q_d.inverse() * q;
     if e.w < 0.0 {
         e = UnitQuaternion::new_unchecked(-e.into_inner());
@@ -172,7 +186,14 @@ mod tests {
     }
 
     /// Simulate the closed attitude loop; return (V samples, final angle error).
-    fn fly(q0: UnitQuaternion<f64>, w0: Vector3<f64>, sp: AttitudeSetpoint, law: &AttitudeLaw, a: &Airframe, seconds: f64) -> (Vec<f64>, f64) {
+    fn fly(
+        q0: UnitQuaternion<f64>,
+        w0: Vector3<f64>,
+        sp: AttitudeSetpoint,
+        law: &AttitudeLaw,
+        a: &Airframe,
+        seconds: f64,
+    ) -> (Vec<f64>, f64) {
         let mut s = RigidBodyState::at_rest(Vector3::zeros());
         s.attitude = q0;
         s.body_rate_radps = w0;
@@ -185,7 +206,9 @@ mod tests {
             vs.push(err.lyapunov);
             step_rk4(a, 0.0, &mut s, &Wrench { thrust_n: 0.0, torque_nm: tau }, dt);
             // The desired attitude itself moves with ω_d (a consistent reference).
-            qd = UnitQuaternion::new_normalize(qd.into_inner() + qd.into_inner() * nalgebra::Quaternion::from_imag(sp.body_rate_radps) * (0.5 * dt));
+            qd = UnitQuaternion::new_normalize(
+                qd.into_inner() + qd.into_inner() * nalgebra::Quaternion::from_imag(sp.body_rate_radps) * (0.5 * dt),
+            );
         }
         (vs, (qd.inverse() * s.attitude).angle())
     }
@@ -208,7 +231,11 @@ mod tests {
     fn lyapunov_decreases_while_tracking_a_rotating_reference() {
         let (a, law) = law();
         let q0 = UnitQuaternion::from_euler_angles(1.2, -0.8, 2.5);
-        let sp = AttitudeSetpoint { attitude: UnitQuaternion::identity(), body_rate_radps: Vector3::new(0.7, -0.3, 1.5), thrust_n: 0.0 };
+        let sp = AttitudeSetpoint {
+            attitude: UnitQuaternion::identity(),
+            body_rate_radps: Vector3::new(0.7, -0.3, 1.5),
+            thrust_n: 0.0,
+        };
         let (vs, final_err) = fly(q0, Vector3::zeros(), sp, &law, &a, 3.0);
         for (k, w) in vs.windows(2).enumerate() {
             assert!(w[1] <= w[0] + 1e-9, "V rose at step {k}: {} -> {}", w[0], w[1]);

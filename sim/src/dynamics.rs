@@ -44,6 +44,7 @@ struct Coefficients {
     thrust_per_mass: f64,
     drag_per_mass: f64,
     inertia: Vector3<f64>,
+    inertia_inv: Vector3<f64>,
     torque: Vector3<f64>,
 }
 
@@ -51,11 +52,8 @@ struct Coefficients {
 fn derivative(c: &Coefficients, v: &Vector3<f64>, q: &Quaternion<f64>, w: &Vector3<f64>) -> Derivative {
     // Body z in world for a (near-)unit quaternion; RK stages drift from unit by O(dt⁵).
     let (qw, qx, qy, qz) = (q.w, q.i, q.j, q.k);
-    let body_z = Vector3::new(
-        2.0 * (qx * qz + qw * qy),
-        2.0 * (qy * qz - qw * qx),
-        qw * qw - qx * qx - qy * qy + qz * qz,
-    );
+    let body_z =
+        Vector3::new(2.0 * (qx * qz + qw * qy), 2.0 * (qy * qz - qw * qx), qw * qw - qx * qx - qy * qy + qz * qz);
     let acceleration = Vector3::new(0.0, 0.0, c.gravity) - body_z * c.thrust_per_mass - v * c.drag_per_mass;
     // q̇ = ½ q ⊗ (0, ω)
     let q_dot = Quaternion::new(
@@ -66,13 +64,8 @@ fn derivative(c: &Coefficients, v: &Vector3<f64>, q: &Quaternion<f64>, w: &Vecto
     );
     // J ω̇ = τ − ω × Jω, J diagonal.
     let jw = c.inertia.component_mul(w);
-    let body_accel = (c.torque - w.cross(&jw)).component_div(&c.inertia);
-    Derivative {
-        velocity: *v,
-        acceleration,
-        q_dot,
-        body_accel,
-    }
+    let body_accel = (c.torque - w.cross(&jw)).component_mul(&c.inertia_inv);
+    Derivative { velocity: *v, acceleration, q_dot, body_accel }
 }
 
 /// The world-frame acceleration the model gives for this state and wrench (m/s², NED).
@@ -90,6 +83,7 @@ pub fn step_rk4(airframe: &Airframe, drag_nspm: f64, state: &mut RigidBodyState,
         thrust_per_mass: wrench.thrust_n / airframe.mass_kg,
         drag_per_mass: drag_nspm / airframe.mass_kg,
         inertia: airframe.inertia_kgm2,
+        inertia_inv: airframe.inertia_kgm2.map(|j| 1.0 / j),
         torque: wrench.torque_nm,
     };
     let p0 = state.position_m;
@@ -177,7 +171,8 @@ mod tests {
         let mut s = RigidBodyState::at_rest(Vector3::zeros());
         s.body_rate_radps = Vector3::new(3.0, 0.2, 5.0);
         let momentum = |s: &RigidBodyState| s.attitude * a.inertia_kgm2.component_mul(&s.body_rate_radps);
-        let energy = |s: &RigidBodyState| 0.5 * s.body_rate_radps.dot(&a.inertia_kgm2.component_mul(&s.body_rate_radps));
+        let energy =
+            |s: &RigidBodyState| 0.5 * s.body_rate_radps.dot(&a.inertia_kgm2.component_mul(&s.body_rate_radps));
         let l0 = momentum(&s);
         let e0 = energy(&s);
         let w = Wrench { thrust_n: 0.0, torque_nm: Vector3::zeros() };

@@ -24,11 +24,7 @@ pub fn e3() -> Vector3<f64> {
 #[inline]
 pub fn body_z_in_world(q: &UnitQuaternion<f64>) -> Vector3<f64> {
     let (w, x, y, z) = (q.w, q.i, q.j, q.k);
-    Vector3::new(
-        2.0 * (x * z + w * y),
-        2.0 * (y * z - w * x),
-        1.0 - 2.0 * (x * x + y * y),
-    )
+    Vector3::new(2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y))
 }
 
 /// Tilt: the angle between the body z axis and the world z axis, in radians (0 = level).

@@ -23,11 +23,7 @@ pub struct Airframe {
 impl Airframe {
     /// The vehicle of the paper's section V: m = 0.6 kg, Jx = Jy = 0.2, Jz = 0.04 kg·m².
     pub fn paper() -> Self {
-        Self {
-            mass_kg: 0.6,
-            inertia_kgm2: Vector3::new(0.2, 0.2, 0.04),
-            gravity_mps2: STANDARD_GRAVITY_MPS2,
-        }
+        Self { mass_kg: 0.6, inertia_kgm2: Vector3::new(0.2, 0.2, 0.04), gravity_mps2: STANDARD_GRAVITY_MPS2 }
     }
 
     /// Weight, N.
@@ -67,16 +63,19 @@ impl Profile {
         }
     }
 
-    /// A realistic small quadrotor for the given airframe and thrust-to-weight ratio: torque
-    /// limits that give 20 rad/s² about roll/pitch and 20 rad/s² about yaw, body rates capped
-    /// at PX4's defaults (220°/s roll/pitch, 200°/s yaw), 30 ms motor lag, a drag of 0.1 N per
-    /// m/s per kg of mass, and a 60° tilt limit.
+    /// A realistic quadrotor for the given airframe and thrust-to-weight ratio, with the
+    /// agility of a PX4 x500-class vehicle: torque limits that give 150 rad/s² of angular
+    /// acceleration about roll and pitch and 20 rad/s² about yaw, body rates capped at PX4's
+    /// acro defaults (720°/s roll/pitch, 200°/s yaw), a 15 ms motor time constant (PX4's
+    /// Gazebo models use 12.5 ms up, 25 ms down), a linear drag of 0.1 N·s/m per kg, and a 60°
+    /// tilt limit. See docs/vehicle-model.md for the reasoning.
     pub fn realistic(airframe: &Airframe, thrust_to_weight: f64) -> Self {
+        let j = airframe.inertia_kgm2;
         Self {
             thrust_max_n: thrust_to_weight * airframe.weight_n(),
-            torque_max_nm: airframe.inertia_kgm2 * 20.0,
-            body_rate_max_radps: Vector3::new(220f64, 220.0, 200.0).map(f64::to_radians),
-            motor_time_constant_s: 0.03,
+            torque_max_nm: Vector3::new(150.0 * j.x, 150.0 * j.y, 20.0 * j.z),
+            body_rate_max_radps: Vector3::new(720f64, 720.0, 200.0).map(f64::to_radians),
+            motor_time_constant_s: 0.015,
             drag_coefficient_nspm: 0.1 * airframe.mass_kg,
             tilt_max_rad: 60f64.to_radians(),
         }

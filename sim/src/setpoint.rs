@@ -21,11 +21,7 @@ pub struct AttitudeSetpoint {
 impl AttitudeSetpoint {
     /// Level, no rates, the given thrust.
     pub fn level(thrust_n: f64) -> Self {
-        Self {
-            attitude: UnitQuaternion::identity(),
-            body_rate_radps: Vector3::zeros(),
-            thrust_n,
-        }
+        Self { attitude: UnitQuaternion::identity(), body_rate_radps: Vector3::zeros(), thrust_n }
     }
 
     /// True when every number in the setpoint is finite and the thrust is not negative.

@@ -44,11 +44,20 @@ pub struct Vehicle {
     pub on_ground: bool,
     /// The attitude law's error terms at the last step.
     pub attitude_error: AttitudeError,
+    /// `(dt, 1 − e^(−dt/τ))`: the motor-lag factor for the last step size, kept to avoid an
+    /// `exp` per step.
+    lag_alpha: (f64, f64),
 }
 
 impl Vehicle {
     /// A vehicle at `state`, hovering-level setpoint at its weight, motors spun up to it.
-    pub fn new(airframe: Airframe, profile: Profile, gains: AttitudeGains, state: RigidBodyState, ground: Option<Ground>) -> Self {
+    pub fn new(
+        airframe: Airframe,
+        profile: Profile,
+        gains: AttitudeGains,
+        state: RigidBodyState,
+        ground: Option<Ground>,
+    ) -> Self {
         let law = AttitudeLaw::new(&airframe, &profile, gains);
         let thrust = airframe.weight_n().min(profile.thrust_max_n);
         let mut v = Self {
@@ -62,6 +71,7 @@ impl Vehicle {
             ground,
             on_ground: false,
             attitude_error: AttitudeError { eta: 1.0, z3: Vector3::zeros(), z4: Vector3::zeros(), lyapunov: 0.0 },
+            lag_alpha: (0.0, 1.0),
         };
         v.resolve_contact();
         v
@@ -85,7 +95,10 @@ impl Vehicle {
         let thrust_cmd = self.setpoint.thrust_n.clamp(0.0, self.profile.thrust_max_n);
         let tau = self.profile.motor_time_constant_s;
         if tau > 0.0 {
-            let alpha = 1.0 - (-dt_s / tau).exp();
+            if self.lag_alpha.0 != dt_s {
+                self.lag_alpha = (dt_s, 1.0 - (-dt_s / tau).exp());
+            }
+            let alpha = self.lag_alpha.1;
             self.wrench.thrust_n += (thrust_cmd - self.wrench.thrust_n) * alpha;
             self.wrench.torque_nm += (torque_cmd - self.wrench.torque_nm) * alpha;
         } else {
@@ -129,7 +142,13 @@ mod tests {
     use super::*;
 
     fn vehicle(ground: Option<Ground>, z: f64) -> Vehicle {
-        Vehicle::new(Airframe::paper(), Profile::ideal(), AttitudeGains::default(), RigidBodyState::at_rest(Vector3::new(0.0, 0.0, z)), ground)
+        Vehicle::new(
+            Airframe::paper(),
+            Profile::ideal(),
+            AttitudeGains::default(),
+            RigidBodyState::at_rest(Vector3::new(0.0, 0.0, z)),
+            ground,
+        )
     }
 
     #[test]
@@ -180,7 +199,8 @@ mod tests {
     fn motor_lag_is_first_order() {
         let a = Airframe::paper();
         let p = Profile::realistic(&a, 2.5);
-        let mut v = Vehicle::new(a, p, AttitudeGains::default(), RigidBodyState::at_rest(Vector3::new(0.0, 0.0, -10.0)), None);
+        let mut v =
+            Vehicle::new(a, p, AttitudeGains::default(), RigidBodyState::at_rest(Vector3::new(0.0, 0.0, -10.0)), None);
         let t0 = v.wrench.thrust_n;
         let target = 2.0 * a.weight_n();
         v.command(AttitudeSetpoint::level(target));

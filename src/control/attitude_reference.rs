@@ -27,7 +27,12 @@ pub struct AttitudeReference {
 
 /// The attitude whose body z axis is along `u` with heading `yaw_rad`, and its body rates
 /// when `u` changes at `u_dot` and the heading at `yaw_rate_radps`.
-pub fn attitude_reference(u: &Vector3<f64>, u_dot: &Vector3<f64>, yaw_rad: f64, yaw_rate_radps: f64) -> AttitudeReference {
+pub fn attitude_reference(
+    u: &Vector3<f64>,
+    u_dot: &Vector3<f64>,
+    yaw_rad: f64,
+    yaw_rate_radps: f64,
+) -> AttitudeReference {
     let norm = u.norm();
     let n = if norm > 1e-9 { u / norm } else { Vector3::z() };
     let (s, c) = yaw_rad.sin_cos();

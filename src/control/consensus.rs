@@ -18,6 +18,9 @@
 //! warm-started Gauss–Seidel on sparse graphs. Saturated vehicles enter with the
 //! acceleration they will really get, so the feed-forward never asks for the impossible.
 
+// Vehicles are indexed across several parallel arrays; index loops say so most plainly.
+#![allow(clippy::needless_range_loop)]
+
 use nalgebra::Vector3;
 
 /// Who hears whom.
@@ -128,7 +131,14 @@ const MAX_ITERATIONS: usize = 200;
 /// ```
 /// `x` holds the previous tick's solution on entry (warm start) and the new one on return;
 /// the leader's entry is set to `leader_value`. Returns the number of iterations used.
-pub fn solve_centre_derivative<F>(topology: &Topology, leader: usize, leader_value: Vector3<f64>, contribution: F, x: &mut [Vector3<f64>], y: &mut [Vector3<f64>]) -> usize
+pub fn solve_centre_derivative<F>(
+    topology: &Topology,
+    leader: usize,
+    leader_value: Vector3<f64>,
+    contribution: F,
+    x: &mut [Vector3<f64>],
+    y: &mut [Vector3<f64>],
+) -> usize
 where
     F: Fn(usize, &Vector3<f64>) -> Contribution,
 {
@@ -270,10 +280,7 @@ mod tests {
         let f = [v(0.0, 0.0, 0.0), v(1.0, -2.0, 3.0), v(-0.5, 0.5, 0.0), v(2.0, 1.0, -1.0)];
         let lead = v(0.3, 0.2, -0.1);
         let contribution = |j: usize, _: &Vector3<f64>| Contribution::Linear(f[j]);
-        for topology in [
-            Topology::Complete,
-            Topology::from_edges(4, &[(0, 1), (1, 2), (2, 1), (2, 3), (3, 1)]),
-        ] {
+        for topology in [Topology::Complete, Topology::from_edges(4, &[(0, 1), (1, 2), (2, 1), (2, 3), (3, 1)])] {
             let mut x = [Vector3::zeros(); 4];
             let mut y = [Vector3::zeros(); 4];
             solve_centre_derivative(&topology, 0, lead, contribution, &mut x, &mut y);
@@ -300,7 +307,13 @@ mod tests {
     fn limited_vehicles_enter_with_what_they_can_do() {
         // Vehicle 2 is limited to a fixed contribution: the others' centre follows from it.
         let lead = v(1.0, 0.0, 0.0);
-        let contribution = |j: usize, _: &Vector3<f64>| if j == 2 { Contribution::Fixed(v(0.0, 5.0, 0.0)) } else { Contribution::Linear(Vector3::zeros()) };
+        let contribution = |j: usize, _: &Vector3<f64>| {
+            if j == 2 {
+                Contribution::Fixed(v(0.0, 5.0, 0.0))
+            } else {
+                Contribution::Linear(Vector3::zeros())
+            }
+        };
         let mut x = [Vector3::zeros(); 3];
         let mut y = [Vector3::zeros(); 3];
         solve_centre_derivative(&Topology::Complete, 0, lead, contribution, &mut x, &mut y);

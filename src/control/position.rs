@@ -66,7 +66,7 @@ fn virtual_velocity(gains: &PositionGains, z1: &Vector3<f64>) -> (Vector3<f64>, 
     let a_b = gains.approach_accel_mps2;
     let r = z1.norm();
     let r_star = a_b / (k1 * k1);
-    if !(r > r_star) {
+    if r <= r_star || r.is_nan() {
         // Linear region (always, for the paper's law): α1 = −k1 z1.
         return (-k1 * z1, Matrix3::from_diagonal_element(-k1));
     }

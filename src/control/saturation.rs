@@ -14,6 +14,14 @@
 
 use nalgebra::Vector3;
 
+/// Smallest collective thrust commanded in flight, as a fraction of the largest (PX4's
+/// `MPC_THR_MIN` default).
+pub const MIN_THRUST_FRACTION: f64 = 0.12;
+
+/// Margin kept between the tilt the commander asks for and the vehicle's tilt limit, rad:
+/// the attitude loop overshoots a fast-changing setpoint by a few degrees.
+pub const TILT_MARGIN_RAD: f64 = 5.0 * std::f64::consts::PI / 180.0;
+
 /// Limits on the specific thrust `u` (thrust per unit mass along the body z axis).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ThrustLimits {
@@ -33,11 +41,23 @@ impl ThrustLimits {
         Self { accel_max_mps2: f64::INFINITY, vertical_min_mps2: 0.0, tan_tilt_max: f64::INFINITY, gravity_mps2 }
     }
 
-    /// Limits from a vehicle's largest thrust, its mass and its tilt limit. The smallest
-    /// vertical thrust is 10 % of hover, so that a vehicle never idles its motors in flight.
+    /// Limits from a vehicle's largest thrust, its mass and the largest tilt to command.
+    /// The smallest vertical thrust is 12 % of the largest thrust (PX4's `MPC_THR_MIN`):
+    /// a vehicle never idles its motors in flight, and its thrust direction stays
+    /// meaningful while it descends fast.
     pub fn new(thrust_max_n: f64, mass_kg: f64, tilt_max_rad: f64, gravity_mps2: f64) -> Self {
-        let tan = if tilt_max_rad.is_finite() && tilt_max_rad < std::f64::consts::FRAC_PI_2 { tilt_max_rad.tan() } else { f64::INFINITY };
-        Self { accel_max_mps2: thrust_max_n / mass_kg, vertical_min_mps2: 0.1 * gravity_mps2, tan_tilt_max: tan, gravity_mps2 }
+        let tan = if tilt_max_rad.is_finite() && tilt_max_rad < std::f64::consts::FRAC_PI_2 {
+            tilt_max_rad.tan()
+        } else {
+            f64::INFINITY
+        };
+        let accel_max_mps2 = thrust_max_n / mass_kg;
+        Self {
+            accel_max_mps2,
+            vertical_min_mps2: MIN_THRUST_FRACTION * accel_max_mps2,
+            tan_tilt_max: tan,
+            gravity_mps2,
+        }
     }
 
     /// True when nothing is limited.
@@ -57,7 +77,7 @@ impl ThrustLimits {
         let z = u.z.clamp(self.vertical_min_mps2.min(u_max), u_max);
         let horizontal_room = (u_max - z).max(0.0).sqrt() * (u_max + z).sqrt();
         let h_max = (z * self.tan_tilt_max).min(horizontal_room);
-        let h = u.x.hypot(u.y);
+        let h = norm2(u.x, u.y);
         let mut out = Vector3::new(u.x, u.y, z);
         let mut limited = z != u.z;
         if h > h_max {
@@ -67,6 +87,17 @@ impl ThrustLimits {
             limited = true;
         }
         (out, limited)
+    }
+}
+
+/// `√(x² + y²)` without libm's slow `hypot`, except where the squares could overflow.
+#[inline]
+fn norm2(x: f64, y: f64) -> f64 {
+    const BIG: f64 = 1e150;
+    if x.abs() < BIG && y.abs() < BIG {
+        (x * x + y * y).sqrt()
+    } else {
+        x.hypot(y)
     }
 }
 

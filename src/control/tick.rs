@@ -9,6 +9,9 @@
 //! [`FormationController`] owns only scratch space and the previous tick's feed-forward
 //! (a warm start), so a tick allocates nothing and the same inputs give the same outputs.
 
+// Vehicles are indexed across several parallel arrays; index loops say so most plainly.
+#![allow(clippy::needless_range_loop)]
+
 use nalgebra::Vector3;
 use quadform_sim::{AttitudeSetpoint, RigidBodyState};
 
@@ -88,6 +91,8 @@ pub struct FormationController {
     centre_acc: Vec<Vector3<f64>>,
     centre_jerk: Vec<Vector3<f64>>,
     realized: Vec<Vector3<f64>>,
+    demand: Vec<Vector3<f64>>,
+    thrust: Vec<Vector3<f64>>,
     limited: Vec<bool>,
     commands: Vec<VehicleCommand>,
 }
@@ -123,7 +128,9 @@ impl FormationController {
             feedback_jerk: zero.clone(),
             centre_acc: zero.clone(),
             centre_jerk: zero.clone(),
-            realized: zero,
+            realized: zero.clone(),
+            demand: zero.clone(),
+            thrust: zero,
             limited: vec![false; n],
             commands: vec![idle; n],
         }
@@ -136,7 +143,12 @@ impl FormationController {
 
     /// One tick: `states[i]` is vehicle `i`'s freshest state, `leader_ref` the leader's
     /// trajectory now, `yaw_rad` the heading every vehicle holds (ψ_d; 0 in the paper).
-    pub fn tick(&mut self, states: &[RigidBodyState], leader_ref: &TrajectorySample, yaw_rad: f64) -> &[VehicleCommand] {
+    pub fn tick(
+        &mut self,
+        states: &[RigidBodyState],
+        leader_ref: &TrajectorySample,
+        yaw_rad: f64,
+    ) -> &[VehicleCommand] {
         let n = self.vehicles.len();
         assert_eq!(states.len(), n, "one state per vehicle");
         let leader = self.spec.leader;
@@ -165,7 +177,8 @@ impl FormationController {
 
         // 3. The leader's command, then the followers' centre acceleration c̈_i with every
         //    vehicle entering at the acceleration its limits allow.
-        let (lead_u, lead_limited) = self.vehicles[leader].limits.apply(&specific_thrust(g, &(leader_ref.accel_mps2 + self.feedback[leader])));
+        let (lead_u, lead_limited) =
+            self.vehicles[leader].limits.apply(&specific_thrust(g, &(leader_ref.accel_mps2 + self.feedback[leader])));
         let lead_accel = Vector3::new(-lead_u.x, -lead_u.y, g - lead_u.z);
         let leader_share = lead_accel - self.spec.offsets[leader].accel_mps2;
         {
@@ -180,21 +193,50 @@ impl FormationController {
                     Contribution::Linear(feedback[j])
                 }
             };
-            solve_centre_derivative(&self.spec.topology, leader, leader_share, contribution, &mut self.centre_acc, &mut self.realized);
+            solve_centre_derivative(
+                &self.spec.topology,
+                leader,
+                leader_share,
+                contribution,
+                &mut self.centre_acc,
+                &mut self.realized,
+            );
         }
         sanitize(&mut self.centre_acc);
         for j in 0..n {
-            let wanted = if j == leader { leader_ref.accel_mps2 + self.feedback[j] } else { self.centre_acc[j] + self.spec.offsets[j].accel_mps2 + self.feedback[j] };
-            self.limited[j] = if j == leader { lead_limited } else { self.vehicles[j].limits.apply(&specific_thrust(g, &wanted)).1 };
+            let wanted = if j == leader {
+                leader_ref.accel_mps2 + self.feedback[j]
+            } else {
+                self.centre_acc[j] + self.spec.offsets[j].accel_mps2 + self.feedback[j]
+            };
+            self.demand[j] = specific_thrust(g, &wanted);
+            let (u, limited) =
+                if j == leader { (lead_u, lead_limited) } else { self.vehicles[j].limits.apply(&self.demand[j]) };
+            self.thrust[j] = u;
+            self.limited[j] = limited;
         }
 
         // 4. The same loop one derivative up, for the feed-forward body rates. A limited
         //    vehicle's command is taken as momentarily constant.
         {
             let (limited, feedback_jerk) = (&self.limited, &self.feedback_jerk);
-            let contribution = |j: usize, _: &Vector3<f64>| if limited[j] { Contribution::Fixed(Vector3::zeros()) } else { Contribution::Linear(feedback_jerk[j]) };
-            let leader_jerk = if lead_limited { Vector3::zeros() } else { leader_ref.jerk_mps3 + self.feedback_jerk[leader] };
-            solve_centre_derivative(&self.spec.topology, leader, leader_jerk, contribution, &mut self.centre_jerk, &mut self.realized);
+            let contribution = |j: usize, _: &Vector3<f64>| {
+                if limited[j] {
+                    Contribution::Fixed(Vector3::zeros())
+                } else {
+                    Contribution::Linear(feedback_jerk[j])
+                }
+            };
+            let leader_jerk =
+                if lead_limited { Vector3::zeros() } else { leader_ref.jerk_mps3 + self.feedback_jerk[leader] };
+            solve_centre_derivative(
+                &self.spec.topology,
+                leader,
+                leader_jerk,
+                contribution,
+                &mut self.centre_jerk,
+                &mut self.realized,
+            );
         }
         sanitize(&mut self.centre_jerk);
 
@@ -202,21 +244,17 @@ impl FormationController {
         for i in 0..n {
             let is_leader = i == leader;
             let o = if is_leader { Offset::default() } else { self.spec.offsets[i] };
-            let (ref_acc, ref_jerk) = if is_leader {
-                (leader_ref.accel_mps2, leader_ref.jerk_mps3)
-            } else {
-                (self.centre_acc[i] + o.accel_mps2, self.centre_jerk[i])
-            };
-            let wanted = ref_acc + self.feedback[i];
-            let limits = &self.vehicles[i].limits;
-            let (u, limited) = limits.apply(&specific_thrust(g, &wanted));
-            let fj: f64 = std::env::var("FJ").ok().and_then(|v| v.parse().ok()).unwrap_or(1.0);
-            let rj: f64 = std::env::var("RJ").ok().and_then(|v| v.parse().ok()).unwrap_or(1.0);
-            let u_dot = limits.rate_of_change(&specific_thrust(g, &wanted), &-(ref_jerk * rj + self.feedback_jerk[i] * fj));
+            let ref_jerk = if is_leader { leader_ref.jerk_mps3 } else { self.centre_jerk[i] };
+            let (u, limited) = (self.thrust[i], self.limited[i]);
+            let u_dot = self.vehicles[i].limits.rate_of_change(&self.demand[i], &-(ref_jerk + self.feedback_jerk[i]));
             let att = attitude_reference(&u, &u_dot, yaw_rad, 0.0);
             let thrust_n = self.vehicles[i].mass_kg * u.norm();
             self.commands[i] = VehicleCommand {
-                setpoint: AttitudeSetpoint { attitude: att.attitude, body_rate_radps: att.body_rate_radps, thrust_n: if thrust_n.is_finite() { thrust_n } else { 0.0 } },
+                setpoint: AttitudeSetpoint {
+                    attitude: att.attitude,
+                    body_rate_radps: att.body_rate_radps,
+                    thrust_n: if thrust_n.is_finite() { thrust_n } else { 0.0 },
+                },
                 reference_position_m: self.centre_pos[i] + o.position_m,
                 reference_velocity_mps: self.centre_vel[i] + o.velocity_mps,
                 accel_cmd_mps2: Vector3::new(-u.x, -u.y, g - u.z),
@@ -242,13 +280,23 @@ mod tests {
     use quadform_sim::frame::STANDARD_GRAVITY_MPS2 as G;
 
     fn hover_sample(p: Vector3<f64>) -> TrajectorySample {
-        TrajectorySample { position_m: p, velocity_mps: Vector3::zeros(), accel_mps2: Vector3::zeros(), jerk_mps3: Vector3::zeros() }
+        TrajectorySample {
+            position_m: p,
+            velocity_mps: Vector3::zeros(),
+            accel_mps2: Vector3::zeros(),
+            jerk_mps3: Vector3::zeros(),
+        }
     }
 
     fn controller(topology: Topology, offsets: Vec<Vector3<f64>>) -> FormationController {
         let n = offsets.len();
         let spec = FormationSpec { leader: 0, offsets: offsets.into_iter().map(Offset::fixed).collect(), topology };
-        FormationController::new(spec, PositionGains::paper(), vec![VehicleModel { mass_kg: 0.6, limits: ThrustLimits::unlimited(G) }; n], G)
+        FormationController::new(
+            spec,
+            PositionGains::paper(),
+            vec![VehicleModel { mass_kg: 0.6, limits: ThrustLimits::unlimited(G) }; n],
+            G,
+        )
     }
 
     #[test]
@@ -282,8 +330,17 @@ mod tests {
     fn non_finite_states_never_reach_a_setpoint() {
         let offsets = vec![Vector3::zeros(), Vector3::new(1.0, 0.0, 0.0)];
         let a = ThrustLimits::new(2.5 * 0.6 * G, 0.6, 1.0, G);
-        let spec = FormationSpec { leader: 0, offsets: offsets.into_iter().map(Offset::fixed).collect(), topology: Topology::Complete };
-        let mut c = FormationController::new(spec, PositionGains::paper(), vec![VehicleModel { mass_kg: 0.6, limits: a }; 2], G);
+        let spec = FormationSpec {
+            leader: 0,
+            offsets: offsets.into_iter().map(Offset::fixed).collect(),
+            topology: Topology::Complete,
+        };
+        let mut c = FormationController::new(
+            spec,
+            PositionGains::paper(),
+            vec![VehicleModel { mass_kg: 0.6, limits: a }; 2],
+            G,
+        );
         let mut states = vec![RigidBodyState::at_rest(Vector3::zeros()); 2];
         states[1].position_m.x = f64::NAN;
         for cmd in c.tick(&states, &hover_sample(Vector3::zeros()), 0.0) {

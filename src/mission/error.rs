@@ -54,7 +54,12 @@ impl Locator<'_> {
     }
 
     /// An error at `span`.
-    pub fn error(&self, span: Range<usize>, message: impl Into<String>, hint: impl Into<Option<String>>) -> MissionError {
+    pub fn error(
+        &self,
+        span: Range<usize>,
+        message: impl Into<String>,
+        hint: impl Into<Option<String>>,
+    ) -> MissionError {
         let (line, column) = self.line_column(span.start);
         MissionError { path: self.path.to_string(), line, column, message: message.into(), hint: hint.into() }
     }

@@ -16,8 +16,9 @@ use quadform_sim::{Airframe, AttitudeGains, Ground, Profile, RigidBodyState};
 pub use error::{Locator, MissionError};
 use file::{MissionFile, Vec3, S};
 
-use crate::control::{FormationSpec, Offset, PositionGains, ThrustLimits, Topology};
+use crate::control::saturation::TILT_MARGIN_RAD;
 use crate::control::tick::VehicleModel;
+use crate::control::{FormationSpec, Offset, PositionGains, ThrustLimits, Topology};
 use crate::trajectory::Trajectory;
 
 /// One vehicle of a mission.
@@ -89,7 +90,10 @@ impl Mission {
             let span = e.span().unwrap_or(0..0);
             let message = e.message().trim().to_string();
             let hint = if message.contains("unknown field") {
-                Some("keys carry their unit (duration_s, rate_hz, position_m); see docs/missions.md for every key".to_string())
+                Some(
+                    "keys carry their unit (duration_s, rate_hz, position_m); see docs/missions.md for every key"
+                        .to_string(),
+                )
             } else if message.contains("missing field") {
                 Some("see docs/missions.md for the keys each section needs".to_string())
             } else {
@@ -124,7 +128,12 @@ impl Mission {
         let limits = if self.profile.is_ideal() {
             ThrustLimits::unlimited(self.airframe.gravity_mps2)
         } else {
-            ThrustLimits::new(self.profile.thrust_max_n, self.airframe.mass_kg, self.profile.tilt_max_rad, self.airframe.gravity_mps2)
+            ThrustLimits::new(
+                self.profile.thrust_max_n,
+                self.airframe.mass_kg,
+                self.profile.tilt_max_rad - TILT_MARGIN_RAD,
+                self.airframe.gravity_mps2,
+            )
         };
         vec![VehicleModel { mass_kg: self.airframe.mass_kg, limits }; self.vehicles.len()]
     }
@@ -135,7 +144,11 @@ fn finite(loc: &Locator, v: &S<f64>, what: &str) -> Result<f64, MissionError> {
     if x.is_finite() {
         Ok(x)
     } else {
-        Err(loc.error(v.span(), format!("{what} must be a finite number, not {x}"), Some("nan and inf are not allowed in a mission".to_string())))
+        Err(loc.error(
+            v.span(),
+            format!("{what} must be a finite number, not {x}"),
+            Some("nan and inf are not allowed in a mission".to_string()),
+        ))
     }
 }
 
@@ -153,7 +166,11 @@ fn vector(loc: &Locator, v: &S<Vec3>, what: &str) -> Result<Vector3<f64>, Missio
     if a.iter().all(|x| x.is_finite()) {
         Ok(Vector3::new(a[0], a[1], a[2]))
     } else {
-        Err(loc.error(v.span(), format!("{what} must hold three finite numbers, got {a:?}"), Some("nan and inf are not allowed in a mission".to_string())))
+        Err(loc.error(
+            v.span(),
+            format!("{what} must hold three finite numbers, got {a:?}"),
+            Some("nan and inf are not allowed in a mission".to_string()),
+        ))
     }
 }
 
@@ -185,7 +202,11 @@ fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
     let mass_kg = positive(loc, &a.mass_kg, "mass_kg", "the vehicle's mass in kilograms")?;
     let inertia = vector(loc, &a.inertia_kgm2, "inertia_kgm2")?;
     if inertia.iter().any(|&j| j <= 0.0) {
-        return Err(loc.error(a.inertia_kgm2.span(), "every principal inertia must be positive", Some("inertia_kgm2 = [Jx, Jy, Jz] in kg·m², e.g. [0.2, 0.2, 0.04]".to_string())));
+        return Err(loc.error(
+            a.inertia_kgm2.span(),
+            "every principal inertia must be positive",
+            Some("inertia_kgm2 = [Jx, Jy, Jz] in kg·m², e.g. [0.2, 0.2, 0.04]".to_string()),
+        ));
     }
     let gravity_mps2 = match &a.gravity_mps2 {
         Some(v) => positive(loc, v, "gravity_mps2", "gravity along +z (NED), normally 9.80665")?,
@@ -211,7 +232,12 @@ fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
         None => 0.0,
     };
     let approach = match &c.approach_accel_mps2 {
-        Some(v) => positive(loc, v, "approach_accel_mps2", "the braking acceleration of the approach shaping, m/s²; leave it out for the paper's linear law")?,
+        Some(v) => positive(
+            loc,
+            v,
+            "approach_accel_mps2",
+            "the braking acceleration of the approach shaping, m/s²; leave it out for the paper's linear law",
+        )?,
         None => f64::INFINITY,
     };
 
@@ -228,14 +254,28 @@ fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
     let n = f.vehicles.len();
     if n < 2 {
         let (line, column) = (1, 1);
-        return Err(MissionError { path: loc.path.to_string(), line, column, message: format!("a formation needs at least two [[vehicle]] entries, found {n}"), hint: Some("add one [[vehicle]] table per vehicle, with id = 1, 2, …".to_string()) });
+        return Err(MissionError {
+            path: loc.path.to_string(),
+            line,
+            column,
+            message: format!("a formation needs at least two [[vehicle]] entries, found {n}"),
+            hint: Some("add one [[vehicle]] table per vehicle, with id = 1, 2, …".to_string()),
+        });
     }
     if n > 255 {
-        return Err(loc.error(f.vehicles[255].span(), format!("{n} vehicles: MAVLink system ids are 8-bit, so at most 255 vehicles can share a network"), None));
+        return Err(loc.error(
+            f.vehicles[255].span(),
+            format!("{n} vehicles: MAVLink system ids are 8-bit, so at most 255 vehicles can share a network"),
+            None,
+        ));
     }
     let leader_id = *f.formation.leader.get_ref();
     if leader_id < 1 || leader_id as usize > n {
-        return Err(loc.error(f.formation.leader.span(), format!("leader = {leader_id} is not a vehicle of this mission"), Some(format!("use an id from 1 to {n}"))));
+        return Err(loc.error(
+            f.formation.leader.span(),
+            format!("leader = {leader_id} is not a vehicle of this mission"),
+            Some(format!("use an id from 1 to {n}")),
+        ));
     }
     let leader = leader_id as usize - 1;
     let mut vehicles: Vec<Option<MissionVehicle>> = vec![None; n];
@@ -243,11 +283,19 @@ fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
         let v = vs.get_ref();
         let id = *v.id.get_ref();
         if id < 1 || id as usize > n {
-            return Err(loc.error(v.id.span(), format!("vehicle id {id} is out of range"), Some(format!("ids run from 1 to the number of vehicles ({n}), each once"))));
+            return Err(loc.error(
+                v.id.span(),
+                format!("vehicle id {id} is out of range"),
+                Some(format!("ids run from 1 to the number of vehicles ({n}), each once")),
+            ));
         }
         let index = id as usize - 1;
         if vehicles[index].is_some() {
-            return Err(loc.error(v.id.span(), format!("vehicle id {id} is used twice"), Some("each [[vehicle]] needs its own id".to_string())));
+            return Err(loc.error(
+                v.id.span(),
+                format!("vehicle id {id} is used twice"),
+                Some("each [[vehicle]] needs its own id".to_string()),
+            ));
         }
         let offset_m = match &v.offset_m {
             Some(o) => vector(loc, o, "offset_m")?,
@@ -257,7 +305,16 @@ fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
         let (position_m, default_velocity) = match &v.position_m {
             Some(p) => (vector(loc, p, "position_m")?, Vector3::zeros()),
             None if index == leader => (sample.position_m, sample.velocity_mps),
-            None => return Err(loc.error(vs.span(), format!("vehicle {id} has no position_m"), Some("followers need a starting position; the leader starts on its trajectory when it has none".to_string()))),
+            None => {
+                return Err(loc.error(
+                    vs.span(),
+                    format!("vehicle {id} has no position_m"),
+                    Some(
+                        "followers need a starting position; the leader starts on its trajectory when it has none"
+                            .to_string(),
+                    ),
+                ))
+            }
         };
         let velocity_mps = match &v.velocity_mps {
             Some(p) => vector(loc, p, "velocity_mps")?,
@@ -269,18 +326,40 @@ fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
         };
         if let (Some(g), Some(p)) = (ground, &v.position_m) {
             if position_m.z > g.z_m + 1e-9 {
-                return Err(loc.error(p.span(), format!("vehicle {id} starts {:.3} m below the ground (z = {} > ground z_m = {})", position_m.z - g.z_m, position_m.z, g.z_m), Some("NED: z grows downwards; a vehicle on the ground has z = z_m, one in the air z < z_m".to_string())));
+                return Err(loc.error(
+                    p.span(),
+                    format!(
+                        "vehicle {id} starts {:.3} m below the ground (z = {} > ground z_m = {})",
+                        position_m.z - g.z_m,
+                        position_m.z,
+                        g.z_m
+                    ),
+                    Some(
+                        "NED: z grows downwards; a vehicle on the ground has z = z_m, one in the air z < z_m"
+                            .to_string(),
+                    ),
+                ));
             }
         }
-        let initial_state = RigidBodyState { position_m, velocity_mps, attitude: UnitQuaternion::from_euler_angles(0.0, 0.0, yaw), body_rate_radps: Vector3::zeros() };
+        let initial_state = RigidBodyState {
+            position_m,
+            velocity_mps,
+            attitude: UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
+            body_rate_radps: Vector3::zeros(),
+        };
         vehicles[index] = Some(MissionVehicle { id: id as u8, initial_state, offset_m });
     }
     let vehicles: Vec<MissionVehicle> = vehicles.into_iter().flatten().collect();
     for i in 0..n {
         for j in (i + 1)..n {
             if (vehicles[i].offset_m - vehicles[j].offset_m).norm() < 1e-6 {
-                let span = f.vehicles.iter().find(|v| *v.get_ref().id.get_ref() as usize == j + 1).map_or(0..0, |v| v.span());
-                return Err(loc.error(span, format!("vehicles {} and {} have the same slot (offset_m)", i + 1, j + 1), Some("two vehicles cannot hold one slot; give each its own offset_m".to_string())));
+                let span =
+                    f.vehicles.iter().find(|v| *v.get_ref().id.get_ref() as usize == j + 1).map_or(0..0, |v| v.span());
+                return Err(loc.error(
+                    span,
+                    format!("vehicles {} and {} have the same slot (offset_m)", i + 1, j + 1),
+                    Some("two vehicles cannot hold one slot; give each its own offset_m".to_string()),
+                ));
             }
         }
     }
@@ -317,19 +396,39 @@ fn profile(loc: &Locator, p: &S<file::ProfileSection>, airframe: &Airframe) -> R
     let s = p.get_ref();
     match s.kind.get_ref().as_str() {
         "ideal" => {
-            let extra = [s.thrust_to_weight.is_some(), s.torque_max_nm.is_some(), s.body_rate_max_dps.is_some(), s.motor_time_constant_s.is_some(), s.drag_coefficient_nspm.is_some(), s.tilt_max_deg.is_some()];
+            let extra = [
+                s.thrust_to_weight.is_some(),
+                s.torque_max_nm.is_some(),
+                s.body_rate_max_dps.is_some(),
+                s.motor_time_constant_s.is_some(),
+                s.drag_coefficient_nspm.is_some(),
+                s.tilt_max_deg.is_some(),
+            ];
             if extra.iter().any(|&e| e) {
-                return Err(loc.error(s.kind.span(), "the ideal profile takes no limits", Some("use kind = \"realistic\" to set limits, or remove them".to_string())));
+                return Err(loc.error(
+                    s.kind.span(),
+                    "the ideal profile takes no limits",
+                    Some("use kind = \"realistic\" to set limits, or remove them".to_string()),
+                ));
             }
             Ok(Profile::ideal())
         }
         "realistic" => {
             let Some(t2w) = &s.thrust_to_weight else {
-                return Err(loc.error(p.span(), "a realistic profile needs thrust_to_weight", Some("e.g. thrust_to_weight = 2.5".to_string())));
+                return Err(loc.error(
+                    p.span(),
+                    "a realistic profile needs thrust_to_weight",
+                    Some("e.g. thrust_to_weight = 2.5".to_string()),
+                ));
             };
-            let t2w_v = positive(loc, t2w, "thrust_to_weight", "the largest collective thrust over the weight, e.g. 2.5")?;
+            let t2w_v =
+                positive(loc, t2w, "thrust_to_weight", "the largest collective thrust over the weight, e.g. 2.5")?;
             if t2w_v <= 1.0 {
-                return Err(loc.error(t2w.span(), format!("thrust_to_weight = {t2w_v} cannot lift the vehicle"), Some("it must be above 1; 2 to 4 is usual".to_string())));
+                return Err(loc.error(
+                    t2w.span(),
+                    format!("thrust_to_weight = {t2w_v} cannot lift the vehicle"),
+                    Some("it must be above 1; 2 to 4 is usual".to_string()),
+                ));
             }
             let mut prof = Profile::realistic(airframe, t2w_v);
             if let Some(v) = &s.torque_max_nm {
@@ -348,7 +447,11 @@ fn profile(loc: &Locator, p: &S<file::ProfileSection>, airframe: &Airframe) -> R
             if let Some(v) = &s.motor_time_constant_s {
                 let x = finite(loc, v, "motor_time_constant_s")?;
                 if x < 0.0 {
-                    return Err(loc.error(v.span(), "motor_time_constant_s cannot be negative", Some("0 means the motors follow at once".to_string())));
+                    return Err(loc.error(
+                        v.span(),
+                        "motor_time_constant_s cannot be negative",
+                        Some("0 means the motors follow at once".to_string()),
+                    ));
                 }
                 prof.motor_time_constant_s = x;
             }
@@ -362,19 +465,33 @@ fn profile(loc: &Locator, p: &S<file::ProfileSection>, airframe: &Airframe) -> R
             if let Some(v) = &s.tilt_max_deg {
                 let x = positive(loc, v, "tilt_max_deg", "the largest tilt, degrees")?;
                 if x >= 90.0 {
-                    return Err(loc.error(v.span(), format!("tilt_max_deg = {x} would let the vehicle lose lift"), Some("use a tilt below 90°, typically 35–60°".to_string())));
+                    return Err(loc.error(
+                        v.span(),
+                        format!("tilt_max_deg = {x} would let the vehicle lose lift"),
+                        Some("use a tilt below 90°, typically 35–60°".to_string()),
+                    ));
                 }
                 prof.tilt_max_rad = x.to_radians();
             }
             Ok(prof)
         }
-        other => Err(loc.error(s.kind.span(), format!("unknown profile kind \"{other}\""), Some("use \"ideal\" or \"realistic\"".to_string()))),
+        other => Err(loc.error(
+            s.kind.span(),
+            format!("unknown profile kind \"{other}\""),
+            Some("use \"ideal\" or \"realistic\"".to_string()),
+        )),
     }
 }
 
 fn trajectory(loc: &Locator, t: &S<file::TrajectorySection>) -> Result<Trajectory, MissionError> {
     let s = t.get_ref();
-    let need = |name: &str| loc.error(t.span(), format!("a {} trajectory needs {name}", s.kind.get_ref()), Some("see docs/missions.md, [leader_trajectory]".to_string()));
+    let need = |name: &str| {
+        loc.error(
+            t.span(),
+            format!("a {} trajectory needs {name}", s.kind.get_ref()),
+            Some("see docs/missions.md, [leader_trajectory]".to_string()),
+        )
+    };
     match s.kind.get_ref().as_str() {
         "fixed" => {
             let p = s.position_m.as_ref().ok_or_else(|| need("position_m"))?;
@@ -394,7 +511,11 @@ fn trajectory(loc: &Locator, t: &S<file::TrajectorySection>) -> Result<Trajector
                 },
             })
         }
-        other => Err(loc.error(s.kind.span(), format!("unknown trajectory kind \"{other}\""), Some("use \"fixed\" or \"circle\"".to_string()))),
+        other => Err(loc.error(
+            s.kind.span(),
+            format!("unknown trajectory kind \"{other}\""),
+            Some("use \"fixed\" or \"circle\"".to_string()),
+        )),
     }
 }
 
@@ -402,23 +523,39 @@ fn topology(loc: &Locator, f: &file::FormationSection, n: usize) -> Result<Topol
     match f.topology.get_ref().as_str() {
         "complete" => {
             if let Some(e) = &f.edges {
-                return Err(loc.error(e.span(), "edges are only read with topology = \"edges\"", Some("remove edges, or set topology = \"edges\"".to_string())));
+                return Err(loc.error(
+                    e.span(),
+                    "edges are only read with topology = \"edges\"",
+                    Some("remove edges, or set topology = \"edges\"".to_string()),
+                ));
             }
             Ok(Topology::Complete)
         }
         "edges" => {
             let Some(e) = &f.edges else {
-                return Err(loc.error(f.topology.span(), "topology = \"edges\" needs an edges list", Some("edges = [[from, to], …]: vehicle `to` hears vehicle `from`".to_string())));
+                return Err(loc.error(
+                    f.topology.span(),
+                    "topology = \"edges\" needs an edges list",
+                    Some("edges = [[from, to], …]: vehicle `to` hears vehicle `from`".to_string()),
+                ));
             };
             let mut list = Vec::new();
             for &[from, to] in e.get_ref() {
                 for id in [from, to] {
                     if id < 1 || id as usize > n {
-                        return Err(loc.error(e.span(), format!("edge [{from}, {to}] names vehicle {id}, which this mission does not have"), Some(format!("ids run from 1 to {n}"))));
+                        return Err(loc.error(
+                            e.span(),
+                            format!("edge [{from}, {to}] names vehicle {id}, which this mission does not have"),
+                            Some(format!("ids run from 1 to {n}")),
+                        ));
                     }
                 }
                 if from == to {
-                    return Err(loc.error(e.span(), format!("edge [{from}, {to}] joins a vehicle to itself"), Some("every vehicle always hears itself; remove the edge".to_string())));
+                    return Err(loc.error(
+                        e.span(),
+                        format!("edge [{from}, {to}] joins a vehicle to itself"),
+                        Some("every vehicle always hears itself; remove the edge".to_string()),
+                    ));
                 }
                 list.push((from as usize - 1, to as usize - 1));
                 if f.undirected.unwrap_or(false) {
@@ -427,7 +564,11 @@ fn topology(loc: &Locator, f: &file::FormationSection, n: usize) -> Result<Topol
             }
             Ok(Topology::from_edges(n, &list))
         }
-        other => Err(loc.error(f.topology.span(), format!("unknown topology \"{other}\""), Some("use \"complete\" or \"edges\"".to_string()))),
+        other => Err(loc.error(
+            f.topology.span(),
+            format!("unknown topology \"{other}\""),
+            Some("use \"complete\" or \"edges\"".to_string()),
+        )),
     }
 }
 

@@ -77,22 +77,36 @@ impl Summary {
         let limits = Limits {
             thrust_max_n: finite_or_none(p.thrust_max_n),
             tilt_max_deg: finite_or_none(p.tilt_max_rad.to_degrees()),
-            body_rate_max_dps: rate_max.iter().all(|x| x.is_finite()).then(|| [rate_max.x.to_degrees(), rate_max.y.to_degrees(), rate_max.z.to_degrees()]),
-            torque_max_nm: p.torque_max_nm.iter().all(|x| x.is_finite()).then(|| [p.torque_max_nm.x, p.torque_max_nm.y, p.torque_max_nm.z]),
+            body_rate_max_dps: rate_max
+                .iter()
+                .all(|x| x.is_finite())
+                .then(|| [rate_max.x.to_degrees(), rate_max.y.to_degrees(), rate_max.z.to_degrees()]),
+            torque_max_nm: p
+                .torque_max_nm
+                .iter()
+                .all(|x| x.is_finite())
+                .then(|| [p.torque_max_nm.x, p.torque_max_nm.y, p.torque_max_nm.z]),
         };
         let mut per_vehicle = BTreeMap::new();
         let mut all_within = true;
         for (v, pk) in mission.vehicles.iter().zip(&result.peaks) {
             let within = pk.thrust_n <= p.thrust_max_n * (1.0 + 1e-9)
                 && pk.tilt_rad <= p.tilt_max_rad + 1e-9
-                && (0..3).all(|k| pk.body_rate_radps[k] <= rate_max[k] * (1.0 + 1e-9) && pk.torque_nm[k] <= p.torque_max_nm[k] * (1.0 + 1e-9));
+                && (0..3).all(|k| {
+                    pk.body_rate_radps[k] <= rate_max[k] * (1.0 + 1e-9)
+                        && pk.torque_nm[k] <= p.torque_max_nm[k] * (1.0 + 1e-9)
+                });
             all_within &= within;
             per_vehicle.insert(
                 v.id.to_string(),
                 VehicleSummary {
                     peak_thrust_n: pk.thrust_n,
                     peak_tilt_deg: pk.tilt_rad.to_degrees(),
-                    peak_body_rate_dps: [pk.body_rate_radps.x.to_degrees(), pk.body_rate_radps.y.to_degrees(), pk.body_rate_radps.z.to_degrees()],
+                    peak_body_rate_dps: [
+                        pk.body_rate_radps.x.to_degrees(),
+                        pk.body_rate_radps.y.to_degrees(),
+                        pk.body_rate_radps.z.to_degrees(),
+                    ],
                     peak_torque_nm: [pk.torque_nm.x, pk.torque_nm.y, pk.torque_nm.z],
                     within_limits: within,
                 },
@@ -113,7 +127,11 @@ impl Summary {
             mission: mission.name.clone(),
             vehicles: mission.vehicle_count(),
             leader: mission.vehicles[mission.leader].id,
-            offsets: mission.vehicles.iter().map(|v| (v.id.to_string(), [v.offset_m.x, v.offset_m.y, v.offset_m.z])).collect(),
+            offsets: mission
+                .vehicles
+                .iter()
+                .map(|v| (v.id.to_string(), [v.offset_m.x, v.offset_m.y, v.offset_m.z]))
+                .collect(),
             duration_s: mission.duration_s,
             control_rate_hz: mission.control_rate_hz,
             physics_dt_s: mission.physics_dt_s,
@@ -135,7 +153,9 @@ impl Summary {
 fn min_pairwise(result: &RunResult) -> f64 {
     let n = result.final_states.len();
     if n < 2 || result.samples.is_empty() {
-        return crate::metrics::min_pairwise_distance(&result.final_states.iter().map(|s| s.position_m).collect::<Vec<_>>());
+        return crate::metrics::min_pairwise_distance(
+            &result.final_states.iter().map(|s| s.position_m).collect::<Vec<_>>(),
+        );
     }
     result
         .samples

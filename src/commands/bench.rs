@@ -1,0 +1,51 @@
+//! `quadform bench`: print ns per vehicle-step for the requested formation sizes.
+
+use crate::bench::{synthetic_mission, time_runs};
+use crate::cli::{BenchArgs, Failure};
+use crate::mission::Mission;
+
+pub fn run(args: &BenchArgs) -> Result<(), Failure> {
+    let realistic = match args.profile.as_str() {
+        "ideal" => false,
+        "realistic" => true,
+        other => return Err(Failure::input(format!("--profile must be ideal or realistic, not {other}"))),
+    };
+    if !(args.seconds.is_finite() && args.seconds >= 0.0) {
+        return Err(Failure::input("--seconds must be a non-negative number"));
+    }
+    println!("quadform bench: lockstep control tick + physics step, release build = {}", !cfg!(debug_assertions));
+    if let Some(path) = &args.mission {
+        let mission = Mission::load(path).map_err(|e| Failure::input(e.to_string()))?;
+        let t = time_runs(&mission, args.seconds);
+        println!(
+            "mission {:<20} {:>4} vehicles {:>9} vehicle-steps  median {:>8.3} ms  best {:>8.3} ms  ({} runs)  {:>6.1} ns/vehicle-step",
+            mission.name,
+            t.vehicles,
+            t.vehicle_steps,
+            t.median_run_s * 1e3,
+            t.best_run_s * 1e3,
+            t.runs,
+            t.ns_per_vehicle_step
+        );
+    }
+    for &n in &args.vehicles {
+        if n < 2 && n != 1 {
+            return Err(Failure::input("--vehicles takes sizes of 1 or more"));
+        }
+        // One vehicle alone is a formation of a leader only; time the leader's share in a pair.
+        let size = n.max(2);
+        let duration = (2_000_000.0 / size as f64 / 1000.0).clamp(0.05, 2.0);
+        let mission = synthetic_mission(size, realistic, duration);
+        let t = time_runs(&mission, args.seconds);
+        println!(
+            "{:>5} vehicles ({:>9} profile) {:>9} vehicle-steps/run, {:>5} runs: {:>6.1} ns/vehicle-step = {:>5.2} M vehicle-steps/s on one core",
+            n,
+            args.profile,
+            t.vehicle_steps,
+            t.runs,
+            t.ns_per_vehicle_step,
+            1e3 / t.ns_per_vehicle_step
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,5 @@
+//! The subcommands: the imperative shell around the pure core. Each reads its inputs,
+//! calls the library, writes its outputs and reports progress; none holds control logic.
+
+pub mod bench;
+pub mod simulate;

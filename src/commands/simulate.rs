@@ -1,0 +1,146 @@
+//! `quadform simulate MISSION [--out DIR] [--plot]`: lockstep run, then files.
+
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use indicatif::{ProgressBar, ProgressStyle};
+
+use crate::cli::{Failure, SimulateArgs};
+use crate::lockstep::{self, RunOptions};
+use crate::mission::Mission;
+use crate::record::{csv, plot, summary::Summary};
+
+/// Runs longer than this get a progress bar.
+const PROGRESS_AFTER: Duration = Duration::from_millis(800);
+
+pub fn run(args: &SimulateArgs) -> Result<(), Failure> {
+    let mission = Mission::load(&args.mission).map_err(|e| Failure::input(e.to_string()))?;
+    for (name, v) in [("--sample-rate-hz", args.sample_rate_hz), ("--physics-dt-s", args.physics_dt_s)] {
+        if let Some(x) = v {
+            if !(x.is_finite() && x > 0.0) {
+                return Err(Failure::input(format!("{name} must be a positive number, got {x}")));
+            }
+        }
+    }
+    if let Some(dt) = args.physics_dt_s {
+        let ratio = 1.0 / (mission.control_rate_hz * dt);
+        if ratio < 0.999_999 || (ratio - ratio.round()).abs() > 1e-6 {
+            return Err(Failure::input(format!(
+                "--physics-dt-s {dt} does not divide the control period 1/{} s",
+                mission.control_rate_hz
+            )));
+        }
+    }
+    let out_dir = match &args.out {
+        Some(d) => {
+            fs::create_dir_all(d).map_err(|e| Failure::input(format!("cannot create {}: {e}", d.display())))?;
+            d.clone()
+        }
+        None => {
+            new_out_dir(&mission.name).map_err(|e| Failure::input(format!("cannot create a folder under out/: {e}")))?
+        }
+    };
+
+    let options =
+        RunOptions { physics_dt_s: args.physics_dt_s, sample_rate_hz: args.sample_rate_hz, record_samples: true };
+    let started = Instant::now();
+    let mut bar: Option<ProgressBar> = None;
+    let quiet = args.quiet;
+    let mut progress = |fraction: f64| {
+        if quiet || started.elapsed() < PROGRESS_AFTER {
+            return;
+        }
+        let b = bar.get_or_insert_with(|| {
+            let b = ProgressBar::new(1000);
+            if let Ok(style) = ProgressStyle::with_template("{msg} [{bar:40}] {percent:>3}% eta {eta}") {
+                b.set_style(style.progress_chars("=> "));
+            }
+            b.set_message(format!("simulating {}", mission.name));
+            b
+        });
+        b.set_position((fraction * 1000.0) as u64);
+    };
+    let result = lockstep::run(&mission, options, &mut progress);
+    let wall = started.elapsed().as_secs_f64();
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
+
+    let summary = Summary::new(&mission, &result, wall);
+    write_outputs(&out_dir, &result, &summary)?;
+    if args.plot {
+        let files = plot::draw(&out_dir, &mission, &result)
+            .map_err(|e| Failure::run(format!("drawing the figures failed: {e:#}")))?;
+        if !quiet {
+            for f in files {
+                println!("figure      {}", f.display());
+            }
+        }
+    }
+    if !quiet {
+        print_report(&summary, &out_dir);
+    }
+    if let Some((i, t)) = result.diverged {
+        return Err(Failure::run(format!(
+            "vehicle {} diverged at t = {t:.3} s (its state stopped being finite); the gains may be too high for the physics step, see docs/missions.md",
+            mission.vehicles[i].id
+        )));
+    }
+    Ok(())
+}
+
+fn write_outputs(dir: &Path, result: &lockstep::RunResult, summary: &Summary) -> Result<(), Failure> {
+    let io = |path: &Path, e: std::io::Error| Failure::run(format!("cannot write {}: {e}", path.display()));
+    let csv_path = dir.join("trajectory.csv");
+    let mut file = fs::File::create(&csv_path).map_err(|e| io(&csv_path, e))?;
+    csv::write(&mut file, &result.samples).map_err(|e| io(&csv_path, e))?;
+    let json_path = dir.join("summary.json");
+    let text =
+        serde_json::to_string_pretty(summary).map_err(|e| Failure::run(format!("cannot encode summary.json: {e}")))?;
+    fs::write(&json_path, text + "\n").map_err(|e| io(&json_path, e))?;
+    Ok(())
+}
+
+/// A new folder `out/<name>-<n>` (the first n not taken).
+fn new_out_dir(name: &str) -> std::io::Result<PathBuf> {
+    let base = Path::new("out");
+    fs::create_dir_all(base)?;
+    let safe: String =
+        name.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' }).collect();
+    for n in 1..100_000 {
+        let dir = base.join(format!("{safe}-{n:03}"));
+        match fs::create_dir(&dir) {
+            Ok(()) => return Ok(dir),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
+            Err(e) => return Err(e),
+        }
+    }
+    Err(std::io::Error::other("too many runs under out/; clean it up"))
+}
+
+fn print_report(s: &Summary, dir: &Path) {
+    let cm = |x: Option<&f64>| x.map_or("-".to_string(), |v| format!("{:.3} cm", v * 100.0));
+    println!("mission     {} ({} vehicles, leader {})", s.mission, s.vehicles, s.leader);
+    println!(
+        "formation   error at 0.5 s {}, 1 s {}, 2 s {}, 5 s {}, end {}",
+        cm(s.formation_error_m.get("0.5")),
+        cm(s.formation_error_m.get("1")),
+        cm(s.formation_error_m.get("2")),
+        cm(s.formation_error_m.get("5")),
+        cm(s.formation_error_m.get("end"))
+    );
+    println!(
+        "            settled to 5 cm at {}, centroid-to-leader at end {:.3} mm",
+        s.settling_time_5cm_s.map_or("never".to_string(), |t| format!("{t:.3} s")),
+        s.centroid_to_leader_end_m * 1000.0
+    );
+    let peak_thrust = s.per_vehicle.values().map(|v| v.peak_thrust_n).fold(0.0, f64::max);
+    let peak_tilt = s.per_vehicle.values().map(|v| v.peak_tilt_deg).fold(0.0, f64::max);
+    println!(
+        "vehicles    peak thrust {peak_thrust:.2} N, peak tilt {peak_tilt:.1}°, within limits: {}",
+        if s.within_limits { "yes" } else { "NO" }
+    );
+    println!("run         {} vehicle-steps in {:.1} ms", s.vehicle_steps, s.wall_time_s * 1000.0);
+    println!("output      {}", dir.display());
+}
