@@ -231,7 +231,8 @@ impl RunResult {
         if self.diverged.is_some() {
             return None;
         }
-        let last_above = self.ticks.iter().rposition(|m| m.formation_error_m.is_nan() || m.formation_error_m > threshold_m);
+        let last_above =
+            self.ticks.iter().rposition(|m| m.formation_error_m.is_nan() || m.formation_error_m > threshold_m);
         match last_above {
             None => Some(0.0),
             Some(i) if i + 1 < self.ticks.len() => Some(self.ticks[i + 1].t_s),

@@ -2,9 +2,11 @@
 //! the ground under it, stepped at a fixed rate.
 //!
 //! Each [`Vehicle::step`] runs, in order: the attitude law on the current state and setpoint
-//! (the onboard controller runs at the physics rate, like PX4's rate loop), the thrust and
-//! torque limits, the first-order motor lag, one RK4 step of eq. 6, and the ground contact.
-//! The setpoint is whatever the commander last sent; it is held between commands.
+//! (at its own fixed rate, [`ATTITUDE_LAW_RATE_HZ`], like PX4's rate loop, whatever the
+//! physics step), the thrust and torque limits, the first-order motor lag, one RK4 step of
+//! eq. 6, and the ground contact. The setpoint is whatever the commander last sent; it is
+//! held between commands. Because the controller's rate does not follow the physics step,
+//! halving the step changes only the integration, which is how its accuracy is tested.
 
 use nalgebra::{UnitQuaternion, Vector3};
 
@@ -13,6 +15,9 @@ use crate::dynamics::{step_rk4, Wrench};
 use crate::profile::{Airframe, Profile};
 use crate::setpoint::AttitudeSetpoint;
 use crate::state::RigidBodyState;
+
+/// Rate of the onboard attitude law, Hz.
+pub const ATTITUDE_LAW_RATE_HZ: f64 = 1000.0;
 
 /// A flat ground plane at a fixed NED height (`z_m`, so ground below the origin has `z_m > 0`).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -47,6 +52,10 @@ pub struct Vehicle {
     /// `(dt, 1 − e^(−dt/τ))`: the motor-lag factor for the last step size, kept to avoid an
     /// `exp` per step.
     lag_alpha: (f64, f64),
+    /// The torque the attitude law last asked for (held between its runs).
+    torque_cmd: Vector3<f64>,
+    /// Time since the attitude law last ran, s.
+    since_law_s: f64,
 }
 
 impl Vehicle {
@@ -72,6 +81,8 @@ impl Vehicle {
             on_ground: false,
             attitude_error: AttitudeError { eta: 1.0, z3: Vector3::zeros(), z4: Vector3::zeros(), lyapunov: 0.0 },
             lag_alpha: (0.0, 1.0),
+            torque_cmd: Vector3::zeros(),
+            since_law_s: f64::INFINITY,
         };
         v.resolve_contact();
         v
@@ -90,8 +101,14 @@ impl Vehicle {
 
     /// Advance the vehicle by `dt_s`.
     pub fn step(&mut self, dt_s: f64) {
-        let (torque_cmd, err) = self.law.torque(&self.state, &self.setpoint, &self.body_accel_ff_radps2);
-        self.attitude_error = err;
+        if self.since_law_s >= 1.0 / ATTITUDE_LAW_RATE_HZ - 1e-9 {
+            let (torque, err) = self.law.torque(&self.state, &self.setpoint, &self.body_accel_ff_radps2);
+            self.torque_cmd = torque;
+            self.attitude_error = err;
+            self.since_law_s = 0.0;
+        }
+        self.since_law_s += dt_s;
+        let torque_cmd = self.torque_cmd;
         let thrust_cmd = self.setpoint.thrust_n.clamp(0.0, self.profile.thrust_max_n);
         let tau = self.profile.motor_time_constant_s;
         if tau > 0.0 {

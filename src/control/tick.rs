@@ -326,6 +326,45 @@ mod tests {
         assert!(z.x > 0.0);
     }
 
+    proptest::proptest! {
+        /// Finite in, finite out: whatever finite states and references come in, every
+        /// setpoint is valid (finite, thrust ≥ 0, unit quaternion), limited or not.
+        #[test]
+        fn any_finite_input_gives_a_valid_setpoint(
+            p in proptest::collection::vec(-1e4f64..1e4, 9),
+            v in proptest::collection::vec(-1e3f64..1e3, 9),
+            lead in proptest::collection::vec(-1e3f64..1e3, 12),
+            limited in proptest::bool::ANY,
+            sparse in proptest::bool::ANY,
+        ) {
+            let offsets = vec![Vector3::zeros(), Vector3::new(1.0, 0.0, 0.0), Vector3::new(0.0, 1.0, 0.0)];
+            let limits = if limited { ThrustLimits::new(2.5 * 0.6 * G, 0.6, 1.0, G) } else { ThrustLimits::unlimited(G) };
+            let topology = if sparse { Topology::from_edges(3, &[(0, 1), (1, 2)]) } else { Topology::Complete };
+            let spec = FormationSpec { leader: 0, offsets: offsets.into_iter().map(Offset::fixed).collect(), topology };
+            let mut c = FormationController::new(spec, PositionGains { approach_accel_mps2: if limited { 3.0 } else { f64::INFINITY }, ..PositionGains::paper() }, vec![VehicleModel { mass_kg: 0.6, limits }; 3], G);
+            let states: Vec<_> = (0..3).map(|i| {
+                let mut s = RigidBodyState::at_rest(Vector3::new(p[3 * i], p[3 * i + 1], p[3 * i + 2]));
+                s.velocity_mps = Vector3::new(v[3 * i], v[3 * i + 1], v[3 * i + 2]);
+                s
+            }).collect();
+            let sample = TrajectorySample {
+                position_m: Vector3::new(lead[0], lead[1], lead[2]),
+                velocity_mps: Vector3::new(lead[3], lead[4], lead[5]),
+                accel_mps2: Vector3::new(lead[6], lead[7], lead[8]),
+                jerk_mps3: Vector3::new(lead[9], lead[10], lead[11]),
+            };
+            for _ in 0..3 {
+                for cmd in c.tick(&states, &sample, 0.3) {
+                    proptest::prop_assert!(cmd.setpoint.is_valid(), "{:?}", cmd);
+                    proptest::prop_assert!((cmd.setpoint.attitude.quaternion().norm() - 1.0).abs() < 1e-9);
+                    if limited {
+                        proptest::prop_assert!(cmd.setpoint.thrust_n <= 2.5 * 0.6 * G * (1.0 + 1e-9));
+                    }
+                }
+            }
+        }
+    }
+
     #[test]
     fn non_finite_states_never_reach_a_setpoint() {
         let offsets = vec![Vector3::zeros(), Vector3::new(1.0, 0.0, 0.0)];

@@ -231,6 +231,31 @@ fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
         Some(v) => finite(loc, v, "yaw_deg")?.to_radians(),
         None => 0.0,
     };
+    // The laws are run by sampled controllers: a gain whose time constant is shorter than the
+    // sample period makes the loop ring or diverge. Refuse it before anything flies.
+    let law_dt_s = 1.0 / quadform_sim::vehicle::ATTITUDE_LAW_RATE_HZ;
+    let j_min = inertia.min();
+    if k4 * law_dt_s / j_min >= 1.5 {
+        return Err(loc.error(
+            c.k4.span(),
+            format!("k4 = {k4} is too stiff for the attitude law's {} Hz rate with the smallest inertia {j_min} kg·m² (k4·Δt/J = {:.2})", quadform_sim::vehicle::ATTITUDE_LAW_RATE_HZ, k4 * law_dt_s / j_min),
+            Some(format!("use k4 below {:.1}; the rate error decays at k4/J per second, which must stay well below the loop rate", 1.5 * j_min / law_dt_s)),
+        ));
+    }
+    if 0.5 * k3 * law_dt_s >= 1.0 {
+        return Err(loc.error(
+            c.k3.span(),
+            format!("k3 = {k3} is too stiff for the attitude law's rate"),
+            Some(format!("use k3 below {:.0}", 2.0 / law_dt_s)),
+        ));
+    }
+    if (k1 + k2) / control_rate_hz >= 1.0 {
+        return Err(loc.error(
+            c.k2.span(),
+            format!("k1 + k2 = {} is too stiff for a {control_rate_hz} Hz control rate", k1 + k2),
+            Some("raise control_rate_hz or lower the gains so that (k1 + k2) / control_rate_hz < 1".to_string()),
+        ));
+    }
     let approach = match &c.approach_accel_mps2 {
         Some(v) => positive(
             loc,
@@ -353,8 +378,12 @@ fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
     for i in 0..n {
         for j in (i + 1)..n {
             if (vehicles[i].offset_m - vehicles[j].offset_m).norm() < 1e-6 {
-                let span =
-                    f.vehicles.iter().find(|v| *v.get_ref().id.get_ref() as usize == j + 1).map_or(0..0, |v| v.span());
+                let span = f
+                    .vehicles
+                    .iter()
+                    .map(|v| v.get_ref())
+                    .find(|v| *v.id.get_ref() as usize == j + 1)
+                    .map_or(0..0, |v| v.offset_m.as_ref().map_or(v.id.span(), |o| o.span()));
                 return Err(loc.error(
                     span,
                     format!("vehicles {} and {} have the same slot (offset_m)", i + 1, j + 1),
@@ -434,13 +463,21 @@ fn profile(loc: &Locator, p: &S<file::ProfileSection>, airframe: &Airframe) -> R
             if let Some(v) = &s.torque_max_nm {
                 prof.torque_max_nm = vector(loc, v, "torque_max_nm")?;
                 if prof.torque_max_nm.iter().any(|&x| x <= 0.0) {
-                    return Err(loc.error(v.span(), "torque limits must be positive", None));
+                    return Err(loc.error(
+                        v.span(),
+                        "torque limits must be positive",
+                        Some("torque_max_nm = [roll, pitch, yaw] in N·m; leave it out for the default".to_string()),
+                    ));
                 }
             }
             if let Some(v) = &s.body_rate_max_dps {
                 let r = vector(loc, v, "body_rate_max_dps")?;
                 if r.iter().any(|&x| x <= 0.0) {
-                    return Err(loc.error(v.span(), "body-rate limits must be positive", None));
+                    return Err(loc.error(
+                        v.span(),
+                        "body-rate limits must be positive",
+                        Some("body_rate_max_dps = [roll, pitch, yaw] in °/s, e.g. [720, 720, 200]".to_string()),
+                    ));
                 }
                 prof.body_rate_max_radps = r.map(f64::to_radians);
             }
@@ -458,7 +495,11 @@ fn profile(loc: &Locator, p: &S<file::ProfileSection>, airframe: &Airframe) -> R
             if let Some(v) = &s.drag_coefficient_nspm {
                 let x = finite(loc, v, "drag_coefficient_nspm")?;
                 if x < 0.0 {
-                    return Err(loc.error(v.span(), "drag_coefficient_nspm cannot be negative", None));
+                    return Err(loc.error(
+                        v.span(),
+                        "drag_coefficient_nspm cannot be negative",
+                        Some("drag force = −coefficient × velocity; 0 means no drag".to_string()),
+                    ));
                 }
                 prof.drag_coefficient_nspm = x;
             }

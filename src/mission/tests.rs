@@ -1,1 +1,236 @@
+//! Mission parsing and validation: every malformed mission is refused with the place and the
+//! problem, and none panics.
 
+use super::*;
+
+const PAPER: &str = include_str!("../../mission/paper.toml");
+
+fn parse(text: &str) -> Result<Mission, MissionError> {
+    Mission::parse(text, "m.toml")
+}
+
+/// Replace the first line starting with `prefix` by `with` (or append `with` if no prefix).
+fn edit(prefix: &str, with: &str) -> (String, usize) {
+    let mut lines: Vec<String> = PAPER.lines().map(str::to_string).collect();
+    let at = lines.iter().position(|l| l.starts_with(prefix));
+    let line = match at {
+        Some(i) => {
+            lines[i] = with.to_string();
+            i + 1
+        }
+        None => {
+            lines.push(with.to_string());
+            lines.len()
+        }
+    };
+    (lines.join("\n") + "\n", line)
+}
+
+#[track_caller]
+fn refused(text: &str, line: usize, needle: &str) -> MissionError {
+    match parse(text) {
+        Ok(_) => panic!("accepted a malformed mission (expected: {needle})"),
+        Err(e) => {
+            assert_eq!(e.line, line, "{e}");
+            assert!(e.column >= 1, "{e}");
+            assert!(e.message.contains(needle), "expected {needle:?} in: {e}");
+            assert!(e.hint.is_some(), "every refusal carries a hint: {e}");
+            assert!(e.to_string().starts_with(&format!("m.toml:{line}:")), "{e}");
+            e
+        }
+    }
+}
+
+#[test]
+fn the_example_missions_are_valid() {
+    for text in [PAPER, include_str!("../../mission/paper-realistic.toml")] {
+        if let Err(e) = parse(text) {
+            panic!("{e}");
+        }
+    }
+}
+
+#[test]
+fn the_leader_starts_on_its_trajectory_when_it_has_no_position() {
+    let m = parse(PAPER).unwrap_or_else(|e| panic!("{e}"));
+    let s = m.trajectory.sample(0.0);
+    assert_eq!(m.vehicles[m.leader].initial_state.position_m, s.position_m);
+    assert_eq!(m.vehicles[m.leader].initial_state.velocity_mps, s.velocity_mps);
+}
+
+#[test]
+fn syntax_errors_point_at_the_line() {
+    let (t, line) = edit("k1 = ", "k1 = = 10");
+    refused(&t, line, "");
+    let (t, line) = edit("duration_s", "duration_s = \"long\"");
+    refused(&t, line, "");
+    // An unclosed array is noticed where the next line begins.
+    let (t, line) = edit("radius_m", "radius_m = [1.0");
+    refused(&t, line + 1, "");
+}
+
+#[test]
+fn unknown_keys_are_refused_with_a_units_hint() {
+    let (t, line) = edit("duration_s", "duration = 9.5");
+    let e = refused(&t, line, "unknown field");
+    assert!(e.hint.as_deref().is_some_and(|h| h.contains("duration_s")), "{e}");
+    let (t, line) = edit("radius_m", "radius = 1.0");
+    refused(&t, line, "unknown field");
+    let (t, line) = edit("mass_kg", "mass_g = 600");
+    refused(&t, line, "unknown field");
+}
+
+#[test]
+fn non_finite_numbers_are_refused() {
+    for (prefix, with) in [
+        ("duration_s", "duration_s = nan"),
+        ("k1 = ", "k1 = inf"),
+        ("radius_m", "radius_m = -inf"),
+        ("angular_rate_radps", "angular_rate_radps = nan"),
+        ("center_m", "center_m = [0.0, nan, 5.0]"),
+        ("position_m = [0.8", "position_m = [0.8, inf, 0.0]"),
+        ("offset_m = [0.0, 0.5", "offset_m = [nan, 0.5, 0.0]"),
+        ("inertia_kgm2", "inertia_kgm2 = [0.2, nan, 0.04]"),
+    ] {
+        let (t, line) = edit(prefix, with);
+        refused(&t, line, "finite");
+    }
+}
+
+#[test]
+fn non_positive_quantities_are_refused() {
+    for (prefix, with, needle) in [
+        ("k1 = ", "k1 = 0.0", "k1 must be positive"),
+        ("k2 = ", "k2 = -10.0", "k2 must be positive"),
+        ("k3 = ", "k3 = -1.0", "k3 must be positive"),
+        ("k4 = ", "k4 = 0", "k4 must be positive"),
+        ("mass_kg", "mass_kg = 0.0", "mass_kg must be positive"),
+        ("duration_s", "duration_s = -1.0", "duration_s must be positive"),
+        ("control_rate_hz", "control_rate_hz = 0", "control_rate_hz must be positive"),
+        ("physics_dt_s", "physics_dt_s = -0.001", "physics_dt_s must be positive"),
+        ("sample_rate_hz", "sample_rate_hz = 0", "sample_rate_hz must be positive"),
+        ("radius_m", "radius_m = 0.0", "radius_m must be positive"),
+        ("inertia_kgm2", "inertia_kgm2 = [0.2, -0.2, 0.04]", "inertia must be positive"),
+    ] {
+        let (t, line) = edit(prefix, with);
+        refused(&t, line, needle);
+    }
+}
+
+#[test]
+fn a_control_rate_must_divide_the_physics_rate() {
+    let (t, line) = edit("control_rate_hz", "control_rate_hz = 300");
+    refused(&t, line, "whole number of physics steps");
+    let (t, line) = edit("control_rate_hz", "control_rate_hz = 2000");
+    refused(&t, line, "whole number of physics steps");
+}
+
+#[test]
+fn gains_too_stiff_for_the_physics_step_are_refused() {
+    let (t, line) = edit("k4 = ", "k4 = 200.0");
+    refused(&t, line, "too stiff");
+}
+
+#[test]
+fn vehicle_lists_must_be_consistent() {
+    let (t, line) = edit("id = 3", "id = 2");
+    refused(&t, line, "used twice");
+    let (t, line) = edit("id = 4", "id = 9");
+    refused(&t, line, "out of range");
+    let (t, line) = edit("leader = 5", "leader = 6");
+    refused(&t, line, "not a vehicle");
+    let (t, line) = edit("leader = 5", "leader = 0");
+    refused(&t, line, "not a vehicle");
+    let (t, line) = edit("offset_m = [-0.5, 0.0, 0.0]", "offset_m = [0.0, 0.5, 0.0]");
+    refused(&t, line, "same slot");
+}
+
+#[test]
+fn a_follower_needs_a_start() {
+    let (t, _) = edit("position_m = [0.8, 1.5, 0.0]", "");
+    let e = parse(&t).err();
+    assert!(e.is_some_and(|e| e.message.contains("no position_m")));
+}
+
+#[test]
+fn bad_topologies_are_refused_and_the_cut_off_vehicles_named() {
+    let (t, line) = edit("topology = ", "topology = \"star\"");
+    refused(&t, line, "unknown topology");
+    let (t, line) = edit("topology = ", "topology = \"edges\"");
+    refused(&t, line, "needs an edges list");
+    let (t, line) = edit("topology = ", "topology = \"edges\"\nedges = [[5, 1], [1, 2], [3, 4]]");
+    let e = refused(&t, line, "vehicles 3, 4 cannot hear the leader");
+    assert!(e.hint.as_deref().is_some_and(|h| h.contains("reachable")));
+    let (t, line) = edit("topology = ", "topology = \"edges\"\nedges = [[5, 1], [1, 7]]");
+    refused(&t, line + 1, "vehicle 7");
+    let (t, line) = edit("topology = ", "topology = \"edges\"\nedges = [[5, 5]]");
+    refused(&t, line + 1, "to itself");
+    let (t, line) = edit("topology = ", "topology = \"complete\"\nedges = [[5, 1]]");
+    refused(&t, line + 1, "only read with topology = \"edges\"");
+}
+
+#[test]
+fn profiles_are_checked() {
+    let (t, line) = edit("kind = \"ideal\"", "kind = \"sporty\"");
+    refused(&t, line, "unknown profile");
+    let (t, line) = edit("kind = \"ideal\"", "kind = \"ideal\"\nthrust_to_weight = 2.0");
+    refused(&t, line, "takes no limits");
+    let realistic = include_str!("../../mission/paper-realistic.toml");
+    let swap = |from: &str, to: &str| {
+        let line = realistic.lines().position(|l| l.starts_with(from)).map_or(0, |i| i + 1);
+        (realistic.replacen(from, to, 1), line)
+    };
+    let (t, line) = swap("thrust_to_weight = 2.5", "thrust_to_weight = 0.9");
+    refused(&t, line, "cannot lift");
+    let (t, line) = swap("tilt_max_deg = 60.0", "tilt_max_deg = 95.0");
+    refused(&t, line, "lose lift");
+    let (t, line) = swap("motor_time_constant_s = 0.015", "motor_time_constant_s = -0.1");
+    refused(&t, line, "negative");
+    let (t, line) = swap("torque_max_nm = [30.0", "torque_max_nm = [0.0");
+    refused(&t, line, "torque limits must be positive");
+}
+
+#[test]
+fn trajectories_are_checked() {
+    let (t, line) = edit("kind = \"circle\"", "kind = \"spiral\"");
+    refused(&t, line, "unknown trajectory");
+    let (t, _) = edit("radius_m", "");
+    let e = parse(&t).err();
+    assert!(e.is_some_and(|e| e.message.contains("needs radius_m")));
+}
+
+#[test]
+fn a_vehicle_below_the_ground_is_refused() {
+    let (t, line) = edit("position_m = [0.8, 1.5, 0.0]", "position_m = [0.8, 1.5, 0.5]");
+    let t = t + "\n[ground]\nz_m = 0.0\n";
+    refused(&t, line, "below the ground");
+}
+
+#[test]
+fn an_unreadable_file_is_reported_without_a_place() {
+    let e = Mission::load(Path::new("/nonexistent/quadform/mission.toml")).err();
+    let Some(e) = e else { panic!("loaded a file that does not exist") };
+    assert_eq!(e.line, 0);
+    assert!(e.to_string().contains("cannot read the mission file"));
+}
+
+#[test]
+fn random_garbage_never_panics() {
+    // A cheap deterministic fuzz: byte-level mutations of a valid mission.
+    let base = PAPER.as_bytes();
+    let mut seed: u64 = 0x9e37_79b9_7f4a_7c15;
+    for _ in 0..2000 {
+        let mut bytes = base.to_vec();
+        for _ in 0..4 {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            let at = (seed as usize) % bytes.len();
+            let alphabet = b"=[]\",.0123456789-+eEnaifx \n#";
+            bytes[at] = alphabet[(seed >> 32) as usize % alphabet.len()];
+        }
+        if let Ok(text) = std::str::from_utf8(&bytes) {
+            let _ = parse(text);
+        }
+    }
+}

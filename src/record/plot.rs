@@ -60,8 +60,7 @@ pub fn draw(dir: &Path, mission: &Mission, result: &RunResult) -> anyhow::Result
         bail!("the run recorded no samples, so there is nothing to plot");
     }
     ensure_font()?;
-    std::fs::create_dir_all(dir)
-        .with_context(|| format!("cannot create the figure directory {}", dir.display()))?;
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create the figure directory {}", dir.display()))?;
     let tracks = tracks(mission, &result.samples);
     let mut written = Vec::new();
 
@@ -69,36 +68,16 @@ pub fn draw(dir: &Path, mission: &Mission, result: &RunResult) -> anyhow::Result
     trajectories(&path, mission, &tracks)?;
     written.push(path);
 
-    let axes = [
-        ("fig3_x.png", "x", "NED, north"),
-        ("fig4_y.png", "y", "NED, east"),
-        ("fig5_z.png", "z", "NED, down"),
-    ];
+    let axes = [("fig3_x.png", "x", "NED, north"), ("fig4_y.png", "y", "NED, east"), ("fig5_z.png", "z", "NED, down")];
     for (k, (file, axis, frame)) in axes.into_iter().enumerate() {
         let path = dir.join(file);
-        let title = format!(
-            "Fig. {} — {axis} position and velocity (mission \"{}\")",
-            k + 3,
-            mission.name
-        );
+        let title = format!("Fig. {} — {axis} position and velocity (mission \"{}\")", k + 3, mission.name);
         let position = vehicle_lines(mission, &tracks, |s| s.state.position_m[k]);
         let velocity = vehicle_lines(mission, &tracks, |s| s.state.velocity_mps[k]);
         render(&path, &title, |area| {
             let panels = area.split_evenly((2, 1));
-            time_panel(
-                &panels[0],
-                &format!("{axis} (m, {frame})"),
-                span(&position),
-                None,
-                &position,
-            )?;
-            time_panel(
-                &panels[1],
-                &format!("v{axis} (m/s, {frame})"),
-                span(&velocity),
-                None,
-                &velocity,
-            )
+            time_panel(&panels[0], &format!("{axis} (m, {frame})"), span(&position), None, &position)?;
+            time_panel(&panels[1], &format!("v{axis} (m/s, {frame})"), span(&velocity), None, &velocity)
         })?;
         written.push(path);
     }
@@ -129,20 +108,12 @@ fn colour(mission: &Mission, index: usize) -> RGBColor {
 }
 
 fn label(mission: &Mission, index: usize) -> String {
-    let leader = if index == mission.leader {
-        " (leader)"
-    } else {
-        ""
-    };
+    let leader = if index == mission.leader { " (leader)" } else { "" };
     format!("vehicle {}{leader}", index + 1)
 }
 
 /// One line per vehicle of `value` against time.
-fn vehicle_lines(
-    mission: &Mission,
-    tracks: &[Vec<&Sample>],
-    value: impl Fn(&Sample) -> f64,
-) -> Vec<Line> {
+fn vehicle_lines(mission: &Mission, tracks: &[Vec<&Sample>], value: impl Fn(&Sample) -> f64) -> Vec<Line> {
     tracks
         .iter()
         .enumerate()
@@ -157,62 +128,34 @@ fn vehicle_lines(
 /// Fig. 2: the 3-D paths, north and east flat and altitude (−z) up.
 fn trajectories(path: &Path, mission: &Mission, tracks: &[Vec<&Sample>]) -> anyhow::Result<()> {
     // Plotters' 3-D y axis is the vertical one: points are (north, up, east).
-    let point = |s: &Sample| {
-        (
-            s.state.position_m.x,
-            -s.state.position_m.z,
-            s.state.position_m.y,
-        )
-    };
+    let point = |s: &Sample| (s.state.position_m.x, -s.state.position_m.z, s.state.position_m.y);
     let all: Vec<(f64, f64, f64)> = tracks.iter().flatten().map(|s| point(s)).collect();
     let north = padded(all.iter().map(|p| p.0));
     let up = padded(all.iter().map(|p| p.1));
     let east = padded(all.iter().map(|p| p.2));
     let title = format!("Fig. 2 — trajectories (mission \"{}\")", mission.name);
     render(path, &title, |area| {
-        let mut chart = ChartBuilder::on(area).margin(20).build_cartesian_3d(
-            north.clone(),
-            up.clone(),
-            east.clone(),
-        )?;
+        let mut chart =
+            ChartBuilder::on(area).margin(20).build_cartesian_3d(north.clone(), up.clone(), east.clone())?;
         chart.with_projection(|mut pb| {
             pb.yaw = 0.6;
             pb.pitch = 0.35;
             pb.scale = 0.8;
             pb.into_matrix()
         });
-        chart
-            .configure_axes()
-            .label_style((FONT, 13))
-            .light_grid_style(BLACK.mix(0.08))
-            .max_light_lines(4)
-            .draw()?;
+        chart.configure_axes().label_style((FONT, 13)).light_grid_style(BLACK.mix(0.08)).max_light_lines(4).draw()?;
         let titles = [
-            (
-                "north x (m)",
-                (mid(&north), up.start, east.end + 0.25 * width(&east)),
-            ),
-            (
-                "east y (m)",
-                (north.end + 0.3 * width(&north), up.start, mid(&east)),
-            ),
-            (
-                "up −z (m)",
-                (north.start, up.end + 0.08 * width(&up), east.end),
-            ),
+            ("north x (m)", (mid(&north), up.start, east.end + 0.25 * width(&east))),
+            ("east y (m)", (north.end + 0.3 * width(&north), up.start, mid(&east))),
+            ("up −z (m)", (north.start, up.end + 0.08 * width(&up), east.end)),
         ];
         chart.draw_series(
-            titles
-                .into_iter()
-                .map(|(text, at)| Text::new(text, at, (FONT, 16).into_font().color(&BLACK))),
+            titles.into_iter().map(|(text, at)| Text::new(text, at, (FONT, 16).into_font().color(&BLACK))),
         )?;
         for (i, track) in tracks.iter().enumerate() {
             let style = colour(mission, i).stroke_width(2);
             chart
-                .draw_series(pieces(
-                    &track.iter().map(|s| point(s)).collect::<Vec<_>>(),
-                    style,
-                ))?
+                .draw_series(pieces(&track.iter().map(|s| point(s)).collect::<Vec<_>>(), style))?
                 .label(label(mission, i))
                 .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], style));
             if let (Some(first), Some(last)) = (track.first(), track.last()) {
@@ -235,18 +178,10 @@ fn trajectories(path: &Path, mission: &Mission, tracks: &[Vec<&Sample>]) -> anyh
 fn centre_error(path: &Path, mission: &Mission, result: &RunResult) -> anyhow::Result<()> {
     let n = mission.vehicle_count();
     let offsets: Vec<_> = mission.vehicles.iter().map(|v| v.offset_m).collect();
-    let mut axes: Vec<Line> = [
-        ("x (north)", PALETTE[1]),
-        ("y (east)", PALETTE[2]),
-        ("z (down)", PALETTE[0]),
-    ]
-    .into_iter()
-    .map(|(label, colour)| Line {
-        label: label.to_string(),
-        colour,
-        points: Vec::new(),
-    })
-    .collect();
+    let mut axes: Vec<Line> = [("x (north)", PALETTE[1]), ("y (east)", PALETTE[2]), ("z (down)", PALETTE[0])]
+        .into_iter()
+        .map(|(label, colour)| Line { label: label.to_string(), colour, points: Vec::new() })
+        .collect();
     for at_t in result.samples.chunk_by(|a, b| a.t_s == b.t_s) {
         let mut positions = vec![None; n];
         for s in at_t {
@@ -268,34 +203,17 @@ fn centre_error(path: &Path, mission: &Mission, result: &RunResult) -> anyhow::R
     // (1e-16 of the largest); zeros (a perfect formation) sit on the floor.
     let errors = result.ticks.iter().map(|m| m.formation_error_m);
     let hi = errors.clone().fold(0.0, f64::max).max(1e-12);
-    let floor = errors
-        .filter(|&e| e > 0.0)
-        .fold(hi, f64::min)
-        .max(hi * 1e-16)
-        .min(hi / 10.0);
+    let floor = errors.filter(|&e| e > 0.0).fold(hi, f64::min).max(hi * 1e-16).min(hi / 10.0);
     let error = [Line {
         label: "largest follower formation error".to_string(),
         colour: BLACK,
-        points: result
-            .ticks
-            .iter()
-            .map(|m| (m.t_s, m.formation_error_m.max(floor)))
-            .collect(),
+        points: result.ticks.iter().map(|m| (m.t_s, m.formation_error_m.max(floor))).collect(),
     }];
 
-    let title = format!(
-        "Fig. 6 — formation centre minus leader (mission \"{}\")",
-        mission.name
-    );
+    let title = format!("Fig. 6 — formation centre minus leader (mission \"{}\")", mission.name);
     render(path, &title, |area| {
         let panels = area.split_evenly((2, 1));
-        time_panel(
-            &panels[0],
-            "centre − leader (m, NED)",
-            span(&axes),
-            None,
-            &axes,
-        )?;
+        time_panel(&panels[0], "centre − leader (m, NED)", span(&axes), None, &axes)?;
         time_panel(
             &panels[1],
             "formation error (m)",
@@ -332,11 +250,7 @@ where
     Y: AsRangedCoord<Value = f64>,
     Y::CoordDescType: ValueFormatter<f64>,
 {
-    let t_end = lines
-        .iter()
-        .flat_map(|l| l.points.last())
-        .map(|p| p.0)
-        .fold(0.0, f64::max);
+    let t_end = lines.iter().flat_map(|l| l.points.last()).map(|p| p.0).fold(0.0, f64::max);
     let t_range = 0.0..if t_end > 0.0 { t_end } else { 1.0 };
     let mut chart = ChartBuilder::on(area)
         .margin(12)
@@ -376,9 +290,7 @@ fn pieces<P: Copy>(points: &[P], style: ShapeStyle) -> impl Iterator<Item = Path
     const PIECE: usize = 16;
     (0..points.len().saturating_sub(1))
         .step_by(PIECE)
-        .map(move |i| {
-            PathElement::new(points[i..(i + PIECE + 1).min(points.len())].to_vec(), style)
-        })
+        .map(move |i| PathElement::new(points[i..(i + PIECE + 1).min(points.len())].to_vec(), style))
 }
 
 /// The y range that shows every point of `lines`, with a margin.
@@ -388,19 +300,12 @@ fn span(lines: &[Line]) -> Range<f64> {
 
 /// `min..max` of the finite `values`, widened by 5 % each side (and never empty).
 fn padded(values: impl Iterator<Item = f64>) -> Range<f64> {
-    let (lo, hi) = values
-        .filter(|v| v.is_finite())
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
-            (lo.min(v), hi.max(v))
-        });
+    let (lo, hi) =
+        values.filter(|v| v.is_finite()).fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)));
     if lo > hi {
         return -1.0..1.0;
     }
-    let pad = if hi - lo > 1e-9 {
-        0.05 * (hi - lo)
-    } else {
-        0.5_f64.max(0.1 * lo.abs())
-    };
+    let pad = if hi - lo > 1e-9 { 0.05 * (hi - lo) } else { 0.5_f64.max(0.1 * lo.abs()) };
     lo - pad..hi + pad
 }
 
@@ -415,9 +320,7 @@ fn width(r: &Range<f64>) -> f64 {
 /// Register a system font once per process; the error says where it looked.
 fn ensure_font() -> anyhow::Result<()> {
     static FONT_FOUND: OnceLock<Result<PathBuf, String>> = OnceLock::new();
-    match FONT_FOUND
-        .get_or_init(|| register_system_font(Path::new(PREFERRED_FONT), Path::new(FONT_DIR)))
-    {
+    match FONT_FOUND.get_or_init(|| register_system_font(Path::new(PREFERRED_FONT), Path::new(FONT_DIR))) {
         Ok(_) => Ok(()),
         Err(message) => Err(anyhow!("{message}")),
     }
@@ -456,10 +359,7 @@ fn find_ttf(dir: &Path, out: &mut Vec<PathBuf>) {
     for path in paths {
         if path.is_dir() {
             find_ttf(&path, out);
-        } else if path
-            .extension()
-            .is_some_and(|e| e.eq_ignore_ascii_case("ttf"))
-        {
+        } else if path.extension().is_some_and(|e| e.eq_ignore_ascii_case("ttf")) {
             out.push(path);
         }
     }
@@ -480,9 +380,7 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("quadform-plot-test-{}", std::process::id()));
         let files = match draw(&dir, &mission, &result) {
             Ok(files) => files,
-            Err(e)
-                if e.to_string().contains(PREFERRED_FONT) && e.to_string().contains(FONT_DIR) =>
-            {
+            Err(e) if e.to_string().contains(PREFERRED_FONT) && e.to_string().contains(FONT_DIR) => {
                 eprintln!("no system font, so only the error was checked: {e}");
                 return Ok(());
             }
@@ -490,35 +388,19 @@ mod tests {
         };
         assert_eq!(files.len(), 5, "{files:?}");
         for file in &files {
-            let bytes =
-                std::fs::read(file).with_context(|| format!("reading {}", file.display()))?;
-            assert!(
-                bytes.starts_with(&PNG_MAGIC),
-                "{} is not a PNG",
-                file.display()
-            );
-            assert!(
-                bytes.len() > 5_000,
-                "{} is only {} bytes",
-                file.display(),
-                bytes.len()
-            );
+            let bytes = std::fs::read(file).with_context(|| format!("reading {}", file.display()))?;
+            assert!(bytes.starts_with(&PNG_MAGIC), "{} is not a PNG", file.display());
+            assert!(bytes.len() > 5_000, "{} is only {} bytes", file.display(), bytes.len());
         }
         std::fs::remove_dir_all(&dir).with_context(|| format!("removing {}", dir.display()))
     }
 
     #[test]
     fn a_missing_font_is_an_error_naming_where_it_looked() {
-        let Err(err) = register_system_font(
-            Path::new("/nonexistent/Font.ttf"),
-            Path::new("/nonexistent/fonts"),
-        ) else {
+        let Err(err) = register_system_font(Path::new("/nonexistent/Font.ttf"), Path::new("/nonexistent/fonts")) else {
             panic!("a font was registered from paths that do not exist");
         };
-        assert!(
-            err.contains("/nonexistent/Font.ttf") && err.contains("/nonexistent/fonts"),
-            "{err}"
-        );
+        assert!(err.contains("/nonexistent/Font.ttf") && err.contains("/nonexistent/fonts"), "{err}");
         assert!(err.contains("fonts-dejavu-core"), "{err}");
     }
 }
