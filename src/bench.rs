@@ -16,10 +16,11 @@ use crate::lockstep::{self, RunOptions};
 use crate::mission::{Mission, MissionVehicle};
 use crate::trajectory::Trajectory;
 
-/// A formation of `n` vehicles (n ≥ 2) on a square grid 2 m apart around the leader, each
-/// starting 0.3 m off its slot, flown at 1 kHz for `duration_s`.
+/// A formation of `n` vehicles (the leader alone when n = 1) on a square grid 2 m apart
+/// around the leader, each follower starting 0.3 m off its slot, flown at 1 kHz for
+/// `duration_s`.
 pub fn synthetic_mission(n: usize, realistic: bool, duration_s: f64) -> Mission {
-    let n = n.max(2);
+    let n = n.max(1);
     let side = (n as f64).sqrt().ceil() as usize;
     let airframe = Airframe::paper();
     let trajectory = Trajectory::Circle {
@@ -122,7 +123,7 @@ mod tests {
 
     #[test]
     fn synthetic_formations_are_valid_and_fly() {
-        for n in [2, 10, 37] {
+        for n in [1, 2, 10, 37] {
             let m = synthetic_mission(n, true, 0.05);
             assert_eq!(m.vehicle_count(), n);
             let mut offsets: Vec<_> = m.vehicles.iter().map(|v| v.offset_m).collect();

@@ -155,6 +155,8 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
     };
 
     let mut step = 0usize;
+    let mut until_sample = steps_per_sample;
+    let mut until_progress = progress_every;
     let mut diverged = None;
     for tick in 0..ticks {
         let t = tick as f64 * control_dt;
@@ -186,11 +188,18 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
                 pk.torque_nm = pk.torque_nm.sup(&v.wrench.torque_nm.abs());
             }
             step += 1;
-            if options.record_samples && step % steps_per_sample == 0 {
-                record(&mut samples, step as f64 * dt, &vehicles, &references);
+            // Countdowns instead of `%`: an integer division per step is measurable here.
+            until_sample -= 1;
+            if until_sample == 0 {
+                until_sample = steps_per_sample;
+                if options.record_samples {
+                    record(&mut samples, step as f64 * dt, &vehicles, &references);
+                }
             }
         }
-        if tick % progress_every == 0 {
+        until_progress -= 1;
+        if until_progress == 0 {
+            until_progress = progress_every;
             progress(tick as f64 / ticks as f64);
         }
         if let Some(i) = vehicles.iter().position(|v| !v.state.is_finite()) {

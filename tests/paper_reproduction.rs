@@ -71,6 +71,7 @@ fn halving_the_physics_step_changes_the_result_by_less_than_a_millimetre() {
         assert!((a.t_s - b.t_s).abs() < 1e-9 && a.index == b.index);
         worst = worst.max((a.state.position_m - b.state.position_m).norm());
     }
+    eprintln!("largest position difference between dt = 1 ms and 0.5 ms: {worst:.3e} m");
     assert!(worst < 0.001, "largest position difference between dt = 1 ms and 0.5 ms: {worst} m");
     assert!(worst > 0.0, "the two runs really used different steps");
 }

@@ -100,8 +100,10 @@ impl AttitudeLaw {
         let w = state.body_rate_radps;
 
         let (eta, z3, r_err) = error_quaternion(&state.attitude, &setpoint.attitude);
+        // R̃ᵀ, built once for the two vectors it maps (cheaper than two quaternion rotations).
+        let r_err_t = r_err.to_rotation_matrix().into_inner().transpose();
         // R̃ᵀ ω_d: the desired rate seen in the current body frame.
-        let wd_body = r_err.inverse_transform_vector(&setpoint.body_rate_radps);
+        let wd_body = r_err_t * setpoint.body_rate_radps;
         let w_err = w - wd_body; // ω̃
                                  // ż3 = ½ (η̃ I + S(z3)) ω̃
         let z3_dot = 0.5 * (eta * w_err + z3.cross(&w_err));
@@ -109,8 +111,7 @@ impl AttitudeLaw {
         let alpha2_dot = -slope.component_mul(&z3_dot);
         // Rate reference and its derivative, clamped per axis on rate-limited vehicles.
         let mut rate_ref = wd_body + alpha2;
-        let mut rate_ref_dot =
-            r_err.inverse_transform_vector(body_accel_ff_radps2) - w_err.cross(&wd_body) + alpha2_dot;
+        let mut rate_ref_dot = r_err_t * body_accel_ff_radps2 - w_err.cross(&wd_body) + alpha2_dot;
         for i in 0..3 {
             let lim = RATE_SETPOINT_FRACTION * self.body_rate_max_radps[i];
             if rate_ref[i].abs() > lim {

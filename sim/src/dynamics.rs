@@ -111,7 +111,8 @@ pub fn step_rk4(airframe: &Airframe, drag_nspm: f64, state: &mut RigidBodyState,
     state.velocity_mps = v0 + (k1.acceleration + (k2.acceleration + k3.acceleration) * 2.0 + k4.acceleration) * sixth;
     state.body_rate_radps = w0 + (k1.body_accel + (k2.body_accel + k3.body_accel) * 2.0 + k4.body_accel) * sixth;
     let q1 = q0 + (k1.q_dot + (k2.q_dot + k3.q_dot) * 2.0 + k4.q_dot) * sixth;
-    state.attitude = UnitQuaternion::new_normalize(q1);
+    // Renormalise with one division (a quaternion `/ norm` would take four).
+    state.attitude = UnitQuaternion::new_unchecked(q1 * (1.0 / q1.norm()));
 }
 
 #[cfg(test)]

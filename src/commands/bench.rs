@@ -29,13 +29,12 @@ pub fn run(args: &BenchArgs) -> Result<(), Failure> {
         );
     }
     for &n in &args.vehicles {
-        if n < 2 && n != 1 {
-            return Err(Failure::input("--vehicles takes sizes of 1 or more"));
+        if n == 0 || n > 100_000 {
+            return Err(Failure::input("--vehicles takes sizes from 1 to 100000"));
         }
-        // One vehicle alone is a formation of a leader only; time the leader's share in a pair.
-        let size = n.max(2);
-        let duration = (2_000_000.0 / size as f64 / 1000.0).clamp(0.05, 2.0);
-        let mission = synthetic_mission(size, realistic, duration);
+        // About two million vehicle-steps per run, at least 50 ticks.
+        let duration = (2_000_000.0 / n as f64 / 1000.0).clamp(0.05, 2.0);
+        let mission = synthetic_mission(n, realistic, duration);
         let t = time_runs(&mission, args.seconds);
         println!(
             "{:>5} vehicles ({:>9} profile) {:>9} vehicle-steps/run, {:>5} runs: {:>6.1} ns/vehicle-step = {:>5.2} M vehicle-steps/s on one core",

@@ -34,13 +34,15 @@ pub fn attitude_reference(
     yaw_rate_radps: f64,
 ) -> AttitudeReference {
     let norm = u.norm();
-    let n = if norm > 1e-9 { u / norm } else { Vector3::z() };
+    let inv_norm = if norm > 1e-9 { 1.0 / norm } else { 0.0 };
+    let n = if norm > 1e-9 { u * inv_norm } else { Vector3::z() };
     let (s, c) = yaw_rad.sin_cos();
     let y_c = Vector3::new(-s, c, 0.0);
     let x_c = Vector3::new(c, s, 0.0);
     let cross = y_c.cross(&n);
-    let (x_b, y_b) = if cross.norm() > 1e-6 {
-        let x_b = cross.normalize();
+    let cross_norm = cross.norm();
+    let (x_b, y_b) = if cross_norm > 1e-6 {
+        let x_b = cross * (1.0 / cross_norm);
         (x_b, n.cross(&x_b))
     } else {
         let y_b = n.cross(&x_c).normalize();
@@ -49,7 +51,7 @@ pub fn attitude_reference(
     let r = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x_b, y_b, n]));
     let attitude = UnitQuaternion::from_rotation_matrix(&r);
 
-    let n_dot = if norm > 1e-9 { (u_dot - n * n.dot(u_dot)) / norm } else { Vector3::zeros() };
+    let n_dot = (u_dot - n * n.dot(u_dot)) * inv_norm;
     let w1 = -y_b.dot(&n_dot);
     let w2 = x_b.dot(&n_dot);
     let y_c_dot = -yaw_rate_radps * x_c;

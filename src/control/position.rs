@@ -51,6 +51,13 @@ pub struct PositionLawOutput {
 /// attitude reference needs for the feed-forward body rates; the curvature term of the
 /// shaped virtual control (`J̇α ė`) is neglected.
 pub fn feedback(gains: &PositionGains, z1: &Vector3<f64>, e_dot: &Vector3<f64>) -> PositionLawOutput {
+    let (k1, k2) = (gains.k1, gains.k2);
+    if z1.norm_squared() <= (gains.approach_accel_mps2 / (k1 * k1)).powi(2) {
+        // The paper's linear law (eq. 18), and its derivative along ë = f.
+        let f = -(k1 + k2) * e_dot - (1.0 + k1 * k2) * z1;
+        let f_dot = -(k1 + k2) * f - (1.0 + k1 * k2) * e_dot;
+        return PositionLawOutput { feedback_accel_mps2: f, feedback_jerk_mps3: f_dot };
+    }
     let (alpha1, j_alpha) = virtual_velocity(gains, z1);
     let alpha1_dot = j_alpha * e_dot;
     let z2 = e_dot - alpha1;
