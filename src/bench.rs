@@ -69,6 +69,7 @@ pub fn synthetic_mission(n: usize, realistic: bool, duration_s: f64) -> Mission 
         vehicles,
         topology: Topology::Complete,
         trajectory,
+        centre_feedforward: crate::control::CentreFeedforward::Solved,
     }
 }
 

@@ -16,4 +16,4 @@ pub mod tick;
 pub use consensus::Topology;
 pub use position::PositionGains;
 pub use saturation::ThrustLimits;
-pub use tick::{FormationController, FormationSpec, Offset, VehicleCommand};
+pub use tick::{CentreFeedforward, FormationController, FormationSpec, Offset, VehicleCommand};

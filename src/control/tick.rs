@@ -48,6 +48,22 @@ pub struct VehicleModel {
     pub limits: ThrustLimits,
 }
 
+/// How a follower gets its centre's acceleration `c̈_i` (and jerk), the feed-forward of eq. 18.
+///
+/// It depends on the accelerations the law is about to command (see [`super::consensus`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum CentreFeedforward {
+    /// Solve the loop exactly each tick (default; needs every vehicle's feedback, as a central
+    /// commander has).
+    #[default]
+    Solved,
+    /// Use the neighbours' previous-tick commanded accelerations (what a decentralised agent
+    /// can know), and no jerk feed-forward.
+    PreviousTick,
+    /// No feed-forward at all (the ablation: a visible lag on a moving leader).
+    None,
+}
+
 /// What the formation is: leader, slots and who hears whom.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FormationSpec {
@@ -57,6 +73,8 @@ pub struct FormationSpec {
     pub offsets: Vec<Offset>,
     /// Communication topology.
     pub topology: Topology,
+    /// How the centre's acceleration is fed forward.
+    pub centre_feedforward: CentreFeedforward,
 }
 
 /// One vehicle's output of a tick.
@@ -181,7 +199,23 @@ impl FormationController {
             self.vehicles[leader].limits.apply(&specific_thrust(g, &(leader_ref.accel_mps2 + self.feedback[leader])));
         let lead_accel = Vector3::new(-lead_u.x, -lead_u.y, g - lead_u.z);
         let leader_share = lead_accel - self.spec.offsets[leader].accel_mps2;
-        {
+        match self.spec.centre_feedforward {
+            CentreFeedforward::Solved => {}
+            CentreFeedforward::PreviousTick => {
+                // Neighbours' last commanded accelerations: what a vehicle that cannot see the
+                // others' next commands would use (one tick late).
+                for j in 0..n {
+                    self.realized[j] = if j == leader {
+                        leader_share
+                    } else {
+                        self.commands[j].accel_cmd_mps2 - self.spec.offsets[j].accel_mps2
+                    };
+                }
+                centre_estimates(&self.spec.topology, &self.realized, &mut self.centre_acc);
+            }
+            CentreFeedforward::None => self.centre_acc.iter_mut().for_each(|a| *a = Vector3::zeros()),
+        }
+        if self.spec.centre_feedforward == CentreFeedforward::Solved {
             let (vehicles, offsets, feedback) = (&self.vehicles, &self.spec.offsets, &self.feedback);
             let contribution = |j: usize, x: &Vector3<f64>| {
                 let d = offsets[j].accel_mps2;
@@ -218,7 +252,9 @@ impl FormationController {
 
         // 4. The same loop one derivative up, for the feed-forward body rates. A limited
         //    vehicle's command is taken as momentarily constant.
-        {
+        if self.spec.centre_feedforward != CentreFeedforward::Solved {
+            self.centre_jerk.iter_mut().for_each(|a| *a = Vector3::zeros());
+        } else {
             let (limited, feedback_jerk) = (&self.limited, &self.feedback_jerk);
             let contribution = |j: usize, _: &Vector3<f64>| {
                 if limited[j] {
@@ -290,7 +326,7 @@ mod tests {
 
     fn controller(topology: Topology, offsets: Vec<Vector3<f64>>) -> FormationController {
         let n = offsets.len();
-        let spec = FormationSpec { leader: 0, offsets: offsets.into_iter().map(Offset::fixed).collect(), topology };
+        let spec = FormationSpec { leader: 0, offsets: offsets.into_iter().map(Offset::fixed).collect(), topology, centre_feedforward: CentreFeedforward::Solved };
         FormationController::new(
             spec,
             PositionGains::paper(),
@@ -340,7 +376,7 @@ mod tests {
             let offsets = vec![Vector3::zeros(), Vector3::new(1.0, 0.0, 0.0), Vector3::new(0.0, 1.0, 0.0)];
             let limits = if limited { ThrustLimits::new(2.5 * 0.6 * G, 0.6, 1.0, G) } else { ThrustLimits::unlimited(G) };
             let topology = if sparse { Topology::from_edges(3, &[(0, 1), (1, 2)]) } else { Topology::Complete };
-            let spec = FormationSpec { leader: 0, offsets: offsets.into_iter().map(Offset::fixed).collect(), topology };
+            let spec = FormationSpec { leader: 0, offsets: offsets.into_iter().map(Offset::fixed).collect(), topology, centre_feedforward: CentreFeedforward::Solved };
             let mut c = FormationController::new(spec, PositionGains { approach_accel_mps2: if limited { 3.0 } else { f64::INFINITY }, ..PositionGains::paper() }, vec![VehicleModel { mass_kg: 0.6, limits }; 3], G);
             let states: Vec<_> = (0..3).map(|i| {
                 let mut s = RigidBodyState::at_rest(Vector3::new(p[3 * i], p[3 * i + 1], p[3 * i + 2]));
@@ -373,6 +409,7 @@ mod tests {
             leader: 0,
             offsets: offsets.into_iter().map(Offset::fixed).collect(),
             topology: Topology::Complete,
+            centre_feedforward: CentreFeedforward::Solved,
         };
         let mut c = FormationController::new(
             spec,

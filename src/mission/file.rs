@@ -72,6 +72,8 @@ pub struct ControlSection {
     pub yaw_deg: Option<S<f64>>,
     #[serde(default)]
     pub approach_accel_mps2: Option<S<f64>>,
+    #[serde(default)]
+    pub centre_feedforward: Option<S<String>>,
 }
 
 #[derive(Debug, Deserialize)]

@@ -18,7 +18,7 @@ use file::{MissionFile, Vec3, S};
 
 use crate::control::saturation::TILT_MARGIN_RAD;
 use crate::control::tick::VehicleModel;
-use crate::control::{FormationSpec, Offset, PositionGains, ThrustLimits, Topology};
+use crate::control::{CentreFeedforward, FormationSpec, Offset, PositionGains, ThrustLimits, Topology};
 use crate::trajectory::Trajectory;
 
 /// One vehicle of a mission.
@@ -67,6 +67,8 @@ pub struct Mission {
     pub topology: Topology,
     /// The leader's trajectory.
     pub trajectory: Trajectory,
+    /// How followers feed their centre's acceleration forward.
+    pub centre_feedforward: CentreFeedforward,
 }
 
 impl Mission {
@@ -120,6 +122,7 @@ impl Mission {
             leader: self.leader,
             offsets: self.vehicles.iter().map(|v| Offset::fixed(v.offset_m)).collect(),
             topology: self.topology.clone(),
+            centre_feedforward: self.centre_feedforward,
         }
     }
 
@@ -264,6 +267,22 @@ fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
             "the braking acceleration of the approach shaping, m/s²; leave it out for the paper's linear law",
         )?,
         None => f64::INFINITY,
+    };
+
+    let centre_feedforward = match &c.centre_feedforward {
+        None => CentreFeedforward::Solved,
+        Some(v) => match v.get_ref().as_str() {
+            "solved" => CentreFeedforward::Solved,
+            "previous-tick" => CentreFeedforward::PreviousTick,
+            "none" => CentreFeedforward::None,
+            other => {
+                return Err(loc.error(
+                    v.span(),
+                    format!("unknown centre_feedforward \"{other}\""),
+                    Some("use \"solved\" (default), \"previous-tick\" or \"none\"; see docs/equations.md".to_string()),
+                ))
+            }
+        },
     };
 
     // [ground]
@@ -418,6 +437,7 @@ fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
         vehicles,
         topology,
         trajectory,
+        centre_feedforward,
     })
 }
 
