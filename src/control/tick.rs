@@ -326,7 +326,12 @@ mod tests {
 
     fn controller(topology: Topology, offsets: Vec<Vector3<f64>>) -> FormationController {
         let n = offsets.len();
-        let spec = FormationSpec { leader: 0, offsets: offsets.into_iter().map(Offset::fixed).collect(), topology, centre_feedforward: CentreFeedforward::Solved };
+        let spec = FormationSpec {
+            leader: 0,
+            offsets: offsets.into_iter().map(Offset::fixed).collect(),
+            topology,
+            centre_feedforward: CentreFeedforward::Solved,
+        };
         FormationController::new(
             spec,
             PositionGains::paper(),
