@@ -3,7 +3,9 @@
 //! This crate is the vehicle side of quadform. It holds the rigid-body model of the paper's
 //! eq. 6 ([`dynamics`]), the vehicle limits ([`profile`]), the onboard unit-quaternion
 //! backstepping attitude law of eq. 19–20 ([`attitude`]) and the airframe that ties them
-//! together and steps them at a fixed rate ([`vehicle`]).
+//! together and steps them at a fixed rate ([`vehicle`]). On top of it sits the vehicle's
+//! onboard autopilot ([`autopilot`]): PX4-like modes, arming, failsafes and parameters, so
+//! that a MAVLink shell can make a simulated vehicle behave like a PX4 SITL one.
 //!
 //! It knows nothing of the commander: the root `quadform` crate depends on this one (lockstep
 //! simulation needs the model), never the other way round. The few types both sides must agree
@@ -15,6 +17,7 @@
 //! Every public function here is pure and synchronous: no sockets, clocks or threads.
 
 pub mod attitude;
+pub mod autopilot;
 pub mod dynamics;
 pub mod frame;
 pub mod profile;
@@ -23,6 +26,7 @@ pub mod state;
 pub mod vehicle;
 
 pub use attitude::{AttitudeGains, AttitudeLaw};
+pub use autopilot::Autopilot;
 pub use profile::{Airframe, Profile};
 pub use setpoint::AttitudeSetpoint;
 pub use state::RigidBodyState;

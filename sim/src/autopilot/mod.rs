@@ -1,0 +1,652 @@
+//! # The vehicle's onboard autopilot: PX4-like modes, arming, failsafes and parameters
+//!
+//! A simulated vehicle has to answer a ground station or an offboard commander the way a PX4
+//! SITL vehicle would: refuse to arm in the air, refuse OFFBOARD without a setpoint stream,
+//! hold and then land when that stream stops, land gently and disarm by itself, report its
+//! mode in PX4's encoding, and list and set parameters. This module is that behaviour, and
+//! nothing else.
+//!
+//! It is **sans-IO**: no sockets, clocks, threads or MAVLink types. Time is the simulated
+//! time `now_s` the caller passes to every call; the MAVLink shell maps messages onto the
+//! methods of [`Autopilot`] (HEARTBEAT ← [`Autopilot::heartbeat`], COMMAND_LONG →
+//! `command_*` and back as COMMAND_ACK with [`CommandOutcome::mav_result`],
+//! SET_ATTITUDE_TARGET → [`Autopilot::offboard_setpoint`], PARAM_* → `param_*`, STATUSTEXT ←
+//! [`Autopilot::take_status_texts`]). Because the autopilot is a plain value driven by explicit
+//! time, every behaviour below is tested deterministically in lockstep with a real
+//! [`Vehicle`], and the shell stays thin.
+//!
+//! Per physics step the caller runs `autopilot.update(now, &mut vehicle); vehicle.step(dt)`.
+//! [`Autopilot::update`] supervises (offboard loss, failsafe progression, takeoff
+//! completion, auto-disarm) and then commands the vehicle's attitude law once:
+//! - disarmed: zero thrust (motors off; an airborne vehicle falls);
+//! - Offboard: the latest valid offboard setpoint ([`offboard`]);
+//! - every other mode: the onboard position controller ([`position_hold`]); on the ground
+//!   in Position, Hold or Land the motors idle (zero thrust), as PX4's land detector does.
+//!
+//! Behaviour, and where it differs from PX4 (checked against PX4 v1.14–1.16 sources):
+//! - **Boot mode** is Position, PX4's default user intention. Without stick input Position
+//!   holds position like Hold (the sticks are taken as centred; PX4 would complain that
+//!   manual control is lost). Manual needs sticks this vehicle never has: it can be selected
+//!   only while disarmed and arming in it is denied.
+//! - **Arming** is refused (TemporarilyRejected, PX4's answer, with an "Arming denied: …"
+//!   STATUSTEXT) when not on the ground, in Offboard without a live stream, in Manual, and in
+//!   Land (PX4's `mode_req_prevent_arming`). `force` (param2 = 21196) skips only the
+//!   on-the-ground check. Disarming in the air is refused unless forced. Arming or disarming
+//!   into the state the vehicle is already in is Accepted, as in PX4.
+//! - **Landed** means resting on the vehicle's ground plane (`Vehicle::on_ground`). A vehicle
+//!   without a ground plane is always in the air: it arms only when forced, and never
+//!   auto-disarms.
+//! - **DO_SET_MODE**: Offboard needs a live stream (a valid setpoint younger than
+//!   `COM_OF_LOSS_T`), armed or not (PX4 allows selecting it while disarmed; MAVSDK and the
+//!   commander always stream first). Modes this vehicle does not implement — ALTCTL, ACRO,
+//!   STABILIZED, AUTO.READY/MISSION/RTL/…, and numbers PX4 does not know — are answered
+//!   Unsupported. (PX4 answers TemporarilyRejected for an unknown AUTO sub-mode and,
+//!   quirkily, Accepted without a change for an unknown main mode.) Land is always accepted.
+//!   A mode change by the user ends a failsafe.
+//! - **Takeoff** (NAV_TAKEOFF) is accepted armed or disarmed, like PX4: disarmed, the vehicle
+//!   waits in Takeoff and climbs when armed. It climbs at `MPC_TKO_SPEED` to `MIS_TAKEOFF_ALT`
+//!   (or the commanded height) above where the climb starts, then switches to Hold at that
+//!   point. The height is relative: the shell converts PX4's AMSL param7. A non-finite
+//!   height means the default, as PX4 treats NaN.
+//! - **Land** descends at `MPC_LAND_SPEED` over the point where it started, idles on
+//!   touchdown, and disarms after `COM_DISARM_LAND` on the ground. An armed vehicle that never
+//!   takes off disarms after `COM_DISARM_PRFLT`. The mode stays Land after disarming (PX4 too).
+//! - **Offboard loss**: armed in Offboard with no valid setpoint for `COM_OF_LOSS_T`, the
+//!   vehicle enters a failsafe (HEARTBEAT `system_status` Critical): with `COM_OBL_ACT` = 1
+//!   (default) it holds for `COM_FAIL_ACT_T` (PX4's failsafe delay, default 5 s) and then
+//!   lands; with 0 it lands at once. The failsafe latches, as PX4's does: a resumed stream
+//!   does not return the vehicle to Offboard; the commander must ask for it again.
+//!
+//! Nothing here panics, whatever the inputs: times may be NaN or go backwards (the clock
+//! only moves forward), setpoints and parameters are validated before use.
+
+pub mod modes;
+pub mod offboard;
+pub mod params;
+pub mod position_hold;
+
+#[cfg(test)]
+mod tests;
+
+use std::collections::VecDeque;
+
+use nalgebra::{UnitQuaternion, Vector3};
+
+pub use modes::{CommandOutcome, FlightMode, Heartbeat, LandedState, Severity, SystemStatus};
+pub use offboard::{AttitudeTarget, SetpointError};
+pub use params::{OffboardLossAction, ParamError, ParamValue, Params, PARAM_COUNT};
+pub use position_hold::{PositionController, PositionTarget};
+
+use crate::attitude::AttitudeGains;
+use crate::profile::{Airframe, Profile};
+use crate::setpoint::AttitudeSetpoint;
+use crate::vehicle::Vehicle;
+
+/// The longest STATUSTEXT this autopilot emits, in bytes (MAVLink 1 `text` is `char[50]`).
+pub const STATUS_TEXT_MAX_LEN: usize = 50;
+
+/// STATUSTEXTs kept until [`Autopilot::take_status_texts`] drains them; older ones are
+/// dropped first, so a shell that never drains cannot make the queue grow without bound.
+pub const STATUS_TEXT_QUEUE_MAX: usize = 64;
+
+/// Takeoff is complete within this distance of its target height, m.
+pub const TAKEOFF_ACCEPTANCE_M: f64 = 0.05;
+
+/// The highest takeoff a command may ask for, m.
+pub const TAKEOFF_HEIGHT_MAX_M: f64 = 1000.0;
+
+/// Offboard feed-forward body rates are clamped to the profile's body-rate limit, or to this
+/// on an unlimited profile, rad/s (720°/s, the realistic profile's roll/pitch limit): a finite
+/// but absurd rate must not spin the simulated vehicle up to overflow.
+pub const OFFBOARD_RATE_MAX_RADPS: f64 = 4.0 * std::f64::consts::PI;
+
+/// `COMPONENT_ARM_DISARM` param2 value that forces arming or disarming.
+pub const FORCE_ARM_MAGIC: f32 = 21196.0;
+
+/// True when a `COMPONENT_ARM_DISARM` param2 asks for force (PX4: `lroundf(param2) == 21196`).
+pub fn is_force_arm(param2: f32) -> bool {
+    param2.round() == FORCE_ARM_MAGIC
+}
+
+/// Where a failsafe is.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum FailsafePhase {
+    /// Holding, waiting `COM_FAIL_ACT_T` before the action.
+    Hold,
+    /// Landing.
+    Land,
+}
+
+/// An active failsafe.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Failsafe {
+    /// When the current phase began, s.
+    since_s: f64,
+    phase: FailsafePhase,
+}
+
+/// The latest valid offboard setpoint, converted.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct OffboardState {
+    /// When it arrived, s (`None`: never).
+    received_s: Option<f64>,
+    /// Desired attitude (`None`: none given yet; the vehicle's current setpoint is kept).
+    attitude: Option<UnitQuaternion<f64>>,
+    /// The attitude was ignored: turn the held attitude at the body rates.
+    attitude_from_rates: bool,
+    /// Feed-forward body rates, rad/s.
+    body_rate_radps: Vector3<f64>,
+    /// Thrust, N (`None`: none given yet; hover).
+    thrust_n: Option<f64>,
+}
+
+/// The onboard autopilot of one simulated vehicle. See the [module docs](self).
+#[derive(Clone, Debug)]
+pub struct Autopilot {
+    params: Params,
+    controller: PositionController,
+    weight_n: f64,
+    thrust_max_n: f64,
+    /// Offboard feed-forward rates are clamped to this, per axis, rad/s.
+    body_rate_max_radps: Vector3<f64>,
+    mode: FlightMode,
+    armed: bool,
+    failsafe: Option<Failsafe>,
+    /// The latest time seen, s (never decreases; −∞ before the first finite time).
+    now_s: f64,
+    last_update_s: Option<f64>,
+    offboard: OffboardState,
+    rejected_setpoints: u64,
+    /// Where the position-controlled modes hold (Takeoff: the takeoff goal; Land: its
+    /// horizontal position), NED m.
+    hold_point_m: Vector3<f64>,
+    /// Heading held in the position-controlled modes, rad.
+    hold_yaw_rad: f64,
+    /// Height of the pending or current takeoff, m.
+    takeoff_height_m: f64,
+    armed_at_s: f64,
+    /// Left the ground since arming.
+    has_flown: bool,
+    /// On the ground, armed, since then.
+    landed_since_s: Option<f64>,
+    /// Attitude gains changed: give them to the vehicle at the next update.
+    gains_dirty: bool,
+    texts: VecDeque<(Severity, String)>,
+}
+
+impl Autopilot {
+    /// The autopilot of a vehicle with this airframe, profile and attitude gains: disarmed,
+    /// in Position mode, parameters at their defaults (see [`params`]). It owns the vehicle's
+    /// attitude gains: the first [`Autopilot::update`] gives these to the vehicle's law.
+    pub fn new(airframe: &Airframe, profile: &Profile, gains: AttitudeGains) -> Self {
+        let params = Params::new(airframe, profile, gains);
+        let thrust_max_n = if profile.thrust_max_n > 0.0 { profile.thrust_max_n } else { f64::INFINITY };
+        let body_rate_max_radps =
+            profile.body_rate_max_radps.map(|r| if r.is_finite() && r > 0.0 { r } else { OFFBOARD_RATE_MAX_RADPS });
+        Self {
+            takeoff_height_m: params.takeoff_alt_m,
+            params,
+            controller: PositionController::new(airframe, profile),
+            weight_n: airframe.weight_n(),
+            thrust_max_n,
+            body_rate_max_radps,
+            mode: FlightMode::Position,
+            armed: false,
+            failsafe: None,
+            now_s: f64::NEG_INFINITY,
+            last_update_s: None,
+            offboard: OffboardState {
+                received_s: None,
+                attitude: None,
+                attitude_from_rates: false,
+                body_rate_radps: Vector3::zeros(),
+                thrust_n: None,
+            },
+            rejected_setpoints: 0,
+            hold_point_m: Vector3::zeros(),
+            hold_yaw_rad: 0.0,
+            armed_at_s: f64::NEG_INFINITY,
+            has_flown: false,
+            landed_since_s: None,
+            gains_dirty: true,
+            texts: VecDeque::new(),
+        }
+    }
+
+    // ----- state -----
+
+    /// HEARTBEAT `base_mode`, `custom_mode` and `system_status` now (PX4 encoding, see
+    /// [`modes`]); a mode change shows at once.
+    pub fn heartbeat(&self) -> Heartbeat {
+        Heartbeat::of(self.mode, self.armed, self.failsafe.is_some())
+    }
+
+    /// The current flight mode.
+    pub fn mode(&self) -> FlightMode {
+        self.mode
+    }
+
+    /// True when armed (motors running).
+    pub fn armed(&self) -> bool {
+        self.armed
+    }
+
+    /// True while a failsafe is active (HEARTBEAT `system_status` Critical).
+    pub fn failsafe_active(&self) -> bool {
+        self.failsafe.is_some()
+    }
+
+    /// HEARTBEAT `system_status` now.
+    pub fn system_status(&self) -> SystemStatus {
+        self.heartbeat().system_status
+    }
+
+    /// EXTENDED_SYS_STATE `landed_state` of `vehicle` as this autopilot sees it.
+    pub fn landed_state(&self, vehicle: &Vehicle) -> LandedState {
+        if vehicle.on_ground {
+            LandedState::OnGround
+        } else if self.armed && self.mode == FlightMode::Takeoff {
+            LandedState::Takeoff
+        } else if self.armed && self.mode == FlightMode::Land {
+            LandedState::Landing
+        } else {
+            LandedState::InAir
+        }
+    }
+
+    /// True when a valid offboard setpoint arrived less than `COM_OF_LOSS_T` before `now_s`
+    /// (the latest time seen, if `now_s` is earlier or not finite).
+    pub fn offboard_signal_alive(&self, now_s: f64) -> bool {
+        let now = if now_s.is_finite() { now_s.max(self.now_s) } else { self.now_s };
+        self.stream_alive(now)
+    }
+
+    /// The attitude law gains the autopilot gives the vehicle (`QF_ATT_K3`, `QF_ATT_K4`).
+    pub fn attitude_gains(&self) -> AttitudeGains {
+        self.params.attitude_gains
+    }
+
+    /// `MPC_THR_HOVER`: the normalised thrust that holds the weight.
+    pub fn hover_throttle(&self) -> f64 {
+        self.params.hover_throttle
+    }
+
+    /// All parameter values, typed.
+    pub fn params(&self) -> &Params {
+        &self.params
+    }
+
+    // ----- commands -----
+
+    /// MAV_CMD_COMPONENT_ARM_DISARM: arm (`arm`) or disarm; `force` is param2 = 21196.
+    pub fn command_arm(&mut self, now_s: f64, arm: bool, force: bool, vehicle: &Vehicle) -> CommandOutcome {
+        let now = self.clock(now_s);
+        if arm {
+            if self.armed {
+                return CommandOutcome::Accepted;
+            }
+            if let Some(reason) = self.arming_refusal(now, force, vehicle) {
+                self.text(Severity::Critical, format!("Arming denied: {reason}"));
+                return CommandOutcome::TemporarilyRejected;
+            }
+            self.arm(now, vehicle);
+            self.text(Severity::Info, "Armed by external command");
+        } else {
+            if !self.armed {
+                return CommandOutcome::Accepted;
+            }
+            if !force && !vehicle.on_ground {
+                self.text(Severity::Critical, "Disarming denied: not landed");
+                return CommandOutcome::TemporarilyRejected;
+            }
+            self.disarm("external command");
+        }
+        CommandOutcome::Accepted
+    }
+
+    /// MAV_CMD_DO_SET_MODE with param1 `base_mode`, param2 `custom_main`, param3 `custom_sub`.
+    pub fn command_set_mode(
+        &mut self,
+        now_s: f64,
+        base_mode: u8,
+        custom_main: u8,
+        custom_sub: u8,
+        vehicle: &Vehicle,
+    ) -> CommandOutcome {
+        let now = self.clock(now_s);
+        match FlightMode::from_px4(base_mode, custom_main, custom_sub) {
+            None => {
+                self.text(Severity::Critical, format!("Unsupported mode {custom_main}/{custom_sub}"));
+                CommandOutcome::Unsupported
+            }
+            Some(FlightMode::Takeoff) => self.command_takeoff(now, None, vehicle),
+            Some(mode) => self.request_mode(now, mode, vehicle),
+        }
+    }
+
+    /// MAV_CMD_NAV_TAKEOFF: climb `altitude_m` (default `MIS_TAKEOFF_ALT`) above where the
+    /// climb starts, then Hold. Denied for a height ≤ 0 or above [`TAKEOFF_HEIGHT_MAX_M`].
+    pub fn command_takeoff(&mut self, now_s: f64, altitude_m: Option<f64>, vehicle: &Vehicle) -> CommandOutcome {
+        let now = self.clock(now_s);
+        let height = match altitude_m {
+            Some(h) if h.is_finite() => h,
+            _ => self.params.takeoff_alt_m,
+        };
+        if !(height > 0.0 && height <= TAKEOFF_HEIGHT_MAX_M) {
+            self.text(Severity::Critical, "Takeoff denied: altitude out of range");
+            return CommandOutcome::Denied;
+        }
+        self.takeoff_height_m = height;
+        let outcome = self.request_mode(now, FlightMode::Takeoff, vehicle);
+        if outcome == CommandOutcome::Accepted {
+            self.text(Severity::Info, format!("Takeoff to {height:.1} m above start"));
+        }
+        outcome
+    }
+
+    /// MAV_CMD_NAV_LAND: land where the vehicle is. Always accepted.
+    pub fn command_land(&mut self, now_s: f64, vehicle: &Vehicle) -> CommandOutcome {
+        let now = self.clock(now_s);
+        let outcome = self.request_mode(now, FlightMode::Land, vehicle);
+        if outcome == CommandOutcome::Accepted {
+            self.text(Severity::Info, "Landing at current position");
+        }
+        outcome
+    }
+
+    /// SET_ATTITUDE_TARGET. Every valid setpoint is proof of life for the offboard stream in
+    /// any mode, and becomes the setpoint Offboard applies; an invalid one is rejected whole,
+    /// counted, and never applied (it does not count as proof of life either).
+    pub fn offboard_setpoint(&mut self, now_s: f64, target: &AttitudeTarget) -> Result<(), SetpointError> {
+        let now = self.clock(now_s);
+        if let Err(e) = target.validate() {
+            self.rejected_setpoints = self.rejected_setpoints.saturating_add(1);
+            return Err(e);
+        }
+        let o = &mut self.offboard;
+        o.received_s = Some(now);
+        match target.attitude() {
+            Some(q) => {
+                o.attitude = Some(q);
+                o.attitude_from_rates = false;
+            }
+            None => o.attitude_from_rates = true,
+        }
+        let max = self.body_rate_max_radps;
+        o.body_rate_radps = target.body_rate().zip_map(&max, |r, m| r.max(-m).min(m));
+        if let Some(t) = target.thrust_n(self.weight_n, self.params.hover_throttle, self.thrust_max_n) {
+            o.thrust_n = Some(t);
+        }
+        Ok(())
+    }
+
+    /// How many offboard setpoints were rejected so far.
+    pub fn rejected_setpoints(&self) -> u64 {
+        self.rejected_setpoints
+    }
+
+    // ----- the tick -----
+
+    /// Run the autopilot at `now_s` and command `vehicle`; call once per physics step,
+    /// before `vehicle.step(dt)`.
+    pub fn update(&mut self, now_s: f64, vehicle: &mut Vehicle) {
+        let now = self.clock(now_s);
+        let dt = self.last_update_s.map_or(0.0, |t| age(now, t).min(0.1));
+        self.last_update_s = Some(now);
+        if self.gains_dirty {
+            vehicle.law.gains = self.params.attitude_gains;
+            self.gains_dirty = false;
+        }
+        if self.armed {
+            if !vehicle.on_ground {
+                self.has_flown = true;
+                self.landed_since_s = None;
+            } else if self.landed_since_s.is_none() {
+                self.landed_since_s = Some(now);
+                if self.has_flown {
+                    self.text(Severity::Info, "Landing detected");
+                }
+            }
+            self.supervise(now, vehicle);
+        }
+        let setpoint = if !self.armed {
+            motors_off(vehicle)
+        } else if self.mode == FlightMode::Offboard {
+            self.offboard_command(dt, vehicle)
+        } else {
+            self.position_command(vehicle)
+        };
+        vehicle.command(setpoint);
+    }
+
+    /// STATUSTEXTs since the last call, oldest first (each ≤ [`STATUS_TEXT_MAX_LEN`] bytes).
+    pub fn take_status_texts(&mut self) -> Vec<(Severity, String)> {
+        self.texts.drain(..).collect()
+    }
+
+    // ----- parameters -----
+
+    /// PARAM_VALUE `param_count`.
+    pub fn param_count(&self) -> usize {
+        PARAM_COUNT
+    }
+
+    /// Name and value of the parameter at `index` (stable order, see [`params`]).
+    pub fn param_by_index(&self, index: usize) -> Option<(&str, ParamValue)> {
+        self.params.get(index)
+    }
+
+    /// Index and value of the parameter called `name` (trailing NULs are ignored).
+    pub fn param_by_name(&self, name: &str) -> Option<(usize, ParamValue)> {
+        let i = Params::index_of(name)?;
+        self.params.get(i).map(|(_, v)| (i, v))
+    }
+
+    /// PARAM_SET: set `name` to the number `value` (for an integer parameter, an integral
+    /// value: decode PX4's byte-wise wire encoding first, see
+    /// [`ParamValue::from_bytewise_f32`]). Returns the index and the new value for the
+    /// PARAM_VALUE answer. Setting `QF_ATT_K3`/`QF_ATT_K4` retunes the vehicle's attitude law
+    /// at the next [`Autopilot::update`].
+    pub fn param_set(&mut self, name: &str, value: f32) -> Result<(usize, ParamValue), ParamError> {
+        let i = Params::index_of(name).ok_or(ParamError::Unknown)?;
+        self.params.set(i, value)?;
+        if params::is_attitude_gain(i) {
+            self.gains_dirty = true;
+        }
+        self.params.get(i).map(|(_, v)| (i, v)).ok_or(ParamError::Unknown)
+    }
+
+    // ----- internals -----
+
+    /// Advance the clock to `now_s` if it is finite and later; return the clock.
+    fn clock(&mut self, now_s: f64) -> f64 {
+        if now_s.is_finite() && now_s > self.now_s {
+            self.now_s = now_s;
+        }
+        self.now_s
+    }
+
+    fn stream_alive(&self, now: f64) -> bool {
+        self.offboard.received_s.is_some_and(|t| age(now, t) < self.params.offboard_loss_timeout_s)
+    }
+
+    /// Why arming is refused now, if it is (≤ 35 characters, after "Arming denied: ").
+    fn arming_refusal(&self, now: f64, force: bool, vehicle: &Vehicle) -> Option<&'static str> {
+        match self.mode {
+            FlightMode::Manual => return Some("manual control lost"),
+            FlightMode::Land => return Some("not possible in Land mode"),
+            FlightMode::Offboard if !self.stream_alive(now) => return Some("no offboard signal"),
+            _ => {}
+        }
+        if !force && !vehicle.on_ground {
+            return Some("not landed");
+        }
+        None
+    }
+
+    fn arm(&mut self, now: f64, vehicle: &Vehicle) {
+        self.armed = true;
+        self.armed_at_s = now;
+        self.failsafe = None;
+        self.has_flown = !vehicle.on_ground;
+        self.landed_since_s = vehicle.on_ground.then_some(now);
+        // Capture the hold point (or the takeoff goal) where the vehicle is now.
+        self.enter(self.mode, vehicle);
+    }
+
+    fn disarm(&mut self, reason: &str) {
+        self.armed = false;
+        self.failsafe = None;
+        self.landed_since_s = None;
+        self.text(Severity::Info, format!("Disarmed by {reason}"));
+    }
+
+    /// A mode change asked for by the user (a command): checks, ends any failsafe, enters.
+    fn request_mode(&mut self, now: f64, mode: FlightMode, vehicle: &Vehicle) -> CommandOutcome {
+        let refused = match mode {
+            FlightMode::Offboard => !self.stream_alive(now),
+            FlightMode::Manual => self.armed,
+            _ => false,
+        };
+        if refused {
+            self.text(Severity::Critical, format!("Switching to {mode} is currently not available"));
+            return CommandOutcome::TemporarilyRejected;
+        }
+        if mode == self.mode && self.failsafe.is_none() && mode != FlightMode::Takeoff {
+            return CommandOutcome::Accepted; // already there: keep the hold point
+        }
+        self.failsafe = None;
+        self.enter(mode, vehicle);
+        CommandOutcome::Accepted
+    }
+
+    /// Switch to `mode` and capture what it holds from the vehicle's state now.
+    fn enter(&mut self, mode: FlightMode, vehicle: &Vehicle) {
+        self.mode = mode;
+        let s = &vehicle.state;
+        let (_, _, yaw) = s.attitude.euler_angles();
+        self.hold_yaw_rad = if yaw.is_finite() { yaw } else { 0.0 };
+        let p = if s.position_m.iter().all(|v| v.is_finite()) { s.position_m } else { Vector3::zeros() };
+        self.hold_point_m = match mode {
+            FlightMode::Offboard => p,
+            // The goal is fixed when the climb starts: at once if armed, else at arming.
+            FlightMode::Takeoff => p - Vector3::new(0.0, 0.0, self.takeoff_height_m),
+            _ => position_hold::braking_point(&p, &s.velocity_mps, &self.controller.gains),
+        };
+    }
+
+    /// Offboard loss, failsafe progression, takeoff completion, auto-disarm (armed only).
+    fn supervise(&mut self, now: f64, vehicle: &Vehicle) {
+        if self.mode == FlightMode::Offboard && !self.stream_alive(now) {
+            match self.params.offboard_loss_action {
+                OffboardLossAction::HoldThenLand => {
+                    self.failsafe = Some(Failsafe { since_s: now, phase: FailsafePhase::Hold });
+                    self.enter(FlightMode::Hold, vehicle);
+                    self.text(Severity::Critical, "Failsafe: offboard lost, holding");
+                }
+                OffboardLossAction::Land => {
+                    self.failsafe = Some(Failsafe { since_s: now, phase: FailsafePhase::Land });
+                    self.enter(FlightMode::Land, vehicle);
+                    self.text(Severity::Critical, "Failsafe: offboard lost, landing");
+                }
+            }
+        }
+        if let Some(fs) = self.failsafe {
+            if fs.phase == FailsafePhase::Hold && age(now, fs.since_s) >= self.params.failsafe_hold_s {
+                self.failsafe = Some(Failsafe { since_s: now, phase: FailsafePhase::Land });
+                self.enter(FlightMode::Land, vehicle);
+                self.text(Severity::Critical, "Failsafe: landing");
+            }
+        }
+        if self.mode == FlightMode::Takeoff
+            && self.has_flown
+            && (vehicle.state.position_m.z - self.hold_point_m.z).abs() < TAKEOFF_ACCEPTANCE_M
+        {
+            // Hold at the takeoff goal itself, not where the vehicle happens to be.
+            self.mode = FlightMode::Hold;
+        }
+        if let Some(since) = self.landed_since_s {
+            let (delay, reason) = if self.has_flown {
+                (self.params.disarm_land_s, "landing")
+            } else {
+                (self.params.disarm_preflight_s, "auto preflight disarming")
+            };
+            if delay > 0.0 && age(now, since.max(self.armed_at_s)) >= delay {
+                self.disarm(reason);
+            }
+        }
+    }
+
+    fn offboard_command(&mut self, dt: f64, vehicle: &Vehicle) -> AttitudeSetpoint {
+        let o = &mut self.offboard;
+        let mut attitude = o.attitude.unwrap_or(vehicle.setpoint.attitude);
+        if o.attitude_from_rates {
+            attitude = offboard::integrate_body_rate(&attitude, &o.body_rate_radps, dt);
+            o.attitude = Some(attitude);
+        }
+        let thrust_n = o.thrust_n.unwrap_or(self.weight_n.min(self.thrust_max_n));
+        AttitudeSetpoint { attitude, body_rate_radps: o.body_rate_radps, thrust_n }
+    }
+
+    fn position_command(&self, vehicle: &Vehicle) -> AttitudeSetpoint {
+        let idle_on_ground = vehicle.on_ground && self.mode != FlightMode::Takeoff;
+        if idle_on_ground {
+            return idle(self.hold_yaw_rad);
+        }
+        let target = match self.mode {
+            FlightMode::Land => {
+                PositionTarget::descend(self.hold_point_m, self.params.land_speed_mps, self.hold_yaw_rad)
+            }
+            FlightMode::Takeoff => PositionTarget {
+                climb_speed_max_mps: self.params.takeoff_speed_mps,
+                ..PositionTarget::hold(self.hold_point_m, self.hold_yaw_rad)
+            },
+            _ => PositionTarget::hold(self.hold_point_m, self.hold_yaw_rad),
+        };
+        self.controller.setpoint(&vehicle.state, &target)
+    }
+
+    fn text(&mut self, severity: Severity, text: impl Into<String>) {
+        let mut text = text.into();
+        if text.len() > STATUS_TEXT_MAX_LEN {
+            let mut end = STATUS_TEXT_MAX_LEN;
+            while !text.is_char_boundary(end) {
+                end -= 1;
+            }
+            text.truncate(end);
+        }
+        if self.texts.len() >= STATUS_TEXT_QUEUE_MAX {
+            self.texts.pop_front();
+        }
+        self.texts.push_back((severity, text));
+    }
+}
+
+/// `now − then`, never negative, +∞ when undefined (both −∞ before the first finite time).
+fn age(now: f64, then: f64) -> f64 {
+    let a = now - then;
+    if a.is_nan() {
+        f64::INFINITY
+    } else {
+        a.max(0.0)
+    }
+}
+
+/// Motors off: no thrust, and no attitude error for the law to correct.
+fn motors_off(vehicle: &Vehicle) -> AttitudeSetpoint {
+    let attitude = if vehicle.state.attitude.coords.iter().all(|v| v.is_finite()) {
+        vehicle.state.attitude
+    } else {
+        UnitQuaternion::identity()
+    };
+    AttitudeSetpoint { attitude, body_rate_radps: Vector3::zeros(), thrust_n: 0.0 }
+}
+
+/// Motors idling on the ground: level at `yaw_rad`, no thrust.
+fn idle(yaw_rad: f64) -> AttitudeSetpoint {
+    AttitudeSetpoint {
+        attitude: UnitQuaternion::from_euler_angles(0.0, 0.0, yaw_rad),
+        body_rate_radps: Vector3::zeros(),
+        thrust_n: 0.0,
+    }
+}
