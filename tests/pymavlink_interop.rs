@@ -1,0 +1,238 @@
+//! A real MAVLink client flies a vehicle of `quadform sim`: pymavlink (pinned in
+//! tests/python/requirements.txt, installed into `<target>/pyenv` by tests/python/setup_venv.sh)
+//! runs tests/python/interop.py as a ground station plus an offboard client against two simulated
+//! PX4-style vehicles over UDP on 127.0.0.1. See interop.py for the checks.
+//!
+//! Ports: a block of free UDP ports is picked per run (derived from the process id, below the
+//! kernel's ephemeral range, and verified by binding every one), so parallel runs cannot collide.
+
+use std::io::Read;
+use std::net::UdpSocket;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+const VEHICLES: u16 = 2;
+const SCRIPT_TIMEOUT: Duration = Duration::from_secs(90);
+const SIM_DURATION_S: u32 = 90;
+
+/// Kills and reaps the child when dropped: on success, on failure and on panic.
+struct Reaper {
+    child: Child,
+}
+
+impl Drop for Reaper {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Port layout of one run: vehicle `i` (0-based, system id `i + 1`) binds `offboard_bind + i` and
+/// sends offboard traffic to `offboard_remote + i`, binds `gcs_bind + i` and sends GCS traffic to `gcs_remote`.
+#[derive(Debug, Clone, Copy)]
+struct Ports {
+    offboard_bind: u16,
+    offboard_remote: u16,
+    gcs_bind: u16,
+    gcs_remote: u16,
+}
+
+impl Ports {
+    fn all(&self) -> Vec<u16> {
+        let n = VEHICLES;
+        let mut v: Vec<u16> =
+            (0..n).flat_map(|i| [self.offboard_bind + i, self.offboard_remote + i, self.gcs_bind + i]).collect();
+        v.push(self.gcs_remote);
+        v
+    }
+}
+
+/// A block of `3 n + 1` consecutive UDP ports on 127.0.0.1, all free when probed. The start is
+/// derived from the process id into 20000..32000: below Linux's ephemeral range (32768..60999), so
+/// sockets bound to port 0 elsewhere do not land in it, and away from PX4's default ports.
+fn pick_ports() -> Ports {
+    let width = 3 * VEHICLES + 1;
+    let slots = (32000 - 20000) / width as u32;
+    let pid = std::process::id();
+    for attempt in 0..64u32 {
+        let slot = (pid.wrapping_mul(2_654_435_761).wrapping_add(attempt.wrapping_mul(40_503))) % slots;
+        let base = (20000 + slot * width as u32) as u16;
+        let ports = Ports {
+            offboard_bind: base,
+            offboard_remote: base + VEHICLES,
+            gcs_bind: base + 2 * VEHICLES,
+            gcs_remote: base + 3 * VEHICLES,
+        };
+        // Hold every socket at once, then release them all for the simulator and the script.
+        let held: Vec<_> = ports.all().into_iter().map(|p| UdpSocket::bind(("127.0.0.1", p))).collect();
+        if held.iter().all(Result::is_ok) {
+            return ports;
+        }
+    }
+    panic!("no block of {width} free UDP ports on 127.0.0.1 in 20000..32000 after 64 tries");
+}
+
+fn repo() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// Cargo's target directory for this build (`CARGO_TARGET_TMPDIR` is `<target>/tmp`).
+fn target_dir() -> PathBuf {
+    let tmp = Path::new(env!("CARGO_TARGET_TMPDIR"));
+    tmp.parent().map(Path::to_path_buf).unwrap_or_else(|| tmp.to_path_buf())
+}
+
+/// Reads a pipe to the end on a thread, so a chatty child never blocks on a full pipe.
+fn collect(pipe: Option<impl Read + Send + 'static>) -> JoinHandle<String> {
+    std::thread::spawn(move || {
+        let mut bytes = Vec::new();
+        if let Some(mut p) = pipe {
+            let _ = p.read_to_end(&mut bytes);
+        }
+        String::from_utf8_lossy(&bytes).into_owned()
+    })
+}
+
+fn tail(text: &str, max: usize) -> &str {
+    if text.len() <= max {
+        return text;
+    }
+    let mut start = text.len() - max;
+    while !text.is_char_boundary(start) {
+        start += 1;
+    }
+    &text[start..]
+}
+
+fn setup_venv() -> PathBuf {
+    let target = target_dir();
+    let out = Command::new("bash")
+        .arg(repo().join("tests/python/setup_venv.sh"))
+        .env("CARGO_TARGET_DIR", &target)
+        .stdin(Stdio::null())
+        .output();
+    match out {
+        Ok(o) if o.status.success() => {}
+        Ok(o) => panic!(
+            "tests/python/setup_venv.sh failed ({}):\n{}{}",
+            o.status,
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr)
+        ),
+        Err(e) => panic!("cannot run bash tests/python/setup_venv.sh: {e}"),
+    }
+    let python = target.join("pyenv/bin/python");
+    assert!(python.exists(), "setup_venv.sh succeeded but {} is missing", python.display());
+    python
+}
+
+/// Waits for the script up to `limit`, killing it past that, or 1 s after the simulator stopped
+/// on its own (nothing is left to talk to). Returns its status, or None if it was killed.
+fn wait_for(script: &mut Child, sim: &mut Child, limit: Duration) -> Option<ExitStatus> {
+    let start = Instant::now();
+    let mut sim_gone: Option<Instant> = None;
+    loop {
+        if let Ok(Some(status)) = script.try_wait() {
+            return Some(status);
+        }
+        if sim_gone.is_none() && sim.try_wait().is_ok_and(|s| s.is_some()) {
+            sim_gone = Some(Instant::now());
+        }
+        let give_up = start.elapsed() >= limit || sim_gone.is_some_and(|t| t.elapsed() >= Duration::from_secs(1));
+        if give_up {
+            let _ = script.kill();
+            let _ = script.wait();
+            return None;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+#[test]
+fn pymavlink_flies_a_simulated_vehicle() {
+    let python = setup_venv();
+    let ports = pick_ports();
+
+    let log_path =
+        Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("pymavlink-interop-sim-{}.log", std::process::id()));
+    let log = std::fs::File::create(&log_path).unwrap_or_else(|e| panic!("create {}: {e}", log_path.display()));
+    let log_err = log.try_clone().unwrap_or_else(|e| panic!("clone {}: {e}", log_path.display()));
+    let sim_args: Vec<String> = [
+        "sim",
+        "--vehicles",
+        &VEHICLES.to_string(),
+        "--host",
+        "127.0.0.1",
+        "--offboard-bind-base",
+        &ports.offboard_bind.to_string(),
+        "--offboard-remote-base",
+        &ports.offboard_remote.to_string(),
+        "--gcs-bind-base",
+        &ports.gcs_bind.to_string(),
+        "--gcs-remote-port",
+        &ports.gcs_remote.to_string(),
+        "--duration-s",
+        &SIM_DURATION_S.to_string(),
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    let sim = Command::new(env!("CARGO_BIN_EXE_quadform"))
+        .args(&sim_args)
+        .stdin(Stdio::null())
+        .stdout(log)
+        .stderr(log_err)
+        .spawn()
+        .unwrap_or_else(|e| panic!("spawn quadform {}: {e}", sim_args.join(" ")));
+    let mut sim = Reaper { child: sim };
+
+    let script = Command::new(&python)
+        .arg(repo().join("tests/python/interop.py"))
+        .args(["--vehicles", &VEHICLES.to_string()])
+        .args(["--gcs-port", &ports.gcs_remote.to_string()])
+        .args(["--offboard-port", &ports.offboard_remote.to_string()])
+        .env("PYTHONUNBUFFERED", "1")
+        .env("PYTHONDONTWRITEBYTECODE", "1")
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap_or_else(|e| panic!("spawn {}: {e}", python.display()));
+    let mut script = Reaper { child: script };
+    let stdout = collect(script.child.stdout.take());
+    let stderr = collect(script.child.stderr.take());
+    let status = wait_for(&mut script.child, &mut sim.child, SCRIPT_TIMEOUT);
+    let stdout = stdout.join().unwrap_or_default();
+    let stderr = stderr.join().unwrap_or_default();
+
+    // Did the simulator stop early (a CLI error, a bind failure, a crash)?
+    let sim_early = sim.child.try_wait().ok().flatten();
+    drop(sim);
+    let sim_log = std::fs::read_to_string(&log_path).unwrap_or_default();
+
+    if status.is_some_and(|s| s.success()) {
+        println!("{}", stdout.trim_end());
+        let _ = std::fs::remove_file(&log_path);
+        return;
+    }
+    let verdict = match (status, sim_early) {
+        (Some(s), _) => format!("interop.py failed ({s})"),
+        (None, Some(_)) => "interop.py killed: the simulator had stopped".to_string(),
+        (None, None) => format!("interop.py killed after {} s", SCRIPT_TIMEOUT.as_secs()),
+    };
+    let sim_state = match sim_early {
+        Some(s) => format!("simulator exited on its own before the script ended ({s})"),
+        None => "simulator was still running".to_string(),
+    };
+    panic!(
+        "{verdict}; {sim_state}\nports: {ports:?}\nsimulator: quadform {}\n\
+         --- interop.py stdout ---\n{}\n--- interop.py stderr ---\n{}\n--- simulator log ({}, last 8000 bytes) ---\n{}",
+        sim_args.join(" "),
+        stdout.trim_end(),
+        stderr.trim_end(),
+        log_path.display(),
+        tail(&sim_log, 8000).trim_end()
+    );
+}
