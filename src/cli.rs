@@ -25,8 +25,60 @@ pub enum Command {
     /// Fly a mission in lockstep: the control core and the vehicle models in one process,
     /// deterministic, no network. Writes trajectory.csv and summary.json (and figures).
     Simulate(SimulateArgs),
+    /// Run simulated vehicles, each a PX4-SITL-style MAVLink endpoint over UDP, in real time.
+    Sim(SimArgs),
     /// Measure the speed of the control tick + physics step (ns per vehicle-step).
     Bench(BenchArgs),
+}
+
+#[derive(Debug, clap::Args)]
+#[command(group(clap::ArgGroup::new("fleet").required(true).args(["mission", "vehicles"])))]
+pub struct SimArgs {
+    /// Start the vehicles where this mission places them, with its airframe, profile and ground.
+    #[arg(long, value_name = "MISSION")]
+    pub mission: Option<PathBuf>,
+    /// Start N vehicles landed on a ground plane in a grid (1–255).
+    #[arg(long, value_name = "N")]
+    pub vehicles: Option<usize>,
+    /// Grid spacing for --vehicles, m.
+    #[arg(long, default_value_t = 2.0, value_name = "M")]
+    pub spacing_m: f64,
+    /// Vehicle profile for --vehicles: realistic (thrust-to-weight 2.5, limits) or ideal.
+    #[arg(long, default_value = "realistic")]
+    pub profile: String,
+    /// Address every link binds and sends to.
+    #[arg(long, default_value = "127.0.0.1")]
+    pub host: String,
+    /// Vehicle i's offboard/API link binds this + i (PX4 SITL: 14580).
+    #[arg(long, default_value_t = 14580, value_name = "PORT")]
+    pub offboard_bind_base: u16,
+    /// Vehicle i's offboard link sends to this + i, capped at this + 9 (PX4 SITL: 14540).
+    #[arg(long, default_value_t = 14540, value_name = "PORT")]
+    pub offboard_remote_base: u16,
+    /// Vehicle i's ground-station link binds this + i (PX4 SITL: 18570).
+    #[arg(long, default_value_t = 18570, value_name = "PORT")]
+    pub gcs_bind_base: u16,
+    /// Every ground-station link sends here (QGroundControl: 14550).
+    #[arg(long, default_value_t = 14550, value_name = "PORT")]
+    pub gcs_remote_port: u16,
+    /// Simulated seconds per wall-clock second.
+    #[arg(long, default_value_t = 1.0, value_name = "F")]
+    pub speed_factor: f64,
+    /// Stop after this much simulated time [default: run until Ctrl-C].
+    #[arg(long, value_name = "S")]
+    pub duration_s: Option<f64>,
+    /// Home (local origin) latitude, degrees.
+    #[arg(long, default_value_t = 47.397742, value_name = "DEG", allow_negative_numbers = true)]
+    pub home_lat_deg: f64,
+    /// Home longitude, degrees.
+    #[arg(long, default_value_t = 8.545594, value_name = "DEG", allow_negative_numbers = true)]
+    pub home_lon_deg: f64,
+    /// Home altitude above mean sea level, m.
+    #[arg(long, default_value_t = 488.0, value_name = "M", allow_negative_numbers = true)]
+    pub home_alt_m: f64,
+    /// Print nothing but errors.
+    #[arg(long, short)]
+    pub quiet: bool,
 }
 
 #[derive(Debug, clap::Args)]
@@ -90,15 +142,18 @@ impl Failure {
 /// Parse the command line, run the command, report.
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
+    // Long-running servers report progress at info level; one-shot commands only warn.
+    let default_log = if matches!(cli.command, Command::Sim(_)) { "info" } else { "warn" };
     let _ = tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default_log)),
         )
         .with_writer(std::io::stderr)
         .try_init();
     let result = match cli.command {
         Command::Simulate(args) => commands::simulate::run(&args),
+        Command::Sim(args) => commands::sim::run(&args),
         Command::Bench(args) => commands::bench::run(&args),
     };
     match result {

@@ -19,7 +19,9 @@
 pub mod attitude;
 pub mod autopilot;
 pub mod dynamics;
+pub mod fleet;
 pub mod frame;
+pub mod link;
 pub mod profile;
 pub mod setpoint;
 pub mod state;

@@ -2,4 +2,5 @@
 //! calls the library, writes its outputs and reports progress; none holds control logic.
 
 pub mod bench;
+pub mod sim;
 pub mod simulate;

@@ -85,7 +85,7 @@ impl Sim {
 
     /// Is it time for a 50 Hz setpoint?
     fn tick_50hz(&self) -> bool {
-        (self.t / DT).round() as u64 % 20 == 0
+        ((self.t / DT).round() as u64).is_multiple_of(20)
     }
 
     fn setpoint(&mut self, target: AttitudeTarget) -> Result<(), SetpointError> {

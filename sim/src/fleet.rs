@@ -1,0 +1,295 @@
+//! `quadform sim`: many simulated vehicles, each its own MAVLink endpoint, in real time.
+//!
+//! The shell around [`VehicleNode`]s. It binds two UDP sockets per vehicle (the port plan of
+//! [`PortPlan`]), receives on a small tokio runtime in a second thread (one task per socket, so
+//! an idle socket costs nothing), and runs the physics on this thread at a fixed 1 kHz paced
+//! against the wall clock (scaled by the speed factor): each tick drains what arrived, steps
+//! every vehicle's autopilot and physics, and sends what is due. Simulated time, not the wall
+//! clock, drives every timestamp, so a vehicle behaves the same at any speed factor.
+//!
+//! A tick *meets its deadline* when it has finished before its slot in wall time ends; the
+//! report counts them, which is how real-time operation is measured (docs/performance.md).
+
+use std::net::{SocketAddr, UdpSocket};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use crate::link::{LinkKind, Outgoing, PortPlan, VehicleNode};
+
+/// How to run a fleet.
+#[derive(Clone, Copy, Debug)]
+pub struct FleetOptions {
+    /// The port plan.
+    pub ports: PortPlan,
+    /// Simulated seconds per wall-clock second (1 = real time).
+    pub speed_factor: f64,
+    /// Stop after this much simulated time (None: until stopped).
+    pub duration_s: Option<f64>,
+    /// Physics step, s.
+    pub physics_dt_s: f64,
+}
+
+impl Default for FleetOptions {
+    fn default() -> Self {
+        Self { ports: PortPlan::default(), speed_factor: 1.0, duration_s: None, physics_dt_s: 0.001 }
+    }
+}
+
+/// What a run did.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct FleetReport {
+    /// Vehicles flown.
+    pub vehicles: usize,
+    /// Physics ticks run.
+    pub ticks: u64,
+    /// Ticks that finished within their wall-clock slot.
+    pub ticks_on_time: u64,
+    /// The latest a tick finished after its slot, s.
+    pub worst_lateness_s: f64,
+    /// Simulated time reached, s.
+    pub sim_time_s: f64,
+    /// Wall time, s.
+    pub wall_time_s: f64,
+    /// CPU time this process used (user + system), s, where the OS tells it.
+    pub cpu_time_s: Option<f64>,
+    /// Frames received and decoded.
+    pub frames_in: u64,
+    /// Frames or byte runs received that did not decode.
+    pub dropped_in: u64,
+    /// Frames sent.
+    pub frames_out: u64,
+    /// Datagrams the OS refused to send.
+    pub send_errors: u64,
+}
+
+impl FleetReport {
+    /// Fraction of ticks that met their deadline.
+    pub fn on_time_fraction(&self) -> f64 {
+        if self.ticks == 0 {
+            1.0
+        } else {
+            self.ticks_on_time as f64 / self.ticks as f64
+        }
+    }
+}
+
+struct Arrival {
+    vehicle: usize,
+    link: LinkKind,
+    from: SocketAddr,
+    bytes: Vec<u8>,
+}
+
+struct Sockets {
+    offboard: UdpSocket,
+    gcs: UdpSocket,
+    offboard_remote: SocketAddr,
+    gcs_remote: SocketAddr,
+}
+
+/// Bind every vehicle's sockets; a port that is taken is reported with the vehicle and the port.
+fn bind(ports: &PortPlan, n: usize) -> Result<Vec<(Sockets, UdpSocket, UdpSocket)>, String> {
+    let mut out = Vec::with_capacity(n);
+    for i in 0..n {
+        let p = ports.vehicle(i);
+        let open = |addr: SocketAddr, what: &str| {
+            UdpSocket::bind(addr).map_err(|e| {
+                format!("vehicle {} cannot bind its {what} port {addr}: {e} (is another simulator or PX4 running? move the ports with --offboard-bind-base / --gcs-bind-base)", i + 1)
+            })
+        };
+        let offboard = open(p.offboard_bind, "offboard")?;
+        let gcs = open(p.gcs_bind, "ground-station")?;
+        let recv_offboard = offboard.try_clone().map_err(|e| e.to_string())?;
+        let recv_gcs = gcs.try_clone().map_err(|e| e.to_string())?;
+        out.push((
+            Sockets { offboard, gcs, offboard_remote: p.offboard_remote, gcs_remote: p.gcs_remote },
+            recv_offboard,
+            recv_gcs,
+        ));
+    }
+    Ok(out)
+}
+
+/// Run `nodes` until `stop` is set or the duration has passed.
+pub fn run(mut nodes: Vec<VehicleNode>, options: FleetOptions, stop: Arc<AtomicBool>) -> Result<FleetReport, String> {
+    let n = nodes.len();
+    options.ports.check(n)?;
+    if !(options.speed_factor.is_finite() && options.speed_factor > 0.0) {
+        return Err(format!("--speed-factor must be a positive number, got {}", options.speed_factor));
+    }
+    let bound = bind(&options.ports, n)?;
+    let (tx, rx) = mpsc::channel::<Arrival>();
+    let mut sockets = Vec::with_capacity(n);
+    let mut receivers = Vec::with_capacity(2 * n);
+    for (i, (s, ro, rg)) in bound.into_iter().enumerate() {
+        sockets.push(s);
+        receivers.push((i, LinkKind::Offboard, ro));
+        receivers.push((i, LinkKind::Gcs, rg));
+    }
+    let stop_rx = stop.clone();
+    let receiver_thread = std::thread::Builder::new()
+        .name("quadform-sim-rx".into())
+        .spawn(move || receive(receivers, tx, stop_rx))
+        .map_err(|e| format!("cannot start the receiver thread: {e}"))?;
+
+    tracing::info!(vehicles = n, speed = options.speed_factor, "simulator running");
+    let dt = options.physics_dt_s;
+    let wall_dt = Duration::from_secs_f64(dt / options.speed_factor);
+    let started = Instant::now();
+    let cpu0 = process_cpu_time_s();
+    let mut report = FleetReport { vehicles: n, ..FleetReport::default() };
+    let mut out: Vec<Outgoing> = Vec::with_capacity(4096);
+    let mut tick: u64 = 0;
+    let mut next_log_s = 10.0;
+    let mut deadline = started;
+    while !stop.load(Ordering::Relaxed) {
+        let now_s = tick as f64 * dt;
+        if options.duration_s.is_some_and(|d| now_s >= d - 1e-9) {
+            break;
+        }
+        while let Ok(a) = rx.try_recv() {
+            if let (Some(node), Some(s)) = (nodes.get_mut(a.vehicle), sockets.get(a.vehicle)) {
+                node.on_datagram(now_s, a.link, a.from, &a.bytes, &mut out);
+                report.send_errors += send(s, node, &mut out);
+            }
+        }
+        for node in &mut nodes {
+            node.step(now_s, dt);
+        }
+        tick += 1;
+        let now_s = tick as f64 * dt;
+        for (node, s) in nodes.iter_mut().zip(&sockets) {
+            node.telemetry(now_s, &mut out);
+            report.send_errors += send(s, node, &mut out);
+        }
+        report.ticks = tick;
+        deadline += wall_dt;
+        let now = Instant::now();
+        if now <= deadline {
+            report.ticks_on_time += 1;
+            std::thread::sleep(deadline - now);
+        } else {
+            report.worst_lateness_s = report.worst_lateness_s.max((now - deadline).as_secs_f64());
+            if now - deadline > Duration::from_millis(100) {
+                // Far behind (a suspended process, an overloaded machine): re-anchor rather than
+                // run flat out to catch up.
+                deadline = now;
+            }
+        }
+        if now_s >= next_log_s {
+            next_log_s += 10.0;
+            tracing::info!(
+                sim_s = now_s,
+                on_time = format!("{:.3} %", 100.0 * report.on_time_fraction()),
+                worst_late_ms = report.worst_lateness_s * 1e3,
+                "simulator"
+            );
+        }
+    }
+    stop.store(true, Ordering::Relaxed);
+    let _ = receiver_thread.join();
+    report.sim_time_s = tick as f64 * dt;
+    report.wall_time_s = started.elapsed().as_secs_f64();
+    report.cpu_time_s = match (cpu0, process_cpu_time_s()) {
+        (Some(a), Some(b)) => Some(b - a),
+        _ => None,
+    };
+    for node in &nodes {
+        report.frames_in += node.stats.frames_in;
+        report.dropped_in += node.stats.dropped_in;
+        report.frames_out += node.stats.frames_out;
+    }
+    Ok(report)
+}
+
+/// Send (and empty) `out`, one vehicle's frames; returns the number of failed sends.
+/// A frame for "everyone on the link" goes to the link's default remote and to the last peer
+/// that talked to it, if that is someone else.
+fn send(s: &Sockets, node: &VehicleNode, out: &mut Vec<Outgoing>) -> u64 {
+    let mut errors = 0;
+    for o in out.drain(..) {
+        let (socket, remote) = match o.link {
+            LinkKind::Offboard => (&s.offboard, s.offboard_remote),
+            LinkKind::Gcs => (&s.gcs, s.gcs_remote),
+        };
+        let mut to_one = |addr: SocketAddr| {
+            // Nobody listening is normal for a simulator (ICMP refusals): not an error.
+            if let Err(e) = socket.send_to(&o.bytes, addr) {
+                if e.kind() != std::io::ErrorKind::ConnectionRefused {
+                    errors += 1;
+                }
+            }
+        };
+        match o.to {
+            Some(addr) => to_one(addr),
+            None => {
+                to_one(remote);
+                if let Some(peer) = node.peer(o.link).filter(|p| *p != remote) {
+                    to_one(peer);
+                }
+            }
+        }
+    }
+    errors
+}
+
+/// The receiving thread: one task per socket, each forwarding datagrams to the physics thread.
+fn receive(sockets: Vec<(usize, LinkKind, UdpSocket)>, tx: mpsc::Sender<Arrival>, stop: Arc<AtomicBool>) {
+    let runtime = match tokio::runtime::Builder::new_current_thread().enable_io().enable_time().build() {
+        Ok(rt) => rt,
+        Err(e) => {
+            tracing::error!("cannot start the receiver runtime: {e}");
+            stop.store(true, Ordering::Relaxed);
+            return;
+        }
+    };
+    runtime.block_on(async move {
+        for (vehicle, link, socket) in sockets {
+            if socket.set_nonblocking(true).is_err() {
+                continue;
+            }
+            let Ok(socket) = tokio::net::UdpSocket::from_std(socket) else { continue };
+            let tx = tx.clone();
+            tokio::spawn(async move {
+                let mut buf = vec![0u8; 65536];
+                loop {
+                    match socket.recv_from(&mut buf).await {
+                        Ok((len, from)) => {
+                            if tx.send(Arrival { vehicle, link, from, bytes: buf[..len].to_vec() }).is_err() {
+                                break;
+                            }
+                        }
+                        // ICMP port-unreachable from an earlier send, and the like: keep going.
+                        Err(_) => continue,
+                    }
+                }
+            });
+        }
+        let ctrl_c = tokio::signal::ctrl_c();
+        tokio::pin!(ctrl_c);
+        loop {
+            tokio::select! {
+                _ = &mut ctrl_c => {
+                    tracing::info!("Ctrl-C: stopping the simulator");
+                    stop.store(true, Ordering::Relaxed);
+                    break;
+                }
+                _ = tokio::time::sleep(Duration::from_millis(20)) => {
+                    if stop.load(Ordering::Relaxed) { break; }
+                }
+            }
+        }
+    });
+}
+
+/// User + system CPU time of this process, s (Linux `/proc/self/stat`, 100 ticks per second).
+fn process_cpu_time_s() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    let after = stat.rsplit_once(')')?.1;
+    let fields: Vec<&str> = after.split_whitespace().collect();
+    let utime: f64 = fields.get(11)?.parse().ok()?;
+    let stime: f64 = fields.get(12)?.parse().ok()?;
+    Some((utime + stime) / 100.0)
+}

@@ -1,0 +1,204 @@
+//! MAVLink 2 bytes ⇄ messages, robust to whatever arrives on a UDP port.
+//!
+//! A datagram may hold several frames, garbage, truncated frames or frames of messages this
+//! dialect does not know. [`decode_datagram`] returns every frame that passes its CRC and
+//! parses, and counts the rest; it never panics. One case gets special care: a `COMMAND_LONG`
+//! or `COMMAND_INT` whose command number is unknown to the dialect fails to parse (its `command`
+//! field is an enum), yet a vehicle must answer it with `MAV_RESULT_UNSUPPORTED`; it comes out
+//! as [`Inbound::UnknownCommand`] and [`encode_command_ack_raw`] builds the answer by hand.
+
+use mavlink::dialects::common::MavMessage;
+use mavlink::{MavHeader, MavlinkReader, Message};
+
+/// One frame that arrived.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Inbound {
+    /// A message of the common dialect.
+    Message {
+        /// Who sent it.
+        header: MavHeader,
+        /// What it says (boxed: the largest common-dialect message is far larger than the rest).
+        message: Box<MavMessage>,
+    },
+    /// A command whose number the dialect does not know.
+    UnknownCommand {
+        /// Who sent it.
+        header: MavHeader,
+        /// The command number.
+        command: u16,
+        /// The system it is addressed to.
+        target_system: u8,
+        /// The component it is addressed to.
+        target_component: u8,
+    },
+}
+
+const COMMAND_INT_ID: u32 = 75;
+const COMMAND_LONG_ID: u32 = 76;
+const COMMAND_ACK_ID: u32 = 77;
+
+/// Decode every valid frame of `bytes` into `out`; returns how many frames or stretches of
+/// bytes were dropped (bad CRC, unknown message, malformed payload).
+pub fn decode_datagram(bytes: &[u8], out: &mut Vec<Inbound>) -> u64 {
+    let mut dropped = 0;
+    let mut reader = MavlinkReader::new(bytes);
+    let mut consumed_frames = 0usize;
+    // The loop ends at the end of the datagram (the reader skips what is not a frame).
+    while let Ok(raw) = reader.read_any_raw_message::<MavMessage>() {
+        consumed_frames += 1;
+        let header =
+            MavHeader { system_id: raw.system_id(), component_id: raw.component_id(), sequence: raw.sequence() };
+        let id = raw.message_id();
+        match MavMessage::parse(raw.version(), id, raw.payload()) {
+            Ok(message) => out.push(Inbound::Message { header, message: Box::new(message) }),
+            Err(_) if id == COMMAND_LONG_ID || id == COMMAND_INT_ID => {
+                // command u16 at 28, target_system at 30, target_component at 31 in both
+                // (MAVLink 2 truncates trailing zeros: pad).
+                let mut p = [0u8; 32];
+                let payload = raw.payload();
+                let n = payload.len().min(32);
+                p[..n].copy_from_slice(&payload[..n]);
+                out.push(Inbound::UnknownCommand {
+                    header,
+                    command: u16::from_le_bytes([p[28], p[29]]),
+                    target_system: p[30],
+                    target_component: p[31],
+                });
+            }
+            Err(_) => dropped += 1,
+        }
+    }
+    if consumed_frames == 0 && !bytes.is_empty() {
+        dropped += 1;
+    }
+    dropped
+}
+
+/// Append the MAVLink 2 frame of `message` from `header` to `buf`.
+pub fn encode(header: MavHeader, message: &MavMessage, buf: &mut Vec<u8>) {
+    // Writing into a Vec cannot fail.
+    let _ = mavlink::write_v2_msg(buf, header, message);
+}
+
+/// A `COMMAND_ACK` for a command number the dialect does not know, built byte by byte.
+pub fn encode_command_ack_raw(header: MavHeader, command: u16, result: u8, buf: &mut Vec<u8>) {
+    let payload = [command.to_le_bytes()[0], command.to_le_bytes()[1], result];
+    let id = COMMAND_ACK_ID.to_le_bytes();
+    let start = buf.len();
+    buf.extend_from_slice(&[
+        mavlink::MAV_STX_V2,
+        payload.len() as u8,
+        0, // incompatibility flags
+        0, // compatibility flags
+        header.sequence,
+        header.system_id as u8,
+        header.component_id,
+        id[0],
+        id[1],
+        id[2],
+    ]);
+    buf.extend_from_slice(&payload);
+    let crc = mavlink::calculate_crc(&buf[start + 1..], MavMessage::extra_crc(COMMAND_ACK_ID));
+    buf.extend_from_slice(&crc.to_le_bytes());
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mavlink::dialects::common::*;
+
+    fn header(sys: u32) -> MavHeader {
+        MavHeader { system_id: sys, component_id: 1, sequence: 7 }
+    }
+
+    fn heartbeat() -> MavMessage {
+        MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: 0x0006_0000,
+            mavtype: MavType::MAV_TYPE_QUADROTOR,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
+            base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+            system_status: MavState::MAV_STATE_STANDBY,
+            mavlink_version: 3,
+        })
+    }
+
+    #[test]
+    fn frames_round_trip_and_several_fit_in_a_datagram() {
+        let mut buf = Vec::new();
+        encode(header(3), &heartbeat(), &mut buf);
+        encode(header(4), &heartbeat(), &mut buf);
+        let mut out = Vec::new();
+        assert_eq!(decode_datagram(&buf, &mut out), 0);
+        assert_eq!(out.len(), 2);
+        match &out[1] {
+            Inbound::Message { header, message } => {
+                assert_eq!(header.system_id, 4);
+                assert_eq!(**message, heartbeat());
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn garbage_and_corruption_are_dropped_without_panicking() {
+        let mut out = Vec::new();
+        assert!(decode_datagram(&[0xFD, 9, 0, 0, 1, 2, 3], &mut out) > 0);
+        assert!(out.is_empty());
+        let mut buf = Vec::new();
+        encode(header(1), &heartbeat(), &mut buf);
+        let last = buf.len() - 1;
+        buf[last] ^= 0xFF; // bad CRC
+        decode_datagram(&buf, &mut out);
+        assert!(out.is_empty());
+        // Every truncation and every single-byte corruption of a frame is survivable.
+        let mut good = Vec::new();
+        encode(header(1), &heartbeat(), &mut good);
+        for n in 0..good.len() {
+            decode_datagram(&good[..n], &mut out);
+            let mut bad = good.clone();
+            bad[n] = bad[n].wrapping_add(1);
+            decode_datagram(&bad, &mut out);
+        }
+    }
+
+    #[test]
+    fn unknown_commands_are_recognised_and_acknowledged_by_hand() {
+        // A COMMAND_LONG with command 31999, which the common dialect does not define.
+        let cmd = COMMAND_LONG_DATA {
+            param1: 1.0,
+            command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            target_system: 2,
+            target_component: 1,
+            ..COMMAND_LONG_DATA::default()
+        };
+        let mut buf = Vec::new();
+        encode(header(255), &MavMessage::COMMAND_LONG(cmd), &mut buf);
+        // Patch the command number in the payload (offset 10 + 28) and fix the CRC.
+        let at = 10 + 28;
+        buf[at..at + 2].copy_from_slice(&31999u16.to_le_bytes());
+        let len = buf.len();
+        let crc = mavlink::calculate_crc(&buf[1..len - 2], MavMessage::extra_crc(COMMAND_LONG_ID));
+        buf[len - 2..].copy_from_slice(&crc.to_le_bytes());
+        let mut out = Vec::new();
+        decode_datagram(&buf, &mut out);
+        assert_eq!(
+            out,
+            vec![Inbound::UnknownCommand {
+                header: header(255),
+                command: 31999,
+                target_system: 2,
+                target_component: 1
+            }]
+        );
+        let mut ack = Vec::new();
+        encode_command_ack_raw(header(2), 31999, MavResult::MAV_RESULT_UNSUPPORTED as u8, &mut ack);
+        let mut back = Vec::new();
+        decode_datagram(&ack, &mut back);
+        // The common dialect cannot name command 31999 either, so the ACK does not parse as a
+        // typed message here; its frame and CRC are valid (it was read as a frame).
+        assert!(back.is_empty());
+        let mut reader = MavlinkReader::new(&ack[..]);
+        let raw = reader.read_any_raw_message::<MavMessage>();
+        assert!(raw.is_ok_and(|r| r.message_id() == COMMAND_ACK_ID && r.payload()[2] == 3));
+    }
+}

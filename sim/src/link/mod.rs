@@ -1,0 +1,12 @@
+//! The vehicle's MAVLink side: port plan, frames, telemetry schedule, and the per-vehicle
+//! protocol node — everything a PX4 SITL instance does on the wire, without a socket.
+//! The sockets and the clock are in [`crate::fleet`].
+
+pub mod codec;
+pub mod node;
+pub mod port_plan;
+pub mod telemetry;
+
+pub use node::{GeoPoint, Outgoing, VehicleNode};
+pub use port_plan::PortPlan;
+pub use telemetry::LinkKind;

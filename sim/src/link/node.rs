@@ -1,0 +1,619 @@
+//! One simulated vehicle as a MAVLink system: the vehicle model, its autopilot, and the
+//! protocol on its two links — without a socket.
+//!
+//! [`VehicleNode::on_datagram`] takes the bytes that arrived on a link and who sent them, and
+//! pushes the answers; [`VehicleNode::telemetry`] pushes whatever is due on each link now;
+//! [`VehicleNode::step`] advances the autopilot and the physics. The fleet shell owns the
+//! sockets and the clock and only moves bytes. Keeping the protocol here, pure, is what lets
+//! the tests drive a vehicle message by message and lets hostile input be fuzzed without UDP.
+//!
+//! Who is answered: a request is answered to its sender on the link it came in on; telemetry
+//! goes to the link's default remote and, once someone else has talked to the link, to them
+//! too ("both links also answer whoever talks to them"). Messages addressed to another system
+//! id, or to a component other than the autopilot (1), are ignored.
+
+use std::net::SocketAddr;
+
+use mavlink::dialects::common::*;
+use mavlink::MavHeader;
+
+use super::codec::{decode_datagram, encode, encode_command_ack_raw, Inbound};
+use super::telemetry::{ids, IntervalError, LinkKind, Telemetry};
+use crate::autopilot::{AttitudeTarget, Autopilot, CommandOutcome, LandedState, ParamValue, Severity, SystemStatus};
+use crate::vehicle::Vehicle;
+
+/// A point on the Earth: where the simulated vehicles' local origin is.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GeoPoint {
+    /// Latitude, degrees.
+    pub lat_deg: f64,
+    /// Longitude, degrees.
+    pub lon_deg: f64,
+    /// Altitude above mean sea level, m.
+    pub alt_m: f64,
+}
+
+impl Default for GeoPoint {
+    /// PX4 SITL's default home (Zurich).
+    fn default() -> Self {
+        Self { lat_deg: 47.397742, lon_deg: 8.545594, alt_m: 488.0 }
+    }
+}
+
+/// Bytes to send on a link.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Outgoing {
+    /// Which link.
+    pub link: LinkKind,
+    /// To whom: one peer, or (None) everyone the link streams to.
+    pub to: Option<SocketAddr>,
+    /// One MAVLink frame.
+    pub bytes: Vec<u8>,
+}
+
+/// Counters a test or a log can read.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct NodeStats {
+    /// Frames decoded.
+    pub frames_in: u64,
+    /// Frames or byte runs that did not decode.
+    pub dropped_in: u64,
+    /// Messages addressed to someone else.
+    pub not_for_us: u64,
+    /// Frames sent.
+    pub frames_out: u64,
+}
+
+struct Link {
+    kind: LinkKind,
+    telemetry: Telemetry,
+    peer: Option<SocketAddr>,
+    sequence: u8,
+}
+
+/// One vehicle's MAVLink system.
+pub struct VehicleNode {
+    /// MAVLink system id.
+    pub system_id: u8,
+    /// The simulated vehicle.
+    pub vehicle: Vehicle,
+    /// Its autopilot.
+    pub autopilot: Autopilot,
+    /// Counters.
+    pub stats: NodeStats,
+    home: GeoPoint,
+    links: [Link; 2],
+    inbound: Vec<Inbound>,
+    due: Vec<u32>,
+    last_target: Option<AttitudeTarget>,
+    last_heartbeat: Option<(u8, u32, SystemStatus)>,
+}
+
+/// Our component id (MAV_COMP_ID_AUTOPILOT1).
+const COMPONENT: u8 = 1;
+const EARTH_RADIUS_M: f64 = 6_371_000.0;
+
+fn link_index(kind: LinkKind) -> usize {
+    match kind {
+        LinkKind::Offboard => 0,
+        LinkKind::Gcs => 1,
+    }
+}
+
+impl VehicleNode {
+    /// A vehicle with system id `system_id` whose local origin is `home`, at time `now_s`.
+    pub fn new(system_id: u8, vehicle: Vehicle, autopilot: Autopilot, home: GeoPoint, now_s: f64) -> Self {
+        let link = |kind| Link { kind, telemetry: Telemetry::new(kind, now_s), peer: None, sequence: 0 };
+        Self {
+            system_id,
+            vehicle,
+            autopilot,
+            stats: NodeStats::default(),
+            home,
+            links: [link(LinkKind::Offboard), link(LinkKind::Gcs)],
+            inbound: Vec::new(),
+            due: Vec::new(),
+            last_target: None,
+            last_heartbeat: None,
+        }
+    }
+
+    /// The last peer that talked to `link`, if any.
+    pub fn peer(&self, link: LinkKind) -> Option<SocketAddr> {
+        self.links[link_index(link)].peer
+    }
+
+    /// Advance the autopilot and the physics by `dt_s`, ending at `now_s + dt_s`.
+    pub fn step(&mut self, now_s: f64, dt_s: f64) {
+        self.autopilot.update(now_s, &mut self.vehicle);
+        self.vehicle.step(dt_s);
+    }
+
+    /// Push the telemetry due at `now_s` on both links, and any status texts. A change of
+    /// mode, arming or system status is announced at once with an extra HEARTBEAT (MAVSDK
+    /// gives up on an offboard start that the heartbeat does not confirm within 3 s).
+    pub fn telemetry(&mut self, now_s: f64, out: &mut Vec<Outgoing>) {
+        let hb = self.autopilot.heartbeat();
+        let fields = (hb.base_mode, hb.custom_mode, hb.system_status);
+        if self.last_heartbeat != Some(fields) {
+            self.last_heartbeat = Some(fields);
+            if let Some(m) = self.build(ids::HEARTBEAT, now_s) {
+                self.send(LinkKind::Offboard, None, &m, out);
+                self.send(LinkKind::Gcs, None, &m, out);
+            }
+        }
+        for l in 0..2 {
+            self.due.clear();
+            self.links[l].telemetry.due(now_s, &mut self.due);
+            for k in 0..self.due.len() {
+                let id = self.due[k];
+                if let Some(m) = self.build(id, now_s) {
+                    let kind = self.links[l].kind;
+                    self.send(kind, None, &m, out);
+                }
+            }
+        }
+        for (severity, text) in self.autopilot.take_status_texts() {
+            let m =
+                MavMessage::STATUSTEXT(STATUSTEXT_DATA { severity: severity_of(severity), text: text.as_str().into() });
+            self.send(LinkKind::Offboard, None, &m, out);
+            self.send(LinkKind::Gcs, None, &m, out);
+        }
+    }
+
+    /// Handle the bytes `from` sent to `link` at `now_s`.
+    pub fn on_datagram(&mut self, now_s: f64, link: LinkKind, from: SocketAddr, bytes: &[u8], out: &mut Vec<Outgoing>) {
+        self.inbound.clear();
+        let dropped = decode_datagram(bytes, &mut self.inbound);
+        self.stats.dropped_in += dropped;
+        if !self.inbound.is_empty() {
+            self.links[link_index(link)].peer = Some(from);
+        }
+        let inbound = std::mem::take(&mut self.inbound);
+        for frame in &inbound {
+            self.stats.frames_in += 1;
+            match frame {
+                Inbound::Message { header, message } => self.on_message(now_s, link, from, header, message, out),
+                Inbound::UnknownCommand { header, command, target_system, target_component } => {
+                    if self.is_for_us(*target_system, *target_component) {
+                        let h = self.header(link);
+                        let mut bytes = Vec::with_capacity(16);
+                        encode_command_ack_raw(h, *command, MavResult::MAV_RESULT_UNSUPPORTED as u8, &mut bytes);
+                        self.stats.frames_out += 1;
+                        out.push(Outgoing { link, to: Some(from), bytes });
+                        tracing::debug!(system = self.system_id, command, from = header.system_id, "unknown command");
+                    } else {
+                        self.stats.not_for_us += 1;
+                    }
+                }
+            }
+        }
+        self.inbound = inbound;
+    }
+
+    fn is_for_us(&self, target_system: u8, target_component: u8) -> bool {
+        (target_system == 0 || target_system == self.system_id)
+            && (target_component == 0 || target_component == COMPONENT)
+    }
+
+    fn header(&mut self, link: LinkKind) -> MavHeader {
+        let l = &mut self.links[link_index(link)];
+        let h = MavHeader { system_id: u32::from(self.system_id), component_id: COMPONENT, sequence: l.sequence };
+        l.sequence = l.sequence.wrapping_add(1);
+        h
+    }
+
+    fn send(&mut self, link: LinkKind, to: Option<SocketAddr>, message: &MavMessage, out: &mut Vec<Outgoing>) {
+        let header = self.header(link);
+        let mut bytes = Vec::with_capacity(64);
+        encode(header, message, &mut bytes);
+        self.stats.frames_out += 1;
+        out.push(Outgoing { link, to, bytes });
+    }
+
+    fn on_message(
+        &mut self,
+        now_s: f64,
+        link: LinkKind,
+        from: SocketAddr,
+        _h: &MavHeader,
+        m: &MavMessage,
+        out: &mut Vec<Outgoing>,
+    ) {
+        use MavMessage as M;
+        let target = match m {
+            M::COMMAND_LONG(c) => Some((c.target_system, c.target_component)),
+            M::COMMAND_INT(c) => Some((c.target_system, c.target_component)),
+            M::PARAM_REQUEST_LIST(p) => Some((p.target_system, p.target_component)),
+            M::PARAM_REQUEST_READ(p) => Some((p.target_system, p.target_component)),
+            M::PARAM_SET(p) => Some((p.target_system, p.target_component)),
+            M::MISSION_REQUEST_LIST(p) => Some((p.target_system, p.target_component)),
+            M::SET_ATTITUDE_TARGET(p) => Some((p.target_system, p.target_component)),
+            _ => None,
+        };
+        if let Some((s, c)) = target {
+            if !self.is_for_us(s, c) {
+                self.stats.not_for_us += 1;
+                return;
+            }
+        }
+        match m {
+            M::COMMAND_LONG(c) => {
+                let p = [c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7];
+                self.on_command(now_s, link, from, c.command, p, out);
+            }
+            M::COMMAND_INT(c) => {
+                let p = [c.param1, c.param2, c.param3, c.param4, c.x as f32, c.y as f32, c.z];
+                self.on_command(now_s, link, from, c.command, p, out);
+            }
+            M::SET_ATTITUDE_TARGET(s) => {
+                let t = AttitudeTarget {
+                    q_wxyz: s.q,
+                    body_rate_radps: [s.body_roll_rate, s.body_pitch_rate, s.body_yaw_rate],
+                    thrust_norm: s.thrust,
+                    type_mask: s.type_mask.bits(),
+                };
+                match self.autopilot.offboard_setpoint(now_s, &t) {
+                    Ok(()) => self.last_target = Some(t),
+                    Err(e) => tracing::debug!(system = self.system_id, ?e, "setpoint rejected"),
+                }
+            }
+            M::PARAM_REQUEST_LIST(_) => {
+                for i in 0..self.autopilot.param_count() {
+                    if let Some(pv) = self.param_value(i) {
+                        self.send(link, Some(from), &pv, out);
+                    }
+                }
+            }
+            M::PARAM_REQUEST_READ(r) => {
+                let index = if r.param_index >= 0 {
+                    Some(r.param_index as usize)
+                } else {
+                    r.param_id
+                        .to_str()
+                        .ok()
+                        .and_then(|name| self.autopilot.param_by_name(name.trim_end_matches('\0')))
+                        .map(|(i, _)| i)
+                };
+                match index.and_then(|i| self.param_value(i)) {
+                    Some(pv) => self.send(link, Some(from), &pv, out),
+                    None => tracing::debug!(system = self.system_id, "PARAM_REQUEST_READ for an unknown parameter"),
+                }
+            }
+            M::PARAM_SET(p) => {
+                let name = p.param_id.to_str().unwrap_or("").trim_end_matches('\0').to_string();
+                match self.autopilot.param_set(&name, p.param_value) {
+                    Ok((i, _)) => {
+                        if let Some(pv) = self.param_value(i) {
+                            // PX4 broadcasts the new value on every link.
+                            self.send(link, Some(from), &pv, out);
+                            let other = if link == LinkKind::Gcs { LinkKind::Offboard } else { LinkKind::Gcs };
+                            self.send(other, None, &pv, out);
+                        }
+                    }
+                    Err(e) => {
+                        let text = format!("param {name}: {e:?}");
+                        let st = MavMessage::STATUSTEXT(STATUSTEXT_DATA {
+                            severity: MavSeverity::MAV_SEVERITY_WARNING,
+                            text: text.chars().take(50).collect::<String>().as_str().into(),
+                        });
+                        self.send(link, Some(from), &st, out);
+                        // Answer with the value it still has, so a client does not wait forever.
+                        if let Some((i, _)) = self.autopilot.param_by_name(&name) {
+                            if let Some(pv) = self.param_value(i) {
+                                self.send(link, Some(from), &pv, out);
+                            }
+                        }
+                    }
+                }
+            }
+            M::MISSION_REQUEST_LIST(_) => {
+                let mc =
+                    MavMessage::MISSION_COUNT(MISSION_COUNT_DATA { count: 0, target_system: 0, target_component: 0 });
+                self.send(link, Some(from), &mc, out);
+            }
+            // A request has tc1 = 0: answer with our time in tc1 and their ts1 echoed.
+            M::TIMESYNC(t) if t.tc1 == 0 => {
+                let reply = MavMessage::TIMESYNC(TIMESYNC_DATA { tc1: nanos(now_s), ts1: t.ts1 });
+                self.send(link, Some(from), &reply, out);
+            }
+            _ => {}
+        }
+    }
+
+    // MAVSDK and QGroundControl still send the legacy request commands (520 above all).
+    #[allow(deprecated)]
+    fn on_command(
+        &mut self,
+        now_s: f64,
+        link: LinkKind,
+        from: SocketAddr,
+        command: MavCmd,
+        p: [f32; 7],
+        out: &mut Vec<Outgoing>,
+    ) {
+        use MavCmd as C;
+        let result = match command {
+            C::MAV_CMD_COMPONENT_ARM_DISARM => {
+                let force = (p[1] - 21196.0).abs() < 0.5;
+                map_outcome(self.autopilot.command_arm(now_s, p[0] > 0.5, force, &self.vehicle))
+            }
+            C::MAV_CMD_DO_SET_MODE => {
+                let (base, main, sub) =
+                    (p[0].clamp(0.0, 255.0) as u8, p[1].clamp(0.0, 255.0) as u8, p[2].clamp(0.0, 255.0) as u8);
+                map_outcome(self.autopilot.command_set_mode(now_s, base, main, sub, &self.vehicle))
+            }
+            C::MAV_CMD_NAV_TAKEOFF => {
+                // param7 is the altitude above mean sea level (PX4); NaN: the default height.
+                let alt = if p[6].is_finite() { Some(f64::from(p[6]) - self.home.alt_m) } else { None };
+                map_outcome(self.autopilot.command_takeoff(now_s, alt, &self.vehicle))
+            }
+            C::MAV_CMD_NAV_LAND => map_outcome(self.autopilot.command_land(now_s, &self.vehicle)),
+            C::MAV_CMD_SET_MESSAGE_INTERVAL => {
+                let id = p[0];
+                if !(0.0..=1e6).contains(&id) {
+                    MavResult::MAV_RESULT_DENIED
+                } else {
+                    match self.links[link_index(link)].telemetry.set_interval(id as u32, p[1], now_s) {
+                        Ok(_) => MavResult::MAV_RESULT_ACCEPTED,
+                        Err(IntervalError::NotStreamable) => MavResult::MAV_RESULT_UNSUPPORTED,
+                        Err(IntervalError::BadInterval) => MavResult::MAV_RESULT_DENIED,
+                    }
+                }
+            }
+            C::MAV_CMD_REQUEST_MESSAGE => {
+                let id = p[0];
+                let msg = if (0.0..=1e6).contains(&id) { self.build(id as u32, now_s) } else { None };
+                match msg {
+                    Some(m) => {
+                        self.ack(link, from, command, MavResult::MAV_RESULT_ACCEPTED, out);
+                        self.send(link, Some(from), &m, out);
+                        return;
+                    }
+                    None => MavResult::MAV_RESULT_DENIED,
+                }
+            }
+            C::MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES
+            | C::MAV_CMD_REQUEST_PROTOCOL_VERSION
+            | C::MAV_CMD_GET_HOME_POSITION => {
+                let id = match command {
+                    C::MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES => ids::AUTOPILOT_VERSION,
+                    C::MAV_CMD_REQUEST_PROTOCOL_VERSION => ids::PROTOCOL_VERSION,
+                    _ => ids::HOME_POSITION,
+                };
+                self.ack(link, from, command, MavResult::MAV_RESULT_ACCEPTED, out);
+                if let Some(m) = self.build(id, now_s) {
+                    self.send(link, Some(from), &m, out);
+                }
+                return;
+            }
+            _ => MavResult::MAV_RESULT_UNSUPPORTED,
+        };
+        self.ack(link, from, command, result, out);
+    }
+
+    fn ack(&mut self, link: LinkKind, to: SocketAddr, command: MavCmd, result: MavResult, out: &mut Vec<Outgoing>) {
+        let m = MavMessage::COMMAND_ACK(COMMAND_ACK_DATA { command, result });
+        self.send(link, Some(to), &m, out);
+    }
+
+    fn param_value(&self, index: usize) -> Option<MavMessage> {
+        let (name, value) = self.autopilot.param_by_index(index)?;
+        let (param_value, param_type) = match value {
+            ParamValue::Int32(v) => (v as f32, MavParamType::MAV_PARAM_TYPE_INT32),
+            ParamValue::Real32(v) => (v, MavParamType::MAV_PARAM_TYPE_REAL32),
+        };
+        Some(MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
+            param_value,
+            param_count: self.autopilot.param_count() as u16,
+            param_index: index as u16,
+            param_id: name.into(),
+            param_type,
+        }))
+    }
+
+    /// Build message `id` from the vehicle's current state (None: not one we can send).
+    // PROTOCOL_VERSION is deprecated but QGroundControl still asks for it.
+    #[allow(deprecated)]
+    pub fn build(&self, id: u32, now_s: f64) -> Option<MavMessage> {
+        let s = &self.vehicle.state;
+        let t_ms = (now_s * 1000.0).max(0.0) as u32;
+        let (roll, pitch, yaw) = s.attitude.euler_angles();
+        let w = s.body_rate_radps;
+        Some(match id {
+            ids::HEARTBEAT => {
+                let hb = self.autopilot.heartbeat();
+                MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+                    custom_mode: hb.custom_mode,
+                    mavtype: MavType::MAV_TYPE_QUADROTOR,
+                    autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
+                    base_mode: MavModeFlag::from_bits_truncate(hb.base_mode),
+                    system_status: match hb.system_status {
+                        SystemStatus::Standby => MavState::MAV_STATE_STANDBY,
+                        SystemStatus::Active => MavState::MAV_STATE_ACTIVE,
+                        SystemStatus::Critical => MavState::MAV_STATE_CRITICAL,
+                    },
+                    mavlink_version: 3,
+                })
+            }
+            ids::SYS_STATUS => {
+                use MavSysStatusSensor as S;
+                let sensors = S::MAV_SYS_STATUS_SENSOR_3D_GYRO
+                    | S::MAV_SYS_STATUS_SENSOR_3D_ACCEL
+                    | S::MAV_SYS_STATUS_SENSOR_3D_MAG
+                    | S::MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+                    | S::MAV_SYS_STATUS_SENSOR_GPS
+                    | S::MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+                    | S::MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+                    | S::MAV_SYS_STATUS_SENSOR_YAW_POSITION
+                    | S::MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+                    | S::MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+                    | S::MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+                    | S::MAV_SYS_STATUS_PREARM_CHECK;
+                MavMessage::SYS_STATUS(SYS_STATUS_DATA {
+                    onboard_control_sensors_present: sensors,
+                    onboard_control_sensors_enabled: sensors,
+                    onboard_control_sensors_health: sensors,
+                    load: 100,
+                    voltage_battery: 16_200,
+                    current_battery: -1,
+                    drop_rate_comm: 0,
+                    errors_comm: 0,
+                    errors_count1: 0,
+                    errors_count2: 0,
+                    errors_count3: 0,
+                    errors_count4: 0,
+                    battery_remaining: 100,
+                })
+            }
+            ids::SYSTEM_TIME => MavMessage::SYSTEM_TIME(SYSTEM_TIME_DATA { time_unix_usec: 0, time_boot_ms: t_ms }),
+            ids::EXTENDED_SYS_STATE => MavMessage::EXTENDED_SYS_STATE(EXTENDED_SYS_STATE_DATA {
+                vtol_state: MavVtolState::MAV_VTOL_STATE_UNDEFINED,
+                landed_state: match self.autopilot.landed_state(&self.vehicle) {
+                    LandedState::OnGround => MavLandedState::MAV_LANDED_STATE_ON_GROUND,
+                    LandedState::Takeoff => MavLandedState::MAV_LANDED_STATE_TAKEOFF,
+                    LandedState::InAir => MavLandedState::MAV_LANDED_STATE_IN_AIR,
+                    LandedState::Landing => MavLandedState::MAV_LANDED_STATE_LANDING,
+                },
+            }),
+            ids::ATTITUDE => MavMessage::ATTITUDE(ATTITUDE_DATA {
+                time_boot_ms: t_ms,
+                roll: roll as f32,
+                pitch: pitch as f32,
+                yaw: yaw as f32,
+                rollspeed: w.x as f32,
+                pitchspeed: w.y as f32,
+                yawspeed: w.z as f32,
+            }),
+            ids::ATTITUDE_QUATERNION => {
+                let q = s.attitude;
+                MavMessage::ATTITUDE_QUATERNION(ATTITUDE_QUATERNION_DATA {
+                    time_boot_ms: t_ms,
+                    q1: q.w as f32,
+                    q2: q.i as f32,
+                    q3: q.j as f32,
+                    q4: q.k as f32,
+                    rollspeed: w.x as f32,
+                    pitchspeed: w.y as f32,
+                    yawspeed: w.z as f32,
+                })
+            }
+            ids::LOCAL_POSITION_NED => MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+                time_boot_ms: t_ms,
+                x: s.position_m.x as f32,
+                y: s.position_m.y as f32,
+                z: s.position_m.z as f32,
+                vx: s.velocity_mps.x as f32,
+                vy: s.velocity_mps.y as f32,
+                vz: s.velocity_mps.z as f32,
+            }),
+            ids::GLOBAL_POSITION_INT => {
+                let (lat, lon) = self.geodetic(s.position_m.x, s.position_m.y);
+                let v = s.velocity_mps;
+                let hdg = (yaw.to_degrees().rem_euclid(360.0) * 100.0) as u16;
+                MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA {
+                    time_boot_ms: t_ms,
+                    lat: (lat * 1e7) as i32,
+                    lon: (lon * 1e7) as i32,
+                    alt: ((self.home.alt_m - s.position_m.z) * 1000.0) as i32,
+                    relative_alt: (-s.position_m.z * 1000.0) as i32,
+                    vx: (v.x * 100.0).clamp(-32767.0, 32767.0) as i16,
+                    vy: (v.y * 100.0).clamp(-32767.0, 32767.0) as i16,
+                    vz: (v.z * 100.0).clamp(-32767.0, 32767.0) as i16,
+                    hdg,
+                })
+            }
+            ids::ATTITUDE_TARGET => {
+                let sp = self.vehicle.setpoint;
+                let q = sp.attitude;
+                let hover = self.autopilot.hover_throttle();
+                let thrust = (sp.thrust_n / self.vehicle.airframe.weight_n() * hover).clamp(0.0, 1.0);
+                MavMessage::ATTITUDE_TARGET(ATTITUDE_TARGET_DATA {
+                    time_boot_ms: t_ms,
+                    q: [q.w as f32, q.i as f32, q.j as f32, q.k as f32],
+                    body_roll_rate: sp.body_rate_radps.x as f32,
+                    body_pitch_rate: sp.body_rate_radps.y as f32,
+                    body_yaw_rate: sp.body_rate_radps.z as f32,
+                    thrust: thrust as f32,
+                    type_mask: AttitudeTargetTypemask::empty(),
+                })
+            }
+            ids::TIMESYNC => MavMessage::TIMESYNC(TIMESYNC_DATA { tc1: 0, ts1: nanos(now_s) }),
+            ids::HOME_POSITION => MavMessage::HOME_POSITION(HOME_POSITION_DATA {
+                latitude: (self.home.lat_deg * 1e7) as i32,
+                longitude: (self.home.lon_deg * 1e7) as i32,
+                altitude: (self.home.alt_m * 1000.0) as i32,
+                x: 0.0,
+                y: 0.0,
+                z: 0.0,
+                q: [1.0, 0.0, 0.0, 0.0],
+                approach_x: 0.0,
+                approach_y: 0.0,
+                approach_z: 0.0,
+            }),
+            ids::AUTOPILOT_VERSION => {
+                use MavProtocolCapability as P;
+                MavMessage::AUTOPILOT_VERSION(AUTOPILOT_VERSION_DATA {
+                    capabilities: P::MAV_PROTOCOL_CAPABILITY_MAVLINK2
+                        | P::MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+                        | P::MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                        | P::MAV_PROTOCOL_CAPABILITY_MISSION_INT
+                        | P::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST,
+                    uid: 0x5146_0000_0000_0000 | u64::from(self.system_id),
+                    // 0.1.0, release (type 0xFF), in PX4's encoding.
+                    flight_sw_version: 0x0001_00FF,
+                    middleware_sw_version: 0,
+                    os_sw_version: 0,
+                    board_version: 0,
+                    vendor_id: 0,
+                    product_id: 0,
+                    flight_custom_version: *b"quadform",
+                    middleware_custom_version: [0; 8],
+                    os_custom_version: [0; 8],
+                })
+            }
+            ids::PROTOCOL_VERSION => MavMessage::PROTOCOL_VERSION(PROTOCOL_VERSION_DATA {
+                version: 200,
+                min_version: 100,
+                max_version: 200,
+                spec_version_hash: [0; 8],
+                library_version_hash: [0; 8],
+            }),
+            _ => return None,
+        })
+    }
+
+    /// Latitude and longitude (degrees) of the local NED point (x north, y east).
+    fn geodetic(&self, north_m: f64, east_m: f64) -> (f64, f64) {
+        let lat = self.home.lat_deg + (north_m / EARTH_RADIUS_M).to_degrees();
+        let lon = self.home.lon_deg + (east_m / (EARTH_RADIUS_M * self.home.lat_deg.to_radians().cos())).to_degrees();
+        (lat, lon)
+    }
+}
+
+fn nanos(now_s: f64) -> i64 {
+    (now_s * 1e9) as i64
+}
+
+fn map_outcome(o: CommandOutcome) -> MavResult {
+    match o {
+        CommandOutcome::Accepted => MavResult::MAV_RESULT_ACCEPTED,
+        CommandOutcome::TemporarilyRejected => MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
+        CommandOutcome::Denied => MavResult::MAV_RESULT_DENIED,
+        CommandOutcome::Unsupported => MavResult::MAV_RESULT_UNSUPPORTED,
+        CommandOutcome::Failed => MavResult::MAV_RESULT_FAILED,
+    }
+}
+
+fn severity_of(s: Severity) -> MavSeverity {
+    match s {
+        Severity::Emergency => MavSeverity::MAV_SEVERITY_EMERGENCY,
+        Severity::Alert => MavSeverity::MAV_SEVERITY_ALERT,
+        Severity::Critical => MavSeverity::MAV_SEVERITY_CRITICAL,
+        Severity::Error => MavSeverity::MAV_SEVERITY_ERROR,
+        Severity::Warning => MavSeverity::MAV_SEVERITY_WARNING,
+        Severity::Notice => MavSeverity::MAV_SEVERITY_NOTICE,
+        Severity::Info => MavSeverity::MAV_SEVERITY_INFO,
+        Severity::Debug => MavSeverity::MAV_SEVERITY_DEBUG,
+    }
+}

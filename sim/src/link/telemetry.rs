@@ -1,0 +1,187 @@
+//! Which messages a link streams, how often, and when each is next due.
+//!
+//! Each link starts with PX4's default rates for its kind (the offboard/API link is PX4's
+//! "onboard" mode, the ground-station link its "normal" mode) and any message's rate can be
+//! changed with `MAV_CMD_SET_MESSAGE_INTERVAL`. Time is simulated time, passed in: the
+//! scheduler is pure, and its output is the list of message ids due now.
+
+/// The two links every vehicle has.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LinkKind {
+    /// The offboard/API link (PX4 SITL: binds 14580+i, sends to 14540+i).
+    Offboard,
+    /// The ground-station link (PX4 SITL: binds 18570+i, sends to 14550).
+    Gcs,
+}
+
+/// Message ids of the common dialect the vehicle can stream.
+pub mod ids {
+    pub const HEARTBEAT: u32 = 0;
+    pub const SYS_STATUS: u32 = 1;
+    pub const SYSTEM_TIME: u32 = 2;
+    pub const ATTITUDE: u32 = 30;
+    pub const ATTITUDE_QUATERNION: u32 = 31;
+    pub const LOCAL_POSITION_NED: u32 = 32;
+    pub const GLOBAL_POSITION_INT: u32 = 33;
+    pub const ATTITUDE_TARGET: u32 = 83;
+    pub const TIMESYNC: u32 = 111;
+    pub const HOME_POSITION: u32 = 242;
+    pub const EXTENDED_SYS_STATE: u32 = 245;
+    pub const AUTOPILOT_VERSION: u32 = 148;
+    pub const PROTOCOL_VERSION: u32 = 300;
+}
+
+/// The messages that can be streamed, in a fixed order (the scheduler's slots).
+pub const STREAMABLE: [u32; 11] = [
+    ids::HEARTBEAT,
+    ids::SYS_STATUS,
+    ids::SYSTEM_TIME,
+    ids::ATTITUDE,
+    ids::ATTITUDE_QUATERNION,
+    ids::LOCAL_POSITION_NED,
+    ids::GLOBAL_POSITION_INT,
+    ids::ATTITUDE_TARGET,
+    ids::TIMESYNC,
+    ids::HOME_POSITION,
+    ids::EXTENDED_SYS_STATE,
+];
+
+/// PX4's default rate of `id` on a link of `kind`, Hz (0 = not streamed by default).
+pub fn default_rate_hz(kind: LinkKind, id: u32) -> f64 {
+    use ids::*;
+    match (kind, id) {
+        (_, HEARTBEAT) => 1.0,
+        (LinkKind::Offboard, ATTITUDE) => 100.0,
+        (LinkKind::Offboard, ATTITUDE_QUATERNION) => 50.0,
+        (LinkKind::Offboard, GLOBAL_POSITION_INT) => 50.0,
+        (LinkKind::Offboard, LOCAL_POSITION_NED) => 30.0,
+        (LinkKind::Offboard, ATTITUDE_TARGET) => 10.0,
+        (LinkKind::Offboard, TIMESYNC) => 10.0,
+        (LinkKind::Offboard, EXTENDED_SYS_STATE) => 5.0,
+        (LinkKind::Offboard, SYS_STATUS) => 5.0,
+        (LinkKind::Offboard, SYSTEM_TIME) => 1.0,
+        (LinkKind::Gcs, ATTITUDE) => 15.0,
+        (LinkKind::Gcs, ATTITUDE_QUATERNION) => 10.0,
+        (LinkKind::Gcs, GLOBAL_POSITION_INT) => 5.0,
+        (LinkKind::Gcs, LOCAL_POSITION_NED) => 1.0,
+        (LinkKind::Gcs, ATTITUDE_TARGET) => 2.0,
+        (LinkKind::Gcs, SYS_STATUS) => 1.0,
+        (LinkKind::Gcs, EXTENDED_SYS_STATE) => 1.0,
+        (LinkKind::Gcs, SYSTEM_TIME) => 1.0,
+        (LinkKind::Gcs, TIMESYNC) => 1.0,
+        (_, HOME_POSITION) => 0.5,
+        _ => 0.0,
+    }
+}
+
+/// Why a rate change was refused.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum IntervalError {
+    /// The message cannot be streamed by this vehicle.
+    NotStreamable,
+    /// The interval is not −1, 0 or a positive number of microseconds.
+    BadInterval,
+}
+
+/// The stream schedule of one link.
+#[derive(Clone, Debug)]
+pub struct Telemetry {
+    kind: LinkKind,
+    interval_s: [f64; STREAMABLE.len()], // ∞ = off
+    next_due_s: [f64; STREAMABLE.len()],
+}
+
+impl Telemetry {
+    /// PX4's defaults for `kind`, the first messages due at `now_s`.
+    pub fn new(kind: LinkKind, now_s: f64) -> Self {
+        let mut t = Self { kind, interval_s: [f64::INFINITY; STREAMABLE.len()], next_due_s: [now_s; STREAMABLE.len()] };
+        for (slot, &id) in STREAMABLE.iter().enumerate() {
+            t.interval_s[slot] = rate_to_interval(default_rate_hz(kind, id));
+        }
+        t
+    }
+
+    /// `MAV_CMD_SET_MESSAGE_INTERVAL`: `interval_us` −1 stops the message, 0 restores the
+    /// default, a positive value sets the interval. Returns the new interval in s (∞ = off).
+    pub fn set_interval(&mut self, id: u32, interval_us: f32, now_s: f64) -> Result<f64, IntervalError> {
+        let slot = STREAMABLE.iter().position(|&s| s == id).ok_or(IntervalError::NotStreamable)?;
+        let interval = if interval_us == -1.0 {
+            f64::INFINITY
+        } else if interval_us == 0.0 {
+            rate_to_interval(default_rate_hz(self.kind, id))
+        } else if interval_us.is_finite() && interval_us > 0.0 {
+            // No faster than 1 kHz: the physics rate.
+            (f64::from(interval_us) * 1e-6).max(1e-3)
+        } else {
+            return Err(IntervalError::BadInterval);
+        };
+        self.interval_s[slot] = interval;
+        self.next_due_s[slot] = now_s;
+        Ok(interval)
+    }
+
+    /// The interval of `id`, s (∞ = off), or None if it cannot be streamed.
+    pub fn interval_s(&self, id: u32) -> Option<f64> {
+        STREAMABLE.iter().position(|&s| s == id).map(|slot| self.interval_s[slot])
+    }
+
+    /// Push the ids due at `now_s` into `out` and schedule their next time.
+    pub fn due(&mut self, now_s: f64, out: &mut Vec<u32>) {
+        for (slot, &id) in STREAMABLE.iter().enumerate() {
+            let interval = self.interval_s[slot];
+            if interval.is_finite() && now_s + 1e-9 >= self.next_due_s[slot] {
+                out.push(id);
+                // Keep the phase (no drift), but never fall more than one interval behind.
+                self.next_due_s[slot] = (self.next_due_s[slot] + interval).max(now_s + 0.5 * interval);
+            }
+        }
+    }
+}
+
+fn rate_to_interval(rate_hz: f64) -> f64 {
+    if rate_hz > 0.0 {
+        1.0 / rate_hz
+    } else {
+        f64::INFINITY
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn count(t: &mut Telemetry, id: u32, seconds: f64) -> usize {
+        let mut n = 0;
+        let mut out = Vec::new();
+        for k in 0..(seconds * 1000.0) as usize {
+            out.clear();
+            t.due(k as f64 * 1e-3, &mut out);
+            n += out.iter().filter(|&&x| x == id).count();
+        }
+        n
+    }
+
+    #[test]
+    fn default_rates_are_px4s() {
+        let mut t = Telemetry::new(LinkKind::Offboard, 0.0);
+        assert_eq!(count(&mut t, ids::ATTITUDE, 2.0), 200);
+        let mut t = Telemetry::new(LinkKind::Offboard, 0.0);
+        assert_eq!(count(&mut t, ids::HEARTBEAT, 2.0), 2);
+        let mut t = Telemetry::new(LinkKind::Gcs, 0.0);
+        assert_eq!(count(&mut t, ids::ATTITUDE, 2.0), 30);
+    }
+
+    #[test]
+    fn intervals_can_be_changed_stopped_and_restored() {
+        let mut t = Telemetry::new(LinkKind::Offboard, 0.0);
+        assert_eq!(t.set_interval(ids::LOCAL_POSITION_NED, 10_000.0, 0.0), Ok(0.01));
+        assert_eq!(count(&mut t, ids::LOCAL_POSITION_NED, 1.0), 100);
+        assert_eq!(t.set_interval(ids::ATTITUDE, -1.0, 0.0), Ok(f64::INFINITY));
+        assert_eq!(count(&mut t, ids::ATTITUDE, 1.0), 0);
+        assert!(t.set_interval(ids::ATTITUDE, 0.0, 0.0).is_ok());
+        assert_eq!(t.interval_s(ids::ATTITUDE), Some(0.01));
+        assert_eq!(t.set_interval(9999, 1000.0, 0.0), Err(IntervalError::NotStreamable));
+        assert_eq!(t.set_interval(ids::ATTITUDE, f32::NAN, 0.0), Err(IntervalError::BadInterval));
+        assert_eq!(t.set_interval(ids::ATTITUDE, -5.0, 0.0), Err(IntervalError::BadInterval));
+    }
+}

@@ -1,0 +1,126 @@
+//! `quadform sim`: the simulated vehicles as PX4-SITL-style MAVLink endpoints over UDP.
+//!
+//! Builds the vehicles (from a mission, or a grid of landed vehicles) and hands them to the
+//! sim crate's fleet runner, which owns the sockets and the real-time loop.
+
+use std::net::IpAddr;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+
+use nalgebra::{UnitQuaternion, Vector3};
+use quadform_sim::autopilot::Autopilot;
+use quadform_sim::fleet::{self, FleetOptions};
+use quadform_sim::link::{GeoPoint, PortPlan, VehicleNode};
+use quadform_sim::{Airframe, AttitudeGains, Ground, Profile, RigidBodyState, Vehicle};
+
+use crate::cli::{Failure, SimArgs};
+use crate::mission::Mission;
+
+pub fn run(args: &SimArgs) -> Result<(), Failure> {
+    let host: IpAddr =
+        args.host.parse().map_err(|_| Failure::input(format!("--host {} is not an IP address", args.host)))?;
+    let ports = PortPlan {
+        host,
+        offboard_bind_base: args.offboard_bind_base,
+        offboard_remote_base: args.offboard_remote_base,
+        gcs_bind_base: args.gcs_bind_base,
+        gcs_remote_port: args.gcs_remote_port,
+    };
+    let home = GeoPoint { lat_deg: args.home_lat_deg, lon_deg: args.home_lon_deg, alt_m: args.home_alt_m };
+    if !(home.lat_deg.abs() < 89.0 && home.lon_deg.abs() <= 180.0 && home.alt_m.is_finite()) {
+        return Err(Failure::input("--home-lat-deg must be within ±89°, --home-lon-deg within ±180°"));
+    }
+    let vehicles = match (&args.mission, args.vehicles) {
+        (Some(path), None) => {
+            let m = Mission::load(path).map_err(|e| Failure::input(e.to_string()))?;
+            m.vehicles
+                .iter()
+                .map(|v| (v.id, Vehicle::new(m.airframe, m.profile, m.attitude_gains, v.initial_state, m.ground)))
+                .collect::<Vec<_>>()
+        }
+        (None, Some(n)) => {
+            if n == 0 || n > 255 {
+                return Err(Failure::input(format!(
+                    "--vehicles {n}: between 1 and 255 (MAVLink system ids are 8-bit)"
+                )));
+            }
+            if !(args.spacing_m.is_finite() && args.spacing_m > 0.0) {
+                return Err(Failure::input("--spacing-m must be a positive number"));
+            }
+            let airframe = Airframe::paper();
+            let profile = match args.profile.as_str() {
+                "realistic" => Profile::realistic(&airframe, 2.5),
+                "ideal" => Profile::ideal(),
+                other => return Err(Failure::input(format!("--profile must be ideal or realistic, not {other}"))),
+            };
+            let side = (n as f64).sqrt().ceil() as usize;
+            (0..n)
+                .map(|i| {
+                    let p = Vector3::new(args.spacing_m * (i / side) as f64, args.spacing_m * (i % side) as f64, 0.0);
+                    let mut s = RigidBodyState::at_rest(p);
+                    s.attitude = UnitQuaternion::identity();
+                    (
+                        (i + 1) as u8,
+                        Vehicle::new(airframe, profile, AttitudeGains::default(), s, Some(Ground { z_m: 0.0 })),
+                    )
+                })
+                .collect()
+        }
+        _ => return Err(Failure::input("give either --mission MISSION or --vehicles N")),
+    };
+    let nodes: Vec<VehicleNode> = vehicles
+        .into_iter()
+        .map(|(id, v)| {
+            let ap = Autopilot::new(&v.airframe, &v.profile, v.law.gains);
+            VehicleNode::new(id, v, ap, home, 0.0)
+        })
+        .collect();
+    let n = nodes.len();
+    ports.check(n).map_err(Failure::input)?;
+    if !args.quiet {
+        let first = ports.vehicle(0);
+        let last = ports.vehicle(n - 1);
+        println!(
+            "quadform sim: {n} vehicle{} (system ids 1–{n}), {}× real time",
+            if n == 1 { "" } else { "s" },
+            args.speed_factor
+        );
+        println!(
+            "  offboard links: bind {}–{}, send to {}–{}",
+            first.offboard_bind.port(),
+            last.offboard_bind.port(),
+            first.offboard_remote.port(),
+            last.offboard_remote.port()
+        );
+        println!(
+            "  ground-station links: bind {}–{}, send to {}",
+            first.gcs_bind.port(),
+            last.gcs_bind.port(),
+            first.gcs_remote
+        );
+        println!("  Ctrl-C stops.");
+    }
+    let options =
+        FleetOptions { ports, speed_factor: args.speed_factor, duration_s: args.duration_s, physics_dt_s: 0.001 };
+    let report = fleet::run(nodes, options, Arc::new(AtomicBool::new(false))).map_err(Failure::input)?;
+    if !args.quiet {
+        println!(
+            "ran {:.1} s of simulated time in {:.1} s: {} physics ticks, {:.3} % on time (worst {:.2} ms late), CPU {}",
+            report.sim_time_s,
+            report.wall_time_s,
+            report.ticks,
+            100.0 * report.on_time_fraction(),
+            report.worst_lateness_s * 1e3,
+            report.cpu_time_s.map_or("unknown".to_string(), |c| format!(
+                "{:.1} s ({:.0} % of one core)",
+                c,
+                100.0 * c / report.wall_time_s.max(1e-9)
+            )),
+        );
+        println!(
+            "frames: {} in ({} dropped), {} out ({} send errors)",
+            report.frames_in, report.dropped_in, report.frames_out, report.send_errors
+        );
+    }
+    Ok(())
+}
