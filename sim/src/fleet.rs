@@ -2,13 +2,17 @@
 //!
 //! The shell around [`VehicleNode`]s. It binds two UDP sockets per vehicle (the port plan of
 //! [`PortPlan`]), receives on a small tokio runtime in a second thread (one task per socket, so
-//! an idle socket costs nothing), and runs the physics on this thread at a fixed 1 kHz paced
-//! against the wall clock (scaled by the speed factor): each tick drains what arrived, steps
-//! every vehicle's autopilot and physics, and sends what is due. Simulated time, not the wall
+//! an idle socket costs nothing), sends from a third (the send syscalls are most of the work,
+//! and on a 2-core machine they belong on the other core), and runs the physics on this thread
+//! at a fixed 1 kHz paced against the wall clock (scaled by the speed factor): each tick drains
+//! what arrived, steps every vehicle's autopilot and physics, and hands what is due to the
+//! sending thread. Simulated time, not the wall
 //! clock, drives every timestamp, so a vehicle behaves the same at any speed factor.
 //!
 //! A tick *meets its deadline* when it has finished before its slot in wall time ends; the
 //! report counts them, which is how real-time operation is measured (docs/performance.md).
+//! The loop may run up to [`LEAD`] (5 ms) ahead of the wall clock, so that a late wake-up from
+//! `sleep` does not make the following ticks miss their slots.
 
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -17,6 +21,10 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use crate::link::{LinkKind, Outgoing, PortPlan, VehicleNode};
+
+/// How far the physics may run ahead of the wall clock. An inbound message is applied at most
+/// one tick plus this much later than it would be with exact pacing.
+const LEAD: Duration = Duration::from_millis(5);
 
 /// How to run a fleet.
 #[derive(Clone, Copy, Debug)]
@@ -128,11 +136,21 @@ pub fn run(mut nodes: Vec<VehicleNode>, options: FleetOptions, stop: Arc<AtomicB
         receivers.push((i, LinkKind::Offboard, ro));
         receivers.push((i, LinkKind::Gcs, rg));
     }
+    let remotes: Vec<(SocketAddr, SocketAddr)> = sockets.iter().map(|s| (s.offboard_remote, s.gcs_remote)).collect();
+    let (batches, batch_rx) = mpsc::channel::<Vec<Datagram>>();
+    let sender_thread = std::thread::Builder::new()
+        .name("quadform-sim-tx".into())
+        .spawn(move || transmit(sockets, batch_rx))
+        .map_err(|e| format!("cannot start the sending thread: {e}"))?;
     let stop_rx = stop.clone();
+    let (ready_tx, ready_rx) = mpsc::channel::<()>();
     let receiver_thread = std::thread::Builder::new()
         .name("quadform-sim-rx".into())
-        .spawn(move || receive(receivers, tx, stop_rx))
+        .spawn(move || receive(receivers, tx, stop_rx, ready_tx))
         .map_err(|e| format!("cannot start the receiver thread: {e}"))?;
+    // The clock starts once every socket is being listened to (registering 510 sockets takes a
+    // while, and it should not count against the first ticks).
+    let _ = ready_rx.recv_timeout(Duration::from_secs(10));
 
     tracing::info!(vehicles = n, speed = options.speed_factor, "simulator running");
     let dt = options.physics_dt_s;
@@ -149,10 +167,11 @@ pub fn run(mut nodes: Vec<VehicleNode>, options: FleetOptions, stop: Arc<AtomicB
         if options.duration_s.is_some_and(|d| now_s >= d - 1e-9) {
             break;
         }
+        let mut batch = Vec::with_capacity(256);
         while let Ok(a) = rx.try_recv() {
-            if let (Some(node), Some(s)) = (nodes.get_mut(a.vehicle), sockets.get(a.vehicle)) {
+            if let Some(node) = nodes.get_mut(a.vehicle) {
                 node.on_datagram(now_s, a.link, a.from, &a.bytes, &mut out);
-                report.send_errors += send(s, node, &mut out);
+                address(a.vehicle, &remotes, node, &mut out, &mut batch);
             }
         }
         for node in &mut nodes {
@@ -160,16 +179,23 @@ pub fn run(mut nodes: Vec<VehicleNode>, options: FleetOptions, stop: Arc<AtomicB
         }
         tick += 1;
         let now_s = tick as f64 * dt;
-        for (node, s) in nodes.iter_mut().zip(&sockets) {
+        for (i, node) in nodes.iter_mut().enumerate() {
             node.telemetry(now_s, &mut out);
-            report.send_errors += send(s, node, &mut out);
+            address(i, &remotes, node, &mut out, &mut batch);
+        }
+        if !batch.is_empty() && batches.send(batch).is_err() {
+            return Err("the sending thread stopped".to_string());
         }
         report.ticks = tick;
         deadline += wall_dt;
         let now = Instant::now();
         if now <= deadline {
             report.ticks_on_time += 1;
-            std::thread::sleep(deadline - now);
+            // Run up to LEAD ahead of the wall clock: a late wake-up (on a shared VM the 99.9th
+            // percentile is over a millisecond) then eats into the lead, not into the next slot.
+            if let Some(wait) = (deadline - now).checked_sub(LEAD) {
+                std::thread::sleep(wait);
+            }
         } else {
             report.worst_lateness_s = report.worst_lateness_s.max((now - deadline).as_secs_f64());
             if now - deadline > Duration::from_millis(100) {
@@ -190,6 +216,8 @@ pub fn run(mut nodes: Vec<VehicleNode>, options: FleetOptions, stop: Arc<AtomicB
     }
     stop.store(true, Ordering::Relaxed);
     let _ = receiver_thread.join();
+    drop(batches);
+    report.send_errors = sender_thread.join().unwrap_or(0);
     report.sim_time_s = tick as f64 * dt;
     report.wall_time_s = started.elapsed().as_secs_f64();
     report.cpu_time_s = match (cpu0, process_cpu_time_s()) {
@@ -204,30 +232,57 @@ pub fn run(mut nodes: Vec<VehicleNode>, options: FleetOptions, stop: Arc<AtomicB
     Ok(report)
 }
 
-/// Send (and empty) `out`, one vehicle's frames; returns the number of failed sends.
-/// A frame for "everyone on the link" goes to the link's default remote and to the last peer
-/// that talked to it, if that is someone else.
-fn send(s: &Sockets, node: &VehicleNode, out: &mut Vec<Outgoing>) -> u64 {
-    let mut errors = 0;
+/// One datagram for the sending thread.
+struct Datagram {
+    vehicle: usize,
+    link: LinkKind,
+    to: SocketAddr,
+    bytes: Vec<u8>,
+}
+
+/// Move one vehicle's frames from `out` into `batch`, resolving where each goes: a frame for
+/// "everyone on the link" goes to the link's default remote and to the last peer that talked
+/// to it, if that is someone else.
+fn address(
+    vehicle: usize,
+    remotes: &[(SocketAddr, SocketAddr)],
+    node: &VehicleNode,
+    out: &mut Vec<Outgoing>,
+    batch: &mut Vec<Datagram>,
+) {
+    let (offboard_remote, gcs_remote) = remotes[vehicle];
     for o in out.drain(..) {
-        let (socket, remote) = match o.link {
-            LinkKind::Offboard => (&s.offboard, s.offboard_remote),
-            LinkKind::Gcs => (&s.gcs, s.gcs_remote),
-        };
-        let mut to_one = |addr: SocketAddr| {
-            // Nobody listening is normal for a simulator (ICMP refusals): not an error.
-            if let Err(e) = socket.send_to(&o.bytes, addr) {
-                if e.kind() != std::io::ErrorKind::ConnectionRefused {
-                    errors += 1;
-                }
-            }
+        let remote = match o.link {
+            LinkKind::Offboard => offboard_remote,
+            LinkKind::Gcs => gcs_remote,
         };
         match o.to {
-            Some(addr) => to_one(addr),
+            Some(to) => batch.push(Datagram { vehicle, link: o.link, to, bytes: o.bytes }),
             None => {
-                to_one(remote);
                 if let Some(peer) = node.peer(o.link).filter(|p| *p != remote) {
-                    to_one(peer);
+                    batch.push(Datagram { vehicle, link: o.link, to: peer, bytes: o.bytes.clone() });
+                }
+                batch.push(Datagram { vehicle, link: o.link, to: remote, bytes: o.bytes });
+            }
+        }
+    }
+}
+
+/// The sending thread: the syscalls of a tick's datagrams run on the other core, so the
+/// physics thread keeps its slack. Returns the number of sends the OS refused.
+fn transmit(sockets: Vec<Sockets>, batches: mpsc::Receiver<Vec<Datagram>>) -> u64 {
+    let mut errors = 0;
+    for batch in batches {
+        for d in batch {
+            let Some(s) = sockets.get(d.vehicle) else { continue };
+            let socket = match d.link {
+                LinkKind::Offboard => &s.offboard,
+                LinkKind::Gcs => &s.gcs,
+            };
+            // Nobody listening is normal for a simulator (ICMP refusals): not an error.
+            if let Err(e) = socket.send_to(&d.bytes, d.to) {
+                if e.kind() != std::io::ErrorKind::ConnectionRefused {
+                    errors += 1;
                 }
             }
         }
@@ -236,7 +291,12 @@ fn send(s: &Sockets, node: &VehicleNode, out: &mut Vec<Outgoing>) -> u64 {
 }
 
 /// The receiving thread: one task per socket, each forwarding datagrams to the physics thread.
-fn receive(sockets: Vec<(usize, LinkKind, UdpSocket)>, tx: mpsc::Sender<Arrival>, stop: Arc<AtomicBool>) {
+fn receive(
+    sockets: Vec<(usize, LinkKind, UdpSocket)>,
+    tx: mpsc::Sender<Arrival>,
+    stop: Arc<AtomicBool>,
+    ready: mpsc::Sender<()>,
+) {
     let runtime = match tokio::runtime::Builder::new_current_thread().enable_io().enable_time().build() {
         Ok(rt) => rt,
         Err(e) => {
@@ -250,23 +310,37 @@ fn receive(sockets: Vec<(usize, LinkKind, UdpSocket)>, tx: mpsc::Sender<Arrival>
             if socket.set_nonblocking(true).is_err() {
                 continue;
             }
-            let Ok(socket) = tokio::net::UdpSocket::from_std(socket) else { continue };
+            // Readable interest only: the physics thread sends on the same socket, and a
+            // writable interest would wake this thread on every one of those sends.
+            // SAFETY: a `std::net::UdpSocket` owns its file descriptor, keeps the same one for
+            // its whole life and closes it only when dropped, which is when the AsyncFd drops it.
+            let registered =
+                unsafe { tokio::io::unix::AsyncFd::register_with_interest(socket, tokio::io::Interest::READABLE) };
+            let Ok(socket) = registered else {
+                continue;
+            };
             let tx = tx.clone();
             tokio::spawn(async move {
                 let mut buf = vec![0u8; 65536];
                 loop {
-                    match socket.recv_from(&mut buf).await {
-                        Ok((len, from)) => {
+                    let Ok(mut ready) = socket.readable().await else { break };
+                    match ready.try_io(|s| s.get_ref().recv_from(&mut buf)) {
+                        Ok(Ok((len, from))) => {
                             if tx.send(Arrival { vehicle, link, from, bytes: buf[..len].to_vec() }).is_err() {
                                 break;
                             }
                         }
                         // ICMP port-unreachable from an earlier send, and the like: keep going.
-                        Err(_) => continue,
+                        Ok(Err(_)) => continue,
+                        // Not ready after all (readiness is cleared by try_io): wait again.
+                        Err(_would_block) => continue,
                     }
                 }
             });
         }
+        // Let every task reach its first await (its socket registered and polled) before saying so.
+        tokio::task::yield_now().await;
+        let _ = ready.send(());
         let ctrl_c = tokio::signal::ctrl_c();
         tokio::pin!(ctrl_c);
         loop {

@@ -103,7 +103,10 @@ fn link_index(kind: LinkKind) -> usize {
 impl VehicleNode {
     /// A vehicle with system id `system_id` whose local origin is `home`, at time `now_s`.
     pub fn new(system_id: u8, vehicle: Vehicle, autopilot: Autopilot, home: GeoPoint, now_s: f64) -> Self {
-        let link = |kind| Link { kind, telemetry: Telemetry::new(kind, now_s), peer: None, sequence: 0 };
+        // Each vehicle streams at its own phase (golden-ratio spread), so a fleet's telemetry is
+        // spread over the milliseconds instead of bursting in one.
+        let phase = (f64::from(system_id) * 0.618_033_988_75).fract();
+        let link = |kind| Link { kind, telemetry: Telemetry::staggered(kind, now_s, phase), peer: None, sequence: 0 };
         Self {
             system_id,
             vehicle,

@@ -94,9 +94,21 @@ pub struct Telemetry {
 impl Telemetry {
     /// PX4's defaults for `kind`, the first messages due at `now_s`.
     pub fn new(kind: LinkKind, now_s: f64) -> Self {
+        Self::staggered(kind, now_s, 0.0)
+    }
+
+    /// PX4's defaults for `kind`, each message's first time shifted by `phase` (0–1) of its
+    /// interval. A fleet gives each vehicle its own phase so that 255 vehicles do not all send
+    /// their 100 Hz ATTITUDE in the same millisecond.
+    pub fn staggered(kind: LinkKind, now_s: f64, phase: f64) -> Self {
+        let phase = if phase.is_finite() { phase.rem_euclid(1.0) } else { 0.0 };
         let mut t = Self { kind, interval_s: [f64::INFINITY; STREAMABLE.len()], next_due_s: [now_s; STREAMABLE.len()] };
         for (slot, &id) in STREAMABLE.iter().enumerate() {
-            t.interval_s[slot] = rate_to_interval(default_rate_hz(kind, id));
+            let interval = rate_to_interval(default_rate_hz(kind, id));
+            t.interval_s[slot] = interval;
+            if interval.is_finite() {
+                t.next_due_s[slot] = now_s + phase * interval;
+            }
         }
         t
     }
