@@ -118,6 +118,16 @@ pub struct BenchArgs {
     pub mission: Option<PathBuf>,
 }
 
+/// `println!` that does not panic when stdout is closed (`quadform … | head`): a command's
+/// report is best effort, its files and exit code are what count.
+#[macro_export]
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout(), $($arg)*);
+    }};
+}
+
 /// An error and the exit code it maps to.
 #[derive(Debug)]
 pub struct Failure {

@@ -86,3 +86,23 @@ fn help_names_every_command() {
         assert!(text.contains(c), "{text}");
     }
 }
+
+#[test]
+fn a_closed_stdout_is_not_a_crash() {
+    // `quadform simulate … | head -1`: the reader goes away before the report is printed.
+    let out = scratch("pipe");
+    let child = bin()
+        .args(["simulate", "--out"])
+        .arg(&out)
+        .arg(mission("paper.toml"))
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn();
+    let Ok(mut child) = child else { panic!("could not run quadform") };
+    drop(child.stdout.take()); // close the read end at once
+    let status = child.wait_with_output();
+    let Ok(status) = status else { panic!("no exit status") };
+    assert!(status.status.success(), "{}", String::from_utf8_lossy(&status.stderr));
+    assert!(!String::from_utf8_lossy(&status.stderr).contains("panicked"));
+    assert!(out.join("summary.json").exists());
+}

@@ -13,11 +13,11 @@ pub fn run(args: &BenchArgs) -> Result<(), Failure> {
     if !(args.seconds.is_finite() && args.seconds >= 0.0) {
         return Err(Failure::input("--seconds must be a non-negative number"));
     }
-    println!("quadform bench: lockstep control tick + physics step, release build = {}", !cfg!(debug_assertions));
+    crate::say!("quadform bench: lockstep control tick + physics step, release build = {}", !cfg!(debug_assertions));
     if let Some(path) = &args.mission {
         let mission = Mission::load(path).map_err(|e| Failure::input(e.to_string()))?;
         let t = time_runs(&mission, args.seconds);
-        println!(
+        crate::say!(
             "mission {:<20} {:>4} vehicles {:>9} vehicle-steps  median {:>8.3} ms  best {:>8.3} ms  ({} runs)  {:>6.1} ns/vehicle-step",
             mission.name,
             t.vehicles,
@@ -36,7 +36,7 @@ pub fn run(args: &BenchArgs) -> Result<(), Failure> {
         let duration = (2_000_000.0 / n as f64 / 1000.0).clamp(0.05, 2.0);
         let mission = synthetic_mission(n, realistic, duration);
         let t = time_runs(&mission, args.seconds);
-        println!(
+        crate::say!(
             "{:>5} vehicles ({:>9} profile) {:>9} vehicle-steps/run, {:>5} runs: {:>6.1} ns/vehicle-step = {:>5.2} M vehicle-steps/s on one core",
             n,
             args.profile,

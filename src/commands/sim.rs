@@ -80,31 +80,31 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
     if !args.quiet {
         let first = ports.vehicle(0);
         let last = ports.vehicle(n - 1);
-        println!(
+        crate::say!(
             "quadform sim: {n} vehicle{} (system ids 1–{n}), {}× real time",
             if n == 1 { "" } else { "s" },
             args.speed_factor
         );
-        println!(
+        crate::say!(
             "  offboard links: bind {}–{}, send to {}–{}",
             first.offboard_bind.port(),
             last.offboard_bind.port(),
             first.offboard_remote.port(),
             last.offboard_remote.port()
         );
-        println!(
+        crate::say!(
             "  ground-station links: bind {}–{}, send to {}",
             first.gcs_bind.port(),
             last.gcs_bind.port(),
             first.gcs_remote
         );
-        println!("  Ctrl-C stops.");
+        crate::say!("  Ctrl-C stops.");
     }
     let options =
         FleetOptions { ports, speed_factor: args.speed_factor, duration_s: args.duration_s, physics_dt_s: 0.001 };
     let report = fleet::run(nodes, options, Arc::new(AtomicBool::new(false))).map_err(Failure::input)?;
     if !args.quiet {
-        println!(
+        crate::say!(
             "ran {:.1} s of simulated time in {:.1} s: {} physics ticks, {:.3} % on time (worst {:.2} ms late), CPU {}",
             report.sim_time_s,
             report.wall_time_s,
@@ -117,9 +117,12 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
                 100.0 * c / report.wall_time_s.max(1e-9)
             )),
         );
-        println!(
+        crate::say!(
             "frames: {} in ({} dropped), {} out ({} send errors)",
-            report.frames_in, report.dropped_in, report.frames_out, report.send_errors
+            report.frames_in,
+            report.dropped_in,
+            report.frames_out,
+            report.send_errors
         );
     }
     Ok(())

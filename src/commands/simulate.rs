@@ -74,7 +74,7 @@ pub fn run(args: &SimulateArgs) -> Result<(), Failure> {
             .map_err(|e| Failure::run(format!("drawing the figures failed: {e:#}")))?;
         if !quiet {
             for f in files {
-                println!("figure      {}", f.display());
+                crate::say!("figure      {}", f.display());
             }
         }
     }
@@ -121,8 +121,8 @@ fn new_out_dir(name: &str) -> std::io::Result<PathBuf> {
 
 fn print_report(s: &Summary, dir: &Path) {
     let cm = |x: Option<&f64>| x.map_or("-".to_string(), |v| format!("{:.3} cm", v * 100.0));
-    println!("mission     {} ({} vehicles, leader {})", s.mission, s.vehicles, s.leader);
-    println!(
+    crate::say!("mission     {} ({} vehicles, leader {})", s.mission, s.vehicles, s.leader);
+    crate::say!(
         "formation   error at 0.5 s {}, 1 s {}, 2 s {}, 5 s {}, end {}",
         cm(s.formation_error_m.get("0.5")),
         cm(s.formation_error_m.get("1")),
@@ -130,17 +130,17 @@ fn print_report(s: &Summary, dir: &Path) {
         cm(s.formation_error_m.get("5")),
         cm(s.formation_error_m.get("end"))
     );
-    println!(
+    crate::say!(
         "            settled to 5 cm at {}, centroid-to-leader at end {:.3} mm",
         s.settling_time_5cm_s.map_or("never".to_string(), |t| format!("{t:.3} s")),
         s.centroid_to_leader_end_m * 1000.0
     );
     let peak_thrust = s.per_vehicle.values().map(|v| v.peak_thrust_n).fold(0.0, f64::max);
     let peak_tilt = s.per_vehicle.values().map(|v| v.peak_tilt_deg).fold(0.0, f64::max);
-    println!(
+    crate::say!(
         "vehicles    peak thrust {peak_thrust:.2} N, peak tilt {peak_tilt:.1}°, within limits: {}",
         if s.within_limits { "yes" } else { "NO" }
     );
-    println!("run         {} vehicle-steps in {:.1} ms", s.vehicle_steps, s.wall_time_s * 1000.0);
-    println!("output      {}", dir.display());
+    crate::say!("run         {} vehicle-steps in {:.1} ms", s.vehicle_steps, s.wall_time_s * 1000.0);
+    crate::say!("output      {}", dir.display());
 }
