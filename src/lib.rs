@@ -17,6 +17,7 @@
 
 pub mod bench;
 pub mod cli;
+pub mod commander;
 pub mod commands;
 pub mod control;
 pub mod lockstep;

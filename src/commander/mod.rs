@@ -1,0 +1,12 @@
+//! The formation commander's pieces (issue "fly", in progress).
+//!
+//! What is here is pure and tested, ready for the async shell to stand on:
+//! - [`wire`]: a control-core setpoint as MAVLink `SET_ATTITUDE_TARGET`, normalised with the
+//!   vehicle's hover throttle, never carrying NaN/inf;
+//! - [`track`]: one vehicle's state assembled from its telemetry, with the age of each part and a
+//!   prediction to "now" over short gaps.
+//!
+//! The shell (links, discovery, flight sequence, `quadform fly`) is not written yet.
+
+pub mod track;
+pub mod wire;

@@ -1,0 +1,157 @@
+//! One vehicle's state as the commander knows it: assembled from telemetry, each part with its
+//! own timestamp, and predicted forward over a short gap.
+//!
+//! Position and velocity come from `LOCAL_POSITION_NED`, attitude and body rates from
+//! `ATTITUDE_QUATERNION`, each stamped with the vehicle's `time_boot_ms`. The control tick
+//! needs one [`RigidBodyState`] "now": [`VehicleTrack::state_at`] extrapolates the position
+//! with the last velocity (and the acceleration last commanded, if given) when the newest
+//! sample is a little old, and says how old it is, so that the caller can drop a vehicle whose
+//! link has gone quiet. Pure: times are passed in, in the vehicle's clock.
+
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use quadform_sim::RigidBodyState;
+
+/// How fresh a predicted state is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Freshness {
+    /// The newest sample is at most `predict_after_s` old.
+    Fresh,
+    /// Older than that but within `stale_after_s`: the state is a prediction.
+    Predicted,
+    /// Older than `stale_after_s`: do not fly on it.
+    Stale,
+}
+
+/// Limits of prediction.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrackLimits {
+    /// Up to this age a sample is used as it is (with the small extrapolation), s.
+    pub predict_after_s: f64,
+    /// Beyond this age the vehicle counts as lost, s.
+    pub stale_after_s: f64,
+}
+
+impl Default for TrackLimits {
+    /// Fresh up to 50 ms (a couple of telemetry periods), stale after 0.5 s.
+    fn default() -> Self {
+        Self { predict_after_s: 0.05, stale_after_s: 0.5 }
+    }
+}
+
+/// The telemetry of one vehicle.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct VehicleTrack {
+    position: Option<(u32, Vector3<f64>, Vector3<f64>)>,
+    attitude: Option<(u32, UnitQuaternion<f64>, Vector3<f64>)>,
+}
+
+impl VehicleTrack {
+    /// An empty track.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// A `LOCAL_POSITION_NED`. Non-finite samples and samples older than the newest are ignored.
+    pub fn on_local_position(&mut self, time_boot_ms: u32, position_m: [f32; 3], velocity_mps: [f32; 3]) {
+        let p = Vector3::new(position_m[0], position_m[1], position_m[2]).cast::<f64>();
+        let v = Vector3::new(velocity_mps[0], velocity_mps[1], velocity_mps[2]).cast::<f64>();
+        if !(p.iter().chain(v.iter()).all(|x| x.is_finite())) {
+            return;
+        }
+        if self.position.is_some_and(|(t, _, _)| t > time_boot_ms) {
+            return;
+        }
+        self.position = Some((time_boot_ms, p, v));
+    }
+
+    /// An `ATTITUDE_QUATERNION` (`q` = w, x, y, z). Non-unit, non-finite and old samples are ignored.
+    pub fn on_attitude(&mut self, time_boot_ms: u32, q_wxyz: [f32; 4], body_rate_radps: [f32; 3]) {
+        let q = Quaternion::new(q_wxyz[0], q_wxyz[1], q_wxyz[2], q_wxyz[3]).cast::<f64>();
+        let w = Vector3::new(body_rate_radps[0], body_rate_radps[1], body_rate_radps[2]).cast::<f64>();
+        if !(q.coords.iter().chain(w.iter()).all(|x| x.is_finite())) || (q.norm() - 1.0).abs() > 1e-3 {
+            return;
+        }
+        if self.attitude.is_some_and(|(t, _, _)| t > time_boot_ms) {
+            return;
+        }
+        self.attitude = Some((time_boot_ms, UnitQuaternion::new_normalize(q), w));
+    }
+
+    /// The state at vehicle time `now_ms`, predicted from the newest samples, and how fresh
+    /// it is (by the older of position and attitude). None until both have arrived.
+    pub fn state_at(
+        &self,
+        now_ms: u32,
+        accel_mps2: Option<Vector3<f64>>,
+        limits: &TrackLimits,
+    ) -> Option<(RigidBodyState, Freshness)> {
+        let (tp, p, v) = self.position?;
+        let (tq, q, w) = self.attitude?;
+        let age_s = |t: u32| f64::from(now_ms.saturating_sub(t)) * 1e-3;
+        let (age_p, age_q) = (age_s(tp), age_s(tq));
+        let age = age_p.max(age_q);
+        let freshness = if age <= limits.predict_after_s {
+            Freshness::Fresh
+        } else if age <= limits.stale_after_s {
+            Freshness::Predicted
+        } else {
+            Freshness::Stale
+        };
+        // Extrapolate over at most the prediction horizon: beyond it the caller stops flying on it.
+        let h = age_p.min(limits.stale_after_s);
+        let a = accel_mps2.filter(|a| a.iter().all(|x| x.is_finite())).unwrap_or_else(Vector3::zeros);
+        let position_m = p + v * h + a * (0.5 * h * h);
+        let velocity_mps = v + a * h;
+        let hq = age_q.min(limits.stale_after_s);
+        let attitude = q * UnitQuaternion::from_scaled_axis(w * hq);
+        Some((RigidBodyState { position_m, velocity_mps, attitude, body_rate_radps: w }, freshness))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn nothing_until_both_halves_arrive() {
+        let mut t = VehicleTrack::new();
+        assert!(t.state_at(0, None, &TrackLimits::default()).is_none());
+        t.on_local_position(10, [1.0, 2.0, -3.0], [0.0; 3]);
+        assert!(t.state_at(10, None, &TrackLimits::default()).is_none());
+        t.on_attitude(10, [1.0, 0.0, 0.0, 0.0], [0.0; 3]);
+        let (s, f) = t.state_at(10, None, &TrackLimits::default()).unwrap_or_else(|| panic!("no state"));
+        assert_eq!(f, Freshness::Fresh);
+        assert_eq!(s.position_m, Vector3::new(1.0, 2.0, -3.0));
+    }
+
+    #[test]
+    fn a_short_gap_is_predicted_a_long_one_is_stale() {
+        let mut t = VehicleTrack::new();
+        t.on_local_position(1000, [0.0, 0.0, -5.0], [2.0, 0.0, 0.0]);
+        t.on_attitude(1000, [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0]);
+        let l = TrackLimits::default();
+        let (s, f) = t.state_at(1200, Some(Vector3::new(0.0, 1.0, 0.0)), &l).unwrap_or_else(|| panic!());
+        assert_eq!(f, Freshness::Predicted);
+        assert!((s.position_m - Vector3::new(0.4, 0.02, -5.0)).norm() < 1e-9, "{:?}", s.position_m);
+        assert!((s.velocity_mps - Vector3::new(2.0, 0.2, 0.0)).norm() < 1e-9);
+        let (_, _, yaw) = s.attitude.euler_angles();
+        assert!((yaw - 0.2).abs() < 1e-9, "yaw advanced by the body rate: {yaw}");
+        assert_eq!(t.state_at(2000, None, &l).map(|(_, f)| f), Some(Freshness::Stale));
+    }
+
+    #[test]
+    fn bad_and_out_of_order_samples_are_ignored() {
+        let mut t = VehicleTrack::new();
+        t.on_local_position(500, [1.0, 1.0, 1.0], [0.0; 3]);
+        t.on_local_position(400, [9.0, 9.0, 9.0], [0.0; 3]); // older: ignored
+        t.on_local_position(600, [f32::NAN, 0.0, 0.0], [0.0; 3]); // not finite: ignored
+        t.on_attitude(500, [0.5, 0.5, 0.5, 0.6], [0.0; 3]); // not unit: ignored
+        assert!(t.state_at(500, None, &TrackLimits::default()).is_none());
+        t.on_attitude(500, [1.0, 0.0, 0.0, 0.0], [0.0; 3]);
+        let (s, _) = t
+            .state_at(500, Some(Vector3::new(f64::NAN, 0.0, 0.0)), &TrackLimits::default())
+            .unwrap_or_else(|| panic!());
+        assert_eq!(s.position_m, Vector3::new(1.0, 1.0, 1.0));
+        assert!(s.is_finite());
+    }
+}
