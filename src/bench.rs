@@ -118,6 +118,53 @@ pub fn time_runs(mission: &Mission, min_seconds: f64) -> Timing {
     }
 }
 
+/// Percentiles of the control tick alone (what a commander runs each period), ns.
+#[derive(Clone, Copy, Debug)]
+pub struct TickTiming {
+    /// Vehicles in the formation.
+    pub vehicles: usize,
+    /// Ticks timed.
+    pub ticks: usize,
+    /// Median, 99th percentile and worst tick, ns.
+    pub p50_ns: f64,
+    /// 99th percentile, ns.
+    pub p99_ns: f64,
+    /// Worst, ns.
+    pub max_ns: f64,
+}
+
+/// Time `FormationController::tick` alone for `mission`'s formation, flying it in lockstep so
+/// that every tick sees realistic states (the physics is not timed). `ticks` ticks at the
+/// mission's control rate.
+pub fn time_ticks(mission: &Mission, ticks: usize) -> TickTiming {
+    let mut vehicles = lockstep::vehicles_for(mission);
+    let mut controller = lockstep::controller_for(mission);
+    let control_dt = 1.0 / mission.control_rate_hz;
+    let steps = ((control_dt / mission.physics_dt_s).round() as usize).max(1);
+    let mut states: Vec<RigidBodyState> = vehicles.iter().map(|v| v.state).collect();
+    let mut times = Vec::with_capacity(ticks);
+    for k in 0..ticks {
+        for (s, v) in states.iter_mut().zip(&vehicles) {
+            *s = v.state;
+        }
+        let leader = mission.trajectory.sample(k as f64 * control_dt);
+        let t0 = Instant::now();
+        let commands = controller.tick(&states, &leader, mission.yaw_rad);
+        times.push(t0.elapsed().as_nanos() as f64);
+        for (v, c) in vehicles.iter_mut().zip(commands) {
+            v.command(c.setpoint);
+        }
+        for _ in 0..steps {
+            for v in &mut vehicles {
+                v.step(mission.physics_dt_s);
+            }
+        }
+    }
+    times.sort_by(f64::total_cmp);
+    let at = |q: f64| times[((times.len() - 1) as f64 * q).round() as usize];
+    TickTiming { vehicles: mission.vehicle_count(), ticks, p50_ns: at(0.5), p99_ns: at(0.99), max_ns: at(1.0) }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -133,6 +180,8 @@ mod tests {
             let t = time_runs(&m, 0.0);
             assert_eq!(t.vehicle_steps, (n * 50) as u64);
             assert!(t.ns_per_vehicle_step > 0.0);
+            let k = time_ticks(&m, 20);
+            assert!(k.ticks == 20 && k.p50_ns <= k.p99_ns && k.p99_ns <= k.max_ns);
         }
     }
 }

@@ -116,6 +116,9 @@ pub struct BenchArgs {
     /// Also time whole lockstep runs of this mission, without writing files.
     #[arg(long, value_name = "MISSION")]
     pub mission: Option<PathBuf>,
+    /// Also time the control tick alone (a commander's work per period) for N vehicles at 50 Hz.
+    #[arg(long, value_name = "N")]
+    pub tick_vehicles: Option<usize>,
 }
 
 /// `println!` that does not panic when stdout is closed (`quadform … | head`): a command's

@@ -1,6 +1,6 @@
 //! `quadform bench`: print ns per vehicle-step for the requested formation sizes.
 
-use crate::bench::{synthetic_mission, time_runs};
+use crate::bench::{synthetic_mission, time_runs, time_ticks};
 use crate::cli::{BenchArgs, Failure};
 use crate::mission::Mission;
 
@@ -26,6 +26,22 @@ pub fn run(args: &BenchArgs) -> Result<(), Failure> {
             t.best_run_s * 1e3,
             t.runs,
             t.ns_per_vehicle_step
+        );
+    }
+    if let Some(n) = args.tick_vehicles {
+        if n == 0 || n > 100_000 {
+            return Err(Failure::input("--tick-vehicles takes a size from 1 to 100000"));
+        }
+        // A commander's tick at 50 Hz: the control core alone, on a flying formation.
+        let mut mission = synthetic_mission(n, realistic, 10.0);
+        mission.control_rate_hz = 50.0;
+        let t = time_ticks(&mission, 500);
+        crate::say!(
+            "control tick alone, {n} vehicles ({} profile), 500 ticks at 50 Hz: p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs",
+            args.profile,
+            t.p50_ns / 1e3,
+            t.p99_ns / 1e3,
+            t.max_ns / 1e3
         );
     }
     for &n in &args.vehicles {
