@@ -4,9 +4,12 @@
 //! - [`wire`]: a control-core setpoint as MAVLink `SET_ATTITUDE_TARGET`, normalised with the
 //!   vehicle's hover throttle, never carrying NaN/inf;
 //! - [`track`]: one vehicle's state assembled from its telemetry, with the age of each part and a
-//!   prediction to "now" over short gaps.
+//!   prediction to "now" over short gaps;
+//! - [`session`]: one vehicle over MAVLink — heartbeat, landed state, parameters, telemetry, and
+//!   commands with ACK, timeout and retry (MAVSDK's 0.5 s × 4).
 //!
 //! The shell (links, discovery, flight sequence, `quadform fly`) is not written yet.
 
+pub mod session;
 pub mod track;
 pub mod wire;

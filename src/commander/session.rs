@@ -1,0 +1,225 @@
+//! One vehicle as the commander sees it over MAVLink: what it last said, and the command in
+//! flight — without a socket or a clock.
+//!
+//! A [`VehicleSession`] takes every message from its system id ([`VehicleSession::on_message`])
+//! and keeps the heartbeat (mode, arming, status), the landed state, the parameters and the
+//! telemetry [`VehicleTrack`]. Commands go out one at a time with MAVSDK's discipline: wait
+//! 0.5 s for the COMMAND_ACK, resend with `confirmation` counting up, give up after four tries
+//! ([`VehicleSession::poll`] does the timing from the `now_s` it is given). The async shell
+//! of `quadform fly` will own the sockets and call these; the tests drive a simulated vehicle
+//! through it in-process.
+
+use std::collections::BTreeMap;
+
+use mavlink::dialects::common::*;
+use mavlink::MavHeader;
+
+use super::track::VehicleTrack;
+
+/// How long to wait for a COMMAND_ACK before resending, s (MAVSDK's default).
+pub const COMMAND_TIMEOUT_S: f64 = 0.5;
+/// How many times a command is sent before it counts as lost.
+pub const COMMAND_ATTEMPTS: u8 = 4;
+
+/// What became of a command.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum CommandResult {
+    /// MAV_RESULT_ACCEPTED.
+    Accepted,
+    /// Any other MAV_RESULT: the vehicle refused, and said how.
+    Refused(MavResult),
+    /// No COMMAND_ACK after every attempt.
+    TimedOut,
+}
+
+/// The vehicle's last heartbeat.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HeartbeatInfo {
+    /// PX4 custom mode (`main << 16 | sub << 24`).
+    pub custom_mode: u32,
+    /// MAV_MODE_FLAG bits.
+    pub base_mode: MavModeFlag,
+    /// MAV_STATE.
+    pub system_status: MavState,
+    /// Commander time it arrived, s.
+    pub received_s: f64,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Pending {
+    command: MavCmd,
+    params: [f32; 7],
+    sent_s: f64,
+    attempts: u8,
+}
+
+/// A command is already waiting for its ACK.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Busy;
+
+/// One vehicle's session.
+#[derive(Clone, Debug)]
+pub struct VehicleSession {
+    /// The vehicle's MAVLink system id.
+    pub system_id: u8,
+    /// Its telemetry.
+    pub track: VehicleTrack,
+    /// Its last heartbeat.
+    pub heartbeat: Option<HeartbeatInfo>,
+    /// Its last landed state.
+    pub landed_state: Option<MavLandedState>,
+    /// Status texts it sent, oldest first.
+    pub status_texts: Vec<(MavSeverity, String)>,
+    params: BTreeMap<String, f32>,
+    param_count: Option<u16>,
+    pending: Option<Pending>,
+    result: Option<(MavCmd, CommandResult)>,
+}
+
+impl VehicleSession {
+    /// A session with the vehicle `system_id`.
+    pub fn new(system_id: u8) -> Self {
+        Self {
+            system_id,
+            track: VehicleTrack::new(),
+            heartbeat: None,
+            landed_state: None,
+            status_texts: Vec::new(),
+            params: BTreeMap::new(),
+            param_count: None,
+            pending: None,
+            result: None,
+        }
+    }
+
+    /// Take a message that arrived at `now_s`. Messages from other systems or components are
+    /// ignored (the shell routes by system id; this is the second check).
+    pub fn on_message(&mut self, now_s: f64, header: &MavHeader, message: &MavMessage) {
+        if header.system_id != u32::from(self.system_id) || header.component_id != 1 {
+            return;
+        }
+        match message {
+            MavMessage::HEARTBEAT(h) => {
+                self.heartbeat = Some(HeartbeatInfo {
+                    custom_mode: h.custom_mode,
+                    base_mode: h.base_mode,
+                    system_status: h.system_status,
+                    received_s: now_s,
+                })
+            }
+            MavMessage::EXTENDED_SYS_STATE(e) => self.landed_state = Some(e.landed_state),
+            MavMessage::LOCAL_POSITION_NED(l) => {
+                self.track.on_local_position(l.time_boot_ms, [l.x, l.y, l.z], [l.vx, l.vy, l.vz])
+            }
+            MavMessage::ATTITUDE_QUATERNION(a) => self.track.on_attitude(
+                a.time_boot_ms,
+                [a.q1, a.q2, a.q3, a.q4],
+                [a.rollspeed, a.pitchspeed, a.yawspeed],
+            ),
+            MavMessage::PARAM_VALUE(p) => {
+                if let Ok(name) = p.param_id.to_str() {
+                    let name = name.trim_end_matches('\0');
+                    if !name.is_empty() && p.param_value.is_finite() {
+                        self.params.insert(name.to_string(), p.param_value);
+                    }
+                }
+                self.param_count = Some(p.param_count);
+            }
+            MavMessage::COMMAND_ACK(a) => {
+                if let Some(p) = self.pending.filter(|p| p.command == a.command) {
+                    match a.result {
+                        MavResult::MAV_RESULT_IN_PROGRESS => {}
+                        MavResult::MAV_RESULT_ACCEPTED => self.finish(p.command, CommandResult::Accepted),
+                        other => self.finish(p.command, CommandResult::Refused(other)),
+                    }
+                }
+            }
+            MavMessage::STATUSTEXT(s) => {
+                let text = s.text.to_str().unwrap_or("").trim_end_matches('\0').to_string();
+                self.status_texts.push((s.severity, text));
+            }
+            _ => {}
+        }
+    }
+
+    fn finish(&mut self, command: MavCmd, result: CommandResult) {
+        self.pending = None;
+        self.result = Some((command, result));
+    }
+
+    /// Send `command` with `params` (the first attempt goes out at the next [`poll`](Self::poll)).
+    pub fn send_command(&mut self, now_s: f64, command: MavCmd, params: [f32; 7]) -> Result<(), Busy> {
+        if self.pending.is_some() {
+            return Err(Busy);
+        }
+        self.result = None;
+        self.pending = Some(Pending { command, params, sent_s: now_s - COMMAND_TIMEOUT_S, attempts: 0 });
+        Ok(())
+    }
+
+    /// Push what is due at `now_s` (a command's first send or a resend) into `out`.
+    pub fn poll(&mut self, now_s: f64, out: &mut Vec<MavMessage>) {
+        let Some(mut p) = self.pending else { return };
+        if now_s - p.sent_s < COMMAND_TIMEOUT_S {
+            return;
+        }
+        if p.attempts >= COMMAND_ATTEMPTS {
+            self.finish(p.command, CommandResult::TimedOut);
+            return;
+        }
+        out.push(MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            param1: p.params[0],
+            param2: p.params[1],
+            param3: p.params[2],
+            param4: p.params[3],
+            param5: p.params[4],
+            param6: p.params[5],
+            param7: p.params[6],
+            command: p.command,
+            target_system: self.system_id,
+            target_component: 1,
+            confirmation: p.attempts,
+        }));
+        p.attempts += 1;
+        p.sent_s = now_s;
+        self.pending = Some(p);
+    }
+
+    /// The result of the last command, once it has one (taking it clears it).
+    pub fn take_result(&mut self) -> Option<(MavCmd, CommandResult)> {
+        self.result.take()
+    }
+
+    /// True while a command waits for its ACK.
+    pub fn busy(&self) -> bool {
+        self.pending.is_some()
+    }
+
+    /// `PARAM_REQUEST_LIST` for this vehicle.
+    pub fn request_parameters(&self) -> MavMessage {
+        MavMessage::PARAM_REQUEST_LIST(PARAM_REQUEST_LIST_DATA { target_system: self.system_id, target_component: 1 })
+    }
+
+    /// A parameter's value, once it has arrived.
+    pub fn parameter(&self, name: &str) -> Option<f32> {
+        self.params.get(name).copied()
+    }
+
+    /// True once every parameter the vehicle announced has arrived.
+    pub fn parameters_complete(&self) -> bool {
+        self.param_count.is_some_and(|n| self.params.len() >= usize::from(n))
+    }
+
+    /// Armed, by the last heartbeat.
+    pub fn armed(&self) -> bool {
+        self.heartbeat.is_some_and(|h| h.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED))
+    }
+
+    /// In PX4's OFFBOARD mode, by the last heartbeat.
+    pub fn offboard(&self) -> bool {
+        self.heartbeat.is_some_and(|h| h.custom_mode == PX4_OFFBOARD)
+    }
+}
+
+/// PX4's OFFBOARD custom mode.
+pub const PX4_OFFBOARD: u32 = 6 << 16;
