@@ -28,6 +28,8 @@ pub fn synthetic_mission(n: usize, realistic: bool, duration_s: f64) -> Mission 
         radius_m: 1.0,
         angular_rate_radps: std::f64::consts::PI,
         phase_rad: 0.0,
+        start_s: 0.0,
+        ramp_s: 0.0,
     };
     let start = trajectory.sample(0.0);
     let vehicles = (0..n)

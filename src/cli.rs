@@ -27,6 +27,9 @@ pub enum Command {
     Simulate(SimulateArgs),
     /// Run simulated vehicles, each a PX4-SITL-style MAVLink endpoint over UDP, in real time.
     Sim(SimArgs),
+    /// Fly a mission over MAVLink: SET_ATTITUDE_TARGET from the control core at the mission's
+    /// rate, to the embedded simulator (default) or external vehicles.
+    Fly(FlyArgs),
     /// Measure the speed of the control tick + physics step (ns per vehicle-step).
     Bench(BenchArgs),
 }
@@ -102,6 +105,61 @@ pub struct SimulateArgs {
     pub quiet: bool,
 }
 
+/// The port plan options shared by `sim` and `fly`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct PortArgs {
+    /// Address every link binds and sends to.
+    #[arg(long, default_value = "127.0.0.1")]
+    pub host: String,
+    /// Vehicle i's offboard/API link binds this + i (PX4 SITL: 14580).
+    #[arg(long, default_value_t = 14580, value_name = "PORT")]
+    pub offboard_bind_base: u16,
+    /// Vehicle i's offboard link sends to this + i, capped at this + 9 (PX4 SITL: 14540).
+    #[arg(long, default_value_t = 14540, value_name = "PORT")]
+    pub offboard_remote_base: u16,
+    /// Vehicle i's ground-station link binds this + i (PX4 SITL: 18570).
+    #[arg(long, default_value_t = 18570, value_name = "PORT")]
+    pub gcs_bind_base: u16,
+    /// Every ground-station link sends here (QGroundControl: 14550).
+    #[arg(long, default_value_t = 14550, value_name = "PORT")]
+    pub gcs_remote_port: u16,
+}
+
+impl PortArgs {
+    /// The port plan these options describe.
+    pub fn plan(&self) -> Result<quadform_sim::link::PortPlan, String> {
+        let host = self.host.parse().map_err(|_| format!("--host {} is not an IP address", self.host))?;
+        Ok(quadform_sim::link::PortPlan {
+            host,
+            offboard_bind_base: self.offboard_bind_base,
+            offboard_remote_base: self.offboard_remote_base,
+            gcs_bind_base: self.gcs_bind_base,
+            gcs_remote_port: self.gcs_remote_port,
+        })
+    }
+}
+
+#[derive(Debug, clap::Args)]
+pub struct FlyArgs {
+    /// The mission file (TOML), e.g. mission/paper-udp.toml.
+    pub mission: PathBuf,
+    /// Fly vehicles that are already running (PX4 SITL or `quadform sim`) on the port plan,
+    /// instead of starting them in the embedded simulator.
+    #[arg(long)]
+    pub external: bool,
+    /// Write trajectory.csv and summary.json (built from telemetry) here.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Also draw the figures into --out.
+    #[arg(long, requires = "out")]
+    pub plot: bool,
+    #[command(flatten)]
+    pub ports: PortArgs,
+    /// Print nothing but errors.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
 #[derive(Debug, clap::Args)]
 pub struct BenchArgs {
     /// Formation sizes to measure, comma separated.
@@ -156,7 +214,7 @@ impl Failure {
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
     // Long-running servers report progress at info level; one-shot commands only warn.
-    let default_log = if matches!(cli.command, Command::Sim(_)) { "info" } else { "warn" };
+    let default_log = if matches!(cli.command, Command::Sim(_) | Command::Fly(_)) { "info" } else { "warn" };
     let _ = tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
@@ -167,6 +225,7 @@ pub fn main() -> ExitCode {
     let result = match cli.command {
         Command::Simulate(args) => commands::simulate::run(&args),
         Command::Sim(args) => commands::sim::run(&args),
+        Command::Fly(args) => commands::fly::run(&args),
         Command::Bench(args) => commands::bench::run(&args),
     };
     match result {

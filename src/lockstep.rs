@@ -54,6 +54,25 @@ pub struct Peaks {
     min_cos_tilt: f64,
 }
 
+impl Peaks {
+    /// Nothing seen yet.
+    pub fn new() -> Self {
+        Self {
+            thrust_n: 0.0,
+            tilt_rad: 0.0,
+            body_rate_radps: Vector3::zeros(),
+            torque_nm: Vector3::zeros(),
+            min_cos_tilt: 1.0,
+        }
+    }
+}
+
+impl Default for Peaks {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
 /// What a run produced.
 #[derive(Clone, Debug)]
 pub struct RunResult {

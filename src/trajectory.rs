@@ -38,6 +38,10 @@ pub enum Trajectory {
         angular_rate_radps: f64,
         /// Phase at t = 0, rad.
         phase_rad: f64,
+        /// The leader holds the circle's first point until this time, s (0 = circles at once).
+        start_s: f64,
+        /// Then spins up to full rate over this long with a C² (quintic) ramp, s (0 = at once).
+        ramp_s: f64,
     },
 }
 
@@ -46,13 +50,31 @@ impl Trajectory {
     pub fn sample(&self, t_s: f64) -> TrajectorySample {
         match *self {
             Trajectory::Fixed { position_m } => TrajectorySample { position_m, ..TrajectorySample::default() },
-            Trajectory::Circle { center_m, radius_m: r, angular_rate_radps: w, phase_rad } => {
-                let (s, c) = (w * t_s + phase_rad).sin_cos();
+            Trajectory::Circle { center_m, radius_m: r, angular_rate_radps: w, phase_rad, start_s, ramp_s } => {
+                // Angle φ(t) and its derivatives: held, spun up with s(τ) = 10τ³ − 15τ⁴ + 6τ⁵, then ω.
+                let t = t_s - start_s;
+                let (phi, d1, d2, d3) = if start_s == 0.0 && ramp_s == 0.0 {
+                    (w * t, w, 0.0, 0.0) // the paper's circle, at any time
+                } else if t <= 0.0 {
+                    (0.0, 0.0, 0.0, 0.0)
+                } else if t < ramp_s {
+                    let u = t / ramp_s;
+                    let integral = ramp_s * (2.5 * u.powi(4) - 3.0 * u.powi(5) + u.powi(6));
+                    let s = 10.0 * u.powi(3) - 15.0 * u.powi(4) + 6.0 * u.powi(5);
+                    let ds = (30.0 * u * u - 60.0 * u.powi(3) + 30.0 * u.powi(4)) / ramp_s;
+                    let dds = (60.0 * u - 180.0 * u * u + 120.0 * u.powi(3)) / (ramp_s * ramp_s);
+                    (w * integral, w * s, w * ds, w * dds)
+                } else {
+                    (w * (0.5 * ramp_s + (t - ramp_s)), w, 0.0, 0.0)
+                };
+                let (sn, cs) = (phi + phase_rad).sin_cos();
+                let e1 = Vector3::new(cs, sn, 0.0); // radial
+                let e2 = Vector3::new(-sn, cs, 0.0); // tangential
                 TrajectorySample {
-                    position_m: center_m + Vector3::new(r * c, r * s, 0.0),
-                    velocity_mps: Vector3::new(-r * w * s, r * w * c, 0.0),
-                    accel_mps2: Vector3::new(-r * w * w * c, -r * w * w * s, 0.0),
-                    jerk_mps3: Vector3::new(r * w * w * w * s, -r * w * w * w * c, 0.0),
+                    position_m: center_m + e1 * r,
+                    velocity_mps: e2 * (r * d1),
+                    accel_mps2: e2 * (r * d2) - e1 * (r * d1 * d1),
+                    jerk_mps3: e2 * (r * (d3 - d1 * d1 * d1)) - e1 * (3.0 * r * d1 * d2),
                 }
             }
         }
@@ -70,6 +92,8 @@ mod tests {
             radius_m: 1.0,
             angular_rate_radps: std::f64::consts::PI,
             phase_rad: 0.0,
+            start_s: 0.0,
+            ramp_s: 0.0,
         };
         let s0 = t.sample(0.0);
         assert!((s0.position_m - Vector3::new(1.0, 0.0, 5.0)).norm() < 1e-15);
@@ -80,6 +104,24 @@ mod tests {
             assert!(((b.velocity_mps - a.velocity_mps) / (2.0 * h) - m.accel_mps2).norm() < 1e-6);
             assert!(((b.accel_mps2 - a.accel_mps2) / (2.0 * h) - m.jerk_mps3).norm() < 1e-5);
         }
+        // A held, smoothly spun-up circle is consistent too, through the ramp and after it.
+        let spun = Trajectory::Circle {
+            center_m: Vector3::new(0.0, 0.0, -5.0),
+            radius_m: 1.0,
+            angular_rate_radps: std::f64::consts::PI,
+            phase_rad: 0.0,
+            start_s: 2.0,
+            ramp_s: 3.0,
+        };
+        assert_eq!(spun.sample(1.0).velocity_mps, Vector3::zeros());
+        assert!((spun.sample(1.0).position_m - Vector3::new(1.0, 0.0, -5.0)).norm() < 1e-15);
+        for time in [2.5, 3.5, 4.9, 6.0] {
+            let (a, b, m) = (spun.sample(time - h), spun.sample(time + h), spun.sample(time));
+            assert!(((b.position_m - a.position_m) / (2.0 * h) - m.velocity_mps).norm() < 1e-6, "v at {time}");
+            assert!(((b.velocity_mps - a.velocity_mps) / (2.0 * h) - m.accel_mps2).norm() < 1e-5, "a at {time}");
+            assert!(((b.accel_mps2 - a.accel_mps2) / (2.0 * h) - m.jerk_mps3).norm() < 1e-4, "j at {time}");
+        }
+        assert!((spun.sample(6.0).velocity_mps.norm() - std::f64::consts::PI).abs() < 1e-12);
         // About 1 g of centripetal acceleration, as the paper's note says.
         assert!((s0.accel_mps2.norm() - std::f64::consts::PI.powi(2)).abs() < 1e-12);
     }

@@ -82,7 +82,7 @@ impl Fleet {
         let plan = free_plan(n);
         let stop = Arc::new(AtomicBool::new(false));
         let s = stop.clone();
-        let options = FleetOptions { ports: plan, speed_factor, duration_s: Some(600.0), physics_dt_s: 0.001 };
+        let options = FleetOptions { ports: plan, speed_factor, duration_s: Some(600.0), ..FleetOptions::default() };
         let handle = std::thread::spawn(move || fleet::run(nodes(n), options, s));
         Self { plan, stop, handle: Some(handle) }
     }

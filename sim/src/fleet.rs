@@ -37,11 +37,19 @@ pub struct FleetOptions {
     pub duration_s: Option<f64>,
     /// Physics step, s.
     pub physics_dt_s: f64,
+    /// Stop on Ctrl-C (not when embedded in a commander that lands the vehicles first).
+    pub handle_ctrl_c: bool,
 }
 
 impl Default for FleetOptions {
     fn default() -> Self {
-        Self { ports: PortPlan::default(), speed_factor: 1.0, duration_s: None, physics_dt_s: 0.001 }
+        Self {
+            ports: PortPlan::default(),
+            speed_factor: 1.0,
+            duration_s: None,
+            physics_dt_s: 0.001,
+            handle_ctrl_c: true,
+        }
     }
 }
 
@@ -146,7 +154,7 @@ pub fn run(mut nodes: Vec<VehicleNode>, options: FleetOptions, stop: Arc<AtomicB
     let (ready_tx, ready_rx) = mpsc::channel::<()>();
     let receiver_thread = std::thread::Builder::new()
         .name("quadform-sim-rx".into())
-        .spawn(move || receive(receivers, tx, stop_rx, ready_tx))
+        .spawn(move || receive(receivers, tx, stop_rx, ready_tx, options.handle_ctrl_c))
         .map_err(|e| format!("cannot start the receiver thread: {e}"))?;
     // The clock starts once every socket is being listened to (registering 510 sockets takes a
     // while, and it should not count against the first ticks).
@@ -296,6 +304,7 @@ fn receive(
     tx: mpsc::Sender<Arrival>,
     stop: Arc<AtomicBool>,
     ready: mpsc::Sender<()>,
+    handle_ctrl_c: bool,
 ) {
     let runtime = match tokio::runtime::Builder::new_current_thread().enable_io().enable_time().build() {
         Ok(rt) => rt,
@@ -345,7 +354,7 @@ fn receive(
         tokio::pin!(ctrl_c);
         loop {
             tokio::select! {
-                _ = &mut ctrl_c => {
+                _ = &mut ctrl_c, if handle_ctrl_c => {
                     tracing::info!("Ctrl-C: stopping the simulator");
                     stop.store(true, Ordering::Relaxed);
                     break;

@@ -10,6 +10,8 @@
 //!
 //! The shell (links, discovery, flight sequence, `quadform fly`) is not written yet.
 
+pub mod embedded;
 pub mod session;
+pub mod shell;
 pub mod track;
 pub mod wire;

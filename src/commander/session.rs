@@ -70,9 +70,15 @@ pub struct VehicleSession {
     pub landed_state: Option<MavLandedState>,
     /// Status texts it sent, oldest first.
     pub status_texts: Vec<(MavSeverity, String)>,
+    /// The newest `time_boot_ms` it has reported (its clock).
+    pub vehicle_time_ms: u32,
+    /// Where its frames come from (filled in by the shell).
+    pub address: Option<std::net::SocketAddr>,
     params: BTreeMap<String, f32>,
     param_count: Option<u16>,
     pending: Option<Pending>,
+    queue: std::collections::VecDeque<(MavCmd, [f32; 7])>,
+    housekeeping: bool,
     result: Option<(MavCmd, CommandResult)>,
 }
 
@@ -85,9 +91,13 @@ impl VehicleSession {
             heartbeat: None,
             landed_state: None,
             status_texts: Vec::new(),
+            vehicle_time_ms: 0,
+            address: None,
             params: BTreeMap::new(),
             param_count: None,
             pending: None,
+            queue: std::collections::VecDeque::new(),
+            housekeeping: false,
             result: None,
         }
     }
@@ -144,7 +154,11 @@ impl VehicleSession {
 
     fn finish(&mut self, command: MavCmd, result: CommandResult) {
         self.pending = None;
-        self.result = Some((command, result));
+        if std::mem::take(&mut self.housekeeping) {
+            tracing::debug!(system = self.system_id, ?command, ?result, "housekeeping command");
+        } else {
+            self.result = Some((command, result));
+        }
     }
 
     /// Send `command` with `params` (the first attempt goes out at the next [`poll`](Self::poll)).
@@ -157,8 +171,20 @@ impl VehicleSession {
         Ok(())
     }
 
+    /// Queue `command` to be sent once the one in flight (if any) has its result. Queued
+    /// commands are for housekeeping (message intervals): their results are not kept.
+    pub fn queue_command(&mut self, command: MavCmd, params: [f32; 7]) {
+        self.queue.push_back((command, params));
+    }
+
     /// Push what is due at `now_s` (a command's first send or a resend) into `out`.
     pub fn poll(&mut self, now_s: f64, out: &mut Vec<MavMessage>) {
+        if self.pending.is_none() && self.result.is_none() {
+            if let Some((command, params)) = self.queue.pop_front() {
+                self.pending = Some(Pending { command, params, sent_s: now_s - COMMAND_TIMEOUT_S, attempts: 0 });
+                self.housekeeping = true;
+            }
+        }
         let Some(mut p) = self.pending else { return };
         if now_s - p.sent_s < COMMAND_TIMEOUT_S {
             return;
@@ -190,9 +216,9 @@ impl VehicleSession {
         self.result.take()
     }
 
-    /// True while a command waits for its ACK.
+    /// True while a command waits for its ACK or is queued.
     pub fn busy(&self) -> bool {
-        self.pending.is_some()
+        self.pending.is_some() || !self.queue.is_empty()
     }
 
     /// `PARAM_REQUEST_LIST` for this vehicle.

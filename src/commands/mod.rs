@@ -2,5 +2,6 @@
 //! calls the library, writes its outputs and reports progress; none holds control logic.
 
 pub mod bench;
+pub mod fly;
 pub mod sim;
 pub mod simulate;

@@ -33,9 +33,9 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
     let vehicles = match (&args.mission, args.vehicles) {
         (Some(path), None) => {
             let m = Mission::load(path).map_err(|e| Failure::input(e.to_string()))?;
-            m.vehicles
-                .iter()
-                .map(|v| (v.id, Vehicle::new(m.airframe, m.profile, m.attitude_gains, v.initial_state, m.ground)))
+            crate::commander::embedded::mission_nodes(&m, home)
+                .into_iter()
+                .map(|n| (n.system_id, n.vehicle))
                 .collect::<Vec<_>>()
         }
         (None, Some(n)) => {
@@ -101,7 +101,7 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
         crate::say!("  Ctrl-C stops.");
     }
     let options =
-        FleetOptions { ports, speed_factor: args.speed_factor, duration_s: args.duration_s, physics_dt_s: 0.001 };
+        FleetOptions { ports, speed_factor: args.speed_factor, duration_s: args.duration_s, ..FleetOptions::default() };
     let report = fleet::run(nodes, options, Arc::new(AtomicBool::new(false))).map_err(Failure::input)?;
     if !args.quiet {
         crate::say!(

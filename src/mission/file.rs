@@ -96,6 +96,8 @@ pub struct TrajectorySection {
     pub radius_m: Option<S<f64>>,
     pub angular_rate_radps: Option<S<f64>>,
     pub phase_rad: Option<S<f64>>,
+    pub start_s: Option<S<f64>>,
+    pub ramp_s: Option<S<f64>>,
 }
 
 #[derive(Debug, Deserialize)]

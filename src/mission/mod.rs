@@ -164,6 +164,19 @@ fn positive(loc: &Locator, v: &S<f64>, what: &str, hint: &str) -> Result<f64, Mi
     }
 }
 
+fn non_negative(loc: &Locator, v: &S<f64>, what: &str) -> Result<f64, MissionError> {
+    let x = finite(loc, v, what)?;
+    if x >= 0.0 {
+        Ok(x)
+    } else {
+        Err(loc.error(
+            v.span(),
+            format!("{what} cannot be negative, got {x}"),
+            Some("a time in seconds from the start of the mission".to_string()),
+        ))
+    }
+}
+
 fn vector(loc: &Locator, v: &S<Vec3>, what: &str) -> Result<Vector3<f64>, MissionError> {
     let a = v.get_ref();
     if a.iter().all(|x| x.is_finite()) {
@@ -568,6 +581,14 @@ fn trajectory(loc: &Locator, t: &S<file::TrajectorySection>) -> Result<Trajector
                 angular_rate_radps: finite(loc, w, "angular_rate_radps")?,
                 phase_rad: match &s.phase_rad {
                     Some(p) => finite(loc, p, "phase_rad")?,
+                    None => 0.0,
+                },
+                start_s: match &s.start_s {
+                    Some(v) => non_negative(loc, v, "start_s")?,
+                    None => 0.0,
+                },
+                ramp_s: match &s.ramp_s {
+                    Some(v) => non_negative(loc, v, "ramp_s")?,
                     None => 0.0,
                 },
             })

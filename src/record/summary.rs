@@ -25,6 +25,14 @@ pub struct VehicleSummary {
     pub within_limits: bool,
 }
 
+/// A phase of a flight (`quadform fly`) and when it ran, s of commander time.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Phase {
+    pub name: String,
+    pub start_s: f64,
+    pub end_s: f64,
+}
+
 /// The vehicle limits the peaks are compared with (null = unlimited).
 #[derive(Debug, Serialize)]
 pub struct Limits {
@@ -58,6 +66,9 @@ pub struct Summary {
     pub within_limits: bool,
     pub min_pairwise_distance_m: f64,
     pub wall_time_s: f64,
+    /// The flight's phases (`fly` only).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub phases: Vec<Phase>,
 }
 
 fn key(t: f64) -> String {
@@ -145,6 +156,7 @@ impl Summary {
             within_limits: all_within,
             min_pairwise_distance_m: min_pair,
             wall_time_s,
+            phases: Vec::new(),
         }
     }
 }

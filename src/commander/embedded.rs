@@ -1,0 +1,21 @@
+//! The embedded simulator: a mission's vehicles as MAVLink endpoints, the same code as
+//! `quadform sim`, for `quadform fly` without `--connect`.
+
+use quadform_sim::autopilot::Autopilot;
+use quadform_sim::link::{GeoPoint, VehicleNode};
+use quadform_sim::Vehicle;
+
+use crate::mission::Mission;
+
+/// One simulated vehicle per mission vehicle, where the mission places it, with its airframe,
+/// profile, gains and ground.
+pub fn mission_nodes(m: &Mission, home: GeoPoint) -> Vec<VehicleNode> {
+    m.vehicles
+        .iter()
+        .map(|v| {
+            let vehicle = Vehicle::new(m.airframe, m.profile, m.attitude_gains, v.initial_state, m.ground);
+            let autopilot = Autopilot::new(&m.airframe, &m.profile, m.attitude_gains);
+            VehicleNode::new(v.id, vehicle, autopilot, home, 0.0)
+        })
+        .collect()
+}
