@@ -7,3 +7,4 @@
 pub mod csv;
 pub mod plot;
 pub mod summary;
+pub mod tlog;
