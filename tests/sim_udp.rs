@@ -4,8 +4,11 @@
 //! Every test runs its own fleet in-process on ports no other test uses (probed free), and
 //! times are read from the vehicles' own `time_boot_ms`, never from the wall clock.
 
+mod common;
+use common::free_plan;
+
 use std::net::{SocketAddr, UdpSocket};
-use std::sync::atomic::{AtomicBool, AtomicU16, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -18,40 +21,6 @@ use quadform_sim::fleet::{self, FleetOptions, FleetReport};
 use quadform_sim::link::codec::{decode_datagram, encode, Inbound};
 use quadform_sim::link::{GeoPoint, PortPlan, VehicleNode};
 use quadform_sim::{Airframe, AttitudeGains, Ground, Profile, RigidBodyState, Vehicle};
-
-/// A port plan whose every port is free now, distinct from every other test's.
-fn free_plan(n: usize) -> PortPlan {
-    static NEXT: AtomicU16 = AtomicU16::new(0);
-    let pid = std::process::id() as usize;
-    for _ in 0..500 {
-        let k = NEXT.fetch_add(1, Ordering::Relaxed) as usize;
-        let base = 20_000 + ((pid * 7919 + k * 1231) % 400) * 100;
-        let plan = PortPlan {
-            host: "127.0.0.1".parse().unwrap_or(std::net::IpAddr::from([127, 0, 0, 1])),
-            offboard_bind_base: base as u16,
-            offboard_remote_base: (base + 30) as u16,
-            gcs_bind_base: (base + 50) as u16,
-            gcs_remote_port: (base + 80) as u16,
-        };
-        if plan.check(n).is_err() {
-            continue;
-        }
-        let ports: Vec<u16> = (0..n)
-            .flat_map(|i| {
-                let v = plan.vehicle(i);
-                [v.offboard_bind.port(), v.offboard_remote.port(), v.gcs_bind.port(), v.gcs_remote.port()]
-            })
-            .collect();
-        let held: Vec<_> = ports.iter().filter_map(|&p| UdpSocket::bind(("127.0.0.1", p)).ok()).collect();
-        let mut unique = ports.clone();
-        unique.sort_unstable();
-        unique.dedup();
-        if held.len() == unique.len() {
-            return plan;
-        }
-    }
-    panic!("no free port range found");
-}
 
 fn nodes(n: usize) -> Vec<VehicleNode> {
     let airframe = Airframe::paper();

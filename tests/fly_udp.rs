@@ -1,0 +1,95 @@
+//! `quadform fly` end to end: the binary flies the embedded simulator over real loopback UDP
+//! through the whole sequence and writes what happened.
+
+mod common;
+
+use std::path::Path;
+use std::process::Command;
+
+const MISSION: &str = r#"
+[mission]
+name = "fly-test"
+duration_s = 5.0
+control_rate_hz = 50
+physics_dt_s = 0.001
+sample_rate_hz = 50
+
+[airframe]
+mass_kg = 0.6
+inertia_kgm2 = [0.2, 0.2, 0.04]
+
+[profile]
+kind = "realistic"
+thrust_to_weight = 2.5
+
+[control]
+k1 = 10.0
+k2 = 10.0
+k3 = 100.0
+k4 = 30.0
+approach_accel_mps2 = 3.0
+
+[formation]
+leader = 1
+topology = "complete"
+
+[leader_trajectory]
+kind = "fixed"
+position_m = [0.0, 0.0, -2.0]
+
+[ground]
+z_m = 0.0
+
+[[vehicle]]
+id = 1
+position_m = [0.0, 0.0, 0.0]
+
+[[vehicle]]
+id = 2
+position_m = [2.0, 0.0, 0.0]
+offset_m = [1.5, 0.0, 0.0]
+
+[[vehicle]]
+id = 3
+position_m = [0.0, 2.0, 0.0]
+offset_m = [0.0, 1.5, 0.0]
+"#;
+
+#[test]
+fn fly_takes_off_forms_up_lands_and_writes_its_outputs() {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("fly-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::create_dir_all(&dir);
+    let mission = dir.join("fly-test.toml");
+    let _ = std::fs::write(&mission, MISSION);
+    let plan = common::free_plan(3);
+    let out = Command::new(env!("CARGO_BIN_EXE_quadform"))
+        .args(["fly", "--quiet", "--out"])
+        .arg(dir.join("out"))
+        .arg(&mission)
+        .args(["--offboard-bind-base", &plan.offboard_bind_base.to_string()])
+        .args(["--offboard-remote-base", &plan.offboard_remote_base.to_string()])
+        .args(["--gcs-bind-base", &plan.gcs_bind_base.to_string()])
+        .args(["--gcs-remote-port", &plan.gcs_remote_port.to_string()])
+        .output();
+    let Ok(out) = out else { panic!("could not run quadform fly") };
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "quadform fly failed: {stderr}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("out/summary.json")).unwrap_or_default())
+            .unwrap_or(serde_json::Value::Null);
+    let phases: Vec<&str> =
+        summary["phases"].as_array().map_or(vec![], |p| p.iter().filter_map(|x| x["name"].as_str()).collect());
+    assert_eq!(phases, ["preflight", "parameters", "stream", "offboard", "arm", "formation", "land"], "{summary}");
+    // It formed up over UDP: the formation error at the end of the formation phase is small.
+    let end = summary["formation_error_m"]["end"].as_f64().unwrap_or(f64::NAN);
+    assert!(end < 0.2, "formation error at the end: {end} m");
+    let csv = std::fs::read_to_string(dir.join("out/trajectory.csv")).unwrap_or_default();
+    assert!(csv.starts_with("t,id,x,y,z,vx,vy,vz,qw,qx,qy,qz,wx,wy,wz,thrust,ref_x,ref_y,ref_z\n"));
+    // Every vehicle climbed to the formation's height (NED z ≈ −2).
+    let last_rows: Vec<Vec<f64>> =
+        csv.lines().rev().take(3).map(|l| l.split(',').filter_map(|v| v.parse().ok()).collect()).collect();
+    for r in &last_rows {
+        assert!(r.len() == 19 && (r[4] + 2.0).abs() < 0.2, "{r:?}");
+    }
+}
