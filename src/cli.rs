@@ -49,21 +49,8 @@ pub struct SimArgs {
     /// Vehicle profile for --vehicles: realistic (thrust-to-weight 2.5, limits) or ideal.
     #[arg(long, default_value = "realistic")]
     pub profile: String,
-    /// Address every link binds and sends to.
-    #[arg(long, default_value = "127.0.0.1")]
-    pub host: String,
-    /// Vehicle i's offboard/API link binds this + i (PX4 SITL: 14580).
-    #[arg(long, default_value_t = 14580, value_name = "PORT")]
-    pub offboard_bind_base: u16,
-    /// Vehicle i's offboard link sends to this + i, capped at this + 9 (PX4 SITL: 14540).
-    #[arg(long, default_value_t = 14540, value_name = "PORT")]
-    pub offboard_remote_base: u16,
-    /// Vehicle i's ground-station link binds this + i (PX4 SITL: 18570).
-    #[arg(long, default_value_t = 18570, value_name = "PORT")]
-    pub gcs_bind_base: u16,
-    /// Every ground-station link sends here (QGroundControl: 14550).
-    #[arg(long, default_value_t = 14550, value_name = "PORT")]
-    pub gcs_remote_port: u16,
+    #[command(flatten)]
+    pub ports: PortArgs,
     /// Simulated seconds per wall-clock second.
     #[arg(long, default_value_t = 1.0, value_name = "F")]
     pub speed_factor: f64,

@@ -6,9 +6,12 @@
 //! Ports: a block of free UDP ports is picked per run (derived from the process id, below the
 //! kernel's ephemeral range, and verified by binding every one), so parallel runs cannot collide.
 
+mod common;
+use common::{repo, setup_venv};
+
 use std::io::Read;
 use std::net::UdpSocket;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -74,16 +77,6 @@ fn pick_ports() -> Ports {
     panic!("no block of {width} free UDP ports on 127.0.0.1 in 20000..32000 after 64 tries");
 }
 
-fn repo() -> &'static Path {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-}
-
-/// Cargo's target directory for this build (`CARGO_TARGET_TMPDIR` is `<target>/tmp`).
-fn target_dir() -> PathBuf {
-    let tmp = Path::new(env!("CARGO_TARGET_TMPDIR"));
-    tmp.parent().map(Path::to_path_buf).unwrap_or_else(|| tmp.to_path_buf())
-}
-
 /// Reads a pipe to the end on a thread, so a chatty child never blocks on a full pipe.
 fn collect(pipe: Option<impl Read + Send + 'static>) -> JoinHandle<String> {
     std::thread::spawn(move || {
@@ -104,28 +97,6 @@ fn tail(text: &str, max: usize) -> &str {
         start += 1;
     }
     &text[start..]
-}
-
-fn setup_venv() -> PathBuf {
-    let target = target_dir();
-    let out = Command::new("bash")
-        .arg(repo().join("tests/python/setup_venv.sh"))
-        .env("CARGO_TARGET_DIR", &target)
-        .stdin(Stdio::null())
-        .output();
-    match out {
-        Ok(o) if o.status.success() => {}
-        Ok(o) => panic!(
-            "tests/python/setup_venv.sh failed ({}):\n{}{}",
-            o.status,
-            String::from_utf8_lossy(&o.stdout),
-            String::from_utf8_lossy(&o.stderr)
-        ),
-        Err(e) => panic!("cannot run bash tests/python/setup_venv.sh: {e}"),
-    }
-    let python = target.join("pyenv/bin/python");
-    assert!(python.exists(), "setup_venv.sh succeeded but {} is missing", python.display());
-    python
 }
 
 /// Waits for the script up to `limit`, killing it past that, or 1 s after the simulator stopped

@@ -4,46 +4,16 @@
 //! pymavlink finds (its type and `_timestamp`), and the test checks them here. The venv is the
 //! one of tests/pymavlink_interop.rs: tests/python/setup_venv.sh into `<target>/pyenv`.
 
-use std::path::{Path, PathBuf};
+mod common;
+use common::{repo, setup_venv};
+
+use std::path::Path;
 use std::process::{Command, Stdio};
 
 use mavlink::dialects::common::*;
 use mavlink::MavHeader;
 use quadform::record::tlog::TlogWriter;
 use quadform_sim::link::codec::encode;
-
-fn repo() -> &'static Path {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-}
-
-/// Cargo's target directory for this build (`CARGO_TARGET_TMPDIR` is `<target>/tmp`).
-fn target_dir() -> PathBuf {
-    let tmp = Path::new(env!("CARGO_TARGET_TMPDIR"));
-    tmp.parent().map(Path::to_path_buf).unwrap_or_else(|| tmp.to_path_buf())
-}
-
-/// As in tests/pymavlink_interop.rs.
-fn setup_venv() -> PathBuf {
-    let target = target_dir();
-    let out = Command::new("bash")
-        .arg(repo().join("tests/python/setup_venv.sh"))
-        .env("CARGO_TARGET_DIR", &target)
-        .stdin(Stdio::null())
-        .output();
-    match out {
-        Ok(o) if o.status.success() => {}
-        Ok(o) => panic!(
-            "tests/python/setup_venv.sh failed ({}):\n{}{}",
-            o.status,
-            String::from_utf8_lossy(&o.stdout),
-            String::from_utf8_lossy(&o.stderr)
-        ),
-        Err(e) => panic!("cannot run bash tests/python/setup_venv.sh: {e}"),
-    }
-    let python = target.join("pyenv/bin/python");
-    assert!(python.exists(), "setup_venv.sh succeeded but {} is missing", python.display());
-    python
-}
 
 fn heartbeat(status: MavState) -> MavMessage {
     MavMessage::HEARTBEAT(HEARTBEAT_DATA {

@@ -3,29 +3,20 @@
 //! Builds the vehicles (from a mission, or a grid of landed vehicles) and hands them to the
 //! sim crate's fleet runner, which owns the sockets and the real-time loop.
 
-use std::net::IpAddr;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 
 use nalgebra::{UnitQuaternion, Vector3};
 use quadform_sim::autopilot::Autopilot;
 use quadform_sim::fleet::{self, FleetOptions};
-use quadform_sim::link::{GeoPoint, PortPlan, VehicleNode};
+use quadform_sim::link::{GeoPoint, VehicleNode};
 use quadform_sim::{Airframe, AttitudeGains, Ground, Profile, RigidBodyState, Vehicle};
 
 use crate::cli::{Failure, SimArgs};
 use crate::mission::Mission;
 
 pub fn run(args: &SimArgs) -> Result<(), Failure> {
-    let host: IpAddr =
-        args.host.parse().map_err(|_| Failure::input(format!("--host {} is not an IP address", args.host)))?;
-    let ports = PortPlan {
-        host,
-        offboard_bind_base: args.offboard_bind_base,
-        offboard_remote_base: args.offboard_remote_base,
-        gcs_bind_base: args.gcs_bind_base,
-        gcs_remote_port: args.gcs_remote_port,
-    };
+    let ports = args.ports.plan().map_err(Failure::input)?;
     let home = GeoPoint { lat_deg: args.home_lat_deg, lon_deg: args.home_lon_deg, alt_m: args.home_alt_m };
     if !(home.lat_deg.abs() < 89.0 && home.lon_deg.abs() <= 180.0 && home.alt_m.is_finite()) {
         return Err(Failure::input("--home-lat-deg must be within ±89°, --home-lon-deg within ±180°"));

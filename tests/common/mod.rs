@@ -1,6 +1,9 @@
-//! Helpers shared by the UDP integration tests.
+//! Helpers shared by the integration tests (not every test uses every helper).
+#![allow(dead_code)]
 
 use std::net::UdpSocket;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicU16, Ordering};
 
 use quadform_sim::link::PortPlan;
@@ -37,4 +40,36 @@ pub fn free_plan(n: usize) -> PortPlan {
         }
     }
     panic!("no free port range found");
+}
+
+pub fn repo() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// Cargo's target directory for this build (`CARGO_TARGET_TMPDIR` is `<target>/tmp`).
+pub fn target_dir() -> PathBuf {
+    let tmp = Path::new(env!("CARGO_TARGET_TMPDIR"));
+    tmp.parent().map(Path::to_path_buf).unwrap_or_else(|| tmp.to_path_buf())
+}
+
+pub fn setup_venv() -> PathBuf {
+    let target = target_dir();
+    let out = Command::new("bash")
+        .arg(repo().join("tests/python/setup_venv.sh"))
+        .env("CARGO_TARGET_DIR", &target)
+        .stdin(Stdio::null())
+        .output();
+    match out {
+        Ok(o) if o.status.success() => {}
+        Ok(o) => panic!(
+            "tests/python/setup_venv.sh failed ({}):\n{}{}",
+            o.status,
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr)
+        ),
+        Err(e) => panic!("cannot run bash tests/python/setup_venv.sh: {e}"),
+    }
+    let python = target.join("pyenv/bin/python");
+    assert!(python.exists(), "setup_venv.sh succeeded but {} is missing", python.display());
+    python
 }
