@@ -38,14 +38,31 @@ const COMMAND_LONG_ID: u32 = 76;
 const COMMAND_ACK_ID: u32 = 77;
 
 /// Decode every valid frame of `bytes` into `out`; returns how many frames or stretches of
-/// bytes were dropped (bad CRC, unknown message, malformed payload).
+/// bytes were dropped (bad CRC, unknown message, malformed payload, garbage).
+///
+/// Each candidate frame is cut out by the length its own header announces and checked alone,
+/// so a stray start byte whose length runs past the end of the datagram costs one byte, not
+/// every frame after it.
 pub fn decode_datagram(bytes: &[u8], out: &mut Vec<Inbound>) -> u64 {
     let mut dropped = 0;
-    let mut reader = MavlinkReader::new(bytes);
-    let mut consumed_frames = 0usize;
-    // The loop ends at the end of the datagram (the reader skips what is not a frame).
-    while let Ok(raw) = reader.read_any_raw_message::<MavMessage>() {
-        consumed_frames += 1;
+    let mut in_garbage = false;
+    let mut at = 0;
+    while at < bytes.len() {
+        let rest = &bytes[at..];
+        let frame = frame_len(rest).filter(|&len| len <= rest.len()).and_then(|len| {
+            let mut reader = MavlinkReader::new(&rest[..len]);
+            reader.read_any_raw_message::<MavMessage>().ok().map(|raw| (len, raw))
+        });
+        let Some((len, raw)) = frame else {
+            if !in_garbage {
+                dropped += 1;
+                in_garbage = true;
+            }
+            at += 1;
+            continue;
+        };
+        in_garbage = false;
+        at += len;
         let header =
             MavHeader { system_id: raw.system_id(), component_id: raw.component_id(), sequence: raw.sequence() };
         let id = raw.message_id();
@@ -68,10 +85,20 @@ pub fn decode_datagram(bytes: &[u8], out: &mut Vec<Inbound>) -> u64 {
             Err(_) => dropped += 1,
         }
     }
-    if consumed_frames == 0 && !bytes.is_empty() {
-        dropped += 1;
-    }
     dropped
+}
+
+/// The length of the frame starting at `b[0]`, from its header (None: not a frame start).
+fn frame_len(b: &[u8]) -> Option<usize> {
+    match *b.first()? {
+        mavlink::MAV_STX_V2 => {
+            let payload = usize::from(*b.get(1)?);
+            let signed = b.get(2)? & 0x01 != 0;
+            Some(10 + payload + 2 + if signed { 13 } else { 0 })
+        }
+        mavlink::MAV_STX => Some(6 + usize::from(*b.get(1)?) + 2),
+        _ => None,
+    }
 }
 
 /// Append the MAVLink 2 frame of `message` from `header` to `buf`.
@@ -159,6 +186,17 @@ mod tests {
             bad[n] = bad[n].wrapping_add(1);
             decode_datagram(&bad, &mut out);
         }
+    }
+
+    #[test]
+    fn a_stray_start_byte_does_not_hide_the_frames_after_it() {
+        // 0xFD announcing a 200-byte payload that the datagram does not have, then a frame.
+        let mut buf = vec![0xFD, 200, 0, 0, 9];
+        encode(header(2), &heartbeat(), &mut buf);
+        let mut out = Vec::new();
+        let dropped = decode_datagram(&buf, &mut out);
+        assert_eq!(out.len(), 1, "the heartbeat behind the garbage is read");
+        assert_eq!(dropped, 1, "one stretch of garbage");
     }
 
     #[test]
