@@ -140,6 +140,9 @@ pub struct FlyArgs {
     /// Also draw the figures into --out.
     #[arg(long, requires = "out")]
     pub plot: bool,
+    /// Record every MAVLink frame sent and received as a .tlog (pymavlink and mavlogdump read it).
+    #[arg(long, value_name = "FILE.tlog")]
+    pub log: Option<PathBuf>,
     #[command(flatten)]
     pub ports: PortArgs,
     /// Print nothing but errors.

@@ -66,6 +66,8 @@ fn fly_takes_off_forms_up_lands_and_writes_its_outputs() {
     let out = Command::new(env!("CARGO_BIN_EXE_quadform"))
         .args(["fly", "--quiet", "--out"])
         .arg(dir.join("out"))
+        .arg("--log")
+        .arg(dir.join("flight.tlog"))
         .arg(&mission)
         .args(["--offboard-bind-base", &plan.offboard_bind_base.to_string()])
         .args(["--offboard-remote-base", &plan.offboard_remote_base.to_string()])
@@ -86,6 +88,23 @@ fn fly_takes_off_forms_up_lands_and_writes_its_outputs() {
     assert!(end < 0.2, "formation error at the end: {end} m");
     let csv = std::fs::read_to_string(dir.join("out/trajectory.csv")).unwrap_or_default();
     assert!(csv.starts_with("t,id,x,y,z,vx,vy,vz,qw,qx,qy,qz,wx,wy,wz,thrust,ref_x,ref_y,ref_z\n"));
+    // pymavlink reads the .tlog: the GCS heartbeat, and setpoints that are all valid, for the
+    // right targets, at the configured 50 Hz (within 10 %).
+    let python = common::setup_venv();
+    let inspect = Command::new(&python)
+        .arg(common::repo().join("tests/python/inspect_tlog.py"))
+        .arg(dir.join("flight.tlog"))
+        .output();
+    let Ok(inspect) = inspect else { panic!("could not run python") };
+    assert!(inspect.status.success(), "{}", String::from_utf8_lossy(&inspect.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&inspect.stdout).unwrap_or(serde_json::Value::Null);
+    assert!(report["gcs_heartbeats"].as_u64().unwrap_or(0) >= 3, "{report}");
+    assert_eq!(report["bad_count"], 0, "{report}");
+    assert_eq!(report["targets"], serde_json::json!([1, 2, 3]), "{report}");
+    for id in ["1", "2", "3"] {
+        let rate = report["rates_hz"][id].as_f64().unwrap_or(0.0);
+        assert!((rate - 50.0).abs() <= 5.0, "vehicle {id} setpoint rate {rate} Hz: {report}");
+    }
     // Every vehicle climbed to the formation's height (NED z ≈ −2).
     let last_rows: Vec<Vec<f64>> =
         csv.lines().rev().take(3).map(|l| l.split(',').filter_map(|v| v.parse().ok()).collect()).collect();

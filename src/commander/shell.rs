@@ -32,6 +32,7 @@ use super::wire::{set_attitude_target, ThrustScale};
 use crate::lockstep::{Peaks, RunResult, Sample, TickMetrics};
 use crate::metrics::formation_errors;
 use crate::mission::Mission;
+use crate::record::tlog::TlogWriter;
 
 /// How to fly.
 #[derive(Clone, Debug)]
@@ -42,6 +43,8 @@ pub struct FlyOptions {
     pub embedded: bool,
     /// Print nothing but errors.
     pub quiet: bool,
+    /// Record every datagram sent and received as a .tlog here.
+    pub log: Option<std::path::PathBuf>,
 }
 
 pub use crate::record::summary::Phase;
@@ -115,11 +118,22 @@ struct Link {
     socket: Arc<tokio::net::UdpSocket>,
 }
 
+/// Append a datagram to the .tlog, if there is one, stamped with the Unix time now.
+fn log_datagram(tlog: &Option<std::cell::RefCell<TlogWriter<std::io::BufWriter<std::fs::File>>>>, bytes: &[u8]) {
+    if let Some(t) = tlog {
+        let unix_us =
+            std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_micros() as u64);
+        if let Err(e) = t.borrow_mut().record_datagram(unix_us, bytes) {
+            tracing::warn!("cannot write the log: {e}");
+        }
+    }
+}
+
 async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> Result<Flight, String> {
     let n = mission.vehicle_count();
     // Listen where the vehicles send their offboard traffic (PX4 SITL: 14540 + i, capped).
     let ports: BTreeSet<SocketAddr> = (0..n).map(|i| options.ports.vehicle(i).offboard_remote).collect();
-    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<(SocketAddr, MavHeader, MavMessage)>();
+    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<(SocketAddr, Vec<u8>)>();
     let mut links = Vec::new();
     for addr in ports {
         let std_socket = UdpSocket::bind(addr)
@@ -129,16 +143,9 @@ async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> 
         let (s, tx) = (socket.clone(), tx.clone());
         tokio::spawn(async move {
             let mut buf = vec![0u8; 65536];
-            let mut frames = Vec::new();
             while let Ok((len, from)) = s.recv_from(&mut buf).await {
-                frames.clear();
-                decode_datagram(&buf[..len], &mut frames);
-                for f in frames.drain(..) {
-                    if let Inbound::Message { header, message } = f {
-                        if tx.send((from, header, *message)).is_err() {
-                            return;
-                        }
-                    }
+                if tx.send((from, buf[..len].to_vec())).is_err() {
+                    return;
                 }
             }
         });
@@ -180,6 +187,13 @@ async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> 
     let sample_period = 1.0 / mission.sample_rate_hz;
     let mut out = Vec::new();
     let mut failure: Option<String> = None;
+    let mut frames = Vec::new();
+    let tlog = match &options.log {
+        Some(path) => Some(std::cell::RefCell::new(
+            TlogWriter::create(path).map_err(|e| format!("cannot create the log {}: {e}", path.display()))?,
+        )),
+        None => None,
+    };
     let mut last_report = 0.0;
 
     macro_rules! advance {
@@ -194,12 +208,18 @@ async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> 
     loop {
         interval.tick().await;
         let now = started.elapsed().as_secs_f64();
-        while let Ok((from, header, message)) = rx.try_recv() {
-            if let Some(s) = sessions.iter_mut().find(|s| u32::from(s.system_id) == header.system_id) {
-                if header.component_id == 1 {
-                    s.address = Some(from);
+        while let Ok((from, datagram)) = rx.try_recv() {
+            log_datagram(&tlog, &datagram);
+            frames.clear();
+            decode_datagram(&datagram, &mut frames);
+            for f in frames.drain(..) {
+                let Inbound::Message { header, message } = f else { continue };
+                if let Some(s) = sessions.iter_mut().find(|s| u32::from(s.system_id) == header.system_id) {
+                    if header.component_id == 1 {
+                        s.address = Some(from);
+                    }
+                    s.on_message(now, &header, &message);
                 }
-                s.on_message(now, &header, &message);
             }
         }
         let send = |s: &VehicleSession, m: &MavMessage, sequence: &mut u8| {
@@ -208,6 +228,7 @@ async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> 
                 encode(MavHeader { system_id: 255, component_id: 190, sequence: *sequence }, m, &mut bytes);
                 *sequence = sequence.wrapping_add(1);
                 let _ = send_socket.try_send_to(&bytes, to);
+                log_datagram(&tlog, &bytes);
             }
         };
         // A 1 Hz ground-station heartbeat to every vehicle.
@@ -416,6 +437,9 @@ async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> 
                 send(s, m, &mut sequence);
             }
         }
+    }
+    if let Some(t) = &tlog {
+        t.borrow_mut().flush().map_err(|e| format!("cannot write the log: {e}"))?;
     }
     if let Some(f) = failure {
         return Err(f);

@@ -12,7 +12,7 @@ use crate::record::{csv, plot, summary::Summary};
 pub fn run(args: &FlyArgs) -> Result<(), Failure> {
     let mission = Mission::load(&args.mission).map_err(|e| Failure::input(e.to_string()))?;
     let ports = args.ports.plan().map_err(Failure::input)?;
-    let options = FlyOptions { ports, embedded: !args.external, quiet: args.quiet };
+    let options = FlyOptions { ports, embedded: !args.external, quiet: args.quiet, log: args.log.clone() };
     if !args.quiet {
         let where_ = if options.embedded { "the embedded simulator" } else { "external vehicles" };
         crate::say!(
