@@ -26,8 +26,7 @@
 use std::io::{BufWriter, Write};
 use std::path::Path;
 
-use mavlink::dialects::common::MavMessage;
-use mavlink::{MAVLinkMessageRaw, MavlinkReader};
+use quadform_sim::link::codec::for_each_frame;
 
 /// Flush the buffer when a record is stamped more than this after the last flush, µs.
 pub const FLUSH_INTERVAL_US: u64 = 50_000;
@@ -59,22 +58,14 @@ impl<W: Write> TlogWriter<W> {
     /// each stamped `unix_us`. Bytes that are not a complete, CRC-valid frame are skipped.
     /// Returns the number of frames written.
     pub fn record_datagram(&mut self, unix_us: u64, datagram: &[u8]) -> std::io::Result<usize> {
-        let mut written = 0;
-        let mut at = 0;
-        // Frame by frame, each candidate checked on its own: a stray marker byte whose length
-        // runs past the end of the datagram must not hide the frames that follow it.
-        while at < datagram.len() {
-            let rest = &datagram[at..];
-            match frame_len(rest).filter(|&n| n <= rest.len() && is_valid_frame(&rest[..n])) {
-                Some(n) => {
-                    self.record_frame(unix_us, &rest[..n])?;
-                    written += 1;
-                    at += n;
-                }
-                None => at += 1,
-            }
+        // The vehicle's own splitter: each candidate checked on its own, so a stray marker byte
+        // whose length runs past the end of the datagram does not hide the frames after it.
+        let mut frames = Vec::new();
+        for_each_frame(datagram, |bytes, _| frames.push(bytes));
+        for frame in &frames {
+            self.record_frame(unix_us, frame)?;
         }
-        Ok(written)
+        Ok(frames.len())
     }
 
     /// Append one frame's raw bytes as they are.
@@ -112,31 +103,6 @@ impl<W: Write> TlogWriter<W> {
 
 /// The longest frame: MAVLink 2, 10 header bytes, 255 payload, 2 CRC, 13 signature.
 const MAX_FRAME_LEN: usize = 10 + 255 + 2 + 13;
-
-/// The length of the frame that `bytes` starts with, from its header; `None` if `bytes` does
-/// not start with a marker, is too short to hold a length, or carries incompatibility flags
-/// other than "signed" (pymavlink refuses those).
-fn frame_len(bytes: &[u8]) -> Option<usize> {
-    match *bytes {
-        [mavlink::MAV_STX, len, ..] => Some(6 + usize::from(len) + 2),
-        [mavlink::MAV_STX_V2, len, flags, ..] => match flags {
-            0 => Some(10 + usize::from(len) + 2),
-            0x01 => Some(10 + usize::from(len) + 2 + 13),
-            _ => None,
-        },
-        _ => None,
-    }
-}
-
-/// Whether `frame` is exactly one CRC-valid frame of the common dialect.
-fn is_valid_frame(frame: &[u8]) -> bool {
-    let mut reader = MavlinkReader::new(frame);
-    match reader.read_any_raw_message::<MavMessage>() {
-        Ok(MAVLinkMessageRaw::V1(raw)) => raw.raw_bytes().len() == frame.len(),
-        Ok(MAVLinkMessageRaw::V2(raw)) => raw.raw_bytes().len() == frame.len(),
-        Err(_) => false,
-    }
-}
 
 #[cfg(test)]
 mod tests {

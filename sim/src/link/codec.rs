@@ -8,7 +8,7 @@
 //! as [`Inbound::UnknownCommand`] and [`encode_command_ack_raw`] builds the answer by hand.
 
 use mavlink::dialects::common::MavMessage;
-use mavlink::{MavHeader, MavlinkReader, Message};
+use mavlink::{MAVLinkMessageRaw, MavHeader, MavlinkReader, Message};
 
 /// One frame that arrived.
 #[derive(Clone, Debug, PartialEq)]
@@ -37,14 +37,13 @@ const COMMAND_INT_ID: u32 = 75;
 const COMMAND_LONG_ID: u32 = 76;
 const COMMAND_ACK_ID: u32 = 77;
 
-/// Decode every valid frame of `bytes` into `out`; returns how many frames or stretches of
-/// bytes were dropped (bad CRC, unknown message, malformed payload, garbage).
-///
-/// Each candidate frame is cut out by the length its own header announces and checked alone,
-/// so a stray start byte whose length runs past the end of the datagram costs one byte, not
-/// every frame after it.
-pub fn decode_datagram(bytes: &[u8], out: &mut Vec<Inbound>) -> u64 {
-    let mut dropped = 0;
+/// Call `f` with every CRC-valid frame of `bytes` (its exact bytes, and the frame) and return
+/// how many stretches of bytes were skipped. Each candidate is cut out by the length its own
+/// header announces and checked alone, so a stray start byte whose length runs past the end of
+/// the datagram costs one byte, not every frame after it. The one splitter for the vehicle's
+/// decoding and the commander's .tlog.
+pub fn for_each_frame<'a>(bytes: &'a [u8], mut f: impl FnMut(&'a [u8], MAVLinkMessageRaw)) -> u64 {
+    let mut skipped = 0;
     let mut in_garbage = false;
     let mut at = 0;
     while at < bytes.len() {
@@ -53,16 +52,29 @@ pub fn decode_datagram(bytes: &[u8], out: &mut Vec<Inbound>) -> u64 {
             let mut reader = MavlinkReader::new(&rest[..len]);
             reader.read_any_raw_message::<MavMessage>().ok().map(|raw| (len, raw))
         });
-        let Some((len, raw)) = frame else {
-            if !in_garbage {
-                dropped += 1;
-                in_garbage = true;
+        match frame {
+            Some((len, raw)) => {
+                in_garbage = false;
+                f(&rest[..len], raw);
+                at += len;
             }
-            at += 1;
-            continue;
-        };
-        in_garbage = false;
-        at += len;
+            None => {
+                if !in_garbage {
+                    skipped += 1;
+                    in_garbage = true;
+                }
+                at += 1;
+            }
+        }
+    }
+    skipped
+}
+
+/// Decode every valid frame of `bytes` into `out`; returns how many frames or stretches of
+/// bytes were dropped (bad CRC, unknown message, malformed payload, garbage).
+pub fn decode_datagram(bytes: &[u8], out: &mut Vec<Inbound>) -> u64 {
+    let mut dropped = 0;
+    dropped += for_each_frame(bytes, |_, raw| {
         let header =
             MavHeader { system_id: raw.system_id(), component_id: raw.component_id(), sequence: raw.sequence() };
         let id = raw.message_id();
@@ -84,19 +96,21 @@ pub fn decode_datagram(bytes: &[u8], out: &mut Vec<Inbound>) -> u64 {
             }
             Err(_) => dropped += 1,
         }
-    }
+    });
     dropped
 }
 
-/// The length of the frame starting at `b[0]`, from its header (None: not a frame start).
-fn frame_len(b: &[u8]) -> Option<usize> {
-    match *b.first()? {
-        mavlink::MAV_STX_V2 => {
-            let payload = usize::from(*b.get(1)?);
-            let signed = b.get(2)? & 0x01 != 0;
-            Some(10 + payload + 2 + if signed { 13 } else { 0 })
-        }
-        mavlink::MAV_STX => Some(6 + usize::from(*b.get(1)?) + 2),
+/// The length of the frame that `bytes` starts with, from its header; None if `bytes` does not
+/// start with a marker, is too short to hold a length, or carries incompatibility flags other
+/// than "signed" (which no peer of ours can read).
+pub fn frame_len(bytes: &[u8]) -> Option<usize> {
+    match *bytes {
+        [mavlink::MAV_STX, len, ..] => Some(6 + usize::from(len) + 2),
+        [mavlink::MAV_STX_V2, len, flags, ..] => match flags {
+            0 => Some(10 + usize::from(len) + 2),
+            0x01 => Some(10 + usize::from(len) + 2 + 13),
+            _ => None,
+        },
         _ => None,
     }
 }
