@@ -60,6 +60,12 @@ pub enum CentreFeedforward {
     /// Use the neighbours' previous-tick commanded accelerations (what a decentralised agent
     /// can know), and no jerk feed-forward.
     PreviousTick,
+    /// Carry only the leader's reference acceleration and jerk through the topology, without
+    /// the followers' feedback: exact once the formation has formed, slower to form (the
+    /// common mode of the followers' errors is no longer cancelled), and with no loop through
+    /// the other vehicles' feedback — which is what makes it robust to delayed telemetry
+    /// (`quadform fly`).
+    Leader,
     /// No feed-forward at all (the ablation: a visible lag on a moving leader).
     None,
 }
@@ -201,6 +207,20 @@ impl FormationController {
         let leader_share = lead_accel - self.spec.offsets[leader].accel_mps2;
         match self.spec.centre_feedforward {
             CentreFeedforward::Solved => {}
+            CentreFeedforward::Leader => {
+                // The leader's reference acceleration carried through the topology, without the
+                // followers' feedback: exact once formed, and no fast loop through the others.
+                let lead = leader_ref.accel_mps2 - self.spec.offsets[leader].accel_mps2;
+                let contribution = |_: usize, _: &Vector3<f64>| Contribution::Linear(Vector3::zeros());
+                solve_centre_derivative(
+                    &self.spec.topology,
+                    leader,
+                    lead,
+                    contribution,
+                    &mut self.centre_acc,
+                    &mut self.realized,
+                );
+            }
             CentreFeedforward::PreviousTick => {
                 // Neighbours' last commanded accelerations: what a vehicle that cannot see the
                 // others' next commands would use (one tick late).
@@ -252,7 +272,17 @@ impl FormationController {
 
         // 4. The same loop one derivative up, for the feed-forward body rates. A limited
         //    vehicle's command is taken as momentarily constant.
-        if self.spec.centre_feedforward != CentreFeedforward::Solved {
+        if self.spec.centre_feedforward == CentreFeedforward::Leader {
+            let contribution = |_: usize, _: &Vector3<f64>| Contribution::Linear(Vector3::zeros());
+            solve_centre_derivative(
+                &self.spec.topology,
+                leader,
+                leader_ref.jerk_mps3,
+                contribution,
+                &mut self.centre_jerk,
+                &mut self.realized,
+            );
+        } else if self.spec.centre_feedforward != CentreFeedforward::Solved {
             self.centre_jerk.iter_mut().for_each(|a| *a = Vector3::zeros());
         } else {
             let (limited, feedback_jerk) = (&self.limited, &self.feedback_jerk);
@@ -403,6 +433,40 @@ mod tests {
                     }
                 }
             }
+        }
+    }
+
+    #[test]
+    fn the_leader_feedforward_equals_the_solved_one_once_formed() {
+        let offsets = vec![Vector3::zeros(), Vector3::new(1.0, 0.0, 0.0), Vector3::new(0.0, 1.0, 0.0)];
+        let circle = crate::trajectory::Trajectory::Circle {
+            center_m: Vector3::new(0.0, 0.0, -5.0),
+            radius_m: 1.0,
+            angular_rate_radps: 1.0,
+            phase_rad: 0.0,
+            start_s: 0.0,
+            ramp_s: 0.0,
+        };
+        let lead = circle.sample(0.3);
+        // Everyone exactly in its slot, moving with the leader.
+        let states: Vec<_> = offsets
+            .iter()
+            .map(|o| {
+                let mut s = RigidBodyState::at_rest(lead.position_m + o);
+                s.velocity_mps = lead.velocity_mps;
+                s
+            })
+            .collect();
+        let mut outputs = Vec::new();
+        for ff in [CentreFeedforward::Solved, CentreFeedforward::Leader] {
+            let mut c = controller(Topology::Complete, offsets.clone());
+            c.spec.centre_feedforward = ff;
+            outputs.push(c.tick(&states, &lead, 0.0).to_vec());
+        }
+        for (a, b) in outputs[0].iter().zip(&outputs[1]) {
+            assert!((a.accel_cmd_mps2 - b.accel_cmd_mps2).norm() < 1e-12);
+            assert!((a.accel_cmd_mps2 - lead.accel_mps2).norm() < 1e-12, "followers get the leader's acceleration");
+            assert!((a.setpoint.body_rate_radps - b.setpoint.body_rate_radps).norm() < 1e-9);
         }
     }
 

@@ -282,21 +282,24 @@ fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
         None => f64::INFINITY,
     };
 
-    let centre_feedforward = match &c.centre_feedforward {
-        None => CentreFeedforward::Solved,
-        Some(v) => match v.get_ref().as_str() {
-            "solved" => CentreFeedforward::Solved,
-            "previous-tick" => CentreFeedforward::PreviousTick,
-            "none" => CentreFeedforward::None,
-            other => {
-                return Err(loc.error(
+    let centre_feedforward =
+        match &c.centre_feedforward {
+            None => CentreFeedforward::Solved,
+            Some(v) => match v.get_ref().as_str() {
+                "solved" => CentreFeedforward::Solved,
+                "previous-tick" => CentreFeedforward::PreviousTick,
+                "leader" => CentreFeedforward::Leader,
+                "none" => CentreFeedforward::None,
+                other => return Err(loc.error(
                     v.span(),
                     format!("unknown centre_feedforward \"{other}\""),
-                    Some("use \"solved\" (default), \"previous-tick\" or \"none\"; see docs/equations.md".to_string()),
-                ))
-            }
-        },
-    };
+                    Some(
+                        "use \"solved\" (default), \"leader\", \"previous-tick\" or \"none\"; see docs/equations.md"
+                            .to_string(),
+                    ),
+                )),
+            },
+        };
 
     // [ground]
     let ground = match &f.ground {
