@@ -145,16 +145,7 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
     let mut states: Vec<RigidBodyState> = vehicles.iter().map(|v| v.state).collect();
     let mut positions: Vec<Vector3<f64>> = states.iter().map(|s| s.position_m).collect();
     let mut references: Vec<Vector3<f64>> = positions.clone();
-    let mut peaks = vec![
-        Peaks {
-            thrust_n: 0.0,
-            tilt_rad: 0.0,
-            body_rate_radps: Vector3::zeros(),
-            torque_nm: Vector3::zeros(),
-            min_cos_tilt: 1.0
-        };
-        n
-    ];
+    let mut peaks = vec![Peaks::new(); n];
     let total_steps = ticks * steps_per_tick;
     let mut samples =
         Vec::with_capacity(if options.record_samples { n * (total_steps / steps_per_sample + 1) } else { 0 });

@@ -3,17 +3,17 @@
 
 use quadform_sim::autopilot::Autopilot;
 use quadform_sim::link::{GeoPoint, VehicleNode};
-use quadform_sim::Vehicle;
 
+use crate::lockstep::vehicles_for;
 use crate::mission::Mission;
 
 /// One simulated vehicle per mission vehicle, where the mission places it, with its airframe,
 /// profile, gains and ground.
 pub fn mission_nodes(m: &Mission, home: GeoPoint) -> Vec<VehicleNode> {
-    m.vehicles
-        .iter()
-        .map(|v| {
-            let vehicle = Vehicle::new(m.airframe, m.profile, m.attitude_gains, v.initial_state, m.ground);
+    vehicles_for(m)
+        .into_iter()
+        .zip(&m.vehicles)
+        .map(|(vehicle, v)| {
             let autopilot = Autopilot::new(&m.airframe, &m.profile, m.attitude_gains);
             VehicleNode::new(v.id, vehicle, autopilot, home, 0.0)
         })

@@ -24,10 +24,7 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
     let vehicles = match (&args.mission, args.vehicles) {
         (Some(path), None) => {
             let m = Mission::load(path).map_err(|e| Failure::input(e.to_string()))?;
-            crate::commander::embedded::mission_nodes(&m, home)
-                .into_iter()
-                .map(|n| (n.system_id, n.vehicle))
-                .collect::<Vec<_>>()
+            crate::lockstep::vehicles_for(&m).into_iter().zip(&m.vehicles).map(|(v, mv)| (mv.id, v)).collect::<Vec<_>>()
         }
         (None, Some(n)) => {
             if n == 0 || n > 255 {
