@@ -143,6 +143,9 @@ pub struct FlyArgs {
     /// Record every MAVLink frame sent and received as a .tlog (pymavlink and mavlogdump read it).
     #[arg(long, value_name = "FILE.tlog")]
     pub log: Option<PathBuf>,
+    /// Give up when a vehicle has not sent a heartbeat within this many seconds.
+    #[arg(long, default_value_t = 15.0, value_name = "S")]
+    pub preflight_timeout_s: f64,
     #[command(flatten)]
     pub ports: PortArgs,
     /// Print nothing but errors.
@@ -203,8 +206,14 @@ impl Failure {
 /// Parse the command line, run the command, report.
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
-    // Long-running servers report progress at info level; one-shot commands only warn.
-    let default_log = if matches!(cli.command, Command::Sim(_) | Command::Fly(_)) { "info" } else { "warn" };
+    // The simulator reports at info level; `fly` shows its own live status (its events are in
+    // it), so its log only warns; one-shot commands only warn. --quiet: errors only.
+    let default_log = match &cli.command {
+        Command::Sim(a) if !a.quiet => "info",
+        Command::Fly(a) if a.quiet => "error",
+        Command::Sim(_) => "warn",
+        _ => "warn",
+    };
     let _ = tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()

@@ -11,7 +11,9 @@
 //! The shell (links, discovery, flight sequence, `quadform fly`) is not written yet.
 
 pub mod embedded;
+pub mod flight;
 pub mod session;
 pub mod shell;
+pub mod status;
 pub mod track;
 pub mod wire;

@@ -53,6 +53,39 @@ struct Pending {
     attempts: u8,
 }
 
+/// What became of a parameter write.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum ParamWriteResult {
+    /// The vehicle echoed the value written.
+    Applied,
+    /// The vehicle answered, but kept this value (PX4 echoes the old value on a refusal).
+    Refused {
+        /// The value it kept.
+        value: f32,
+    },
+    /// No PARAM_VALUE for it after every attempt.
+    TimedOut,
+}
+
+#[derive(Clone, Debug)]
+struct ParamWrite {
+    name: String,
+    value: f32,
+    sent_s: f64,
+    attempts: u8,
+    seen: Option<f32>,
+    result: Option<ParamWriteResult>,
+}
+
+/// Equal as a parameter: the value went through a float32 on the wire and the vehicle may
+/// store it rounded.
+fn same_value(a: f32, b: f32) -> bool {
+    (a - b).abs() <= 1e-5 * a.abs().max(b.abs()).max(1.0)
+}
+
+/// A telemetry stamp this far (ms) behind the newest means the vehicle rebooted.
+const REBOOT_GAP_MS: u32 = 10_000;
+
 /// A command is already waiting for its ACK.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Busy;
@@ -74,8 +107,15 @@ pub struct VehicleSession {
     pub vehicle_time_ms: u32,
     /// Where its frames come from (filled in by the shell).
     pub address: Option<std::net::SocketAddr>,
-    params: BTreeMap<String, f32>,
+    /// Commander time of the last message from it, s.
+    pub last_message_s: Option<f64>,
+    /// Its newest telemetry `time_boot_ms` and the commander time it arrived, s: the vehicle's
+    /// clock as far as the commander can read it (see [`vehicle_now_ms`](Self::vehicle_now_ms)).
+    clock: Option<(u32, f64)>,
+    params: BTreeMap<String, (f32, MavParamType)>,
+    writes: Vec<ParamWrite>,
     param_count: Option<u16>,
+    reads: Vec<String>,
     pending: Option<Pending>,
     queue: std::collections::VecDeque<(MavCmd, [f32; 7])>,
     housekeeping: bool,
@@ -93,7 +133,11 @@ impl VehicleSession {
             status_texts: Vec::new(),
             vehicle_time_ms: 0,
             address: None,
+            last_message_s: None,
+            clock: None,
             params: BTreeMap::new(),
+            writes: Vec::new(),
+            reads: Vec::new(),
             param_count: None,
             pending: None,
             queue: std::collections::VecDeque::new(),
@@ -107,6 +151,23 @@ impl VehicleSession {
     pub fn on_message(&mut self, now_s: f64, header: &MavHeader, message: &MavMessage) {
         if header.system_id != u32::from(self.system_id) || header.component_id != 1 {
             return;
+        }
+        self.last_message_s = Some(now_s);
+        let stamp = match message {
+            MavMessage::LOCAL_POSITION_NED(l) => Some(l.time_boot_ms),
+            MavMessage::ATTITUDE_QUATERNION(a) => Some(a.time_boot_ms),
+            _ => None,
+        };
+        if let Some(t) = stamp {
+            // A clock far behind the newest is a reboot: start again from it.
+            let newer = self.clock.is_none_or(|(newest, _)| t >= newest || newest - t > REBOOT_GAP_MS);
+            if newer {
+                if self.clock.is_some_and(|(newest, _)| t < newest) {
+                    self.track = VehicleTrack::new();
+                }
+                self.clock = Some((t, now_s));
+                self.vehicle_time_ms = t;
+            }
         }
         match message {
             MavMessage::HEARTBEAT(h) => {
@@ -130,7 +191,15 @@ impl VehicleSession {
                 if let Ok(name) = p.param_id.to_str() {
                     let name = name.trim_end_matches('\0');
                     if !name.is_empty() && p.param_value.is_finite() {
-                        self.params.insert(name.to_string(), p.param_value);
+                        self.params.insert(name.to_string(), (p.param_value, p.param_type));
+                        if let Some(w) = self.writes.iter_mut().find(|w| w.name == name && w.result.is_none()) {
+                            if w.attempts > 0 {
+                                w.seen = Some(p.param_value);
+                                if same_value(p.param_value, w.value) {
+                                    w.result = Some(ParamWriteResult::Applied);
+                                }
+                            }
+                        }
                     }
                 }
                 self.param_count = Some(p.param_count);
@@ -177,8 +246,78 @@ impl VehicleSession {
         self.queue.push_back((command, params));
     }
 
-    /// Push what is due at `now_s` (a command's first send or a resend) into `out`.
+    /// Write parameter `name` (which the vehicle must have announced) = `value`: PARAM_SET at
+    /// the next [`poll`](Self::poll), resent every [`COMMAND_TIMEOUT_S`] until the vehicle echoes
+    /// the value in a PARAM_VALUE, at most [`COMMAND_ATTEMPTS`] times. The outcome is in
+    /// [`parameter_write`](Self::parameter_write).
+    pub fn write_parameter(&mut self, now_s: f64, name: &str, value: f32) {
+        self.writes.retain(|w| w.name != name);
+        self.writes.push(ParamWrite {
+            name: name.to_string(),
+            value,
+            sent_s: now_s - COMMAND_TIMEOUT_S,
+            attempts: 0,
+            seen: None,
+            result: None,
+        });
+    }
+
+    /// What became of the write of `name`: None while it is in flight (or was never asked for).
+    pub fn parameter_write(&self, name: &str) -> Option<ParamWriteResult> {
+        self.writes.iter().find(|w| w.name == name).and_then(|w| w.result)
+    }
+
+    /// Ask for parameter `name` by name (PARAM_REQUEST_READ) at the next [`poll`](Self::poll).
+    pub fn queue_read(&mut self, name: &str) {
+        self.reads.push(name.to_string());
+    }
+
+    /// True while a parameter write waits for its echo.
+    pub fn writing_parameters(&self) -> bool {
+        self.writes.iter().any(|w| w.result.is_none())
+    }
+
+    /// The vehicle's clock now, ms: its newest telemetry stamp, advanced by the commander time
+    /// since it arrived and by `one_way_s`, the link's delay (the stamp was that old when it
+    /// arrived). None before any telemetry.
+    pub fn vehicle_now_ms(&self, now_s: f64, one_way_s: f64) -> Option<u32> {
+        let (t_ms, at_s) = self.clock?;
+        let ahead_s = (now_s - at_s + one_way_s).clamp(0.0, 3600.0);
+        Some(t_ms.saturating_add((ahead_s * 1e3).round() as u32))
+    }
+
+    /// Push what is due at `now_s` (a command's first send or a resend, a parameter write) into `out`.
     pub fn poll(&mut self, now_s: f64, out: &mut Vec<MavMessage>) {
+        for name in self.reads.drain(..) {
+            out.push(MavMessage::PARAM_REQUEST_READ(PARAM_REQUEST_READ_DATA {
+                param_index: -1,
+                target_system: self.system_id,
+                target_component: 1,
+                param_id: name.as_str().into(),
+            }));
+        }
+        for w in self.writes.iter_mut().filter(|w| w.result.is_none()) {
+            if now_s - w.sent_s < COMMAND_TIMEOUT_S {
+                continue;
+            }
+            if w.attempts >= COMMAND_ATTEMPTS {
+                w.result = Some(match w.seen {
+                    Some(value) => ParamWriteResult::Refused { value },
+                    None => ParamWriteResult::TimedOut,
+                });
+                continue;
+            }
+            let param_type = self.params.get(&w.name).map_or(MavParamType::MAV_PARAM_TYPE_REAL32, |p| p.1);
+            out.push(MavMessage::PARAM_SET(PARAM_SET_DATA {
+                param_value: w.value,
+                target_system: self.system_id,
+                target_component: 1,
+                param_id: w.name.as_str().into(),
+                param_type,
+            }));
+            w.attempts += 1;
+            w.sent_s = now_s;
+        }
         if self.pending.is_none() && self.result.is_none() {
             if let Some((command, params)) = self.queue.pop_front() {
                 self.pending = Some(Pending { command, params, sent_s: now_s - COMMAND_TIMEOUT_S, attempts: 0 });
@@ -228,7 +367,7 @@ impl VehicleSession {
 
     /// A parameter's value, once it has arrived.
     pub fn parameter(&self, name: &str) -> Option<f32> {
-        self.params.get(name).copied()
+        self.params.get(name).map(|p| p.0)
     }
 
     /// True once every parameter the vehicle announced has arrived.

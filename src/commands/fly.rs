@@ -1,18 +1,28 @@
-//! `quadform fly MISSION`: fly a mission's vehicles over MAVLink, then write what happened.
+//! `quadform fly MISSION`: fly a mission's vehicles over MAVLink, then write what happened —
+//! also when the flight failed or was stopped (a user who aborts still wants the record).
 
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 use std::time::Instant;
 
 use crate::cli::{Failure, FlyArgs};
-use crate::commander::shell::{fly, FlyOptions};
+use crate::commander::flight::CommanderConfig;
+use crate::commander::shell::{fly, FlyOptions, Outcome};
 use crate::mission::Mission;
-use crate::record::{csv, plot, summary::Summary};
+use crate::record::summary::{CommanderSummary, Summary};
+use crate::record::{csv, plot};
 
 pub fn run(args: &FlyArgs) -> Result<(), Failure> {
     let mission = Mission::load(&args.mission).map_err(|e| Failure::input(e.to_string()))?;
     let ports = args.ports.plan().map_err(Failure::input)?;
-    let options = FlyOptions { ports, embedded: !args.external, quiet: args.quiet, log: args.log.clone() };
+    if !(args.preflight_timeout_s.is_finite() && args.preflight_timeout_s > 0.0) {
+        return Err(Failure::input(format!(
+            "--preflight-timeout-s {} must be a positive number of seconds",
+            args.preflight_timeout_s
+        )));
+    }
+    let config = CommanderConfig { preflight_timeout_s: args.preflight_timeout_s, ..CommanderConfig::default() };
+    let options = FlyOptions { ports, embedded: !args.external, quiet: args.quiet, log: args.log.clone(), config };
     if !args.quiet {
         let where_ = if options.embedded { "the embedded simulator" } else { "external vehicles" };
         crate::say!(
@@ -23,39 +33,62 @@ pub fn run(args: &FlyArgs) -> Result<(), Failure> {
         );
     }
     let started = Instant::now();
-    let flight = fly(&mission, &options, Arc::new(AtomicBool::new(false))).map_err(Failure::run)?;
+    let outcome = fly(&mission, &options, Arc::new(AtomicBool::new(false))).map_err(Failure::run)?;
     let wall = started.elapsed().as_secs_f64();
-    let mut summary = Summary::new(&mission, &flight.result, wall);
+    let summary = write_outputs(args, &mission, &outcome, wall)?;
+    if !args.quiet {
+        report(&summary);
+    }
+    match outcome.failure {
+        Some(why) if why == "stopped by Ctrl-C" => Err(Failure { message: why, code: 130 }),
+        Some(why) => Err(Failure::run(why)),
+        None => Ok(()),
+    }
+}
+
+fn write_outputs(args: &FlyArgs, mission: &Mission, outcome: &Outcome, wall_s: f64) -> Result<Summary, Failure> {
+    let flight = &outcome.flight;
+    let mut summary = Summary::new(mission, &flight.result, wall_s);
     summary.phases = flight.phases.clone();
-    if let Some(dir) = &args.out {
-        std::fs::create_dir_all(dir).map_err(|e| Failure::input(format!("cannot create {}: {e}", dir.display())))?;
-        let csv_path = dir.join("trajectory.csv");
-        let mut file =
-            std::fs::File::create(&csv_path).map_err(|e| Failure::run(format!("{}: {e}", csv_path.display())))?;
-        csv::write(&mut file, &flight.result.samples)
-            .map_err(|e| Failure::run(format!("{}: {e}", csv_path.display())))?;
-        let text = serde_json::to_string_pretty(&summary).map_err(|e| Failure::run(e.to_string()))?;
-        std::fs::write(dir.join("summary.json"), text + "\n").map_err(|e| Failure::run(e.to_string()))?;
-        if args.plot {
-            plot::draw(dir, &mission, &flight.result)
-                .map_err(|e| Failure::run(format!("drawing the figures failed: {e:#}")))?;
-        }
-        if !args.quiet {
-            crate::say!("output      {}", dir.display());
-        }
+    summary.commander = Some(CommanderSummary::new(flight, &outcome.stats, mission.control_rate_hz));
+    let Some(dir) = &args.out else { return Ok(summary) };
+    std::fs::create_dir_all(dir).map_err(|e| Failure::input(format!("cannot create {}: {e}", dir.display())))?;
+    let csv_path = dir.join("trajectory.csv");
+    let mut file =
+        std::fs::File::create(&csv_path).map_err(|e| Failure::run(format!("{}: {e}", csv_path.display())))?;
+    csv::write(&mut file, &flight.result.samples).map_err(|e| Failure::run(format!("{}: {e}", csv_path.display())))?;
+    let text = serde_json::to_string_pretty(&summary).map_err(|e| Failure::run(e.to_string()))?;
+    std::fs::write(dir.join("summary.json"), text + "\n").map_err(|e| Failure::run(e.to_string()))?;
+    if args.plot && !flight.result.samples.is_empty() {
+        plot::draw(dir, mission, &flight.result)
+            .map_err(|e| Failure::run(format!("drawing the figures failed: {e:#}")))?;
     }
     if !args.quiet {
-        let cm = |k: &str| summary.formation_error_m.get(k).map_or("-".to_string(), |v| format!("{:.2} cm", v * 100.0));
-        crate::say!(
-            "formation   error at 2 s {}, 5 s {}, end {}; settled to 5 cm at {}",
-            cm("2"),
-            cm("5"),
-            cm("end"),
-            summary.settling_time_5cm_s.map_or("never".to_string(), |t| format!("{t:.2} s"))
-        );
-        for p in &summary.phases {
-            crate::say!("phase       {:<10} {:7.2} → {:7.2} s", p.name, p.start_s, p.end_s);
-        }
+        crate::say!("output      {}", dir.display());
     }
-    Ok(())
+    Ok(summary)
+}
+
+fn report(summary: &Summary) {
+    let cm = |k: &str| summary.formation_error_m.get(k).map_or("-".to_string(), |v| format!("{:.2} cm", v * 100.0));
+    crate::say!(
+        "formation   error at 2 s {}, 5 s {}, end {}; settled to 5 cm at {}",
+        cm("2"),
+        cm("5"),
+        cm("end"),
+        summary.settling_time_5cm_s.map_or("never".to_string(), |t| format!("{t:.2} s"))
+    );
+    for p in &summary.phases {
+        crate::say!("phase       {:<10} {:7.2} → {:7.2} s", p.name, p.start_s, p.end_s);
+    }
+    if let Some(c) = &summary.commander {
+        crate::say!(
+            "commander   tick p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs; setpoints {:.2} Hz per vehicle (lowest {:.2} Hz)",
+            c.tick_us.p50,
+            c.tick_us.p99,
+            c.tick_us.max,
+            c.setpoint_rate_hz_mean,
+            c.setpoint_rate_hz_min
+        );
+    }
 }

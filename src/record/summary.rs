@@ -69,6 +69,79 @@ pub struct Summary {
     /// The flight's phases (`fly` only).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub phases: Vec<Phase>,
+    /// The commander's own figures (`fly` only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub commander: Option<CommanderSummary>,
+}
+
+/// Percentiles of a duration, µs.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct Percentiles {
+    pub count: usize,
+    pub p50: f64,
+    pub p95: f64,
+    pub p99: f64,
+    pub max: f64,
+}
+
+impl Percentiles {
+    /// Nearest-rank percentiles of `values_s`, in µs (zeros when empty).
+    pub fn of_seconds(values_s: &[f64]) -> Self {
+        let mut v: Vec<f64> = values_s.iter().copied().filter(|x| x.is_finite()).collect();
+        v.sort_by(f64::total_cmp);
+        if v.is_empty() {
+            return Self::default();
+        }
+        let at = |q: f64| v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1] * 1e6;
+        Self { count: v.len(), p50: at(0.50), p95: at(0.95), p99: at(0.99), max: at(1.0) }
+    }
+}
+
+/// What `quadform fly` measured of itself: the control tick's wall time during the formation
+/// phase and the setpoint rate each vehicle got.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct CommanderSummary {
+    /// Wall time of one control tick (receive, sequence, control core, encode, send), µs.
+    pub tick_us: Percentiles,
+    /// Ticks that started more than two periods after the previous one.
+    pub late_ticks: u64,
+    /// The configured command rate, Hz.
+    pub control_rate_hz: f64,
+    /// SET_ATTITUDE_TARGET per second of formation flight, per vehicle id.
+    pub setpoint_rate_hz: BTreeMap<String, f64>,
+    pub setpoint_rate_hz_mean: f64,
+    pub setpoint_rate_hz_min: f64,
+    pub datagrams_received: u64,
+    pub datagrams_sent: u64,
+    /// What happened along the way (warnings, vehicles lost).
+    pub events: Vec<crate::commander::flight::Event>,
+}
+
+impl CommanderSummary {
+    /// The figures of `flight` and the shell's `stats`.
+    pub fn new(
+        flight: &crate::commander::flight::Flight,
+        stats: &crate::commander::shell::ShellStats,
+        control_rate_hz: f64,
+    ) -> Self {
+        let rates: Vec<f64> = flight
+            .setpoints_sent
+            .iter()
+            .map(|&k| if flight.formation_s > 0.0 { k as f64 / flight.formation_s } else { 0.0 })
+            .collect();
+        let ids = flight.vehicle_ids.iter().map(u8::to_string);
+        Self {
+            tick_us: Percentiles::of_seconds(&stats.tick_s),
+            late_ticks: stats.late_ticks,
+            control_rate_hz,
+            setpoint_rate_hz: ids.zip(rates.iter().copied()).collect(),
+            setpoint_rate_hz_mean: rates.iter().sum::<f64>() / rates.len().max(1) as f64,
+            setpoint_rate_hz_min: rates.iter().copied().fold(f64::INFINITY, f64::min).min(f64::MAX),
+            datagrams_received: stats.received,
+            datagrams_sent: stats.sent,
+            events: flight.events.clone(),
+        }
+    }
 }
 
 fn key(t: f64) -> String {
@@ -157,6 +230,7 @@ impl Summary {
             min_pairwise_distance_m: min_pair,
             wall_time_s,
             phases: Vec::new(),
+            commander: None,
         }
     }
 }
