@@ -231,13 +231,14 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
 }
 
 impl RunResult {
-    /// The formation figures at the tick nearest `t_s`.
+    /// The formation figures at the tick nearest `t_s` (NaN when there are none: a flight
+    /// that never reached its formation phase).
     pub fn at(&self, t_s: f64) -> TickMetrics {
-        *self
-            .ticks
+        self.ticks
             .iter()
             .min_by(|a, b| (a.t_s - t_s).abs().total_cmp(&(b.t_s - t_s).abs()))
-            .expect("a run has at least one tick")
+            .copied()
+            .unwrap_or(TickMetrics { t_s, formation_error_m: f64::NAN, centroid_to_leader_m: f64::NAN })
     }
 
     /// The largest follower formation error from `t_s` to the end, m (NaN if it diverged).

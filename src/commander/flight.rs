@@ -197,6 +197,8 @@ pub struct Commander<P> {
     mission: Mission,
     config: CommanderConfig,
     slots: Vec<Slot<P>>,
+    /// Slot index by system id.
+    by_system_id: Vec<Option<usize>>,
     hello: Vec<P>,
     controller: FormationController,
     offsets: Vec<Vector3<f64>>,
@@ -239,10 +241,15 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                 error_m: None,
             })
             .collect();
+        let mut by_system_id = vec![None; 256];
+        for (i, v) in mission.vehicles.iter().enumerate() {
+            by_system_id[usize::from(v.id)] = Some(i);
+        }
         Self {
             mission: mission.clone(),
             config,
             slots,
+            by_system_id,
             hello,
             controller: crate::lockstep::controller_for(mission),
             offsets: mission.vehicles.iter().map(|v| v.offset_m).collect(),
@@ -284,7 +291,8 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
     /// mission are noted (for the preflight error) and dropped; so are a known system id's
     /// frames from a peer other than the one it was first heard on.
     pub fn on_message(&mut self, now_s: f64, from: P, header: &MavHeader, message: &MavMessage) {
-        let Some(slot) = self.slots.iter_mut().find(|s| u32::from(s.session.system_id) == header.system_id) else {
+        let index = usize::try_from(header.system_id).ok().and_then(|id| self.by_system_id.get(id)).copied().flatten();
+        let Some(slot) = index.and_then(|i| self.slots.get_mut(i)) else {
             if header.system_id != 0 && self.unknown_systems.len() < 64 {
                 self.unknown_systems.insert(header.system_id);
             }

@@ -82,7 +82,10 @@ pub fn fly(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> Re
     } else {
         None
     };
-    let runtime = tokio::runtime::Builder::new_current_thread()
+    // Two workers: the receive tasks run while the control tick works, so that a swarm's
+    // telemetry (255 vehicles ≈ 60,000 datagrams/s) never overflows a socket's buffer.
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
         .enable_io()
         .enable_time()
         .build()
@@ -191,8 +194,16 @@ async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> 
             encode(MavHeader { system_id: 255, component_id: 190, sequence }, &m, &mut bytes);
             sequence = sequence.wrapping_add(1);
             if let Some(s) = sockets.get(socket) {
-                if s.try_send_to(&bytes, to).is_ok() {
-                    stats.sent += 1;
+                // A full send buffer (a burst to hundreds of vehicles) waits for room rather
+                // than dropping: on loopback it drains within microseconds.
+                match s.try_send_to(&bytes, to) {
+                    Ok(_) => stats.sent += 1,
+                    Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                        if s.send_to(&bytes, to).await.is_ok() {
+                            stats.sent += 1;
+                        }
+                    }
+                    Err(e) => tracing::debug!("send to {to} failed: {e}"),
                 }
             }
             log_datagram(&mut tlog, &bytes);

@@ -1,0 +1,257 @@
+//! The whole flight sequence of `quadform fly` ([`Commander`]) against simulated vehicles,
+//! in-process: every message is encoded to MAVLink bytes and decoded on the other side, as
+//! over UDP, and time is simulated, so each test is exact, quick and can make a vehicle refuse,
+//! fall silent or be stopped at a chosen instant.
+
+use mavlink::MavHeader;
+use quadform::commander::flight::{Commander, CommanderConfig, Flight, Stage, Step};
+use quadform::lockstep::vehicles_for;
+use quadform::mission::Mission;
+use quadform_sim::autopilot::Autopilot;
+use quadform_sim::link::codec::{decode_datagram, encode, Inbound};
+use quadform_sim::link::{GeoPoint, LinkKind, Outgoing, VehicleNode};
+use quadform_sim::AttitudeGains;
+
+const MISSION: &str = r#"
+[mission]
+name = "flight-test"
+duration_s = 6.0
+control_rate_hz = 50
+physics_dt_s = 0.001
+sample_rate_hz = 50
+
+[airframe]
+mass_kg = 0.6
+inertia_kgm2 = [0.2, 0.2, 0.04]
+
+[profile]
+kind = "realistic"
+thrust_to_weight = 2.5
+
+[control]
+k1 = 10.0
+k2 = 10.0
+k3 = K3
+k4 = 30.0
+approach_accel_mps2 = 3.0
+centre_feedforward = "leader"
+
+[formation]
+leader = 1
+topology = "complete"
+
+[leader_trajectory]
+kind = "fixed"
+position_m = [0.0, 0.0, -2.0]
+
+[ground]
+z_m = 0.0
+
+[[vehicle]]
+id = 1
+position_m = [0.0, 0.0, 0.0]
+
+[[vehicle]]
+id = 2
+position_m = [2.0, 0.0, 0.0]
+offset_m = [1.5, 0.0, 0.0]
+
+[[vehicle]]
+id = 3
+position_m = [0.0, 2.0, 0.0]
+offset_m = [0.0, 1.5, 0.0]
+"#;
+
+fn mission(k3: f64) -> Mission {
+    let text = MISSION.replace("K3", &format!("{k3:.1}"));
+    Mission::parse(&text, "flight-test.toml").unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// The commander and the vehicles, wired by encoded frames; peers are vehicle indices.
+struct Swarm {
+    commander: Commander<usize>,
+    nodes: Vec<VehicleNode>,
+    now_s: f64,
+    sequence: u8,
+    /// Vehicles whose link is cut both ways.
+    silent: Vec<bool>,
+    ever_armed: Vec<bool>,
+    period_s: f64,
+}
+
+impl Swarm {
+    /// `vehicles` of the mission's vehicles, each with attitude gains `gains`.
+    fn new(m: &Mission, vehicles: usize, gains: AttitudeGains, config: CommanderConfig) -> Self {
+        let nodes: Vec<VehicleNode> = vehicles_for(m)
+            .into_iter()
+            .zip(&m.vehicles)
+            .take(vehicles)
+            .map(|(vehicle, v)| {
+                VehicleNode::new(v.id, vehicle, Autopilot::new(&m.airframe, &m.profile, gains), GeoPoint::default(), 0.0)
+            })
+            .collect();
+        Self {
+            commander: Commander::new(m, config, Vec::new()),
+            silent: vec![false; nodes.len()],
+            ever_armed: vec![false; nodes.len()],
+            nodes,
+            now_s: 0.0,
+            sequence: 0,
+            period_s: 1.0 / m.control_rate_hz,
+        }
+    }
+
+    fn deliver(&mut self, i: usize, out: Vec<Outgoing>) {
+        if self.silent[i] {
+            return;
+        }
+        let mut frames = Vec::new();
+        for o in out.into_iter().filter(|o| o.link == LinkKind::Offboard) {
+            frames.clear();
+            decode_datagram(&o.bytes, &mut frames);
+            for f in &frames {
+                if let Inbound::Message { header, message } = f {
+                    self.commander.on_message(self.now_s, i, header, message);
+                }
+            }
+        }
+    }
+
+    /// Run until the sequence ends or `max_s`; `hook` is called every tick (to cut a link, stop…)
+    /// and returns whether to ask for a landing.
+    fn run(mut self, max_s: f64, mut hook: impl FnMut(&mut Self) -> bool) -> (Flight, Option<String>, Self) {
+        let gcs = "127.0.0.1:14540".parse().unwrap_or_else(|_| panic!("address"));
+        let mut next_tick_s = 0.0;
+        let mut commands = Vec::new();
+        while self.now_s < max_s {
+            if self.now_s + 1e-9 >= next_tick_s {
+                next_tick_s += self.period_s;
+                let stop = hook(&mut self);
+                commands.clear();
+                let step = self.commander.step(self.now_s, stop, &mut commands);
+                for (i, m) in commands.drain(..) {
+                    if self.silent[i] {
+                        continue;
+                    }
+                    let mut bytes = Vec::new();
+                    encode(MavHeader { system_id: 255, component_id: 190, sequence: self.sequence }, &m, &mut bytes);
+                    self.sequence = self.sequence.wrapping_add(1);
+                    let mut out = Vec::new();
+                    self.nodes[i].on_datagram(self.now_s, LinkKind::Offboard, gcs, &bytes, &mut out);
+                    self.deliver(i, out);
+                }
+                if step == Step::Finished {
+                    let (flight, failure) =
+                        std::mem::replace(&mut self.commander, Commander::new(&mission(100.0), CommanderConfig::default(), Vec::new()))
+                            .finish(self.now_s);
+                    return (flight, failure, self);
+                }
+            }
+            for i in 0..self.nodes.len() {
+                self.nodes[i].step(self.now_s, 0.001);
+                self.ever_armed[i] |= self.nodes[i].autopilot.armed();
+            }
+            self.now_s += 0.001;
+            for i in 0..self.nodes.len() {
+                let mut out = Vec::new();
+                self.nodes[i].telemetry(self.now_s, &mut out);
+                self.deliver(i, out);
+            }
+        }
+        panic!("the sequence did not end within {max_s} s (stage {:?})", self.commander.stage());
+    }
+}
+
+fn phase_names(f: &Flight) -> Vec<&str> {
+    f.phases.iter().map(|p| p.name.as_str()).collect()
+}
+
+#[test]
+fn the_sequence_flies_a_mission_from_the_ground_and_back() {
+    let m = mission(100.0);
+    let swarm = Swarm::new(&m, 3, m.attitude_gains, CommanderConfig::default());
+    let (flight, failure, swarm) = swarm.run(60.0, |_| false);
+    assert_eq!(failure, None);
+    assert_eq!(phase_names(&flight), ["preflight", "parameters", "stream", "offboard", "arm", "formation", "land"]);
+    let last = flight.result.ticks.last().unwrap_or_else(|| panic!("no ticks"));
+    assert!(last.formation_error_m < 0.05, "formation error at the end {} m", last.formation_error_m);
+    assert!((flight.formation_s - 6.0).abs() < 0.05, "formation phase {} s", flight.formation_s);
+    for (k, id) in flight.setpoints_sent.iter().zip(&flight.vehicle_ids) {
+        let rate = *k as f64 / flight.formation_s;
+        assert!((rate - 50.0).abs() < 1.0, "vehicle {id}: {rate} Hz");
+    }
+    assert!(swarm.nodes.iter().all(|n| !n.autopilot.armed() && n.vehicle.on_ground), "landed and disarmed");
+    assert!(flight.events.is_empty(), "{:?}", flight.events);
+}
+
+#[test]
+fn the_missions_attitude_gains_are_written_and_read_back() {
+    let m = mission(80.0);
+    let vehicle_gains = AttitudeGains { k3: 100.0, k4: 20.0 };
+    let config = CommanderConfig::default();
+    let swarm = Swarm::new(&m, 3, vehicle_gains, config);
+    // Stop once the stream starts: the gains are written in the parameters stage.
+    let (_, failure, swarm) = swarm.run(20.0, |s| s.commander.stage() == Stage::Stream);
+    assert_eq!(failure.as_deref(), Some("stopped by Ctrl-C"));
+    for n in &swarm.nodes {
+        assert_eq!(n.autopilot.attitude_gains(), m.attitude_gains, "vehicle took the mission's gains");
+    }
+}
+
+#[test]
+fn a_refused_gain_stops_the_flight_before_anything_arms() {
+    // 700/s is a valid mission gain, but above the simulated autopilot's QF_ATT_K3 range.
+    let m = mission(700.0);
+    let swarm = Swarm::new(&m, 3, AttitudeGains::default(), CommanderConfig::default());
+    let (flight, failure, swarm) = swarm.run(20.0, |_| false);
+    let why = failure.unwrap_or_else(|| panic!("flew with a refused gain"));
+    assert!(why.contains("refused QF_ATT_K3") && why.contains("vehicle 1"), "{why}");
+    assert_eq!(phase_names(&flight), ["preflight", "parameters"]);
+    assert!(swarm.ever_armed.iter().all(|a| !a), "nothing armed");
+}
+
+#[test]
+fn a_vehicle_that_never_appears_is_named() {
+    let m = mission(100.0);
+    let config = CommanderConfig { preflight_timeout_s: 2.0, ..CommanderConfig::default() };
+    let swarm = Swarm::new(&m, 2, m.attitude_gains, config);
+    let (_, failure, _) = swarm.run(10.0, |_| false);
+    let why = failure.unwrap_or_else(|| panic!("flew without vehicle 3"));
+    assert!(why.starts_with("no heartbeat from vehicle(s) 3 after 2 s"), "{why}");
+}
+
+#[test]
+fn a_silent_vehicle_leaves_the_formation_and_the_others_fly_on() {
+    let m = mission(100.0);
+    let swarm = Swarm::new(&m, 3, m.attitude_gains, CommanderConfig::default());
+    let mut cut_at = None;
+    let (flight, failure, swarm) = swarm.run(60.0, |s| {
+        if s.commander.stage() == Stage::Formation && s.commander.status(s.now_s).mission_t_s.unwrap_or(0.0) >= 4.0 {
+            s.silent[2] = true;
+            cut_at.get_or_insert(s.now_s);
+        }
+        false
+    });
+    assert_eq!(failure, None, "the others finished the mission");
+    let cut_at = cut_at.unwrap_or_else(|| panic!("never cut"));
+    let lost = flight.events.iter().find(|e| e.vehicle == Some(3)).unwrap_or_else(|| panic!("{:?}", flight.events));
+    assert!(lost.text.contains("left the formation"), "{}", lost.text);
+    let noticed_s = lost.t_s - cut_at;
+    assert!(noticed_s > 0.3 && noticed_s < 1.0, "noticed {noticed_s} s after the cut");
+    let last = flight.result.ticks.last().unwrap_or_else(|| panic!("no ticks"));
+    assert!(last.formation_error_m < 0.05, "the two left formed: {} m", last.formation_error_m);
+    // Vehicle 3 fails safe on its own (offboard loss → Hold → Land) and is down by the end.
+    assert!(swarm.nodes[0].vehicle.on_ground && swarm.nodes[1].vehicle.on_ground);
+}
+
+#[test]
+fn a_stop_mid_flight_lands_every_vehicle() {
+    let m = mission(100.0);
+    let swarm = Swarm::new(&m, 3, m.attitude_gains, CommanderConfig::default());
+    let (flight, failure, swarm) =
+        swarm.run(60.0, |s| s.commander.status(s.now_s).mission_t_s.is_some_and(|t| t >= 3.0));
+    assert_eq!(failure.as_deref(), Some("stopped by Ctrl-C"));
+    assert_eq!(phase_names(&flight).last(), Some(&"land"));
+    assert!(flight.formation_s < 3.2, "stopped at 3 s: {}", flight.formation_s);
+    assert!(swarm.nodes.iter().all(|n| !n.autopilot.armed() && n.vehicle.on_ground), "landed and disarmed");
+}
