@@ -2,7 +2,8 @@
 //!
 //! `main.rs` only calls [`main`]; each subcommand lives in [`crate::commands`] and returns a
 //! `Result`, which is turned here into a message on stderr and an exit code:
-//! 0 success, 1 the run itself failed (e.g. it diverged), 2 bad input (mission, arguments).
+//! 0 success, 1 the run itself failed (e.g. it diverged), 2 bad input (mission, arguments),
+//! 130 stopped by Ctrl-C (`fly`: after landing every vehicle and writing its outputs).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -57,6 +58,11 @@ pub struct SimArgs {
     /// Stop after this much simulated time [default: run until Ctrl-C].
     #[arg(long, value_name = "S")]
     pub duration_s: Option<f64>,
+    /// Fault injection: these vehicles (system ids) fail a preflight check, as a PX4 vehicle with
+    /// an uncalibrated sensor does: every arm request is refused (TEMPORARILY_REJECTED, with a
+    /// STATUSTEXT "Arming denied: …"), forced or not, and SYS_STATUS shows the pre-arm check unhealthy.
+    #[arg(long, value_delimiter = ',', value_name = "ID[,ID…]")]
+    pub fail_preflight: Vec<u8>,
     /// Home (local origin) latitude, degrees.
     #[arg(long, default_value_t = 47.397742, value_name = "DEG", allow_negative_numbers = true)]
     pub home_lat_deg: f64,
@@ -143,6 +149,10 @@ pub struct FlyArgs {
     /// Record every MAVLink frame sent and received as a .tlog (pymavlink and mavlogdump read it).
     #[arg(long, value_name = "FILE.tlog")]
     pub log: Option<PathBuf>,
+    /// How long preflight waits for a HEARTBEAT from every vehicle before giving up (exit 1,
+    /// naming the missing ones), s.
+    #[arg(long, default_value_t = 15.0, value_name = "S")]
+    pub preflight_timeout_s: f64,
     #[command(flatten)]
     pub ports: PortArgs,
     /// Print nothing but errors.
@@ -184,7 +194,7 @@ macro_rules! say {
 pub struct Failure {
     /// What to tell the user.
     pub message: String,
-    /// 1: the run failed; 2: bad input.
+    /// 1: the run failed; 2: bad input; 130: stopped by Ctrl-C (SIGINT, 128 + 2).
     pub code: u8,
 }
 
@@ -197,6 +207,11 @@ impl Failure {
     /// The run itself failed.
     pub fn run(message: impl Into<String>) -> Self {
         Self { message: message.into(), code: 1 }
+    }
+
+    /// The user stopped the run with Ctrl-C: not a success (exit 130, the shells' convention).
+    pub fn interrupted(message: impl Into<String>) -> Self {
+        Self { message: message.into(), code: 130 }
     }
 }
 

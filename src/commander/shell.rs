@@ -17,7 +17,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use mavlink::dialects::common::{MavCmd, MavMessage, MavModeFlag};
+use mavlink::dialects::common::{MavCmd, MavMessage, MavModeFlag, MavSeverity};
 use mavlink::MavHeader;
 use nalgebra::Vector3;
 use quadform_sim::fleet::{self, FleetOptions};
@@ -45,6 +45,8 @@ pub struct FlyOptions {
     pub quiet: bool,
     /// Record every datagram sent and received as a .tlog here.
     pub log: Option<std::path::PathBuf>,
+    /// How long preflight waits for every vehicle's first HEARTBEAT, s.
+    pub preflight_timeout_s: f64,
 }
 
 pub use crate::record::summary::Phase;
@@ -83,7 +85,9 @@ impl Stage {
     }
 }
 
-/// Fly `mission`. `stop` asks for a landing (a second request is the caller's to handle).
+/// Fly `mission`. `stop` asks for a landing (a second request is the caller's to handle); once
+/// every vehicle is down the flight ends `Ok` with what it recorded, and the caller, who set
+/// `stop`, reports the interruption.
 pub fn fly(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> Result<Flight, String> {
     let n = mission.vehicle_count();
     options.ports.check(n)?;
@@ -269,7 +273,6 @@ async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> 
         }
         let elapsed_in_stage = now - stage_start;
         if stop.load(Ordering::Relaxed) && stage != Stage::Landing {
-            failure.get_or_insert_with(|| "stopped by Ctrl-C".to_string());
             for s in &mut sessions {
                 let _ = s.send_command(now, MavCmd::MAV_CMD_NAV_LAND, [0.0; 7]);
             }
@@ -289,10 +292,10 @@ async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> 
                         }
                     }
                     advance!(Stage::Parameters, now);
-                } else if elapsed_in_stage > 15.0 {
+                } else if elapsed_in_stage > options.preflight_timeout_s {
                     let missing: Vec<String> =
                         sessions.iter().filter(|s| s.heartbeat.is_none()).map(|s| s.system_id.to_string()).collect();
-                    return Err(format!("no heartbeat from vehicle(s) {} after 15 s; are they running and sending to the offboard ports?", missing.join(", ")));
+                    return Err(format!("no heartbeat from vehicle(s) {} after {} s; are they running and sending to the offboard ports?", missing.join(", "), options.preflight_timeout_s));
                 }
             }
             Stage::Parameters => {
@@ -329,7 +332,14 @@ async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> 
                     match s.take_result() {
                         Some((_, CommandResult::Accepted)) => {}
                         Some((cmd, r)) => {
-                            failure = Some(format!("vehicle {} refused {cmd:?}: {r:?}", s.system_id));
+                            // What the vehicle last said at warning level or worse says why.
+                            let said = s
+                                .status_texts
+                                .iter()
+                                .rev()
+                                .find(|(severity, _)| (*severity as u8) <= MavSeverity::MAV_SEVERITY_WARNING as u8)
+                                .map_or(String::new(), |(_, text)| format!(" (it said \"{text}\")"));
+                            failure = Some(format!("vehicle {} refused {cmd:?}: {r:?}{said}", s.system_id));
                         }
                         None => all_done &= !s.busy(),
                     }

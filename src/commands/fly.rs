@@ -1,6 +1,6 @@
 //! `quadform fly MISSION`: fly a mission's vehicles over MAVLink, then write what happened.
 
-use std::sync::atomic::AtomicBool;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -12,7 +12,16 @@ use crate::record::{csv, plot, summary::Summary};
 pub fn run(args: &FlyArgs) -> Result<(), Failure> {
     let mission = Mission::load(&args.mission).map_err(|e| Failure::input(e.to_string()))?;
     let ports = args.ports.plan().map_err(Failure::input)?;
-    let options = FlyOptions { ports, embedded: !args.external, quiet: args.quiet, log: args.log.clone() };
+    if !(args.preflight_timeout_s.is_finite() && args.preflight_timeout_s > 0.0) {
+        return Err(Failure::input("--preflight-timeout-s must be a positive number"));
+    }
+    let options = FlyOptions {
+        ports,
+        embedded: !args.external,
+        quiet: args.quiet,
+        log: args.log.clone(),
+        preflight_timeout_s: args.preflight_timeout_s,
+    };
     if !args.quiet {
         let where_ = if options.embedded { "the embedded simulator" } else { "external vehicles" };
         crate::say!(
@@ -23,7 +32,11 @@ pub fn run(args: &FlyArgs) -> Result<(), Failure> {
         );
     }
     let started = Instant::now();
-    let flight = fly(&mission, &options, Arc::new(AtomicBool::new(false))).map_err(Failure::run)?;
+    // Set by the commander's Ctrl-C handler: the flight then lands and ends, and is written as
+    // usual (a user who aborts still wants the record), but the exit code says it was stopped.
+    let stop = Arc::new(AtomicBool::new(false));
+    let flight = fly(&mission, &options, stop.clone()).map_err(Failure::run)?;
+    let stopped = stop.load(Ordering::Relaxed);
     let wall = started.elapsed().as_secs_f64();
     let mut summary = Summary::new(&mission, &flight.result, wall);
     summary.phases = flight.phases.clone();
@@ -56,6 +69,9 @@ pub fn run(args: &FlyArgs) -> Result<(), Failure> {
         for p in &summary.phases {
             crate::say!("phase       {:<10} {:7.2} → {:7.2} s", p.name, p.start_s, p.end_s);
         }
+    }
+    if stopped {
+        return Err(Failure::interrupted("stopped by Ctrl-C; every vehicle landed and disarmed"));
     }
     Ok(())
 }

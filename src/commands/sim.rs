@@ -15,6 +15,9 @@ use quadform_sim::{Airframe, AttitudeGains, Ground, Profile, RigidBodyState, Veh
 use crate::cli::{Failure, SimArgs};
 use crate::mission::Mission;
 
+/// Why a vehicle given to `--fail-preflight` refuses to arm (after "Arming denied: ").
+pub const PREFLIGHT_FAULT: &str = "accel 0 uncalibrated (injected)";
+
 pub fn run(args: &SimArgs) -> Result<(), Failure> {
     let ports = args.ports.plan().map_err(Failure::input)?;
     let home = GeoPoint { lat_deg: args.home_lat_deg, lon_deg: args.home_lon_deg, alt_m: args.home_alt_m };
@@ -56,10 +59,16 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
         }
         _ => return Err(Failure::input("give either --mission MISSION or --vehicles N")),
     };
+    if let Some(id) = args.fail_preflight.iter().find(|id| !vehicles.iter().any(|(v, _)| v == *id)) {
+        return Err(Failure::input(format!("--fail-preflight {id}: there is no vehicle {id}")));
+    }
     let nodes: Vec<VehicleNode> = vehicles
         .into_iter()
         .map(|(id, v)| {
-            let ap = Autopilot::new(&v.airframe, &v.profile, v.law.gains);
+            let mut ap = Autopilot::new(&v.airframe, &v.profile, v.law.gains);
+            if args.fail_preflight.contains(&id) {
+                ap.fail_preflight_check(PREFLIGHT_FAULT);
+            }
             VehicleNode::new(id, v, ap, home, 0.0)
         })
         .collect();
@@ -86,6 +95,10 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
             last.gcs_bind.port(),
             first.gcs_remote
         );
+        if !args.fail_preflight.is_empty() {
+            let ids: Vec<String> = args.fail_preflight.iter().map(u8::to_string).collect();
+            crate::say!("  failing a preflight check (arming refused): vehicle {}", ids.join(", "));
+        }
         crate::say!("  Ctrl-C stops.");
     }
     let options =

@@ -31,7 +31,9 @@
 //! - **Arming** is refused (TemporarilyRejected, PX4's answer, with an "Arming denied: …"
 //!   STATUSTEXT) when not on the ground, in Offboard without a live stream, in Manual, and in
 //!   Land (PX4's `mode_req_prevent_arming`). `force` (param2 = 21196) skips only the
-//!   on-the-ground check. Disarming in the air is refused unless forced. Arming or disarming
+//!   on-the-ground check. A failed preflight check ([`Autopilot::fail_preflight_check`], a
+//!   fault injection) refuses arming the same way, forced or not (PX4 runs its health and
+//!   arming checks on every arm request that comes over MAVLink), until it is cleared. Disarming in the air is refused unless forced. Arming or disarming
 //!   into the state the vehicle is already in is Accepted, as in PX4.
 //! - **Landed** means resting on the vehicle's ground plane (`Vehicle::on_ground`). A vehicle
 //!   without a ground plane is always in the air: it arms only when forced, and never
@@ -172,6 +174,8 @@ pub struct Autopilot {
     /// Attitude gains changed: give them to the vehicle at the next update.
     gains_dirty: bool,
     texts: VecDeque<(Severity, String)>,
+    /// An injected preflight-check failure: why arming is denied, until cleared.
+    preflight_failure: Option<String>,
 }
 
 impl Autopilot {
@@ -210,6 +214,7 @@ impl Autopilot {
             landed_since_s: None,
             gains_dirty: true,
             texts: VecDeque::new(),
+            preflight_failure: None,
         }
     }
 
@@ -276,6 +281,28 @@ impl Autopilot {
         &self.params
     }
 
+    /// The injected preflight-check failure, if there is one (`None`: the checks pass, and
+    /// SYS_STATUS reports `MAV_SYS_STATUS_PREARM_CHECK` healthy, which MAVSDK reads as armable).
+    pub fn preflight_failure(&self) -> Option<&str> {
+        self.preflight_failure.as_deref()
+    }
+
+    // ----- fault injection -----
+
+    /// Make a preflight check fail, as a PX4 health and arming check does (an uncalibrated
+    /// sensor, a missing GPS fix…): every arm request is answered TemporarilyRejected with a
+    /// STATUSTEXT "Arming denied: `reason`" (Critical), forced or not; the HEARTBEAT stays
+    /// STANDBY; SYS_STATUS reports the pre-arm check unhealthy. Nothing else changes: modes can
+    /// still be selected, and an armed vehicle is not disarmed (PX4 checks at arming).
+    pub fn fail_preflight_check(&mut self, reason: impl Into<String>) {
+        self.preflight_failure = Some(reason.into());
+    }
+
+    /// Clear an injected preflight-check failure.
+    pub fn clear_preflight_failure(&mut self) {
+        self.preflight_failure = None;
+    }
+
     // ----- commands -----
 
     /// MAV_CMD_COMPONENT_ARM_DISARM: arm (`arm`) or disarm; `force` is param2 = 21196.
@@ -284,6 +311,10 @@ impl Autopilot {
         if arm {
             if self.armed {
                 return CommandOutcome::Accepted;
+            }
+            if let Some(reason) = self.preflight_failure.clone() {
+                self.text(Severity::Critical, format!("Arming denied: {reason}"));
+                return CommandOutcome::TemporarilyRejected;
             }
             if let Some(reason) = self.arming_refusal(now, force, vehicle) {
                 self.text(Severity::Critical, format!("Arming denied: {reason}"));

@@ -219,6 +219,30 @@ fn arming_is_refused_in_manual_and_land() {
 }
 
 #[test]
+fn a_failed_preflight_check_refuses_arming_forced_or_not_until_cleared() {
+    let mut s = Sim::on_ground();
+    s.ap.fail_preflight_check("Accel #0 uncalibrated");
+    assert_eq!(s.ap.preflight_failure(), Some("Accel #0 uncalibrated"));
+    assert_eq!(s.arm(), CommandOutcome::TemporarilyRejected);
+    assert!(s.said("Arming denied: Accel #0 uncalibrated"));
+    assert!(s.texts.iter().any(|(sev, m)| *sev == Severity::Critical && m.starts_with("Arming denied")));
+    assert_eq!(s.ap.command_arm(s.t, true, true, &s.v), CommandOutcome::TemporarilyRejected, "force does not help");
+    assert!(!s.ap.armed());
+    assert_eq!(s.ap.heartbeat().system_status, SystemStatus::Standby);
+    // Modes can still be selected (OFFBOARD with a stream), but arming in them is refused too.
+    s.setpoint(AttitudeTarget::level(0.0)).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(s.set_mode(6, 0), CommandOutcome::Accepted);
+    assert_eq!(s.arm(), CommandOutcome::TemporarilyRejected);
+    // A long reason is cut to a STATUSTEXT's 50 bytes.
+    s.ap.fail_preflight_check("x".repeat(80));
+    assert_eq!(s.arm(), CommandOutcome::TemporarilyRejected);
+    assert!(s.texts.iter().all(|(_, m)| m.len() <= STATUS_TEXT_MAX_LEN));
+    s.ap.clear_preflight_failure();
+    assert_eq!(s.ap.preflight_failure(), None);
+    assert_eq!(s.arm(), CommandOutcome::Accepted);
+}
+
+#[test]
 fn armed_but_never_taking_off_disarms_after_com_disarm_prflt() {
     let mut s = Sim::on_ground();
     assert_eq!(s.set_mode(4, 3), CommandOutcome::Accepted);

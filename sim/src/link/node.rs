@@ -453,10 +453,16 @@ impl VehicleNode {
                     | S::MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
                     | S::MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
                     | S::MAV_SYS_STATUS_PREARM_CHECK;
+                // PX4 sets the pre-arm check's health bit only while the vehicle could arm.
+                let health = if self.autopilot.preflight_failure().is_some() {
+                    sensors - S::MAV_SYS_STATUS_PREARM_CHECK
+                } else {
+                    sensors
+                };
                 MavMessage::SYS_STATUS(SYS_STATUS_DATA {
                     onboard_control_sensors_present: sensors,
                     onboard_control_sensors_enabled: sensors,
-                    onboard_control_sensors_health: sensors,
+                    onboard_control_sensors_health: health,
                     load: 100,
                     voltage_battery: 16_200,
                     current_battery: -1,

@@ -1,0 +1,371 @@
+//! The failure paths of `quadform fly`, end to end over real loopback UDP: a vehicle that
+//! refuses to arm, a vehicle that never appears, and Ctrl-C mid-flight (once: land, write the
+//! outputs, exit 130; twice: exit 130 at once). Each runs the binaries as a user would.
+
+mod common;
+
+use std::collections::BTreeMap;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+use mavlink::dialects::common::{MavLandedState, MavMessage, MavModeFlag, MavState, MavSysStatusSensor};
+use quadform_sim::link::codec::{decode_datagram, Inbound};
+use quadform_sim::link::PortPlan;
+
+/// Three vehicles landed on the ground, 2 m apart; `{duration}` is replaced.
+const MISSION: &str = r#"
+[mission]
+name = "fly-failures"
+duration_s = {duration}
+control_rate_hz = 50
+physics_dt_s = 0.001
+sample_rate_hz = 50
+
+[airframe]
+mass_kg = 0.6
+inertia_kgm2 = [0.2, 0.2, 0.04]
+
+[profile]
+kind = "realistic"
+thrust_to_weight = 2.5
+
+[control]
+k1 = 10.0
+k2 = 10.0
+k3 = 100.0
+k4 = 30.0
+approach_accel_mps2 = 3.0
+
+[formation]
+leader = 1
+topology = "complete"
+
+[leader_trajectory]
+kind = "fixed"
+position_m = [0.0, 0.0, -2.0]
+
+[ground]
+z_m = 0.0
+
+[[vehicle]]
+id = 1
+position_m = [0.0, 0.0, 0.0]
+
+[[vehicle]]
+id = 2
+position_m = [0.0, 2.0, 0.0]
+offset_m = [0.0, 1.5, 0.0]
+
+[[vehicle]]
+id = 3
+position_m = [2.0, 0.0, 0.0]
+offset_m = [1.5, 0.0, 0.0]
+"#;
+
+/// A fresh folder for one test, with the mission written into it.
+fn setup(test: &str, duration_s: f64) -> (PathBuf, PathBuf) {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("fly-failures-{test}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::create_dir_all(&dir);
+    let mission = dir.join("mission.toml");
+    let _ = std::fs::write(&mission, MISSION.replace("{duration}", &format!("{duration_s:.1}")));
+    (dir, mission)
+}
+
+fn port_args(plan: &PortPlan) -> Vec<String> {
+    vec![
+        "--offboard-bind-base".into(),
+        plan.offboard_bind_base.to_string(),
+        "--offboard-remote-base".into(),
+        plan.offboard_remote_base.to_string(),
+        "--gcs-bind-base".into(),
+        plan.gcs_bind_base.to_string(),
+        "--gcs-remote-port".into(),
+        plan.gcs_remote_port.to_string(),
+    ]
+}
+
+/// A child process that is killed (by its handle) when the test ends, however it ends.
+struct Guard(Child);
+
+impl Drop for Guard {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// `quadform sim` with `extra` arguments on `plan`, for 60 s at most.
+fn start_sim(plan: &PortPlan, extra: &[&str]) -> Guard {
+    let child = Command::new(env!("CARGO_BIN_EXE_quadform"))
+        .args(["sim", "--quiet", "--duration-s", "60"])
+        .args(extra)
+        .args(port_args(plan))
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn();
+    match child {
+        Ok(c) => Guard(c),
+        Err(e) => panic!("cannot start quadform sim: {e}"),
+    }
+}
+
+/// Wait for `child` to exit, at most `limit`; None if it is still running then.
+fn wait_for(child: &mut Child, limit: Duration) -> Option<ExitStatus> {
+    let start = Instant::now();
+    while start.elapsed() < limit {
+        match child.try_wait() {
+            Ok(Some(status)) => return Some(status),
+            Ok(None) => std::thread::sleep(Duration::from_millis(20)),
+            Err(e) => panic!("cannot wait for the child: {e}"),
+        }
+    }
+    None
+}
+
+/// SIGINT to `pid`, as Ctrl-C in a terminal sends it.
+fn sigint(pid: u32) {
+    let status = Command::new("kill").args(["-INT", &pid.to_string()]).status();
+    assert!(matches!(status, Ok(s) if s.success()), "kill -INT {pid} failed: {status:?}");
+}
+
+/// What a .tlog says about each vehicle at its end: the last HEARTBEAT, the last landed state,
+/// the last SYS_STATUS health, and every STATUSTEXT.
+#[derive(Debug, Default)]
+struct Last {
+    heartbeat: Option<(MavModeFlag, MavState)>,
+    landed: Option<MavLandedState>,
+    health: Option<MavSysStatusSensor>,
+    texts: Vec<String>,
+}
+
+fn read_tlog(path: &Path) -> BTreeMap<u32, Last> {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
+    // Records: an 8-byte timestamp, then one frame, whose length its header gives.
+    let mut frames = Vec::new();
+    let mut at = 0;
+    while at + 8 + 2 <= bytes.len() {
+        let frame = &bytes[at + 8..];
+        let len = match frame[0] {
+            0xFD => 12 + usize::from(frame[1]) + if frame.get(2).is_some_and(|f| f & 1 == 1) { 13 } else { 0 },
+            0xFE => 8 + usize::from(frame[1]),
+            other => panic!("{}: not a record start at byte {at}: {other:#x}", path.display()),
+        };
+        if len > frame.len() {
+            break; // a torn last record
+        }
+        decode_datagram(&frame[..len], &mut frames);
+        at += 8 + len;
+    }
+    let mut last: BTreeMap<u32, Last> = BTreeMap::new();
+    for f in frames {
+        let Inbound::Message { header, message } = f else { continue };
+        if header.component_id != 1 {
+            continue; // the commander's own frames (component 190)
+        }
+        let v = last.entry(header.system_id).or_default();
+        match *message {
+            MavMessage::HEARTBEAT(h) => v.heartbeat = Some((h.base_mode, h.system_status)),
+            MavMessage::EXTENDED_SYS_STATE(e) => v.landed = Some(e.landed_state),
+            MavMessage::SYS_STATUS(s) => v.health = Some(s.onboard_control_sensors_health),
+            MavMessage::STATUSTEXT(s) => v.texts.push(s.text.to_str().unwrap_or("").trim_end_matches('\0').to_string()),
+            _ => {}
+        }
+    }
+    last
+}
+
+/// Every one of vehicles 1–3 ends the log disarmed (STANDBY) and on the ground.
+fn assert_all_down(log: &BTreeMap<u32, Last>) {
+    for id in 1..=3 {
+        let Some(v) = log.get(&id) else { panic!("vehicle {id} is not in the log: {log:?}") };
+        let Some((base_mode, status)) = v.heartbeat else { panic!("no heartbeat from vehicle {id}") };
+        assert!(!base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED), "vehicle {id} still armed: {v:?}");
+        assert_eq!(status, MavState::MAV_STATE_STANDBY, "vehicle {id}: {v:?}");
+        assert_eq!(v.landed, Some(MavLandedState::MAV_LANDED_STATE_ON_GROUND), "vehicle {id}: {v:?}");
+    }
+}
+
+#[test]
+fn a_vehicle_that_refuses_to_arm_lands_everyone_and_exits_1_naming_it() {
+    let (dir, mission) = setup("refuse", 3.0);
+    let plan = common::free_plan(3);
+    let _sim = start_sim(&plan, &["--vehicles", "3", "--fail-preflight", "2"]);
+    let log = dir.join("flight.tlog");
+    let started = Instant::now();
+    let out = Command::new(env!("CARGO_BIN_EXE_quadform"))
+        .args(["fly", "--external", "--quiet", "--preflight-timeout-s", "10", "--log"])
+        .arg(&log)
+        .arg(&mission)
+        .args(port_args(&plan))
+        .stdin(Stdio::null())
+        .output();
+    let Ok(out) = out else { panic!("could not run quadform fly") };
+    let wall = started.elapsed();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "stderr: {stderr}");
+    let error = stderr.lines().find(|l| l.starts_with("error: ")).unwrap_or_default();
+    assert!(
+        error.contains("vehicle 2 refused MAV_CMD_COMPONENT_ARM_DISARM")
+            && error.contains("MAV_RESULT_TEMPORARILY_REJECTED")
+            && error.contains("Arming denied: accel 0 uncalibrated (injected)"),
+        "{error:?}\n{stderr}"
+    );
+    // Vehicles 1 and 3 armed, were told to land and disarmed; vehicle 2 never armed, said why,
+    // and reported its pre-arm check unhealthy while 1 and 3 reported theirs healthy.
+    let log = read_tlog(&log);
+    assert_all_down(&log);
+    let prearm = MavSysStatusSensor::MAV_SYS_STATUS_PREARM_CHECK;
+    for (id, healthy) in [(1, true), (2, false), (3, true)] {
+        let health = log.get(&id).and_then(|v| v.health);
+        assert_eq!(health.map(|h| h.contains(prearm)), Some(healthy), "vehicle {id}");
+    }
+    assert!(log.get(&2).is_some_and(|v| v.texts.iter().any(|t| t.starts_with("Arming denied: "))));
+    assert!(log.get(&1).is_some_and(|v| v.texts.iter().any(|t| t == "Armed by external command")), "{log:?}");
+    eprintln!("refusal: exit 1 after {:.1} s", wall.as_secs_f64());
+}
+
+#[test]
+fn a_vehicle_that_never_appears_fails_preflight_in_time_naming_it() {
+    let (_dir, mission) = setup("missing", 3.0);
+    let plan = common::free_plan(3);
+    let _sim = start_sim(&plan, &["--vehicles", "2"]);
+    let started = Instant::now();
+    let out = Command::new(env!("CARGO_BIN_EXE_quadform"))
+        .args(["fly", "--external", "--quiet", "--preflight-timeout-s", "2"])
+        .arg(&mission)
+        .args(port_args(&plan))
+        .stdin(Stdio::null())
+        .output();
+    let Ok(out) = out else { panic!("could not run quadform fly") };
+    let wall = started.elapsed().as_secs_f64();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "stderr: {stderr}");
+    assert!(stderr.contains("no heartbeat from vehicle(s) 3 after 2 s"), "{stderr}");
+    // The timeout is the one asked for, not the 15 s default (the process starts in well under 1 s).
+    assert!((2.0..6.0).contains(&wall), "exited after {wall:.1} s");
+    eprintln!("missing vehicle: exit 1 after {wall:.1} s");
+}
+
+/// `quadform fly` on the embedded simulator with stdout piped; returns the child and a channel
+/// that receives each stdout line.
+fn start_fly(dir: &Path, mission: &Path, plan: &PortPlan) -> (Guard, std::sync::mpsc::Receiver<String>) {
+    let child = Command::new(env!("CARGO_BIN_EXE_quadform"))
+        .args(["fly", "--out"])
+        .arg(dir.join("out"))
+        .arg("--log")
+        .arg(dir.join("flight.tlog"))
+        .arg(mission)
+        .args(port_args(plan))
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn();
+    let mut child = match child {
+        Ok(c) => c,
+        Err(e) => panic!("cannot start quadform fly: {e}"),
+    };
+    let (tx, rx) = std::sync::mpsc::channel();
+    if let Some(stdout) = child.stdout.take() {
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+                if tx.send(line).is_err() {
+                    return;
+                }
+            }
+        });
+    }
+    (Guard(child), rx)
+}
+
+/// Wait (at most 30 s) for the status line that shows the formation phase with every vehicle
+/// armed in offboard: the vehicles are flying.
+fn wait_for_formation(lines: &std::sync::mpsc::Receiver<String>) -> Vec<String> {
+    let start = Instant::now();
+    let mut seen = Vec::new();
+    while start.elapsed() < Duration::from_secs(30) {
+        match lines.recv_timeout(Duration::from_millis(100)) {
+            Ok(line) => {
+                let flying = line.contains(" formation ") && line.contains("1:AO 2:AO 3:AO");
+                seen.push(line);
+                if flying {
+                    return seen;
+                }
+            }
+            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {}
+            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => break,
+        }
+    }
+    panic!("no formation phase on stdout within 30 s:\n{}", seen.join("\n"));
+}
+
+fn stderr_of(child: &mut Child) -> String {
+    let mut s = String::new();
+    if let Some(mut e) = child.stderr.take() {
+        let _ = std::io::Read::read_to_string(&mut e, &mut s);
+    }
+    s
+}
+
+#[test]
+fn ctrl_c_mid_flight_lands_every_vehicle_writes_the_outputs_and_exits_130() {
+    let (dir, mission) = setup("ctrl-c", 30.0);
+    let plan = common::free_plan(3);
+    let (mut fly, lines) = start_fly(&dir, &mission, &plan);
+    wait_for_formation(&lines);
+    // Let them climb off the ground, so that landing is a real landing.
+    std::thread::sleep(Duration::from_secs(2));
+    let sent = Instant::now();
+    sigint(fly.0.id());
+    let status = wait_for(&mut fly.0, Duration::from_secs(30));
+    let wall = sent.elapsed().as_secs_f64();
+    let stderr = stderr_of(&mut fly.0);
+    let Some(status) = status else { panic!("still running 30 s after Ctrl-C:\n{stderr}") };
+    // Killed by the signal (no handler) would be code None; a flight that ran on to its 30 s
+    // would not exit within the bound.
+    assert_eq!(status.code(), Some(130), "{status:?}\n{stderr}");
+    assert!(stderr.contains("Ctrl-C: landing every vehicle"), "{stderr}");
+    assert!(stderr.contains("error: stopped by Ctrl-C"), "{stderr}");
+    // The record is written: the phases end with the landing, the trajectory has the flight.
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("out/summary.json")).unwrap_or_default())
+            .unwrap_or(serde_json::Value::Null);
+    let phases: Vec<&str> =
+        summary["phases"].as_array().map_or(vec![], |p| p.iter().filter_map(|x| x["name"].as_str()).collect());
+    assert_eq!(phases, ["preflight", "parameters", "stream", "offboard", "arm", "formation", "land"], "{summary}");
+    let formation = summary["phases"][5]["end_s"].as_f64().unwrap_or(f64::NAN)
+        - summary["phases"][5]["start_s"].as_f64().unwrap_or(f64::NAN);
+    assert!(formation > 1.0 && formation < 25.0, "formation phase {formation} s: stopped early, not at its end");
+    let csv = std::fs::read_to_string(dir.join("out/trajectory.csv")).unwrap_or_default();
+    assert!(csv.starts_with("t,id,x,y,z,"), "{csv:.200}");
+    assert!(csv.lines().count() > 3 * 50, "{} rows", csv.lines().count());
+    // And every vehicle came down and disarmed, by its own heartbeats in the .tlog.
+    assert_all_down(&read_tlog(&dir.join("flight.tlog")));
+    eprintln!("Ctrl-C: exit 130 {wall:.1} s after SIGINT (formation phase {formation:.1} s)");
+}
+
+#[test]
+fn a_second_ctrl_c_exits_at_once_with_130() {
+    let (dir, mission) = setup("ctrl-c-twice", 30.0);
+    let plan = common::free_plan(3);
+    let (mut fly, lines) = start_fly(&dir, &mission, &plan);
+    wait_for_formation(&lines);
+    std::thread::sleep(Duration::from_secs(1));
+    sigint(fly.0.id());
+    // The first one is seen (the handler says so) before the second goes.
+    std::thread::sleep(Duration::from_millis(300));
+    let sent = Instant::now();
+    sigint(fly.0.id());
+    let status = wait_for(&mut fly.0, Duration::from_secs(2));
+    let wall = sent.elapsed().as_secs_f64();
+    let stderr = stderr_of(&mut fly.0);
+    let Some(status) = status else { panic!("still running 2 s after the second Ctrl-C:\n{stderr}") };
+    assert_eq!(status.code(), Some(130), "{status:?}\n{stderr}");
+    assert!(stderr.contains("second Ctrl-C: exiting now"), "{stderr}");
+    // At once: no landing was waited for, so nothing was written.
+    assert!(!dir.join("out/summary.json").exists());
+    eprintln!("second Ctrl-C: exit 130 {wall:.2} s after it");
+}
