@@ -87,7 +87,13 @@ impl Swarm {
             .zip(&m.vehicles)
             .take(vehicles)
             .map(|(vehicle, v)| {
-                VehicleNode::new(v.id, vehicle, Autopilot::new(&m.airframe, &m.profile, gains), GeoPoint::default(), 0.0)
+                VehicleNode::new(
+                    v.id,
+                    vehicle,
+                    Autopilot::new(&m.airframe, &m.profile, gains),
+                    GeoPoint::default(),
+                    0.0,
+                )
             })
             .collect();
         Self {
@@ -141,9 +147,11 @@ impl Swarm {
                     self.deliver(i, out);
                 }
                 if step == Step::Finished {
-                    let (flight, failure) =
-                        std::mem::replace(&mut self.commander, Commander::new(&mission(100.0), CommanderConfig::default(), Vec::new()))
-                            .finish(self.now_s);
+                    let (flight, failure) = std::mem::replace(
+                        &mut self.commander,
+                        Commander::new(&mission(100.0), CommanderConfig::default(), Vec::new()),
+                    )
+                    .finish(self.now_s);
                     return (flight, failure, self);
                 }
             }

@@ -36,6 +36,9 @@ use crate::metrics::formation_centroid;
 use crate::mission::Mission;
 use crate::record::summary::Phase;
 
+/// The failure of a flight stopped by the user (Ctrl-C) that landed as asked.
+pub const STOPPED: &str = "stopped by Ctrl-C";
+
 /// The attitude-gain parameters of quadform's simulated vehicle (PX4 has no such law).
 pub const GAIN_PARAMS: [&str; 2] = ["QF_ATT_K3", "QF_ATT_K4"];
 
@@ -340,7 +343,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
 
     /// Abort once vehicles may be airborne: land every one, and end with `why`.
     fn abort(&mut self, now_s: f64, why: String) {
-        tracing::error!("{why}: landing every vehicle");
+        tracing::info!("{why}: landing every vehicle");
         self.failure.get_or_insert(why);
         self.land_all(now_s);
     }
@@ -376,9 +379,9 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             }
         }
         if stop && self.stage != Stage::Land {
-            self.failure.get_or_insert_with(|| "stopped by Ctrl-C".to_string());
+            self.failure.get_or_insert_with(|| STOPPED.to_string());
             if matches!(self.stage, Stage::Preflight | Stage::Parameters) {
-                self.refuse(now_s, "stopped by Ctrl-C".to_string());
+                self.refuse(now_s, STOPPED.to_string());
                 return Step::Finished;
             }
             self.land_all(now_s);
@@ -432,7 +435,8 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                         .filter(|s| s.session.armed())
                         .map(|s| s.session.system_id.to_string())
                         .collect();
-                    self.failure.get_or_insert(format!(
+                    // This outranks a Ctrl-C: the user must know a vehicle did not land.
+                    self.failure = Some(format!(
                         "vehicle(s) {} did not land and disarm within {} s",
                         armed.join(", "),
                         self.config.land_timeout_s
@@ -639,7 +643,13 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                         _ => "no COMMAND_ACK after 4 attempts".to_string(),
                     };
                     let mut why = format!("vehicle {} refused {what}: {how}", s.session.system_id);
-                    if let Some((_, text)) = s.session.status_texts.last() {
+                    let serious = s
+                        .session
+                        .status_texts
+                        .iter()
+                        .rev()
+                        .find(|(sev, _)| (*sev as u8) <= (MavSeverity::MAV_SEVERITY_WARNING as u8));
+                    if let Some((_, text)) = serious {
                         why += &format!(" (it said \"{text}\")");
                     }
                     refusal.get_or_insert(why);

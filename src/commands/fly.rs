@@ -6,7 +6,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use crate::cli::{Failure, FlyArgs};
-use crate::commander::flight::CommanderConfig;
+use crate::commander::flight::{CommanderConfig, STOPPED};
 use crate::commander::shell::{fly, FlyOptions, Outcome};
 use crate::mission::Mission;
 use crate::record::summary::{CommanderSummary, Summary};
@@ -40,7 +40,7 @@ pub fn run(args: &FlyArgs) -> Result<(), Failure> {
         report(&summary);
     }
     match outcome.failure {
-        Some(why) if why == "stopped by Ctrl-C" => Err(Failure { message: why, code: 130 }),
+        Some(why) if why == STOPPED => Err(Failure::interrupted(format!("{why}; every vehicle landed and disarmed"))),
         Some(why) => Err(Failure::run(why)),
         None => Ok(()),
     }
