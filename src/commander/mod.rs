@@ -6,11 +6,14 @@
 //! - [`track`]: one vehicle's state assembled from its telemetry, with the age of each part and a
 //!   prediction to "now" over short gaps;
 //! - [`session`]: one vehicle over MAVLink — heartbeat, landed state, parameters, telemetry, and
-//!   commands with ACK, timeout and retry (MAVSDK's 0.5 s × 4).
+//!   commands with ACK, timeout and retry (MAVSDK's 0.5 s × 4);
+//! - [`link`]: the links themselves (UDP, TCP, serial), named by MAVProxy/rust-mavlink
+//!   connection strings, non-blocking to send on.
 //!
 //! The shell (links, discovery, flight sequence, `quadform fly`) is not written yet.
 
 pub mod embedded;
+pub mod link;
 pub mod session;
 pub mod shell;
 pub mod track;
