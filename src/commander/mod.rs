@@ -1,17 +1,23 @@
-//! The formation commander's pieces (issue "fly", in progress).
+//! The formation commander, `quadform fly`: pure pieces, and the shell that moves their bytes.
 //!
-//! What is here is pure and tested, ready for the async shell to stand on:
+//! - [`flight`]: the flight sequence as a state machine without sockets or clocks — MAVLink
+//!   messages in, MAVLink messages out (preflight → parameters → stream → OFFBOARD → arm →
+//!   formation → land), on the control core (`FormationController`, as `simulate`);
+//! - [`session`]: one vehicle over MAVLink — heartbeat, landed state, parameters (read, write
+//!   and check), telemetry, and commands with ACK, timeout and retry (MAVSDK's 0.5 s × 4);
+//! - [`track`]: one vehicle's state assembled from its telemetry, with the age of each part and
+//!   a prediction to "now" over short gaps;
 //! - [`wire`]: a control-core setpoint as MAVLink `SET_ATTITUDE_TARGET`, normalised with the
 //!   vehicle's hover throttle, never carrying NaN/inf;
-//! - [`track`]: one vehicle's state assembled from its telemetry, with the age of each part and a
-//!   prediction to "now" over short gaps;
-//! - [`session`]: one vehicle over MAVLink — heartbeat, landed state, parameters, telemetry, and
-//!   commands with ACK, timeout and retry (MAVSDK's 0.5 s × 4).
-//!
-//! The shell (links, discovery, flight sequence, `quadform fly`) is not written yet.
+//! - [`timesync`]: the link's delay and the vehicle's clock from MAVLink TIMESYNC;
+//! - [`link`]: connection strings (udpin:, udpout:, tcpout:, serial:) and the async links;
+//! - [`status`]: the live terminal status;
+//! - [`shell`]: the tokio shell — links, the .tlog, Ctrl-C, the tick;
+//! - [`embedded`]: the mission's vehicles in the embedded simulator.
 
 pub mod embedded;
 pub mod flight;
+pub mod link;
 pub mod session;
 pub mod shell;
 pub mod status;
