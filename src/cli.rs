@@ -136,10 +136,16 @@ impl PortArgs {
 pub struct FlyArgs {
     /// The mission file (TOML), e.g. mission/paper-udp.toml.
     pub mission: PathBuf,
-    /// Fly vehicles that are already running (PX4 SITL or `quadform sim`) on the port plan,
-    /// instead of starting them in the embedded simulator.
+    /// Fly vehicles that are already running (PX4 SITL or `quadform sim`), listening where
+    /// they send their offboard traffic (the port plan: 14540 + i), instead of starting them in
+    /// the embedded simulator.
     #[arg(long)]
     pub external: bool,
+    /// Fly the vehicles on this link instead (implies --external; repeat for several):
+    /// udpin:HOST:PORT, udpout:HOST:PORT, tcpout:HOST:PORT, serial:DEVICE[:BAUD], as MAVProxy
+    /// spells them (see docs/connections.md). E.g. udpin:0.0.0.0:14540 for PX4 SITL.
+    #[arg(long, value_name = "URL", value_parser = parse_endpoint)]
+    pub connect: Vec<crate::commander::link::Endpoint>,
     /// Write trajectory.csv and summary.json (built from telemetry) here.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
@@ -177,6 +183,10 @@ pub struct BenchArgs {
     /// Also time the control tick alone (a commander's work per period) for N vehicles at 50 Hz.
     #[arg(long, value_name = "N")]
     pub tick_vehicles: Option<usize>,
+}
+
+fn parse_endpoint(s: &str) -> Result<crate::commander::link::Endpoint, String> {
+    s.parse()
 }
 
 /// `println!` that does not panic when stdout is closed (`quadform … | head`): a command's

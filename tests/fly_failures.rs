@@ -369,3 +369,23 @@ fn a_second_ctrl_c_exits_at_once_with_130() {
     assert!(!dir.join("out/summary.json").exists());
     eprintln!("second Ctrl-C: exit 130 {wall:.2} s after it");
 }
+
+#[test]
+fn another_sim_process_is_flown_over_connect_links_and_lands() {
+    // Not a failure path: the same external vehicles, reached through three `--connect udpin:`
+    // links (vehicle i sends to offboard_remote_base + i), as one would reach PX4 SITL instances.
+    let (dir, mission) = setup("connect", 3.0);
+    let plan = common::free_plan(3);
+    let _sim = start_sim(&plan, &["--vehicles", "3"]);
+    let log = dir.join("flight.tlog");
+    let mut args: Vec<String> = vec!["fly".into(), "--quiet".into(), "--log".into(), log.display().to_string()];
+    for i in 0..3 {
+        args.push("--connect".into());
+        args.push(format!("udpin:127.0.0.1:{}", plan.vehicle(i).offboard_remote.port()));
+    }
+    let out = Command::new(env!("CARGO_BIN_EXE_quadform")).args(&args).arg(&mission).stdin(Stdio::null()).output();
+    let Ok(out) = out else { panic!("could not run quadform fly") };
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "stderr: {stderr}");
+    assert_all_down(&read_tlog(&log));
+}

@@ -327,6 +327,24 @@ impl Links {
         }
     }
 
+    /// As [`send`](Self::send), but a UDP socket whose buffer is full is waited on rather than
+    /// dropped: a burst to hundreds of vehicles (every parameter request of a 255-vehicle
+    /// swarm in one tick) overflows the OS buffer, and on loopback or a LAN it drains within
+    /// microseconds. A stream link's full queue still drops (a slow radio must not stall the tick).
+    pub async fn send_wait(&self, peer: Peer, bytes: &[u8]) {
+        let sent = match self.links.get(peer.link) {
+            Some(Link::UdpIn { socket }) => match peer.addr {
+                Some(to) => udp_send_wait(socket, bytes, to).await,
+                None => return,
+            },
+            Some(Link::UdpOut { socket, to }) => udp_send_wait(socket, bytes, *to).await,
+            _ => return self.send(peer, bytes),
+        };
+        if !sent {
+            self.dropped.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+
     /// For udpout/tcp/serial: the one peer of link `link` (so the shell can send heartbeats
     /// before anything was heard). None for udpin (its peers are whoever sends) and for an index
     /// past the last link.
@@ -356,6 +374,15 @@ impl Drop for Links {
         for t in &self.tasks {
             t.abort();
         }
+    }
+}
+
+/// Send one datagram, waiting for room in the socket's buffer if it is full.
+async fn udp_send_wait(socket: &UdpSocket, bytes: &[u8], to: SocketAddr) -> bool {
+    match socket.try_send_to(bytes, to) {
+        Ok(_) => true,
+        Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => socket.send_to(bytes, to).await.is_ok(),
+        Err(_) => false,
     }
 }
 

@@ -12,7 +12,7 @@
 //! would for PX4 SITL.
 
 use std::collections::BTreeSet;
-use std::net::{SocketAddr, UdpSocket};
+use std::net::SocketAddr;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -24,6 +24,7 @@ use quadform_sim::link::{GeoPoint, PortPlan};
 
 use super::embedded::mission_nodes;
 use super::flight::{Commander, CommanderConfig, Flight, Step};
+use super::link::{Endpoint, Links, Peer, Received};
 use super::status::StatusView;
 use crate::mission::Mission;
 use crate::record::tlog::TlogWriter;
@@ -41,6 +42,8 @@ pub struct FlyOptions {
     pub log: Option<std::path::PathBuf>,
     /// Timeouts of the sequence.
     pub config: CommanderConfig,
+    /// The links to fly over (`--connect`); empty: listen on the port plan's offboard ports.
+    pub connect: Vec<Endpoint>,
 }
 
 /// What the shell measured of its own work.
@@ -55,6 +58,8 @@ pub struct ShellStats {
     pub received: u64,
     /// Datagrams sent.
     pub sent: u64,
+    /// Datagrams the links dropped (a full queue, a link down).
+    pub dropped: u64,
 }
 
 /// A flight and how it ended.
@@ -102,9 +107,6 @@ pub fn fly(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> Re
     result
 }
 
-/// A peer: the socket it was heard on, and its address.
-type Peer = (usize, SocketAddr);
-
 /// Append a datagram to the .tlog, if there is one, stamped with the Unix time now.
 fn log_datagram(tlog: &mut Option<TlogWriter<std::io::BufWriter<std::fs::File>>>, bytes: &[u8]) {
     if let Some(t) = tlog {
@@ -116,28 +118,24 @@ fn log_datagram(tlog: &mut Option<TlogWriter<std::io::BufWriter<std::fs::File>>>
     }
 }
 
-async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> Result<Outcome, String> {
-    let n = mission.vehicle_count();
-    // Listen where the vehicles send their offboard traffic (PX4 SITL: 14540 + i, capped).
-    let ports: BTreeSet<SocketAddr> = (0..n).map(|i| options.ports.vehicle(i).offboard_remote).collect();
-    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<(Peer, Vec<u8>)>();
-    let mut sockets = Vec::new();
-    for (index, addr) in ports.into_iter().enumerate() {
-        let std_socket = UdpSocket::bind(addr)
-            .map_err(|e| format!("cannot listen on {addr}: {e} (is another commander running?)"))?;
-        std_socket.set_nonblocking(true).map_err(|e| e.to_string())?;
-        let socket = Arc::new(tokio::net::UdpSocket::from_std(std_socket).map_err(|e| e.to_string())?);
-        let (s, tx) = (socket.clone(), tx.clone());
-        tokio::spawn(async move {
-            let mut buf = vec![0u8; 65536];
-            while let Ok((len, from)) = s.recv_from(&mut buf).await {
-                if tx.send(((index, from), buf[..len].to_vec())).is_err() {
-                    return;
-                }
-            }
-        });
-        sockets.push(socket);
+/// The links to open: `--connect`, or where PX4 SITL (and the embedded simulator) send their
+/// offboard traffic, 14540 + i capped at 14549 on the port plan's host.
+pub fn endpoints(options: &FlyOptions, vehicles: usize) -> Vec<Endpoint> {
+    if !options.connect.is_empty() {
+        return options.connect.clone();
     }
+    let ports: BTreeSet<SocketAddr> = (0..vehicles).map(|i| options.ports.vehicle(i).offboard_remote).collect();
+    ports.into_iter().map(Endpoint::UdpIn).collect()
+}
+
+async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> Result<Outcome, String> {
+    let endpoints = endpoints(options, mission.vehicle_count());
+    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<Received>();
+    let links = Links::open(&endpoints, tx).await?;
+    for (i, e) in endpoints.iter().enumerate() {
+        tracing::info!(link = i, "listening on {e}");
+    }
+    let hello: Vec<Peer> = (0..endpoints.len()).filter_map(|i| links.fixed_peer(i)).collect();
     // Ctrl-C: the first lands every vehicle, a second exits at once (the vehicles then fail safe).
     let ctrl_c_stop = stop.clone();
     tokio::spawn(async move {
@@ -156,7 +154,7 @@ async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> 
         }
         None => None,
     };
-    let mut commander: Commander<Peer> = Commander::new(mission, options.config.clone(), Vec::new());
+    let mut commander: Commander<Peer> = Commander::new(mission, options.config.clone(), hello);
     let period = Duration::from_secs_f64(1.0 / mission.control_rate_hz);
     let mut interval = tokio::time::interval(period);
     interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
@@ -176,7 +174,7 @@ async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> 
         }
         last_tick = Some(tick_start);
         let now = started.elapsed().as_secs_f64();
-        while let Ok((peer, datagram)) = rx.try_recv() {
+        while let Ok(Received { peer, bytes: datagram }) = rx.try_recv() {
             stats.received += 1;
             log_datagram(&mut tlog, &datagram);
             frames.clear();
@@ -189,23 +187,12 @@ async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> 
         }
         out.clear();
         let step = commander.step(now, stop.load(Ordering::Relaxed), &mut out);
-        for ((socket, to), m) in out.drain(..) {
+        for (peer, m) in out.drain(..) {
             bytes.clear();
             encode(MavHeader { system_id: 255, component_id: 190, sequence }, &m, &mut bytes);
             sequence = sequence.wrapping_add(1);
-            if let Some(s) = sockets.get(socket) {
-                // A full send buffer (a burst to hundreds of vehicles) waits for room rather
-                // than dropping: on loopback it drains within microseconds.
-                match s.try_send_to(&bytes, to) {
-                    Ok(_) => stats.sent += 1,
-                    Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
-                        if s.send_to(&bytes, to).await.is_ok() {
-                            stats.sent += 1;
-                        }
-                    }
-                    Err(e) => tracing::debug!("send to {to} failed: {e}"),
-                }
-            }
+            links.send_wait(peer, &bytes).await;
+            stats.sent += 1;
             log_datagram(&mut tlog, &bytes);
         }
         if commander.stage() == super::flight::Stage::Formation {
@@ -220,6 +207,7 @@ async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> 
     if let Some(t) = &mut tlog {
         t.flush().map_err(|e| format!("cannot write the log: {e}"))?;
     }
+    stats.dropped = links.dropped();
     let (flight, failure) = commander.finish(started.elapsed().as_secs_f64());
     Ok(Outcome { flight, failure, stats })
 }

@@ -22,9 +22,24 @@ pub fn run(args: &FlyArgs) -> Result<(), Failure> {
         )));
     }
     let config = CommanderConfig { preflight_timeout_s: args.preflight_timeout_s, ..CommanderConfig::default() };
-    let options = FlyOptions { ports, embedded: !args.external, quiet: args.quiet, log: args.log.clone(), config };
+    let options = FlyOptions {
+        ports,
+        embedded: !args.external && args.connect.is_empty(),
+        quiet: args.quiet,
+        log: args.log.clone(),
+        config,
+        connect: args.connect.clone(),
+    };
     if !args.quiet {
-        let where_ = if options.embedded { "the embedded simulator" } else { "external vehicles" };
+        let links: Vec<String> = crate::commander::shell::endpoints(&options, mission.vehicle_count())
+            .iter()
+            .map(ToString::to_string)
+            .collect();
+        let where_ = if options.embedded {
+            "the embedded simulator".to_string()
+        } else {
+            format!("external vehicles on {}", links.join(", "))
+        };
         crate::say!(
             "quadform fly: {} ({} vehicles) on {where_}, {} Hz setpoints; Ctrl-C lands",
             mission.name,
