@@ -17,6 +17,14 @@
 //! [`solve_centre_derivative`] solves it each tick: a closed form on the complete graph and
 //! warm-started Gauss–Seidel on sparse graphs. Saturated vehicles enter with the
 //! acceleration they will really get, so the feed-forward never asks for the impossible.
+//!
+//! **Vehicles that leave.** A vehicle whose telemetry went stale is [`Membership::Absent`]:
+//! the graph used is the mission's with every edge to or from it removed
+//! ([`Topology::reduced`]), so nobody hears it and its value is never read. A follower that
+//! the reduced graph no longer connects to the leader is [`Membership::CutOff`]: it still
+//! averages what it hears, but the feed-forward loop has no solution for it, so its centre
+//! derivative is held at zero. The `_among` functions take the memberships and filter edges on
+//! the fly, so a tick still allocates nothing; the plain functions are the all-present case.
 
 // Vehicles are indexed across several parallel arrays; index loops say so most plainly.
 #![allow(clippy::needless_range_loop)]
@@ -73,31 +81,147 @@ impl Topology {
         }
         (0..vehicle_count).filter(|&i| !reached[i]).collect()
     }
-}
 
-/// Eq. 21–23: each vehicle's centre estimate, the mean of `values` over itself and its
-/// neighbours. `values[j]` is what vehicle `j` shares (`ξ_j − δ_j`, or `v_j − δ̇_j`).
-pub fn centre_estimates(topology: &Topology, values: &[Vector3<f64>], out: &mut [Vector3<f64>]) {
-    match topology {
-        Topology::Complete => {
-            let mean = mean(values);
-            out.iter_mut().for_each(|o| *o = mean);
+    /// The topology with every edge to or from a vehicle that is not `heard` removed (an
+    /// explicit graph, also for [`Topology::Complete`]). `heard[i]` false: vehicle `i` is gone.
+    /// A vehicle beyond `heard`'s length counts as heard. This is the definition the `_among`
+    /// functions implement without building it.
+    pub fn reduced(&self, heard: &[bool]) -> Topology {
+        let is_heard = |i: usize| heard.get(i).copied().unwrap_or(true);
+        let neighbours = match self {
+            Topology::Complete => (0..heard.len())
+                .map(|i| {
+                    if is_heard(i) {
+                        (0..heard.len()).filter(|&j| j != i && is_heard(j)).collect()
+                    } else {
+                        Vec::new()
+                    }
+                })
+                .collect(),
+            Topology::Graph { neighbours } => neighbours
+                .iter()
+                .enumerate()
+                .map(
+                    |(i, n)| {
+                        if is_heard(i) {
+                            n.iter().copied().filter(|&j| is_heard(j)).collect()
+                        } else {
+                            Vec::new()
+                        }
+                    },
+                )
+                .collect(),
+        };
+        Topology::Graph { neighbours }
+    }
+
+    /// The present followers that no chain of edges in the reduced graph connects to the
+    /// leader: they no longer know where the formation is ("vehicle 4 lost; vehicles 5, 6 no
+    /// longer hear the leader"). `present[i]` false: vehicle `i` has left. The leader counts as
+    /// present whatever `present` says (a centralised commander flies a virtual leader in its
+    /// place, see `FormationController::set_present`). Allocates; call it when presence changes.
+    pub fn cut_off_from_leader(&self, leader: usize, present: &[bool]) -> Vec<usize> {
+        let n = present.len();
+        if matches!(self, Topology::Complete) {
+            return Vec::new(); // every present follower hears the leader directly
         }
-        Topology::Graph { neighbours } => {
-            for (i, o) in out.iter_mut().enumerate() {
-                let mut sum = values[i];
-                for &j in &neighbours[i] {
-                    sum += values[j];
-                }
-                *o = sum / (neighbours[i].len() + 1) as f64;
+        let heard: Vec<bool> = (0..n).map(|i| i == leader || present[i]).collect();
+        self.reduced(&heard).unreachable_from(leader, n).into_iter().filter(|&i| heard[i]).collect()
+    }
+
+    /// Each vehicle's [`Membership`] once the vehicles with `present[i]` false have left, into
+    /// `out` (one per vehicle). The leader is always [`Membership::Joined`] (real or virtual).
+    /// Allocates (through [`Topology::cut_off_from_leader`]); call it when presence changes.
+    pub fn memberships(&self, leader: usize, present: &[bool], out: &mut [Membership]) {
+        for (i, m) in out.iter_mut().enumerate() {
+            *m = if i == leader || present.get(i).copied().unwrap_or(false) {
+                Membership::Joined
+            } else {
+                Membership::Absent
+            };
+        }
+        for i in self.cut_off_from_leader(leader, present) {
+            if let Some(m) = out.get_mut(i) {
+                *m = Membership::CutOff;
             }
         }
     }
 }
 
-fn mean(values: &[Vector3<f64>]) -> Vector3<f64> {
-    let sum = values.iter().fold(Vector3::zeros(), |acc, v| acc + v);
-    sum / values.len().max(1) as f64
+/// How a vehicle takes part in the consensus this tick.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Membership {
+    /// Heard, and connected to the leader through the (reduced) graph.
+    #[default]
+    Joined,
+    /// Heard, but no chain of edges from the leader reaches it: it averages what it hears
+    /// (only itself when it hears nobody, so it holds its own centre estimate) and its centre
+    /// derivative is held at zero (the feed-forward loop has no solution there).
+    CutOff,
+    /// Gone: its value is never read and nobody hears it.
+    Absent,
+}
+
+impl Membership {
+    /// True unless the vehicle is [`Membership::Absent`].
+    #[inline]
+    pub fn heard(self) -> bool {
+        self != Membership::Absent
+    }
+}
+
+/// Eq. 21–23: each vehicle's centre estimate, the mean of `values` over itself and its
+/// neighbours. `values[j]` is what vehicle `j` shares (`ξ_j − δ_j`, or `v_j − δ̇_j`).
+///
+/// A vehicle that hears nobody gets its own value: it holds its own centre estimate.
+pub fn centre_estimates(topology: &Topology, values: &[Vector3<f64>], out: &mut [Vector3<f64>]) {
+    centre_estimates_among(topology, &[], values, out);
+}
+
+/// [`centre_estimates`] once some vehicles have left: the mean over itself and its heard
+/// neighbours (the reduced graph of [`Topology::reduced`]). An absent vehicle's value is never
+/// read; its own entry of `out` is set to its value (nobody should use it). A vehicle beyond
+/// `membership`'s length is heard (so `&[]` is everyone present).
+pub fn centre_estimates_among(
+    topology: &Topology,
+    membership: &[Membership],
+    values: &[Vector3<f64>],
+    out: &mut [Vector3<f64>],
+) {
+    let heard = |j: usize| membership.get(j).is_none_or(|m| m.heard());
+    match topology {
+        Topology::Complete => {
+            let mut sum = Vector3::zeros();
+            let mut count = 0usize;
+            for (j, v) in values.iter().enumerate() {
+                if heard(j) {
+                    sum += v;
+                    count += 1;
+                }
+            }
+            let mean = sum / count.max(1) as f64;
+            for (i, o) in out.iter_mut().enumerate() {
+                *o = if heard(i) { mean } else { values[i] };
+            }
+        }
+        Topology::Graph { neighbours } => {
+            for (i, o) in out.iter_mut().enumerate() {
+                if !heard(i) {
+                    *o = values[i];
+                    continue;
+                }
+                let mut sum = values[i];
+                let mut count = 1usize;
+                for &j in &neighbours[i] {
+                    if heard(j) {
+                        sum += values[j];
+                        count += 1;
+                    }
+                }
+                *o = sum / count as f64;
+            }
+        }
+    }
 }
 
 /// What a follower contributes to its neighbours' centre derivative, as a function of its
@@ -131,6 +255,8 @@ const MAX_ITERATIONS: usize = 200;
 /// ```
 /// `x` holds the previous tick's solution on entry (warm start) and the new one on return;
 /// the leader's entry is set to `leader_value`. Returns the number of iterations used.
+/// A follower that hears nobody is left at its warm start (mission validation refuses such a
+/// topology; once vehicles leave, [`solve_centre_derivative_among`] holds it at zero).
 pub fn solve_centre_derivative<F>(
     topology: &Topology,
     leader: usize,
@@ -142,12 +268,44 @@ pub fn solve_centre_derivative<F>(
 where
     F: Fn(usize, &Vector3<f64>) -> Contribution,
 {
+    solve_centre_derivative_among(topology, &[], leader, leader_value, contribution, x, y)
+}
+
+/// [`solve_centre_derivative`] once some vehicles have left, on the reduced graph:
+/// an [`Membership::Absent`] vehicle is never heard and `contribution` is never called for it
+/// (its `x` and `y` are set to zero); a [`Membership::CutOff`] follower's `x` is held at zero
+/// and it enters its neighbours' sums with `contribution(j, 0)`. The leader always enters with
+/// `leader_value`, whatever its membership (a virtual leader when it is gone). A vehicle beyond
+/// `membership`'s length is [`Membership::Joined`] (so `&[]` is everyone present).
+pub fn solve_centre_derivative_among<F>(
+    topology: &Topology,
+    membership: &[Membership],
+    leader: usize,
+    leader_value: Vector3<f64>,
+    contribution: F,
+    x: &mut [Vector3<f64>],
+    y: &mut [Vector3<f64>],
+) -> usize
+where
+    F: Fn(usize, &Vector3<f64>) -> Contribution,
+{
     let n = x.len();
+    let role = |j: usize| if j == leader { Membership::Joined } else { membership.get(j).copied().unwrap_or_default() };
+    // Who is held, and at what: absent vehicles at zero (never read), cut-off ones at zero.
+    for j in (0..n).filter(|&j| j != leader && role(j) != Membership::Joined) {
+        x[j] = Vector3::zeros();
+        y[j] = match role(j) {
+            Membership::CutOff => contribution(j, &x[j]).value(&x[j]),
+            _ => Vector3::zeros(),
+        };
+    }
     match topology {
         Topology::Complete => {
             // Every follower shares one centre: x = (Σ y_j(x) + y_L) / N, solved with an
             // active set (linear contributors move with x, limited ones do not).
-            let mut xc = if leader == 0 && n > 1 { x[1] } else { x[0] };
+            let warm = (0..n).find(|&j| j != leader && role(j) == Membership::Joined).unwrap_or(leader);
+            let mut xc = x[warm];
+            let heard_count = (0..n).filter(|&j| role(j).heard()).count();
             let mut iterations = 0;
             while iterations < MAX_ITERATIONS.min(20) {
                 iterations += 1;
@@ -155,44 +313,61 @@ where
                 let mut linear_count = 0usize;
                 let mut fixed_sum = leader_value;
                 for j in (0..n).filter(|&j| j != leader) {
-                    match contribution(j, &xc) {
-                        Contribution::Linear(c) => {
-                            linear_sum += c;
-                            linear_count += 1;
-                        }
-                        Contribution::Fixed(v) => fixed_sum += v,
+                    match role(j) {
+                        Membership::Joined => match contribution(j, &xc) {
+                            Contribution::Linear(c) => {
+                                linear_sum += c;
+                                linear_count += 1;
+                            }
+                            Contribution::Fixed(v) => fixed_sum += v,
+                        },
+                        Membership::CutOff => fixed_sum += y[j],
+                        Membership::Absent => {}
                     }
                 }
-                let next = (linear_sum + fixed_sum) / (n - linear_count).max(1) as f64;
+                let next = (linear_sum + fixed_sum) / heard_count.saturating_sub(linear_count).max(1) as f64;
                 let done = (next - xc).norm() <= TOLERANCE * (1.0 + next.norm());
                 xc = next;
                 if done {
                     break;
                 }
             }
-            for (j, xj) in x.iter_mut().enumerate() {
-                *xj = if j == leader { leader_value } else { xc };
-            }
             for j in 0..n {
-                y[j] = if j == leader { leader_value } else { contribution(j, &xc).value(&xc) };
+                if j == leader {
+                    x[j] = leader_value;
+                    y[j] = leader_value;
+                } else if role(j) == Membership::Joined {
+                    x[j] = xc;
+                    y[j] = contribution(j, &xc).value(&xc);
+                }
             }
             iterations
         }
         Topology::Graph { neighbours } => {
             x[leader] = leader_value;
             for j in 0..n {
-                y[j] = if j == leader { leader_value } else { contribution(j, &x[j]).value(&x[j]) };
+                if j == leader {
+                    y[j] = leader_value;
+                } else if role(j) == Membership::Joined {
+                    y[j] = contribution(j, &x[j]).value(&x[j]);
+                }
             }
             for sweep in 1..=MAX_ITERATIONS {
                 let mut largest_change: f64 = 0.0;
                 let mut largest_value: f64 = 0.0;
-                for i in (0..n).filter(|&i| i != leader) {
-                    let heard = &neighbours[i];
-                    if heard.is_empty() {
+                for i in (0..n).filter(|&i| i != leader && role(i) == Membership::Joined) {
+                    let mut others = Vector3::zeros();
+                    let mut heard = 0usize;
+                    for &j in &neighbours[i] {
+                        if role(j).heard() {
+                            others += y[j];
+                            heard += 1;
+                        }
+                    }
+                    if heard == 0 {
                         continue; // cut off: nothing to follow (refused by mission validation)
                     }
-                    let others = heard.iter().fold(Vector3::zeros(), |acc, &j| acc + y[j]);
-                    let count = (heard.len() + 1) as f64;
+                    let count = (heard + 1) as f64;
                     let mut xi = x[i];
                     // Local solve of x_i = (others + y_i(x_i)) / count.
                     for _ in 0..4 {
@@ -319,5 +494,69 @@ mod tests {
         solve_centre_derivative(&Topology::Complete, 0, lead, contribution, &mut x, &mut y);
         // x = (x + 0 + 5ŷ + lead) / 3  →  x = (5ŷ + lead) / 2
         assert!((x[1] - v(0.5, 2.5, 0.0)).norm() < 1e-12);
+    }
+
+    /// The `_among` functions are the plain ones on the reduced graph, for every heard vehicle;
+    /// an absent vehicle's contribution is never asked for.
+    #[test]
+    fn leaving_vehicles_reduce_the_graph() {
+        let vals = [v(1.0, 2.0, 3.0), v(-4.0, 0.5, 1.0), v(f64::NAN, 0.0, 0.0), v(2.0, -2.0, 0.0), v(0.0, 7.0, -1.0)];
+        let present = [true, true, false, true, true];
+        let f = [v(0.0, 0.0, 0.0), v(1.0, -2.0, 3.0), v(f64::NAN, 0.0, 0.0), v(2.0, 1.0, -1.0), v(0.5, 0.5, 0.5)];
+        let lead = v(0.3, 0.2, -0.1);
+        let sparse = Topology::from_edges(5, &[(0, 1), (1, 2), (2, 3), (0, 3), (3, 4), (4, 1), (1, 3)]);
+        for topology in [Topology::Complete, sparse] {
+            let mut membership = [Membership::Joined; 5];
+            topology.memberships(0, &present, &mut membership);
+            assert_eq!(membership[2], Membership::Absent);
+            let reduced = topology.reduced(&present);
+            let (mut a, mut b) = ([Vector3::zeros(); 5], [Vector3::zeros(); 5]);
+            centre_estimates_among(&topology, &membership, &vals, &mut a);
+            centre_estimates(&reduced, &vals, &mut b);
+            for i in [0, 1, 3, 4] {
+                assert!((a[i] - b[i]).norm() < 1e-12 && a[i].iter().all(|c| c.is_finite()), "{topology:?} {i}");
+            }
+            let contribution = |j: usize, _: &Vector3<f64>| {
+                assert_ne!(j, 2, "the gone vehicle's contribution was asked for");
+                Contribution::Linear(f[j])
+            };
+            let (mut xa, mut ya) = ([Vector3::zeros(); 5], [Vector3::zeros(); 5]);
+            solve_centre_derivative_among(&topology, &membership, 0, lead, contribution, &mut xa, &mut ya);
+            let (mut xb, mut yb) = ([Vector3::zeros(); 5], [Vector3::zeros(); 5]);
+            let on_reduced =
+                |j: usize, _: &Vector3<f64>| Contribution::Linear(if j == 2 { Vector3::zeros() } else { f[j] });
+            solve_centre_derivative(&reduced, 0, lead, on_reduced, &mut xb, &mut yb);
+            for i in [0, 1, 3, 4] {
+                assert!((xa[i] - xb[i]).norm() < 1e-8, "{topology:?} {i}: {:?} vs {:?}", xa[i], xb[i]);
+            }
+            assert_eq!(xa[2], Vector3::zeros());
+        }
+    }
+
+    /// A follower cut off from the leader holds its centre derivative at zero instead of
+    /// keeping a stale warm start, and still enters what the others hear with what it does.
+    #[test]
+    fn cut_off_followers_hold_a_zero_centre_derivative() {
+        // 0 → 1, 2 ↔ 3, 3 → 1: with everyone present 2 and 3 are cut off (a directed graph).
+        let t = Topology::from_edges(4, &[(0, 1), (2, 3), (3, 2), (3, 1)]);
+        let mut membership = [Membership::Joined; 4];
+        t.memberships(0, &[true; 4], &mut membership);
+        assert_eq!(membership, [Membership::Joined, Membership::Joined, Membership::CutOff, Membership::CutOff]);
+        assert_eq!(t.cut_off_from_leader(0, &[true; 4]), vec![2, 3]);
+        let f = [v(0.0, 0.0, 0.0), v(1.0, 0.0, 0.0), v(0.0, 1.0, 0.0), v(0.0, 0.0, 1.0)];
+        let contribution = |j: usize, _: &Vector3<f64>| Contribution::Linear(f[j]);
+        let mut x = [v(9.0, 9.0, 9.0); 4];
+        let mut y = [Vector3::zeros(); 4];
+        let lead = v(3.0, 0.0, 0.0);
+        solve_centre_derivative_among(&t, &membership, 0, lead, contribution, &mut x, &mut y);
+        assert_eq!(x[2], Vector3::zeros());
+        assert_eq!(x[3], Vector3::zeros());
+        // Vehicle 1 hears 0 and 3: x1 = (lead + (x1 + f1) + f3) / 3.
+        assert!((x[1] - (lead + f[1] + f[3]) / 2.0).norm() < 1e-9, "{:?}", x[1]);
+        // Nobody left to hear: a follower holds its own estimate.
+        let mut out = [Vector3::zeros(); 2];
+        let alone = Topology::from_edges(2, &[]);
+        centre_estimates(&alone, &[v(1.0, 0.0, 0.0), v(5.0, 6.0, 7.0)], &mut out);
+        assert_eq!(out[1], v(5.0, 6.0, 7.0));
     }
 }

@@ -8,6 +8,13 @@
 //! The leader tracks its trajectory with the same law; followers track `c_i + δ_i`.
 //! [`FormationController`] owns only scratch space and the previous tick's feed-forward
 //! (a warm start), so a tick allocates nothing and the same inputs give the same outputs.
+//!
+//! **Vehicles that leave.** The commander drops a vehicle whose telemetry went stale with
+//! [`FormationController::set_present`]: from the next tick its state is never read, nobody
+//! hears it (the mission's topology minus its edges), and its command is marked
+//! `present: false` for the shell to skip (it sends that vehicle to hold). A gone leader is
+//! replaced by a virtual one that shares the reference itself, so the followers keep flying the
+//! mission. Lockstep never calls it, and with everyone present a tick is bit for bit what it was.
 
 // Vehicles are indexed across several parallel arrays; index loops say so most plainly.
 #![allow(clippy::needless_range_loop)]
@@ -16,7 +23,7 @@ use nalgebra::Vector3;
 use quadform_sim::{AttitudeSetpoint, RigidBodyState};
 
 use super::attitude_reference::attitude_reference;
-use super::consensus::{centre_estimates, solve_centre_derivative, Contribution, Topology};
+use super::consensus::{centre_estimates_among, solve_centre_derivative_among, Contribution, Membership, Topology};
 use super::position::{feedback, specific_thrust, PositionGains};
 use super::saturation::ThrustLimits;
 use crate::trajectory::TrajectorySample;
@@ -96,6 +103,10 @@ pub struct VehicleCommand {
     pub accel_cmd_mps2: Vector3<f64>,
     /// True when the limits changed the command this tick.
     pub limited: bool,
+    /// False for a vehicle marked gone ([`FormationController::set_present`]): the command is
+    /// a level hover at the mission's heading with the vehicle's nominal slot as reference,
+    /// computed without its state and never meant to be sent; the shell sends it to hold.
+    pub present: bool,
 }
 
 /// The control core for a formation.
@@ -119,6 +130,9 @@ pub struct FormationController {
     thrust: Vec<Vector3<f64>>,
     limited: Vec<bool>,
     commands: Vec<VehicleCommand>,
+    // Who is there (set_present), and what that makes each vehicle in the consensus.
+    present: Vec<bool>,
+    membership: Vec<Membership>,
 }
 
 impl FormationController {
@@ -138,7 +152,11 @@ impl FormationController {
             reference_velocity_mps: Vector3::zeros(),
             accel_cmd_mps2: Vector3::zeros(),
             limited: false,
+            present: true,
         };
+        let present = vec![true; n];
+        let mut membership = vec![Membership::Joined; n];
+        spec.topology.memberships(spec.leader, &present, &mut membership);
         Self {
             spec,
             gains,
@@ -157,7 +175,52 @@ impl FormationController {
             thrust: zero,
             limited: vec![false; n],
             commands: vec![idle; n],
+            present,
+            membership,
         }
+    }
+
+    /// Mark which vehicles are there: `present[i]` false drops vehicle `i` from the consensus
+    /// from the next tick on, true brings it back (the mission's full topology is restored when
+    /// every vehicle is present again).
+    ///
+    /// - A gone vehicle's state is never read (it may be stale, garbage or NaN), nobody hears it:
+    ///   the topology is the mission's with every edge to or from it removed. Its command is still
+    ///   produced, marked `present: false`, for the shell to skip.
+    /// - A gone **leader** is replaced by a *virtual leader*: this commander knows the
+    ///   trajectory, so the leader's slot shares the reference itself (`leader_ref` minus the
+    ///   leader's offset, with its velocity and acceleration) and the followers keep flying the
+    ///   mission.
+    /// - A present follower the reduced graph no longer connects to the leader
+    ///   ([`FormationController::cut_off_followers`]) averages what it still hears (itself
+    ///   alone if nobody: it holds its own centre estimate, so it gets no position feedback) with
+    ///   its centre acceleration held at zero; the shell should send it to hold too.
+    ///
+    /// Cheap and allocation-free when nothing changed, so the shell may call it every tick with
+    /// its freshness mask; a change costs one reachability walk (it allocates, once).
+    ///
+    /// # Panics
+    /// When `present` does not have one entry per vehicle (a programming error, as in `tick`).
+    pub fn set_present(&mut self, present: &[bool]) {
+        assert_eq!(present.len(), self.present.len(), "one presence flag per vehicle");
+        if present == self.present.as_slice() {
+            return;
+        }
+        self.present.copy_from_slice(present);
+        self.spec.topology.memberships(self.spec.leader, &self.present, &mut self.membership);
+    }
+
+    /// Which vehicles are there (all of them unless [`FormationController::set_present`] said
+    /// otherwise).
+    pub fn present(&self) -> &[bool] {
+        &self.present
+    }
+
+    /// The present followers that no longer hear the leader, directly or through others, in
+    /// the reduced topology (empty when everyone is present on a validated mission). For the
+    /// shell's report: "vehicle 4 lost; vehicles 5, 6 no longer hear the leader".
+    pub fn cut_off_followers(&self) -> Vec<usize> {
+        self.spec.topology.cut_off_from_leader(self.spec.leader, &self.present)
     }
 
     /// The formation this controller flies.
@@ -167,6 +230,7 @@ impl FormationController {
 
     /// One tick: `states[i]` is vehicle `i`'s freshest state, `leader_ref` the leader's
     /// trajectory now, `yaw_rad` the heading every vehicle holds (ψ_d; 0 in the paper).
+    /// The states of vehicles marked gone ([`FormationController::set_present`]) are not read.
     pub fn tick(
         &mut self,
         states: &[RigidBodyState],
@@ -178,19 +242,35 @@ impl FormationController {
         let leader = self.spec.leader;
         let g = self.gravity_mps2;
 
-        // 1. What each vehicle shares: its own centre estimate ξ_j − δ_j (eq. 21–23).
+        let lead_offset = self.spec.offsets[leader];
+        let leader_here = self.present[leader];
+
+        // 1. What each vehicle shares: its own centre estimate ξ_j − δ_j (eq. 21–23). A gone
+        //    vehicle shares nothing; a gone leader's slot shares the reference (virtual leader),
+        //    which is also the placeholder for a gone follower (never read by anyone).
         for j in 0..n {
-            let o = &self.spec.offsets[j];
-            self.shared_pos[j] = states[j].position_m - o.position_m;
-            self.shared_vel[j] = states[j].velocity_mps - o.velocity_mps;
+            if self.present[j] {
+                let o = &self.spec.offsets[j];
+                self.shared_pos[j] = states[j].position_m - o.position_m;
+                self.shared_vel[j] = states[j].velocity_mps - o.velocity_mps;
+            } else {
+                self.shared_pos[j] = leader_ref.position_m - lead_offset.position_m;
+                self.shared_vel[j] = leader_ref.velocity_mps - lead_offset.velocity_mps;
+            }
         }
-        centre_estimates(&self.spec.topology, &self.shared_pos, &mut self.centre_pos);
-        centre_estimates(&self.spec.topology, &self.shared_vel, &mut self.centre_vel);
+        let (topology, membership) = (&self.spec.topology, &self.membership);
+        centre_estimates_among(topology, membership, &self.shared_pos, &mut self.centre_pos);
+        centre_estimates_among(topology, membership, &self.shared_vel, &mut self.centre_vel);
         self.centre_pos[leader] = leader_ref.position_m;
         self.centre_vel[leader] = leader_ref.velocity_mps;
 
         // 2. The position law's feedback around each reference (eq. 18).
         for i in 0..n {
+            if !self.present[i] {
+                self.feedback[i] = Vector3::zeros();
+                self.feedback_jerk[i] = Vector3::zeros();
+                continue;
+            }
             let o = if i == leader { Offset::default() } else { self.spec.offsets[i] };
             let z1 = states[i].position_m - self.centre_pos[i] - o.position_m;
             let e_dot = states[i].velocity_mps - self.centre_vel[i] - o.velocity_mps;
@@ -204,7 +284,9 @@ impl FormationController {
         let (lead_u, lead_limited) =
             self.vehicles[leader].limits.apply(&specific_thrust(g, &(leader_ref.accel_mps2 + self.feedback[leader])));
         let lead_accel = Vector3::new(-lead_u.x, -lead_u.y, g - lead_u.z);
-        let leader_share = lead_accel - self.spec.offsets[leader].accel_mps2;
+        // A virtual leader flies the reference exactly, without limits.
+        let leader_share =
+            if leader_here { lead_accel } else { leader_ref.accel_mps2 } - self.spec.offsets[leader].accel_mps2;
         match self.spec.centre_feedforward {
             CentreFeedforward::Solved => {}
             CentreFeedforward::Leader => {
@@ -212,8 +294,9 @@ impl FormationController {
                 // followers' feedback: exact once formed, and no fast loop through the others.
                 let lead = leader_ref.accel_mps2 - self.spec.offsets[leader].accel_mps2;
                 let contribution = |_: usize, _: &Vector3<f64>| Contribution::Linear(Vector3::zeros());
-                solve_centre_derivative(
+                solve_centre_derivative_among(
                     &self.spec.topology,
+                    &self.membership,
                     leader,
                     lead,
                     contribution,
@@ -231,7 +314,7 @@ impl FormationController {
                         self.commands[j].accel_cmd_mps2 - self.spec.offsets[j].accel_mps2
                     };
                 }
-                centre_estimates(&self.spec.topology, &self.realized, &mut self.centre_acc);
+                centre_estimates_among(&self.spec.topology, &self.membership, &self.realized, &mut self.centre_acc);
             }
             CentreFeedforward::None => self.centre_acc.iter_mut().for_each(|a| *a = Vector3::zeros()),
         }
@@ -247,8 +330,9 @@ impl FormationController {
                     Contribution::Linear(feedback[j])
                 }
             };
-            solve_centre_derivative(
+            solve_centre_derivative_among(
                 &self.spec.topology,
+                &self.membership,
                 leader,
                 leader_share,
                 contribution,
@@ -257,7 +341,15 @@ impl FormationController {
             );
         }
         sanitize(&mut self.centre_acc);
+        hold_unanchored(&mut self.centre_acc, &self.membership, leader);
         for j in 0..n {
+            if !self.present[j] {
+                // Nothing to command from: a level hover (never sent; the shell holds it).
+                self.demand[j] = Vector3::new(0.0, 0.0, g);
+                self.thrust[j] = self.demand[j];
+                self.limited[j] = false;
+                continue;
+            }
             let wanted = if j == leader {
                 leader_ref.accel_mps2 + self.feedback[j]
             } else {
@@ -274,8 +366,9 @@ impl FormationController {
         //    vehicle's command is taken as momentarily constant.
         if self.spec.centre_feedforward == CentreFeedforward::Leader {
             let contribution = |_: usize, _: &Vector3<f64>| Contribution::Linear(Vector3::zeros());
-            solve_centre_derivative(
+            solve_centre_derivative_among(
                 &self.spec.topology,
+                &self.membership,
                 leader,
                 leader_ref.jerk_mps3,
                 contribution,
@@ -293,10 +386,16 @@ impl FormationController {
                     Contribution::Linear(feedback_jerk[j])
                 }
             };
-            let leader_jerk =
-                if lead_limited { Vector3::zeros() } else { leader_ref.jerk_mps3 + self.feedback_jerk[leader] };
-            solve_centre_derivative(
+            let leader_jerk = if !leader_here {
+                leader_ref.jerk_mps3
+            } else if lead_limited {
+                Vector3::zeros()
+            } else {
+                leader_ref.jerk_mps3 + self.feedback_jerk[leader]
+            };
+            solve_centre_derivative_among(
                 &self.spec.topology,
+                &self.membership,
                 leader,
                 leader_jerk,
                 contribution,
@@ -305,10 +404,29 @@ impl FormationController {
             );
         }
         sanitize(&mut self.centre_jerk);
+        hold_unanchored(&mut self.centre_jerk, &self.membership, leader);
 
         // 5. Thrust, direction and attitude setpoint for each vehicle.
         for i in 0..n {
             let is_leader = i == leader;
+            if !self.present[i] {
+                // Its nominal slot around the mission's centre, and a level hover.
+                let slot = self.spec.offsets[i];
+                let att = attitude_reference(&self.thrust[i], &Vector3::zeros(), yaw_rad, 0.0);
+                self.commands[i] = VehicleCommand {
+                    setpoint: AttitudeSetpoint {
+                        attitude: att.attitude,
+                        body_rate_radps: Vector3::zeros(),
+                        thrust_n: (self.vehicles[i].mass_kg * g).max(0.0),
+                    },
+                    reference_position_m: leader_ref.position_m - lead_offset.position_m + slot.position_m,
+                    reference_velocity_mps: leader_ref.velocity_mps - lead_offset.velocity_mps + slot.velocity_mps,
+                    accel_cmd_mps2: Vector3::zeros(),
+                    limited: false,
+                    present: false,
+                };
+                continue;
+            }
             let o = if is_leader { Offset::default() } else { self.spec.offsets[i] };
             let ref_jerk = if is_leader { leader_ref.jerk_mps3 } else { self.centre_jerk[i] };
             let (u, limited) = (self.thrust[i], self.limited[i]);
@@ -325,9 +443,20 @@ impl FormationController {
                 reference_velocity_mps: self.centre_vel[i] + o.velocity_mps,
                 accel_cmd_mps2: Vector3::new(-u.x, -u.y, g - u.z),
                 limited,
+                present: true,
             };
         }
         &self.commands
+    }
+}
+
+/// A follower that is gone or cut off from the leader has no centre derivative to follow:
+/// hold it at zero (the solvers already do; the previous-tick estimate does not).
+fn hold_unanchored(values: &mut [Vector3<f64>], membership: &[Membership], leader: usize) {
+    for (j, (v, m)) in values.iter_mut().zip(membership).enumerate() {
+        if j != leader && *m != Membership::Joined {
+            *v = Vector3::zeros();
+        }
     }
 }
 
@@ -490,6 +619,206 @@ mod tests {
         states[1].position_m.x = f64::NAN;
         for cmd in c.tick(&states, &hover_sample(Vector3::zeros()), 0.0) {
             assert!(cmd.setpoint.is_valid(), "{cmd:?}");
+        }
+    }
+
+    // --- Vehicles leaving the consensus -------------------------------------------------
+
+    fn moving_sample() -> TrajectorySample {
+        TrajectorySample {
+            position_m: Vector3::new(0.5, -0.3, -5.0),
+            velocity_mps: Vector3::new(0.4, 0.2, 0.0),
+            accel_mps2: Vector3::new(-0.3, 0.1, 0.05),
+            jerk_mps3: Vector3::new(0.02, -0.04, 0.0),
+        }
+    }
+
+    /// Five vehicles somewhere near their slots, moving, none formed.
+    fn five() -> (Vec<Vector3<f64>>, Vec<RigidBodyState>) {
+        let offsets = vec![
+            Vector3::zeros(),
+            Vector3::new(1.0, 0.0, 0.0),
+            Vector3::new(0.0, 1.0, 0.0),
+            Vector3::new(-1.0, 0.0, 0.0),
+            Vector3::new(0.0, -1.0, 0.5),
+        ];
+        let states = offsets
+            .iter()
+            .enumerate()
+            .map(|(i, o)| {
+                let k = i as f64;
+                let mut s = RigidBodyState::at_rest(Vector3::new(0.3 * k, -0.2 * k * k, -5.0 + 0.1 * k) + o);
+                s.velocity_mps = Vector3::new(0.1 * k, 0.05, -0.02 * k);
+                s
+            })
+            .collect();
+        (offsets, states)
+    }
+
+    fn assert_same_command(a: &VehicleCommand, b: &VehicleCommand, tolerance: f64, what: &str) {
+        assert!((a.reference_position_m - b.reference_position_m).norm() <= tolerance, "{what}: {a:?} vs {b:?}");
+        assert!((a.reference_velocity_mps - b.reference_velocity_mps).norm() <= tolerance, "{what}: {a:?} vs {b:?}");
+        assert!((a.accel_cmd_mps2 - b.accel_cmd_mps2).norm() <= tolerance, "{what}: {a:?} vs {b:?}");
+        assert!((a.setpoint.thrust_n - b.setpoint.thrust_n).abs() <= tolerance, "{what}: {a:?} vs {b:?}");
+        assert!(a.setpoint.attitude.angle_to(&b.setpoint.attitude) <= tolerance, "{what}: {a:?} vs {b:?}");
+        assert!((a.setpoint.body_rate_radps - b.setpoint.body_rate_radps).norm() <= 1e3 * tolerance, "{what}");
+        assert_eq!(a.present, b.present, "{what}");
+    }
+
+    /// Dropping follower 2 of five gives the others exactly what a four-vehicle mission
+    /// without it gives them, on the complete graph and on a sparse one (the reduced graph).
+    #[test]
+    fn a_dropped_follower_leaves_the_smaller_missions_references() {
+        let (offsets, mut states) = five();
+        let keep = [0usize, 1, 3, 4];
+        let sparse5 = [(0, 1), (1, 2), (2, 3), (0, 3), (3, 4), (4, 1), (1, 3)];
+        // The same edges without vehicle 2, renumbered 0, 1, 3, 4 → 0, 1, 2, 3.
+        let renumber = |v: usize| keep.iter().position(|&k| k == v);
+        let sparse4: Vec<_> = sparse5.iter().filter_map(|&(a, b)| Some((renumber(a)?, renumber(b)?))).collect();
+        for (full, small, tolerance) in [
+            (Topology::Complete, Topology::Complete, 1e-12),
+            (Topology::from_edges(5, &sparse5), Topology::from_edges(4, &sparse4), 1e-8),
+        ] {
+            for ff in [CentreFeedforward::Solved, CentreFeedforward::Leader, CentreFeedforward::PreviousTick] {
+                let mut c5 = controller(full.clone(), offsets.clone());
+                c5.spec.centre_feedforward = ff;
+                let mut c4 = controller(small.clone(), keep.iter().map(|&k| offsets[k]).collect());
+                c4.spec.centre_feedforward = ff;
+                c5.set_present(&[true, true, false, true, true]);
+                states[2] = RigidBodyState::at_rest(Vector3::new(1e6, -1e6, 1e6)); // must not matter
+                let states4: Vec<_> = keep.iter().map(|&k| states[k]).collect();
+                for _ in 0..3 {
+                    let a = c5.tick(&states, &moving_sample(), 0.2).to_vec();
+                    let b = c4.tick(&states4, &moving_sample(), 0.2).to_vec();
+                    for (small_index, &k) in keep.iter().enumerate() {
+                        assert_same_command(&a[k], &b[small_index], tolerance, &format!("{full:?} {ff:?} vehicle {k}"));
+                    }
+                    assert!(!a[2].present && a[2].setpoint.is_valid());
+                }
+            }
+        }
+    }
+
+    /// A gone vehicle's NaN state never reaches anyone's command, whoever is gone, on every
+    /// topology, limited or not.
+    #[test]
+    fn a_gone_vehicles_nan_state_does_not_leak() {
+        let (offsets, states) = five();
+        let limits = ThrustLimits::new(2.5 * 0.6 * G, 0.6, 1.0, G);
+        for topology in [Topology::Complete, Topology::from_edges(5, &[(0, 1), (1, 2), (2, 3), (3, 4), (2, 1)])] {
+            for limited in [false, true] {
+                for ff in [CentreFeedforward::Solved, CentreFeedforward::Leader, CentreFeedforward::PreviousTick] {
+                    for gone in 0..5 {
+                        let mut c = controller(topology.clone(), offsets.clone());
+                        c.spec.centre_feedforward = ff;
+                        if limited {
+                            c.vehicles.iter_mut().for_each(|v| v.limits = limits);
+                        }
+                        let mut present = [true; 5];
+                        present[gone] = false;
+                        c.set_present(&present);
+                        let mut s = states.clone();
+                        s[gone].position_m = Vector3::repeat(f64::NAN);
+                        s[gone].velocity_mps = Vector3::repeat(f64::NAN);
+                        for _ in 0..3 {
+                            for (i, cmd) in c.tick(&s, &moving_sample(), 0.1).iter().enumerate() {
+                                assert_eq!(cmd.present, i != gone);
+                                assert!(cmd.setpoint.is_valid(), "{topology:?} gone {gone}: {i} {cmd:?}");
+                                assert!(cmd.reference_position_m.iter().all(|v| v.is_finite()), "{cmd:?}");
+                                assert!(cmd.accel_cmd_mps2.iter().all(|v| v.is_finite()), "{cmd:?}");
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// The paper's mission with its leader lost after 1 s: the followers fly on around the
+    /// virtual leader and reach their slots on the trajectory, in a lockstep-style loop with
+    /// the simulator's vehicles (the lost leader is no longer stepped and its state is NaN).
+    #[test]
+    fn followers_fly_the_mission_around_a_virtual_leader() {
+        let mission = match crate::mission::Mission::parse(include_str!("../../mission/paper.toml"), "paper.toml") {
+            Ok(m) => m,
+            Err(e) => panic!("{e}"),
+        };
+        let n = mission.vehicle_count();
+        let leader = mission.leader;
+        let mut vehicles = crate::lockstep::vehicles_for(&mission);
+        let mut c = crate::lockstep::controller_for(&mission);
+        let control_dt = 1.0 / mission.control_rate_hz;
+        let steps = ((control_dt / mission.physics_dt_s).round() as usize).max(1);
+        let ticks = (mission.duration_s / control_dt).round() as usize;
+        let mut present = vec![true; n];
+        let mut states: Vec<RigidBodyState> = vehicles.iter().map(|v| v.state).collect();
+        let mut worst_late = 0.0f64;
+        for tick in 0..ticks {
+            let t = tick as f64 * control_dt;
+            if t >= 1.0 && present[leader] {
+                present[leader] = false;
+                c.set_present(&present);
+            }
+            for (i, (s, v)) in states.iter_mut().zip(&vehicles).enumerate() {
+                *s = if present[i] { v.state } else { RigidBodyState::at_rest(Vector3::repeat(f64::NAN)) };
+            }
+            let lead = mission.trajectory.sample(t);
+            let lead_offset = mission.vehicles[leader].offset_m;
+            let commands = c.tick(&states, &lead, mission.yaw_rad);
+            for (i, (v, cmd)) in vehicles.iter_mut().zip(commands).enumerate() {
+                if !present[i] {
+                    assert!(!cmd.present);
+                    continue;
+                }
+                if t >= 6.0 {
+                    let slot = lead.position_m - lead_offset + mission.vehicles[i].offset_m;
+                    worst_late = worst_late.max((v.state.position_m - slot).norm());
+                    assert!((cmd.reference_position_m - slot).norm() < 1e-3, "vehicle {i} tracks {cmd:?}");
+                }
+                v.command(cmd.setpoint);
+            }
+            for (i, v) in vehicles.iter_mut().enumerate() {
+                if present[i] {
+                    for _ in 0..steps {
+                        v.step(mission.physics_dt_s);
+                    }
+                }
+            }
+        }
+        assert!(worst_late < 1e-3, "largest distance to the slot after 6 s: {worst_late} m");
+    }
+
+    /// Chain 0 → 1 → 2 → 3 → 4 without 2: 3 and 4 no longer hear the leader, 3 hears nobody and
+    /// holds its own estimate with no feed-forward; bringing 2 back restores the full topology.
+    #[test]
+    fn dropping_the_middle_of_a_chain_cuts_off_the_downstream_vehicles() {
+        let (offsets, mut states) = five();
+        let chain = Topology::from_edges(5, &[(0, 1), (1, 2), (2, 3), (3, 4)]);
+        let mut c = controller(chain.clone(), offsets.clone());
+        let mut reference = controller(chain, offsets);
+        assert!(c.cut_off_followers().is_empty());
+        c.set_present(&[true, true, false, true, true]);
+        assert_eq!(c.cut_off_followers(), vec![3, 4]);
+        assert_eq!(c.present(), &[true, true, false, true, true]);
+        states[2].position_m = Vector3::repeat(f64::NAN);
+        let cmds = c.tick(&states, &moving_sample(), 0.0).to_vec();
+        // Vehicle 3 hears nobody: it tracks where it is, with nothing commanded.
+        assert!((cmds[3].reference_position_m - states[3].position_m).norm() < 1e-12, "{:?}", cmds[3]);
+        assert!(cmds[3].accel_cmd_mps2.norm() < 1e-12, "{:?}", cmds[3]);
+        assert!(cmds.iter().all(|c| c.setpoint.is_valid()));
+        // The leader gone too: still 3 and 4 (a virtual leader keeps 1 connected).
+        c.set_present(&[false, true, false, true, true]);
+        assert_eq!(c.cut_off_followers(), vec![3, 4]);
+        // Back again: the full chain, the same commands as a controller that never lost anyone.
+        c.set_present(&[true; 5]);
+        assert!(c.cut_off_followers().is_empty());
+        let (_, states) = five();
+        for _ in 0..3 {
+            let a = c.tick(&states, &moving_sample(), 0.0).to_vec();
+            let b = reference.tick(&states, &moving_sample(), 0.0).to_vec();
+            for i in 0..5 {
+                assert_same_command(&a[i], &b[i], 1e-8, &format!("vehicle {i} after re-adding"));
+            }
         }
     }
 }
