@@ -86,6 +86,17 @@ fn fly_takes_off_forms_up_lands_and_writes_its_outputs() {
     // It formed up over UDP: the formation error at the end of the formation phase is small.
     let end = summary["formation_error_m"]["end"].as_f64().unwrap_or(f64::NAN);
     assert!(end < 0.2, "formation error at the end: {end} m");
+    // The commander measured itself: every vehicle's link by TIMESYNC (loopback: well under
+    // 50 ms), its setpoints at the mission's 50 Hz, nothing dropped.
+    let commander = &summary["commander"];
+    for id in ["1", "2", "3"] {
+        let rtt_ms = commander["round_trip_ms"][id].as_f64().unwrap_or(f64::NAN);
+        assert!(rtt_ms >= 0.0 && rtt_ms < 50.0, "vehicle {id} round trip {rtt_ms} ms: {commander}");
+        let rate = commander["setpoint_rate_hz"][id].as_f64().unwrap_or(0.0);
+        assert!((rate - 50.0).abs() < 2.5, "vehicle {id} setpoints {rate} Hz: {commander}");
+    }
+    assert_eq!(commander["datagrams_dropped"], 0, "{commander}");
+    assert!(commander["tick_us"]["count"].as_u64().unwrap_or(0) > 200, "{commander}");
     let csv = std::fs::read_to_string(dir.join("out/trajectory.csv")).unwrap_or_default();
     assert!(csv.starts_with("t,id,x,y,z,vx,vy,vz,qw,qx,qy,qz,wx,wy,wz,thrust,ref_x,ref_y,ref_z\n"));
     // pymavlink reads the .tlog: the GCS heartbeat, and setpoints that are all valid, for the

@@ -28,6 +28,7 @@ use quadform_sim::RigidBodyState;
 use serde::Serialize;
 
 use super::session::{CommandResult, ParamWriteResult, VehicleSession};
+use super::timesync::TimeSync;
 use super::track::{Freshness, TrackLimits};
 use super::wire::{set_attitude_target, ThrustScale};
 use crate::control::FormationController;
@@ -141,6 +142,8 @@ pub struct VehicleStatus {
     pub error_m: Option<f64>,
     /// Still in the formation (not dropped for a stale link).
     pub present: bool,
+    /// The link's round trip by TIMESYNC, s.
+    pub round_trip_s: Option<f64>,
 }
 
 /// A snapshot for the terminal.
@@ -171,6 +174,8 @@ pub struct Flight {
     pub vehicle_ids: Vec<u8>,
     /// SET_ATTITUDE_TARGET sent to each vehicle during the formation phase.
     pub setpoints_sent: Vec<u64>,
+    /// Each vehicle's round trip by TIMESYNC at the end, s.
+    pub round_trip_s: Vec<Option<f64>>,
     /// How long the formation phase ran, s.
     pub formation_s: f64,
 }
@@ -193,6 +198,9 @@ struct Slot<P> {
     reads_sent: u8,
     last_read_s: f64,
     error_m: Option<f64>,
+    timesync: TimeSync,
+    /// TIMESYNC answers owed to the vehicle's own requests.
+    replies: Vec<TIMESYNC_DATA>,
 }
 
 /// The flight sequence over every mission vehicle.
@@ -213,6 +221,8 @@ pub struct Commander<P> {
     mission_t0_s: Option<f64>,
     formation_end_s: Option<f64>,
     last_heartbeat_s: f64,
+    last_timesync_s: f64,
+    present_mask: Vec<bool>,
     unknown_systems: BTreeSet<u32>,
     failure: Option<String>,
     finished: bool,
@@ -242,6 +252,8 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                 reads_sent: 0,
                 last_read_s: f64::NEG_INFINITY,
                 error_m: None,
+                timesync: TimeSync::new(),
+                replies: Vec::new(),
             })
             .collect();
         let mut by_system_id = vec![None; 256];
@@ -264,6 +276,8 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             mission_t0_s: None,
             formation_end_s: None,
             last_heartbeat_s: f64::NEG_INFINITY,
+            last_timesync_s: f64::NEG_INFINITY,
+            present_mask: vec![true; n],
             unknown_systems: BTreeSet::new(),
             failure: None,
             finished: false,
@@ -311,6 +325,13 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                 return;
             }
             Some(_) => {}
+        }
+        if let MavMessage::TIMESYNC(t) = message {
+            if let Some(reply) = slot.timesync.on_timesync(now_s, t) {
+                if slot.replies.len() < 8 {
+                    slot.replies.push(reply);
+                }
+            }
         }
         slot.session.on_message(now_s, header, message);
     }
@@ -376,6 +397,19 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                 if !known.contains(p) {
                     out.push((*p, hb.clone()));
                 }
+            }
+        }
+        // TIMESYNC: 10 Hz until the formation flies (a first estimate quickly), then 2 Hz.
+        let timesync_period_s = if matches!(self.stage, Stage::Formation | Stage::Land) { 0.5 } else { 0.1 };
+        let timesync_due = now_s - self.last_timesync_s >= timesync_period_s && now_s > 0.0;
+        if timesync_due {
+            self.last_timesync_s = now_s;
+        }
+        for s in &mut self.slots {
+            let Some(p) = s.peer else { continue };
+            out.extend(s.replies.drain(..).map(|r| (p, MavMessage::TIMESYNC(r))));
+            if timesync_due {
+                out.push((p, MavMessage::TIMESYNC(s.timesync.request(now_s))));
             }
         }
         if stop && self.stage != Stage::Land {
@@ -685,7 +719,10 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             if !s.present {
                 continue;
             }
-            let now_ms = s.session.vehicle_now_ms(now_s, 0.0);
+            // Latency compensation: the state when this setpoint will arrive — the newest
+            // sample advanced by its age here, its delay on the way in, and the way back out.
+            let one_way_s = s.timesync.one_way_s().unwrap_or(0.0).clamp(0.0, limits.stale_after_s);
+            let now_ms = s.session.vehicle_now_ms(now_s, 2.0 * one_way_s);
             match now_ms.and_then(|t| s.session.track.state_at(t, Some(s.last_accel), &limits)) {
                 Some((state, f)) if f != Freshness::Stale => self.states[i] = state,
                 _ => lost.push(i),
@@ -710,14 +747,39 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                 return;
             }
         }
+        for (m, s) in self.present_mask.iter_mut().zip(&self.slots) {
+            *m = s.present;
+        }
+        if self.controller.present() != self.present_mask.as_slice() {
+            self.controller.set_present(&self.present_mask);
+            // Followers that no longer hear the leader through anyone cannot keep the
+            // formation: they hold too.
+            let cut = self.controller.cut_off_followers();
+            if !cut.is_empty() {
+                for &i in &cut {
+                    let s = &mut self.slots[i];
+                    s.present = false;
+                    s.session.queue_command(MavCmd::MAV_CMD_DO_SET_MODE, [1.0, 4.0, 3.0, 0.0, 0.0, 0.0, 0.0]);
+                    self.present_mask[i] = false;
+                }
+                let ids: Vec<String> = cut.iter().map(|&i| self.slots[i].session.system_id.to_string()).collect();
+                self.event(
+                    now_s,
+                    None,
+                    format!("vehicle(s) {} no longer hear the leader: sent to Hold", ids.join(", ")),
+                );
+                self.controller.set_present(&self.present_mask);
+            }
+        }
         let t = self.mission_t0_s.map_or(0.0, |t0| now_s - t0);
         let leader_ref = self.mission.trajectory.sample(t);
         let commands = self.controller.tick(&self.states, &leader_ref, self.mission.yaw_rad);
         let formation = self.stage == Stage::Formation;
         for (s, c) in self.slots.iter_mut().zip(commands) {
             s.last_accel = c.accel_cmd_mps2;
-            let (Some(scale), Some(peer), true) = (&s.scale, s.peer, s.present) else { continue };
-            let stamp = s.session.vehicle_now_ms(now_s, 0.0).unwrap_or(0);
+            let (Some(scale), Some(peer), true) = (&s.scale, s.peer, s.present && c.present) else { continue };
+            let one_way_s = s.timesync.one_way_s().unwrap_or(0.0);
+            let stamp = s.session.vehicle_now_ms(now_s, one_way_s).unwrap_or(0);
             if let Some(m) = set_attitude_target(&c.setpoint, scale, s.session.system_id, stamp) {
                 out.push((peer, MavMessage::SET_ATTITUDE_TARGET(m)));
                 if formation {
@@ -787,6 +849,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                     link_age_s: s.session.last_message_s.map(|t| now_s - t),
                     error_m: s.error_m,
                     present: s.present,
+                    round_trip_s: s.timesync.round_trip_s(),
                 })
                 .collect(),
         }
@@ -812,6 +875,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             events: self.events,
             vehicle_ids: self.slots.iter().map(|s| s.session.system_id).collect(),
             setpoints_sent: self.slots.iter().map(|s| s.setpoints).collect(),
+            round_trip_s: self.slots.iter().map(|s| s.timesync.round_trip_s()).collect(),
             formation_s,
         };
         (flight, self.failure)

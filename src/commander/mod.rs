@@ -21,5 +21,6 @@ pub mod link;
 pub mod session;
 pub mod shell;
 pub mod status;
+pub mod timesync;
 pub mod track;
 pub mod wire;

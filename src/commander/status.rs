@@ -133,14 +133,15 @@ fn ms(age_s: Option<f64>) -> String {
     age_s.map_or("never".to_string(), |a| format!("{:.0} ms", a * 1e3))
 }
 
-/// One vehicle: "vehicle  3  OFFBOARD armed  link 12 ms  error 0.8 cm".
+/// One vehicle: "vehicle  3  OFFBOARD armed  link 12 ms  rtt 0.4 ms  error 0.8 cm".
 pub fn vehicle_line(v: &VehicleStatus) -> String {
     format!(
-        "vehicle {:>3}  {:<10} {:<8} link {:>7}  error {:>8}{}",
+        "vehicle {:>3}  {:<10} {:<8} link {:>7}  rtt {:>8}  error {:>8}{}",
         v.id,
         v.mode,
         if v.armed { "armed" } else { "disarmed" },
         ms(v.link_age_s),
+        v.round_trip_s.map_or("-".to_string(), |r| format!("{:.1} ms", r * 1e3)),
         cm(v.error_m),
         if v.present { "" } else { "  (left the formation)" }
     )
@@ -178,7 +179,15 @@ mod tests {
     use super::*;
 
     fn v(id: u8, mode: &str, age: f64, err: Option<f64>) -> VehicleStatus {
-        VehicleStatus { id, mode: mode.into(), armed: true, link_age_s: Some(age), error_m: err, present: id != 3 }
+        VehicleStatus {
+            id,
+            mode: mode.into(),
+            armed: true,
+            link_age_s: Some(age),
+            error_m: err,
+            present: id != 3,
+            round_trip_s: None,
+        }
     }
 
     #[test]

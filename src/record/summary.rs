@@ -111,8 +111,11 @@ pub struct CommanderSummary {
     pub setpoint_rate_hz: BTreeMap<String, f64>,
     pub setpoint_rate_hz_mean: f64,
     pub setpoint_rate_hz_min: f64,
+    /// Each vehicle's link round trip by TIMESYNC at the end, ms (null: no estimate).
+    pub round_trip_ms: BTreeMap<String, Option<f64>>,
     pub datagrams_received: u64,
     pub datagrams_sent: u64,
+    pub datagrams_dropped: u64,
     /// What happened along the way (warnings, vehicles lost).
     pub events: Vec<crate::commander::flight::Event>,
 }
@@ -137,7 +140,14 @@ impl CommanderSummary {
             setpoint_rate_hz: ids.zip(rates.iter().copied()).collect(),
             setpoint_rate_hz_mean: rates.iter().sum::<f64>() / rates.len().max(1) as f64,
             setpoint_rate_hz_min: rates.iter().copied().fold(f64::INFINITY, f64::min).min(f64::MAX),
+            round_trip_ms: flight
+                .vehicle_ids
+                .iter()
+                .zip(&flight.round_trip_s)
+                .map(|(id, r)| (id.to_string(), r.map(|r| r * 1e3)))
+                .collect(),
             datagrams_received: stats.received,
+            datagrams_dropped: stats.dropped,
             datagrams_sent: stats.sent,
             events: flight.events.clone(),
         }
