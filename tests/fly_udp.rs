@@ -91,7 +91,7 @@ fn fly_takes_off_forms_up_lands_and_writes_its_outputs() {
     let commander = &summary["commander"];
     for id in ["1", "2", "3"] {
         let rtt_ms = commander["round_trip_ms"][id].as_f64().unwrap_or(f64::NAN);
-        assert!(rtt_ms >= 0.0 && rtt_ms < 50.0, "vehicle {id} round trip {rtt_ms} ms: {commander}");
+        assert!((0.0..50.0).contains(&rtt_ms), "vehicle {id} round trip {rtt_ms} ms: {commander}");
         let rate = commander["setpoint_rate_hz"][id].as_f64().unwrap_or(0.0);
         assert!((rate - 50.0).abs() < 2.5, "vehicle {id} setpoints {rate} Hz: {commander}");
     }
