@@ -23,8 +23,10 @@ py="$venv/bin/python"
 [ -f "$req" ] || die "missing $req"
 want="$(sha256sum "$req" | cut -d' ' -f1)"
 
+# Up to date: the stamp matches and the venv's interpreter runs and imports pymavlink (a venv copied
+# from elsewhere works when it does; one with a dangling interpreter or lost packages is rebuilt).
 up_to_date() {
-    [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ] && [ -x "$py" ] && "$py" -c '' 2>/dev/null
+    [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ] && [ -x "$py" ] && "$py" -c 'import pymavlink.mavutil' 2>/dev/null
 }
 
 if up_to_date; then

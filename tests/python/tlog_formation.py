@@ -46,7 +46,12 @@ import json
 import math
 import os
 import sys
-import tomllib
+
+try:
+    import tomllib
+except ImportError:  # Python < 3.11
+    print(f"tlog_formation: needs Python >= 3.11 for tomllib, this is {sys.version.split()[0]}", file=sys.stderr)
+    sys.exit(2)
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
