@@ -216,6 +216,9 @@ pub struct Received {
     pub peer: Peer,
     /// For datagram links one datagram; for stream links (tcp, serial) one whole MAVLink frame.
     pub bytes: Vec<u8>,
+    /// When it arrived: the commander handles what arrived once per tick, and a message's age
+    /// (and a TIMESYNC round trip) must not include that wait.
+    pub at: std::time::Instant,
 }
 
 enum Link {
@@ -411,7 +414,7 @@ async fn receive_datagrams(
         match socket.recv_from(&mut buf).await {
             Ok((len, from)) => {
                 let peer = Peer { link, addr: udpin.then_some(from) };
-                if inbound.send(Received { peer, bytes: buf[..len].to_vec() }).is_err() {
+                if inbound.send(Received { peer, bytes: buf[..len].to_vec(), at: std::time::Instant::now() }).is_err() {
                     return;
                 }
             }
@@ -675,7 +678,9 @@ impl StreamLink {
                     Ok(n) => {
                         let mut closed = false;
                         splitter.push(&buf[..n], |frame| {
-                            closed |= inbound.send(Received { peer, bytes: frame.to_vec() }).is_err();
+                            closed |= inbound
+                                .send(Received { peer, bytes: frame.to_vec(), at: std::time::Instant::now() })
+                                .is_err();
                         });
                         if closed {
                             return End::Shutdown;

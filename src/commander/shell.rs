@@ -174,14 +174,15 @@ async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> 
         }
         last_tick = Some(tick_start);
         let now = started.elapsed().as_secs_f64();
-        while let Ok(Received { peer, bytes: datagram }) = rx.try_recv() {
+        while let Ok(Received { peer, bytes: datagram, at }) = rx.try_recv() {
+            let arrived_s = at.saturating_duration_since(started).as_secs_f64();
             stats.received += 1;
             log_datagram(&mut tlog, &datagram);
             frames.clear();
             decode_datagram(&datagram, &mut frames);
             for f in frames.drain(..) {
                 if let Inbound::Message { header, message } = f {
-                    commander.on_message(now, peer, &header, &message);
+                    commander.on_message(arrived_s, peer, &header, &message);
                 }
             }
         }
