@@ -180,9 +180,15 @@ pub struct BenchArgs {
     /// Also time whole lockstep runs of this mission, without writing files.
     #[arg(long, value_name = "MISSION")]
     pub mission: Option<PathBuf>,
-    /// Also time the control tick alone (a commander's work per period) for N vehicles at 50 Hz.
+    /// Also time the control tick alone (the control core's share of a commander's period) for
+    /// N vehicles at 50 Hz.
     #[arg(long, value_name = "N")]
     pub tick_vehicles: Option<usize>,
+    /// Also fly this mission with the whole commander in-process (simulated vehicles, simulated
+    /// time) and time each tick's work: decoding what arrived, the sequence, the control core,
+    /// encoding the setpoints — everything but the sockets.
+    #[arg(long, value_name = "MISSION")]
+    pub commander: Option<PathBuf>,
 }
 
 fn parse_endpoint(s: &str) -> Result<crate::commander::link::Endpoint, String> {

@@ -3,13 +3,9 @@
 //! over UDP, and time is simulated, so each test is exact, quick and can make a vehicle refuse,
 //! fall silent or be stopped at a chosen instant.
 
-use mavlink::MavHeader;
-use quadform::commander::flight::{Commander, CommanderConfig, Flight, Stage, Step};
-use quadform::lockstep::vehicles_for;
+use quadform::commander::flight::{CommanderConfig, Flight, Stage};
+use quadform::commander::inprocess::{nodes_for, InProcess};
 use quadform::mission::Mission;
-use quadform_sim::autopilot::Autopilot;
-use quadform_sim::link::codec::{decode_datagram, encode, Inbound};
-use quadform_sim::link::{GeoPoint, LinkKind, Outgoing, VehicleNode};
 use quadform_sim::AttitudeGains;
 
 const MISSION: &str = r#"
@@ -67,107 +63,12 @@ fn mission(k3: f64) -> Mission {
     Mission::parse(&text, "flight-test.toml").unwrap_or_else(|e| panic!("{e}"))
 }
 
-/// The commander and the vehicles, wired by encoded frames; peers are vehicle indices.
-struct Swarm {
-    commander: Commander<usize>,
-    nodes: Vec<VehicleNode>,
-    now_s: f64,
-    sequence: u8,
-    /// Vehicles whose link is cut both ways.
-    silent: Vec<bool>,
-    ever_armed: Vec<bool>,
-    period_s: f64,
+fn swarm(m: &Mission, vehicles: usize, gains: AttitudeGains, config: CommanderConfig) -> InProcess {
+    InProcess::new(m, nodes_for(m, vehicles, gains), config)
 }
 
-impl Swarm {
-    /// `vehicles` of the mission's vehicles, each with attitude gains `gains`.
-    fn new(m: &Mission, vehicles: usize, gains: AttitudeGains, config: CommanderConfig) -> Self {
-        let nodes: Vec<VehicleNode> = vehicles_for(m)
-            .into_iter()
-            .zip(&m.vehicles)
-            .take(vehicles)
-            .map(|(vehicle, v)| {
-                VehicleNode::new(
-                    v.id,
-                    vehicle,
-                    Autopilot::new(&m.airframe, &m.profile, gains),
-                    GeoPoint::default(),
-                    0.0,
-                )
-            })
-            .collect();
-        Self {
-            commander: Commander::new(m, config, Vec::new()),
-            silent: vec![false; nodes.len()],
-            ever_armed: vec![false; nodes.len()],
-            nodes,
-            now_s: 0.0,
-            sequence: 0,
-            period_s: 1.0 / m.control_rate_hz,
-        }
-    }
-
-    fn deliver(&mut self, i: usize, out: Vec<Outgoing>) {
-        if self.silent[i] {
-            return;
-        }
-        let mut frames = Vec::new();
-        for o in out.into_iter().filter(|o| o.link == LinkKind::Offboard) {
-            frames.clear();
-            decode_datagram(&o.bytes, &mut frames);
-            for f in &frames {
-                if let Inbound::Message { header, message } = f {
-                    self.commander.on_message(self.now_s, i, header, message);
-                }
-            }
-        }
-    }
-
-    /// Run until the sequence ends or `max_s`; `hook` is called every tick (to cut a link, stop…)
-    /// and returns whether to ask for a landing.
-    fn run(mut self, max_s: f64, mut hook: impl FnMut(&mut Self) -> bool) -> (Flight, Option<String>, Self) {
-        let gcs = "127.0.0.1:14540".parse().unwrap_or_else(|_| panic!("address"));
-        let mut next_tick_s = 0.0;
-        let mut commands = Vec::new();
-        while self.now_s < max_s {
-            if self.now_s + 1e-9 >= next_tick_s {
-                next_tick_s += self.period_s;
-                let stop = hook(&mut self);
-                commands.clear();
-                let step = self.commander.step(self.now_s, stop, &mut commands);
-                for (i, m) in commands.drain(..) {
-                    if self.silent[i] {
-                        continue;
-                    }
-                    let mut bytes = Vec::new();
-                    encode(MavHeader { system_id: 255, component_id: 190, sequence: self.sequence }, &m, &mut bytes);
-                    self.sequence = self.sequence.wrapping_add(1);
-                    let mut out = Vec::new();
-                    self.nodes[i].on_datagram(self.now_s, LinkKind::Offboard, gcs, &bytes, &mut out);
-                    self.deliver(i, out);
-                }
-                if step == Step::Finished {
-                    let (flight, failure) = std::mem::replace(
-                        &mut self.commander,
-                        Commander::new(&mission(100.0), CommanderConfig::default(), Vec::new()),
-                    )
-                    .finish(self.now_s);
-                    return (flight, failure, self);
-                }
-            }
-            for i in 0..self.nodes.len() {
-                self.nodes[i].step(self.now_s, 0.001);
-                self.ever_armed[i] |= self.nodes[i].autopilot.armed();
-            }
-            self.now_s += 0.001;
-            for i in 0..self.nodes.len() {
-                let mut out = Vec::new();
-                self.nodes[i].telemetry(self.now_s, &mut out);
-                self.deliver(i, out);
-            }
-        }
-        panic!("the sequence did not end within {max_s} s (stage {:?})", self.commander.stage());
-    }
+fn run(s: InProcess, max_s: f64, hook: impl FnMut(&mut InProcess) -> bool) -> (Flight, Option<String>, InProcess) {
+    s.run(max_s, hook).unwrap_or_else(|| panic!("the sequence did not end within {max_s} s"))
 }
 
 fn phase_names(f: &Flight) -> Vec<&str> {
@@ -177,8 +78,8 @@ fn phase_names(f: &Flight) -> Vec<&str> {
 #[test]
 fn the_sequence_flies_a_mission_from_the_ground_and_back() {
     let m = mission(100.0);
-    let swarm = Swarm::new(&m, 3, m.attitude_gains, CommanderConfig::default());
-    let (flight, failure, swarm) = swarm.run(60.0, |_| false);
+    let swarm = swarm(&m, 3, m.attitude_gains, CommanderConfig::default());
+    let (flight, failure, swarm) = run(swarm, 60.0, |_| false);
     assert_eq!(failure, None);
     assert_eq!(phase_names(&flight), ["preflight", "parameters", "stream", "offboard", "arm", "formation", "land"]);
     let last = flight.result.ticks.last().unwrap_or_else(|| panic!("no ticks"));
@@ -197,9 +98,9 @@ fn the_missions_attitude_gains_are_written_and_read_back() {
     let m = mission(80.0);
     let vehicle_gains = AttitudeGains { k3: 100.0, k4: 20.0 };
     let config = CommanderConfig::default();
-    let swarm = Swarm::new(&m, 3, vehicle_gains, config);
+    let swarm = swarm(&m, 3, vehicle_gains, config);
     // Stop once the stream starts: the gains are written in the parameters stage.
-    let (_, failure, swarm) = swarm.run(20.0, |s| s.commander.stage() == Stage::Stream);
+    let (_, failure, swarm) = run(swarm, 20.0, |s| s.commander.stage() == Stage::Stream);
     assert_eq!(failure.as_deref(), Some("stopped by Ctrl-C"));
     for n in &swarm.nodes {
         assert_eq!(n.autopilot.attitude_gains(), m.attitude_gains, "vehicle took the mission's gains");
@@ -210,8 +111,8 @@ fn the_missions_attitude_gains_are_written_and_read_back() {
 fn a_refused_gain_stops_the_flight_before_anything_arms() {
     // 700/s is a valid mission gain, but above the simulated autopilot's QF_ATT_K3 range.
     let m = mission(700.0);
-    let swarm = Swarm::new(&m, 3, AttitudeGains::default(), CommanderConfig::default());
-    let (flight, failure, swarm) = swarm.run(20.0, |_| false);
+    let swarm = swarm(&m, 3, AttitudeGains::default(), CommanderConfig::default());
+    let (flight, failure, swarm) = run(swarm, 20.0, |_| false);
     let why = failure.unwrap_or_else(|| panic!("flew with a refused gain"));
     assert!(why.contains("refused QF_ATT_K3") && why.contains("vehicle 1"), "{why}");
     assert_eq!(phase_names(&flight), ["preflight", "parameters"]);
@@ -222,8 +123,8 @@ fn a_refused_gain_stops_the_flight_before_anything_arms() {
 fn a_vehicle_that_never_appears_is_named() {
     let m = mission(100.0);
     let config = CommanderConfig { preflight_timeout_s: 2.0, ..CommanderConfig::default() };
-    let swarm = Swarm::new(&m, 2, m.attitude_gains, config);
-    let (_, failure, _) = swarm.run(10.0, |_| false);
+    let swarm = swarm(&m, 2, m.attitude_gains, config);
+    let (_, failure, _) = run(swarm, 10.0, |_| false);
     let why = failure.unwrap_or_else(|| panic!("flew without vehicle 3"));
     assert!(why.starts_with("no heartbeat from vehicle(s) 3 after 2 s"), "{why}");
 }
@@ -231,9 +132,9 @@ fn a_vehicle_that_never_appears_is_named() {
 #[test]
 fn a_silent_vehicle_leaves_the_formation_and_the_others_fly_on() {
     let m = mission(100.0);
-    let swarm = Swarm::new(&m, 3, m.attitude_gains, CommanderConfig::default());
+    let swarm = swarm(&m, 3, m.attitude_gains, CommanderConfig::default());
     let mut cut_at = None;
-    let (flight, failure, swarm) = swarm.run(60.0, |s| {
+    let (flight, failure, swarm) = run(swarm, 60.0, |s| {
         if s.commander.stage() == Stage::Formation && s.commander.status(s.now_s).mission_t_s.unwrap_or(0.0) >= 4.0 {
             s.silent[2] = true;
             cut_at.get_or_insert(s.now_s);
@@ -255,9 +156,9 @@ fn a_silent_vehicle_leaves_the_formation_and_the_others_fly_on() {
 #[test]
 fn a_stop_mid_flight_lands_every_vehicle() {
     let m = mission(100.0);
-    let swarm = Swarm::new(&m, 3, m.attitude_gains, CommanderConfig::default());
+    let swarm = swarm(&m, 3, m.attitude_gains, CommanderConfig::default());
     let (flight, failure, swarm) =
-        swarm.run(60.0, |s| s.commander.status(s.now_s).mission_t_s.is_some_and(|t| t >= 3.0));
+        run(swarm, 60.0, |s| s.commander.status(s.now_s).mission_t_s.is_some_and(|t| t >= 3.0));
     assert_eq!(failure.as_deref(), Some("stopped by Ctrl-C"));
     assert_eq!(phase_names(&flight).last(), Some(&"land"));
     assert!(flight.formation_s < 3.2, "stopped at 3 s: {}", flight.formation_s);

@@ -276,24 +276,43 @@ fn address(
     }
 }
 
+/// The largest datagram the sender builds by packing frames, bytes: under any Ethernet MTU.
+pub const MAX_DATAGRAM_BYTES: usize = 1400;
+
 /// The sending thread: the syscalls of a tick's datagrams run on the other core, so the
-/// physics thread keeps its slack. Returns the number of sends the OS refused.
+/// physics thread keeps its slack. A vehicle's frames of one step for the same destination go
+/// out packed in one datagram (up to [`MAX_DATAGRAM_BYTES`]), as mavlink-router packs them:
+/// MAVLink is a byte stream, every client parses several frames from one datagram, and a
+/// 255-vehicle swarm's syscalls are the simulator's largest cost. Returns the number of sends
+/// the OS refused.
 fn transmit(sockets: Vec<Sockets>, batches: mpsc::Receiver<Vec<Datagram>>) -> u64 {
     let mut errors = 0;
-    for batch in batches {
-        for d in batch {
-            let Some(s) = sockets.get(d.vehicle) else { continue };
-            let socket = match d.link {
-                LinkKind::Offboard => &s.offboard,
-                LinkKind::Gcs => &s.gcs,
-            };
-            // Nobody listening is normal for a simulator (ICMP refusals): not an error.
-            if let Err(e) = socket.send_to(&d.bytes, d.to) {
-                if e.kind() != std::io::ErrorKind::ConnectionRefused {
-                    errors += 1;
-                }
+    let mut send = |d: &Datagram| {
+        let Some(s) = sockets.get(d.vehicle) else { return };
+        let socket = match d.link {
+            LinkKind::Offboard => &s.offboard,
+            LinkKind::Gcs => &s.gcs,
+        };
+        // Nobody listening is normal for a simulator (ICMP refusals): not an error.
+        if let Err(e) = socket.send_to(&d.bytes, d.to) {
+            if e.kind() != std::io::ErrorKind::ConnectionRefused {
+                errors += 1;
             }
         }
+    };
+    let mut open: Vec<Datagram> = Vec::new();
+    for batch in batches {
+        for d in batch {
+            if open.first().is_some_and(|o| o.vehicle != d.vehicle) {
+                open.drain(..).for_each(|o| send(&o));
+            }
+            match open.iter_mut().find(|o| o.link == d.link && o.to == d.to) {
+                Some(o) if o.bytes.len() + d.bytes.len() <= MAX_DATAGRAM_BYTES => o.bytes.extend_from_slice(&d.bytes),
+                Some(o) => send(&std::mem::replace(o, d)),
+                None => open.push(d),
+            }
+        }
+        open.drain(..).for_each(|o| send(&o));
     }
     errors
 }

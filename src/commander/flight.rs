@@ -58,6 +58,8 @@ pub struct CommanderConfig {
     pub telemetry_interval_us: f32,
     /// When telemetry counts as predicted, and when as lost.
     pub track: TrackLimits,
+    /// Turn off, on the commander's link, the streams it does not read (large swarms).
+    pub trim_streams: bool,
 }
 
 impl Default for CommanderConfig {
@@ -69,9 +71,29 @@ impl Default for CommanderConfig {
             land_timeout_s: 90.0,
             telemetry_interval_us: 10_000.0,
             track: TrackLimits::default(),
+            trim_streams: false,
         }
     }
 }
+
+impl CommanderConfig {
+    /// The defaults, with the telemetry rate fitted to `mission`: 100 Hz (two samples per
+    /// 50 Hz tick, so the prediction spans little) for up to [`FULL_RATE_VEHICLES`] vehicles;
+    /// beyond, one sample per control tick and the streams it does not read trimmed, so that a
+    /// 255-vehicle swarm's telemetry (and the simulator sending it) stays within one machine's
+    /// means.
+    pub fn for_mission(mission: &Mission) -> Self {
+        let mut c = Self::default();
+        if mission.vehicle_count() > FULL_RATE_VEHICLES {
+            c.telemetry_interval_us = (1e6 / mission.control_rate_hz).max(c.telemetry_interval_us as f64) as f32;
+            c.trim_streams = true;
+        }
+        c
+    }
+}
+
+/// Up to this many vehicles, telemetry is asked for at 100 Hz.
+pub const FULL_RATE_VEHICLES: usize = 32;
 
 /// Where the sequence is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -531,11 +553,16 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             }
             for s in &mut self.slots {
                 // The control tick needs fresh states: position and attitude at the asked rate.
-                for id in [32.0, 31.0] {
-                    s.session.queue_command(
-                        MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
-                        [id, self.config.telemetry_interval_us, 0.0, 0.0, 0.0, 0.0, 0.0],
-                    );
+                let mut intervals =
+                    vec![(32.0, self.config.telemetry_interval_us), (31.0, self.config.telemetry_interval_us)];
+                if self.config.trim_streams {
+                    // What the commander does not read, on its own link only: ATTITUDE (30, PX4
+                    // onboard: 100 Hz; ATTITUDE_QUATERNION carries it) off, GLOBAL_POSITION_INT
+                    // (33, 50 Hz) down to 2 Hz.
+                    intervals.extend([(30.0, -1.0), (33.0, 500_000.0)]);
+                }
+                for (id, us) in intervals {
+                    s.session.queue_command(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, [id, us, 0.0, 0.0, 0.0, 0.0, 0.0]);
                 }
             }
             self.advance(Stage::Parameters, now_s);
@@ -855,8 +882,9 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
         }
     }
 
-    /// The record of the flight, or why it failed.
-    pub fn finish(self, now_s: f64) -> (Flight, Option<String>) {
+    /// The record of the flight, or why it failed (what was recorded moves out: call it once,
+    /// when `step` said [`Step::Finished`]).
+    pub fn finish(&mut self, now_s: f64) -> (Flight, Option<String>) {
         let formation_s = match (self.mission_t0_s, self.formation_end_s) {
             (Some(a), Some(b)) => b - a,
             (Some(a), None) => now_s - a,
@@ -864,21 +892,21 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
         };
         let flight = Flight {
             result: RunResult {
-                samples: self.samples,
-                ticks: self.ticks,
-                peaks: self.peaks,
+                samples: std::mem::take(&mut self.samples),
+                ticks: std::mem::take(&mut self.ticks),
+                peaks: std::mem::take(&mut self.peaks),
                 vehicle_steps: 0,
-                final_states: self.states,
+                final_states: self.states.clone(),
                 diverged: None,
             },
-            phases: self.phases,
-            events: self.events,
+            phases: std::mem::take(&mut self.phases),
+            events: std::mem::take(&mut self.events),
             vehicle_ids: self.slots.iter().map(|s| s.session.system_id).collect(),
             setpoints_sent: self.slots.iter().map(|s| s.setpoints).collect(),
             round_trip_s: self.slots.iter().map(|s| s.timesync.round_trip_s()).collect(),
             formation_s,
         };
-        (flight, self.failure)
+        (flight, self.failure.take())
     }
 }
 

@@ -13,10 +13,13 @@
 //! - [`link`]: connection strings (udpin:, udpout:, tcpout:, serial:) and the async links;
 //! - [`status`]: the live terminal status;
 //! - [`shell`]: the tokio shell — links, the .tlog, Ctrl-C, the tick;
-//! - [`embedded`]: the mission's vehicles in the embedded simulator.
+//! - [`embedded`]: the mission's vehicles in the embedded simulator;
+//! - [`inprocess`]: the commander and simulated vehicles in one process, on simulated time
+//!   (tests, `bench --commander`).
 
 pub mod embedded;
 pub mod flight;
+pub mod inprocess;
 pub mod link;
 pub mod session;
 pub mod shell;

@@ -2,7 +2,10 @@
 
 use crate::bench::{synthetic_mission, time_runs, time_ticks};
 use crate::cli::{BenchArgs, Failure};
+use crate::commander::flight::{CommanderConfig, Stage};
+use crate::commander::inprocess::{nodes_for, InProcess};
 use crate::mission::Mission;
+use crate::record::summary::Percentiles;
 
 pub fn run(args: &BenchArgs) -> Result<(), Failure> {
     let realistic = match args.profile.as_str() {
@@ -26,6 +29,39 @@ pub fn run(args: &BenchArgs) -> Result<(), Failure> {
             t.best_run_s * 1e3,
             t.runs,
             t.ns_per_vehicle_step
+        );
+    }
+    if let Some(path) = &args.commander {
+        let mission = Mission::load(path).map_err(|e| Failure::input(e.to_string()))?;
+        crate::say!(
+            "commander   flying {} ({} vehicles) in-process on simulated time: decode, sequence, control core, encode…",
+            mission.name,
+            mission.vehicle_count()
+        );
+        let gains = mission.attitude_gains;
+        let config = CommanderConfig::for_mission(&mission);
+        let swarm = InProcess::new(&mission, nodes_for(&mission, mission.vehicle_count(), gains), config);
+        let limit_s = mission.duration_s + 120.0;
+        let Some((flight, failure, swarm)) = swarm.run(limit_s, |_| false) else {
+            return Err(Failure::run(format!("the in-process flight did not end within {limit_s} s")));
+        };
+        if let Some(why) = failure {
+            return Err(Failure::run(format!("the in-process flight failed: {why}")));
+        }
+        let work: Vec<f64> =
+            swarm.tick_work_s.iter().filter(|(stage, _)| *stage == Stage::Formation).map(|(_, s)| *s).collect();
+        let p = Percentiles::of_seconds(&work);
+        let sent: u64 = flight.setpoints_sent.iter().sum();
+        crate::say!(
+            "commander tick, {} vehicles, {} formation ticks at {} Hz: p50 {:.1} µs, p95 {:.1} µs, p99 {:.1} µs, max {:.1} µs; {} setpoints",
+            mission.vehicle_count(),
+            p.count,
+            mission.control_rate_hz,
+            p.p50,
+            p.p95,
+            p.p99,
+            p.max,
+            sent
         );
     }
     if let Some(n) = args.tick_vehicles {

@@ -21,7 +21,8 @@ pub fn run(args: &FlyArgs) -> Result<(), Failure> {
             args.preflight_timeout_s
         )));
     }
-    let config = CommanderConfig { preflight_timeout_s: args.preflight_timeout_s, ..CommanderConfig::default() };
+    let config =
+        CommanderConfig { preflight_timeout_s: args.preflight_timeout_s, ..CommanderConfig::for_mission(&mission) };
     let options = FlyOptions {
         ports,
         embedded: !args.external && args.connect.is_empty(),
