@@ -221,6 +221,8 @@ struct Slot<P> {
     last_read_s: f64,
     error_m: Option<f64>,
     timesync: TimeSync,
+    /// Its local frame's origin in the commander's frame (the first vehicle's local frame), m.
+    frame_shift_m: Vector3<f64>,
     /// TIMESYNC answers owed to the vehicle's own requests.
     replies: Vec<TIMESYNC_DATA>,
 }
@@ -275,6 +277,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                 last_read_s: f64::NEG_INFINITY,
                 error_m: None,
                 timesync: TimeSync::new(),
+                frame_shift_m: Vector3::zeros(),
                 replies: Vec::new(),
             })
             .collect();
@@ -564,6 +567,9 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                 for (id, us) in intervals {
                     s.session.queue_command(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, [id, us, 0.0, 0.0, 0.0, 0.0, 0.0]);
                 }
+                // Where its local frame is (PX4: where its estimator started), to put every
+                // vehicle in one frame.
+                s.session.queue_command(MavCmd::MAV_CMD_REQUEST_MESSAGE, [49.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
             }
             self.advance(Stage::Parameters, now_s);
         } else if elapsed > self.config.preflight_timeout_s {
@@ -665,8 +671,9 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
         }
         let ready = self.slots.iter().all(|s| {
             s.scale.is_some() && s.gains == Gains::Done && !s.session.busy() && !s.session.writing_parameters()
-        });
+        }) && (elapsed > 1.0 || self.slots.iter().all(|s| s.session.origin.is_some()));
         if ready {
+            self.align_frames(now_s);
             self.advance(Stage::Stream, now_s);
         } else if elapsed > self.config.parameters_timeout_s {
             let slow: Vec<String> =
@@ -684,6 +691,33 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                 )
             };
             self.refuse(now_s, why);
+        }
+    }
+
+    /// Put every vehicle's local frame into the first one's: PX4 vehicles each start their
+    /// local NED frame where their estimator started, so two vehicles' `x = 0` are not the same
+    /// place. Each frame's shift comes from its GPS_GLOBAL_ORIGIN (flat earth: fine over a
+    /// formation's extent); a vehicle that did not send one is taken to share the first frame.
+    fn align_frames(&mut self, now_s: f64) {
+        let Some(reference) = self.slots.iter().find_map(|s| s.session.origin) else { return };
+        let mut missing = Vec::new();
+        for s in &mut self.slots {
+            match s.session.origin {
+                Some(o) => s.frame_shift_m = origin_shift_m(&reference, &o),
+                None => missing.push(s.session.system_id.to_string()),
+            }
+        }
+        if !missing.is_empty() {
+            let text = format!(
+                "vehicle(s) {} sent no GPS_GLOBAL_ORIGIN: their local frames are taken to be the first vehicle's",
+                missing.join(", ")
+            );
+            self.event(now_s, None, text);
+        }
+        for s in &self.slots {
+            if s.frame_shift_m.norm() > 1e-3 {
+                tracing::info!(vehicle = s.session.system_id, shift_m = ?s.frame_shift_m, "local frame shifted");
+            }
         }
     }
 
@@ -751,7 +785,10 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             let one_way_s = s.timesync.one_way_s().unwrap_or(0.0).clamp(0.0, limits.stale_after_s);
             let now_ms = s.session.vehicle_now_ms(now_s, 2.0 * one_way_s);
             match now_ms.and_then(|t| s.session.track.state_at(t, Some(s.last_accel), &limits)) {
-                Some((state, f)) if f != Freshness::Stale => self.states[i] = state,
+                Some((mut state, f)) if f != Freshness::Stale => {
+                    state.position_m += s.frame_shift_m;
+                    self.states[i] = state;
+                }
                 _ => lost.push(i),
             }
         }
@@ -910,6 +947,16 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
     }
 }
 
+/// Where the local NED frame with origin `origin` puts its own origin in the frame with origin
+/// `reference` (latitude, longitude in degrees, altitude in m), m: flat earth (an error of
+/// centimetres over a kilometre).
+pub fn origin_shift_m(reference: &[f64; 3], origin: &[f64; 3]) -> Vector3<f64> {
+    const EARTH_RADIUS_M: f64 = 6_371_000.0;
+    let north = (origin[0] - reference[0]).to_radians() * EARTH_RADIUS_M;
+    let east = (origin[1] - reference[1]).to_radians() * EARTH_RADIUS_M * reference[0].to_radians().cos();
+    Vector3::new(north, east, -(origin[2] - reference[2]))
+}
+
 /// The ground station's heartbeat (MAV_TYPE_GCS).
 pub fn gcs_heartbeat() -> MavMessage {
     MavMessage::HEARTBEAT(HEARTBEAT_DATA {
@@ -954,6 +1001,17 @@ pub fn px4_mode_name(base_mode: MavModeFlag, custom_mode: u32) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn origins_a_metre_apart_shift_by_a_metre() {
+        let r = [47.397742, 8.545594, 488.0];
+        // 1 m north is 1/111,195 of a degree of latitude; 2 m east, up 3 m.
+        let deg_per_m = 1.0 / (6_371_000.0_f64.to_radians());
+        let o = [r[0] + deg_per_m, r[1] + 2.0 * deg_per_m / r[0].to_radians().cos(), r[2] + 3.0];
+        let d = origin_shift_m(&r, &o);
+        assert!((d - Vector3::new(1.0, 2.0, -3.0)).norm() < 1e-6, "{d:?}");
+        assert_eq!(origin_shift_m(&r, &r), Vector3::zeros());
+    }
 
     #[test]
     fn px4_mode_names() {

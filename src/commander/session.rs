@@ -109,6 +109,9 @@ pub struct VehicleSession {
     pub address: Option<std::net::SocketAddr>,
     /// Commander time of the last message from it, s.
     pub last_message_s: Option<f64>,
+    /// Its local frame's origin (GPS_GLOBAL_ORIGIN): latitude and longitude, degrees, altitude
+    /// above mean sea level, m.
+    pub origin: Option<[f64; 3]>,
     /// Its newest telemetry `time_boot_ms` and the commander time it arrived, s: the vehicle's
     /// clock as far as the commander can read it (see [`vehicle_now_ms`](Self::vehicle_now_ms)).
     clock: Option<(u32, f64)>,
@@ -134,6 +137,7 @@ impl VehicleSession {
             vehicle_time_ms: 0,
             address: None,
             last_message_s: None,
+            origin: None,
             clock: None,
             params: BTreeMap::new(),
             writes: Vec::new(),
@@ -179,6 +183,13 @@ impl VehicleSession {
                 })
             }
             MavMessage::EXTENDED_SYS_STATE(e) => self.landed_state = Some(e.landed_state),
+            MavMessage::GPS_GLOBAL_ORIGIN(o) => {
+                let origin =
+                    [f64::from(o.latitude) * 1e-7, f64::from(o.longitude) * 1e-7, f64::from(o.altitude) * 1e-3];
+                if origin[0].abs() <= 90.0 && origin[1].abs() <= 180.0 {
+                    self.origin = Some(origin);
+                }
+            }
             MavMessage::LOCAL_POSITION_NED(l) => {
                 self.track.on_local_position(l.time_boot_ms, [l.x, l.y, l.z], [l.vx, l.vy, l.vz])
             }

@@ -548,6 +548,12 @@ impl VehicleNode {
                 })
             }
             ids::TIMESYNC => MavMessage::TIMESYNC(TIMESYNC_DATA { tc1: 0, ts1: nanos(now_s) }),
+            // The local frame's origin: every simulated vehicle shares `home` as its origin.
+            ids::GPS_GLOBAL_ORIGIN => MavMessage::GPS_GLOBAL_ORIGIN(GPS_GLOBAL_ORIGIN_DATA {
+                latitude: (self.home.lat_deg * 1e7) as i32,
+                longitude: (self.home.lon_deg * 1e7) as i32,
+                altitude: (self.home.alt_m * 1000.0) as i32,
+            }),
             ids::HOME_POSITION => MavMessage::HOME_POSITION(HOME_POSITION_DATA {
                 latitude: (self.home.lat_deg * 1e7) as i32,
                 longitude: (self.home.lon_deg * 1e7) as i32,

@@ -23,6 +23,7 @@ pub mod ids {
     pub const ATTITUDE_QUATERNION: u32 = 31;
     pub const LOCAL_POSITION_NED: u32 = 32;
     pub const GLOBAL_POSITION_INT: u32 = 33;
+    pub const GPS_GLOBAL_ORIGIN: u32 = 49;
     pub const ATTITUDE_TARGET: u32 = 83;
     pub const TIMESYNC: u32 = 111;
     pub const HOME_POSITION: u32 = 242;
