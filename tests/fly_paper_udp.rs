@@ -125,7 +125,7 @@ fn paper_udp_forms_up_holds_the_circle_and_agrees_with_lockstep() {
     let mission = Mission::load(&mission_path).unwrap_or_else(|e| panic!("{e}"));
     let circle_from_s = match mission.trajectory {
         Trajectory::Circle { start_s, ramp_s, .. } => start_s + ramp_s,
-        Trajectory::Fixed { .. } => panic!("{}: the leader should fly a circle", mission_path.display()),
+        _ => panic!("{}: the leader should fly a circle", mission_path.display()),
     };
     let dir: PathBuf = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("fly-paper-udp-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);

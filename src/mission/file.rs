@@ -98,6 +98,21 @@ pub struct TrajectorySection {
     pub phase_rad: Option<S<f64>>,
     pub start_s: Option<S<f64>>,
     pub ramp_s: Option<S<f64>>,
+    pub size_m: Option<S<[f64; 2]>>,
+    pub period_s: Option<S<f64>>,
+    pub points_m: Option<S<Vec<S<Vec3>>>>,
+    pub speed_mps: Option<S<f64>>,
+    pub waypoints: Option<S<Vec<S<WaypointEntry>>>>,
+    pub file: Option<S<String>>,
+    pub altitude_frame: Option<S<String>>,
+}
+
+/// One entry of `waypoints = [{ position_m = [...], speed_mps = ... }, …]`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WaypointEntry {
+    pub position_m: S<Vec3>,
+    pub speed_mps: Option<S<f64>>,
 }
 
 #[derive(Debug, Deserialize)]

@@ -560,48 +560,10 @@ fn profile(loc: &Locator, p: &S<file::ProfileSection>, airframe: &Airframe) -> R
     }
 }
 
+mod leader_trajectory;
+
 fn trajectory(loc: &Locator, t: &S<file::TrajectorySection>) -> Result<Trajectory, MissionError> {
-    let s = t.get_ref();
-    let need = |name: &str| {
-        loc.error(
-            t.span(),
-            format!("a {} trajectory needs {name}", s.kind.get_ref()),
-            Some("see docs/missions.md, [leader_trajectory]".to_string()),
-        )
-    };
-    match s.kind.get_ref().as_str() {
-        "fixed" => {
-            let p = s.position_m.as_ref().ok_or_else(|| need("position_m"))?;
-            Ok(Trajectory::Fixed { position_m: vector(loc, p, "position_m")? })
-        }
-        "circle" => {
-            let c = s.center_m.as_ref().ok_or_else(|| need("center_m"))?;
-            let r = s.radius_m.as_ref().ok_or_else(|| need("radius_m"))?;
-            let w = s.angular_rate_radps.as_ref().ok_or_else(|| need("angular_rate_radps"))?;
-            Ok(Trajectory::Circle {
-                center_m: vector(loc, c, "center_m")?,
-                radius_m: positive(loc, r, "radius_m", "the circle's radius, m")?,
-                angular_rate_radps: finite(loc, w, "angular_rate_radps")?,
-                phase_rad: match &s.phase_rad {
-                    Some(p) => finite(loc, p, "phase_rad")?,
-                    None => 0.0,
-                },
-                start_s: match &s.start_s {
-                    Some(v) => non_negative(loc, v, "start_s")?,
-                    None => 0.0,
-                },
-                ramp_s: match &s.ramp_s {
-                    Some(v) => non_negative(loc, v, "ramp_s")?,
-                    None => 0.0,
-                },
-            })
-        }
-        other => Err(loc.error(
-            s.kind.span(),
-            format!("unknown trajectory kind \"{other}\""),
-            Some("use \"fixed\" or \"circle\"".to_string()),
-        )),
-    }
+    leader_trajectory::trajectory(loc, t)
 }
 
 fn topology(loc: &Locator, f: &file::FormationSection, n: usize) -> Result<Topology, MissionError> {

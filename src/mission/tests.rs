@@ -234,3 +234,179 @@ fn random_garbage_never_panics() {
         }
     }
 }
+
+/// The paper's mission with its `[leader_trajectory]` table replaced by `body`.
+fn with_trajectory(body: &str) -> String {
+    let start = PAPER.find("[leader_trajectory]").unwrap_or(0);
+    let end = PAPER[start..].find("[[vehicle]]").map_or(PAPER.len(), |e| start + e);
+    format!("{}[leader_trajectory]\n{body}\n\n{}", &PAPER[..start], &PAPER[end..])
+}
+
+/// The 1-based line of the first line containing `needle`.
+fn line_of(text: &str, needle: &str) -> usize {
+    text.lines().position(|l| l.contains(needle)).map_or(0, |i| i + 1)
+}
+
+#[track_caller]
+fn refused_at(body: &str, at: &str, needle: &str) -> MissionError {
+    let t = with_trajectory(body);
+    refused(&t, line_of(&t, at), needle)
+}
+
+const EIGHT: &str = "kind = \"figure-eight\"\ncenter_m = [0.0, 0.0, 5.0]\nsize_m = [6.0, 3.0]\nperiod_s = 8.0";
+const WAYPOINTS: &str = "kind = \"waypoints\"\nspeed_mps = 1.0\nwaypoints = [\n  { position_m = [0.0, 0.0, 5.0] },\n  { position_m = [3.0, 0.0, 5.0] },\n  { position_m = [3.0, 3.0, 5.0], speed_mps = 2.0 },\n]";
+
+/// A `.plan` in the temporary folder, and the `[leader_trajectory]` body that flies it.
+fn plan_file(name: &str, text: &str) -> String {
+    let path = std::env::temp_dir().join(format!("quadform-test-{}-{name}.plan", std::process::id()));
+    if let Err(e) = std::fs::write(&path, text) {
+        panic!("cannot write {}: {e}", path.display());
+    }
+    format!("kind = \"plan\"\nfile = \"{}\"\nspeed_mps = 2.0", path.display())
+}
+
+fn plan_text(items: &[(u32, f64, f64)]) -> String {
+    let items: Vec<String> = items
+        .iter()
+        .map(|(command, lat, lon)| {
+            format!(
+                r#"{{"type": "SimpleItem", "command": {command}, "frame": 3, "params": [0, 0, 0, null, {lat}, {lon}, 5]}}"#
+            )
+        })
+        .collect();
+    format!(
+        r#"{{"fileType": "Plan", "version": 1, "mission": {{"plannedHomePosition": [47.3977, 8.5456, 488], "items": [{}]}}}}"#,
+        items.join(", ")
+    )
+}
+
+#[test]
+fn every_trajectory_kind_is_read() {
+    let kinds = [
+        "kind = \"hover\"\nposition_m = [0.0, 0.0, 5.0]".to_string(),
+        EIGHT.to_string() + "\nstart_s = 1.0\nramp_s = 2.0",
+        "kind = \"segments\"\nspeed_mps = 1.0\npoints_m = [[0.0, 0.0, 5.0], [2.0, 0.0, 5.0], [2.0, 2.0, 4.0]]"
+            .to_string(),
+        WAYPOINTS.to_string(),
+        plan_file("ok", &plan_text(&[(22, 0.0, 0.0), (16, 47.3978, 8.5456), (16, 47.3978, 8.5457)])),
+    ];
+    for body in kinds {
+        let m = parse(&with_trajectory(&body)).unwrap_or_else(|e| panic!("{e}\n{body}"));
+        // The leader starts on its trajectory, at rest at the first point of each new kind.
+        assert_eq!(m.vehicles[m.leader].initial_state.velocity_mps, Vector3::zeros(), "{body}");
+    }
+    let m = parse(&with_trajectory(&plan_file("ok2", &plan_text(&[(22, 0.0, 0.0), (16, 47.3978, 8.5456)]))));
+    let m = m.unwrap_or_else(|e| panic!("{e}"));
+    assert!((m.trajectory.sample(0.0).position_m - Vector3::new(0.0, 0.0, -5.0)).norm() < 1e-9);
+    assert!((m.trajectory.sample(1e3).position_m.x - 11.12).abs() < 0.02);
+}
+
+#[test]
+fn trajectory_kinds_refuse_keys_of_other_kinds_and_unknown_kinds_list_the_known() {
+    let e =
+        refused_at(&(EIGHT.to_string() + "\nradius_m = 1.0"), "radius_m", "radius_m is not a key of a figure-eight");
+    assert!(e.hint.as_deref().is_some_and(|h| h.contains("period_s")), "{e}");
+    refused_at("kind = \"hover\"\nposition_m = [0.0, 0.0, 5.0]\nspeed_mps = 1.0", "speed_mps", "not a key of a hover");
+    let e = refused_at("kind = \"lissajous\"", "lissajous", "unknown trajectory kind");
+    assert!(e.hint.as_deref().is_some_and(|h| h.contains("\"figure-eight\"") && h.contains("\"plan\"")), "{e}");
+    // A misspelt key is refused by the schema itself.
+    refused_at(&(EIGHT.to_string() + "\nperiod = 8.0"), "period =", "unknown field");
+}
+
+#[test]
+fn figure_eights_are_checked() {
+    for (with, needle) in [
+        ("period_s = 0.0", "period_s must be positive"),
+        ("period_s = -8.0", "period_s must be positive"),
+        ("period_s = nan", "finite"),
+        ("size_m = [0.0, 3.0]", "size_m must hold two positive finite numbers"),
+        ("size_m = [6.0, inf]", "size_m must hold two positive finite numbers"),
+        ("center_m = [0.0, nan, 5.0]", "finite"),
+    ] {
+        let key = &with[..with.find(' ').unwrap_or(0)];
+        let body: Vec<String> =
+            EIGHT.lines().map(|l| if l.starts_with(key) { with.to_string() } else { l.to_string() }).collect();
+        refused_at(&body.join("\n"), with, needle);
+    }
+    refused_at(&(EIGHT.to_string() + "\nramp_s = -1.0"), "ramp_s", "cannot be negative");
+    let t = with_trajectory("kind = \"figure-eight\"\ncenter_m = [0.0, 0.0, 5.0]\nsize_m = [6.0, 3.0]");
+    refused(&t, line_of(&t, "[leader_trajectory]"), "needs period_s");
+}
+
+#[test]
+fn segment_lists_are_checked() {
+    let seg = |points: &str, speed: &str| format!("kind = \"segments\"\nspeed_mps = {speed}\npoints_m = {points}");
+    refused_at(&seg("[[0.0, 0.0, 5.0]]", "1.0"), "points_m", "at least 2 points");
+    refused_at(
+        &seg("[[0.0, 0.0, 5.0], [0.0, 0.05, 5.0]]", "1.0"),
+        "points_m",
+        "point 2 is 0.050 m from the one before",
+    );
+    refused_at(&seg("[[0.0, 0.0, 5.0], [1.0, 0.0, 5.0]]", "0.0"), "speed_mps", "speed_mps must be positive");
+    refused_at(&seg("[[0.0, 0.0, 5.0], [1.0, nan, 5.0]]", "1.0"), "points_m", "finite");
+    let t = with_trajectory("kind = \"segments\"\npoints_m = [[0.0, 0.0, 5.0], [1.0, 0.0, 5.0]]");
+    refused(&t, line_of(&t, "[leader_trajectory]"), "needs speed_mps");
+}
+
+#[test]
+fn waypoint_lists_are_checked() {
+    let wp = |entries: &str| format!("kind = \"waypoints\"\nspeed_mps = 1.0\nwaypoints = [\n{entries}\n]");
+    refused_at(&wp("  { position_m = [0.0, 0.0, 5.0] },"), "waypoints = [", "at least 2 points");
+    refused_at(
+        &wp("  { position_m = [0.0, 0.0, 5.0] },\n  { position_m = [0.0, 0.0, 5.01] },"),
+        "5.01",
+        "point 2 is 0.010 m from the one before",
+    );
+    refused_at(
+        &wp("  { position_m = [0.0, 0.0, 5.0], speed_mps = 1.0 },\n  { position_m = [1.0, 0.0, 5.0] },"),
+        "[0.0, 0.0, 5.0], speed",
+        "the first waypoint takes no speed_mps",
+    );
+    refused_at(
+        &wp("  { position_m = [0.0, 0.0, 5.0] },\n  { position_m = [1.0, 0.0, 5.0], speed_mps = -1.0 },"),
+        "-1.0",
+        "speed_mps must be positive",
+    );
+    refused_at(
+        &wp("  { position_m = [0.0, 0.0, 5.0] },\n  { position_m = [1.0, 0.0, 5.0], speed_mps = inf },"),
+        "inf",
+        "finite",
+    );
+    refused_at(
+        &wp("  { position_m = [0.0, 0.0, 5.0] },\n  { position = [1.0, 0.0, 5.0] },"),
+        "position =",
+        "unknown field",
+    );
+    let no_speed = "kind = \"waypoints\"\nwaypoints = [\n  { position_m = [0.0, 0.0, 5.0] },\n  { position_m = [1.0, 0.0, 5.0] },\n]";
+    refused_at(no_speed, "[1.0, 0.0, 5.0]", "waypoint 2 has no speed_mps");
+}
+
+#[test]
+fn plans_are_checked_and_their_problems_named() {
+    // A file that is not there: the file key, the name and the folder it was looked for in.
+    let e = refused_at(
+        "kind = \"plan\"\nfile = \"/nonexistent/quadform/x.plan\"\nspeed_mps = 1.0",
+        "file =",
+        "cannot read the plan file /nonexistent/quadform/x.plan",
+    );
+    assert!(e.hint.as_deref().is_some_and(|h| h.contains("relative to the mission file")), "{e}");
+    let body = plan_file("bad-json", "{\"fileType\": \"Plan\",\n \"mission\": [}");
+    refused_at(&body, "file =", "not valid JSON: expected value at line 2");
+    let body = plan_file(
+        "complex",
+        &plan_text(&[])
+            .replace("\"items\": []", "\"items\": [{\"type\": \"ComplexItem\", \"complexItemType\": \"survey\"}]"),
+    );
+    refused_at(&body, "file =", "mission.items[0]: a survey item (ComplexItem) is not read");
+    let body = plan_file("land", &plan_text(&[(16, 47.3978, 8.5456), (21, 47.3978, 8.5456)]));
+    refused_at(&body, "file =", "mission.items[1]: command 21 (NAV_LAND) is not flown");
+    let body = plan_file("close", &plan_text(&[(22, 0.0, 0.0), (16, 47.3977, 8.5456)]));
+    refused_at(&body, "file =", "mission.items[1] is 0.000 m from the waypoint before it (mission.items[0])");
+    let body = plan_file("one", &plan_text(&[(16, 47.3978, 8.5456)]));
+    refused_at(&body, "file =", "has 1 waypoint(s); a plan leader needs at least 2");
+    let body = plan_file("frame", &plan_text(&[(22, 0.0, 0.0), (16, 47.3978, 8.5456)])) + "\naltitude_frame = \"agl\"";
+    refused_at(&body, "altitude_frame", "unknown altitude_frame \"agl\"");
+    let body = plan_file("speed", &plan_text(&[(22, 0.0, 0.0), (16, 47.3978, 8.5456)]))
+        .replace("speed_mps = 2.0", "speed_mps = 0.0");
+    refused_at(&body, "speed_mps", "speed_mps must be positive");
+}

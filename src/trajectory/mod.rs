@@ -2,9 +2,26 @@
 //! derivatives the position law feeds forward.
 //!
 //! The paper assumes the reference and its first three derivatives are bounded; every
-//! trajectory here returns them analytically. A trajectory is a pure function of time.
+//! trajectory here returns them analytically, and every one is at least C² with a bounded jerk
+//! (docs/trajectories.md). A trajectory is a pure function of time. [`Trajectory`] is the one
+//! type the rest of the code sees; each kind lives in its own file: the periodic ones
+//! (circle.rs, figure_eight.rs) share their spin-up (ramp.rs), the point-list ones
+//! (segments.rs, min_snap.rs) both become a [`Piecewise`] polynomial (piecewise.rs), and
+//! plan.rs reads QGroundControl `.plan` files into points.
+
+mod circle;
+mod figure_eight;
+pub mod min_snap;
+pub mod piecewise;
+pub mod plan;
+mod ramp;
+pub mod segments;
+
+use std::sync::Arc;
 
 use nalgebra::Vector3;
+
+pub use piecewise::{PathError, Peaks, Piecewise};
 
 /// Position and its first three derivatives at one instant (NED, SI).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -20,9 +37,9 @@ pub struct TrajectorySample {
 }
 
 /// A leader trajectory.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub enum Trajectory {
-    /// Hold one point.
+    /// Hold one point (mission kinds `"fixed"` and `"hover"`).
     Fixed {
         /// m, NED.
         position_m: Vector3<f64>,
@@ -43,40 +60,39 @@ pub enum Trajectory {
         /// Then spins up to full rate over this long with a C² (quintic) ramp, s (0 = at once).
         ramp_s: f64,
     },
+    /// A horizontal figure-eight (lemniscate of Gerono) through its centre:
+    /// `x = cx + (L/2) sin φ`, `y = cy + (W/4) sin 2φ`, `φ = 2π t / period` after the spin-up.
+    FigureEight {
+        /// Centre (where the path crosses itself, and starts), m, NED.
+        center_m: Vector3<f64>,
+        /// Full extents `[L along north, W along east]`, m.
+        size_m: [f64; 2],
+        /// One loop of both lobes, s.
+        period_s: f64,
+        /// Held at the centre until this time, s.
+        start_s: f64,
+        /// Then spun up with the circle's quintic ramp over this long, s.
+        ramp_s: f64,
+    },
+    /// A piecewise polynomial through points (mission kinds `"segments"`, `"waypoints"`, `"plan"`),
+    /// shared because it can be long and missions are cloned.
+    Path(Arc<Piecewise>),
 }
 
 impl Trajectory {
     /// The sample at `t_s`.
     pub fn sample(&self, t_s: f64) -> TrajectorySample {
-        match *self {
-            Trajectory::Fixed { position_m } => TrajectorySample { position_m, ..TrajectorySample::default() },
-            Trajectory::Circle { center_m, radius_m: r, angular_rate_radps: w, phase_rad, start_s, ramp_s } => {
-                // Angle φ(t) and its derivatives: held, spun up with s(τ) = 10τ³ − 15τ⁴ + 6τ⁵, then ω.
-                let t = t_s - start_s;
-                let (phi, d1, d2, d3) = if start_s == 0.0 && ramp_s == 0.0 {
-                    (w * t, w, 0.0, 0.0) // the paper's circle, at any time
-                } else if t <= 0.0 {
-                    (0.0, 0.0, 0.0, 0.0)
-                } else if t < ramp_s {
-                    let u = t / ramp_s;
-                    let integral = ramp_s * (2.5 * u.powi(4) - 3.0 * u.powi(5) + u.powi(6));
-                    let s = 10.0 * u.powi(3) - 15.0 * u.powi(4) + 6.0 * u.powi(5);
-                    let ds = (30.0 * u * u - 60.0 * u.powi(3) + 30.0 * u.powi(4)) / ramp_s;
-                    let dds = (60.0 * u - 180.0 * u * u + 120.0 * u.powi(3)) / (ramp_s * ramp_s);
-                    (w * integral, w * s, w * ds, w * dds)
-                } else {
-                    (w * (0.5 * ramp_s + (t - ramp_s)), w, 0.0, 0.0)
-                };
-                let (sn, cs) = (phi + phase_rad).sin_cos();
-                let e1 = Vector3::new(cs, sn, 0.0); // radial
-                let e2 = Vector3::new(-sn, cs, 0.0); // tangential
-                TrajectorySample {
-                    position_m: center_m + e1 * r,
-                    velocity_mps: e2 * (r * d1),
-                    accel_mps2: e2 * (r * d2) - e1 * (r * d1 * d1),
-                    jerk_mps3: e2 * (r * (d3 - d1 * d1 * d1)) - e1 * (3.0 * r * d1 * d2),
-                }
+        match self {
+            Trajectory::Fixed { position_m } => {
+                TrajectorySample { position_m: *position_m, ..TrajectorySample::default() }
             }
+            &Trajectory::Circle { center_m, radius_m, angular_rate_radps, phase_rad, start_s, ramp_s } => {
+                circle::sample(center_m, radius_m, angular_rate_radps, phase_rad, start_s, ramp_s, t_s)
+            }
+            &Trajectory::FigureEight { center_m, size_m, period_s, start_s, ramp_s } => {
+                figure_eight::sample(center_m, size_m, period_s, start_s, ramp_s, t_s)
+            }
+            Trajectory::Path(path) => path.sample(t_s),
         }
     }
 }
