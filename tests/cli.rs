@@ -106,3 +106,23 @@ fn a_closed_stdout_is_not_a_crash() {
     assert!(!String::from_utf8_lossy(&status.stderr).contains("panicked"));
     assert!(out.join("summary.json").exists());
 }
+
+#[test]
+fn fly_refuses_what_it_cannot_fly_before_opening_anything() {
+    let dir = scratch("fly-refusals");
+    let _ = std::fs::create_dir_all(&dir);
+    let text = std::fs::read_to_string(mission("demo.toml")).unwrap_or_default();
+    let fast = dir.join("fast.toml");
+    let _ = std::fs::write(&fast, text.replace("control_rate_hz = 50", "control_rate_hz = 500"));
+    let out = bin().args(["fly", "--quiet"]).arg(&fast).output();
+    let Ok(out) = out else { panic!("could not run quadform") };
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("control_rate_hz = 500") && stderr.contains("at most 250 Hz"), "{stderr}");
+    // A connection string that does not parse names the bad part and shows an example.
+    let out = bin().args(["fly", "--connect", "udpin:14540"]).arg(mission("demo.toml")).output();
+    let Ok(out) = out else { panic!("could not run quadform") };
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("expected udpin:HOST:PORT, e.g. udpin:0.0.0.0:14540"), "{stderr}");
+}

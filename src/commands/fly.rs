@@ -12,8 +12,19 @@ use crate::mission::Mission;
 use crate::record::summary::{CommanderSummary, Summary};
 use crate::record::{csv, plot};
 
+/// The fastest setpoint stream `fly` sends, Hz (PX4's offboard and a radio link both want less).
+pub const MAX_RATE_HZ: f64 = 250.0;
+
 pub fn run(args: &FlyArgs) -> Result<(), Failure> {
     let mission = Mission::load(&args.mission).map_err(|e| Failure::input(e.to_string()))?;
+    if mission.control_rate_hz > MAX_RATE_HZ {
+        return Err(Failure::input(format!(
+            "{}: control_rate_hz = {} is more than quadform fly streams (at most {MAX_RATE_HZ} Hz of setpoints per vehicle); \
+             use a mission with control_rate_hz ≤ {MAX_RATE_HZ}, or fly it in lockstep with quadform simulate",
+            args.mission.display(),
+            mission.control_rate_hz
+        )));
+    }
     let ports = args.ports.plan().map_err(Failure::input)?;
     if !(args.preflight_timeout_s.is_finite() && args.preflight_timeout_s > 0.0) {
         return Err(Failure::input(format!(
