@@ -8,7 +8,8 @@ use serde::Deserialize;
 use toml::Spanned;
 
 pub type S<T> = Spanned<T>;
-pub type Vec3 = [f64; 3];
+/// A vector of exactly three components (`toml` alone would drop a fourth).
+pub type Vec3 = super::exact::Exact<f64, 3>;
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -81,7 +82,7 @@ pub struct ControlSection {
 pub struct FormationSection {
     pub leader: S<i64>,
     pub topology: S<String>,
-    #[serde(default)]
+    #[serde(default, deserialize_with = "super::exact::pairs")]
     pub edges: Option<S<Vec<[i64; 2]>>>,
     #[serde(default)]
     pub undirected: Option<bool>,

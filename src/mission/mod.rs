@@ -5,6 +5,7 @@
 //! The format reference, with examples, is docs/missions.md.
 
 mod error;
+mod exact;
 mod file;
 
 use std::path::Path;
@@ -90,14 +91,24 @@ impl Mission {
         let loc = Locator { path, source: text };
         let file: MissionFile = toml::from_str(text).map_err(|e| {
             let span = e.span().unwrap_or(0..0);
-            let message = e.message().trim().to_string();
-            let hint = if message.contains("unknown field") {
+            let mut message = e.message().trim().to_string();
+            if message == "duplicate key" {
+                // toml does not say which: the span holds the key (or the table's name).
+                if let Some(key) = text.get(span.clone()).map(str::trim).filter(|k| !k.is_empty()) {
+                    message = format!("duplicate key `{key}`");
+                }
+            }
+            let hint = if message.starts_with("duplicate key") {
+                Some("each key, and each [table], may appear only once; remove or merge the second".to_string())
+            } else if message.contains("unknown field") {
                 Some(
                     "keys carry their unit (duration_s, rate_hz, position_m); see docs/missions.md for every key"
                         .to_string(),
                 )
             } else if message.contains("missing field") {
                 Some("see docs/missions.md for the keys each section needs".to_string())
+            } else if message.starts_with("invalid type") || message.starts_with("invalid length") {
+                Some("numbers are written bare (the unit is in the key: duration_s = 2.0), vectors as [x, y, z], ids as whole numbers, names in quotes; see docs/missions.md".to_string())
             } else {
                 Some("this is not valid mission TOML; see docs/missions.md".to_string())
             };
@@ -206,9 +217,13 @@ fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
         Some(v) => positive(loc, v, "sample_rate_hz", "how often trajectory.csv gets a row per vehicle, e.g. 100")?,
         None => 100.0,
     };
-    if let Some(v) = &m.control_rate_hz {
-        let ratio = 1.0 / (control_rate_hz * physics_dt_s);
-        if ratio < 0.999_999 || (ratio - ratio.round()).abs() > 1e-6 {
+    // Checked with the defaults too: at the control rate, or at the physics step when only it is set.
+    let ratio = 1.0 / (control_rate_hz * physics_dt_s);
+    if let Some(v) = m.control_rate_hz.as_ref().or(m.physics_dt_s.as_ref()) {
+        if ratio < 0.999_999 {
+            return Err(loc.error(v.span(), format!("the control period 1/{control_rate_hz} s is shorter than the physics step {physics_dt_s} s: it must be a whole number of physics steps"), Some("physics_dt_s = 0.001 with a control rate that divides 1000 Hz (1000, 500, 250, 100, 50 Hz …)".to_string())));
+        }
+        if (ratio - ratio.round()).abs() > 1e-6 {
             return Err(loc.error(v.span(), format!("the control period 1/{control_rate_hz} s is not a whole number of physics steps of {physics_dt_s} s"), Some("use a control rate that divides the physics rate (1000 Hz physics: 1000, 500, 250, 100, 50 Hz …)".to_string())));
         }
     }
@@ -313,14 +328,13 @@ fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
     // [[vehicle]]
     let n = f.vehicles.len();
     if n < 2 {
-        let (line, column) = (1, 1);
-        return Err(MissionError {
-            path: loc.path.to_string(),
-            line,
-            column,
-            message: format!("a formation needs at least two [[vehicle]] entries, found {n}"),
-            hint: Some("add one [[vehicle]] table per vehicle, with id = 1, 2, …".to_string()),
-        });
+        // At the one vehicle there is; with none, at the leader it names.
+        let span = f.vehicles.first().map_or(f.formation.leader.span(), S::span);
+        return Err(loc.error(
+            span,
+            format!("a formation needs at least two [[vehicle]] entries, found {n}"),
+            Some("add one [[vehicle]] table per vehicle, with id = 1, 2, …".to_string()),
+        ));
     }
     if n > 255 {
         return Err(loc.error(
@@ -343,9 +357,10 @@ fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
         let v = vs.get_ref();
         let id = *v.id.get_ref();
         if id < 1 || id as usize > n {
+            let why = if (1..=255).contains(&id) { "" } else { ": MAVLink system ids run from 1 to 255" };
             return Err(loc.error(
                 v.id.span(),
-                format!("vehicle id {id} is out of range"),
+                format!("vehicle id {id} is out of range{why}"),
                 Some(format!("ids run from 1 to the number of vehicles ({n}), each once")),
             ));
         }
@@ -433,7 +448,8 @@ fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
     let cut_off = topology.unreachable_from(leader, n);
     if !cut_off.is_empty() {
         let ids: Vec<String> = cut_off.iter().map(|i| (i + 1).to_string()).collect();
-        return Err(loc.error(f.formation.topology.span(), format!("vehicles {} cannot hear the leader (vehicle {}) through any chain of edges", ids.join(", "), leader + 1), Some("every follower must be reachable from the leader (the paper's assumption); add edges [from, to] towards them".to_string())));
+        let who = if ids.len() == 1 { "vehicle" } else { "vehicles" };
+        return Err(loc.error(f.formation.topology.span(), format!("{who} {} cannot hear the leader (vehicle {}) through any chain of edges", ids.join(", "), leader + 1), Some("every follower must be reachable from the leader (the paper's assumption); add edges [from, to] towards them".to_string())));
     }
 
     Ok(Mission {
