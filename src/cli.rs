@@ -33,6 +33,33 @@ pub enum Command {
     Fly(FlyArgs),
     /// Measure the speed of the control tick + physics step (ns per vehicle-step).
     Bench(BenchArgs),
+    /// Validate missions and summarise each: vehicles, slots, topology, the leader's path,
+    /// and the peak thrust and tilt a quick lockstep run predicts.
+    ///
+    /// Exit 0: every mission is valid and its quick run within limits; 1: a quick run went
+    /// past a limit or diverged; 2: a mission is invalid (each error on stderr as
+    /// `error: FILE:LINE:COLUMN: problem` and a hint).
+    Check(CheckArgs),
+}
+
+#[derive(Debug, clap::Args)]
+pub struct CheckArgs {
+    /// The mission files (TOML), e.g. mission/*.toml.
+    #[arg(required = true, value_name = "MISSION")]
+    pub missions: Vec<PathBuf>,
+    /// Print the reports as JSON (an array, one entry per mission, errors included).
+    #[arg(long)]
+    pub json: bool,
+    /// Wall time the quick run of each mission may take, s; a longer mission is run for its
+    /// first part only, and the report says so.
+    #[arg(long, default_value_t = 2.0, value_name = "S")]
+    pub budget_s: f64,
+    /// Run the whole of every mission, whatever it takes.
+    #[arg(long, conflicts_with = "no_run")]
+    pub full: bool,
+    /// Validate and summarise only, without the quick run.
+    #[arg(long)]
+    pub no_run: bool,
 }
 
 #[derive(Debug, clap::Args)]
@@ -248,6 +275,7 @@ pub fn main() -> ExitCode {
         Command::Sim(args) => commands::sim::run(&args),
         Command::Fly(args) => commands::fly::run(&args),
         Command::Bench(args) => commands::bench::run(&args),
+        Command::Check(args) => commands::check::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

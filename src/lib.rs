@@ -11,11 +11,13 @@
 //!   deterministic loop;
 //! - [`metrics`]: formation error and the other figures a run is judged by;
 //! - [`record`]: trajectory.csv, summary.json and figures;
-//! - [`bench`]: `quadform bench`, the speed figures of docs/performance.md.
+//! - [`bench`]: `quadform bench`, the speed figures of docs/performance.md;
+//! - [`check`]: `quadform check`, what a mission will do before it flies.
 //!
 //! The vehicle model and the onboard attitude law live in the `quadform-sim` crate.
 
 pub mod bench;
+pub mod check;
 pub mod cli;
 pub mod commander;
 pub mod commands;

@@ -18,6 +18,21 @@ fn scratch(name: &str) -> PathBuf {
     dir
 }
 
+/// A shipped mission with `edits` (from, to) applied, written to a scratch folder as
+/// `<test>/<test>.toml`; the path and the text.
+fn edited(test: &str, base: &str, edits: &[(&str, &str)]) -> (PathBuf, String) {
+    let dir = scratch(test);
+    let _ = std::fs::create_dir_all(&dir);
+    let path = dir.join(format!("{test}.toml"));
+    let mut text = std::fs::read_to_string(mission(base)).unwrap_or_default();
+    for (from, to) in edits {
+        assert!(text.contains(from), "{base} has no {from:?}");
+        text = text.replace(from, to);
+    }
+    let _ = std::fs::write(&path, &text);
+    (path, text)
+}
+
 #[test]
 fn simulate_writes_the_trajectory_and_the_summary() {
     let out = scratch("simulate");
@@ -63,13 +78,9 @@ fn plot_draws_the_papers_figures() {
 
 #[test]
 fn a_malformed_mission_is_refused_with_its_line_and_column() {
-    let dir = scratch("malformed");
-    let _ = std::fs::create_dir_all(&dir);
-    let bad = dir.join("bad.toml");
-    let text = std::fs::read_to_string(mission("paper.toml")).unwrap_or_default().replace("k2 = 10.0", "k2 = -3.0");
-    let _ = std::fs::write(&bad, &text);
+    let (bad, text) = edited("bad", "paper.toml", &[("k2 = 10.0", "k2 = -3.0")]);
     let line = text.lines().position(|l| l.starts_with("k2 = -3.0")).map(|i| i + 1).unwrap_or(0);
-    let out = bin().arg("simulate").arg(&bad).arg("--out").arg(dir.join("o")).output();
+    let out = bin().arg("simulate").arg(&bad).arg("--out").arg(bad.with_file_name("o")).output();
     let Ok(out) = out else { panic!("could not run quadform") };
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
@@ -82,7 +93,7 @@ fn help_names_every_command() {
     let out = bin().arg("--help").output();
     let Ok(out) = out else { panic!("could not run quadform") };
     let text = String::from_utf8_lossy(&out.stdout);
-    for c in ["simulate", "bench"] {
+    for c in ["simulate", "bench", "check"] {
         assert!(text.contains(c), "{text}");
     }
 }
@@ -105,4 +116,86 @@ fn a_closed_stdout_is_not_a_crash() {
     assert!(status.status.success(), "{}", String::from_utf8_lossy(&status.stderr));
     assert!(!String::from_utf8_lossy(&status.stderr).contains("panicked"));
     assert!(out.join("summary.json").exists());
+}
+
+#[test]
+fn check_summarises_a_valid_mission() {
+    let out = bin().arg("check").arg(mission("paper.toml")).output();
+    let Ok(out) = out else { panic!("could not run quadform") };
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(0), "{text}{}", String::from_utf8_lossy(&out.stderr));
+    for line in [
+        "paper.toml: valid mission \"paper\"",
+        "vehicles    5 (ids 1–5), leader 5",
+        "closest two 0.500 m apart",
+        "topology    complete, 20 directed links; every follower hears the leader",
+        "trajectory  circle: x -1.00…1.00, y -1.00…1.00, z 5.00…5.00 m; peak speed 3.14 m/s",
+        "timing      9.5 s, control at 1000 Hz, physics step 1 ms",
+        "profile     ideal: no limits",
+        "quick run   the ",
+        "peak thrust ",
+        "within limits: yes; closest approach ",
+    ] {
+        assert!(text.contains(line), "{line:?} missing from:\n{text}");
+    }
+}
+
+#[test]
+fn check_reports_every_mission_in_json_and_exits_2_for_an_invalid_one() {
+    let (bad, text) = edited("check-json", "paper.toml", &[("leader = 5", "leader = 9")]);
+    let line = text.lines().position(|l| l == "leader = 9").map_or(0, |i| i + 1);
+    let out = bin().args(["check", "--json", "--no-run"]).arg(mission("paper.toml")).arg(&bad).output();
+    let Ok(out) = out else { panic!("could not run quadform") };
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.starts_with(&format!("error: {}:{line}:10: leader = 9 is not a vehicle", bad.display())), "{err}");
+    assert_eq!(err.lines().filter(|l| l.starts_with("error:")).count(), 1, "{err}");
+    let json: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap_or(serde_json::Value::Null);
+    assert_eq!(json[0]["valid"], true);
+    assert_eq!(json[0]["report"]["vehicles"], 5);
+    assert_eq!(json[0]["report"]["slots"]["min_slot_distance_m"], 0.5);
+    assert!(json[0]["report"]["quick_run"].is_null(), "--no-run");
+    assert_eq!(json[1]["valid"], false);
+    assert_eq!(json[1]["error"]["line"], line);
+    assert!(json[1]["error"]["hint"].is_string());
+}
+
+#[test]
+fn check_exits_1_when_the_quick_run_goes_past_a_limit() {
+    // Body rates capped at 20 °/s: the vehicles cannot turn as fast as the approach needs.
+    let (path, _) = edited(
+        "check-limits",
+        "paper-realistic.toml",
+        &[
+            ("body_rate_max_dps = [720.0, 720.0, 200.0]", "body_rate_max_dps = [20.0, 20.0, 20.0]"),
+            ("duration_s = 9.5", "duration_s = 1.0"),
+        ],
+    );
+    let out = bin().args(["check", "--json", "--full"]).arg(&path).output();
+    let Ok(out) = out else { panic!("could not run quadform") };
+    assert_eq!(out.status.code(), Some(1), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("goes past the vehicle limits"));
+    let json: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap_or(serde_json::Value::Null);
+    let q = &json[0]["report"]["quick_run"];
+    assert_eq!(q["within_limits"], false);
+    assert_eq!(q["shortened"], false, "--full");
+    assert_eq!(q["simulated_s"], 1.0);
+    assert!(q["over_limits"].as_array().is_some_and(|v| !v.is_empty()));
+}
+
+#[test]
+fn check_shortens_a_big_mission_to_its_budget_and_says_so() {
+    let out = bin().args(["check", "--json", "--budget-s", "0.3"]).arg(mission("swarm-255.toml")).output();
+    let Ok(out) = out else { panic!("could not run quadform") };
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    let json: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap_or(serde_json::Value::Null);
+    let r = &json[0]["report"];
+    assert_eq!(r["vehicles"], 255);
+    assert_eq!(r["leader"], 120);
+    assert_eq!(r["topology"]["edges"], 254);
+    let q = &r["quick_run"];
+    let simulated = q["simulated_s"].as_f64().unwrap_or(f64::NAN);
+    assert!(simulated > 0.0 && simulated <= 30.0, "{q}");
+    assert_eq!(q["shortened"], simulated < 30.0);
+    assert_eq!(q["within_limits"], true);
 }

@@ -2,6 +2,7 @@
 //! calls the library, writes its outputs and reports progress; none holds control logic.
 
 pub mod bench;
+pub mod check;
 pub mod fly;
 pub mod sim;
 pub mod simulate;

@@ -1,0 +1,474 @@
+//! `quadform check`: what a valid mission will do, before anything flies.
+//!
+//! Two halves, both pure. [`Report::new`] reads the mission alone: the vehicles, the
+//! formation's slots, the topology, the leader's path sampled over the whole mission, the
+//! timing and the profile. [`QuickRun::new`] reads a lockstep run of it (the command runs it:
+//! the clock decides how much of the mission fits the time budget, see [`plan`]) for the
+//! predicted peaks, the limits, the closest approach and any divergence. The command only
+//! runs, times and prints; the text and the JSON are built here so that tests can read them.
+
+use std::fmt::Write as _;
+
+use nalgebra::Vector3;
+use serde::Serialize;
+
+use crate::control::Topology;
+use crate::lockstep::RunResult;
+use crate::metrics::min_pairwise_distance;
+use crate::mission::{Mission, MissionError};
+use crate::record::summary::Summary;
+use crate::trajectory::Trajectory;
+
+/// Most points the leader's path is sampled at.
+const MAX_PATH_SAMPLES: usize = 20_000;
+/// Most rows (vehicles × times) the quick run records for the closest approach.
+const MAX_RUN_SAMPLES: f64 = 200_000.0;
+
+/// An axis-aligned box, m (NED).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct BoundingBox {
+    pub min_m: [f64; 3],
+    pub max_m: [f64; 3],
+}
+
+impl BoundingBox {
+    /// The box around `points` (all zeros when there are none).
+    pub fn around<'a>(points: impl IntoIterator<Item = &'a Vector3<f64>>) -> Self {
+        let mut lo = Vector3::repeat(f64::INFINITY);
+        let mut hi = Vector3::repeat(f64::NEG_INFINITY);
+        for p in points {
+            lo = lo.inf(p);
+            hi = hi.sup(p);
+        }
+        if lo.x > hi.x {
+            return Self { min_m: [0.0; 3], max_m: [0.0; 3] };
+        }
+        Self { min_m: lo.into(), max_m: hi.into() }
+    }
+
+    fn text(&self) -> String {
+        let axis = |k: usize| format!("{:.2}…{:.2}", self.min_m[k], self.max_m[k]);
+        format!("x {}, y {}, z {} m", axis(0), axis(1), axis(2))
+    }
+}
+
+/// The formation's slots.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SlotReport {
+    /// Around every offset `δ_i`.
+    pub offsets: BoundingBox,
+    /// Smallest distance between two slots, m.
+    pub min_slot_distance_m: f64,
+}
+
+/// Who hears whom.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TopologyReport {
+    /// `"complete"` or `"edges"`.
+    pub kind: String,
+    /// Directed links (`to` hears `from`); a complete topology of n has n(n − 1).
+    pub edges: usize,
+    /// Every follower hears the leader through some chain.
+    pub all_reachable: bool,
+    /// The followers that do not (ids).
+    pub unreachable: Vec<u8>,
+    /// The longest of the shortest chains from the leader to a follower, links.
+    pub max_hops: usize,
+}
+
+/// The leader's path over the whole mission, sampled.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TrajectoryReport {
+    /// The trajectory's kind, as the mission spells it (`"circle"`, `"fixed"`, …).
+    pub kind: String,
+    pub extent: BoundingBox,
+    pub peak_speed_mps: f64,
+    pub peak_accel_mps2: f64,
+    /// How many points the figures above come from.
+    pub samples: usize,
+}
+
+/// The vehicle's limits (`None`: unlimited).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ProfileReport {
+    /// `"ideal"` or `"realistic"`.
+    pub kind: String,
+    pub thrust_max_n: Option<f64>,
+    pub thrust_to_weight: Option<f64>,
+    pub tilt_max_deg: Option<f64>,
+}
+
+/// What the mission alone says.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Report {
+    pub name: String,
+    pub description: String,
+    pub vehicles: usize,
+    /// MAVLink system ids, in order.
+    pub ids: Vec<u8>,
+    pub leader: u8,
+    pub slots: SlotReport,
+    pub topology: TopologyReport,
+    pub trajectory: TrajectoryReport,
+    pub duration_s: f64,
+    pub control_rate_hz: f64,
+    pub physics_dt_s: f64,
+    pub profile: ProfileReport,
+    /// The lockstep run's predictions (`None` until it has run).
+    pub quick_run: Option<QuickRun>,
+}
+
+/// A vehicle that stopped being finite, and when.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Divergence {
+    pub vehicle: u8,
+    pub t_s: f64,
+}
+
+/// What a lockstep run of the mission predicts.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct QuickRun {
+    /// Simulated time, s: the whole mission, or its first part when `shortened`.
+    pub simulated_s: f64,
+    /// True when only the first `simulated_s` of the mission fitted the time budget.
+    pub shortened: bool,
+    pub wall_time_s: f64,
+    pub peak_thrust_n: f64,
+    /// The vehicle (id) that needed it.
+    pub peak_thrust_vehicle: u8,
+    pub peak_tilt_deg: f64,
+    pub peak_tilt_vehicle: u8,
+    /// Thrust, tilt, body rates and torques all within the profile's limits, every vehicle.
+    pub within_limits: bool,
+    /// The vehicles (ids) that went past a limit.
+    pub over_limits: Vec<u8>,
+    /// Smallest distance between two vehicles over the recorded samples, m.
+    pub min_pairwise_distance_m: f64,
+    /// The rate those samples were taken at, Hz.
+    pub sample_rate_hz: f64,
+    /// Largest follower formation error at the end of the run, m.
+    pub formation_error_end_m: f64,
+    /// First time after which the formation error stays within 5 cm, s.
+    pub settling_time_5cm_s: Option<f64>,
+    pub diverged: Option<Divergence>,
+}
+
+/// Where the mission file's problem is (`--json`).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ErrorReport {
+    pub line: usize,
+    pub column: usize,
+    pub message: String,
+    pub hint: Option<String>,
+}
+
+/// One mission's verdict (`--json`): the error, or the report.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Outcome {
+    pub path: String,
+    pub valid: bool,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub error: Option<ErrorReport>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub report: Option<Report>,
+}
+
+impl Outcome {
+    /// The verdict on a mission that failed to load.
+    pub fn invalid(path: &str, e: &MissionError) -> Self {
+        let error = ErrorReport { line: e.line, column: e.column, message: e.message.clone(), hint: e.hint.clone() };
+        Self { path: path.to_string(), valid: false, error: Some(error), report: None }
+    }
+
+    /// The verdict on a mission that loaded.
+    pub fn valid(path: &str, report: Report) -> Self {
+        Self { path: path.to_string(), valid: true, error: None, report: Some(report) }
+    }
+}
+
+/// How long a quick run should simulate.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RunPlan {
+    /// Simulated time, s (a whole number of control periods).
+    pub duration_s: f64,
+    pub shortened: bool,
+    /// Output sample rate for the closest approach, Hz.
+    pub sample_rate_hz: f64,
+}
+
+/// The longest run of `mission` that fits `budget_s` of wall time at `ns_per_vehicle_step`
+/// (measured by the caller), at least ten control periods; and a sample rate that keeps the
+/// recorded rows (and the pairwise distances over them) bounded.
+pub fn plan(mission: &Mission, ns_per_vehicle_step: f64, budget_s: f64) -> RunPlan {
+    let n = mission.vehicle_count() as f64;
+    let period = 1.0 / mission.control_rate_hz;
+    let affordable_steps = budget_s.max(0.0) * 1e9 / (ns_per_vehicle_step.max(1e-3) * n);
+    let affordable_periods = (affordable_steps * mission.physics_dt_s / period).floor().max(10.0);
+    let duration_s = (affordable_periods / mission.control_rate_hz).min(mission.duration_s);
+    let shortened = duration_s < mission.duration_s - 1e-9;
+    let sample_rate_hz =
+        mission.sample_rate_hz.min(MAX_RUN_SAMPLES / (n * duration_s)).max(1.0).min(1.0 / mission.physics_dt_s);
+    RunPlan { duration_s, shortened, sample_rate_hz }
+}
+
+impl Report {
+    /// Everything that can be said of `mission` without flying it.
+    pub fn new(mission: &Mission) -> Self {
+        let offsets: Vec<Vector3<f64>> = mission.vehicles.iter().map(|v| v.offset_m).collect();
+        let p = &mission.profile;
+        let weight_n = mission.airframe.mass_kg * mission.airframe.gravity_mps2;
+        let limited = |x: f64| x.is_finite().then_some(x);
+        Report {
+            name: mission.name.clone(),
+            description: mission.description.clone(),
+            vehicles: mission.vehicle_count(),
+            ids: mission.vehicles.iter().map(|v| v.id).collect(),
+            leader: mission.vehicles[mission.leader].id,
+            slots: SlotReport {
+                offsets: BoundingBox::around(&offsets),
+                min_slot_distance_m: min_pairwise_distance(&offsets),
+            },
+            topology: topology_report(mission),
+            trajectory: trajectory_report(&mission.trajectory, mission.duration_s, mission.control_rate_hz),
+            duration_s: mission.duration_s,
+            control_rate_hz: mission.control_rate_hz,
+            physics_dt_s: mission.physics_dt_s,
+            profile: ProfileReport {
+                kind: if p.is_ideal() { "ideal" } else { "realistic" }.to_string(),
+                thrust_max_n: limited(p.thrust_max_n),
+                thrust_to_weight: limited(p.thrust_max_n / weight_n),
+                tilt_max_deg: limited(p.tilt_max_rad.to_degrees()),
+            },
+            quick_run: None,
+        }
+    }
+
+    /// Fine to fly: the quick run (when there is one) stayed within the limits and finite.
+    pub fn passes(&self) -> bool {
+        self.quick_run.as_ref().is_none_or(|q| q.within_limits && q.diverged.is_none())
+    }
+
+    /// The human-readable summary, one aspect a line.
+    pub fn text(&self, path: &str) -> String {
+        let mut s = String::new();
+        let _ = writeln!(s, "{path}: valid mission \"{}\"", self.name);
+        if !self.description.is_empty() {
+            let _ = writeln!(s, "  about       {}", self.description);
+        }
+        let _ = writeln!(s, "  vehicles    {} (ids {}), leader {}", self.vehicles, id_ranges(&self.ids), self.leader);
+        let _ = writeln!(
+            s,
+            "  slots       {}; closest two {:.3} m apart",
+            self.slots.offsets.text(),
+            self.slots.min_slot_distance_m
+        );
+        let t = &self.topology;
+        let reach = if t.all_reachable {
+            format!("every follower hears the leader (at most {} hop{})", t.max_hops, plural(t.max_hops))
+        } else {
+            format!("NOT REACHABLE: vehicles {}", id_ranges(&t.unreachable))
+        };
+        let _ = writeln!(s, "  topology    {}, {} directed link{}; {reach}", t.kind, t.edges, plural(t.edges));
+        let tr = &self.trajectory;
+        let _ = writeln!(
+            s,
+            "  trajectory  {}: {}; peak speed {:.2} m/s, peak acceleration {:.2} m/s² ({} samples)",
+            tr.kind,
+            tr.extent.text(),
+            tr.peak_speed_mps,
+            tr.peak_accel_mps2,
+            tr.samples
+        );
+        let _ = writeln!(
+            s,
+            "  timing      {} s, control at {} Hz, physics step {} ms",
+            short(self.duration_s),
+            short(self.control_rate_hz),
+            short(self.physics_dt_s * 1e3)
+        );
+        let pr = &self.profile;
+        let limits = match (pr.thrust_max_n, pr.thrust_to_weight, pr.tilt_max_deg) {
+            (Some(t), Some(w), Some(tilt)) => {
+                format!("thrust ≤ {t:.2} N (thrust-to-weight {w:.2}), tilt ≤ {tilt:.1}°")
+            }
+            _ => "no limits".to_string(),
+        };
+        let _ = writeln!(s, "  profile     {}: {limits}", pr.kind);
+        if let Some(q) = &self.quick_run {
+            let span = if q.shortened {
+                format!(
+                    "the first {} s of {} s (shortened to fit the time budget)",
+                    short(q.simulated_s),
+                    short(self.duration_s)
+                )
+            } else {
+                format!("the whole {} s", short(q.simulated_s))
+            };
+            let _ = writeln!(
+                s,
+                "  quick run   {span}, in {:.2} s: peak thrust {:.2} N (vehicle {}), peak tilt {:.1}° (vehicle {})",
+                q.wall_time_s, q.peak_thrust_n, q.peak_thrust_vehicle, q.peak_tilt_deg, q.peak_tilt_vehicle
+            );
+            let within = if q.within_limits {
+                "yes".to_string()
+            } else {
+                format!("NO (vehicles {})", id_ranges(&q.over_limits))
+            };
+            let settled = q.settling_time_5cm_s.map_or("never".to_string(), |t| format!("at {t:.2} s"));
+            let _ = writeln!(
+                s,
+                "              within limits: {within}; closest approach {:.3} m (sampled at {} Hz); settles to 5 cm {settled}, error at the end {:.3} cm",
+                q.min_pairwise_distance_m,
+                short(q.sample_rate_hz),
+                q.formation_error_end_m * 100.0
+            );
+            if let Some(d) = q.diverged {
+                let _ = writeln!(s, "              DIVERGED: vehicle {} at t = {:.3} s", d.vehicle, d.t_s);
+            }
+        }
+        s
+    }
+}
+
+impl QuickRun {
+    /// The predictions of `result`, a run of `mission` (already shortened to what ran),
+    /// sampled at `plan.sample_rate_hz`, that took `wall_time_s`.
+    pub fn new(mission: &Mission, result: &RunResult, plan: &RunPlan, wall_time_s: f64) -> Self {
+        let summary = Summary::new(mission, result, wall_time_s);
+        let id = |i: usize| mission.vehicles.get(i).map_or(0, |v| v.id);
+        let argmax = |key: &dyn Fn(usize) -> f64| {
+            (0..result.peaks.len()).max_by(|&a, &b| key(a).total_cmp(&key(b))).unwrap_or(0)
+        };
+        let thrust = argmax(&|i| result.peaks[i].thrust_n);
+        let tilt = argmax(&|i| result.peaks[i].tilt_rad);
+        let over_limits = mission
+            .vehicles
+            .iter()
+            .filter(|v| summary.per_vehicle.get(&v.id.to_string()).is_some_and(|s| !s.within_limits))
+            .map(|v| v.id)
+            .collect();
+        QuickRun {
+            simulated_s: plan.duration_s,
+            shortened: plan.shortened,
+            wall_time_s,
+            peak_thrust_n: result.peaks.get(thrust).map_or(0.0, |p| p.thrust_n),
+            peak_thrust_vehicle: id(thrust),
+            peak_tilt_deg: result.peaks.get(tilt).map_or(0.0, |p| p.tilt_rad.to_degrees()),
+            peak_tilt_vehicle: id(tilt),
+            within_limits: summary.within_limits,
+            over_limits,
+            min_pairwise_distance_m: summary.min_pairwise_distance_m,
+            sample_rate_hz: plan.sample_rate_hz,
+            formation_error_end_m: result.ticks.last().map_or(f64::NAN, |m| m.formation_error_m),
+            settling_time_5cm_s: summary.settling_time_5cm_s,
+            diverged: result.diverged.map(|(i, t_s)| Divergence { vehicle: id(i), t_s }),
+        }
+    }
+}
+
+/// At most three decimals, no trailing zeros: `3.949`, `9.5`, `30`.
+fn short(x: f64) -> String {
+    let s = format!("{x:.3}");
+    s.trim_end_matches('0').trim_end_matches('.').to_string()
+}
+
+fn plural(n: usize) -> &'static str {
+    if n == 1 {
+        ""
+    } else {
+        "s"
+    }
+}
+
+/// `1–5, 7, 9–10`.
+pub fn id_ranges(ids: &[u8]) -> String {
+    let mut sorted = ids.to_vec();
+    sorted.sort_unstable();
+    let mut parts = Vec::new();
+    let mut i = 0;
+    while i < sorted.len() {
+        let mut j = i;
+        while j + 1 < sorted.len() && sorted[j + 1] == sorted[j].saturating_add(1) {
+            j += 1;
+        }
+        parts.push(if j == i { sorted[i].to_string() } else { format!("{}–{}", sorted[i], sorted[j]) });
+        i = j + 1;
+    }
+    parts.join(", ")
+}
+
+fn topology_report(mission: &Mission) -> TopologyReport {
+    let n = mission.vehicle_count();
+    let id = |i: usize| mission.vehicles[i].id;
+    let unreachable: Vec<u8> = mission.topology.unreachable_from(mission.leader, n).into_iter().map(id).collect();
+    let (kind, edges, max_hops) = match &mission.topology {
+        Topology::Complete => ("complete", n * n.saturating_sub(1), usize::from(n > 1)),
+        Topology::Graph { neighbours } => {
+            ("edges", neighbours.iter().map(Vec::len).sum(), max_hops(neighbours, mission.leader))
+        }
+    };
+    TopologyReport { kind: kind.to_string(), edges, all_reachable: unreachable.is_empty(), unreachable, max_hops }
+}
+
+/// Breadth-first from the leader along "i hears j": the largest number of links to a
+/// reachable follower.
+fn max_hops(neighbours: &[Vec<usize>], leader: usize) -> usize {
+    let mut depth = vec![usize::MAX; neighbours.len()];
+    let Some(d) = depth.get_mut(leader) else { return 0 };
+    *d = 0;
+    let mut frontier = vec![leader];
+    let mut hops = 0;
+    while !frontier.is_empty() {
+        let mut next = Vec::new();
+        for (i, heard) in neighbours.iter().enumerate() {
+            if depth[i] == usize::MAX && heard.iter().any(|j| frontier.contains(j)) {
+                depth[i] = hops + 1;
+                next.push(i);
+            }
+        }
+        if !next.is_empty() {
+            hops += 1;
+        }
+        frontier = next;
+    }
+    hops
+}
+
+/// The trajectory's kind as the mission spells it: its variant's name in kebab case. Read
+/// from `Debug` so that a new kind is named without a list here to keep up to date.
+pub fn trajectory_kind(t: &Trajectory) -> String {
+    let debug = format!("{t:?}");
+    let name = debug.split(|c: char| !c.is_alphanumeric()).next().unwrap_or("");
+    let mut kebab = String::new();
+    for (k, c) in name.chars().enumerate() {
+        if c.is_uppercase() && k > 0 {
+            kebab.push('-');
+        }
+        kebab.extend(c.to_lowercase());
+    }
+    kebab
+}
+
+/// Sample `t` at the control rate over `[0, duration_s]` (at most [`MAX_PATH_SAMPLES`] points,
+/// both ends included).
+fn trajectory_report(t: &Trajectory, duration_s: f64, control_rate_hz: f64) -> TrajectoryReport {
+    let intervals = ((duration_s * control_rate_hz).ceil() as usize).clamp(1, MAX_PATH_SAMPLES - 1);
+    let mut points = Vec::with_capacity(intervals + 1);
+    let (mut speed, mut accel) = (0.0_f64, 0.0_f64);
+    for k in 0..=intervals {
+        let s = t.sample(duration_s * k as f64 / intervals as f64);
+        points.push(s.position_m);
+        speed = speed.max(s.velocity_mps.norm());
+        accel = accel.max(s.accel_mps2.norm());
+    }
+    TrajectoryReport {
+        kind: trajectory_kind(t),
+        extent: BoundingBox::around(&points),
+        peak_speed_mps: speed,
+        peak_accel_mps2: accel,
+        samples: points.len(),
+    }
+}
+
+#[cfg(test)]
+mod tests;
