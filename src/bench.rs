@@ -47,7 +47,7 @@ pub fn synthetic_mission(n: usize, realistic: bool, duration_s: f64) -> Mission 
                 attitude: UnitQuaternion::identity(),
                 body_rate_radps: Vector3::zeros(),
             };
-            MissionVehicle { id: (i + 1).min(255) as u8, initial_state, offset_m: offset }
+            MissionVehicle { id: (i + 1).min(255) as u8, initial_state, offset_m: offset, slot_m: offset }
         })
         .collect();
     Mission {
@@ -70,6 +70,7 @@ pub fn synthetic_mission(n: usize, realistic: bool, duration_s: f64) -> Mission 
         leader: 0,
         vehicles,
         topology: Topology::Complete,
+        formation_frame: crate::control::FormationFrame::Fixed,
         trajectory,
         centre_feedforward: crate::control::CentreFeedforward::Solved,
     }

@@ -138,7 +138,8 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
     let sample_rate = options.sample_rate_hz.unwrap_or(mission.sample_rate_hz);
     let steps_per_sample = ((1.0 / (sample_rate * dt)).round() as usize).max(1);
     let n = mission.vehicle_count();
-    let offsets: Vec<Vector3<f64>> = mission.vehicles.iter().map(|v| v.offset_m).collect();
+    let mut offsets: Vec<Vector3<f64>> = mission.vehicles.iter().map(|v| v.offset_m).collect();
+    let turning = mission.formation_frame != crate::control::FormationFrame::Fixed;
 
     let mut vehicles = vehicles_for(mission);
     let mut controller = controller_for(mission);
@@ -176,8 +177,6 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
         for (p, s) in positions.iter_mut().zip(&states) {
             *p = s.position_m;
         }
-        let (err, lead) = formation_errors(&positions, &offsets, mission.leader);
-        tick_metrics.push(TickMetrics { t_s: t, formation_error_m: err, centroid_to_leader_m: lead });
 
         let leader_ref = mission.trajectory.sample(t);
         let commands = controller.tick(&states, &leader_ref, mission.yaw_rad);
@@ -185,6 +184,14 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
             v.command(c.setpoint);
             *r = c.reference_position_m;
         }
+        // A turning formation is judged against the slots flown now.
+        if turning {
+            for (o, flown) in offsets.iter_mut().zip(controller.offsets()) {
+                *o = flown.position_m;
+            }
+        }
+        let (err, lead) = formation_errors(&positions, &offsets, mission.leader);
+        tick_metrics.push(TickMetrics { t_s: t, formation_error_m: err, centroid_to_leader_m: lead });
         if tick == 0 && options.record_samples {
             record(&mut samples, 0.0, &vehicles, &references);
         }
@@ -223,6 +230,9 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
     let final_states: Vec<RigidBodyState> = vehicles.iter().map(|v| v.state).collect();
     for (p, s) in positions.iter_mut().zip(&final_states) {
         *p = s.position_m;
+    }
+    if turning {
+        controller.offset_positions_for(&mission.trajectory.sample(step as f64 * dt), &mut offsets);
     }
     let (err, lead) = formation_errors(&positions, &offsets, mission.leader);
     tick_metrics.push(TickMetrics { t_s: step as f64 * dt, formation_error_m: err, centroid_to_leader_m: lead });

@@ -9,11 +9,13 @@
 
 pub mod attitude_reference;
 pub mod consensus;
+pub mod frame;
 pub mod position;
 pub mod saturation;
 pub mod tick;
 
 pub use consensus::Topology;
+pub use frame::FormationFrame;
 pub use position::PositionGains;
 pub use saturation::ThrustLimits;
 pub use tick::{CentreFeedforward, FormationController, FormationSpec, Offset, VehicleCommand};

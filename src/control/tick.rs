@@ -15,6 +15,12 @@
 //! `present: false` for the shell to skip (it sends that vehicle to hold). A gone leader is
 //! replaced by a virtual one that shares the reference itself, so the followers keep flying the
 //! mission. Lockstep never calls it, and with everyone present a tick is bit for bit what it was.
+//!
+//! **Turning formations.** With [`FormationFrame::Velocity`] the slots turn with the leader
+//! reference's direction of travel ([`super::frame`]): each tick starts by turning them, and the
+//! offsets' rates `δ̇, δ̈, δ⃛` enter the consensus, the position law and the feed-forward as a
+//! fixed offset's zeros did. The heading held when the reference is slow is the only other
+//! state the controller keeps; with a fixed frame a tick is what it was.
 
 // Vehicles are indexed across several parallel arrays; index loops say so most plainly.
 #![allow(clippy::needless_range_loop)]
@@ -24,6 +30,7 @@ use quadform_sim::{AttitudeSetpoint, RigidBodyState};
 
 use super::attitude_reference::attitude_reference;
 use super::consensus::{centre_estimates_among, solve_centre_derivative_among, Contribution, Membership, Topology};
+use super::frame::{rotate, velocity_heading, FormationFrame, Heading};
 use super::position::{feedback, specific_thrust, PositionGains};
 use super::saturation::ThrustLimits;
 use crate::trajectory::TrajectorySample;
@@ -37,6 +44,8 @@ pub struct Offset {
     pub velocity_mps: Vector3<f64>,
     /// `δ̈_i`, m/s².
     pub accel_mps2: Vector3<f64>,
+    /// `δ⃛_i`, m/s³ (enters the body-rate feed-forward).
+    pub jerk_mps3: Vector3<f64>,
 }
 
 impl Offset {
@@ -82,8 +91,11 @@ pub enum CentreFeedforward {
 pub struct FormationSpec {
     /// Index of the leader (0-based).
     pub leader: usize,
-    /// Offsets, one per vehicle (the leader's is normally zero).
+    /// Offsets, one per vehicle (the leader's is normally zero), in the formation frame: NED
+    /// for [`FormationFrame::Fixed`], turned each tick otherwise.
     pub offsets: Vec<Offset>,
+    /// How the offsets turn (see [`super::frame`]).
+    pub frame: FormationFrame,
     /// Communication topology.
     pub topology: Topology,
     /// How the centre's acceleration is fed forward.
@@ -130,6 +142,9 @@ pub struct FormationController {
     thrust: Vec<Vector3<f64>>,
     limited: Vec<bool>,
     commands: Vec<VehicleCommand>,
+    // The offsets flown this tick (NED) and the heading a velocity frame holds when slow.
+    offsets: Vec<Offset>,
+    held_heading_rad: f64,
     // Who is there (set_present), and what that makes each vehicle in the consensus.
     present: Vec<bool>,
     membership: Vec<Membership>,
@@ -157,6 +172,13 @@ impl FormationController {
         let present = vec![true; n];
         let mut membership = vec![Membership::Joined; n];
         spec.topology.memberships(spec.leader, &present, &mut membership);
+        let (offsets, held_heading_rad) = match spec.frame {
+            FormationFrame::Fixed => (spec.offsets.clone(), 0.0),
+            FormationFrame::Velocity { initial_heading_rad, .. } => {
+                let h = Heading { angle_rad: initial_heading_rad, ..Heading::default() };
+                (spec.offsets.iter().map(|o| rotate(&o.position_m, &h)).collect(), initial_heading_rad)
+            }
+        };
         Self {
             spec,
             gains,
@@ -175,6 +197,8 @@ impl FormationController {
             thrust: zero,
             limited: vec![false; n],
             commands: vec![idle; n],
+            offsets,
+            held_heading_rad,
             present,
             membership,
         }
@@ -228,6 +252,27 @@ impl FormationController {
         &self.spec
     }
 
+    /// The offsets (NED) flown at the last tick: the spec's for a fixed frame, turned with the
+    /// leader's direction for a velocity frame (the spec's turned by the initial heading before
+    /// the first tick).
+    pub fn offsets(&self) -> &[Offset] {
+        &self.offsets
+    }
+
+    /// The offset positions (NED) a tick for `leader_ref` would fly, without ticking: what a
+    /// shell judges the formation against between ticks (e.g. a run's final state).
+    pub fn offset_positions_for(&self, leader_ref: &TrajectorySample, out: &mut [Vector3<f64>]) {
+        let h = match self.spec.frame {
+            FormationFrame::Fixed => None,
+            FormationFrame::Velocity { min_speed_mps, .. } => {
+                Some(velocity_heading(leader_ref, min_speed_mps, self.held_heading_rad).0)
+            }
+        };
+        for (o, slot) in out.iter_mut().zip(&self.spec.offsets) {
+            *o = h.map_or(slot.position_m, |h| rotate(&slot.position_m, &h).position_m);
+        }
+    }
+
     /// One tick: `states[i]` is vehicle `i`'s freshest state, `leader_ref` the leader's
     /// trajectory now, `yaw_rad` the heading every vehicle holds (ψ_d; 0 in the paper).
     /// The states of vehicles marked gone ([`FormationController::set_present`]) are not read.
@@ -242,7 +287,16 @@ impl FormationController {
         let leader = self.spec.leader;
         let g = self.gravity_mps2;
 
-        let lead_offset = self.spec.offsets[leader];
+        // 0. The formation frame: turn the slots with the leader's direction (no-op when fixed).
+        if let FormationFrame::Velocity { min_speed_mps, .. } = self.spec.frame {
+            let (h, held) = velocity_heading(leader_ref, min_speed_mps, self.held_heading_rad);
+            self.held_heading_rad = held;
+            for (o, slot) in self.offsets.iter_mut().zip(&self.spec.offsets) {
+                *o = rotate(&slot.position_m, &h);
+            }
+        }
+
+        let lead_offset = self.offsets[leader];
         let leader_here = self.present[leader];
 
         // 1. What each vehicle shares: its own centre estimate ξ_j − δ_j (eq. 21–23). A gone
@@ -250,7 +304,7 @@ impl FormationController {
         //    which is also the placeholder for a gone follower (never read by anyone).
         for j in 0..n {
             if self.present[j] {
-                let o = &self.spec.offsets[j];
+                let o = &self.offsets[j];
                 self.shared_pos[j] = states[j].position_m - o.position_m;
                 self.shared_vel[j] = states[j].velocity_mps - o.velocity_mps;
             } else {
@@ -271,7 +325,7 @@ impl FormationController {
                 self.feedback_jerk[i] = Vector3::zeros();
                 continue;
             }
-            let o = if i == leader { Offset::default() } else { self.spec.offsets[i] };
+            let o = if i == leader { Offset::default() } else { self.offsets[i] };
             let z1 = states[i].position_m - self.centre_pos[i] - o.position_m;
             let e_dot = states[i].velocity_mps - self.centre_vel[i] - o.velocity_mps;
             let out = feedback(&self.gains, &z1, &e_dot);
@@ -286,13 +340,13 @@ impl FormationController {
         let lead_accel = Vector3::new(-lead_u.x, -lead_u.y, g - lead_u.z);
         // A virtual leader flies the reference exactly, without limits.
         let leader_share =
-            if leader_here { lead_accel } else { leader_ref.accel_mps2 } - self.spec.offsets[leader].accel_mps2;
+            if leader_here { lead_accel } else { leader_ref.accel_mps2 } - self.offsets[leader].accel_mps2;
         match self.spec.centre_feedforward {
             CentreFeedforward::Solved => {}
             CentreFeedforward::Leader => {
                 // The leader's reference acceleration carried through the topology, without the
                 // followers' feedback: exact once formed, and no fast loop through the others.
-                let lead = leader_ref.accel_mps2 - self.spec.offsets[leader].accel_mps2;
+                let lead = leader_ref.accel_mps2 - self.offsets[leader].accel_mps2;
                 let contribution = |_: usize, _: &Vector3<f64>| Contribution::Linear(Vector3::zeros());
                 solve_centre_derivative_among(
                     &self.spec.topology,
@@ -311,7 +365,7 @@ impl FormationController {
                     self.realized[j] = if j == leader {
                         leader_share
                     } else {
-                        self.commands[j].accel_cmd_mps2 - self.spec.offsets[j].accel_mps2
+                        self.commands[j].accel_cmd_mps2 - self.offsets[j].accel_mps2
                     };
                 }
                 centre_estimates_among(&self.spec.topology, &self.membership, &self.realized, &mut self.centre_acc);
@@ -319,7 +373,7 @@ impl FormationController {
             CentreFeedforward::None => self.centre_acc.iter_mut().for_each(|a| *a = Vector3::zeros()),
         }
         if self.spec.centre_feedforward == CentreFeedforward::Solved {
-            let (vehicles, offsets, feedback) = (&self.vehicles, &self.spec.offsets, &self.feedback);
+            let (vehicles, offsets, feedback) = (&self.vehicles, &self.offsets, &self.feedback);
             let contribution = |j: usize, x: &Vector3<f64>| {
                 let d = offsets[j].accel_mps2;
                 let wanted = x + d + feedback[j];
@@ -353,7 +407,7 @@ impl FormationController {
             let wanted = if j == leader {
                 leader_ref.accel_mps2 + self.feedback[j]
             } else {
-                self.centre_acc[j] + self.spec.offsets[j].accel_mps2 + self.feedback[j]
+                self.centre_acc[j] + self.offsets[j].accel_mps2 + self.feedback[j]
             };
             self.demand[j] = specific_thrust(g, &wanted);
             let (u, limited) =
@@ -370,7 +424,7 @@ impl FormationController {
                 &self.spec.topology,
                 &self.membership,
                 leader,
-                leader_ref.jerk_mps3,
+                leader_ref.jerk_mps3 - self.offsets[leader].jerk_mps3,
                 contribution,
                 &mut self.centre_jerk,
                 &mut self.realized,
@@ -387,11 +441,11 @@ impl FormationController {
                 }
             };
             let leader_jerk = if !leader_here {
-                leader_ref.jerk_mps3
+                leader_ref.jerk_mps3 - lead_offset.jerk_mps3
             } else if lead_limited {
                 Vector3::zeros()
             } else {
-                leader_ref.jerk_mps3 + self.feedback_jerk[leader]
+                leader_ref.jerk_mps3 + self.feedback_jerk[leader] - lead_offset.jerk_mps3
             };
             solve_centre_derivative_among(
                 &self.spec.topology,
@@ -411,7 +465,7 @@ impl FormationController {
             let is_leader = i == leader;
             if !self.present[i] {
                 // Its nominal slot around the mission's centre, and a level hover.
-                let slot = self.spec.offsets[i];
+                let slot = self.offsets[i];
                 let att = attitude_reference(&self.thrust[i], &Vector3::zeros(), yaw_rad, 0.0);
                 self.commands[i] = VehicleCommand {
                     setpoint: AttitudeSetpoint {
@@ -427,8 +481,8 @@ impl FormationController {
                 };
                 continue;
             }
-            let o = if is_leader { Offset::default() } else { self.spec.offsets[i] };
-            let ref_jerk = if is_leader { leader_ref.jerk_mps3 } else { self.centre_jerk[i] };
+            let o = if is_leader { Offset::default() } else { self.offsets[i] };
+            let ref_jerk = if is_leader { leader_ref.jerk_mps3 } else { self.centre_jerk[i] + o.jerk_mps3 };
             let (u, limited) = (self.thrust[i], self.limited[i]);
             let u_dot = self.vehicles[i].limits.rate_of_change(&self.demand[i], &-(ref_jerk + self.feedback_jerk[i]));
             let att = attitude_reference(&u, &u_dot, yaw_rad, 0.0);
@@ -490,6 +544,7 @@ mod tests {
             offsets: offsets.into_iter().map(Offset::fixed).collect(),
             topology,
             centre_feedforward: CentreFeedforward::Solved,
+            frame: FormationFrame::Fixed,
         };
         FormationController::new(
             spec,
@@ -540,7 +595,7 @@ mod tests {
             let offsets = vec![Vector3::zeros(), Vector3::new(1.0, 0.0, 0.0), Vector3::new(0.0, 1.0, 0.0)];
             let limits = if limited { ThrustLimits::new(2.5 * 0.6 * G, 0.6, 1.0, G) } else { ThrustLimits::unlimited(G) };
             let topology = if sparse { Topology::from_edges(3, &[(0, 1), (1, 2)]) } else { Topology::Complete };
-            let spec = FormationSpec { leader: 0, offsets: offsets.into_iter().map(Offset::fixed).collect(), topology, centre_feedforward: CentreFeedforward::Solved };
+            let spec = FormationSpec { leader: 0, offsets: offsets.into_iter().map(Offset::fixed).collect(), topology, centre_feedforward: CentreFeedforward::Solved, frame: FormationFrame::Fixed };
             let mut c = FormationController::new(spec, PositionGains { approach_accel_mps2: if limited { 3.0 } else { f64::INFINITY }, ..PositionGains::paper() }, vec![VehicleModel { mass_kg: 0.6, limits }; 3], G);
             let states: Vec<_> = (0..3).map(|i| {
                 let mut s = RigidBodyState::at_rest(Vector3::new(p[3 * i], p[3 * i + 1], p[3 * i + 2]));
@@ -608,6 +663,7 @@ mod tests {
             offsets: offsets.into_iter().map(Offset::fixed).collect(),
             topology: Topology::Complete,
             centre_feedforward: CentreFeedforward::Solved,
+            frame: FormationFrame::Fixed,
         };
         let mut c = FormationController::new(
             spec,

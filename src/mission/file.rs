@@ -23,6 +23,9 @@ pub struct MissionFile {
     pub ground: Option<GroundSection>,
     #[serde(rename = "vehicle", default)]
     pub vehicles: Vec<S<VehicleSection>>,
+    /// The compact form: `count` vehicles instead of one `[[vehicle]]` table each.
+    #[serde(rename = "vehicles", default)]
+    pub vehicle_block: Option<S<VehiclesSection>>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -84,7 +87,19 @@ pub struct FormationSection {
     #[serde(default)]
     pub edges: Option<S<Vec<[i64; 2]>>>,
     #[serde(default)]
-    pub undirected: Option<bool>,
+    pub undirected: Option<S<bool>>,
+    #[serde(default)]
+    pub shape: Option<S<String>>,
+    #[serde(default)]
+    pub spacing_m: Option<S<f64>>,
+    #[serde(default)]
+    pub columns: Option<S<i64>>,
+    #[serde(default)]
+    pub angle_deg: Option<S<f64>>,
+    #[serde(default)]
+    pub frame: Option<S<String>>,
+    #[serde(default)]
+    pub frame_min_speed_mps: Option<S<f64>>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -115,4 +130,16 @@ pub struct VehicleSection {
     pub yaw_deg: Option<S<f64>>,
     #[serde(default)]
     pub offset_m: Option<S<Vec3>>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VehiclesSection {
+    pub count: S<i64>,
+    #[serde(default)]
+    pub first_id: Option<S<i64>>,
+    #[serde(default)]
+    pub start: Option<S<String>>,
+    #[serde(default)]
+    pub start_spacing_m: Option<S<f64>>,
 }

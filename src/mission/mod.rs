@@ -6,10 +6,12 @@
 
 mod error;
 mod file;
+mod formation;
+pub mod shapes;
 
 use std::path::Path;
 
-use nalgebra::{UnitQuaternion, Vector3};
+use nalgebra::Vector3;
 use quadform_sim::frame::STANDARD_GRAVITY_MPS2;
 use quadform_sim::{Airframe, AttitudeGains, Ground, Profile, RigidBodyState};
 
@@ -18,7 +20,7 @@ use file::{MissionFile, Vec3, S};
 
 use crate::control::saturation::TILT_MARGIN_RAD;
 use crate::control::tick::VehicleModel;
-use crate::control::{CentreFeedforward, FormationSpec, Offset, PositionGains, ThrustLimits, Topology};
+use crate::control::{CentreFeedforward, FormationFrame, FormationSpec, Offset, PositionGains, ThrustLimits, Topology};
 use crate::trajectory::Trajectory;
 
 /// One vehicle of a mission.
@@ -28,8 +30,10 @@ pub struct MissionVehicle {
     pub id: u8,
     /// Where and how it starts.
     pub initial_state: RigidBodyState,
-    /// Its slot: offset from the formation centre, m (NED).
+    /// Its slot: offset from the formation centre, m (NED; at t = 0 for a turning frame).
     pub offset_m: Vector3<f64>,
+    /// Its slot in the formation frame (x forward, y right), m: what a turning frame turns.
+    pub slot_m: Vector3<f64>,
 }
 
 /// A validated mission.
@@ -65,6 +69,8 @@ pub struct Mission {
     pub vehicles: Vec<MissionVehicle>,
     /// Who hears whom.
     pub topology: Topology,
+    /// How the slots turn (fixed, or with the leader's direction of travel).
+    pub formation_frame: FormationFrame,
     /// The leader's trajectory.
     pub trajectory: Trajectory,
     /// How followers feed their centre's acceleration forward.
@@ -120,9 +126,17 @@ impl Mission {
     pub fn formation_spec(&self) -> FormationSpec {
         FormationSpec {
             leader: self.leader,
-            offsets: self.vehicles.iter().map(|v| Offset::fixed(v.offset_m)).collect(),
+            offsets: self
+                .vehicles
+                .iter()
+                .map(|v| match self.formation_frame {
+                    FormationFrame::Fixed => Offset::fixed(v.offset_m),
+                    FormationFrame::Velocity { .. } => Offset::fixed(v.slot_m),
+                })
+                .collect(),
             topology: self.topology.clone(),
             centre_feedforward: self.centre_feedforward,
+            frame: self.formation_frame,
         }
     }
 
@@ -310,131 +324,10 @@ fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
     // [leader_trajectory]
     let trajectory = trajectory(loc, &f.leader_trajectory)?;
 
-    // [[vehicle]]
-    let n = f.vehicles.len();
-    if n < 2 {
-        let (line, column) = (1, 1);
-        return Err(MissionError {
-            path: loc.path.to_string(),
-            line,
-            column,
-            message: format!("a formation needs at least two [[vehicle]] entries, found {n}"),
-            hint: Some("add one [[vehicle]] table per vehicle, with id = 1, 2, …".to_string()),
-        });
-    }
-    if n > 255 {
-        return Err(loc.error(
-            f.vehicles[255].span(),
-            format!("{n} vehicles: MAVLink system ids are 8-bit, so at most 255 vehicles can share a network"),
-            None,
-        ));
-    }
-    let leader_id = *f.formation.leader.get_ref();
-    if leader_id < 1 || leader_id as usize > n {
-        return Err(loc.error(
-            f.formation.leader.span(),
-            format!("leader = {leader_id} is not a vehicle of this mission"),
-            Some(format!("use an id from 1 to {n}")),
-        ));
-    }
-    let leader = leader_id as usize - 1;
-    let mut vehicles: Vec<Option<MissionVehicle>> = vec![None; n];
-    for vs in &f.vehicles {
-        let v = vs.get_ref();
-        let id = *v.id.get_ref();
-        if id < 1 || id as usize > n {
-            return Err(loc.error(
-                v.id.span(),
-                format!("vehicle id {id} is out of range"),
-                Some(format!("ids run from 1 to the number of vehicles ({n}), each once")),
-            ));
-        }
-        let index = id as usize - 1;
-        if vehicles[index].is_some() {
-            return Err(loc.error(
-                v.id.span(),
-                format!("vehicle id {id} is used twice"),
-                Some("each [[vehicle]] needs its own id".to_string()),
-            ));
-        }
-        let offset_m = match &v.offset_m {
-            Some(o) => vector(loc, o, "offset_m")?,
-            None => Vector3::zeros(),
-        };
-        let sample = trajectory.sample(0.0);
-        let (position_m, default_velocity) = match &v.position_m {
-            Some(p) => (vector(loc, p, "position_m")?, Vector3::zeros()),
-            None if index == leader => (sample.position_m, sample.velocity_mps),
-            None => {
-                return Err(loc.error(
-                    vs.span(),
-                    format!("vehicle {id} has no position_m"),
-                    Some(
-                        "followers need a starting position; the leader starts on its trajectory when it has none"
-                            .to_string(),
-                    ),
-                ))
-            }
-        };
-        let velocity_mps = match &v.velocity_mps {
-            Some(p) => vector(loc, p, "velocity_mps")?,
-            None => default_velocity,
-        };
-        let yaw = match &v.yaw_deg {
-            Some(y) => finite(loc, y, "yaw_deg")?.to_radians(),
-            None => yaw_rad,
-        };
-        if let (Some(g), Some(p)) = (ground, &v.position_m) {
-            if position_m.z > g.z_m + 1e-9 {
-                return Err(loc.error(
-                    p.span(),
-                    format!(
-                        "vehicle {id} starts {:.3} m below the ground (z = {} > ground z_m = {})",
-                        position_m.z - g.z_m,
-                        position_m.z,
-                        g.z_m
-                    ),
-                    Some(
-                        "NED: z grows downwards; a vehicle on the ground has z = z_m, one in the air z < z_m"
-                            .to_string(),
-                    ),
-                ));
-            }
-        }
-        let initial_state = RigidBodyState {
-            position_m,
-            velocity_mps,
-            attitude: UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
-            body_rate_radps: Vector3::zeros(),
-        };
-        vehicles[index] = Some(MissionVehicle { id: id as u8, initial_state, offset_m });
-    }
-    let vehicles: Vec<MissionVehicle> = vehicles.into_iter().flatten().collect();
-    for i in 0..n {
-        for j in (i + 1)..n {
-            if (vehicles[i].offset_m - vehicles[j].offset_m).norm() < 1e-6 {
-                let span = f
-                    .vehicles
-                    .iter()
-                    .map(|v| v.get_ref())
-                    .find(|v| *v.id.get_ref() as usize == j + 1)
-                    .map_or(0..0, |v| v.offset_m.as_ref().map_or(v.id.span(), |o| o.span()));
-                return Err(loc.error(
-                    span,
-                    format!("vehicles {} and {} have the same slot (offset_m)", i + 1, j + 1),
-                    Some("two vehicles cannot hold one slot; give each its own offset_m".to_string()),
-                ));
-            }
-        }
-    }
-
-    // [formation]
-    let topology = topology(loc, &f.formation, n)?;
-    let cut_off = topology.unreachable_from(leader, n);
-    if !cut_off.is_empty() {
-        let ids: Vec<String> = cut_off.iter().map(|i| (i + 1).to_string()).collect();
-        return Err(loc.error(f.formation.topology.span(), format!("vehicles {} cannot hear the leader (vehicle {}) through any chain of edges", ids.join(", "), leader + 1), Some("every follower must be reachable from the leader (the paper's assumption); add edges [from, to] towards them".to_string())));
-    }
+    // [[vehicle]] or [vehicles], and [formation]
+    let context = formation::Context { trajectory: &trajectory, ground, yaw_rad, duration_s, control_rate_hz };
+    let formation::Formation { leader, vehicles, topology, frame: formation_frame } =
+        formation::formation(&f, loc, &context)?;
 
     Ok(Mission {
         name: f.mission.name.clone(),
@@ -452,6 +345,7 @@ fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
         leader,
         vehicles,
         topology,
+        formation_frame,
         trajectory,
         centre_feedforward,
     })
@@ -600,59 +494,6 @@ fn trajectory(loc: &Locator, t: &S<file::TrajectorySection>) -> Result<Trajector
             s.kind.span(),
             format!("unknown trajectory kind \"{other}\""),
             Some("use \"fixed\" or \"circle\"".to_string()),
-        )),
-    }
-}
-
-fn topology(loc: &Locator, f: &file::FormationSection, n: usize) -> Result<Topology, MissionError> {
-    match f.topology.get_ref().as_str() {
-        "complete" => {
-            if let Some(e) = &f.edges {
-                return Err(loc.error(
-                    e.span(),
-                    "edges are only read with topology = \"edges\"",
-                    Some("remove edges, or set topology = \"edges\"".to_string()),
-                ));
-            }
-            Ok(Topology::Complete)
-        }
-        "edges" => {
-            let Some(e) = &f.edges else {
-                return Err(loc.error(
-                    f.topology.span(),
-                    "topology = \"edges\" needs an edges list",
-                    Some("edges = [[from, to], …]: vehicle `to` hears vehicle `from`".to_string()),
-                ));
-            };
-            let mut list = Vec::new();
-            for &[from, to] in e.get_ref() {
-                for id in [from, to] {
-                    if id < 1 || id as usize > n {
-                        return Err(loc.error(
-                            e.span(),
-                            format!("edge [{from}, {to}] names vehicle {id}, which this mission does not have"),
-                            Some(format!("ids run from 1 to {n}")),
-                        ));
-                    }
-                }
-                if from == to {
-                    return Err(loc.error(
-                        e.span(),
-                        format!("edge [{from}, {to}] joins a vehicle to itself"),
-                        Some("every vehicle always hears itself; remove the edge".to_string()),
-                    ));
-                }
-                list.push((from as usize - 1, to as usize - 1));
-                if f.undirected.unwrap_or(false) {
-                    list.push((to as usize - 1, from as usize - 1));
-                }
-            }
-            Ok(Topology::from_edges(n, &list))
-        }
-        other => Err(loc.error(
-            f.topology.span(),
-            format!("unknown topology \"{other}\""),
-            Some("use \"complete\" or \"edges\"".to_string()),
         )),
     }
 }

@@ -154,7 +154,7 @@ fn a_follower_needs_a_start() {
 
 #[test]
 fn bad_topologies_are_refused_and_the_cut_off_vehicles_named() {
-    let (t, line) = edit("topology = ", "topology = \"star\"");
+    let (t, line) = edit("topology = ", "topology = \"mesh\"");
     refused(&t, line, "unknown topology");
     let (t, line) = edit("topology = ", "topology = \"edges\"");
     refused(&t, line, "needs an edges list");
@@ -233,4 +233,202 @@ fn random_garbage_never_panics() {
             let _ = parse(text);
         }
     }
+}
+
+// --- Shapes, formation frames, the compact vehicle list, topologies -------------------------
+
+const WEDGE: &str = include_str!("../../mission/shape-wedge.toml");
+
+/// Replace the first line of `base` starting with `prefix` by `with`; the line number.
+fn edit_in(base: &str, prefix: &str, with: &str) -> (String, usize) {
+    let mut lines: Vec<String> = base.lines().map(str::to_string).collect();
+    let Some(i) = lines.iter().position(|l| l.starts_with(prefix)) else { panic!("no line {prefix:?}") };
+    lines[i] = with.to_string();
+    (lines.join("\n") + "\n", i + 1)
+}
+
+fn ok(text: &str) -> Mission {
+    parse(text).unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// The paper's mission with a shape: its [[vehicle]] tables lose their offset_m.
+fn paper_with(formation_keys: &str) -> String {
+    let text: String = PAPER.lines().filter(|l| !l.starts_with("offset_m")).map(|l| format!("{l}\n")).collect();
+    text.replace("topology = \"complete\"\n", &format!("topology = \"complete\"\n{formation_keys}\n"))
+}
+
+#[test]
+fn every_shipped_mission_is_valid() {
+    for text in [
+        include_str!("../../mission/shape-line.toml"),
+        include_str!("../../mission/shape-column.toml"),
+        WEDGE,
+        include_str!("../../mission/shape-diamond.toml"),
+        include_str!("../../mission/shape-ring.toml"),
+        include_str!("../../mission/shape-grid.toml"),
+        include_str!("../../mission/swarm-20.toml"),
+        include_str!("../../mission/swarm-100.toml"),
+        include_str!("../../mission/swarm-255.toml"),
+    ] {
+        ok(text);
+    }
+}
+
+#[test]
+fn a_shape_gives_the_followers_their_slots_in_id_order() {
+    // The paper's five with leader 5: followers 1, 2, 3, 4 take the column's slots in order.
+    let m = ok(&paper_with("shape = \"column\"\nspacing_m = 1.5"));
+    assert_eq!(m.leader, 4);
+    let offsets: Vec<_> = m.vehicles.iter().map(|v| v.offset_m).collect();
+    let want = [[-1.5, 0.0, 0.0], [-3.0, 0.0, 0.0], [-4.5, 0.0, 0.0], [-6.0, 0.0, 0.0], [0.0, 0.0, 0.0]];
+    for (o, w) in offsets.iter().zip(want) {
+        assert!((o - Vector3::from(w)).norm() < 1e-12, "{offsets:?}");
+    }
+    // The heading frame turns them by yaw_deg: 90° puts the column behind, to the west.
+    let turned = ok(&paper_with("shape = \"column\"\nspacing_m = 1.5\nframe = \"heading\"")
+        .replace("yaw_deg = 0.0", "yaw_deg = 90.0"));
+    assert!((turned.vehicles[0].offset_m - Vector3::new(0.0, -1.5, 0.0)).norm() < 1e-12, "{:?}", turned.vehicles[0]);
+    assert_eq!(turned.formation_frame, FormationFrame::Fixed, "a constant turn is baked in");
+    assert_eq!(turned.vehicles[0].slot_m, Vector3::new(-1.5, 0.0, 0.0));
+    // "offsets" is today's explicit form.
+    let explicit = ok(&PAPER.replace("topology = \"complete\"\n", "topology = \"complete\"\nshape = \"offsets\"\n"));
+    assert_eq!(explicit.vehicles, ok(PAPER).vehicles);
+}
+
+#[test]
+fn the_compact_vehicle_list_numbers_and_places_the_vehicles() {
+    let m = ok(include_str!("../../mission/swarm-255.toml"));
+    assert_eq!(m.vehicle_count(), 255);
+    assert_eq!((m.vehicles[0].id, m.vehicles[254].id, m.vehicles[m.leader].id), (1, 255, 120));
+    // start = "shape": on the ground under the slot, around the leader's starting point (0, 0).
+    assert_eq!(m.vehicles[0].offset_m, Vector3::new(14.0, -14.0, 0.0));
+    assert_eq!(m.vehicles[0].initial_state.position_m, Vector3::new(14.0, -14.0, 0.0));
+    assert!(m.vehicles[m.leader].initial_state.position_m.norm() < 1e-12);
+    assert!(m.vehicles.iter().all(|v| v.initial_state.velocity_mps == Vector3::zeros()));
+    // start = "grid" with first_id: a square grid in id order, centred on the leader's start.
+    let line = include_str!("../../mission/shape-line.toml");
+    let m = ok(&line.replace("count = 7\n", "count = 7\nfirst_id = 11\n").replace("leader = 1\n", "leader = 14\n"));
+    assert_eq!(m.vehicles.iter().map(|v| v.id).collect::<Vec<_>>(), (11..=17).collect::<Vec<u8>>());
+    assert_eq!(m.leader, 3);
+    // 7 vehicles: 3 columns, 3 rows, 3 m apart, centred on (4, 0); the first row is the northern one.
+    assert!((m.vehicles[0].initial_state.position_m - Vector3::new(7.0, -3.0, 0.0)).norm() < 1e-12);
+    assert!((m.vehicles[6].initial_state.position_m - Vector3::new(1.0, -3.0, 0.0)).norm() < 1e-12);
+}
+
+#[test]
+fn new_topologies_follow_the_slot_order() {
+    let five = |kind: &str| ok(&PAPER.replace("topology = \"complete\"", &format!("topology = \"{kind}\""))).topology;
+    // Leader 5; followers 1, 2, 3, 4 (indices 0..3) in slot order.
+    assert_eq!(five("star"), Topology::from_edges(5, &[(4, 0), (4, 1), (4, 2), (4, 3)]));
+    assert_eq!(five("chain"), Topology::from_edges(5, &[(4, 0), (0, 1), (1, 2), (2, 3)]));
+    let ring = [(4, 0), (0, 1), (1, 2), (2, 3), (3, 4)];
+    let both: Vec<_> = ring.iter().flat_map(|&(a, b)| [(a, b), (b, a)]).collect();
+    assert_eq!(five("ring"), Topology::from_edges(5, &both));
+}
+
+#[test]
+fn malformed_shapes_are_refused() {
+    let (t, line) = edit_in(WEDGE, "shape = ", "shape = \"triangle\"");
+    let e = refused(&t, line, "unknown shape \"triangle\"");
+    assert!(e.hint.as_deref().is_some_and(|h| h.contains("\"wedge\"")));
+    for bad in ["0.0", "-2.0", "nan", "inf"] {
+        let (t, line) = edit_in(WEDGE, "spacing_m = ", &format!("spacing_m = {bad}"));
+        refused(&t, line, "spacing_m must be");
+    }
+    let (t, line) = edit_in(WEDGE, "spacing_m = ", "");
+    refused(&t, line - 1, "needs spacing_m");
+    let (t, line) = edit_in(WEDGE, "angle_deg = ", "angle_deg = 20.0");
+    refused(&t, line, "outside 30 to 90");
+    let (t, line) = edit_in(WEDGE, "shape = ", "shape = \"ring\"");
+    refused(&t, line + 2, "angle_deg is only read with shape = \"wedge\"");
+    let grid = include_str!("../../mission/shape-grid.toml");
+    let (t, line) = edit_in(grid, "columns = ", "columns = 0");
+    refused(&t, line, "columns = 0");
+    let (t, line) = edit_in(grid, "shape = ", "shape = \"line\"");
+    refused(&t, line + 2, "columns is only read with shape = \"grid\"");
+    let (t, line) = edit("topology = ", "topology = \"complete\"\nspacing_m = 2.0");
+    refused(&t, line + 1, "spacing_m is only read with a shape");
+}
+
+#[test]
+fn an_offset_with_a_shape_is_refused() {
+    let text =
+        PAPER.replace("topology = \"complete\"\n", "topology = \"complete\"\nshape = \"ring\"\nspacing_m = 1.0\n");
+    let line = text.lines().position(|l| l.starts_with("offset_m")).map_or(0, |i| i + 1);
+    let e = refused(&text, line, "gives offset_m, but the formation has a shape");
+    assert!(e.hint.as_deref().is_some_and(|h| h.contains("shape = \"offsets\"")));
+}
+
+#[test]
+fn malformed_frames_are_refused() {
+    let (t, line) = edit_in(WEDGE, "frame = ", "frame = \"body\"");
+    refused(&t, line, "unknown formation frame \"body\"");
+    let (t, line) = edit_in(WEDGE, "frame = ", "frame = \"velocity\"\nframe_min_speed_mps = 0");
+    refused(&t, line + 1, "frame_min_speed_mps must be positive");
+    let (t, line) = edit_in(WEDGE, "frame = ", "frame = \"heading\"\nframe_min_speed_mps = 0.1");
+    refused(&t, line + 1, "only read with frame = \"velocity\"");
+}
+
+#[test]
+fn malformed_vehicle_counts_and_ids_are_refused() {
+    for bad in ["0", "1", "256", "-3"] {
+        let (t, line) = edit_in(WEDGE, "count = ", &format!("count = {bad}"));
+        refused(&t, line, "from 2 to 255 vehicles");
+    }
+    let (t, line) = edit_in(WEDGE, "count = ", "count = 7\nfirst_id = 250");
+    let e = refused(&t, line + 1, "ids 250 to 256 are not all MAVLink system ids");
+    assert!(e.hint.as_deref().is_some_and(|h| h.contains("from 1 to 249")));
+    let (t, line) = edit_in(WEDGE, "count = ", "count = 7\nfirst_id = 0");
+    refused(&t, line + 1, "not all MAVLink system ids");
+    let (t, line) = edit_in(WEDGE, "count = ", "count = 7\nfirst_id = 20");
+    let _ = line;
+    let leader_line = t.lines().position(|l| l.starts_with("leader = ")).map_or(0, |i| i + 1);
+    refused(&t, leader_line, "leader = 1 is not a vehicle");
+    let (t, line) = edit("id = 4", "id = 300");
+    let e = refused(&t, line, "out of range");
+    assert!(e.hint.as_deref().is_some_and(|h| h.contains("1 to the number of vehicles")));
+    let (t, line) = edit_in(WEDGE, "start = ", "start = \"random\"");
+    refused(&t, line, "unknown start");
+    let (t, line) = edit_in(WEDGE, "start = ", "start = \"shape\"\nstart_spacing_m = 2.0");
+    refused(&t, line + 1, "only read with start = \"grid\"");
+    let (t, line) = edit_in(WEDGE, "start = ", "start = \"grid\"\nstart_spacing_m = nan");
+    refused(&t, line + 1, "finite");
+    let (t, line) = edit_in(WEDGE, "count = ", "counts = 7");
+    refused(&t, line, "unknown field");
+}
+
+#[test]
+fn the_two_vehicle_forms_cannot_be_mixed_and_the_compact_one_needs_a_shape_and_ground() {
+    let mixed = format!("{WEDGE}\n[[vehicle]]\nid = 1\n");
+    let line = mixed.lines().position(|l| l.starts_with("[vehicles]")).map_or(0, |i| i + 1);
+    let e = refused(&mixed, line, "cannot be mixed");
+    assert!(e.hint.as_deref().is_some_and(|h| h.contains("count = N")));
+    let (t, _) = edit_in(WEDGE, "shape = ", "shape = \"offsets\"");
+    let (t, _) = edit_in(&t, "spacing_m = ", "");
+    let (t, _) = edit_in(&t, "angle_deg = ", "");
+    let line = t.lines().position(|l| l.starts_with("[vehicles]")).map_or(0, |i| i + 1);
+    refused(&t, line, "needs a formation shape");
+    let no_ground = WEDGE.replace("[ground]\nz_m = 0.0\n", "");
+    let line = no_ground.lines().position(|l| l.starts_with("[vehicles]")).map_or(0, |i| i + 1);
+    refused(&no_ground, line, "on the ground, and this mission has none");
+}
+
+#[test]
+fn unreachable_followers_are_named_for_every_id_numbering() {
+    // Edges with first_id = 11: vehicles 15 and 17 hear nobody who hears the leader.
+    let (t, line) =
+        edit_in(WEDGE, "topology = ", "topology = \"edges\"\nedges = [[11, 12], [12, 13], [13, 14], [15, 16]]");
+    let t = t.replace("count = 7\n", "count = 7\nfirst_id = 11\n").replace("leader = 1\n", "leader = 11\n");
+    let e = refused(&t, line, "vehicles 15, 16, 17 cannot hear the leader (vehicle 11)");
+    assert!(e.hint.as_deref().is_some_and(|h| h.contains("reachable")));
+    // The check is made for the built-in kinds too (they always pass it by construction).
+    let f: file::MissionFile = toml::from_str(WEDGE).unwrap_or_else(|e| panic!("{e}"));
+    let loc = Locator { path: "m.toml", source: WEDGE };
+    let cut = Topology::from_edges(3, &[(0, 1)]);
+    let e = formation::check_reachable(&loc, &f.formation, &cut, 0, 3, 1).err();
+    assert!(e.is_some_and(|e| e.message.contains("vehicles 3 cannot hear the leader (vehicle 1)")));
+    let (t, line) = edit_in(WEDGE, "topology = ", "topology = \"star\"\nundirected = true");
+    refused(&t, line + 1, "undirected is not read with topology = \"star\"");
+    let (t, line) = edit_in(WEDGE, "topology = ", "topology = \"ring\"\nedges = [[1, 2]]");
+    refused(&t, line + 1, "edges are only read with topology = \"edges\"");
 }

@@ -1,0 +1,610 @@
+//! The formation part of a mission: who flies (`[[vehicle]]` tables or the compact `[vehicles]`
+//! block), which slot each holds (explicit `offset_m` or a `[formation] shape`), how the slots
+//! turn (`frame`), and who hears whom (`topology`).
+//!
+//! It is one step of validation because these keys constrain each other: a shape forbids
+//! per-vehicle offsets, the compact form needs a shape and a ground, ids name vehicles in the
+//! edges and the leader, and the topology's chain and ring follow the slot order. Every refusal
+//! points at the key that caused it, with a hint (see `error.rs`). The geometry of the shapes is
+//! in `shapes.rs`, the turning frame in `control/frame.rs`.
+
+use nalgebra::{UnitQuaternion, Vector3};
+use quadform_sim::{Ground, RigidBodyState};
+
+use super::file::{FormationSection, MissionFile, VehiclesSection, S};
+use super::shapes::{follower_slots, Shape};
+use super::{finite, positive, vector, Locator, MissionError, MissionVehicle};
+use crate::control::frame::{rotate_fixed, velocity_heading};
+use crate::control::{FormationFrame, Topology};
+use crate::trajectory::Trajectory;
+
+/// Below this horizontal speed a velocity frame holds its direction, unless the mission says
+/// otherwise (`frame_min_speed_mps`), m/s.
+pub const DEFAULT_FRAME_MIN_SPEED_MPS: f64 = 0.02;
+
+/// The wedge's default half-angle (`angle_deg`), degrees.
+pub const DEFAULT_WEDGE_ANGLE_DEG: f64 = 45.0;
+
+/// What the formation keys come to.
+pub(super) struct Formation {
+    pub leader: usize,
+    pub vehicles: Vec<MissionVehicle>,
+    pub topology: Topology,
+    pub frame: FormationFrame,
+}
+
+/// What the rest of the mission tells the formation.
+pub(super) struct Context<'a> {
+    pub trajectory: &'a Trajectory,
+    pub ground: Option<Ground>,
+    pub yaw_rad: f64,
+    pub duration_s: f64,
+    pub control_rate_hz: f64,
+}
+
+/// How the vehicles are listed.
+enum List<'a> {
+    Tables(&'a [S<super::file::VehicleSection>]),
+    Compact(&'a S<VehiclesSection>),
+}
+
+pub(super) fn formation(f: &MissionFile, loc: &Locator, cx: &Context) -> Result<Formation, MissionError> {
+    let fs = &f.formation;
+    let list = match (&f.vehicle_block, f.vehicles.is_empty()) {
+        (Some(block), false) => {
+            return Err(loc.error(
+                block.span(),
+                "[vehicles] and [[vehicle]] tables cannot be mixed",
+                Some(
+                    "list every vehicle with [[vehicle]] tables, or give [vehicles] count = N and no [[vehicle]]"
+                        .to_string(),
+                ),
+            ))
+        }
+        (Some(block), true) => List::Compact(block),
+        (None, _) => List::Tables(&f.vehicles),
+    };
+
+    // How many, and their ids: first_id … first_id + n − 1.
+    let (n, first_id) = match list {
+        List::Tables(tables) => {
+            let n = tables.len();
+            if n < 2 {
+                return Err(MissionError {
+                    path: loc.path.to_string(),
+                    line: 1,
+                    column: 1,
+                    message: format!("a formation needs at least two [[vehicle]] entries, found {n}"),
+                    hint: Some(
+                        "add one [[vehicle]] table per vehicle, with id = 1, 2, …, or a [vehicles] count = N"
+                            .to_string(),
+                    ),
+                });
+            }
+            if n > 255 {
+                return Err(loc.error(
+                    tables[255].span(),
+                    format!("{n} vehicles: MAVLink system ids are 8-bit, so at most 255 vehicles can share a network"),
+                    Some("split the swarm into missions of at most 255 vehicles".to_string()),
+                ));
+            }
+            (n, 1usize)
+        }
+        List::Compact(block) => {
+            let b = block.get_ref();
+            let count = *b.count.get_ref();
+            if !(2..=255).contains(&count) {
+                return Err(loc.error(
+                    b.count.span(),
+                    format!("count = {count}: a formation has from 2 to 255 vehicles"),
+                    Some("MAVLink system ids are 8-bit, so at most 255 vehicles can share a network".to_string()),
+                ));
+            }
+            let first = match &b.first_id {
+                Some(v) => *v.get_ref(),
+                None => 1,
+            };
+            let last = first + count - 1;
+            if first < 1 || last > 255 {
+                let span = b.first_id.as_ref().map_or(b.count.span(), |v| v.span());
+                return Err(loc.error(
+                    span,
+                    format!("ids {first} to {last} are not all MAVLink system ids (1 to 255)"),
+                    Some(format!("with count = {count}, first_id can be from 1 to {}", 256 - count)),
+                ));
+            }
+            (count as usize, first as usize)
+        }
+    };
+    let ids = first_id..first_id + n;
+    let id_range = format!("{} to {}", first_id, first_id + n - 1);
+
+    let leader_id = *fs.leader.get_ref();
+    if leader_id < 1 || !ids.contains(&(leader_id as usize)) {
+        return Err(loc.error(
+            fs.leader.span(),
+            format!("leader = {leader_id} is not a vehicle of this mission"),
+            Some(format!("use an id from {id_range}")),
+        ));
+    }
+    let leader = leader_id as usize - first_id;
+
+    // The slots, in the formation frame.
+    let shape = shape(loc, fs, n)?;
+    if let (List::Compact(block), None) = (&list, &shape) {
+        return Err(loc.error(
+            block.span(),
+            "the compact [vehicles] form needs a formation shape",
+            Some("set [formation] shape = \"line\", \"column\", \"wedge\", \"diamond\", \"ring\" or \"grid\" with spacing_m; explicit offsets need [[vehicle]] tables".to_string()),
+        ));
+    }
+    let mut slots = vec![Vector3::zeros(); n];
+    match (&shape, &list) {
+        (Some((s, spacing)), _) => {
+            let followers = (0..n).filter(|&i| i != leader);
+            for (i, slot) in followers.zip(follower_slots(*s, *spacing, n - 1)) {
+                slots[i] = slot;
+            }
+        }
+        (None, List::Tables(tables)) => {
+            for t in tables.iter() {
+                let v = t.get_ref();
+                let id = *v.id.get_ref();
+                if let (Some(o), true) = (&v.offset_m, id >= 1 && (id as usize) <= n) {
+                    slots[id as usize - 1] = vector(loc, o, "offset_m")?;
+                }
+            }
+        }
+        (None, List::Compact(_)) => {}
+    }
+
+    // The frame, and the offsets at t = 0 (NED).
+    let (frame, heading0) = frame(loc, fs, cx)?;
+    let offsets: Vec<Vector3<f64>> = slots.iter().map(|s| rotate_fixed(s, heading0)).collect();
+
+    let vehicles = match list {
+        List::Tables(tables) => vehicles_from_tables(loc, tables, leader, shape.is_some(), &slots, &offsets, cx)?,
+        List::Compact(block) => vehicles_from_block(loc, block, first_id, n, &shape, &slots, &offsets, cx)?,
+    };
+    for i in 0..n {
+        for j in (i + 1)..n {
+            if (vehicles[i].offset_m - vehicles[j].offset_m).norm() < 1e-6 {
+                let span = match list {
+                    List::Tables(tables) => tables
+                        .iter()
+                        .map(|v| v.get_ref())
+                        .find(|v| *v.id.get_ref() as usize == j + 1)
+                        .map_or(0..0, |v| v.offset_m.as_ref().map_or(v.id.span(), |o| o.span())),
+                    List::Compact(block) => block.span(),
+                };
+                return Err(loc.error(
+                    span,
+                    format!("vehicles {} and {} have the same slot (offset_m)", i + first_id, j + first_id),
+                    Some("two vehicles cannot hold one slot; give each its own offset_m".to_string()),
+                ));
+            }
+        }
+    }
+
+    let topology = topology(loc, fs, n, first_id, leader)?;
+    check_reachable(loc, fs, &topology, leader, n, first_id)?;
+    Ok(Formation { leader, vehicles, topology, frame })
+}
+
+/// `shape`, `spacing_m`, `columns`, `angle_deg`: a shape and its spacing, or `None` for the
+/// vehicles' explicit offsets.
+fn shape(loc: &Locator, fs: &FormationSection, n: usize) -> Result<Option<(Shape, f64)>, MissionError> {
+    let name = fs.shape.as_ref().map(|s| s.get_ref().as_str());
+    let only = |span: std::ops::Range<usize>, key: &str, with: &str| {
+        loc.error(
+            span,
+            format!("{key} is only read with shape = \"{with}\""),
+            Some(format!("remove {key}, or set shape = \"{with}\"")),
+        )
+    };
+    if let (Some(k), Some(other)) = (&fs.shape, name) {
+        if !["offsets", "line", "column", "wedge", "diamond", "ring", "grid"].contains(&other) {
+            return Err(unknown_shape(loc, k));
+        }
+    }
+    if let (Some(c), false) = (&fs.columns, name == Some("grid")) {
+        return Err(only(c.span(), "columns", "grid"));
+    }
+    if let (Some(a), false) = (&fs.angle_deg, name == Some("wedge")) {
+        return Err(only(a.span(), "angle_deg", "wedge"));
+    }
+    let Some(shape_key) = &fs.shape else {
+        if let Some(s) = &fs.spacing_m {
+            return Err(loc.error(
+                s.span(),
+                "spacing_m is only read with a shape",
+                Some("set shape = \"line\", \"column\", \"wedge\", \"diamond\", \"ring\" or \"grid\", or remove spacing_m".to_string()),
+            ));
+        }
+        return Ok(None);
+    };
+    let shape = match shape_key.get_ref().as_str() {
+        "offsets" => {
+            if let Some(s) = &fs.spacing_m {
+                return Err(loc.error(
+                    s.span(),
+                    "spacing_m is not read with shape = \"offsets\"",
+                    Some("each [[vehicle]] gives its own offset_m; remove spacing_m".to_string()),
+                ));
+            }
+            return Ok(None);
+        }
+        "line" => Shape::Line,
+        "column" => Shape::Column,
+        "diamond" => Shape::Diamond,
+        "ring" => Shape::Ring,
+        "wedge" => {
+            let angle = match &fs.angle_deg {
+                Some(a) => {
+                    let x = finite(loc, a, "angle_deg")?;
+                    if !(30.0..=90.0).contains(&x) {
+                        return Err(loc.error(
+                            a.span(),
+                            format!("angle_deg = {x} is outside 30 to 90 degrees"),
+                            Some("the angle between each arm and straight behind: below 30° the arms' first slots are closer than spacing_m, 90° is a line abreast".to_string()),
+                        ));
+                    }
+                    x
+                }
+                None => DEFAULT_WEDGE_ANGLE_DEG,
+            };
+            Shape::Wedge { half_angle_rad: angle.to_radians() }
+        }
+        "grid" => {
+            let columns = match &fs.columns {
+                Some(c) => {
+                    let x = *c.get_ref();
+                    if !(1..=255).contains(&x) {
+                        return Err(loc.error(
+                            c.span(),
+                            format!("columns = {x} is not a number of slots per row"),
+                            Some(format!("use 1 to 255; leave it out for ⌈√N⌉ = {}", default_columns(n))),
+                        ));
+                    }
+                    x as usize
+                }
+                None => default_columns(n),
+            };
+            Shape::Grid { columns }
+        }
+        _ => return Err(unknown_shape(loc, shape_key)),
+    };
+    let Some(spacing) = &fs.spacing_m else {
+        return Err(loc.error(
+            shape_key.span(),
+            format!("shape = \"{}\" needs spacing_m", shape_key.get_ref()),
+            Some("the distance between neighbouring slots, e.g. spacing_m = 2.0".to_string()),
+        ));
+    };
+    let spacing = positive(loc, spacing, "spacing_m", "the distance between neighbouring slots, m, e.g. 2.0")?;
+    Ok(Some((shape, spacing)))
+}
+
+fn unknown_shape(loc: &Locator, key: &S<String>) -> MissionError {
+    loc.error(
+        key.span(),
+        format!("unknown shape \"{}\"", key.get_ref()),
+        Some("use \"line\", \"column\", \"wedge\", \"diamond\", \"ring\", \"grid\" or \"offsets\" (each vehicle's offset_m)".to_string()),
+    )
+}
+
+/// A grid's columns when the mission does not say: as square as it gets.
+pub fn default_columns(n: usize) -> usize {
+    let mut c = (n as f64).sqrt().floor() as usize;
+    while c * c < n {
+        c += 1;
+    }
+    c.max(1)
+}
+
+/// `frame` and `frame_min_speed_mps`: the control core's frame and the heading at t = 0.
+fn frame(loc: &Locator, fs: &FormationSection, cx: &Context) -> Result<(FormationFrame, f64), MissionError> {
+    let name = fs.frame.as_ref().map_or("fixed", |f| f.get_ref().as_str());
+    if let (Some(m), false) = (&fs.frame_min_speed_mps, name == "velocity") {
+        return Err(loc.error(
+            m.span(),
+            "frame_min_speed_mps is only read with frame = \"velocity\"",
+            Some("remove it, or set frame = \"velocity\"".to_string()),
+        ));
+    }
+    match name {
+        "fixed" => Ok((FormationFrame::Fixed, 0.0)),
+        "heading" => Ok((FormationFrame::Fixed, cx.yaw_rad)),
+        "velocity" => {
+            let min_speed_mps = match &fs.frame_min_speed_mps {
+                Some(m) => positive(loc, m, "frame_min_speed_mps", "below this horizontal speed the formation keeps its last direction, m/s, e.g. 0.02")?,
+                None => DEFAULT_FRAME_MIN_SPEED_MPS,
+            };
+            // Until the leader first moves fast enough, the formation faces where it will go.
+            let dt = 1.0 / cx.control_rate_hz;
+            let ticks = (cx.duration_s / dt).ceil() as usize;
+            let initial = (0..=ticks)
+                .map(|k| velocity_heading(&cx.trajectory.sample(k as f64 * dt), min_speed_mps, f64::NAN).0.angle_rad)
+                .find(|a| a.is_finite())
+                .unwrap_or(cx.yaw_rad);
+            Ok((FormationFrame::Velocity { min_speed_mps, initial_heading_rad: initial }, initial))
+        }
+        other => Err(loc.error(
+            fs.frame.as_ref().map_or(0..0, |f| f.span()),
+            format!("unknown formation frame \"{other}\""),
+            Some("use \"fixed\" (offsets in NED), \"heading\" (turned by yaw_deg) or \"velocity\" (turned with the leader's direction of travel)".to_string()),
+        )),
+    }
+}
+
+fn vehicles_from_tables(
+    loc: &Locator,
+    tables: &[S<super::file::VehicleSection>],
+    leader: usize,
+    shaped: bool,
+    slots: &[Vector3<f64>],
+    offsets: &[Vector3<f64>],
+    cx: &Context,
+) -> Result<Vec<MissionVehicle>, MissionError> {
+    let n = tables.len();
+    let mut vehicles: Vec<Option<MissionVehicle>> = vec![None; n];
+    let sample = cx.trajectory.sample(0.0);
+    for vs in tables {
+        let v = vs.get_ref();
+        let id = *v.id.get_ref();
+        if id < 1 || id as usize > n {
+            return Err(loc.error(
+                v.id.span(),
+                format!("vehicle id {id} is out of range"),
+                Some(format!("ids run from 1 to the number of vehicles ({n}), each once")),
+            ));
+        }
+        let index = id as usize - 1;
+        if vehicles[index].is_some() {
+            return Err(loc.error(
+                v.id.span(),
+                format!("vehicle id {id} is used twice"),
+                Some("each [[vehicle]] needs its own id".to_string()),
+            ));
+        }
+        if let (Some(o), true) = (&v.offset_m, shaped) {
+            return Err(loc.error(
+                o.span(),
+                format!("vehicle {id} gives offset_m, but the formation has a shape"),
+                Some("the shape gives every slot: remove offset_m, or set [formation] shape = \"offsets\" and give every vehicle its offset_m".to_string()),
+            ));
+        }
+        let (position_m, default_velocity) = match &v.position_m {
+            Some(p) => (vector(loc, p, "position_m")?, Vector3::zeros()),
+            None if index == leader => (sample.position_m, sample.velocity_mps),
+            None => {
+                return Err(loc.error(
+                    vs.span(),
+                    format!("vehicle {id} has no position_m"),
+                    Some(
+                        "followers need a starting position; the leader starts on its trajectory when it has none"
+                            .to_string(),
+                    ),
+                ))
+            }
+        };
+        let velocity_mps = match &v.velocity_mps {
+            Some(p) => vector(loc, p, "velocity_mps")?,
+            None => default_velocity,
+        };
+        let yaw = match &v.yaw_deg {
+            Some(y) => finite(loc, y, "yaw_deg")?.to_radians(),
+            None => cx.yaw_rad,
+        };
+        if let (Some(g), Some(p)) = (cx.ground, &v.position_m) {
+            if position_m.z > g.z_m + 1e-9 {
+                return Err(loc.error(
+                    p.span(),
+                    format!(
+                        "vehicle {id} starts {:.3} m below the ground (z = {} > ground z_m = {})",
+                        position_m.z - g.z_m,
+                        position_m.z,
+                        g.z_m
+                    ),
+                    Some(
+                        "NED: z grows downwards; a vehicle on the ground has z = z_m, one in the air z < z_m"
+                            .to_string(),
+                    ),
+                ));
+            }
+        }
+        vehicles[index] = Some(MissionVehicle {
+            id: id as u8,
+            initial_state: at_rest(position_m, velocity_mps, yaw),
+            offset_m: offsets[index],
+            slot_m: slots[index],
+        });
+    }
+    Ok(vehicles.into_iter().flatten().collect())
+}
+
+#[allow(clippy::too_many_arguments)]
+fn vehicles_from_block(
+    loc: &Locator,
+    block: &S<VehiclesSection>,
+    first_id: usize,
+    n: usize,
+    shape: &Option<(Shape, f64)>,
+    slots: &[Vector3<f64>],
+    offsets: &[Vector3<f64>],
+    cx: &Context,
+) -> Result<Vec<MissionVehicle>, MissionError> {
+    let b = block.get_ref();
+    let Some(ground) = cx.ground else {
+        return Err(loc.error(
+            block.span(),
+            "the compact [vehicles] form starts every vehicle on the ground, and this mission has none",
+            Some("add [ground] z_m = 0.0 (or list the vehicles with [[vehicle]] tables and position_m)".to_string()),
+        ));
+    };
+    let spacing = shape.map_or(1.0, |(_, s)| s);
+    let start = b.start.as_ref().map_or("shape", |s| s.get_ref().as_str());
+    if let (Some(s), false) = (&b.start_spacing_m, start == "grid") {
+        return Err(loc.error(
+            s.span(),
+            "start_spacing_m is only read with start = \"grid\"",
+            Some("remove it, or set start = \"grid\"".to_string()),
+        ));
+    }
+    let origin = cx.trajectory.sample(0.0).position_m;
+    let positions: Vec<Vector3<f64>> = match start {
+        "shape" => offsets.iter().map(|o| Vector3::new(origin.x + o.x, origin.y + o.y, ground.z_m)).collect(),
+        "grid" => {
+            let d = match &b.start_spacing_m {
+                Some(s) => positive(loc, s, "start_spacing_m", "the distance between neighbours on the starting grid, m")?,
+                None => spacing,
+            };
+            let columns = default_columns(n);
+            let rows = n.div_ceil(columns);
+            let (mid_row, mid_col) = ((rows - 1) as f64 / 2.0, (columns - 1) as f64 / 2.0);
+            (0..n)
+                .map(|k| {
+                    let (r, c) = ((k / columns) as f64, (k % columns) as f64);
+                    Vector3::new(origin.x - (r - mid_row) * d, origin.y + (c - mid_col) * d, ground.z_m)
+                })
+                .collect()
+        }
+        other => {
+            return Err(loc.error(
+                b.start.as_ref().map_or(block.span(), |s| s.span()),
+                format!("unknown start \"{other}\""),
+                Some("use \"shape\" (each vehicle on the ground under its slot) or \"grid\" (a square grid in id order, start_spacing_m apart)".to_string()),
+            ))
+        }
+    };
+    Ok((0..n)
+        .map(|i| MissionVehicle {
+            id: (first_id + i) as u8,
+            initial_state: at_rest(positions[i], Vector3::zeros(), cx.yaw_rad),
+            offset_m: offsets[i],
+            slot_m: slots[i],
+        })
+        .collect())
+}
+
+fn at_rest(position_m: Vector3<f64>, velocity_mps: Vector3<f64>, yaw_rad: f64) -> RigidBodyState {
+    RigidBodyState {
+        position_m,
+        velocity_mps,
+        attitude: UnitQuaternion::from_euler_angles(0.0, 0.0, yaw_rad),
+        body_rate_radps: Vector3::zeros(),
+    }
+}
+
+/// `topology`, `edges`, `undirected`. Vehicle indices are `id − first_id`; the followers in
+/// slot order are the vehicles other than the leader in increasing id.
+fn topology(
+    loc: &Locator,
+    f: &FormationSection,
+    n: usize,
+    first_id: usize,
+    leader: usize,
+) -> Result<Topology, MissionError> {
+    let kind = f.topology.get_ref().as_str();
+    if let (Some(e), false) = (&f.edges, kind == "edges") {
+        return Err(loc.error(
+            e.span(),
+            "edges are only read with topology = \"edges\"",
+            Some("remove edges, or set topology = \"edges\"".to_string()),
+        ));
+    }
+    let undirected = match &f.undirected {
+        Some(u) if !matches!(kind, "edges" | "chain") => {
+            return Err(loc.error(
+                u.span(),
+                format!("undirected is not read with topology = \"{kind}\""),
+                Some("it applies to \"edges\" and \"chain\"; a ring always works both ways, a star one way, complete every way".to_string()),
+            ))
+        }
+        Some(u) => *u.get_ref(),
+        None => false,
+    };
+    let followers: Vec<usize> = (0..n).filter(|&i| i != leader).collect();
+    let path = || std::iter::once(leader).chain(followers.iter().copied());
+    let both = |list: Vec<(usize, usize)>| list.iter().flat_map(|&(a, b)| [(a, b), (b, a)]).collect::<Vec<_>>();
+    match kind {
+        "complete" => Ok(Topology::Complete),
+        "star" => Ok(Topology::from_edges(n, &followers.iter().map(|&i| (leader, i)).collect::<Vec<_>>())),
+        "chain" => {
+            let list: Vec<_> = path().zip(path().skip(1)).collect();
+            Ok(Topology::from_edges(n, &if undirected { both(list) } else { list }))
+        }
+        "ring" => {
+            let list: Vec<_> = path().zip(path().skip(1).chain(std::iter::once(leader))).collect();
+            Ok(Topology::from_edges(n, &both(list)))
+        }
+        "edges" => {
+            let Some(e) = &f.edges else {
+                return Err(loc.error(
+                    f.topology.span(),
+                    "topology = \"edges\" needs an edges list",
+                    Some("edges = [[from, to], …]: vehicle `to` hears vehicle `from`".to_string()),
+                ));
+            };
+            let mut list = Vec::new();
+            for &[from, to] in e.get_ref() {
+                for id in [from, to] {
+                    if id < first_id as i64 || id as usize >= first_id + n {
+                        return Err(loc.error(
+                            e.span(),
+                            format!("edge [{from}, {to}] names vehicle {id}, which this mission does not have"),
+                            Some(format!("ids run from {} to {}", first_id, first_id + n - 1)),
+                        ));
+                    }
+                }
+                if from == to {
+                    return Err(loc.error(
+                        e.span(),
+                        format!("edge [{from}, {to}] joins a vehicle to itself"),
+                        Some("every vehicle always hears itself; remove the edge".to_string()),
+                    ));
+                }
+                let (a, b) = (from as usize - first_id, to as usize - first_id);
+                list.push((a, b));
+                if undirected {
+                    list.push((b, a));
+                }
+            }
+            Ok(Topology::from_edges(n, &list))
+        }
+        other => Err(loc.error(
+            f.topology.span(),
+            format!("unknown topology \"{other}\""),
+            Some("use \"complete\", \"star\", \"chain\", \"ring\" or \"edges\"".to_string()),
+        )),
+    }
+}
+
+/// The paper's condition, for every kind of topology: every follower hears the leader through
+/// some chain of vehicles; otherwise the cut-off vehicles are named.
+pub(super) fn check_reachable(
+    loc: &Locator,
+    f: &FormationSection,
+    topology: &Topology,
+    leader: usize,
+    n: usize,
+    first_id: usize,
+) -> Result<(), MissionError> {
+    let cut_off = topology.unreachable_from(leader, n);
+    if cut_off.is_empty() {
+        return Ok(());
+    }
+    let ids: Vec<String> = cut_off.iter().map(|i| (i + first_id).to_string()).collect();
+    Err(loc.error(
+        f.topology.span(),
+        format!(
+            "vehicles {} cannot hear the leader (vehicle {}) through any chain of edges",
+            ids.join(", "),
+            leader + first_id
+        ),
+        Some(
+            "every follower must be reachable from the leader (the paper's assumption); add edges [from, to] towards them"
+                .to_string(),
+        ),
+    ))
+}
