@@ -164,3 +164,19 @@ fn a_stop_mid_flight_lands_every_vehicle() {
     assert!(flight.formation_s < 3.2, "stopped at 3 s: {}", flight.formation_s);
     assert!(swarm.nodes.iter().all(|n| !n.autopilot.armed() && n.vehicle.on_ground), "landed and disarmed");
 }
+
+#[test]
+fn a_formation_that_turns_with_the_leader_is_flown_and_judged_against_its_turning_slots() {
+    // The wedge points where the leader goes on its circle (frame = "velocity"): the commander
+    // flies the turning slots and measures the error against them, not against the slots at t = 0.
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("mission/shape-wedge.toml");
+    let m = Mission::load(&path).unwrap_or_else(|e| panic!("{e}"));
+    let n = m.vehicle_count();
+    let swarm = swarm(&m, n, m.attitude_gains, CommanderConfig::default());
+    let (flight, failure, _) = run(swarm, m.duration_s + 60.0, |_| false);
+    assert_eq!(failure, None);
+    let late: Vec<f64> =
+        flight.result.ticks.iter().filter(|t| t.t_s > m.duration_s - 5.0).map(|t| t.formation_error_m).collect();
+    let worst = late.iter().copied().fold(0.0, f64::max);
+    assert!(!late.is_empty() && worst < 0.05, "formation error over the last 5 s up to {worst} m");
+}

@@ -238,6 +238,8 @@ pub struct Commander<P> {
     controller: FormationController,
     offsets: Vec<Vector3<f64>>,
     states: Vec<RigidBodyState>,
+    /// The last tick's commands (a buffer kept across ticks).
+    commands: Vec<crate::control::VehicleCommand>,
     stage: Stage,
     stage_start_s: f64,
     phases: Vec<Phase>,
@@ -294,6 +296,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             controller: crate::lockstep::controller_for(mission),
             offsets: mission.vehicles.iter().map(|v| v.offset_m).collect(),
             states: mission.vehicles.iter().map(|v| v.initial_state).collect(),
+            commands: Vec::with_capacity(n),
             stage: Stage::Preflight,
             stage_start_s: 0.0,
             phases: Vec::new(),
@@ -837,9 +840,11 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
         }
         let t = self.mission_t0_s.map_or(0.0, |t0| now_s - t0);
         let leader_ref = self.mission.trajectory.sample(t);
-        let commands = self.controller.tick(&self.states, &leader_ref, self.mission.yaw_rad);
+        let mut commands = std::mem::take(&mut self.commands);
+        commands.clear();
+        commands.extend_from_slice(self.controller.tick(&self.states, &leader_ref, self.mission.yaw_rad));
         let formation = self.stage == Stage::Formation;
-        for (s, c) in self.slots.iter_mut().zip(commands) {
+        for (s, c) in self.slots.iter_mut().zip(&commands) {
             s.last_accel = c.accel_cmd_mps2;
             let (Some(scale), Some(peer), true) = (&s.scale, s.peer, s.present && c.present) else { continue };
             let one_way_s = s.timesync.one_way_s().unwrap_or(0.0);
@@ -852,9 +857,14 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             }
         }
         if !formation {
+            self.commands = commands;
             return;
         }
-        // The figures, over the vehicles still in the formation.
+        // The figures, over the vehicles still in the formation, against the slots this tick
+        // flew (a formation frame that turns with the leader moves them).
+        for (o, flown) in self.offsets.iter_mut().zip(self.controller.offsets()) {
+            *o = flown.position_m;
+        }
         let present: Vec<usize> = (0..self.slots.len()).filter(|&i| self.slots[i].present).collect();
         let positions: Vec<Vector3<f64>> = present.iter().map(|&i| self.states[i].position_m).collect();
         let offsets: Vec<Vector3<f64>> = present.iter().map(|&i| self.offsets[i]).collect();
@@ -876,7 +886,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
         }
         let lead_pos = if self.slots[leader].present { self.states[leader].position_m } else { leader_ref.position_m };
         self.ticks.push(TickMetrics { t_s: t, formation_error_m: worst, centroid_to_leader_m: (c - lead_pos).norm() });
-        for (i, (st, c)) in self.states.iter().zip(commands).enumerate() {
+        for (i, (st, c)) in self.states.iter().zip(&commands).enumerate() {
             let pk = &mut self.peaks[i];
             pk.thrust_n = pk.thrust_n.max(c.setpoint.thrust_n);
             pk.tilt_rad = pk.tilt_rad.max(quadform_sim::frame::tilt_rad(&st.attitude));
@@ -884,7 +894,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
         }
         if t + 1e-9 >= self.next_sample_s {
             self.next_sample_s += 1.0 / self.mission.sample_rate_hz;
-            for (i, (st, c)) in self.states.iter().zip(commands).enumerate() {
+            for (i, (st, c)) in self.states.iter().zip(&commands).enumerate() {
                 self.samples.push(Sample {
                     t_s: t,
                     index: i,
@@ -894,6 +904,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                 });
             }
         }
+        self.commands = commands;
     }
 
     /// A snapshot for the terminal at `now_s`.
