@@ -180,3 +180,105 @@ fn a_formation_that_turns_with_the_leader_is_flown_and_judged_against_its_turnin
     let worst = late.iter().copied().fold(0.0, f64::max);
     assert!(!late.is_empty() && worst < 0.05, "formation error over the last 5 s up to {worst} m");
 }
+
+/// A small deterministic generator (xorshift), so the hostile run is reproducible.
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 ^= self.0 << 13;
+        self.0 ^= self.0 >> 7;
+        self.0 ^= self.0 << 17;
+        self.0
+    }
+    fn f32(&mut self) -> f32 {
+        match self.next() % 6 {
+            0 => f32::NAN,
+            1 => f32::INFINITY,
+            2 => -1e30,
+            _ => f32::from_bits(self.next() as u32),
+        }
+    }
+}
+
+#[test]
+fn hostile_telemetry_never_panics_the_commander_nor_reaches_a_setpoint() {
+    use mavlink::dialects::common::*;
+    let m = mission(100.0);
+    let mut s = swarm(&m, 3, m.attitude_gains, CommanderConfig::default());
+    let mut rng = Rng(0x9E37_79B9_7F4A_7C15);
+    // Fly to the formation phase, then keep flying while every tick also takes hostile frames.
+    while s.commander.stage() != Stage::Formation && s.now_s < 30.0 {
+        s.advance(false);
+    }
+    assert_eq!(s.commander.stage(), Stage::Formation);
+    let mut setpoints = 0;
+    while s.now_s < 40.0 {
+        if s.advance(false).is_none() {
+            continue;
+        }
+        // Well-formed frames with hostile contents, from the mission's ids and others.
+        for _ in 0..5 {
+            let header = mavlink::MavHeader {
+                system_id: (rng.next() % 5) as u32,
+                component_id: (rng.next() % 3) as u8,
+                sequence: 0,
+            };
+            let message = match rng.next() % 7 {
+                0 => MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+                    time_boot_ms: rng.next() as u32,
+                    x: rng.f32(),
+                    y: rng.f32(),
+                    z: rng.f32(),
+                    vx: rng.f32(),
+                    vy: rng.f32(),
+                    vz: rng.f32(),
+                }),
+                1 => MavMessage::ATTITUDE_QUATERNION(ATTITUDE_QUATERNION_DATA {
+                    time_boot_ms: rng.next() as u32,
+                    q1: rng.f32(),
+                    q2: rng.f32(),
+                    q3: rng.f32(),
+                    q4: rng.f32(),
+                    rollspeed: rng.f32(),
+                    pitchspeed: rng.f32(),
+                    yawspeed: rng.f32(),
+                    ..Default::default()
+                }),
+                2 => MavMessage::TIMESYNC(TIMESYNC_DATA { tc1: rng.next() as i64, ts1: rng.next() as i64 }),
+                3 => MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
+                    param_value: rng.f32(),
+                    param_count: rng.next() as u16,
+                    param_index: rng.next() as u16,
+                    param_id: "MPC_THR_HOVER".into(),
+                    param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+                }),
+                4 => MavMessage::GPS_GLOBAL_ORIGIN(GPS_GLOBAL_ORIGIN_DATA {
+                    latitude: rng.next() as i32,
+                    longitude: rng.next() as i32,
+                    altitude: rng.next() as i32,
+                }),
+                5 => MavMessage::STATUSTEXT(STATUSTEXT_DATA {
+                    severity: MavSeverity::MAV_SEVERITY_CRITICAL,
+                    text: "Arming denied: hostile".into(),
+                }),
+                _ => MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+                    command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+                    result: MavResult::MAV_RESULT_ACCEPTED,
+                }),
+            };
+            s.commander.on_message(s.now_s, (header.system_id % 3) as usize, &header, &message);
+        }
+        for (_, m) in &s.last_sent {
+            if let MavMessage::SET_ATTITUDE_TARGET(t) = m {
+                setpoints += 1;
+                let rest = [t.thrust, t.body_roll_rate, t.body_pitch_rate, t.body_yaw_rate];
+                assert!(t.q.iter().chain(&rest).all(|v| v.is_finite()), "{t:?}");
+                assert!((0.0..=1.0).contains(&t.thrust));
+            }
+        }
+    }
+    // The 6 s mission at 50 Hz to 3 vehicles is 900 setpoints: the hostile frames did not stop it.
+    assert!(setpoints > 800, "the flight went on: {setpoints} setpoints");
+    assert!(s.commander.sessions().all(|v| v.status_texts.len() <= 32), "STATUSTEXT kept bounded");
+}

@@ -33,6 +33,8 @@ pub struct InProcess {
     pub ever_armed: Vec<bool>,
     /// Wall time of the commander's work at each tick, s, with the stage it ran in.
     pub tick_work_s: Vec<(Stage, f64)>,
+    /// What the commander sent at the last tick, to whom.
+    pub last_sent: Vec<(usize, mavlink::dialects::common::MavMessage)>,
     period_s: f64,
     dt_s: f64,
     next_tick_s: f64,
@@ -67,6 +69,7 @@ impl InProcess {
             silent: vec![false; nodes.len()],
             ever_armed: vec![false; nodes.len()],
             tick_work_s: Vec::new(),
+            last_sent: Vec::new(),
             nodes,
             now_s: 0.0,
             period_s: 1.0 / m.control_rate_hz,
@@ -108,13 +111,15 @@ impl InProcess {
             self.commands.clear();
             let step = self.commander.step(self.now_s, stop, &mut self.commands);
             let mut encoded = Vec::with_capacity(self.commands.len());
-            for (i, m) in self.commands.drain(..) {
+            for (i, m) in &self.commands {
+                let (i, m) = (*i, m);
                 self.bytes.clear();
                 encode(MavHeader { system_id: 255, component_id: 190, sequence: self.sequence }, &m, &mut self.bytes);
                 self.sequence = self.sequence.wrapping_add(1);
                 encoded.push((i, self.bytes.clone()));
             }
             self.tick_work_s.push((self.commander.stage(), t0.elapsed().as_secs_f64()));
+            std::mem::swap(&mut self.last_sent, &mut self.commands);
             for (i, bytes) in encoded {
                 if self.silent[i] {
                     continue;

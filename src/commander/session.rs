@@ -83,6 +83,9 @@ fn same_value(a: f32, b: f32) -> bool {
     (a - b).abs() <= 1e-5 * a.abs().max(b.abs()).max(1.0)
 }
 
+/// How many STATUSTEXTs a session keeps (the newest).
+pub const MAX_STATUS_TEXTS: usize = 32;
+
 /// A telemetry stamp this far (ms) behind the newest means the vehicle rebooted.
 const REBOOT_GAP_MS: u32 = 10_000;
 
@@ -101,7 +104,7 @@ pub struct VehicleSession {
     pub heartbeat: Option<HeartbeatInfo>,
     /// Its last landed state.
     pub landed_state: Option<MavLandedState>,
-    /// Status texts it sent, oldest first.
+    /// Status texts it sent, oldest first (the newest [`MAX_STATUS_TEXTS`]).
     pub status_texts: Vec<(MavSeverity, String)>,
     /// The newest `time_boot_ms` it has reported (its clock).
     pub vehicle_time_ms: u32,
@@ -226,6 +229,10 @@ impl VehicleSession {
             }
             MavMessage::STATUSTEXT(s) => {
                 let text = s.text.to_str().unwrap_or("").trim_end_matches('\0').to_string();
+                // The newest few only: a chatty (or hostile) vehicle must not grow the commander.
+                if self.status_texts.len() >= MAX_STATUS_TEXTS {
+                    self.status_texts.remove(0);
+                }
                 self.status_texts.push((s.severity, text));
             }
             _ => {}
