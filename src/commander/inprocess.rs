@@ -114,7 +114,7 @@ impl InProcess {
             for (i, m) in &self.commands {
                 let (i, m) = (*i, m);
                 self.bytes.clear();
-                encode(MavHeader { system_id: 255, component_id: 190, sequence: self.sequence }, &m, &mut self.bytes);
+                encode(MavHeader { system_id: 255, component_id: 190, sequence: self.sequence }, m, &mut self.bytes);
                 self.sequence = self.sequence.wrapping_add(1);
                 encoded.push((i, self.bytes.clone()));
             }
