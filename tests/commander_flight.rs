@@ -243,7 +243,6 @@ fn hostile_telemetry_never_panics_the_commander_nor_reaches_a_setpoint() {
                     rollspeed: rng.f32(),
                     pitchspeed: rng.f32(),
                     yawspeed: rng.f32(),
-                    ..Default::default()
                 }),
                 2 => MavMessage::TIMESYNC(TIMESYNC_DATA { tc1: rng.next() as i64, ts1: rng.next() as i64 }),
                 3 => MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
