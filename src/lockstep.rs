@@ -5,12 +5,20 @@
 //! attitude law) `steps_per_tick` times. No network, no clock: the same mission gives the
 //! same numbers, bit for bit, on every run. The UDP commander runs the same tick on
 //! telemetry instead of on these states.
+//!
+//! A mission with a `[[phase]]` timeline also runs a [`TimelineRunner`]: before each tick it
+//! gives the leader reference (held after `hold`) and the slots (blended during a shape
+//! change), which the controller flies ([`FormationController::set_offsets`]) and the formation
+//! error is measured against; after it, the runner sees the error and fires the next phase when
+//! its trigger holds. A `land` phase ends the run there.
 
 use nalgebra::Vector3;
 use quadform_sim::{RigidBodyState, Vehicle};
 
 use crate::control::FormationController;
+use crate::control::Offset;
 use crate::metrics::{formation_errors, max_nan};
+use crate::mission::timeline::{PhaseEvent, TimelineRunner};
 use crate::mission::Mission;
 
 /// One row of trajectory.csv.
@@ -88,6 +96,8 @@ pub struct RunResult {
     pub final_states: Vec<RigidBodyState>,
     /// Set when a vehicle's state stopped being finite: `(index, time s)`. The run stops there.
     pub diverged: Option<(usize, f64)>,
+    /// The timeline's phases as they fired (empty without `[[phase]]`).
+    pub timeline_events: Vec<PhaseEvent>,
 }
 
 /// Run options that do not belong in the mission file.
@@ -140,6 +150,9 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
     let n = mission.vehicle_count();
     let mut offsets: Vec<Vector3<f64>> = mission.vehicles.iter().map(|v| v.offset_m).collect();
     let turning = mission.formation_frame != crate::control::FormationFrame::Fixed;
+    let timed = !mission.timeline.phases.is_empty();
+    let mut timeline = TimelineRunner::new(&mission.timeline, &offsets);
+    let mut flown = vec![Offset::default(); n];
 
     let mut vehicles = vehicles_for(mission);
     let mut controller = controller_for(mission);
@@ -178,7 +191,14 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
             *p = s.position_m;
         }
 
-        let leader_ref = mission.trajectory.sample(t);
+        let leader_ref = if timed { timeline.reference(t, &mission.trajectory) } else { mission.trajectory.sample(t) };
+        if timed {
+            timeline.offsets(t, &mut flown);
+            controller.set_offsets(&flown);
+            for (o, f) in offsets.iter_mut().zip(&flown) {
+                *o = f.position_m;
+            }
+        }
         let commands = controller.tick(&states, &leader_ref, mission.yaw_rad);
         for ((v, c), r) in vehicles.iter_mut().zip(commands).zip(references.iter_mut()) {
             v.command(c.setpoint);
@@ -192,6 +212,9 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
         }
         let (err, lead) = formation_errors(&positions, &offsets, mission.leader);
         tick_metrics.push(TickMetrics { t_s: t, formation_error_m: err, centroid_to_leader_m: lead });
+        if timed {
+            timeline.observe(t, err, &leader_ref);
+        }
         if tick == 0 && options.record_samples {
             record(&mut samples, 0.0, &vehicles, &references);
         }
@@ -223,6 +246,9 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
             diverged = Some((i, step as f64 * dt));
             break;
         }
+        if timeline.landed() {
+            break; // a land phase: the mission ends here (lockstep does not fly the descent)
+        }
     }
     for pk in &mut peaks {
         pk.tilt_rad = pk.min_cos_tilt.clamp(-1.0, 1.0).acos();
@@ -237,7 +263,16 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
     let (err, lead) = formation_errors(&positions, &offsets, mission.leader);
     tick_metrics.push(TickMetrics { t_s: step as f64 * dt, formation_error_m: err, centroid_to_leader_m: lead });
     progress(1.0);
-    RunResult { samples, ticks: tick_metrics, peaks, vehicle_steps: (n * step) as u64, final_states, diverged }
+    let timeline_events = timeline.events().to_vec();
+    RunResult {
+        samples,
+        ticks: tick_metrics,
+        peaks,
+        vehicle_steps: (n * step) as u64,
+        final_states,
+        diverged,
+        timeline_events,
+    }
 }
 
 impl RunResult {

@@ -946,6 +946,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                 vehicle_steps: 0,
                 final_states: self.states.clone(),
                 diverged: None,
+                timeline_events: Vec::new(),
             },
             phases: std::mem::take(&mut self.phases),
             events: std::mem::take(&mut self.events),

@@ -7,11 +7,13 @@
 //! Nothing here does I/O, reads a clock or spawns a task: lockstep simulation, the UDP
 //! commander and the per-vehicle agent all call [`tick::FormationController::tick`].
 
+pub mod assignment;
 pub mod attitude_reference;
 pub mod consensus;
 pub mod frame;
 pub mod position;
 pub mod saturation;
+pub mod schedule;
 pub mod tick;
 
 pub use consensus::Topology;

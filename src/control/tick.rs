@@ -259,6 +259,21 @@ impl FormationController {
         &self.offsets
     }
 
+    /// Replace the slots flown from the next tick on, with their rates (a shape change in
+    /// flight: [`super::schedule::Blend`] evaluated at the tick's time). For a fixed frame these
+    /// are the NED offsets flown; for a velocity frame the formation-frame slots it turns (their
+    /// rates are then not turned: shape changes are only planned on fixed frames). Allocation-free.
+    ///
+    /// # Panics
+    /// When `offsets` does not have one entry per vehicle (a programming error, as in `tick`).
+    pub fn set_offsets(&mut self, offsets: &[Offset]) {
+        assert_eq!(offsets.len(), self.spec.offsets.len(), "one offset per vehicle");
+        self.spec.offsets.copy_from_slice(offsets);
+        if self.spec.frame == FormationFrame::Fixed {
+            self.offsets.copy_from_slice(offsets);
+        }
+    }
+
     /// The offset positions (NED) a tick for `leader_ref` would fly, without ticking: what a
     /// shell judges the formation against between ticks (e.g. a run's final state).
     pub fn offset_positions_for(&self, leader_ref: &TrajectorySample, out: &mut [Vector3<f64>]) {

@@ -27,6 +27,9 @@ pub struct MissionFile {
     /// The compact form: `count` vehicles instead of one `[[vehicle]]` table each.
     #[serde(rename = "vehicles", default)]
     pub vehicle_block: Option<S<VehiclesSection>>,
+    /// The timeline: shape changes, holds and the landing, in order (see `timeline.rs`).
+    #[serde(rename = "phase", default)]
+    pub phases: Vec<S<PhaseSection>>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -101,6 +104,8 @@ pub struct FormationSection {
     pub frame: Option<S<String>>,
     #[serde(default)]
     pub frame_min_speed_mps: Option<S<f64>>,
+    #[serde(default)]
+    pub min_separation_m: Option<S<f64>>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -158,4 +163,22 @@ pub struct VehiclesSection {
     pub start: Option<S<String>>,
     #[serde(default)]
     pub start_spacing_m: Option<S<f64>>,
+}
+
+/// One `[[phase]]` of the timeline.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PhaseSection {
+    pub at_s: Option<S<f64>>,
+    pub after: Option<S<String>>,
+    pub delay_s: Option<S<f64>>,
+    pub formed_within_m: Option<S<f64>>,
+    pub formed_for_s: Option<S<f64>>,
+    pub shape: Option<S<String>>,
+    pub spacing_m: Option<S<f64>>,
+    pub columns: Option<S<i64>>,
+    pub angle_deg: Option<S<f64>>,
+    pub transition_s: Option<S<f64>>,
+    pub hold: Option<S<bool>>,
+    pub land: Option<S<bool>>,
 }

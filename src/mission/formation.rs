@@ -191,10 +191,26 @@ pub(super) fn formation(f: &MissionFile, loc: &Locator, cx: &Context) -> Result<
     Ok(Formation { leader, vehicles, topology, frame })
 }
 
+/// The shape keys of `[formation]` or of a `[[phase]]`.
+pub(super) struct ShapeKeys<'a> {
+    pub shape: &'a Option<S<String>>,
+    pub spacing_m: &'a Option<S<f64>>,
+    pub columns: &'a Option<S<i64>>,
+    pub angle_deg: &'a Option<S<f64>>,
+}
+
+fn shape(loc: &Locator, fs: &FormationSection, n: usize) -> Result<Option<(Shape, f64)>, MissionError> {
+    shape_of(
+        loc,
+        &ShapeKeys { shape: &fs.shape, spacing_m: &fs.spacing_m, columns: &fs.columns, angle_deg: &fs.angle_deg },
+        n,
+    )
+}
+
 /// `shape`, `spacing_m`, `columns`, `angle_deg`: a shape and its spacing, or `None` for the
 /// vehicles' explicit offsets.
-fn shape(loc: &Locator, fs: &FormationSection, n: usize) -> Result<Option<(Shape, f64)>, MissionError> {
-    let name = fs.shape.as_ref().map(|s| s.get_ref().as_str());
+pub(super) fn shape_of(loc: &Locator, k: &ShapeKeys, n: usize) -> Result<Option<(Shape, f64)>, MissionError> {
+    let name = k.shape.as_ref().map(|s| s.get_ref().as_str());
     let only = |span: std::ops::Range<usize>, key: &str, with: &str| {
         loc.error(
             span,
@@ -202,19 +218,19 @@ fn shape(loc: &Locator, fs: &FormationSection, n: usize) -> Result<Option<(Shape
             Some(format!("remove {key}, or set shape = \"{with}\"")),
         )
     };
-    if let (Some(k), Some(other)) = (&fs.shape, name) {
+    if let (Some(key), Some(other)) = (k.shape, name) {
         if !["offsets", "line", "column", "wedge", "diamond", "ring", "grid"].contains(&other) {
-            return Err(unknown_shape(loc, k));
+            return Err(unknown_shape(loc, key));
         }
     }
-    if let (Some(c), false) = (&fs.columns, name == Some("grid")) {
+    if let (Some(c), false) = (k.columns, name == Some("grid")) {
         return Err(only(c.span(), "columns", "grid"));
     }
-    if let (Some(a), false) = (&fs.angle_deg, name == Some("wedge")) {
+    if let (Some(a), false) = (k.angle_deg, name == Some("wedge")) {
         return Err(only(a.span(), "angle_deg", "wedge"));
     }
-    let Some(shape_key) = &fs.shape else {
-        if let Some(s) = &fs.spacing_m {
+    let Some(shape_key) = k.shape else {
+        if let Some(s) = k.spacing_m {
             return Err(loc.error(
                 s.span(),
                 "spacing_m is only read with a shape",
@@ -225,7 +241,7 @@ fn shape(loc: &Locator, fs: &FormationSection, n: usize) -> Result<Option<(Shape
     };
     let shape = match shape_key.get_ref().as_str() {
         "offsets" => {
-            if let Some(s) = &fs.spacing_m {
+            if let Some(s) = k.spacing_m {
                 return Err(loc.error(
                     s.span(),
                     "spacing_m is not read with shape = \"offsets\"",
@@ -239,7 +255,7 @@ fn shape(loc: &Locator, fs: &FormationSection, n: usize) -> Result<Option<(Shape
         "diamond" => Shape::Diamond,
         "ring" => Shape::Ring,
         "wedge" => {
-            let angle = match &fs.angle_deg {
+            let angle = match k.angle_deg {
                 Some(a) => {
                     let x = finite(loc, a, "angle_deg")?;
                     if !(30.0..=90.0).contains(&x) {
@@ -256,7 +272,7 @@ fn shape(loc: &Locator, fs: &FormationSection, n: usize) -> Result<Option<(Shape
             Shape::Wedge { half_angle_rad: angle.to_radians() }
         }
         "grid" => {
-            let columns = match &fs.columns {
+            let columns = match k.columns {
                 Some(c) => {
                     let x = *c.get_ref();
                     if !(1..=255).contains(&x) {
@@ -274,7 +290,7 @@ fn shape(loc: &Locator, fs: &FormationSection, n: usize) -> Result<Option<(Shape
         }
         _ => return Err(unknown_shape(loc, shape_key)),
     };
-    let Some(spacing) = &fs.spacing_m else {
+    let Some(spacing) = k.spacing_m else {
         return Err(loc.error(
             shape_key.span(),
             format!("shape = \"{}\" needs spacing_m", shape_key.get_ref()),

@@ -9,6 +9,7 @@ mod exact;
 mod file;
 mod formation;
 pub mod shapes;
+pub mod timeline;
 
 use std::path::Path;
 
@@ -18,6 +19,7 @@ use quadform_sim::{Airframe, AttitudeGains, Ground, Profile, RigidBodyState};
 
 pub use error::{Locator, MissionError};
 use file::{MissionFile, Vec3, S};
+pub use timeline::Timeline;
 
 use crate::control::saturation::TILT_MARGIN_RAD;
 use crate::control::tick::VehicleModel;
@@ -76,6 +78,9 @@ pub struct Mission {
     pub trajectory: Trajectory,
     /// How followers feed their centre's acceleration forward.
     pub centre_feedforward: CentreFeedforward,
+    /// The `[[phase]]` timeline (shape changes in flight, hold, land) and the minimum
+    /// separation; empty for a mission that flies one shape.
+    pub timeline: Timeline,
 }
 
 impl Mission {
@@ -343,6 +348,12 @@ fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
     let context = formation::Context { trajectory: &trajectory, ground, yaw_rad, duration_s, control_rate_hz };
     let formation::Formation { leader, vehicles, topology, frame: formation_frame } =
         formation::formation(&f, loc, &context)?;
+    let timeline = timeline::timeline(
+        loc,
+        &f.formation,
+        &f.phases,
+        &timeline::Context { leader, offsets: vehicles.iter().map(|v| v.offset_m).collect(), yaw_rad, duration_s },
+    )?;
 
     Ok(Mission {
         name: f.mission.name.clone(),
@@ -363,6 +374,7 @@ fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
         formation_frame,
         trajectory,
         centre_feedforward,
+        timeline,
     })
 }
 
