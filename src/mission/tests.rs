@@ -608,3 +608,99 @@ fn unreachable_followers_are_named_for_every_id_numbering() {
     let (t, line) = edit_in(WEDGE, "topology = ", "topology = \"ring\"\nedges = [[1, 2]]");
     refused(&t, line + 1, "edges are only read with topology = \"edges\"");
 }
+
+// ---- The timeline: [[phase]] tables and min_separation_m ----
+
+const RECONFIGURE: &str = include_str!("../../mission/reconfigure.toml");
+
+/// The 1-based line of the last line of `text` containing `needle`.
+fn last_line_of(text: &str, needle: &str) -> usize {
+    text.lines().collect::<Vec<_>>().iter().rposition(|l| l.contains(needle)).map_or(0, |i| i + 1)
+}
+
+#[test]
+fn the_reconfigure_timeline_is_planned_with_optimal_assignments() {
+    let m = parse(RECONFIGURE).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(m.timeline.phases.len(), 3);
+    assert_eq!(m.timeline.min_separation_m, 0.8);
+    assert!(
+        matches!(m.timeline.phases[0].trigger, timeline::Trigger::Formed { within_m, for_s } if within_m == 0.05 && for_s == 1.0)
+    );
+    assert!(m.timeline.phases[2].land);
+    for p in &m.timeline.phases {
+        let Some(c) = &p.change else { continue };
+        // The leader keeps the centre; the assignment is the best of every permutation.
+        assert_eq!(c.blend.to[m.leader], Vector3::zeros());
+        let followers: Vec<usize> = (0..m.vehicle_count()).filter(|&i| i != m.leader).collect();
+        let travel = |to: &[usize]| -> f64 {
+            followers.iter().zip(to).map(|(&i, &j)| (c.blend.from[i] - c.blend.to[j]).norm()).sum()
+        };
+        let chosen = travel(&followers);
+        let mut best = f64::INFINITY;
+        let mut perm = followers.clone();
+        permute(&mut perm, 0, &mut |p| best = best.min(travel(p)));
+        assert!((chosen - best).abs() < 1e-9, "{chosen} vs {best}");
+        assert!(c.closest_m >= m.timeline.min_separation_m);
+    }
+}
+
+fn permute(v: &mut Vec<usize>, k: usize, f: &mut dyn FnMut(&[usize])) {
+    if k == v.len() {
+        f(v);
+        return;
+    }
+    for i in k..v.len() {
+        v.swap(k, i);
+        permute(v, k + 1, f);
+        v.swap(k, i);
+    }
+}
+
+#[test]
+fn malformed_phases_are_refused_with_place_and_hint() {
+    let cases: &[(&str, &str, &str)] = &[
+        ("\n[[phase]]\nat_s = 30.0\nsurprise = 1\n", "surprise = 1", "unknown field"),
+        ("\n[[phase]]\ndelay_s = 1.0\nhold = true\n", "[[phase]]", "needs a trigger"),
+        ("\n[[phase]]\nat_s = 30.0\nafter = \"formed\"\nhold = true\n", "after = ", "one trigger"),
+        ("\n[[phase]]\nafter = \"reached\"\nhold = true\n", "after = ", "unknown event"),
+        ("\n[[phase]]\nat_s = 99.0\nhold = true\n", "at_s = 99.0", "not before the end"),
+        ("\n[[phase]]\nat_s = -1.0\nhold = true\n", "at_s = -1.0", "cannot be negative"),
+        ("\n[[phase]]\nat_s = 30.0\n", "[[phase]]", "does nothing"),
+        ("\n[[phase]]\nat_s = 30.0\nspacing_m = 2.0\n", "spacing_m = 2.0", "only read with a shape"),
+        ("\n[[phase]]\nat_s = 30.0\nshape = \"blob\"\nspacing_m = 2.0\n", "shape = \"blob\"", "unknown shape"),
+        ("\n[[phase]]\nat_s = 30.0\nshape = \"column\"\n", "shape = \"column\"", "needs spacing_m"),
+        (
+            "\n[[phase]]\nat_s = 30.0\nshape = \"column\"\nspacing_m = 0.5\n",
+            "spacing_m = 0.5",
+            "below min_separation_m",
+        ),
+        ("\n[[phase]]\nat_s = 30.0\nformed_for_s = 2.0\nhold = true\n", "formed_for_s", "only read with after"),
+        (
+            "\n[[phase]]\nat_s = 30.0\nshape = \"line\"\nspacing_m = 2.0\ntransition_s = 0.0\n",
+            "transition_s",
+            "must be positive",
+        ),
+    ];
+    // These come after the landing phase: put them before it by dropping the landing.
+    let base = RECONFIGURE.replace(
+        "after = \"formed\"\ndelay_s = 4.0\nland = true\n",
+        "after = \"formed\"\ndelay_s = 4.0\nhold = true\n",
+    );
+    assert_ne!(base, RECONFIGURE);
+    for (with, at, needle) in cases {
+        let text = format!("{base}{with}");
+        refused(&text, last_line_of(&text, at), needle);
+    }
+    // After a landing, nothing.
+    let text = format!("{RECONFIGURE}\n[[phase]]\nat_s = 30.0\nhold = true\n");
+    refused(&text, last_line_of(&text, "at_s = 30.0") - 1, "after a landing");
+    // A transition through another slot, and a turning frame.
+    let tight = RECONFIGURE.replace("min_separation_m = 0.8", "min_separation_m = 1.0");
+    refused(&tight, last_line_of(&tight, "shape = \"ring\""), "on the way to \"ring\"");
+    let turning = RECONFIGURE
+        .replace("spacing_m = 2.0\nmin_separation_m", "spacing_m = 2.0\nframe = \"velocity\"\nmin_separation_m");
+    refused(&turning, last_line_of(&turning, "shape = \"wedge\""), "does not turn");
+    let close = RECONFIGURE.replace("min_separation_m = 0.8", "min_separation_m = 2.5");
+    let formation_spacing = close.lines().position(|l| l.starts_with("spacing_m = 2.0")).map_or(0, |i| i + 1);
+    refused(&close, formation_spacing, "start");
+}

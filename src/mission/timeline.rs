@@ -262,6 +262,20 @@ pub(super) fn timeline(
                     }
                     None => duration_for(&current, &to, DEFAULT_TRANSITION_SPEED_MPS, MIN_TRANSITION_S),
                 };
+                // The new shape itself first, then the way there.
+                let (d, i, j, _) = closest_approach(&to, &to);
+                if d < min_separation_m - 1e-9 {
+                    return Err(loc.error(
+                        p.spacing_m.as_ref().map_or(key.span(), |s| s.span()),
+                        format!(
+                            "vehicles {} and {} are {d:.3} m apart in this \"{}\", below min_separation_m = {min_separation_m}",
+                            i + 1,
+                            j + 1,
+                            key.get_ref()
+                        ),
+                        Some("widen spacing_m, or lower [formation] min_separation_m".to_string()),
+                    ));
+                }
                 let (d, i, j, sigma) = closest_approach(&current, &to);
                 if d < min_separation_m - 1e-9 {
                     let (span, what) = if sigma >= 1.0 - 1e-9 {
