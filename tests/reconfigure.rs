@@ -36,7 +36,7 @@ fn every_shape_change_settles_within_3_s_and_keeps_its_distance() {
         let window: Vec<_> = r.ticks.iter().filter(|t| t.t_s >= e.t_s - 1e-9 && t.t_s < next_s - 1e-9).collect();
         let peak = window.iter().map(|t| t.formation_error_m).fold(0.0, f64::max);
         // Settled: the first tick after which the error stays ≤ 5 cm until the next change.
-        let last_above = window.iter().rposition(|t| !(t.formation_error_m <= SETTLED_M));
+        let last_above = window.iter().rposition(|t| t.formation_error_m.is_nan() || t.formation_error_m > SETTLED_M);
         let settled_s = match last_above {
             None => e.t_s,
             Some(i) => window.get(i + 1).map_or(f64::INFINITY, |t| t.t_s),
@@ -70,7 +70,7 @@ fn every_shape_change_settles_within_3_s_and_keeps_its_distance() {
             .collect();
         let reached_s = in_window
             .iter()
-            .rposition(|(_, err)| !(*err <= SETTLED_M))
+            .rposition(|(_, err)| err.is_nan() || *err > SETTLED_M)
             .map_or(e.t_s, |i| in_window.get(i + 1).map_or(f64::INFINITY, |x| x.0));
         eprintln!("  within 5 cm of the new {change} itself {:.2} s after the start", reached_s - e.t_s);
         assert!(reached_s - e.t_s <= 3.0, "{change}: the new shape reached only after {:.2} s", reached_s - e.t_s);

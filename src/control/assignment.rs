@@ -132,10 +132,10 @@ mod tests {
     #[test]
     fn distances_between_points_pick_the_short_moves() {
         // Two points swapping sides would cross; the optimum keeps each on its side.
-        let from = [(0.0, -1.0), (0.0, 1.0)];
+        let from: [(f64, f64); 2] = [(0.0, -1.0), (0.0, 1.0)];
         let to = [(1.0, 1.0), (1.0, -1.0)];
         let cost: Vec<Vec<f64>> =
-            from.iter().map(|a| to.iter().map(|b| ((a.0 - b.0) as f64).hypot(a.1 - b.1)).collect()).collect();
+            from.iter().map(|a| to.iter().map(|b| f64::hypot(a.0 - b.0, a.1 - b.1)).collect()).collect();
         assert_eq!(assign(&cost), vec![1, 0]);
         assert!(assign(&[]).is_empty());
     }
