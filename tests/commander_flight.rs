@@ -281,3 +281,23 @@ fn hostile_telemetry_never_panics_the_commander_nor_reaches_a_setpoint() {
     assert!(setpoints > 800, "the flight went on: {setpoints} setpoints");
     assert!(s.commander.sessions().all(|v| v.status_texts.len() <= 32), "STATUSTEXT kept bounded");
 }
+
+#[test]
+fn fly_runs_the_missions_timeline_line_wedge_ring_then_lands() {
+    // The same timeline runner as lockstep, on telemetry: each phase fires, is reported, and the
+    // land phase ends the formation phase early.
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("mission/reconfigure.toml");
+    let m = Mission::load(&path).unwrap_or_else(|e| panic!("{e}"));
+    let swarm = swarm(&m, m.vehicle_count(), m.attitude_gains, CommanderConfig::default());
+    let (flight, failure, swarm) = run(swarm, m.duration_s + 60.0, |_| false);
+    assert_eq!(failure, None);
+    let phases: Vec<&str> = flight.events.iter().map(|e| e.text.as_str()).collect();
+    assert_eq!(phases.len(), 3, "{phases:?}");
+    assert!(phases[0].starts_with("phase 1 at mission time") && phases[0].ends_with("change shape over 2.5 s"));
+    assert!(phases[2].ends_with("land"), "{phases:?}");
+    assert!(flight.formation_s < m.duration_s - 5.0, "landed on the phase, at {} s", flight.formation_s);
+    // Judged against the slots being flown, the formation holds through both changes.
+    let worst = flight.result.ticks.iter().filter(|t| t.t_s > 5.0).map(|t| t.formation_error_m).fold(0.0, f64::max);
+    assert!(worst < 0.05, "formation error up to {worst} m after forming");
+    assert!(swarm.nodes.iter().all(|n| !n.autopilot.armed() && n.vehicle.on_ground));
+}

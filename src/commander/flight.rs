@@ -34,6 +34,7 @@ use super::wire::{set_attitude_target, ThrustScale};
 use crate::control::FormationController;
 use crate::lockstep::{Peaks, RunResult, Sample, TickMetrics};
 use crate::metrics::formation_centroid;
+use crate::mission::timeline::TimelineRunner;
 use crate::mission::Mission;
 use crate::record::summary::Phase;
 
@@ -238,6 +239,10 @@ pub struct Commander<P> {
     controller: FormationController,
     offsets: Vec<Vector3<f64>>,
     states: Vec<RigidBodyState>,
+    /// The mission's timeline (shape changes, hold, land), run on the measured error.
+    timeline: TimelineRunner,
+    /// The offsets the timeline says to fly now.
+    flown: Vec<crate::control::Offset>,
     /// The last tick's commands (a buffer kept across ticks).
     commands: Vec<crate::control::VehicleCommand>,
     stage: Stage,
@@ -297,6 +302,11 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             offsets: mission.vehicles.iter().map(|v| v.offset_m).collect(),
             states: mission.vehicles.iter().map(|v| v.initial_state).collect(),
             commands: Vec::with_capacity(n),
+            timeline: TimelineRunner::new(
+                &mission.timeline,
+                &mission.vehicles.iter().map(|v| v.offset_m).collect::<Vec<_>>(),
+            ),
+            flown: vec![crate::control::Offset::default(); n],
             stage: Stage::Preflight,
             stage_start_s: 0.0,
             phases: Vec::new(),
@@ -839,7 +849,14 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             }
         }
         let t = self.mission_t0_s.map_or(0.0, |t0| now_s - t0);
-        let leader_ref = self.mission.trajectory.sample(t);
+        let timed = !self.mission.timeline.phases.is_empty();
+        let leader_ref = if timed {
+            self.timeline.offsets(t, &mut self.flown);
+            self.controller.set_offsets(&self.flown);
+            self.timeline.reference(t, &self.mission.trajectory)
+        } else {
+            self.mission.trajectory.sample(t)
+        };
         let mut commands = std::mem::take(&mut self.commands);
         commands.clear();
         commands.extend_from_slice(self.controller.tick(&self.states, &leader_ref, self.mission.yaw_rad));
@@ -886,6 +903,17 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
         }
         let lead_pos = if self.slots[leader].present { self.states[leader].position_m } else { leader_ref.position_m };
         self.ticks.push(TickMetrics { t_s: t, formation_error_m: worst, centroid_to_leader_m: (c - lead_pos).norm() });
+        if timed {
+            let fired = self.timeline.events().len();
+            self.timeline.observe(t, worst, &leader_ref);
+            if let Some(e) = self.timeline.events().get(fired).copied() {
+                let what = self.timeline_phase_text(e.phase);
+                self.event(now_s, None, format!("phase {} at mission time {:.2} s: {what}", e.phase + 1, e.t_s));
+            }
+            if self.timeline.landed() && self.stage == Stage::Formation {
+                self.land_all(now_s);
+            }
+        }
         for (i, (st, c)) in self.states.iter().zip(&commands).enumerate() {
             let pk = &mut self.peaks[i];
             pk.thrust_n = pk.thrust_n.max(c.setpoint.thrust_n);
@@ -905,6 +933,22 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             }
         }
         self.commands = commands;
+    }
+
+    /// What timeline phase `k` does, for the status.
+    fn timeline_phase_text(&self, k: usize) -> String {
+        let Some(p) = self.mission.timeline.phases.get(k) else { return String::new() };
+        let mut parts = Vec::new();
+        if let Some(c) = &p.change {
+            parts.push(format!("change shape over {:.1} s", c.blend.duration_s));
+        }
+        if p.hold {
+            parts.push("hold".to_string());
+        }
+        if p.land {
+            parts.push("land".to_string());
+        }
+        parts.join(", ")
     }
 
     /// A snapshot for the terminal at `now_s`.

@@ -336,8 +336,8 @@ pub struct PhaseEvent {
 
 /// The timeline during a flight: which phases fired, what to fly now.
 #[derive(Clone, Debug)]
-pub struct TimelineRunner<'a> {
-    timeline: &'a Timeline,
+pub struct TimelineRunner {
+    timeline: Timeline,
     initial: Vec<Offset>,
     next: usize,
     formed_since: Option<f64>,
@@ -349,11 +349,11 @@ pub struct TimelineRunner<'a> {
     events: Vec<PhaseEvent>,
 }
 
-impl<'a> TimelineRunner<'a> {
+impl TimelineRunner {
     /// Before the first tick; `initial` are the slots at t = 0 (NED).
-    pub fn new(timeline: &'a Timeline, initial: &[Vector3<f64>]) -> Self {
+    pub fn new(timeline: &Timeline, initial: &[Vector3<f64>]) -> Self {
         Self {
-            timeline,
+            timeline: timeline.clone(),
             initial: initial.iter().map(|o| Offset::fixed(*o)).collect(),
             next: 0,
             formed_since: None,
