@@ -19,6 +19,9 @@ use crate::mission::{Mission, MissionError};
 use crate::record::summary::Summary;
 use crate::trajectory::Trajectory;
 
+mod limits;
+pub use limits::{FenceReport, LimitsReport};
+
 /// Most points the leader's path is sampled at.
 const MAX_PATH_SAMPLES: usize = 20_000;
 /// Most rows (vehicles × times) the quick run records for the closest approach.
@@ -114,6 +117,9 @@ pub struct Report {
     pub control_rate_hz: f64,
     pub physics_dt_s: f64,
     pub profile: ProfileReport,
+    /// `[limits]` and the fence margin (absent when the mission sets none).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub limits: Option<LimitsReport>,
     /// The lockstep run's predictions (`None` until it has run).
     pub quick_run: Option<QuickRun>,
 }
@@ -239,6 +245,7 @@ impl Report {
                 thrust_to_weight: limited(p.thrust_max_n / weight_n),
                 tilt_max_deg: limited(p.tilt_max_rad.to_degrees()),
             },
+            limits: LimitsReport::new(mission),
             quick_run: None,
         }
     }
@@ -294,6 +301,9 @@ impl Report {
             _ => "no limits".to_string(),
         };
         let _ = writeln!(s, "  profile     {}: {limits}", pr.kind);
+        if let Some(l) = &self.limits {
+            s.push_str(&l.text());
+        }
         if let Some(q) = &self.quick_run {
             let span = if q.shortened {
                 format!(

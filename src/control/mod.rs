@@ -9,12 +9,14 @@
 
 pub mod attitude_reference;
 pub mod consensus;
+pub mod fence;
 pub mod frame;
 pub mod position;
 pub mod saturation;
 pub mod tick;
 
 pub use consensus::Topology;
+pub use fence::Fence;
 pub use frame::FormationFrame;
 pub use position::PositionGains;
 pub use saturation::ThrustLimits;

@@ -21,6 +21,14 @@
 //! offsets' rates `δ̇, δ̈, δ⃛` enter the consensus, the position law and the feed-forward as a
 //! fixed offset's zeros did. The heading held when the reference is slow is the only other
 //! state the controller keeps; with a fixed frame a tick is what it was.
+//!
+//! **The fence.** With [`FormationSpec::fence`] set, a reference (`c_i + δ_i`, or the trajectory
+//! for the leader) that would leave it is clamped to the nearest point inside, with the
+//! feed-forward removed along the clamped directions ([`super::fence`]): the vehicle holds at the
+//! boundary. Such a vehicle enters the solved feed-forward at the acceleration it will command
+//! (as a limited one does). [`FormationController::fenced`] and
+//! [`FormationController::outside_fence`] tell the shell who was clamped and who is out. Without
+//! a fence, or inside it, a tick is bit for bit what it was.
 
 // Vehicles are indexed across several parallel arrays; index loops say so most plainly.
 #![allow(clippy::needless_range_loop)]
@@ -30,6 +38,7 @@ use quadform_sim::{AttitudeSetpoint, RigidBodyState};
 
 use super::attitude_reference::attitude_reference;
 use super::consensus::{centre_estimates_among, solve_centre_derivative_among, Contribution, Membership, Topology};
+use super::fence::{Clamp, Fence};
 use super::frame::{rotate, velocity_heading, FormationFrame, Heading};
 use super::position::{feedback, specific_thrust, PositionGains};
 use super::saturation::ThrustLimits;
@@ -100,6 +109,8 @@ pub struct FormationSpec {
     pub topology: Topology,
     /// How the centre's acceleration is fed forward.
     pub centre_feedforward: CentreFeedforward,
+    /// The geofence no reference may leave (none: references are never clamped).
+    pub fence: Option<Fence>,
 }
 
 /// One vehicle's output of a tick.
@@ -148,6 +159,9 @@ pub struct FormationController {
     // Who is there (set_present), and what that makes each vehicle in the consensus.
     present: Vec<bool>,
     membership: Vec<Membership>,
+    // The fence's work this tick: each reference's clamp (None inside), who is outside.
+    clamps: Vec<Option<Clamp>>,
+    outside: Vec<bool>,
 }
 
 impl FormationController {
@@ -201,7 +215,20 @@ impl FormationController {
             held_heading_rad,
             present,
             membership,
+            clamps: vec![None; n],
+            outside: vec![false; n],
         }
+    }
+
+    /// Which vehicles had their reference clamped to the fence at the last tick (all false
+    /// without a fence): they are holding at the boundary.
+    pub fn fenced(&self) -> impl Iterator<Item = bool> + '_ {
+        self.clamps.iter().map(Option::is_some)
+    }
+
+    /// Which vehicles were outside the fence at the last tick (all false without a fence).
+    pub fn outside_fence(&self) -> &[bool] {
+        &self.outside
     }
 
     /// Mark which vehicles are there: `present[i]` false drops vehicle `i` from the consensus
@@ -323,11 +350,25 @@ impl FormationController {
             if !self.present[i] {
                 self.feedback[i] = Vector3::zeros();
                 self.feedback_jerk[i] = Vector3::zeros();
+                self.clamps[i] = None;
                 continue;
             }
             let o = if i == leader { Offset::default() } else { self.offsets[i] };
-            let z1 = states[i].position_m - self.centre_pos[i] - o.position_m;
-            let e_dot = states[i].velocity_mps - self.centre_vel[i] - o.velocity_mps;
+            if let Some(fence) = &self.spec.fence {
+                self.clamps[i] = fence.clamp(&(self.centre_pos[i] + o.position_m));
+                self.outside[i] = !fence.contains(&states[i].position_m);
+            }
+            let (z1, e_dot) = match &self.clamps[i] {
+                None => (
+                    states[i].position_m - self.centre_pos[i] - o.position_m,
+                    states[i].velocity_mps - self.centre_vel[i] - o.velocity_mps,
+                ),
+                // Held at the fence: the nearest point inside, no velocity out of it.
+                Some(c) => (
+                    states[i].position_m - c.position_m,
+                    states[i].velocity_mps - c.project(&(self.centre_vel[i] + o.velocity_mps)),
+                ),
+            };
             let out = feedback(&self.gains, &z1, &e_dot);
             self.feedback[i] = out.feedback_accel_mps2;
             self.feedback_jerk[i] = out.feedback_jerk_mps3;
@@ -335,8 +376,9 @@ impl FormationController {
 
         // 3. The leader's command, then the followers' centre acceleration c̈_i with every
         //    vehicle entering at the acceleration its limits allow.
+        let lead_ff = self.clamps[leader].map_or(leader_ref.accel_mps2, |c| c.project(&leader_ref.accel_mps2));
         let (lead_u, lead_limited) =
-            self.vehicles[leader].limits.apply(&specific_thrust(g, &(leader_ref.accel_mps2 + self.feedback[leader])));
+            self.vehicles[leader].limits.apply(&specific_thrust(g, &(lead_ff + self.feedback[leader])));
         let lead_accel = Vector3::new(-lead_u.x, -lead_u.y, g - lead_u.z);
         // A virtual leader flies the reference exactly, without limits.
         let leader_share =
@@ -373,9 +415,14 @@ impl FormationController {
             CentreFeedforward::None => self.centre_acc.iter_mut().for_each(|a| *a = Vector3::zeros()),
         }
         if self.spec.centre_feedforward == CentreFeedforward::Solved {
-            let (vehicles, offsets, feedback) = (&self.vehicles, &self.offsets, &self.feedback);
+            let (vehicles, offsets, feedback, clamps) = (&self.vehicles, &self.offsets, &self.feedback, &self.clamps);
             let contribution = |j: usize, x: &Vector3<f64>| {
                 let d = offsets[j].accel_mps2;
+                if let Some(c) = &clamps[j] {
+                    // Held at the fence: it flies what the clamp leaves of its feed-forward.
+                    let (u, _) = vehicles[j].limits.apply(&specific_thrust(g, &(c.project(&(x + d)) + feedback[j])));
+                    return Contribution::Fixed(Vector3::new(-u.x, -u.y, g - u.z) - d);
+                }
                 let wanted = x + d + feedback[j];
                 let (u, limited) = vehicles[j].limits.apply(&specific_thrust(g, &wanted));
                 if limited {
@@ -405,7 +452,9 @@ impl FormationController {
                 continue;
             }
             let wanted = if j == leader {
-                leader_ref.accel_mps2 + self.feedback[j]
+                lead_ff + self.feedback[j]
+            } else if let Some(c) = &self.clamps[j] {
+                c.project(&(self.centre_acc[j] + self.offsets[j].accel_mps2)) + self.feedback[j]
             } else {
                 self.centre_acc[j] + self.offsets[j].accel_mps2 + self.feedback[j]
             };
@@ -432,9 +481,9 @@ impl FormationController {
         } else if self.spec.centre_feedforward != CentreFeedforward::Solved {
             self.centre_jerk.iter_mut().for_each(|a| *a = Vector3::zeros());
         } else {
-            let (limited, feedback_jerk) = (&self.limited, &self.feedback_jerk);
+            let (limited, feedback_jerk, clamps) = (&self.limited, &self.feedback_jerk, &self.clamps);
             let contribution = |j: usize, _: &Vector3<f64>| {
-                if limited[j] {
+                if limited[j] || clamps[j].is_some() {
                     Contribution::Fixed(Vector3::zeros())
                 } else {
                     Contribution::Linear(feedback_jerk[j])
@@ -442,7 +491,7 @@ impl FormationController {
             };
             let leader_jerk = if !leader_here {
                 leader_ref.jerk_mps3 - lead_offset.jerk_mps3
-            } else if lead_limited {
+            } else if lead_limited || self.clamps[leader].is_some() {
                 Vector3::zeros()
             } else {
                 leader_ref.jerk_mps3 + self.feedback_jerk[leader] - lead_offset.jerk_mps3
@@ -482,7 +531,14 @@ impl FormationController {
                 continue;
             }
             let o = if is_leader { Offset::default() } else { self.offsets[i] };
-            let ref_jerk = if is_leader { leader_ref.jerk_mps3 } else { self.centre_jerk[i] + o.jerk_mps3 };
+            let mut ref_jerk = if is_leader { leader_ref.jerk_mps3 } else { self.centre_jerk[i] + o.jerk_mps3 };
+            let mut reference_position_m = self.centre_pos[i] + o.position_m;
+            let mut reference_velocity_mps = self.centre_vel[i] + o.velocity_mps;
+            if let Some(c) = &self.clamps[i] {
+                ref_jerk = c.project(&ref_jerk);
+                reference_position_m = c.position_m;
+                reference_velocity_mps = c.project(&reference_velocity_mps);
+            }
             let (u, limited) = (self.thrust[i], self.limited[i]);
             let u_dot = self.vehicles[i].limits.rate_of_change(&self.demand[i], &-(ref_jerk + self.feedback_jerk[i]));
             let att = attitude_reference(&u, &u_dot, yaw_rad, 0.0);
@@ -493,8 +549,8 @@ impl FormationController {
                     body_rate_radps: att.body_rate_radps,
                     thrust_n: if thrust_n.is_finite() { thrust_n } else { 0.0 },
                 },
-                reference_position_m: self.centre_pos[i] + o.position_m,
-                reference_velocity_mps: self.centre_vel[i] + o.velocity_mps,
+                reference_position_m,
+                reference_velocity_mps,
                 accel_cmd_mps2: Vector3::new(-u.x, -u.y, g - u.z),
                 limited,
                 present: true,
@@ -545,6 +601,7 @@ mod tests {
             topology,
             centre_feedforward: CentreFeedforward::Solved,
             frame: FormationFrame::Fixed,
+            fence: None,
         };
         FormationController::new(
             spec,
@@ -595,7 +652,7 @@ mod tests {
             let offsets = vec![Vector3::zeros(), Vector3::new(1.0, 0.0, 0.0), Vector3::new(0.0, 1.0, 0.0)];
             let limits = if limited { ThrustLimits::new(2.5 * 0.6 * G, 0.6, 1.0, G) } else { ThrustLimits::unlimited(G) };
             let topology = if sparse { Topology::from_edges(3, &[(0, 1), (1, 2)]) } else { Topology::Complete };
-            let spec = FormationSpec { leader: 0, offsets: offsets.into_iter().map(Offset::fixed).collect(), topology, centre_feedforward: CentreFeedforward::Solved, frame: FormationFrame::Fixed };
+            let spec = FormationSpec { leader: 0, offsets: offsets.into_iter().map(Offset::fixed).collect(), topology, centre_feedforward: CentreFeedforward::Solved, frame: FormationFrame::Fixed, fence: None };
             let mut c = FormationController::new(spec, PositionGains { approach_accel_mps2: if limited { 3.0 } else { f64::INFINITY }, ..PositionGains::paper() }, vec![VehicleModel { mass_kg: 0.6, limits }; 3], G);
             let states: Vec<_> = (0..3).map(|i| {
                 let mut s = RigidBodyState::at_rest(Vector3::new(p[3 * i], p[3 * i + 1], p[3 * i + 2]));
@@ -664,6 +721,7 @@ mod tests {
             topology: Topology::Complete,
             centre_feedforward: CentreFeedforward::Solved,
             frame: FormationFrame::Fixed,
+            fence: None,
         };
         let mut c = FormationController::new(
             spec,

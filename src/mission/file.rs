@@ -27,6 +27,9 @@ pub struct MissionFile {
     /// The compact form: `count` vehicles instead of one `[[vehicle]]` table each.
     #[serde(rename = "vehicles", default)]
     pub vehicle_block: Option<S<VehiclesSection>>,
+    /// Hard limits and the geofence (`limits.rs`).
+    #[serde(default)]
+    pub limits: Option<S<super::limits::LimitsSection>>,
 }
 
 #[derive(Debug, Deserialize)]

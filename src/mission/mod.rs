@@ -8,6 +8,7 @@ mod error;
 mod exact;
 mod file;
 mod formation;
+pub mod limits;
 pub mod shapes;
 
 use std::path::Path;
@@ -18,6 +19,7 @@ use quadform_sim::{Airframe, AttitudeGains, Ground, Profile, RigidBodyState};
 
 pub use error::{Locator, MissionError};
 use file::{MissionFile, Vec3, S};
+pub use limits::Limits;
 
 use crate::control::saturation::TILT_MARGIN_RAD;
 use crate::control::tick::VehicleModel;
@@ -76,6 +78,8 @@ pub struct Mission {
     pub trajectory: Trajectory,
     /// How followers feed their centre's acceleration forward.
     pub centre_feedforward: CentreFeedforward,
+    /// `[limits]`: separation, speed, tilt and the geofence (none set: no limits).
+    pub limits: Limits,
 }
 
 impl Mission {
@@ -148,6 +152,7 @@ impl Mission {
             topology: self.topology.clone(),
             centre_feedforward: self.centre_feedforward,
             frame: self.formation_frame,
+            fence: self.limits.fence,
         }
     }
 
@@ -159,7 +164,8 @@ impl Mission {
             ThrustLimits::new(
                 self.profile.thrust_max_n,
                 self.airframe.mass_kg,
-                self.profile.tilt_max_rad - TILT_MARGIN_RAD,
+                self.limits.max_tilt_rad.map_or(self.profile.tilt_max_rad, |t| t.min(self.profile.tilt_max_rad))
+                    - TILT_MARGIN_RAD,
                 self.airframe.gravity_mps2,
             )
         };
@@ -344,6 +350,18 @@ fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
     let formation::Formation { leader, vehicles, topology, frame: formation_frame } =
         formation::formation(&f, loc, &context)?;
 
+    // [limits]
+    let flight = limits::Flight {
+        trajectory: &trajectory,
+        vehicles: &vehicles,
+        leader,
+        frame: formation_frame,
+        duration_s,
+        control_rate_hz,
+        profile_tilt_rad: profile.tilt_max_rad,
+    };
+    let limits = limits::limits(loc, f.limits.as_ref(), &flight)?;
+
     Ok(Mission {
         name: f.mission.name.clone(),
         description: f.mission.description.clone().unwrap_or_default(),
@@ -363,6 +381,7 @@ fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
         formation_frame,
         trajectory,
         centre_feedforward,
+        limits,
     })
 }
 
