@@ -299,6 +299,7 @@ fn check_fence(loc: &Locator, f: &S<FenceSection>, fence: &Fence, flight: &Fligh
         FormationFrame::Fixed => 0.0,
         FormationFrame::Velocity { initial_heading_rad, .. } => initial_heading_rad,
     };
+    // The leader's trajectory first (the slots around it cannot fit if it does not), …
     for t in ticks(flight) {
         let r = flight.trajectory.sample(t);
         if !fence.contains(&r.position_m) {
@@ -312,6 +313,10 @@ fn check_fence(loc: &Locator, f: &S<FenceSection>, fence: &Fence, flight: &Fligh
                 Some("move or shrink the trajectory, or widen the fence (NED: z is down)".to_string()),
             ));
         }
+    }
+    // … then every slot around it.
+    for t in ticks(flight) {
+        let r = flight.trajectory.sample(t);
         // The slots as the tick flies them: the leader's reference minus its offset, plus each.
         let heading = match flight.frame {
             FormationFrame::Fixed => None,

@@ -608,3 +608,132 @@ fn unreachable_followers_are_named_for_every_id_numbering() {
     let (t, line) = edit_in(WEDGE, "topology = ", "topology = \"ring\"\nedges = [[1, 2]]");
     refused(&t, line + 1, "edges are only read with topology = \"edges\"");
 }
+
+// ── [limits] ────────────────────────────────────────────────────────────────────────────────
+
+/// The paper's mission with `[limits]` appended (after its last [[vehicle]] table); the line
+/// of the first appended key is `lines + 2`.
+fn paper_limits(base: &str, keys: &str) -> (String, usize) {
+    let line = base.lines().count() + 2;
+    (format!("{base}[limits]\n{keys}\n"), line)
+}
+
+/// The paper's mission with a 2.5 m circle: the leader reaches x = −2.5 at t = 1 s.
+fn wide_paper() -> String {
+    edit("radius_m = ", "radius_m = 2.5").0
+}
+
+#[test]
+fn limits_are_optional_and_read_when_given() {
+    assert_eq!(ok(PAPER).limits, Limits::default());
+    assert_eq!(ok(PAPER).formation_spec().fence, None);
+    let keys = "min_separation_m = 0.4\nmax_speed_mps = 3.5\nfence = { kind = \"box\", min_m = [-3, -3, -3], max_m = [3, 3, 6] }";
+    let m = ok(&paper_limits(PAPER, keys).0);
+    assert_eq!(m.limits.min_separation_m, Some(0.4));
+    assert_eq!(m.limits.max_speed_mps, Some(3.5));
+    let fence =
+        crate::control::Fence::Box { min_m: Vector3::new(-3.0, -3.0, -3.0), max_m: Vector3::new(3.0, 3.0, 6.0) };
+    assert_eq!(m.limits.fence, Some(fence));
+    assert_eq!(m.formation_spec().fence, Some(fence), "the fence reaches the control core");
+}
+
+#[test]
+fn a_cylinder_fence_takes_altitudes() {
+    let keys = "fence = { kind = \"cylinder\", center_m = [0, 0], radius_m = 3, floor_alt_m = -6, ceiling_alt_m = 3 }";
+    let m = ok(&paper_limits(PAPER, keys).0);
+    let fence = crate::control::Fence::Cylinder { center_m: [0.0, 0.0], radius_m: 3.0, z_min_m: -3.0, z_max_m: 6.0 };
+    assert_eq!(m.limits.fence, Some(fence));
+}
+
+#[test]
+fn slots_closer_than_the_minimum_separation_are_refused_by_name() {
+    // The leader's slot is the centre, 0.5 m from vehicle 1's.
+    let (text, line) = paper_limits(PAPER, "min_separation_m = 0.6");
+    let e = refused(&text, line, "the slots of vehicles 1 and 5 are 0.500 m apart");
+    assert!(e.message.contains("min_separation_m = 0.6"), "{e}");
+}
+
+#[test]
+fn vehicles_starting_closer_than_the_minimum_separation_are_refused_by_name() {
+    let base = edit("position_m = [-1.5, 0.9, -2.0]", "position_m = [0.8, 1.3, 0.0]").0;
+    let (text, line) = paper_limits(&base, "min_separation_m = 0.3");
+    refused(&text, line, "vehicles 1 and 2 start 0.200 m apart");
+    ok(&paper_limits(&base, "min_separation_m = 0.19").0);
+}
+
+#[test]
+fn a_trajectory_faster_than_max_speed_is_refused() {
+    let (text, line) = paper_limits(PAPER, "max_speed_mps = 3.0");
+    refused(&text, line, "the leader's trajectory reaches 3.142 m/s");
+    ok(&paper_limits(PAPER, "max_speed_mps = 3.2").0);
+}
+
+#[test]
+fn max_tilt_only_tightens_a_realistic_profile() {
+    let (text, line) = paper_limits(PAPER, "max_tilt_deg = 30");
+    refused(&text, line, "needs a realistic profile");
+    let realistic = include_str!("../../mission/paper-realistic.toml");
+    let (text, line) = paper_limits(realistic, "max_tilt_deg = 70");
+    refused(&text, line, "above the profile's own tilt limit of 60.0°");
+    let m = ok(&paper_limits(realistic, "max_tilt_deg = 30").0);
+    let tan = m.vehicle_models()[0].limits.tan_tilt_max;
+    let expected = (30f64.to_radians() - crate::control::saturation::TILT_MARGIN_RAD).tan();
+    assert!((tan - expected).abs() < 1e-12, "the commander's tilt is tightened: tan {tan} vs {expected}");
+    assert_eq!(m.profile.tilt_max_rad, 60f64.to_radians(), "the vehicle's own limit is left alone");
+}
+
+#[test]
+fn a_trajectory_leaving_the_fence_is_refused_with_its_time_and_point() {
+    let fence = "fence = { kind = \"box\", min_m = [-2, -3, -3], max_m = [2.6, 3, 6] }";
+    let (text, line) = paper_limits(&wide_paper(), fence);
+    let e = refused(&text, line, "the leader's trajectory leaves the fence at t = 0.80 s, at (-2.0");
+    assert!(e.hint.as_deref().is_some_and(|h| h.contains("NED")), "{e}");
+}
+
+#[test]
+fn a_slot_leaving_the_fence_is_refused_by_name() {
+    // The leader stays inside (x ≥ −2.5), vehicle 2's slot 0.5 m behind it does not.
+    let fence = "fence = { kind = \"box\", min_m = [-2.7, -3, -3], max_m = [3.1, 3, 6] }";
+    let (text, line) = paper_limits(&wide_paper(), fence);
+    refused(&text, line, "the slot of vehicle 2 leaves the fence at t = 0.84 s");
+}
+
+#[test]
+fn a_vehicle_starting_outside_the_fence_is_refused() {
+    let fence = "fence = { kind = \"box\", min_m = [-3, -3, -1], max_m = [3, 3, 6] }";
+    let (text, line) = paper_limits(PAPER, fence);
+    refused(&text, line, "vehicle 2 starts outside the fence");
+}
+
+#[test]
+fn malformed_fences_are_refused_with_a_hint() {
+    let cases = [
+        ("fence = { kind = \"box\", min_m = [-3, -3, 6], max_m = [3, 3, -3] }", "the box is empty along z (down)"),
+        ("fence = { kind = \"box\", min_m = [-3, -3, -3] }", "a box fence needs min_m and max_m"),
+        (
+            "fence = { kind = \"box\", min_m = [-3, -3, -3], max_m = [3, 3, 6], radius_m = 2 }",
+            "takes min_m and max_m only",
+        ),
+        ("fence = { kind = \"sphere\", radius_m = 2 }", "unknown fence kind \"sphere\""),
+        (
+            "fence = { kind = \"cylinder\", center_m = [0, 0], radius_m = 3, floor_alt_m = 3, ceiling_alt_m = -6 }",
+            "ceiling_alt_m = -6 is not above floor_alt_m = 3",
+        ),
+        (
+            "fence = { kind = \"cylinder\", center_m = [0, 0], radius_m = -3, floor_alt_m = -6, ceiling_alt_m = 3 }",
+            "radius_m must be positive",
+        ),
+        (
+            "fence = { kind = \"cylinder\", center_m = [0, 0], radius_m = 3 }",
+            "needs center_m, radius_m, floor_alt_m and ceiling_alt_m",
+        ),
+        ("fence = { kind = \"box\", min = [-3, -3, -3], max_m = [3, 3, 6] }", "unknown field `min`"),
+        ("max_speed = 3", "unknown field `max_speed`"),
+        ("min_separation_m = 0", "min_separation_m must be positive"),
+        ("max_speed_mps = nan", "max_speed_mps must be a finite number"),
+    ];
+    for (keys, needle) in cases {
+        let (text, line) = paper_limits(PAPER, keys);
+        refused(&text, line, needle);
+    }
+}
