@@ -10,6 +10,7 @@
 pub mod assignment;
 pub mod attitude_reference;
 pub mod consensus;
+pub mod fence;
 pub mod frame;
 pub mod position;
 pub mod saturation;
@@ -17,6 +18,7 @@ pub mod schedule;
 pub mod tick;
 
 pub use consensus::Topology;
+pub use fence::Fence;
 pub use frame::FormationFrame;
 pub use position::PositionGains;
 pub use saturation::ThrustLimits;

@@ -30,6 +30,9 @@ pub struct MissionFile {
     /// The timeline: shape changes, holds and the landing, in order (see `timeline.rs`).
     #[serde(rename = "phase", default)]
     pub phases: Vec<S<PhaseSection>>,
+    /// Hard limits and the geofence (`limits.rs`).
+    #[serde(default)]
+    pub limits: Option<S<super::limits::LimitsSection>>,
 }
 
 #[derive(Debug, Deserialize)]

@@ -8,6 +8,7 @@ mod error;
 mod exact;
 mod file;
 mod formation;
+pub mod limits;
 pub mod shapes;
 pub mod timeline;
 
@@ -19,6 +20,7 @@ use quadform_sim::{Airframe, AttitudeGains, Ground, Profile, RigidBodyState};
 
 pub use error::{Locator, MissionError};
 use file::{MissionFile, Vec3, S};
+pub use limits::Limits;
 pub use timeline::Timeline;
 
 use crate::control::saturation::TILT_MARGIN_RAD;
@@ -81,6 +83,8 @@ pub struct Mission {
     /// The `[[phase]]` timeline (shape changes in flight, hold, land) and the minimum
     /// separation; empty for a mission that flies one shape.
     pub timeline: Timeline,
+    /// `[limits]`: separation, speed, tilt and the geofence (none set: no limits).
+    pub limits: Limits,
 }
 
 impl Mission {
@@ -153,6 +157,7 @@ impl Mission {
             topology: self.topology.clone(),
             centre_feedforward: self.centre_feedforward,
             frame: self.formation_frame,
+            fence: self.limits.fence,
         }
     }
 
@@ -164,7 +169,8 @@ impl Mission {
             ThrustLimits::new(
                 self.profile.thrust_max_n,
                 self.airframe.mass_kg,
-                self.profile.tilt_max_rad - TILT_MARGIN_RAD,
+                self.limits.max_tilt_rad.map_or(self.profile.tilt_max_rad, |t| t.min(self.profile.tilt_max_rad))
+                    - TILT_MARGIN_RAD,
                 self.airframe.gravity_mps2,
             )
         };
@@ -355,6 +361,18 @@ fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
         &timeline::Context { leader, offsets: vehicles.iter().map(|v| v.offset_m).collect(), yaw_rad, duration_s },
     )?;
 
+    // [limits]
+    let flight = limits::Flight {
+        trajectory: &trajectory,
+        vehicles: &vehicles,
+        leader,
+        frame: formation_frame,
+        duration_s,
+        control_rate_hz,
+        profile_tilt_rad: profile.tilt_max_rad,
+    };
+    let limits = limits::limits(loc, f.limits.as_ref(), &flight)?;
+
     Ok(Mission {
         name: f.mission.name.clone(),
         description: f.mission.description.clone().unwrap_or_default(),
@@ -375,6 +393,7 @@ fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
         trajectory,
         centre_feedforward,
         timeline,
+        limits,
     })
 }
 
