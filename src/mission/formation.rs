@@ -393,6 +393,13 @@ fn vehicles_from_tables(
         }
         let (position_m, default_velocity) = match &v.position_m {
             Some(p) => (vector(loc, p, "position_m")?, Vector3::zeros()),
+            None if index == leader && cx.trajectory.is_external() => {
+                return Err(loc.error(
+                    vs.span(),
+                    format!("vehicle {id} leads an external trajectory, and has no position_m"),
+                    Some("an external leader has no trajectory to start on: give it its position_m".to_string()),
+                ))
+            }
             None if index == leader => (sample.position_m, sample.velocity_mps),
             None => {
                 return Err(loc.error(

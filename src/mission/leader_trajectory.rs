@@ -28,6 +28,7 @@ const KINDS: &[(&str, &[&str])] = &[
     ("segments", &["points_m", "speed_mps", "start_s"]),
     ("waypoints", &["waypoints", "speed_mps", "start_s"]),
     ("plan", &["file", "speed_mps", "altitude_frame", "start_s"]),
+    ("external", &[]),
 ];
 
 /// The keys present in the section, with where they are.
@@ -69,6 +70,15 @@ pub fn trajectory(loc: &Locator, t: &S<TrajectorySection>) -> Result<Trajectory,
         ));
     };
     if let Some((name, span)) = present(s).into_iter().find(|(name, _)| !keys.contains(name)) {
+        if keys.is_empty() {
+            return Err(loc.error(
+                span,
+                format!("{name} is not a key of an {kind} trajectory"),
+                Some(format!(
+                    "an external leader is flown by someone else and takes no other keys: remove {name} (its start is its [[vehicle]] position_m); {HINT}"
+                )),
+            ));
+        }
         return Err(loc.error(
             span,
             format!("{name} is not a key of a {kind} trajectory"),
@@ -228,6 +238,8 @@ pub fn trajectory(loc: &Locator, t: &S<TrajectorySection>) -> Result<Trajectory,
                 loc.error(file.span(), message, plan_hint())
             })
         }
+        // The start position is the leader vehicle's, filled in once the vehicles are known.
+        "external" => Ok(Trajectory::External { position_m: Vector3::zeros() }),
         _ => Err(need("a known kind")),
     }
 }

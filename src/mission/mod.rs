@@ -348,17 +348,28 @@ fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
     };
 
     // [leader_trajectory]
-    let trajectory = trajectory(loc, &f.leader_trajectory)?;
+    let mut trajectory = trajectory(loc, &f.leader_trajectory)?;
 
     // [[vehicle]] or [vehicles], and [formation]
     let context = formation::Context { trajectory: &trajectory, ground, yaw_rad, duration_s, control_rate_hz };
     let formation::Formation { leader, vehicles, topology, frame: formation_frame } =
         formation::formation(&f, loc, &context)?;
+    if let Trajectory::External { position_m } = &mut trajectory {
+        // Where the external leader starts: what lockstep holds, and the checks see.
+        *position_m = vehicles[leader].initial_state.position_m;
+    }
     let timeline = timeline::timeline(
         loc,
         &f.formation,
         &f.phases,
-        &timeline::Context { leader, offsets: vehicles.iter().map(|v| v.offset_m).collect(), yaw_rad, duration_s },
+        &timeline::Context {
+            leader,
+            offsets: vehicles.iter().map(|v| v.offset_m).collect(),
+            yaw_rad,
+            duration_s,
+            trajectory_end_s: trajectory.end_s(),
+            trajectory_kind: f.leader_trajectory.get_ref().kind.get_ref().clone(),
+        },
     )?;
 
     // [limits]

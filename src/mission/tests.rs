@@ -662,7 +662,7 @@ fn malformed_phases_are_refused_with_place_and_hint() {
         ("\n[[phase]]\nat_s = 30.0\nsurprise = 1\n", "surprise = 1", "unknown field"),
         ("\n[[phase]]\ndelay_s = 1.0\nhold = true\n", "[[phase]]", "needs a trigger"),
         ("\n[[phase]]\nat_s = 30.0\nafter = \"formed\"\nhold = true\n", "after = ", "one trigger"),
-        ("\n[[phase]]\nafter = \"reached\"\nhold = true\n", "after = ", "unknown event"),
+        ("\n[[phase]]\nafter = \"reaching\"\nhold = true\n", "after = ", "unknown event"),
         ("\n[[phase]]\nat_s = 99.0\nhold = true\n", "at_s = 99.0", "not before the end"),
         ("\n[[phase]]\nat_s = -1.0\nhold = true\n", "at_s = -1.0", "cannot be negative"),
         ("\n[[phase]]\nat_s = 30.0\n", "[[phase]]", "does nothing"),
@@ -832,4 +832,80 @@ fn malformed_fences_are_refused_with_a_hint() {
         let (text, line) = paper_limits(PAPER, keys);
         refused(&text, line, needle);
     }
+}
+
+// ---- after = "reached" and the external leader ----
+
+#[test]
+fn after_reached_fires_at_the_end_of_the_trajectory_not_before() {
+    // reconfigure.toml's leader flies a waypoints spline; its end is known.
+    let text = RECONFIGURE
+        .replace(
+            "after = \"formed\"\ndelay_s = 4.0\nland = true\n",
+            "after = \"reached\"\ndelay_s = 1.5\nland = true\n",
+        )
+        .replace("duration_s = 40.0", "duration_s = 90.0");
+    assert_ne!(text, RECONFIGURE);
+    let m = ok(&text);
+    let end = m.trajectory.end_s().unwrap_or(f64::NAN);
+    assert!(end > 6.0 && end < m.duration_s, "end {end}");
+    let last = m.timeline.phases.len() - 1;
+    assert_eq!(m.timeline.phases[last].trigger, timeline::Trigger::Reached(end));
+    // Only the landing phase: the runner lands at end + delay, not a tick before.
+    let only = timeline::Timeline { phases: vec![m.timeline.phases[last].clone()], ..m.timeline.clone() };
+    let offsets: Vec<Vector3<f64>> = m.vehicles.iter().map(|v| v.offset_m).collect();
+    let mut runner = timeline::TimelineRunner::new(&only, &offsets);
+    let dt = 0.01;
+    let mut fired = None;
+    for k in 0..((m.duration_s / dt) as usize) {
+        let t = k as f64 * dt;
+        runner.observe(t, 0.0, &m.trajectory.sample(t));
+        if runner.landed() {
+            fired = Some(t);
+            break;
+        }
+    }
+    let fired = fired.unwrap_or(f64::NAN);
+    assert!(fired >= end + 1.5 - 1e-9 && fired < end + 1.5 + dt + 1e-9, "fired at {fired}, end {end}");
+    assert_eq!(runner.events().len(), 1);
+    // The leader has stopped there.
+    assert_eq!(m.trajectory.sample(fired).velocity_mps, Vector3::zeros());
+}
+
+#[test]
+fn after_reached_is_refused_for_a_trajectory_without_an_end() {
+    for body in [EIGHT, "kind = \"hover\"\nposition_m = [0.0, 0.0, 5.0]"] {
+        let text = format!("{}\n[[phase]]\nafter = \"reached\"\nhold = true\n", with_trajectory(body));
+        let e = refused(&text, last_line_of(&text, "after = \"reached\""), "has no end");
+        assert!(e.hint.as_deref().is_some_and(|h| h.contains("segments, waypoints or plan")), "{e}");
+        assert_eq!(e.column, 9, "at the value: {e}");
+    }
+    // Circle too.
+    let circle = "kind = \"circle\"\ncenter_m = [0.0, 0.0, 5.0]\nradius_m = 1.0\nangular_rate_radps = 1.0";
+    let text = format!("{}\n[[phase]]\nafter = \"reached\"\nhold = true\n", with_trajectory(circle));
+    refused(&text, last_line_of(&text, "after = \"reached\""), "circle trajectory has no end");
+}
+
+#[test]
+fn an_external_leader_starts_and_holds_where_its_vehicle_starts() {
+    let placed = |text: String| text.replace("id = 5   #", "id = 5\nposition_m = [0.5, -1.0, -4.0]\n#");
+    let m = ok(&placed(with_trajectory("kind = \"external\"")));
+    assert!(m.trajectory.is_external());
+    let start = m.vehicles[m.leader].initial_state.position_m;
+    assert_eq!(start, Vector3::new(0.5, -1.0, -4.0));
+    for t in [0.0, 3.0, 1e3] {
+        let s = m.trajectory.sample(t);
+        assert_eq!((s.position_m, s.velocity_mps), (start, Vector3::zeros()));
+    }
+    // It takes no keys.
+    let e = refused_at(
+        "kind = \"external\"\nposition_m = [0.0, 0.0, 5.0]",
+        "position_m = [0.0, 0.0, 5.0]",
+        "not a key of an external",
+    );
+    assert!(e.hint.as_deref().is_some_and(|h| h.contains("flown by someone else")), "{e}");
+    refused_at("kind = \"external\"\nstart_s = 2.0", "start_s", "not a key of an external");
+    // And its leader needs a position to start from.
+    let e = parse(&with_trajectory("kind = \"external\"")).err();
+    assert!(e.is_some_and(|e| e.message.contains("external trajectory, and has no position_m")));
 }

@@ -42,6 +42,8 @@ pub const MIN_TRANSITION_S: f64 = 1.0;
 pub enum Trigger {
     /// At this mission time, s.
     At(f64),
+    /// Once the leader's reference has reached the end of its trajectory (at this time, s).
+    Reached(f64),
     /// Once the formation error has stayed ≤ `within_m` for `for_s`.
     Formed {
         /// m.
@@ -99,6 +101,10 @@ pub(super) struct Context {
     pub offsets: Vec<Vector3<f64>>,
     pub yaw_rad: f64,
     pub duration_s: f64,
+    /// When the leader's trajectory ends (`None`: it never does), s.
+    pub trajectory_end_s: Option<f64>,
+    /// Its `kind`, for messages.
+    pub trajectory_kind: String,
 }
 
 pub(super) fn timeline(
@@ -179,11 +185,21 @@ pub(super) fn timeline(
                         None => DEFAULT_FORMED_FOR_S,
                     },
                 },
+                "reached" => match cx.trajectory_end_s {
+                    Some(end) => Trigger::Reached(end),
+                    None => {
+                        return Err(loc.error(
+                            a.span(),
+                            format!("the leader's {} trajectory has no end: after = \"reached\" would never fire", cx.trajectory_kind),
+                            Some("use after = \"reached\" with a segments, waypoints or plan trajectory; otherwise at_s or after = \"formed\"".to_string()),
+                        ))
+                    }
+                },
                 other => {
                     return Err(loc.error(
                         a.span(),
                         format!("unknown event after = \"{other}\""),
-                        Some("use after = \"formed\" (the formation error stayed under formed_within_m for formed_for_s), or at_s".to_string()),
+                        Some("use after = \"formed\" (the formation error stayed under formed_within_m for formed_for_s), after = \"reached\" (the leader at its trajectory's end), or at_s".to_string()),
                     ))
                 }
             },
@@ -389,7 +405,7 @@ impl TimelineRunner {
         }
         if self.due_s.is_none() {
             self.due_s = match p.trigger {
-                Trigger::At(at) => Some(at + p.delay_s),
+                Trigger::At(at) | Trigger::Reached(at) => Some(at + p.delay_s),
                 Trigger::Formed { within_m, for_s } => {
                     if error_m <= within_m {
                         let since = *self.formed_since.get_or_insert(t_s);

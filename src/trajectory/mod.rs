@@ -77,13 +77,20 @@ pub enum Trajectory {
     /// A piecewise polynomial through points (mission kinds `"segments"`, `"waypoints"`, `"plan"`),
     /// shared because it can be long and missions are cloned.
     Path(Arc<Piecewise>),
+    /// A leader flown by someone else (mission kind `"external"`): `quadform fly` takes its
+    /// reference from the leader's telemetry. As a function of time (lockstep, checks) it holds
+    /// the leader's start position.
+    External {
+        /// The leader's start position, m, NED.
+        position_m: Vector3<f64>,
+    },
 }
 
 impl Trajectory {
     /// The sample at `t_s`.
     pub fn sample(&self, t_s: f64) -> TrajectorySample {
         match self {
-            Trajectory::Fixed { position_m } => {
+            Trajectory::Fixed { position_m } | Trajectory::External { position_m } => {
                 TrajectorySample { position_m: *position_m, ..TrajectorySample::default() }
             }
             &Trajectory::Circle { center_m, radius_m, angular_rate_radps, phase_rad, start_s, ramp_s } => {
@@ -94,6 +101,23 @@ impl Trajectory {
             }
             Trajectory::Path(path) => path.sample(t_s),
         }
+    }
+
+    /// When the reference reaches the end and stops for good, s: the last point of a point
+    /// list; `None` for the kinds that never end (fixed, circle, figure-eight, external).
+    pub fn end_s(&self) -> Option<f64> {
+        match self {
+            Trajectory::Path(path) => Some(path.end_s()),
+            Trajectory::Fixed { .. }
+            | Trajectory::Circle { .. }
+            | Trajectory::FigureEight { .. }
+            | Trajectory::External { .. } => None,
+        }
+    }
+
+    /// True for a leader flown by someone else (its reference comes from its telemetry).
+    pub fn is_external(&self) -> bool {
+        matches!(self, Trajectory::External { .. })
     }
 }
 
@@ -140,5 +164,18 @@ mod tests {
         assert!((spun.sample(6.0).velocity_mps.norm() - std::f64::consts::PI).abs() < 1e-12);
         // About 1 g of centripetal acceleration, as the paper's note says.
         assert!((s0.accel_mps2.norm() - std::f64::consts::PI.powi(2)).abs() < 1e-12);
+        assert_eq!(t.end_s(), None);
+    }
+
+    #[test]
+    fn a_point_list_ends_when_it_stops() {
+        let points = [Vector3::new(0.0, 0.0, -3.0), Vector3::new(4.0, 0.0, -3.0)];
+        let path = segments::stop_and_go(2.0, &points, &[1.0]).expect("a valid path");
+        let t = Trajectory::Path(Arc::new(path));
+        let end = t.end_s().expect("a path has an end");
+        assert!(end > 2.0 + 4.0, "a stop-and-go leg at a 1 m/s peak takes longer than 4 s, got {end}");
+        assert!(t.sample(end - 0.1).velocity_mps.norm() > 0.0);
+        assert_eq!(t.sample(end).velocity_mps, Vector3::zeros());
+        assert_eq!(Trajectory::External { position_m: Vector3::zeros() }.end_s(), None);
     }
 }
