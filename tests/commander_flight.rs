@@ -301,3 +301,81 @@ fn fly_runs_the_missions_timeline_line_wedge_ring_then_lands() {
     assert!(worst < 0.05, "formation error up to {worst} m after forming");
     assert!(swarm.nodes.iter().all(|n| !n.autopilot.armed() && n.vehicle.on_ground));
 }
+
+/// Whether the commander sent vehicle `i` anything that commands it.
+fn commanded(sent: &[(usize, mavlink::dialects::common::MavMessage)], i: usize) -> Option<String> {
+    use mavlink::dialects::common::MavMessage;
+    sent.iter().find_map(|(to, m)| match m {
+        MavMessage::SET_ATTITUDE_TARGET(_) | MavMessage::COMMAND_LONG(_) if *to == i => Some(format!("{m:?}")),
+        _ => None,
+    })
+}
+
+#[test]
+fn an_external_leader_is_followed_and_never_commanded() {
+    let text = MISSION
+        .replace("K3", "100.0")
+        .replace("kind = \"fixed\"\nposition_m = [0.0, 0.0, -2.0]", "kind = \"external\"")
+        .replace("duration_s = 6.0", "duration_s = 10.0");
+    let m = Mission::parse(&text, "external.toml").unwrap_or_else(|e| panic!("{e}"));
+    assert!(m.trajectory.is_external());
+    let swarm = swarm(&m, 3, m.attitude_gains, CommanderConfig::default());
+    let offsets: Vec<_> = m.vehicles.iter().map(|v| v.offset_m).collect();
+    let (mut piloted, mut last_error, mut leader_moved) = (false, f64::NAN, 0.0_f64);
+    let mut stray = None;
+    let (flight, failure, swarm) = run(swarm, 60.0, |s| {
+        stray = stray.take().or_else(|| commanded(&s.last_sent, 0));
+        if !piloted && s.now_s >= 0.5 {
+            // The pilot: arm the leader and take it off (to MIS_TAKEOFF_ALT, then Hold).
+            let now = s.now_s;
+            let n = &mut s.nodes[0];
+            let armed = n.autopilot.command_arm(now, true, false, &n.vehicle);
+            let took_off = n.autopilot.command_takeoff(now, Some(3.0), &n.vehicle);
+            assert_eq!(format!("{armed:?} {took_off:?}"), "Accepted Accepted");
+            piloted = true;
+        }
+        if s.commander.stage() == Stage::Formation {
+            let lead = s.nodes[0].vehicle.state.position_m;
+            leader_moved = leader_moved.max(-lead.z);
+            last_error =
+                (1..3).map(|i| (s.nodes[i].vehicle.state.position_m - lead - offsets[i]).norm()).fold(0.0, f64::max);
+        }
+        false
+    });
+    assert_eq!(failure, None, "{:?}", flight.events);
+    assert_eq!(stray, None, "the commander commanded the external leader");
+    assert_eq!(commanded(&swarm.last_sent, 0), None);
+    assert_eq!(phase_names(&flight), ["preflight", "parameters", "stream", "offboard", "arm", "formation", "land"]);
+    assert!(leader_moved > 2.5, "the pilot's leader climbed to {leader_moved} m");
+    assert!(last_error < 0.05, "the followers ended {last_error} m from their slots around the leader");
+    assert_eq!(flight.setpoints_sent[0], 0);
+    // The followers landed; the leader was left alone, in the air.
+    assert!(swarm.nodes[1..].iter().all(|n| !n.autopilot.armed() && n.vehicle.on_ground), "followers landed");
+    assert!(swarm.nodes[0].autopilot.armed() && !swarm.nodes[0].vehicle.on_ground, "the leader is left alone");
+}
+
+#[test]
+fn a_silent_external_leader_holds_the_followers_and_fails_the_flight() {
+    let text = MISSION
+        .replace("K3", "100.0")
+        .replace("kind = \"fixed\"\nposition_m = [0.0, 0.0, -2.0]", "kind = \"external\"")
+        .replace("duration_s = 6.0", "duration_s = 20.0");
+    let m = Mission::parse(&text, "external.toml").unwrap_or_else(|e| panic!("{e}"));
+    let swarm = swarm(&m, 3, m.attitude_gains, CommanderConfig::default());
+    let mut formation_since = None;
+    let (flight, failure, swarm) = run(swarm, 60.0, |s| {
+        if s.commander.stage() == Stage::Formation {
+            let t0 = *formation_since.get_or_insert(s.now_s);
+            if s.now_s - t0 > 4.0 {
+                s.silent[0] = true;
+            }
+        }
+        false
+    });
+    let why = failure.unwrap_or_else(|| panic!("flew on without its leader"));
+    assert!(why.contains("external leader (vehicle 1)") && why.contains("Hold"), "{why}");
+    assert!(!phase_names(&flight).contains(&"land"), "{:?}", phase_names(&flight));
+    for n in &swarm.nodes[1..] {
+        assert_eq!(n.autopilot.mode(), quadform_sim::autopilot::FlightMode::Hold, "followers hold");
+    }
+}

@@ -37,9 +37,13 @@ use crate::metrics::formation_centroid;
 use crate::mission::timeline::TimelineRunner;
 use crate::mission::Mission;
 use crate::record::summary::Phase;
+use crate::trajectory::TrajectorySample;
 
 /// The failure of a flight stopped by the user (Ctrl-C) that landed as asked.
 pub const STOPPED: &str = "stopped by Ctrl-C";
+
+/// DO_SET_MODE to PX4 AUTO.LOITER (Hold): base mode CUSTOM, main mode 4, sub mode 3.
+const HOLD: [f32; 7] = [1.0, 4.0, 3.0, 0.0, 0.0, 0.0, 0.0];
 
 /// The attitude-gain parameters of quadform's simulated vehicle (PX4 has no such law).
 pub const GAIN_PARAMS: [&str; 2] = ["QF_ATT_K3", "QF_ATT_K4"];
@@ -393,6 +397,12 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
         self.stage_start_s = now_s;
     }
 
+    /// The external leader's slot (`[leader_trajectory] kind = "external"`): flown by someone
+    /// else, never sent a setpoint or a command.
+    fn external_leader(&self) -> Option<usize> {
+        self.mission.trajectory.is_external().then_some(self.mission.leader)
+    }
+
     /// Give up before anything flies: the flight ends with `why`.
     fn refuse(&mut self, now_s: f64, why: String) {
         self.failure.get_or_insert(why);
@@ -408,7 +418,11 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
     }
 
     fn land_all(&mut self, now_s: f64) {
-        for s in &mut self.slots {
+        let external = self.external_leader();
+        for (i, s) in self.slots.iter_mut().enumerate() {
+            if Some(i) == external {
+                continue;
+            }
             if s.session.send_command(now_s, MavCmd::MAV_CMD_NAV_LAND, [0.0; 7]).is_err() {
                 s.session.queue_command(MavCmd::MAV_CMD_NAV_LAND, [0.0; 7]);
             }
@@ -464,7 +478,8 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             Stage::Parameters => self.parameters(now_s, elapsed),
             Stage::Stream => {
                 if elapsed >= self.config.stream_lead_s {
-                    for s in &mut self.slots {
+                    let external = self.external_leader();
+                    for (_, s) in self.slots.iter_mut().enumerate().filter(|(i, _)| Some(*i) != external) {
                         // base mode CUSTOM, PX4 main mode OFFBOARD (6).
                         let _ = s.session.send_command(
                             now_s,
@@ -480,8 +495,13 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                 if self.mission_t0_s.is_some_and(|t0| now_s - t0 >= self.mission.duration_s) {
                     self.land_all(now_s);
                 } else if elapsed > 2.0 {
-                    if let Some(id) =
-                        self.slots.iter().find(|s| s.present && !s.session.armed()).map(|s| s.session.system_id)
+                    let external = self.external_leader();
+                    if let Some(id) = self
+                        .slots
+                        .iter()
+                        .enumerate()
+                        .find(|(i, s)| s.present && !s.session.armed() && Some(*i) != external)
+                        .map(|(_, s)| s.session.system_id)
                     {
                         self.abort(now_s, format!("vehicle {id} disarmed in flight"));
                     }
@@ -489,7 +509,8 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             }
             Stage::Land => {
                 // Vehicles that went silent are theirs to land (their failsafe); wait for the rest.
-                let waiting = self.slots.iter().any(|s| {
+                let external = self.external_leader();
+                let waiting = self.slots.iter().enumerate().filter(|(i, _)| Some(*i) != external).any(|(_, s)| {
                     let heard = s.session.last_message_s.is_some_and(|t| now_s - t < 3.0);
                     heard && (s.session.armed() || s.session.busy())
                 });
@@ -504,8 +525,9 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                     let armed: Vec<String> = self
                         .slots
                         .iter()
-                        .filter(|s| s.session.armed())
-                        .map(|s| s.session.system_id.to_string())
+                        .enumerate()
+                        .filter(|(i, s)| s.session.armed() && Some(*i) != external)
+                        .map(|(_, s)| s.session.system_id.to_string())
                         .collect();
                     // This outranks a Ctrl-C: the user must know a vehicle did not land.
                     self.failure = Some(format!(
@@ -544,9 +566,19 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
         if heard {
             // Health: not armed already, not in a critical state, landed as the mission expects.
             let ground = self.mission.ground.map(|g| g.z_m);
-            for (s, v) in self.slots.iter().zip(&self.mission.vehicles) {
+            let external = self.external_leader();
+            for (i, (s, v)) in self.slots.iter().zip(&self.mission.vehicles).enumerate() {
                 let id = s.session.system_id;
                 let Some(hb) = s.session.heartbeat else { continue };
+                if Some(i) == external {
+                    // Someone else's vehicle: armed and airborne is how it may well be.
+                    if matches!(hb.system_status, MavState::MAV_STATE_CRITICAL | MavState::MAV_STATE_EMERGENCY) {
+                        let why = format!("the external leader (vehicle {id}) reports {:?}", hb.system_status);
+                        self.refuse(now_s, why);
+                        return;
+                    }
+                    continue;
+                }
                 if s.session.armed() {
                     let why = format!("vehicle {id} is already armed; quadform fly starts from disarmed vehicles");
                     self.refuse(now_s, why);
@@ -567,8 +599,9 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                     }
                 }
             }
-            for s in &mut self.slots {
+            for (_, s) in self.slots.iter_mut().enumerate().filter(|(i, _)| Some(*i) != external) {
                 // The control tick needs fresh states: position and attitude at the asked rate.
+                // (An external leader's streams are left as its owner set them.)
                 let mut intervals =
                     vec![(32.0, self.config.telemetry_interval_us), (31.0, self.config.telemetry_interval_us)];
                 if self.config.trim_streams {
@@ -610,8 +643,15 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
         let gains = [self.mission.attitude_gains.k3 as f32, self.mission.attitude_gains.k4 as f32];
         let mut problems = Vec::new();
         let mut notes = Vec::new();
-        for s in &mut self.slots {
+        let external = self.external_leader();
+        for (i, s) in self.slots.iter_mut().enumerate() {
             let id = s.session.system_id;
+            if Some(i) == external {
+                // Not ours: no parameter is read or written (no setpoint needs its thrust scale).
+                s.scale.get_or_insert(ThrustScale { weight_n, hover_throttle: 0.5 });
+                s.gains = Gains::Done;
+                continue;
+            }
             if s.scale.is_none() {
                 if let Some(h) = s.session.parameter("MPC_THR_HOVER") {
                     let scale = ThrustScale { weight_n, hover_throttle: f64::from(h) };
@@ -770,7 +810,8 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             self.abort(now_s, why);
         } else if all_done {
             if self.stage == Stage::Offboard {
-                for s in &mut self.slots {
+                let external = self.external_leader();
+                for (_, s) in self.slots.iter_mut().enumerate().filter(|(i, _)| Some(*i) != external) {
                     let _ = s.session.send_command(
                         now_s,
                         MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
@@ -809,6 +850,31 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             if self.stage != Stage::Formation {
                 let ids: Vec<String> = lost.iter().map(|&i| self.slots[i].session.system_id.to_string()).collect();
                 self.abort(now_s, format!("lost the telemetry of vehicle(s) {} before take-off", ids.join(", ")));
+                return;
+            }
+            if let Some(l) = self.external_leader().filter(|l| lost.contains(l)) {
+                // Nothing to follow: every follower holds, and the flight ends here.
+                let id = self.slots[l].session.system_id;
+                for (i, s) in self.slots.iter_mut().enumerate() {
+                    if i != l && s.present {
+                        s.present = false;
+                        if s.session.send_command(now_s, MavCmd::MAV_CMD_DO_SET_MODE, HOLD).is_err() {
+                            s.session.queue_command(MavCmd::MAV_CMD_DO_SET_MODE, HOLD);
+                        }
+                    }
+                }
+                self.slots[l].present = false;
+                let why = format!(
+                    "lost the telemetry of the external leader (vehicle {id}): the followers were sent to Hold"
+                );
+                self.event(now_s, Some(id), why.clone());
+                self.failure.get_or_insert(why);
+                self.phases.push(Phase {
+                    name: self.stage.name().to_string(),
+                    start_s: self.stage_start_s,
+                    end_s: now_s,
+                });
+                self.finished = true;
                 return;
             }
             for i in lost {
@@ -850,6 +916,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
         }
         let t = self.mission_t0_s.map_or(0.0, |t0| now_s - t0);
         let timed = !self.mission.timeline.phases.is_empty();
+        let external = self.external_leader();
         let leader_ref = if timed {
             self.timeline.offsets(t, &mut self.flown);
             self.controller.set_offsets(&self.flown);
@@ -857,12 +924,26 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
         } else {
             self.mission.trajectory.sample(t)
         };
+        // An external leader's reference is where it is: its latest state (latency-compensated
+        // above), with zero acceleration and jerk (no feedforward from a differentiated noisy
+        // estimate).
+        let leader_ref = match external {
+            Some(l) => TrajectorySample {
+                position_m: self.states[l].position_m,
+                velocity_mps: self.states[l].velocity_mps,
+                ..TrajectorySample::default()
+            },
+            None => leader_ref,
+        };
         let mut commands = std::mem::take(&mut self.commands);
         commands.clear();
         commands.extend_from_slice(self.controller.tick(&self.states, &leader_ref, self.mission.yaw_rad));
         let formation = self.stage == Stage::Formation;
-        for (s, c) in self.slots.iter_mut().zip(&commands) {
+        for (i, (s, c)) in self.slots.iter_mut().zip(&commands).enumerate() {
             s.last_accel = c.accel_cmd_mps2;
+            if Some(i) == external {
+                continue;
+            }
             let (Some(scale), Some(peer), true) = (&s.scale, s.peer, s.present && c.present) else { continue };
             let one_way_s = s.timesync.one_way_s().unwrap_or(0.0);
             let stamp = s.session.vehicle_now_ms(now_s, one_way_s).unwrap_or(0);
