@@ -16,6 +16,12 @@ const PROGRESS_AFTER: Duration = Duration::from_millis(800);
 
 pub fn run(args: &SimulateArgs) -> Result<(), Failure> {
     let mission = Mission::load(&args.mission).map_err(|e| Failure::input(e.to_string()))?;
+    if mission.trajectory.is_external() {
+        // Nobody flies an external leader in lockstep: it holds where it starts.
+        eprintln!(
+            "note: the leader is external (flown by someone else in `quadform fly`); simulated, it hovers at its start position"
+        );
+    }
     for (name, v) in [("--sample-rate-hz", args.sample_rate_hz), ("--physics-dt-s", args.physics_dt_s)] {
         if let Some(x) = v {
             if !(x.is_finite() && x > 0.0) {
