@@ -17,7 +17,8 @@
 //! accept OFFBOARD) → **offboard** → **arm** → **formation** (the mission clock runs) →
 //! **land** (NAV_LAND, then every vehicle disarmed). A refusal aborts: every vehicle is told to
 //! land. A vehicle whose telemetry goes stale in flight leaves the consensus and is sent to
-//! Hold; the others fly on.
+//! Hold; the others fly on. An external leader (`kind = "external"`) is never commanded: its
+//! telemetry is the reference, and when it goes stale the followers hold and the flight fails.
 
 use std::collections::BTreeSet;
 
