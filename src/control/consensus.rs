@@ -181,14 +181,31 @@ pub fn centre_estimates(topology: &Topology, values: &[Vector3<f64>], out: &mut 
 /// [`centre_estimates`] once some vehicles have left: the mean over itself and its heard
 /// neighbours (the reduced graph of [`Topology::reduced`]). An absent vehicle's value is never
 /// read; its own entry of `out` is set to its value (nobody should use it). A vehicle beyond
-/// `membership`'s length is heard (so `&[]` is everyone present).
+/// `membership`'s length is heard (so `&[]` is everyone present: the common case, which skips
+/// the membership checks).
+#[inline]
 pub fn centre_estimates_among(
     topology: &Topology,
     membership: &[Membership],
     values: &[Vector3<f64>],
     out: &mut [Vector3<f64>],
 ) {
-    let heard = |j: usize| membership.get(j).is_none_or(|m| m.heard());
+    if membership.is_empty() {
+        means(topology, |_| true, values, out);
+    } else {
+        means(topology, |j| role_in(membership, j).heard(), values, out);
+    }
+}
+
+/// `membership[j]`, [`Membership::Joined`] beyond its end.
+#[inline]
+fn role_in(membership: &[Membership], j: usize) -> Membership {
+    membership.get(j).copied().unwrap_or_default()
+}
+
+/// The means of [`centre_estimates_among`], for whom `heard` says (a closure, so that the
+/// everyone-present case compiles without the checks; each case its own function).
+fn means(topology: &Topology, heard: impl Fn(usize) -> bool, values: &[Vector3<f64>], out: &mut [Vector3<f64>]) {
     match topology {
         Topology::Complete => {
             let mut sum = Vector3::zeros();
@@ -276,7 +293,8 @@ where
 /// (its `x` and `y` are set to zero); a [`Membership::CutOff`] follower's `x` is held at zero
 /// and it enters its neighbours' sums with `contribution(j, 0)`. The leader always enters with
 /// `leader_value`, whatever its membership (a virtual leader when it is gone). A vehicle beyond
-/// `membership`'s length is [`Membership::Joined`] (so `&[]` is everyone present).
+/// `membership`'s length is [`Membership::Joined`] (so `&[]` is everyone present: the common
+/// case, which skips the membership checks).
 pub fn solve_centre_derivative_among<F>(
     topology: &Topology,
     membership: &[Membership],
@@ -289,8 +307,32 @@ pub fn solve_centre_derivative_among<F>(
 where
     F: Fn(usize, &Vector3<f64>) -> Contribution,
 {
+    if membership.is_empty() {
+        solve(topology, |_| Membership::Joined, leader, leader_value, contribution, x, y)
+    } else {
+        let role = |j: usize| if j == leader { Membership::Joined } else { role_in(membership, j) };
+        solve(topology, role, leader, leader_value, contribution, x, y)
+    }
+}
+
+/// The solve of [`solve_centre_derivative_among`], with each vehicle's part from `role` (the
+/// leader's is [`Membership::Joined`]; a closure, so that the everyone-present case compiles
+/// without the checks).
+#[inline]
+fn solve<R, F>(
+    topology: &Topology,
+    role: R,
+    leader: usize,
+    leader_value: Vector3<f64>,
+    contribution: F,
+    x: &mut [Vector3<f64>],
+    y: &mut [Vector3<f64>],
+) -> usize
+where
+    R: Fn(usize) -> Membership,
+    F: Fn(usize, &Vector3<f64>) -> Contribution,
+{
     let n = x.len();
-    let role = |j: usize| if j == leader { Membership::Joined } else { membership.get(j).copied().unwrap_or_default() };
     // Who is held, and at what: absent vehicles at zero (never read), cut-off ones at zero.
     for j in (0..n).filter(|&j| j != leader && role(j) != Membership::Joined) {
         x[j] = Vector3::zeros();

@@ -50,6 +50,10 @@ pub struct PositionLawOutput {
 /// Its derivative is taken along the nominal closed loop (`ë = f`), which is what the
 /// attitude reference needs for the feed-forward body rates; the curvature term of the
 /// shaped virtual control (`J̇α ė`) is neglected.
+///
+/// Always inlined into the tick's per-vehicle loop (which has one copy for everyone present and
+/// one for the rest): as a call it cost the lockstep bench about 2 %.
+#[inline(always)]
 pub fn feedback(gains: &PositionGains, z1: &Vector3<f64>, e_dot: &Vector3<f64>) -> PositionLawOutput {
     let (k1, k2) = (gains.k1, gains.k2);
     if z1.norm_squared() <= (gains.approach_accel_mps2 / (k1 * k1)).powi(2) {

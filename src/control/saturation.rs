@@ -106,6 +106,9 @@ impl ThrustLimits {
     /// directional derivative of [`ThrustLimits::apply`], by a central difference over a
     /// 0.1 ms step. Unlimited, it is `u_dot` itself; deep in a limit, it is what is left of
     /// `u_dot` along the limit's surface. Never non-finite.
+    ///
+    /// Always inlined into the tick's per-vehicle loop, where the unlimited case is one test.
+    #[inline(always)]
     pub fn rate_of_change(&self, u: &Vector3<f64>, u_dot: &Vector3<f64>) -> Vector3<f64> {
         if !(u_dot.iter().all(|v| v.is_finite()) && u.iter().all(|v| v.is_finite())) {
             return Vector3::zeros();

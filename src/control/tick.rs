@@ -148,6 +148,9 @@ pub struct FormationController {
     // Who is there (set_present), and what that makes each vehicle in the consensus.
     present: Vec<bool>,
     membership: Vec<Membership>,
+    // Every vehicle present and joined: the tick passes the consensus no mask (`&[]`), which
+    // skips its membership checks.
+    all_joined: bool,
 }
 
 impl FormationController {
@@ -172,6 +175,7 @@ impl FormationController {
         let present = vec![true; n];
         let mut membership = vec![Membership::Joined; n];
         spec.topology.memberships(spec.leader, &present, &mut membership);
+        let all_joined = everyone_joined(&present, &membership);
         let (offsets, held_heading_rad) = match spec.frame {
             FormationFrame::Fixed => (spec.offsets.clone(), 0.0),
             FormationFrame::Velocity { initial_heading_rad, .. } => {
@@ -201,6 +205,7 @@ impl FormationController {
             held_heading_rad,
             present,
             membership,
+            all_joined,
         }
     }
 
@@ -232,6 +237,7 @@ impl FormationController {
         }
         self.present.copy_from_slice(present);
         self.spec.topology.memberships(self.spec.leader, &self.present, &mut self.membership);
+        self.all_joined = everyone_joined(&self.present, &self.membership);
     }
 
     /// Which vehicles are there (all of them unless [`FormationController::set_present`] said
@@ -282,8 +288,25 @@ impl FormationController {
         leader_ref: &TrajectorySample,
         yaw_rad: f64,
     ) -> &[VehicleCommand] {
+        assert_eq!(states.len(), self.vehicles.len(), "one state per vehicle");
+        if self.all_joined {
+            self.tick_among::<true>(states, leader_ref, yaw_rad);
+        } else {
+            self.tick_among::<false>(states, leader_ref, yaw_rad);
+        }
+        &self.commands
+    }
+
+    /// The tick, into `self.commands`. `EVERYONE`: every vehicle is present and joined (set by
+    /// [`FormationController::set_present`]), so the presence checks compile away and the
+    /// consensus gets no mask; one body for both cases, so every law is written once.
+    fn tick_among<const EVERYONE: bool>(
+        &mut self,
+        states: &[RigidBodyState],
+        leader_ref: &TrajectorySample,
+        yaw_rad: f64,
+    ) {
         let n = self.vehicles.len();
-        assert_eq!(states.len(), n, "one state per vehicle");
         let leader = self.spec.leader;
         let g = self.gravity_mps2;
 
@@ -296,14 +319,20 @@ impl FormationController {
             }
         }
 
-        let lead_offset = self.offsets[leader];
-        let leader_here = self.present[leader];
+        let lead_offset = &self.offsets[leader];
+        let present = &self.present;
+        let here = |i: usize| EVERYONE || present[i];
+        let leader_here = here(leader);
+        // No mask when everyone is there: the same consensus, without its membership checks.
+        let membership: &[Membership] = if EVERYONE { &[] } else { &self.membership };
+        // The leader tracks its reference itself, with no offset.
+        let no_offset = Offset::default();
 
         // 1. What each vehicle shares: its own centre estimate ξ_j − δ_j (eq. 21–23). A gone
         //    vehicle shares nothing; a gone leader's slot shares the reference (virtual leader),
         //    which is also the placeholder for a gone follower (never read by anyone).
         for j in 0..n {
-            if self.present[j] {
+            if here(j) {
                 let o = &self.offsets[j];
                 self.shared_pos[j] = states[j].position_m - o.position_m;
                 self.shared_vel[j] = states[j].velocity_mps - o.velocity_mps;
@@ -312,7 +341,7 @@ impl FormationController {
                 self.shared_vel[j] = leader_ref.velocity_mps - lead_offset.velocity_mps;
             }
         }
-        let (topology, membership) = (&self.spec.topology, &self.membership);
+        let topology = &self.spec.topology;
         centre_estimates_among(topology, membership, &self.shared_pos, &mut self.centre_pos);
         centre_estimates_among(topology, membership, &self.shared_vel, &mut self.centre_vel);
         self.centre_pos[leader] = leader_ref.position_m;
@@ -320,12 +349,12 @@ impl FormationController {
 
         // 2. The position law's feedback around each reference (eq. 18).
         for i in 0..n {
-            if !self.present[i] {
+            if !here(i) {
                 self.feedback[i] = Vector3::zeros();
                 self.feedback_jerk[i] = Vector3::zeros();
                 continue;
             }
-            let o = if i == leader { Offset::default() } else { self.offsets[i] };
+            let o = if i == leader { &no_offset } else { &self.offsets[i] };
             let z1 = states[i].position_m - self.centre_pos[i] - o.position_m;
             let e_dot = states[i].velocity_mps - self.centre_vel[i] - o.velocity_mps;
             let out = feedback(&self.gains, &z1, &e_dot);
@@ -350,7 +379,7 @@ impl FormationController {
                 let contribution = |_: usize, _: &Vector3<f64>| Contribution::Linear(Vector3::zeros());
                 solve_centre_derivative_among(
                     &self.spec.topology,
-                    &self.membership,
+                    membership,
                     leader,
                     lead,
                     contribution,
@@ -368,7 +397,7 @@ impl FormationController {
                         self.commands[j].accel_cmd_mps2 - self.offsets[j].accel_mps2
                     };
                 }
-                centre_estimates_among(&self.spec.topology, &self.membership, &self.realized, &mut self.centre_acc);
+                centre_estimates_among(&self.spec.topology, membership, &self.realized, &mut self.centre_acc);
             }
             CentreFeedforward::None => self.centre_acc.iter_mut().for_each(|a| *a = Vector3::zeros()),
         }
@@ -386,7 +415,7 @@ impl FormationController {
             };
             solve_centre_derivative_among(
                 &self.spec.topology,
-                &self.membership,
+                membership,
                 leader,
                 leader_share,
                 contribution,
@@ -395,9 +424,9 @@ impl FormationController {
             );
         }
         sanitize(&mut self.centre_acc);
-        hold_unanchored(&mut self.centre_acc, &self.membership, leader);
+        hold_unanchored(&mut self.centre_acc, membership, leader);
         for j in 0..n {
-            if !self.present[j] {
+            if !here(j) {
                 // Nothing to command from: a level hover (never sent; the shell holds it).
                 self.demand[j] = Vector3::new(0.0, 0.0, g);
                 self.thrust[j] = self.demand[j];
@@ -422,7 +451,7 @@ impl FormationController {
             let contribution = |_: usize, _: &Vector3<f64>| Contribution::Linear(Vector3::zeros());
             solve_centre_derivative_among(
                 &self.spec.topology,
-                &self.membership,
+                membership,
                 leader,
                 leader_ref.jerk_mps3 - self.offsets[leader].jerk_mps3,
                 contribution,
@@ -449,7 +478,7 @@ impl FormationController {
             };
             solve_centre_derivative_among(
                 &self.spec.topology,
-                &self.membership,
+                membership,
                 leader,
                 leader_jerk,
                 contribution,
@@ -458,16 +487,40 @@ impl FormationController {
             );
         }
         sanitize(&mut self.centre_jerk);
-        hold_unanchored(&mut self.centre_jerk, &self.membership, leader);
+        hold_unanchored(&mut self.centre_jerk, membership, leader);
 
-        // 5. Thrust, direction and attitude setpoint for each vehicle.
+        // 5. Thrust, direction and attitude setpoint for each vehicle (one call of the attitude
+        //    law for present and gone vehicles alike).
         for i in 0..n {
-            let is_leader = i == leader;
-            if !self.present[i] {
-                // Its nominal slot around the mission's centre, and a level hover.
-                let slot = self.offsets[i];
-                let att = attitude_reference(&self.thrust[i], &Vector3::zeros(), yaw_rad, 0.0);
-                self.commands[i] = VehicleCommand {
+            let here = here(i);
+            let o = if i == leader { &no_offset } else { &self.offsets[i] };
+            let u = self.thrust[i];
+            // A gone vehicle: a level hover, its thrust the hover demand of step 3.
+            let u_dot = if here {
+                let ref_jerk = if i == leader { leader_ref.jerk_mps3 } else { self.centre_jerk[i] + o.jerk_mps3 };
+                self.vehicles[i].limits.rate_of_change(&self.demand[i], &-(ref_jerk + self.feedback_jerk[i]))
+            } else {
+                Vector3::zeros()
+            };
+            let att = attitude_reference(&u, &u_dot, yaw_rad, 0.0);
+            self.commands[i] = if here {
+                let thrust_n = self.vehicles[i].mass_kg * u.norm();
+                VehicleCommand {
+                    setpoint: AttitudeSetpoint {
+                        attitude: att.attitude,
+                        body_rate_radps: att.body_rate_radps,
+                        thrust_n: if thrust_n.is_finite() { thrust_n } else { 0.0 },
+                    },
+                    reference_position_m: self.centre_pos[i] + o.position_m,
+                    reference_velocity_mps: self.centre_vel[i] + o.velocity_mps,
+                    accel_cmd_mps2: Vector3::new(-u.x, -u.y, g - u.z),
+                    limited: self.limited[i],
+                    present: true,
+                }
+            } else {
+                // Its nominal slot around the mission's centre.
+                let slot = &self.offsets[i];
+                VehicleCommand {
                     setpoint: AttitudeSetpoint {
                         attitude: att.attitude,
                         body_rate_radps: Vector3::zeros(),
@@ -478,30 +531,15 @@ impl FormationController {
                     accel_cmd_mps2: Vector3::zeros(),
                     limited: false,
                     present: false,
-                };
-                continue;
-            }
-            let o = if is_leader { Offset::default() } else { self.offsets[i] };
-            let ref_jerk = if is_leader { leader_ref.jerk_mps3 } else { self.centre_jerk[i] + o.jerk_mps3 };
-            let (u, limited) = (self.thrust[i], self.limited[i]);
-            let u_dot = self.vehicles[i].limits.rate_of_change(&self.demand[i], &-(ref_jerk + self.feedback_jerk[i]));
-            let att = attitude_reference(&u, &u_dot, yaw_rad, 0.0);
-            let thrust_n = self.vehicles[i].mass_kg * u.norm();
-            self.commands[i] = VehicleCommand {
-                setpoint: AttitudeSetpoint {
-                    attitude: att.attitude,
-                    body_rate_radps: att.body_rate_radps,
-                    thrust_n: if thrust_n.is_finite() { thrust_n } else { 0.0 },
-                },
-                reference_position_m: self.centre_pos[i] + o.position_m,
-                reference_velocity_mps: self.centre_vel[i] + o.velocity_mps,
-                accel_cmd_mps2: Vector3::new(-u.x, -u.y, g - u.z),
-                limited,
-                present: true,
+                }
             };
         }
-        &self.commands
     }
+}
+
+/// True when every vehicle is present and joined to the leader: the consensus needs no mask.
+fn everyone_joined(present: &[bool], membership: &[Membership]) -> bool {
+    present.iter().all(|&p| p) && membership.iter().all(|&m| m == Membership::Joined)
 }
 
 /// A follower that is gone or cut off from the leader has no centre derivative to follow:
@@ -750,6 +788,41 @@ mod tests {
                         assert_same_command(&a[k], &b[small_index], tolerance, &format!("{full:?} {ff:?} vehicle {k}"));
                     }
                     assert!(!a[2].present && a[2].setpoint.is_valid());
+                }
+            }
+        }
+    }
+
+    /// With everyone present the tick takes its fast path (no presence checks, no mask for the
+    /// consensus): bit for bit the path that checks a mask of everyone joined, on every topology
+    /// and feed-forward, limited or not, over ticks that warm-start each other.
+    #[test]
+    fn the_everyone_present_path_is_the_masked_path() {
+        let (offsets, states) = five();
+        let limits = ThrustLimits::new(2.5 * 0.6 * G, 0.6, 1.0, G);
+        let ring = Topology::from_edges(5, &[(0, 1), (1, 2), (2, 3), (3, 4), (4, 1)]);
+        for topology in [Topology::Complete, ring] {
+            for limited in [false, true] {
+                for ff in [
+                    CentreFeedforward::Solved,
+                    CentreFeedforward::Leader,
+                    CentreFeedforward::PreviousTick,
+                    CentreFeedforward::None,
+                ] {
+                    let mut fast = controller(topology.clone(), offsets.clone());
+                    fast.spec.centre_feedforward = ff;
+                    if limited {
+                        fast.vehicles.iter_mut().for_each(|v| v.limits = limits);
+                    }
+                    let mut masked = fast.clone();
+                    assert!(fast.all_joined);
+                    masked.all_joined = false;
+                    for _ in 0..4 {
+                        let a = fast.tick(&states, &moving_sample(), 0.3).to_vec();
+                        let b = masked.tick(&states, &moving_sample(), 0.3).to_vec();
+                        // Debug prints every f64 exactly, −0.0 too.
+                        assert_eq!(format!("{a:?}"), format!("{b:?}"), "{topology:?} {ff:?} limited {limited}");
+                    }
                 }
             }
         }
