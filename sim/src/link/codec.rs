@@ -50,7 +50,10 @@ pub fn for_each_frame<'a>(bytes: &'a [u8], mut f: impl FnMut(&'a [u8], MAVLinkMe
         let rest = &bytes[at..];
         let frame = frame_len(rest).filter(|&len| len <= rest.len()).and_then(|len| {
             let mut reader = MavlinkReader::new(&rest[..len]);
-            reader.read_any_raw_message::<MavMessage>().ok().map(|raw| (len, raw))
+            // The reader scans past a bad start for the next one: only a frame that starts here
+            // (the whole candidate) counts, or a stray start byte would swallow the frames its
+            // announced length covers.
+            reader.read_any_raw_message::<MavMessage>().ok().filter(|raw| raw_len(raw) == len).map(|raw| (len, raw))
         });
         match frame {
             Some((len, raw)) => {
@@ -68,6 +71,14 @@ pub fn for_each_frame<'a>(bytes: &'a [u8], mut f: impl FnMut(&'a [u8], MAVLinkMe
         }
     }
     skipped
+}
+
+/// The length of a parsed frame, bytes (header, payload, CRC, signature).
+fn raw_len(raw: &MAVLinkMessageRaw) -> usize {
+    match raw {
+        MAVLinkMessageRaw::V1(r) => r.raw_bytes().len(),
+        MAVLinkMessageRaw::V2(r) => r.raw_bytes().len(),
+    }
 }
 
 /// Decode every valid frame of `bytes` into `out`; returns how many frames or stretches of
@@ -211,6 +222,30 @@ mod tests {
         let dropped = decode_datagram(&buf, &mut out);
         assert_eq!(out.len(), 1, "the heartbeat behind the garbage is read");
         assert_eq!(dropped, 1, "one stretch of garbage");
+    }
+
+    #[test]
+    fn a_stray_start_byte_whose_length_covers_frames_swallows_none_of_them() {
+        // 0xFD announcing a 13-byte payload (25 bytes in all), which covers the first heartbeat
+        // behind it: every heartbeat is still found, each with exactly its own bytes.
+        let mut frames = Vec::new();
+        for sys in 1..=4 {
+            let mut f = Vec::new();
+            encode(header(sys), &heartbeat(), &mut f);
+            frames.push(f);
+        }
+        let mut buf = vec![0xFD, 13, 0];
+        for f in &frames {
+            buf.extend_from_slice(f);
+        }
+        let mut seen = Vec::new();
+        let skipped = for_each_frame(&buf, |bytes, raw| seen.push((raw.system_id(), bytes.to_vec())));
+        let ids: Vec<u32> = seen.iter().map(|(id, _)| *id).collect();
+        assert_eq!(ids, [1, 2, 3, 4], "every frame found");
+        for ((_, bytes), f) in seen.iter().zip(&frames) {
+            assert_eq!(bytes, f, "each with its own bytes, no junk prefix");
+        }
+        assert_eq!(skipped, 1);
     }
 
     #[test]
