@@ -173,6 +173,10 @@ pub struct FlyArgs {
     /// spells them (see docs/connections.md). E.g. udpin:0.0.0.0:14540 for PX4 SITL.
     #[arg(long, value_name = "URL", value_parser = parse_endpoint)]
     pub connect: Vec<crate::commander::link::Endpoint>,
+    /// The commander's own MAVLink system id (ground stations use 255; pick another if a
+    /// vehicle or another ground station has it).
+    #[arg(long, default_value_t = 255, value_name = "ID", value_parser = clap::value_parser!(u8).range(1..))]
+    pub gcs_system_id: u8,
     /// Write trajectory.csv and summary.json (built from telemetry) here.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,

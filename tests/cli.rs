@@ -136,6 +136,10 @@ fn fly_refuses_what_it_cannot_fly_before_opening_anything() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{stderr}");
     assert!(stderr.contains("expected udpin:HOST:PORT, e.g. udpin:0.0.0.0:14540"), "{stderr}");
+    // System id 0 is MAVLink's broadcast address, never a sender's.
+    let out = bin().args(["fly", "--gcs-system-id", "0"]).arg(mission("demo.toml")).output();
+    let Ok(out) = out else { panic!("could not run quadform") };
+    assert_eq!(out.status.code(), Some(2), "{}", String::from_utf8_lossy(&out.stderr));
 }
 
 #[test]

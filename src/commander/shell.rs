@@ -44,7 +44,12 @@ pub struct FlyOptions {
     pub config: CommanderConfig,
     /// The links to fly over (`--connect`); empty: listen on the port plan's offboard ports.
     pub connect: Vec<Endpoint>,
+    /// The commander's own MAVLink system id (255, as QGroundControl and MAVProxy use).
+    pub gcs_system_id: u8,
 }
+
+/// The commander's component id: MAV_COMP_ID_MISSIONPLANNER, as ground stations use.
+pub const GCS_COMPONENT: u8 = 190;
 
 /// What the shell measured of its own work.
 #[derive(Clone, Debug, Default)]
@@ -190,7 +195,11 @@ async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> 
         let step = commander.step(now, stop.load(Ordering::Relaxed), &mut out);
         for (peer, m) in out.drain(..) {
             bytes.clear();
-            encode(MavHeader { system_id: 255, component_id: 190, sequence }, &m, &mut bytes);
+            encode(
+                MavHeader { system_id: u32::from(options.gcs_system_id), component_id: GCS_COMPONENT, sequence },
+                &m,
+                &mut bytes,
+            );
             sequence = sequence.wrapping_add(1);
             links.send_wait(peer, &bytes).await;
             stats.sent += 1;

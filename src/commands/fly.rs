@@ -41,7 +41,15 @@ pub fn run(args: &FlyArgs) -> Result<(), Failure> {
         log: args.log.clone(),
         config,
         connect: args.connect.clone(),
+        gcs_system_id: args.gcs_system_id,
     };
+    if mission.vehicles.iter().any(|v| v.id == args.gcs_system_id) && !args.quiet {
+        crate::say!(
+            "note: vehicle {0} has the commander's system id {0}; vehicles tell them apart by component \
+             (quadform's simulator does; give another with --gcs-system-id if yours do not)",
+            args.gcs_system_id
+        );
+    }
     if !args.quiet {
         let links: Vec<String> = crate::commander::shell::endpoints(&options, mission.vehicle_count())
             .iter()
