@@ -77,6 +77,9 @@ pub struct TimeSync {
     head: usize,
     /// Consecutive samples inconsistent with the estimate, and the newest of them.
     inconsistent: usize,
+    /// The window's median round trip, s, kept as samples arrive: the control tick asks for it
+    /// per vehicle per tick, samples come a few times a second.
+    median_rtt_s: Option<f64>,
 }
 
 impl Default for TimeSync {
@@ -100,6 +103,7 @@ impl TimeSync {
             len: 0,
             head: 0,
             inconsistent: 0,
+            median_rtt_s: None,
         }
     }
 
@@ -145,6 +149,11 @@ impl TimeSync {
 
     /// The round trip, s: the median over the window (`None` before the first sample).
     pub fn round_trip_s(&self) -> Option<f64> {
+        self.median_rtt_s
+    }
+
+    /// The median of the window's round trips, s.
+    fn median_rtt(&self) -> Option<f64> {
         if self.len == 0 {
             return None;
         }
@@ -209,6 +218,7 @@ impl TimeSync {
         self.window[self.head] = sample;
         self.head = (self.head + 1) % WINDOW;
         self.len = (self.len + 1).min(WINDOW);
+        self.median_rtt_s = self.median_rtt();
     }
 
     /// Requests older than [`MAX_RTT_S`] will never be answered in time: free their slots.
