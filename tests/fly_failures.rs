@@ -389,3 +389,38 @@ fn another_sim_process_is_flown_over_connect_links_and_lands() {
     assert_eq!(out.status.code(), Some(0), "stderr: {stderr}");
     assert_all_down(&read_tlog(&log));
 }
+
+#[test]
+fn a_sigkilled_commanders_log_is_read_by_pymavlink_up_to_its_last_moments() {
+    // The .tlog is written record by record and flushed every 50 ms of its own time, so a
+    // commander killed outright (no handler runs) leaves a log pymavlink reads to the end.
+    let (dir, mission) = setup("sigkill", 30.0);
+    let plan = common::free_plan(3);
+    let (mut fly, lines) = start_fly(&dir, &mission, &plan);
+    wait_for_formation(&lines);
+    std::thread::sleep(Duration::from_secs(2));
+    let killed_unix_s =
+        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64());
+    let status = Command::new("kill").args(["-KILL", &fly.0.id().to_string()]).status();
+    assert!(matches!(status, Ok(s) if s.success()), "kill -KILL failed: {status:?}");
+    let status = wait_for(&mut fly.0, Duration::from_secs(5));
+    assert!(status.is_some_and(|s| s.code().is_none()), "killed by the signal: {status:?}");
+    let python = common::setup_venv();
+    let out = Command::new(&python)
+        .arg(common::repo().join("tests/python/read_tlog.py"))
+        .arg(dir.join("flight.tlog"))
+        .output();
+    let Ok(out) = out else { panic!("could not run python") };
+    assert!(out.status.success(), "pymavlink failed on the log: {}", String::from_utf8_lossy(&out.stderr));
+    let records: Vec<serde_json::Value> =
+        String::from_utf8_lossy(&out.stdout).lines().filter_map(|l| serde_json::from_str(l).ok()).collect();
+    let setpoints = records.iter().filter(|r| r["type"] == "SET_ATTITUDE_TARGET").count();
+    let last_s = records.last().and_then(|r| r["t"].as_f64()).unwrap_or(0.0);
+    eprintln!(
+        "SIGKILL: {} messages, {setpoints} setpoints; the last {:.3} s before the kill",
+        records.len(),
+        killed_unix_s - last_s
+    );
+    assert!(setpoints > 200, "the formation phase is in the log: {setpoints} setpoints");
+    assert!(killed_unix_s - last_s < 0.5, "the log ends {:.3} s before the kill", killed_unix_s - last_s);
+}
