@@ -14,63 +14,13 @@ use mavlink::dialects::common::{MavLandedState, MavMessage, MavModeFlag, MavStat
 use quadform_sim::link::codec::{decode_datagram, Inbound};
 use quadform_sim::link::PortPlan;
 
-/// Three vehicles landed on the ground, 2 m apart; `{duration}` is replaced.
-const MISSION: &str = r#"
-[mission]
-name = "fly-failures"
-duration_s = {duration}
-control_rate_hz = 50
-physics_dt_s = 0.001
-sample_rate_hz = 50
-
-[airframe]
-mass_kg = 0.6
-inertia_kgm2 = [0.2, 0.2, 0.04]
-
-[profile]
-kind = "realistic"
-thrust_to_weight = 2.5
-
-[control]
-k1 = 10.0
-k2 = 10.0
-k3 = 100.0
-k4 = 30.0
-approach_accel_mps2 = 3.0
-
-[formation]
-leader = 1
-topology = "complete"
-
-[leader_trajectory]
-kind = "fixed"
-position_m = [0.0, 0.0, -2.0]
-
-[ground]
-z_m = 0.0
-
-[[vehicle]]
-id = 1
-position_m = [0.0, 0.0, 0.0]
-
-[[vehicle]]
-id = 2
-position_m = [0.0, 2.0, 0.0]
-offset_m = [0.0, 1.5, 0.0]
-
-[[vehicle]]
-id = 3
-position_m = [2.0, 0.0, 0.0]
-offset_m = [1.5, 0.0, 0.0]
-"#;
-
 /// A fresh folder for one test, with the mission written into it.
 fn setup(test: &str, duration_s: f64) -> (PathBuf, PathBuf) {
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("fly-failures-{test}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let _ = std::fs::create_dir_all(&dir);
     let mission = dir.join("mission.toml");
-    let _ = std::fs::write(&mission, MISSION.replace("{duration}", &format!("{duration_s:.1}")));
+    let _ = std::fs::write(&mission, common::three_vehicle_mission("fly-failures", duration_s));
     (dir, mission)
 }
 

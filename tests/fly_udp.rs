@@ -6,62 +6,13 @@ mod common;
 use std::path::Path;
 use std::process::Command;
 
-const MISSION: &str = r#"
-[mission]
-name = "fly-test"
-duration_s = 5.0
-control_rate_hz = 50
-physics_dt_s = 0.001
-sample_rate_hz = 50
-
-[airframe]
-mass_kg = 0.6
-inertia_kgm2 = [0.2, 0.2, 0.04]
-
-[profile]
-kind = "realistic"
-thrust_to_weight = 2.5
-
-[control]
-k1 = 10.0
-k2 = 10.0
-k3 = 100.0
-k4 = 30.0
-approach_accel_mps2 = 3.0
-
-[formation]
-leader = 1
-topology = "complete"
-
-[leader_trajectory]
-kind = "fixed"
-position_m = [0.0, 0.0, -2.0]
-
-[ground]
-z_m = 0.0
-
-[[vehicle]]
-id = 1
-position_m = [0.0, 0.0, 0.0]
-
-[[vehicle]]
-id = 2
-position_m = [2.0, 0.0, 0.0]
-offset_m = [1.5, 0.0, 0.0]
-
-[[vehicle]]
-id = 3
-position_m = [0.0, 2.0, 0.0]
-offset_m = [0.0, 1.5, 0.0]
-"#;
-
 #[test]
 fn fly_takes_off_forms_up_lands_and_writes_its_outputs() {
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("fly-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let _ = std::fs::create_dir_all(&dir);
     let mission = dir.join("fly-test.toml");
-    let _ = std::fs::write(&mission, MISSION);
+    let _ = std::fs::write(&mission, common::three_vehicle_mission("fly-test", 5.0));
     let plan = common::free_plan(3);
     let out = Command::new(env!("CARGO_BIN_EXE_quadform"))
         .args(["fly", "--quiet", "--out"])

@@ -248,6 +248,9 @@ pub struct Commander<P> {
     timeline: TimelineRunner,
     /// The offsets the timeline says to fly now.
     flown: Vec<crate::control::Offset>,
+    /// The present vehicles' positions and slots at the last tick (buffers kept across ticks).
+    present_positions: Vec<Vector3<f64>>,
+    present_offsets: Vec<Vector3<f64>>,
     /// The last tick's commands (a buffer kept across ticks).
     commands: Vec<crate::control::VehicleCommand>,
     stage: Stage,
@@ -307,6 +310,8 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             offsets: mission.vehicles.iter().map(|v| v.offset_m).collect(),
             states: mission.vehicles.iter().map(|v| v.initial_state).collect(),
             commands: Vec::with_capacity(n),
+            present_positions: Vec::with_capacity(n),
+            present_offsets: Vec::with_capacity(n),
             timeline: TimelineRunner::new(
                 &mission.timeline,
                 &mission.vehicles.iter().map(|v| v.offset_m).collect::<Vec<_>>(),
@@ -964,16 +969,24 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
         for (o, flown) in self.offsets.iter_mut().zip(self.controller.offsets()) {
             *o = flown.position_m;
         }
-        let present: Vec<usize> = (0..self.slots.len()).filter(|&i| self.slots[i].present).collect();
-        let positions: Vec<Vector3<f64>> = present.iter().map(|&i| self.states[i].position_m).collect();
-        let offsets: Vec<Vector3<f64>> = present.iter().map(|&i| self.offsets[i]).collect();
-        let c = formation_centroid(&positions, &offsets);
+        // Buffers kept across ticks: the figures allocate nothing per tick.
+        self.present_positions.clear();
+        self.present_offsets.clear();
+        for (i, s) in self.slots.iter().enumerate() {
+            if s.present {
+                self.present_positions.push(self.states[i].position_m);
+                self.present_offsets.push(self.offsets[i]);
+            }
+        }
+        let c = formation_centroid(&self.present_positions, &self.present_offsets);
         let leader = self.mission.leader;
         let mut worst: f64 = 0.0;
-        for s in self.slots.iter_mut() {
-            s.error_m = None;
-        }
-        for (&i, (p, o)) in present.iter().zip(positions.iter().zip(&offsets)) {
+        for i in 0..self.slots.len() {
+            self.slots[i].error_m = None;
+            if !self.slots[i].present {
+                continue;
+            }
+            let (p, o) = (&self.states[i].position_m, &self.offsets[i]);
             let e = (p - c - o).norm();
             if i == leader {
                 // The leader's own error is how far it is from its trajectory.

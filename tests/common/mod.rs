@@ -73,3 +73,59 @@ pub fn setup_venv() -> PathBuf {
     assert!(python.exists(), "setup_venv.sh succeeded but {} is missing", python.display());
     python
 }
+
+/// Three realistic vehicles on the ground 2 m apart: the leader (1) climbs to 2 m and holds,
+/// 2 and 3 take slots 1.5 m north and east of it, for `duration_s` of formation at 50 Hz.
+/// The flights of tests/fly_udp.rs and tests/fly_failures.rs.
+pub fn three_vehicle_mission(name: &str, duration_s: f64) -> String {
+    THREE_VEHICLES.replace("{name}", name).replace("{duration}", &format!("{duration_s:.1}"))
+}
+
+const THREE_VEHICLES: &str = r#"
+[mission]
+name = "{name}"
+duration_s = {duration}
+control_rate_hz = 50
+physics_dt_s = 0.001
+sample_rate_hz = 50
+
+[airframe]
+mass_kg = 0.6
+inertia_kgm2 = [0.2, 0.2, 0.04]
+
+[profile]
+kind = "realistic"
+thrust_to_weight = 2.5
+
+[control]
+k1 = 10.0
+k2 = 10.0
+k3 = 100.0
+k4 = 30.0
+approach_accel_mps2 = 3.0
+
+[formation]
+leader = 1
+topology = "complete"
+
+[leader_trajectory]
+kind = "fixed"
+position_m = [0.0, 0.0, -2.0]
+
+[ground]
+z_m = 0.0
+
+[[vehicle]]
+id = 1
+position_m = [0.0, 0.0, 0.0]
+
+[[vehicle]]
+id = 2
+position_m = [2.0, 0.0, 0.0]
+offset_m = [1.5, 0.0, 0.0]
+
+[[vehicle]]
+id = 3
+position_m = [0.0, 2.0, 0.0]
+offset_m = [0.0, 1.5, 0.0]
+"#;
