@@ -190,6 +190,12 @@ pub struct FlyArgs {
     /// naming the missing ones), s.
     #[arg(long, default_value_t = 15.0, value_name = "S")]
     pub preflight_timeout_s: f64,
+    /// Take over vehicles that are already flying (left by a commander that stopped, holding or
+    /// landing on their failsafe): no take-off, no arming; each setpoint starts at the vehicle's
+    /// own state and fades onto the mission over a few seconds (docs/reliability.md). Needs
+    /// --external or --connect, and every mission vehicle armed and in the air.
+    #[arg(long)]
+    pub resume: bool,
     #[command(flatten)]
     pub ports: PortArgs,
     /// Print nothing but errors.

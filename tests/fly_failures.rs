@@ -374,3 +374,168 @@ fn a_sigkilled_commanders_log_is_read_by_pymavlink_up_to_its_last_moments() {
     assert!(setpoints > 200, "the formation phase is in the log: {setpoints} setpoints");
     assert!(killed_unix_s - last_s < 0.5, "the log ends {:.3} s before the kill", killed_unix_s - last_s);
 }
+
+/// `quadform fly --external` (vehicles of another process on `plan`) with stdout piped.
+fn start_fly_external(dir: &Path, mission: &Path, plan: &PortPlan, log: &str, extra: &[&str]) -> Guard {
+    let child = Command::new(env!("CARGO_BIN_EXE_quadform"))
+        .args(["fly", "--external", "--quiet", "--log"])
+        .arg(dir.join(log))
+        .args(extra)
+        .arg(mission)
+        .args(port_args(plan))
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn();
+    match child {
+        Ok(c) => Guard(c),
+        Err(e) => panic!("cannot start quadform fly: {e}"),
+    }
+}
+
+/// Every frame of a .tlog with its record time (s since the epoch).
+fn tlog_frames(path: &Path) -> Vec<(f64, Inbound)> {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
+    let mut out = Vec::new();
+    let mut at = 0;
+    let mut frames = Vec::new();
+    while at + 8 + 2 <= bytes.len() {
+        let t_us = u64::from_be_bytes(bytes[at..at + 8].try_into().unwrap_or([0; 8]));
+        let frame = &bytes[at + 8..];
+        let len = match frame[0] {
+            0xFD => 12 + usize::from(frame[1]) + if frame.get(2).is_some_and(|f| f & 1 == 1) { 13 } else { 0 },
+            0xFE => 8 + usize::from(frame[1]),
+            other => panic!("{}: not a record start at byte {at}: {other:#x}", path.display()),
+        };
+        if len > frame.len() {
+            break;
+        }
+        frames.clear();
+        decode_datagram(&frame[..len], &mut frames);
+        out.extend(frames.drain(..).map(|f| (t_us as f64 * 1e-6, f)));
+        at += 8 + len;
+    }
+    out
+}
+
+#[test]
+fn a_sigkilled_commanders_vehicles_fail_safe_and_a_restarted_one_takes_them_over_and_lands_them() {
+    // Two processes as in the field: the vehicles (`quadform sim`) and the commander. The
+    // commander is SIGKILLed in formation; the vehicles' own failsafe must catch them (each says
+    // so on its link); a new commander with --resume takes them over in the air, flies the
+    // mission and lands them.
+    let (dir, mission) = setup("resume", 8.0);
+    let plan = common::free_plan(3);
+    let _sim = start_sim(&plan, &["--mission", mission.to_str().unwrap_or_default()]);
+    let mut first = start_fly_external(&dir, &mission, &plan, "first.tlog", &[]);
+    // In formation: the first commander's log shows every vehicle armed in offboard.
+    let start = Instant::now();
+    loop {
+        assert!(start.elapsed() < Duration::from_secs(30), "the first flight never formed up");
+        std::thread::sleep(Duration::from_millis(500));
+        let log = read_tlog(&dir.join("first.tlog"));
+        let armed = (1..=3).filter(|id| {
+            log.get(id)
+                .and_then(|v| v.heartbeat)
+                .is_some_and(|(m, _)| m.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED))
+        });
+        if armed.count() == 3 {
+            break;
+        }
+    }
+    std::thread::sleep(Duration::from_secs(4));
+    let status = Command::new("kill").args(["-KILL", &first.0.id().to_string()]).status();
+    assert!(matches!(status, Ok(s) if s.success()), "kill -KILL failed: {status:?}");
+    assert!(wait_for(&mut first.0, Duration::from_secs(5)).is_some(), "the first commander did not die");
+    let killed = Instant::now();
+
+    // The vehicles' offboard links now talk to nobody: listen where the commander was.
+    let sockets: Vec<std::net::UdpSocket> = (0..3)
+        .map(|i| {
+            let port = plan.offboard_remote_base + i;
+            let s = std::net::UdpSocket::bind(("127.0.0.1", port)).unwrap_or_else(|e| panic!("bind {port}: {e}"));
+            let _ = s.set_nonblocking(true);
+            s
+        })
+        .collect();
+    let mut failsafe_s = [None; 3];
+    let mut buf = [0u8; 2048];
+    let mut frames = Vec::new();
+    while killed.elapsed() < Duration::from_millis(2500) {
+        std::thread::sleep(Duration::from_millis(5));
+        for (i, s) in sockets.iter().enumerate() {
+            while let Ok(n) = s.recv(&mut buf) {
+                frames.clear();
+                decode_datagram(&buf[..n], &mut frames);
+                for f in &frames {
+                    if let Inbound::Message { message, .. } = f {
+                        if let MavMessage::STATUSTEXT(t) = &**message {
+                            if t.text.to_str().unwrap_or("").contains("offboard lost") {
+                                failsafe_s[i].get_or_insert(killed.elapsed().as_secs_f64());
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+    drop(sockets);
+    eprintln!(
+        "SIGKILL in formation: the vehicles said \"offboard lost\" {failsafe_s:?} s after the kill (COM_OF_LOSS_T 1 s)"
+    );
+    for (i, f) in failsafe_s.iter().enumerate() {
+        let f = f.unwrap_or_else(|| panic!("vehicle {} never failed safe", i + 1));
+        assert!(f <= 1.5, "vehicle {} failed safe {f} s after the kill", i + 1);
+    }
+
+    // A restarted commander without --resume refuses them, and says how to take them over.
+    let mut refusing = start_fly_external(&dir, &mission, &plan, "refused.tlog", &[]);
+    let code = wait_for(&mut refusing.0, Duration::from_secs(20)).and_then(|s| s.code());
+    let err = stderr_of(&mut refusing.0);
+    assert_eq!(code, Some(1), "{err}");
+    assert!(err.contains("already armed") && err.contains("--resume"), "{err}");
+    drop(refusing);
+
+    // With --resume it takes them over, flies the mission and lands them.
+    let mut second = start_fly_external(&dir, &mission, &plan, "second.tlog", &["--resume"]);
+    let status = wait_for(&mut second.0, Duration::from_secs(60));
+    let err = stderr_of(&mut second.0);
+    assert_eq!(status.and_then(|s| s.code()), Some(0), "the resumed flight failed: {err}");
+    let log = dir.join("second.tlog");
+    assert_all_down(&read_tlog(&log));
+    // No jump: each vehicle's first setpoints ask for about the attitude it has.
+    let frames = tlog_frames(&log);
+    let mut worst_deg: f64 = 0.0;
+    for id in 1..=3u8 {
+        let mut attitude = None;
+        let mut checked = 0;
+        for (_, f) in &frames {
+            let Inbound::Message { header, message } = f else { continue };
+            match &**message {
+                MavMessage::ATTITUDE_QUATERNION(a) if header.system_id == u32::from(id) => {
+                    attitude = Some(nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                        f64::from(a.q1),
+                        f64::from(a.q2),
+                        f64::from(a.q3),
+                        f64::from(a.q4),
+                    )));
+                }
+                MavMessage::SET_ATTITUDE_TARGET(t) if t.target_system == id && checked < 100 => {
+                    let Some(have) = attitude else { continue };
+                    let want = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                        f64::from(t.q[0]),
+                        f64::from(t.q[1]),
+                        f64::from(t.q[2]),
+                        f64::from(t.q[3]),
+                    ));
+                    worst_deg = worst_deg.max(have.angle_to(&want).to_degrees());
+                    checked += 1;
+                }
+                _ => {}
+            }
+        }
+        assert!(checked == 100, "vehicle {id}: {checked} setpoints");
+    }
+    eprintln!("--resume: the first 100 setpoints to each vehicle within {worst_deg:.2}° of its attitude; all landed");
+    assert!(worst_deg < 5.0, "a setpoint {worst_deg}° from the vehicle's attitude");
+}

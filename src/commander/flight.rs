@@ -32,7 +32,8 @@ use super::session::{CommandResult, ParamWriteResult, VehicleSession};
 use super::timesync::TimeSync;
 use super::track::{Freshness, TrackLimits};
 use super::wire::{set_attitude_target, ThrustScale};
-use crate::control::FormationController;
+use crate::control::handover::{self, Handover};
+use crate::control::{FormationController, FormationFrame};
 use crate::lockstep::{Peaks, RunResult, Sample, TickMetrics};
 use crate::metrics::formation_centroid;
 use crate::mission::timeline::TimelineRunner;
@@ -66,6 +67,10 @@ pub struct CommanderConfig {
     pub track: TrackLimits,
     /// Turn off, on the commander's link, the streams it does not read (large swarms).
     pub trim_streams: bool,
+    /// Take over vehicles already flying (`--resume`): preflight wants them armed and in the
+    /// air instead of on the ground, arming is skipped, and the references fade from the
+    /// formation as found onto the mission's ([`Handover`]).
+    pub resume: bool,
 }
 
 impl Default for CommanderConfig {
@@ -78,6 +83,7 @@ impl Default for CommanderConfig {
             telemetry_interval_us: 10_000.0,
             track: TrackLimits::default(),
             trim_streams: false,
+            resume: false,
         }
     }
 }
@@ -97,6 +103,12 @@ impl CommanderConfig {
         c
     }
 }
+
+/// A take-over's fade asks no more than this acceleration of any reference, m/s².
+pub const RESUME_FADE_ACCEL_MPS2: f64 = 1.0;
+
+/// ... and lasts at least this long, s.
+pub const RESUME_FADE_MIN_S: f64 = 3.0;
 
 /// Up to this many vehicles, telemetry is asked for at 100 Hz.
 pub const FULL_RATE_VEHICLES: usize = 32;
@@ -222,6 +234,12 @@ struct Slot<P> {
     gains: Gains,
     present: bool,
     last_accel: Vector3<f64>,
+    /// The acceleration the prediction flies the newest sample on: the one commanded when that
+    /// sample was new. Not the latest command: over a gap, the latest is computed from the
+    /// prediction itself, and that loop (gain ∝ gap²) runs away within a few ticks.
+    predict_accel: Vector3<f64>,
+    /// Which sample `predict_accel` belongs to (its `time_boot_ms`).
+    predict_stamp_ms: Option<u32>,
     setpoints: u64,
     reads_sent: u8,
     last_read_s: f64,
@@ -248,6 +266,11 @@ pub struct Commander<P> {
     timeline: TimelineRunner,
     /// The offsets the timeline says to fly now.
     flown: Vec<crate::control::Offset>,
+    /// A take-over in progress (`resume`): fixed when OFFBOARD is asked for, until it is done.
+    handover: Option<Handover>,
+    /// Buffers of the take-over: the vehicles as found, and the faded slots.
+    found: Vec<handover::Found>,
+    faded: Vec<crate::control::Offset>,
     /// The present vehicles' positions and slots at the last tick (buffers kept across ticks).
     present_positions: Vec<Vector3<f64>>,
     present_offsets: Vec<Vector3<f64>>,
@@ -287,6 +310,8 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                 gains: Gains::Unknown,
                 present: true,
                 last_accel: Vector3::zeros(),
+                predict_accel: Vector3::zeros(),
+                predict_stamp_ms: None,
                 setpoints: 0,
                 reads_sent: 0,
                 last_read_s: f64::NEG_INFINITY,
@@ -316,9 +341,13 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                 &mission.timeline,
                 &mission.vehicles.iter().map(|v| v.offset_m).collect::<Vec<_>>(),
             ),
-            flown: vec![crate::control::Offset::default(); n],
+            flown: mission.vehicles.iter().map(|v| crate::control::Offset::fixed(v.offset_m)).collect(),
+            handover: None,
+            found: Vec::with_capacity(n),
+            faded: Vec::with_capacity(n),
             stage: Stage::Preflight,
-            stage_start_s: 0.0,
+            // Set by the first step: a commander may start at any time of its shell's clock.
+            stage_start_s: f64::NAN,
             phases: Vec::new(),
             events: Vec::new(),
             mission_t0_s: None,
@@ -444,6 +473,9 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
         if self.finished {
             return Step::Finished;
         }
+        if self.stage_start_s.is_nan() {
+            self.stage_start_s = now_s;
+        }
         if now_s - self.last_heartbeat_s >= 1.0 {
             self.last_heartbeat_s = now_s;
             let hb = gcs_heartbeat();
@@ -492,6 +524,10 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                             MavCmd::MAV_CMD_DO_SET_MODE,
                             [1.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0],
                         );
+                    }
+                    if self.config.resume {
+                        // The take-over's fade is fixed from here: the mission clock starts.
+                        self.mission_t0_s = Some(now_s);
                     }
                     self.advance(Stage::Offboard, now_s);
                 }
@@ -569,6 +605,14 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
 
     fn preflight(&mut self, now_s: f64, elapsed: f64) {
         let heard = self.slots.iter().all(|s| s.session.heartbeat.is_some() && s.peer.is_some());
+        if heard && self.config.resume && self.controller.spec().frame != FormationFrame::Fixed {
+            // The fade is in NED; a velocity frame turns its slots (not planned for).
+            self.refuse(
+                now_s,
+                "--resume needs a fixed formation frame (this mission's turns with the leader)".to_string(),
+            );
+            return;
+        }
         if heard {
             // Health: not armed already, not in a critical state, landed as the mission expects.
             let ground = self.mission.ground.map(|g| g.z_m);
@@ -585,8 +629,39 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                     }
                     continue;
                 }
+                let in_air = s.session.landed_state.is_some_and(|l| {
+                    !matches!(
+                        l,
+                        MavLandedState::MAV_LANDED_STATE_ON_GROUND | MavLandedState::MAV_LANDED_STATE_UNDEFINED
+                    )
+                });
+                if self.config.resume {
+                    // A take-over: every vehicle flying. A failsafe (PX4: CRITICAL) is what a
+                    // commander that stopped leaves behind; an emergency is not taken over.
+                    if !(s.session.armed() && in_air) {
+                        let why = format!(
+                            "vehicle {id} is not flying ({}, {}): --resume takes over vehicles that are armed and in the air",
+                            if s.session.armed() { "armed" } else { "disarmed" },
+                            if in_air { "in the air" } else { "on the ground" },
+                        );
+                        self.refuse(now_s, why);
+                        return;
+                    }
+                    if hb.system_status == MavState::MAV_STATE_EMERGENCY {
+                        self.refuse(now_s, format!("vehicle {id} reports an emergency; not taking it over"));
+                        return;
+                    }
+                    continue;
+                }
                 if s.session.armed() {
-                    let why = format!("vehicle {id} is already armed; quadform fly starts from disarmed vehicles");
+                    let why = format!(
+                        "vehicle {id} is already armed; quadform fly starts from disarmed vehicles{}",
+                        if in_air {
+                            " (to take over vehicles left flying by a commander that stopped, pass --resume)"
+                        } else {
+                            ""
+                        }
+                    );
                     self.refuse(now_s, why);
                     return;
                 }
@@ -815,7 +890,10 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
         if let Some(why) = refusal {
             self.abort(now_s, why);
         } else if all_done {
-            if self.stage == Stage::Offboard {
+            if self.stage == Stage::Offboard && self.config.resume {
+                // Taken over in the air: already armed, and the mission clock already runs.
+                self.advance(Stage::Formation, now_s);
+            } else if self.stage == Stage::Offboard {
                 let external = self.external_leader();
                 for (_, s) in self.slots.iter_mut().enumerate().filter(|(i, _)| Some(*i) != external) {
                     let _ = s.session.send_command(
@@ -836,15 +914,20 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
     fn control(&mut self, now_s: f64, out: &mut Vec<(P, MavMessage)>) {
         let limits = self.config.track;
         let mut lost = Vec::new();
-        for (i, s) in self.slots.iter().enumerate() {
+        for (i, s) in self.slots.iter_mut().enumerate() {
             if !s.present {
                 continue;
+            }
+            let stamp = s.session.track.position_ms();
+            if stamp != s.predict_stamp_ms {
+                s.predict_stamp_ms = stamp;
+                s.predict_accel = s.last_accel;
             }
             // Latency compensation: the state when this setpoint will arrive — the newest
             // sample advanced by its age here, its delay on the way in, and the way back out.
             let one_way_s = s.timesync.one_way_s().unwrap_or(0.0).clamp(0.0, limits.stale_after_s);
             let now_ms = s.session.vehicle_now_ms(now_s, 2.0 * one_way_s);
-            match now_ms.and_then(|t| s.session.track.state_at(t, Some(s.last_accel), &limits)) {
+            match now_ms.and_then(|t| s.session.track.state_at(t, Some(s.predict_accel), &limits)) {
                 Some((mut state, f)) if f != Freshness::Stale => {
                     state.position_m += s.frame_shift_m;
                     self.states[i] = state;
@@ -923,13 +1006,16 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
         let t = self.mission_t0_s.map_or(0.0, |t0| now_s - t0);
         let timed = !self.mission.timeline.phases.is_empty();
         let external = self.external_leader();
-        let leader_ref = if timed {
+        let mut leader_ref = if timed {
             self.timeline.offsets(t, &mut self.flown);
             self.controller.set_offsets(&self.flown);
             self.timeline.reference(t, &self.mission.trajectory)
         } else {
             self.mission.trajectory.sample(t)
         };
+        if self.config.resume {
+            leader_ref = self.fade(t, &leader_ref);
+        }
         // An external leader's reference is where it is: its latest state (latency-compensated
         // above), with zero acceleration and jerk (no feedforward from a differentiated noisy
         // estimate).
@@ -1028,6 +1114,37 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             }
         }
         self.commands = commands;
+    }
+
+    /// A take-over (`resume`): until OFFBOARD is asked for, a fade that starts at every
+    /// vehicle's state now (its setpoint keeps it doing what it does); then that fade, run on the
+    /// mission clock. The leader reference it gives; the faded slots go to the controller.
+    fn fade(&mut self, t: f64, mission_ref: &TrajectorySample) -> TrajectorySample {
+        if self.stage == Stage::Stream {
+            self.found.clear();
+            self.found.extend(self.states.iter().map(|s| (s.position_m, s.velocity_mps)));
+            let leader = self.mission.leader;
+            let duration_s = handover::duration_for(
+                &self.found,
+                leader,
+                mission_ref,
+                &self.flown,
+                RESUME_FADE_ACCEL_MPS2,
+                RESUME_FADE_MIN_S,
+            );
+            self.handover = Some(Handover::new(&self.found, leader, mission_ref, &self.flown, duration_s));
+        }
+        let Some(h) = &self.handover else { return *mission_ref };
+        if h.done(t) {
+            self.controller.set_offsets(&self.flown);
+            self.handover = None;
+            return *mission_ref;
+        }
+        self.faded.clear();
+        self.faded.extend_from_slice(&self.flown);
+        h.slots(t, &mut self.faded);
+        self.controller.set_offsets(&self.faded);
+        h.reference(t, mission_ref)
     }
 
     /// What timeline phase `k` does, for the status.

@@ -77,6 +77,11 @@ impl VehicleTrack {
         self.attitude = Some((time_boot_ms, UnitQuaternion::new_normalize(q), w));
     }
 
+    /// The vehicle time of the newest position sample, ms.
+    pub fn position_ms(&self) -> Option<u32> {
+        self.position.map(|(t, _, _)| t)
+    }
+
     /// The state at vehicle time `now_ms`, predicted from the newest samples, and how fresh
     /// it is (by the older of position and attitude). None until both have arrived.
     pub fn state_at(

@@ -32,11 +32,21 @@ pub fn run(args: &FlyArgs) -> Result<(), Failure> {
             args.preflight_timeout_s
         )));
     }
-    let config =
-        CommanderConfig { preflight_timeout_s: args.preflight_timeout_s, ..CommanderConfig::for_mission(&mission) };
+    let embedded = !args.external && args.connect.is_empty();
+    if args.resume && embedded {
+        return Err(Failure::input(
+            "--resume takes over vehicles that are already flying; the embedded simulator's start on the ground:              use it with --external or --connect"
+                .to_string(),
+        ));
+    }
+    let config = CommanderConfig {
+        preflight_timeout_s: args.preflight_timeout_s,
+        resume: args.resume,
+        ..CommanderConfig::for_mission(&mission)
+    };
     let options = FlyOptions {
         ports,
-        embedded: !args.external && args.connect.is_empty(),
+        embedded,
         quiet: args.quiet,
         log: args.log.clone(),
         config,

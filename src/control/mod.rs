@@ -12,6 +12,7 @@ pub mod attitude_reference;
 pub mod consensus;
 pub mod fence;
 pub mod frame;
+pub mod handover;
 pub mod position;
 pub mod saturation;
 pub mod schedule;
