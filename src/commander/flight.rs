@@ -19,6 +19,11 @@
 //! land. A vehicle whose telemetry goes stale in flight leaves the consensus and is sent to
 //! Hold; the others fly on. An external leader (`kind = "external"`) is never commanded: its
 //! telemetry is the reference, and when it goes stale the followers hold and the flight fails.
+//!
+//! With [`CommanderConfig::resume`] (`fly --resume`) the sequence takes over vehicles already in
+//! the air: preflight wants them armed and flying, arming is skipped, and every reference starts
+//! at the vehicle's own state and fades onto the mission's ([`Handover`]), so the first setpoint
+//! after OFFBOARD is the one the vehicle is already flying.
 
 use std::collections::BTreeSet;
 
