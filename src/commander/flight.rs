@@ -76,7 +76,36 @@ pub struct CommanderConfig {
     /// air instead of on the ground, arming is skipped, and the references fade from the
     /// formation as found onto the mission's ([`Handover`]).
     pub resume: bool,
+    /// Run as one vehicle's agent (`quadform agent`): command only that vehicle, on what it
+    /// hears of its neighbours.
+    pub agent: Option<AgentRole>,
 }
+
+/// One agent's part in a decentralised formation: which mission slot it commands, and when the
+/// mission clock starts (agreed by every agent beforehand: a time-based schedule).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AgentRole {
+    /// Its vehicle's mission index.
+    pub own: usize,
+    /// When the mission clock reads 0, s of this commander's clock.
+    pub start_at_s: f64,
+}
+
+/// An agent's own heartbeat on the swarm network: MAV_COMP_ID_ONBOARD_COMPUTER of its vehicle's
+/// system id, this often, s. Its neighbours drop its vehicle once it has been silent for
+/// [`AGENT_SILENT_AFTER_S`]: the vehicle of a dead agent flies its last setpoint until its own
+/// failsafe, and must not lead its neighbours astray meanwhile.
+pub const AGENT_HEARTBEAT_PERIOD_S: f64 = 0.1;
+
+/// See [`AGENT_HEARTBEAT_PERIOD_S`], s.
+pub const AGENT_SILENT_AFTER_S: f64 = 0.35;
+
+/// The component id an agent speaks as (MAV_COMP_ID_ONBOARD_COMPUTER).
+pub const AGENT_COMPONENT: u8 = 191;
+
+/// An agent asks for OFFBOARD and arming this long before the agreed start: both are
+/// acknowledged within a few ticks, and its vehicle idles on the ground until the start.
+pub const AGENT_ARM_LEAD_S: f64 = 0.5;
 
 impl Default for CommanderConfig {
     fn default() -> Self {
@@ -89,6 +118,7 @@ impl Default for CommanderConfig {
             track: TrackLimits::default(),
             trim_streams: false,
             resume: false,
+            agent: None,
         }
     }
 }
@@ -234,6 +264,11 @@ enum Gains {
 
 struct Slot<P> {
     session: VehicleSession,
+    /// This commander sends it setpoints and commands (not an external leader; an agent's own).
+    commanded: bool,
+    /// This commander hears it (every vehicle, or an agent's own and its neighbours). The state
+    /// of one it does not hear is taken as its nominal place in the formation.
+    observed: bool,
     peer: Option<P>,
     scale: Option<ThrustScale>,
     gains: Gains,
@@ -254,6 +289,8 @@ struct Slot<P> {
     frame_shift_m: Vector3<f64>,
     /// TIMESYNC answers owed to the vehicle's own requests.
     replies: Vec<TIMESYNC_DATA>,
+    /// When its agent's heartbeat last arrived (decentralised formations), s.
+    agent_heard_s: Option<f64>,
 }
 
 /// The flight sequence over every mission vehicle.
@@ -288,6 +325,7 @@ pub struct Commander<P> {
     mission_t0_s: Option<f64>,
     formation_end_s: Option<f64>,
     last_heartbeat_s: f64,
+    last_agent_heartbeat_s: f64,
     last_timesync_s: f64,
     present_mask: Vec<bool>,
     unknown_systems: BTreeSet<u32>,
@@ -305,11 +343,21 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
     /// before anything was heard from them (links with a fixed far end: udpout, tcp, serial).
     pub fn new(mission: &Mission, config: CommanderConfig, hello: Vec<P>) -> Self {
         let n = mission.vehicle_count();
+        let controller = crate::lockstep::controller_for(mission);
         let slots = mission
             .vehicles
             .iter()
-            .map(|v| Slot {
+            .enumerate()
+            .map(|(i, v)| Slot {
                 session: VehicleSession::new(v.id),
+                commanded: match config.agent {
+                    None => !(mission.trajectory.is_external() && i == mission.leader),
+                    Some(a) => i == a.own && !(mission.trajectory.is_external() && i == mission.leader),
+                },
+                observed: match config.agent {
+                    None => true,
+                    Some(a) => i == a.own || controller.spec().topology.hears(a.own, i),
+                },
                 peer: None,
                 scale: None,
                 gains: Gains::Unknown,
@@ -324,6 +372,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                 timesync: TimeSync::new(),
                 frame_shift_m: Vector3::zeros(),
                 replies: Vec::new(),
+                agent_heard_s: None,
             })
             .collect();
         let mut by_system_id = vec![None; 256];
@@ -336,7 +385,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             slots,
             by_system_id,
             hello,
-            controller: crate::lockstep::controller_for(mission),
+            controller,
             offsets: mission.vehicles.iter().map(|v| v.offset_m).collect(),
             states: mission.vehicles.iter().map(|v| v.initial_state).collect(),
             commands: Vec::with_capacity(n),
@@ -358,6 +407,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             mission_t0_s: None,
             formation_end_s: None,
             last_heartbeat_s: f64::NEG_INFINITY,
+            last_agent_heartbeat_s: f64::NEG_INFINITY,
             last_timesync_s: f64::NEG_INFINITY,
             present_mask: vec![true; n],
             unknown_systems: BTreeSet::new(),
@@ -369,6 +419,31 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             next_sample_s: 0.0,
             scratch: Vec::new(),
         }
+    }
+
+    /// An agent's own heartbeat for the swarm network, when one is due (every
+    /// [`AGENT_HEARTBEAT_PERIOD_S`]); None for a central commander. The shell sends it as
+    /// system id [`Commander::agent_system_id`], component [`AGENT_COMPONENT`], to every peer
+    /// on the swarm network.
+    pub fn agent_heartbeat(&mut self, now_s: f64) -> Option<MavMessage> {
+        self.config.agent?;
+        if now_s - self.last_agent_heartbeat_s < AGENT_HEARTBEAT_PERIOD_S - 1e-9 || self.finished {
+            return None;
+        }
+        self.last_agent_heartbeat_s = now_s;
+        Some(MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: 0,
+            mavtype: MavType::MAV_TYPE_ONBOARD_CONTROLLER,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+            base_mode: MavModeFlag::empty(),
+            system_status: MavState::MAV_STATE_ACTIVE,
+            mavlink_version: 3,
+        }))
+    }
+
+    /// The system id an agent speaks as on the swarm network: its vehicle's.
+    pub fn agent_system_id(&self) -> Option<u8> {
+        self.config.agent.and_then(|a| self.slots.get(a.own)).map(|s| s.session.system_id)
     }
 
     /// The stage now.
@@ -397,6 +472,13 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             }
             return;
         };
+        if header.component_id == AGENT_COMPONENT && self.config.agent.is_some() {
+            // A neighbour's agent, alive (its peer is checked as the vehicle's is).
+            if matches!(message, MavMessage::HEARTBEAT(_)) && slot.peer.is_none_or(|p| p == from) {
+                slot.agent_heard_s = Some(now_s);
+            }
+            return;
+        }
         if header.component_id != 1 {
             return;
         }
@@ -458,11 +540,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
     }
 
     fn land_all(&mut self, now_s: f64) {
-        let external = self.external_leader();
-        for (i, s) in self.slots.iter_mut().enumerate() {
-            if Some(i) == external {
-                continue;
-            }
+        for s in self.slots.iter_mut().filter(|s| s.commanded) {
             if s.session.send_command(now_s, MavCmd::MAV_CMD_NAV_LAND, [0.0; 7]).is_err() {
                 s.session.queue_command(MavCmd::MAV_CMD_NAV_LAND, [0.0; 7]);
             }
@@ -484,7 +562,9 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
         if now_s - self.last_heartbeat_s >= 1.0 {
             self.last_heartbeat_s = now_s;
             let hb = gcs_heartbeat();
-            let known: Vec<P> = self.slots.iter().filter_map(|s| s.peer).collect();
+            // An agent greets only its own vehicle: its neighbours are other agents' to talk to.
+            let agent = self.config.agent.is_some();
+            let known: Vec<P> = self.slots.iter().filter(|s| !agent || s.commanded).filter_map(|s| s.peer).collect();
             for p in &known {
                 out.push((*p, hb.clone()));
             }
@@ -500,8 +580,13 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
         if timesync_due {
             self.last_timesync_s = now_s;
         }
+        let agent = self.config.agent.is_some();
         for s in &mut self.slots {
             let Some(p) = s.peer else { continue };
+            if agent && !s.commanded {
+                s.replies.clear();
+                continue;
+            }
             out.extend(s.replies.drain(..).map(|r| (p, MavMessage::TIMESYNC(r))));
             if timesync_due {
                 out.push((p, MavMessage::TIMESYNC(s.timesync.request(now_s))));
@@ -520,9 +605,10 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             Stage::Preflight => self.preflight(now_s, elapsed),
             Stage::Parameters => self.parameters(now_s, elapsed),
             Stage::Stream => {
-                if elapsed >= self.config.stream_lead_s {
-                    let external = self.external_leader();
-                    for (_, s) in self.slots.iter_mut().enumerate().filter(|(i, _)| Some(*i) != external) {
+                // An agent waits for the agreed start (its vehicle streamed to, on the ground).
+                let due = self.config.agent.is_none_or(|a| now_s >= a.start_at_s - AGENT_ARM_LEAD_S);
+                if elapsed >= self.config.stream_lead_s && due {
+                    for s in self.slots.iter_mut().filter(|s| s.commanded) {
                         // base mode CUSTOM, PX4 main mode OFFBOARD (6).
                         let _ = s.session.send_command(
                             now_s,
@@ -542,13 +628,11 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                 if self.mission_t0_s.is_some_and(|t0| now_s - t0 >= self.mission.duration_s) {
                     self.land_all(now_s);
                 } else if elapsed > 2.0 {
-                    let external = self.external_leader();
                     if let Some(id) = self
                         .slots
                         .iter()
-                        .enumerate()
-                        .find(|(i, s)| s.present && !s.session.armed() && Some(*i) != external)
-                        .map(|(_, s)| s.session.system_id)
+                        .find(|s| s.present && s.commanded && !s.session.armed())
+                        .map(|s| s.session.system_id)
                     {
                         self.abort(now_s, format!("vehicle {id} disarmed in flight"));
                     }
@@ -556,8 +640,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             }
             Stage::Land => {
                 // Vehicles that went silent are theirs to land (their failsafe); wait for the rest.
-                let external = self.external_leader();
-                let waiting = self.slots.iter().enumerate().filter(|(i, _)| Some(*i) != external).any(|(_, s)| {
+                let waiting = self.slots.iter().filter(|s| s.commanded).any(|s| {
                     let heard = s.session.last_message_s.is_some_and(|t| now_s - t < 3.0);
                     heard && (s.session.armed() || s.session.busy())
                 });
@@ -572,9 +655,8 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                     let armed: Vec<String> = self
                         .slots
                         .iter()
-                        .enumerate()
-                        .filter(|(i, s)| s.session.armed() && Some(*i) != external)
-                        .map(|(_, s)| s.session.system_id.to_string())
+                        .filter(|s| s.session.armed() && s.commanded)
+                        .map(|s| s.session.system_id.to_string())
                         .collect();
                     // This outranks a Ctrl-C: the user must know a vehicle did not land.
                     self.failure = Some(format!(
@@ -609,7 +691,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
     }
 
     fn preflight(&mut self, now_s: f64, elapsed: f64) {
-        let heard = self.slots.iter().all(|s| s.session.heartbeat.is_some() && s.peer.is_some());
+        let heard = self.slots.iter().filter(|s| s.observed).all(|s| s.session.heartbeat.is_some() && s.peer.is_some());
         if heard && self.config.resume && self.controller.spec().frame != FormationFrame::Fixed {
             // The fade is in NED; a velocity frame turns its slots (not planned for).
             self.refuse(
@@ -632,6 +714,10 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                         self.refuse(now_s, why);
                         return;
                     }
+                    continue;
+                }
+                if !s.commanded {
+                    // An agent's neighbour: its own agent checks it.
                     continue;
                 }
                 let in_air = s.session.landed_state.is_some_and(|l| {
@@ -685,7 +771,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                     }
                 }
             }
-            for (_, s) in self.slots.iter_mut().enumerate().filter(|(i, _)| Some(*i) != external) {
+            for s in self.slots.iter_mut().filter(|s| s.commanded) {
                 // The control tick needs fresh states: position and attitude at the asked rate.
                 // (An external leader's streams are left as its owner set them.)
                 let mut intervals =
@@ -708,7 +794,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             let missing: Vec<String> = self
                 .slots
                 .iter()
-                .filter(|s| s.session.heartbeat.is_none())
+                .filter(|s| s.observed && s.session.heartbeat.is_none())
                 .map(|s| s.session.system_id.to_string())
                 .collect();
             let mut why = format!(
@@ -729,10 +815,9 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
         let gains = [self.mission.attitude_gains.k3 as f32, self.mission.attitude_gains.k4 as f32];
         let mut problems = Vec::new();
         let mut notes = Vec::new();
-        let external = self.external_leader();
-        for (i, s) in self.slots.iter_mut().enumerate() {
+        for s in self.slots.iter_mut() {
             let id = s.session.system_id;
-            if Some(i) == external {
+            if !s.commanded {
                 // Not ours: no parameter is read or written (no setpoint needs its thrust scale).
                 s.scale.get_or_insert(ThrustScale { weight_n, hover_throttle: 0.5 });
                 s.gains = Gains::Done;
@@ -899,8 +984,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                 // Taken over in the air: already armed, and the mission clock already runs.
                 self.advance(Stage::Formation, now_s);
             } else if self.stage == Stage::Offboard {
-                let external = self.external_leader();
-                for (_, s) in self.slots.iter_mut().enumerate().filter(|(i, _)| Some(*i) != external) {
+                for s in self.slots.iter_mut().filter(|s| s.commanded) {
                     let _ = s.session.send_command(
                         now_s,
                         MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
@@ -909,7 +993,8 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                 }
                 self.advance(Stage::Arm, now_s);
             } else {
-                self.mission_t0_s = Some(now_s);
+                // An agent's clock is the agreed one: every agent's formation starts together.
+                self.mission_t0_s = Some(self.config.agent.map_or(now_s, |a| a.start_at_s));
                 self.advance(Stage::Formation, now_s);
             }
         }
@@ -920,7 +1005,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
         let limits = self.config.track;
         let mut lost = Vec::new();
         for (i, s) in self.slots.iter_mut().enumerate() {
-            if !s.present {
+            if !s.present || !s.observed {
                 continue;
             }
             let stamp = s.session.track.position_ms();
@@ -940,6 +1025,41 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                 _ => lost.push(i),
             }
         }
+        // (A vehicle's heartbeat comes once a second: 2.5 s in, every neighbour's shows how it
+        // flies now.)
+        if self.config.agent.is_some() && self.stage == Stage::Formation {
+            // A neighbour whose agent gave it up (Hold, landing, disarmed) no longer flies the
+            // formation: it leaves this agent's consensus too. This is how a cut in the swarm
+            // network spreads to the vehicles beyond it (docs/agents.md).
+            let mut gave_up = Vec::new();
+            for (i, s) in self.slots.iter().enumerate() {
+                // Its agent fell silent: the vehicle flies its last setpoint until its failsafe.
+                let agent_silent = s.agent_heard_s.is_some_and(|t| now_s - t > AGENT_SILENT_AFTER_S);
+                if s.present && s.observed && !s.commanded && agent_silent {
+                    let silent_s = now_s - s.agent_heard_s.unwrap_or(now_s);
+                    gave_up.push((i, format!("its agent is silent for {silent_s:.2} s")));
+                    continue;
+                }
+                let Some(h) = s.session.heartbeat else { continue };
+                let mode = px4_mode_name(h.base_mode, h.custom_mode);
+                let armed = h.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
+                let settled = now_s - self.stage_start_s >= 2.5;
+                if settled
+                    && s.present
+                    && s.observed
+                    && !s.commanded
+                    && !(armed && mode == "OFFBOARD")
+                    && !lost.contains(&i)
+                {
+                    gave_up.push((i, format!("it flies {}", if armed { mode } else { "disarmed".to_string() })));
+                }
+            }
+            for (i, mode) in gave_up {
+                self.slots[i].present = false;
+                let id = self.slots[i].session.system_id;
+                self.event(now_s, Some(id), format!("left the formation: {mode}"));
+            }
+        }
         if !lost.is_empty() {
             if self.stage != Stage::Formation {
                 let ids: Vec<String> = lost.iter().map(|&i| self.slots[i].session.system_id.to_string()).collect();
@@ -952,6 +1072,9 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                 for (i, s) in self.slots.iter_mut().enumerate() {
                     if i != l && s.present {
                         s.present = false;
+                        if !s.commanded {
+                            continue;
+                        }
                         if s.session.send_command(now_s, MavCmd::MAV_CMD_DO_SET_MODE, HOLD).is_err() {
                             s.session.queue_command(MavCmd::MAV_CMD_DO_SET_MODE, HOLD);
                         }
@@ -974,13 +1097,26 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             for i in lost {
                 let s = &mut self.slots[i];
                 s.present = false;
-                // PX4 AUTO.LOITER (Hold): main mode 4, sub mode 3.
-                s.session.queue_command(MavCmd::MAV_CMD_DO_SET_MODE, [1.0, 4.0, 3.0, 0.0, 0.0, 0.0, 0.0]);
                 let (id, age) = (s.session.system_id, s.session.last_message_s.map_or(f64::NAN, |t| now_s - t));
-                self.event(now_s, Some(id), format!("no telemetry for {age:.2} s: left the formation, sent to Hold"));
+                if s.commanded {
+                    // PX4 AUTO.LOITER (Hold): main mode 4, sub mode 3.
+                    s.session.queue_command(MavCmd::MAV_CMD_DO_SET_MODE, HOLD);
+                    self.event(
+                        now_s,
+                        Some(id),
+                        format!("no telemetry for {age:.2} s: left the formation, sent to Hold"),
+                    );
+                } else {
+                    self.event(now_s, Some(id), format!("no telemetry for {age:.2} s: left the formation"));
+                }
             }
             if self.slots.iter().all(|s| !s.present) {
                 self.abort(now_s, "lost every vehicle".to_string());
+                return;
+            }
+            if let Some(own) = self.config.agent.map(|a| a.own).filter(|&o| !self.slots[o].present) {
+                let id = self.slots[own].session.system_id;
+                self.abort(now_s, format!("lost the telemetry of its own vehicle {id}"));
                 return;
             }
         }
@@ -996,7 +1132,9 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                 for &i in &cut {
                     let s = &mut self.slots[i];
                     s.present = false;
-                    s.session.queue_command(MavCmd::MAV_CMD_DO_SET_MODE, [1.0, 4.0, 3.0, 0.0, 0.0, 0.0, 0.0]);
+                    if s.commanded {
+                        s.session.queue_command(MavCmd::MAV_CMD_DO_SET_MODE, HOLD);
+                    }
                     self.present_mask[i] = false;
                 }
                 let ids: Vec<String> = cut.iter().map(|&i| self.slots[i].session.system_id.to_string()).collect();
@@ -1006,9 +1144,23 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                     format!("vehicle(s) {} no longer hear the leader: sent to Hold", ids.join(", ")),
                 );
                 self.controller.set_present(&self.present_mask);
+                if let Some(own) = self.config.agent.map(|a| a.own).filter(|o| cut.contains(o)) {
+                    // An agent whose neighbours are gone holds its vehicle; nothing else to do.
+                    let id = self.slots[own].session.system_id;
+                    let why = format!("vehicle {id} no longer hears the leader through its neighbours: sent to Hold");
+                    self.failure.get_or_insert(why);
+                    self.phases.push(Phase {
+                        name: self.stage.name().to_string(),
+                        start_s: self.stage_start_s,
+                        end_s: now_s,
+                    });
+                    self.finished = true;
+                    return;
+                }
             }
         }
-        let t = self.mission_t0_s.map_or(0.0, |t0| now_s - t0);
+        // Before an agent's agreed start the clock reads 0 (its vehicle idles on the ground).
+        let t = self.mission_t0_s.map_or(0.0, |t0| (now_s - t0).max(0.0));
         let timed = !self.mission.timeline.phases.is_empty();
         let external = self.external_leader();
         let mut leader_ref = if timed {
@@ -1032,19 +1184,45 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             },
             None => leader_ref,
         };
+        // What an agent does not hear is taken as where the formation puts it: its own command
+        // reads only its neighbours' states (eq. 21–23), and these stand-ins share exactly the
+        // formation's centre.
+        for (i, s) in self.slots.iter().enumerate() {
+            if !s.observed {
+                let o =
+                    if i == self.mission.leader { Vector3::zeros() } else { self.controller.offsets()[i].position_m };
+                let ov =
+                    if i == self.mission.leader { Vector3::zeros() } else { self.controller.offsets()[i].velocity_mps };
+                let mut nominal = RigidBodyState::at_rest(leader_ref.position_m + o);
+                nominal.velocity_mps = leader_ref.velocity_mps + ov;
+                self.states[i] = nominal;
+            }
+        }
+        // Before the agreed start an agent's vehicle idles, armed, on the ground.
+        let idle = self.config.agent.is_some_and(|a| now_s < a.start_at_s);
         let mut commands = std::mem::take(&mut self.commands);
         commands.clear();
         commands.extend_from_slice(self.controller.tick(&self.states, &leader_ref, self.mission.yaw_rad));
         let formation = self.stage == Stage::Formation;
-        for (i, (s, c)) in self.slots.iter_mut().zip(&commands).enumerate() {
+        for (s, c) in self.slots.iter_mut().zip(&commands) {
             s.last_accel = c.accel_cmd_mps2;
-            if Some(i) == external {
+            if !s.commanded {
                 continue;
             }
             let (Some(scale), Some(peer), true) = (&s.scale, s.peer, s.present && c.present) else { continue };
             let one_way_s = s.timesync.one_way_s().unwrap_or(0.0);
             let stamp = s.session.vehicle_now_ms(now_s, one_way_s).unwrap_or(0);
-            if let Some(m) = set_attitude_target(&c.setpoint, scale, s.session.system_id, stamp) {
+            let setpoint = if idle {
+                s.last_accel = Vector3::zeros();
+                quadform_sim::AttitudeSetpoint {
+                    attitude: nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, self.mission.yaw_rad),
+                    body_rate_radps: Vector3::zeros(),
+                    thrust_n: 0.0,
+                }
+            } else {
+                c.setpoint
+            };
+            if let Some(m) = set_attitude_target(&setpoint, scale, s.session.system_id, stamp) {
                 out.push((peer, MavMessage::SET_ATTITUDE_TARGET(m)));
                 if formation {
                     s.setpoints += 1;
@@ -1064,7 +1242,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
         self.present_positions.clear();
         self.present_offsets.clear();
         for (i, s) in self.slots.iter().enumerate() {
-            if s.present {
+            if s.present && s.observed {
                 self.present_positions.push(self.states[i].position_m);
                 self.present_offsets.push(self.offsets[i]);
             }
@@ -1074,7 +1252,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
         let mut worst: f64 = 0.0;
         for i in 0..self.slots.len() {
             self.slots[i].error_m = None;
-            if !self.slots[i].present {
+            if !self.slots[i].present || !self.slots[i].observed {
                 continue;
             }
             let (p, o) = (&self.states[i].position_m, &self.offsets[i]);
@@ -1109,6 +1287,9 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
         if t + 1e-9 >= self.next_sample_s {
             self.next_sample_s += 1.0 / self.mission.sample_rate_hz;
             for (i, (st, c)) in self.states.iter().zip(&commands).enumerate() {
+                if !self.slots[i].observed {
+                    continue;
+                }
                 self.samples.push(Sample {
                     t_s: t,
                     index: i,

@@ -162,3 +162,141 @@ impl InProcess {
         None
     }
 }
+
+/// A decentralised formation in-process: one [`Commander`] per vehicle as its agent
+/// ([`super::flight::AgentRole`]), each commanding only its own vehicle; every vehicle's frames
+/// reach the agents that hear it (its own, and those whose topology lists it), as a swarm network
+/// would carry them. Simulated time, as [`InProcess`].
+pub struct AgentSwarm {
+    /// The agents, in mission order (agent `i` flies vehicle `i`).
+    pub agents: Vec<Commander<usize>>,
+    /// Agents that are dead: they neither hear nor send.
+    pub dead: Vec<bool>,
+    /// The simulated vehicles, in mission order.
+    pub nodes: Vec<VehicleNode>,
+    /// Simulated time, s.
+    pub now_s: f64,
+    /// Who hears whom: `hears[a][i]` when agent `a` receives vehicle `i`'s frames.
+    pub hears: Vec<Vec<bool>>,
+    period_s: f64,
+    dt_s: f64,
+    next_tick_s: f64,
+    sequence: u8,
+    inbox: Vec<(usize, f64, Vec<u8>)>,
+    /// The agents' own heartbeats on the swarm network: (from agent, sent at, bytes).
+    swarm: Vec<(usize, f64, Vec<u8>)>,
+    frames: Vec<Inbound>,
+    commands: Vec<(usize, mavlink::dialects::common::MavMessage)>,
+    bytes: Vec<u8>,
+    out: Vec<Outgoing>,
+}
+
+impl AgentSwarm {
+    /// Agents for every vehicle of `m`, all starting the mission clock at `start_at_s`.
+    pub fn new(m: &Mission, nodes: Vec<VehicleNode>, config: CommanderConfig, start_at_s: f64) -> Self {
+        let n = nodes.len();
+        let agents: Vec<Commander<usize>> = (0..n)
+            .map(|own| {
+                let role = super::flight::AgentRole { own, start_at_s };
+                Commander::new(m, CommanderConfig { agent: Some(role), ..config.clone() }, Vec::new())
+            })
+            .collect();
+        let topology = crate::lockstep::controller_for(m).spec().topology.clone();
+        let hears = (0..n).map(|a| (0..n).map(|i| i == a || topology.hears(a, i)).collect()).collect();
+        Self {
+            agents,
+            dead: vec![false; n],
+            nodes,
+            now_s: 0.0,
+            hears,
+            period_s: 1.0 / m.control_rate_hz,
+            dt_s: m.physics_dt_s,
+            next_tick_s: 0.0,
+            sequence: 0,
+            inbox: Vec::new(),
+            swarm: Vec::new(),
+            frames: Vec::new(),
+            commands: Vec::new(),
+            bytes: Vec::new(),
+            out: Vec::new(),
+        }
+    }
+
+    fn collect(&mut self, i: usize) {
+        for o in self.out.drain(..) {
+            if o.link == LinkKind::Offboard {
+                self.inbox.push((i, self.now_s, o.bytes));
+            }
+        }
+    }
+
+    /// One physics step; at a tick instant every live agent runs first. True once every live
+    /// agent has finished.
+    pub fn advance(&mut self) -> bool {
+        let mut all_done = false;
+        if self.now_s + 1e-9 >= self.next_tick_s {
+            self.next_tick_s += self.period_s;
+            // Vehicle i's frames, and agent i's heartbeats, reach the agents that hear vehicle i.
+            for (i, at_s, bytes) in self.inbox.drain(..).chain(self.swarm.drain(..)) {
+                self.frames.clear();
+                decode_datagram(&bytes, &mut self.frames);
+                for f in self.frames.drain(..) {
+                    if let Inbound::Message { header, message } = f {
+                        for (a, agent) in self.agents.iter_mut().enumerate() {
+                            // Its own agent's heartbeats do not come back to it.
+                            let hears = if a == i { header.component_id == 1 } else { self.hears[a][i] };
+                            if hears && !self.dead[a] {
+                                agent.on_message(at_s, i, &header, &message);
+                            }
+                        }
+                    }
+                }
+            }
+            all_done = true;
+            for a in 0..self.agents.len() {
+                if self.dead[a] {
+                    continue;
+                }
+                self.commands.clear();
+                let step = self.agents[a].step(self.now_s, false, &mut self.commands);
+                all_done &= step == Step::Finished;
+                if let (Some(hb), Some(id)) =
+                    (self.agents[a].agent_heartbeat(self.now_s), self.agents[a].agent_system_id())
+                {
+                    self.bytes.clear();
+                    let header = MavHeader {
+                        system_id: u32::from(id),
+                        component_id: super::flight::AGENT_COMPONENT,
+                        sequence: 0,
+                    };
+                    encode(header, &hb, &mut self.bytes);
+                    self.swarm.push((a, self.now_s, self.bytes.clone()));
+                }
+                let commands = std::mem::take(&mut self.commands);
+                for (i, m) in &commands {
+                    self.bytes.clear();
+                    encode(
+                        MavHeader { system_id: 255, component_id: 190, sequence: self.sequence },
+                        m,
+                        &mut self.bytes,
+                    );
+                    self.sequence = self.sequence.wrapping_add(1);
+                    let bytes = std::mem::take(&mut self.bytes);
+                    self.nodes[*i].on_datagram(self.now_s, LinkKind::Offboard, GCS, &bytes, &mut self.out);
+                    self.bytes = bytes;
+                    self.collect(*i);
+                }
+                self.commands = commands;
+            }
+        }
+        for i in 0..self.nodes.len() {
+            self.nodes[i].step(self.now_s, self.dt_s);
+        }
+        self.now_s += self.dt_s;
+        for i in 0..self.nodes.len() {
+            self.nodes[i].telemetry(self.now_s, &mut self.out);
+            self.collect(i);
+        }
+        all_done
+    }
+}

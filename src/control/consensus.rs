@@ -44,6 +44,14 @@ pub enum Topology {
 }
 
 impl Topology {
+    /// Whether vehicle `i` receives vehicle `j`'s state (`j` ≠ `i`).
+    pub fn hears(&self, i: usize, j: usize) -> bool {
+        match self {
+            Topology::Complete => i != j,
+            Topology::Graph { neighbours } => neighbours.get(i).is_some_and(|n| n.contains(&j)),
+        }
+    }
+
     /// A topology from directed edges `(from, to)`: `to` hears `from`. Indices are 0-based.
     /// Duplicate edges and self-loops are dropped.
     pub fn from_edges(vehicle_count: usize, edges: &[(usize, usize)]) -> Self {

@@ -1,0 +1,176 @@
+//! The decentralised formation (`quadform agent`): one agent per vehicle, each the real sans-IO
+//! commander in agent mode, commanding only its own vehicle on what it hears of its neighbours,
+//! against the real simulated vehicles over encoded MAVLink, in-process on simulated time.
+//!
+//! Compared with the central commander flying the same mission the same way, and with one agent
+//! killed in flight.
+
+use nalgebra::Vector3;
+use quadform::commander::flight::{CommanderConfig, Stage, Step};
+use quadform::commander::inprocess::{nodes_for, AgentSwarm, InProcess};
+use quadform::mission::Mission;
+use quadform_sim::link::VehicleNode;
+
+fn paper_udp() -> Mission {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("mission/paper-udp.toml");
+    Mission::load(&path).unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// The largest follower formation error from the vehicles' true states, m: `max |pᵢ − c − δᵢ|`,
+/// `c` the mean of `pⱼ − δⱼ` over the vehicles `alive` says.
+fn formation_error_m(m: &Mission, nodes: &[VehicleNode], alive: impl Fn(usize) -> bool) -> f64 {
+    let idx: Vec<usize> = (0..nodes.len()).filter(|&i| alive(i)).collect();
+    let c = idx.iter().map(|&i| nodes[i].vehicle.state.position_m - m.vehicles[i].offset_m).sum::<Vector3<f64>>()
+        / idx.len() as f64;
+    idx.iter()
+        .filter(|&&i| i != m.leader)
+        .map(|&i| (nodes[i].vehicle.state.position_m - c - m.vehicles[i].offset_m).norm())
+        .fold(0.0, f64::max)
+}
+
+/// The central commander's flight: the formation error at every tick of mission time.
+fn central(m: &Mission) -> Vec<(f64, f64)> {
+    let mut s = InProcess::new(m, nodes_for(m, m.vehicle_count(), m.attitude_gains), CommanderConfig::for_mission(m));
+    let mut series = Vec::new();
+    while s.now_s < 120.0 {
+        match s.advance(false) {
+            Some(Step::Finished) => break,
+            Some(_) if s.commander.stage() == Stage::Formation => {
+                if let Some(t) = s.commander.status(s.now_s).mission_t_s {
+                    series.push((t, formation_error_m(m, &s.nodes, |_| true)));
+                }
+            }
+            _ => {}
+        }
+    }
+    series
+}
+
+/// When the agents start the mission clock, s of simulated time.
+const START_AT_S: f64 = 3.0;
+
+fn swarm(m: &Mission) -> AgentSwarm {
+    AgentSwarm::new(m, nodes_for(m, m.vehicle_count(), m.attitude_gains), CommanderConfig::for_mission(m), START_AT_S)
+}
+
+/// The RMS difference of two error series, matched by mission time (within half a tick).
+fn rms_difference_m(a: &[(f64, f64)], b: &[(f64, f64)], from_s: f64) -> (f64, usize) {
+    let mut sum = 0.0;
+    let mut n = 0;
+    let mut j = 0;
+    for &(t, e) in a.iter().filter(|(t, _)| *t >= from_s) {
+        while j < b.len() && b[j].0 < t - 0.01 {
+            j += 1;
+        }
+        if let Some(&(tb, eb)) = b.get(j) {
+            if (tb - t).abs() <= 0.01 {
+                sum += (e - eb).powi(2);
+                n += 1;
+            }
+        }
+    }
+    ((sum / n.max(1) as f64).sqrt(), n)
+}
+
+#[test]
+fn five_agents_fly_paper_udp_as_the_central_commander_does() {
+    let m = paper_udp();
+    let reference = central(&m);
+    let mut s = swarm(&m);
+    let mut series = Vec::new();
+    let mut tick = 0u64;
+    while !s.advance() {
+        assert!(s.now_s < 120.0, "the agents did not finish");
+        let t = s.now_s - START_AT_S;
+        // Once per control tick, as the central run samples.
+        let k = (s.now_s * m.control_rate_hz).round() as u64;
+        if k != tick && (s.now_s * m.control_rate_hz - k as f64).abs() < 1e-6 {
+            tick = k;
+            if t >= 0.0 && t <= m.duration_s && s.agents.iter().all(|a| a.stage() == Stage::Formation) {
+                series.push((t, formation_error_m(&m, &s.nodes, |_| true)));
+            }
+        }
+    }
+    for (i, a) in s.agents.iter_mut().enumerate() {
+        let (flight, failure) = a.finish(s.now_s);
+        assert_eq!(failure, None, "agent {}: {:?}", i + 1, flight.events);
+        assert!(flight.setpoints_sent[i] > 1000, "agent {} flew its vehicle", i + 1);
+        assert!(
+            flight.setpoints_sent.iter().enumerate().all(|(j, n)| j == i || *n == 0),
+            "agent {} commanded only its own vehicle: {:?}",
+            i + 1,
+            flight.setpoints_sent
+        );
+    }
+    assert!(s.nodes.iter().all(|x| !x.autopilot.armed() && x.vehicle.on_ground), "all landed");
+    let (rms, n) = rms_difference_m(&series, &reference, 0.0);
+    let (rms_settled, _) = rms_difference_m(&series, &reference, 4.0);
+    let p95 = |v: &[(f64, f64)]| {
+        let mut e: Vec<f64> = v.iter().filter(|(t, _)| *t >= 10.0).map(|(_, e)| *e).collect();
+        e.sort_by(f64::total_cmp);
+        e.get((e.len() as f64 * 0.95) as usize).copied().unwrap_or(f64::NAN)
+    };
+    println!(
+        "agents vs central commander, paper-udp: formation error RMS difference {:.3} cm over {n} ticks \
+         ({:.3} cm from 4 s); circle p95 agents {:.3} cm, central {:.3} cm",
+        rms * 100.0,
+        rms_settled * 100.0,
+        p95(&series) * 100.0,
+        p95(&reference) * 100.0
+    );
+    assert!(n > 1500, "{n} matched ticks");
+    assert!(rms <= 0.02, "RMS difference {rms} m");
+}
+
+#[test]
+fn a_killed_agent_leaves_its_vehicle_to_its_failsafe_and_the_others_fly_on() {
+    let m = paper_udp();
+    let victim = 1; // vehicle 2, a follower
+    let mut s = swarm(&m);
+    let mut killed_s = None;
+    let mut worst_after_m: f64 = 0.0;
+    let mut transient_m: f64 = 0.0;
+    while !s.advance() {
+        assert!(s.now_s < 120.0, "the agents did not finish");
+        let t = s.now_s - START_AT_S;
+        if killed_s.is_none() && t >= 15.0 {
+            s.dead[victim] = true;
+            killed_s = Some(s.now_s);
+        }
+        if let Some(k) = killed_s.filter(|_| t <= m.duration_s) {
+            let e = formation_error_m(&m, &s.nodes, |i| i != victim);
+            transient_m = transient_m.max(e);
+            if s.now_s - k >= 3.0 {
+                worst_after_m = worst_after_m.max(e);
+            }
+        }
+    }
+    let killed_s = killed_s.unwrap_or_else(|| panic!("never killed"));
+    let mut noticed = Vec::new();
+    for (i, a) in s.agents.iter_mut().enumerate() {
+        if i == victim {
+            continue;
+        }
+        let (flight, failure) = a.finish(s.now_s);
+        assert_eq!(failure, None, "agent {}: {:?}", i + 1, flight.events);
+        let e = flight
+            .events
+            .iter()
+            .find(|e| e.vehicle == Some(m.vehicles[victim].id))
+            .unwrap_or_else(|| panic!("agent {} never noticed: {:?}", i + 1, flight.events));
+        noticed.push((e.t_s - killed_s, e.text.clone()));
+    }
+    let v = &s.nodes[victim];
+    println!(
+        "agent 2 killed at mission time 15 s: the others noticed {:?}; the others' formation error ≤ {:.2} cm \
+         throughout, ≤ {:.2} cm from 3 s after; vehicle 2 {} and {}",
+        noticed,
+        transient_m * 100.0,
+        worst_after_m * 100.0,
+        if v.vehicle.on_ground { "on the ground" } else { "in the air" },
+        if v.autopilot.armed() { "armed" } else { "disarmed" }
+    );
+    assert!(noticed.iter().all(|(dt, _)| *dt < 0.5), "{noticed:?}");
+    assert!(transient_m < 0.05 && worst_after_m < 0.01, "{transient_m} {worst_after_m}");
+    assert!(v.vehicle.on_ground && !v.autopilot.armed(), "vehicle 2 failed safe and landed");
+}
