@@ -5,6 +5,7 @@
 pub mod codec;
 pub mod node;
 pub mod port_plan;
+pub mod signing;
 pub mod telemetry;
 
 pub use node::{GeoPoint, Outgoing, VehicleNode};
