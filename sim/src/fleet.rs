@@ -74,6 +74,8 @@ pub struct FleetReport {
     pub frames_in: u64,
     /// Frames or byte runs received that did not decode.
     pub dropped_in: u64,
+    /// Frames received that the signature check refused (signing on), by kind.
+    pub refused_in: crate::link::signing::Refusals,
     /// Frames sent.
     pub frames_out: u64,
     /// Datagrams the OS refused to send.
@@ -235,6 +237,7 @@ pub fn run(mut nodes: Vec<VehicleNode>, options: FleetOptions, stop: Arc<AtomicB
     for node in &nodes {
         report.frames_in += node.stats.frames_in;
         report.dropped_in += node.stats.dropped_in;
+        report.refused_in.add(node.stats.refused);
         report.frames_out += node.stats.frames_out;
     }
     Ok(report)

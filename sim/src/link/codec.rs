@@ -84,8 +84,17 @@ fn raw_len(raw: &MAVLinkMessageRaw) -> usize {
 /// Decode every valid frame of `bytes` into `out`; returns how many frames or stretches of
 /// bytes were dropped (bad CRC, unknown message, malformed payload, garbage).
 pub fn decode_datagram(bytes: &[u8], out: &mut Vec<Inbound>) -> u64 {
+    decode_admitted(bytes, out, |_| true)
+}
+
+/// [`decode_datagram`], showing each CRC-valid frame's bytes to `admit` first (the signature
+/// check): a frame it refuses is not decoded, nor counted as dropped (`admit` counts it).
+pub fn decode_admitted(bytes: &[u8], out: &mut Vec<Inbound>, mut admit: impl FnMut(&[u8]) -> bool) -> u64 {
     let mut dropped = 0;
-    dropped += for_each_frame(bytes, |_, raw| {
+    dropped += for_each_frame(bytes, |frame, raw| {
+        if !admit(frame) {
+            return;
+        }
         let header =
             MavHeader { system_id: raw.system_id(), component_id: raw.component_id(), sequence: raw.sequence() };
         let id = raw.message_id();
@@ -124,6 +133,13 @@ pub fn frame_len(bytes: &[u8]) -> Option<usize> {
         },
         _ => None,
     }
+}
+
+/// The sender's system and component ids in the frame `frame` starts with (MAVLink 1 or 2),
+/// if it is that long.
+pub fn frame_source(frame: &[u8]) -> Option<(u8, u8)> {
+    let at = if frame.first() == Some(&mavlink::MAV_STX) { 3 } else { 5 };
+    Some((*frame.get(at)?, *frame.get(at + 1)?))
 }
 
 /// Append the MAVLink 2 frame of `message` from `header` to `buf`.

@@ -10,14 +10,24 @@
 //! Who is answered: a request is answered to its sender on the link it came in on; telemetry
 //! goes to the link's default remote and, once someone else has talked to the link, to them
 //! too ("both links also answer whoever talks to them"). Messages addressed to another system
-//! id, or to a component other than the autopilot (1), are ignored.
+//! id, or to a component other than the autopilot (1), are ignored — every message type that
+//! has target fields, by the dialect's own `target_system_id`/`target_component_id`, so a type
+//! handled later cannot forget the check.
+//!
+//! Signing ([`VehicleNode::with_signing`]): every frame that arrives is checked before it is
+//! decoded (unsigned, wrongly signed, replayed and stale frames are refused, counted in
+//! [`NodeStats::refused`], and do not even make their sender a peer of the link), and every
+//! frame sent is signed, with link id 0 on the offboard link and 1 on the ground-station link.
+//! The timestamp is simulated time plus an epoch the shell reads from the wall clock once, so
+//! it stays monotonic at any speed factor. Without a key nothing changes, byte for byte.
 
 use std::net::SocketAddr;
 
 use mavlink::dialects::common::*;
-use mavlink::MavHeader;
+use mavlink::{MavHeader, Message};
 
-use super::codec::{decode_datagram, encode, encode_command_ack_raw, Inbound};
+use super::codec::{decode_admitted, encode, encode_command_ack_raw, Inbound};
+use super::signing::{RefusalLog, Refusals, SecretKey, Signing, Verdict, UNITS_PER_S};
 use super::telemetry::{ids, IntervalError, LinkKind, Telemetry};
 use crate::autopilot::{AttitudeTarget, Autopilot, CommandOutcome, LandedState, ParamValue, Severity, SystemStatus};
 use crate::vehicle::Vehicle;
@@ -62,6 +72,18 @@ pub struct NodeStats {
     pub not_for_us: u64,
     /// Frames sent.
     pub frames_out: u64,
+    /// Frames refused by the signature check, by kind (all zero without a key).
+    pub refused: Refusals,
+}
+
+/// How often a vehicle warns about refused frames at most, s (simulated).
+pub const REFUSAL_WARNING_PERIOD_S: f64 = 5.0;
+
+struct NodeSigning {
+    signing: Signing,
+    /// The signing timestamp at simulated time 0 (10 µs units since 2015).
+    epoch: u64,
+    log: RefusalLog,
 }
 
 struct Link {
@@ -87,6 +109,9 @@ pub struct VehicleNode {
     due: Vec<u32>,
     last_target: Option<AttitudeTarget>,
     last_heartbeat: Option<(u8, u32, SystemStatus)>,
+    signing: Option<NodeSigning>,
+    /// Simulated time of the call being handled (what a frame sent now is signed with), s.
+    clock_s: f64,
 }
 
 /// Our component id (MAV_COMP_ID_AUTOPILOT1).
@@ -118,7 +143,26 @@ impl VehicleNode {
             due: Vec::new(),
             last_target: None,
             last_heartbeat: None,
+            signing: None,
+            clock_s: now_s,
         }
+    }
+
+    /// Sign everything sent and accept only frames signed with `key`. `epoch` is the signing
+    /// timestamp (10 µs units since 2015-01-01, [`super::signing::timestamp_10us`]) at simulated
+    /// time 0: the shell reads the wall clock once, and simulated time counts on from it.
+    pub fn with_signing(mut self, key: SecretKey, epoch: u64) -> Self {
+        self.signing = Some(NodeSigning {
+            signing: Signing::new(key, 0),
+            epoch,
+            log: RefusalLog::new(REFUSAL_WARNING_PERIOD_S),
+        });
+        self
+    }
+
+    /// Whether this vehicle signs (and requires signatures).
+    pub fn signs(&self) -> bool {
+        self.signing.is_some()
     }
 
     /// The last peer that talked to `link`, if any.
@@ -136,6 +180,7 @@ impl VehicleNode {
     /// mode, arming or system status is announced at once with an extra HEARTBEAT (MAVSDK
     /// gives up on an offboard start that the heartbeat does not confirm within 3 s).
     pub fn telemetry(&mut self, now_s: f64, out: &mut Vec<Outgoing>) {
+        self.clock_s = now_s;
         let hb = self.autopilot.heartbeat();
         let fields = (hb.base_mode, hb.custom_mode, hb.system_status);
         if self.last_heartbeat != Some(fields) {
@@ -166,9 +211,20 @@ impl VehicleNode {
 
     /// Handle the bytes `from` sent to `link` at `now_s`.
     pub fn on_datagram(&mut self, now_s: f64, link: LinkKind, from: SocketAddr, bytes: &[u8], out: &mut Vec<Outgoing>) {
+        self.clock_s = now_s;
         self.inbound.clear();
-        let dropped = decode_datagram(bytes, &mut self.inbound);
+        let now = signing_time(self.signing.as_ref(), now_s);
+        let (signing, refused) = (&mut self.signing, &mut self.stats.refused);
+        let dropped = decode_admitted(bytes, &mut self.inbound, |frame| match signing {
+            None => true,
+            Some(s) => {
+                let verdict = s.signing.verify(now, frame);
+                refused.count(verdict);
+                verdict == Verdict::Accepted
+            }
+        });
         self.stats.dropped_in += dropped;
+        self.warn_refusals(now_s, from);
         if !self.inbound.is_empty() {
             self.links[link_index(link)].peer = Some(from);
         }
@@ -180,8 +236,9 @@ impl VehicleNode {
                 Inbound::UnknownCommand { header, command, target_system, target_component } => {
                     if self.is_for_us(*target_system, *target_component) {
                         let h = self.header(link);
-                        let mut bytes = Vec::with_capacity(16);
+                        let mut bytes = Vec::with_capacity(32);
                         encode_command_ack_raw(h, *command, MavResult::MAV_RESULT_UNSUPPORTED as u8, &mut bytes);
+                        self.sign(now_s, link, &mut bytes);
                         self.stats.frames_out += 1;
                         out.push(Outgoing { link, to: Some(from), bytes });
                         tracing::debug!(system = self.system_id, command, from = header.system_id, "unknown command");
@@ -192,6 +249,22 @@ impl VehicleNode {
             }
         }
         self.inbound = inbound;
+    }
+
+    /// Log the refusals since the last warning, at most every [`REFUSAL_WARNING_PERIOD_S`].
+    fn warn_refusals(&mut self, now_s: f64, from: SocketAddr) {
+        let Some(s) = &mut self.signing else { return };
+        if let Some(since) = s.log.due(now_s, self.stats.refused) {
+            tracing::warn!(system = self.system_id, %from, "signing is on: refused {since} frame(s)");
+        }
+    }
+
+    /// Sign the frame in `bytes` if this vehicle signs.
+    fn sign(&mut self, now_s: f64, link: LinkKind, bytes: &mut Vec<u8>) {
+        let now = signing_time(self.signing.as_ref(), now_s);
+        if let Some(s) = &mut self.signing {
+            s.signing.sign_with_link(now, bytes, 0, link_index(link) as u8);
+        }
     }
 
     fn is_for_us(&self, target_system: u8, target_component: u8) -> bool {
@@ -210,6 +283,7 @@ impl VehicleNode {
         let header = self.header(link);
         let mut bytes = Vec::with_capacity(64);
         encode(header, message, &mut bytes);
+        self.sign(self.clock_s, link, &mut bytes);
         self.stats.frames_out += 1;
         out.push(Outgoing { link, to, bytes });
     }
@@ -224,18 +298,10 @@ impl VehicleNode {
         out: &mut Vec<Outgoing>,
     ) {
         use MavMessage as M;
-        let target = match m {
-            M::COMMAND_LONG(c) => Some((c.target_system, c.target_component)),
-            M::COMMAND_INT(c) => Some((c.target_system, c.target_component)),
-            M::PARAM_REQUEST_LIST(p) => Some((p.target_system, p.target_component)),
-            M::PARAM_REQUEST_READ(p) => Some((p.target_system, p.target_component)),
-            M::PARAM_SET(p) => Some((p.target_system, p.target_component)),
-            M::MISSION_REQUEST_LIST(p) => Some((p.target_system, p.target_component)),
-            M::SET_ATTITUDE_TARGET(p) => Some((p.target_system, p.target_component)),
-            _ => None,
-        };
-        if let Some((s, c)) = target {
-            if !self.is_for_us(s, c) {
+        // Every message type with target fields (a type with a system but no component, like
+        // SET_MODE, is for any component of the system).
+        if let Some(s) = m.target_system_id() {
+            if !self.is_for_us(s, m.target_component_id().unwrap_or(0)) {
                 self.stats.not_for_us += 1;
                 return;
             }
@@ -604,6 +670,11 @@ impl VehicleNode {
         let lon = self.home.lon_deg + (east_m / (EARTH_RADIUS_M * self.home.lat_deg.to_radians().cos())).to_degrees();
         (lat, lon)
     }
+}
+
+/// The signing timestamp at simulated time `now_s` (0 without signing).
+fn signing_time(signing: Option<&NodeSigning>, now_s: f64) -> u64 {
+    signing.map_or(0, |s| s.epoch.saturating_add((now_s.max(0.0) * UNITS_PER_S) as u64))
 }
 
 fn nanos(now_s: f64) -> i64 {

@@ -194,9 +194,60 @@ impl Refusals {
         }
     }
 
+    /// Add `other`'s counts to these.
+    pub fn add(&mut self, other: Refusals) {
+        self.unsigned += other.unsigned;
+        self.bad_signature += other.bad_signature;
+        self.replay += other.replay;
+        self.old_stream += other.old_stream;
+    }
+
     /// All refusals.
     pub fn total(&self) -> u64 {
         self.unsigned + self.bad_signature + self.replay + self.old_stream
+    }
+}
+
+/// When to warn about refusals: at most once a period, and only when there are new ones.
+#[derive(Clone, Copy, Debug)]
+pub struct RefusalLog {
+    period_s: f64,
+    warned: Refusals,
+    warned_at_s: f64,
+}
+
+impl RefusalLog {
+    /// Warn at most every `period_s`.
+    pub fn new(period_s: f64) -> Self {
+        Self { period_s, warned: Refusals::default(), warned_at_s: f64::NEG_INFINITY }
+    }
+
+    /// At `now_s`, with `refused` counted so far: the refusals to warn about (those since the
+    /// last warning), if a warning is due.
+    pub fn due(&mut self, now_s: f64, refused: Refusals) -> Option<Refusals> {
+        if refused == self.warned || now_s - self.warned_at_s < self.period_s {
+            return None;
+        }
+        let w = self.warned;
+        let since = Refusals {
+            unsigned: refused.unsigned.saturating_sub(w.unsigned),
+            bad_signature: refused.bad_signature.saturating_sub(w.bad_signature),
+            replay: refused.replay.saturating_sub(w.replay),
+            old_stream: refused.old_stream.saturating_sub(w.old_stream),
+        };
+        self.warned = refused;
+        self.warned_at_s = now_s;
+        Some(since)
+    }
+}
+
+impl fmt::Display for Refusals {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "{} unsigned, {} wrongly signed, {} replayed, {} from a stale new stream",
+            self.unsigned, self.bad_signature, self.replay, self.old_stream
+        )
     }
 }
 
@@ -340,6 +391,19 @@ mod tests {
         raw.push(b'\n');
         assert!(SecretKey::parse(&raw).is_err());
         assert!(!format!("{:?}", key(9)).contains('9'), "Debug hides the key");
+    }
+
+    #[test]
+    fn refusal_warnings_come_at_most_once_a_period_with_what_is_new() {
+        let mut log = RefusalLog::new(5.0);
+        let mut r = Refusals::default();
+        assert_eq!(log.due(0.0, r), None, "nothing refused, nothing to say");
+        r.count(Verdict::Unsigned);
+        assert_eq!(log.due(0.0, r), Some(Refusals { unsigned: 1, ..Refusals::default() }));
+        r.count(Verdict::Replay);
+        assert_eq!(log.due(4.9, r), None, "within the period");
+        assert_eq!(log.due(5.0, r), Some(Refusals { replay: 1, ..Refusals::default() }), "only the new one");
+        assert_eq!(r.to_string(), "1 unsigned, 0 wrongly signed, 1 replayed, 0 from a stale new stream");
     }
 
     #[test]
