@@ -90,6 +90,11 @@ pub struct SimArgs {
     /// STATUSTEXT "Arming denied: …"), forced or not, and SYS_STATUS shows the pre-arm check unhealthy.
     #[arg(long, value_delimiter = ',', value_name = "ID[,ID…]")]
     pub fail_preflight: Vec<u8>,
+    /// Sign every frame with this MAVLink 2 signing key and refuse every frame not signed with
+    /// it (unsigned, wrong key, replayed): a file of exactly 32 raw bytes or 64 hex digits (make
+    /// one with `head -c 32 /dev/urandom > key`; docs/simulator.md).
+    #[arg(long, value_name = "FILE")]
+    pub signing_key: Option<PathBuf>,
     /// Home (local origin) latitude, degrees.
     #[arg(long, default_value_t = 47.397742, value_name = "DEG", allow_negative_numbers = true)]
     pub home_lat_deg: f64,
@@ -186,6 +191,11 @@ pub struct FlyArgs {
     /// Record every MAVLink frame sent and received as a .tlog (pymavlink and mavlogdump read it).
     #[arg(long, value_name = "FILE.tlog")]
     pub log: Option<PathBuf>,
+    /// Sign everything sent with this MAVLink 2 signing key and refuse telemetry not signed with
+    /// it; the embedded simulator's vehicles use it too. A file of exactly 32 raw bytes or 64
+    /// hex digits (make one with `head -c 32 /dev/urandom > key`; docs/commander.md).
+    #[arg(long, value_name = "FILE")]
+    pub signing_key: Option<PathBuf>,
     /// How long preflight waits for a HEARTBEAT from every vehicle before giving up (exit 1,
     /// naming the missing ones), s.
     #[arg(long, default_value_t = 15.0, value_name = "S")]

@@ -25,6 +25,8 @@ use std::collections::BTreeSet;
 use mavlink::dialects::common::*;
 use mavlink::MavHeader;
 use nalgebra::Vector3;
+use quadform_sim::link::codec::frame_source;
+use quadform_sim::link::signing::{Refusals, Signing, Verdict};
 use quadform_sim::RigidBodyState;
 use serde::Serialize;
 
@@ -206,6 +208,20 @@ pub struct Flight {
     pub round_trip_s: Vec<Option<f64>>,
     /// How long the formation phase ran, s.
     pub formation_s: f64,
+    /// Frames dropped for who sent them.
+    pub rejected: Rejected,
+}
+
+/// Frames the commander dropped for who sent them (spoofing and strays), by kind.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct Rejected {
+    /// From a system id the mission does not have.
+    pub unknown_system: u64,
+    /// From a mission vehicle's system id, but another link or address than the one it was
+    /// first heard on (a spoofer, or a second vehicle with the same id).
+    pub other_peer: u64,
+    /// From a mission vehicle's system id, but not its autopilot (component 1).
+    pub other_component: u64,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -263,6 +279,10 @@ pub struct Commander<P> {
     last_timesync_s: f64,
     present_mask: Vec<bool>,
     unknown_systems: BTreeSet<u32>,
+    /// System ids whose frames the shell refused for their signature (signing on), for the
+    /// preflight error.
+    unsigned_systems: BTreeSet<u32>,
+    rejected: Rejected,
     failure: Option<String>,
     finished: bool,
     samples: Vec<Sample>,
@@ -327,6 +347,8 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             last_timesync_s: f64::NEG_INFINITY,
             present_mask: vec![true; n],
             unknown_systems: BTreeSet::new(),
+            unsigned_systems: BTreeSet::new(),
+            rejected: Rejected::default(),
             failure: None,
             finished: false,
             samples: Vec::new(),
@@ -352,24 +374,78 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
         &self.events
     }
 
+    /// Frames dropped for who sent them, so far.
+    pub fn rejected(&self) -> Rejected {
+        self.rejected
+    }
+
+    /// Whether a frame from `from` claiming `system_id`/`component_id` could be taken at all (a
+    /// mission vehicle's autopilot, on the peer it was first heard on, or not heard yet). A
+    /// frame that could not is not worth a signature check: [`Commander::on_message`] drops and
+    /// counts it, and it never touches the signing state (a key holder on another address
+    /// cannot push a vehicle's signing stream ahead and so have its real telemetry refused).
+    pub fn could_take(&self, from: P, system_id: u32, component_id: u8) -> bool {
+        let index = usize::try_from(system_id).ok().and_then(|id| self.by_system_id.get(id)).copied().flatten();
+        let slot = index.and_then(|i| self.slots.get(i));
+        component_id == 1 && slot.is_some_and(|s| s.peer.is_none_or(|p| p == from))
+    }
+
+    /// The signature check for one frame from `from` that arrived when the signing clock read
+    /// `now`: true to decode it. Frames the commander could not take anyway pass unchecked (see
+    /// [`Commander::could_take`]); the others must carry a good, new signature, and a refusal
+    /// is counted in `refused` and noted for the preflight error.
+    pub fn admit(&mut self, signing: Option<&mut Signing>, refused: &mut Refusals, from: P, now: u64, frame: &[u8]) -> bool {
+        let Some(s) = signing else { return true };
+        let Some((system, component)) = frame_source(frame) else { return true };
+        if !self.could_take(from, u32::from(system), component) {
+            return true;
+        }
+        let verdict = s.verify(now, frame);
+        refused.count(verdict);
+        if verdict != Verdict::Accepted {
+            self.on_refused(u32::from(system));
+        }
+        verdict == Verdict::Accepted
+    }
+
+    /// The shell refused a frame claiming system id `system_id` for its signature (unsigned,
+    /// wrong key, replayed): noted for the preflight error, nothing else.
+    pub fn on_refused(&mut self, system_id: u32) {
+        if self.unsigned_systems.len() < 64 {
+            self.unsigned_systems.insert(system_id);
+        }
+    }
+
     /// A message from `from` arrived at `now_s`. Frames from a system id that is not in the
     /// mission are noted (for the preflight error) and dropped; so are a known system id's
-    /// frames from a peer other than the one it was first heard on.
+    /// frames from a peer other than the one it was first heard on, and from a component
+    /// other than its autopilot. Each is counted ([`Commander::rejected`]).
     pub fn on_message(&mut self, now_s: f64, from: P, header: &MavHeader, message: &MavMessage) {
         let index = usize::try_from(header.system_id).ok().and_then(|id| self.by_system_id.get(id)).copied().flatten();
         let Some(slot) = index.and_then(|i| self.slots.get_mut(i)) else {
+            self.rejected.unknown_system += 1;
             if header.system_id != 0 && self.unknown_systems.len() < 64 {
                 self.unknown_systems.insert(header.system_id);
             }
             return;
         };
         if header.component_id != 1 {
+            self.rejected.other_component += 1;
             return;
         }
         match slot.peer {
             None => slot.peer = Some(from),
             Some(p) if p != from => {
-                tracing::debug!(system = header.system_id, ?from, known = ?p, "frame from another peer, dropped");
+                self.rejected.other_peer += 1;
+                if self.rejected.other_peer.is_power_of_two() {
+                    tracing::warn!(
+                        system = header.system_id,
+                        ?from,
+                        known = ?p,
+                        dropped = self.rejected.other_peer,
+                        "frames claiming a vehicle's system id from another address than it was first heard on: dropped"
+                    );
+                }
                 return;
             }
             Some(_) => {}
@@ -639,6 +715,14 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             if !self.unknown_systems.is_empty() {
                 let heard: Vec<String> = self.unknown_systems.iter().map(u32::to_string).collect();
                 why += &format!(" (heard system id(s) {} that the mission does not have)", heard.join(", "));
+            }
+            if !self.unsigned_systems.is_empty() {
+                let refused: Vec<String> = self.unsigned_systems.iter().map(u32::to_string).collect();
+                why += &format!(
+                    "; refused frames from system id(s) {} that were not signed with this commander's key \
+                     (unsigned, another key, or replayed): give the vehicles the same --signing-key",
+                    refused.join(", ")
+                );
             }
             self.refuse(now_s, why);
         }
@@ -1093,6 +1177,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             setpoints_sent: self.slots.iter().map(|s| s.setpoints).collect(),
             round_trip_s: self.slots.iter().map(|s| s.timesync.round_trip_s()).collect(),
             formation_s,
+            rejected: self.rejected,
         };
         (flight, self.failure.take())
     }

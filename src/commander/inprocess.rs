@@ -6,12 +6,17 @@
 //! [`Commander::step`] and encodes what it says to send; the vehicles step at their physics rate
 //! in between. [`InProcess::tick_work_s`] is the wall time of that work per tick, which is the
 //! commander's cost without the operating system's.
+//!
+//! [`InProcess::with_signing`] makes the commander sign and verify as the shell does with
+//! `--signing-key`, on simulated time from [`SIGNING_EPOCH`] (give the vehicles the same
+//! epoch with `VehicleNode::with_signing`, or another key, or none, to see them refused).
 
 use std::time::Instant;
 
 use mavlink::MavHeader;
 use quadform_sim::autopilot::Autopilot;
-use quadform_sim::link::codec::{decode_datagram, encode, Inbound};
+use quadform_sim::link::codec::{decode_admitted, encode, Inbound};
+use quadform_sim::link::signing::{Refusals, SecretKey, Signing, UNITS_PER_S};
 use quadform_sim::link::{GeoPoint, LinkKind, Outgoing, VehicleNode};
 use quadform_sim::AttitudeGains;
 
@@ -44,6 +49,17 @@ pub struct InProcess {
     commands: Vec<(usize, mavlink::dialects::common::MavMessage)>,
     bytes: Vec<u8>,
     out: Vec<Outgoing>,
+    signing: Option<Signing>,
+    /// Frames the commander refused for their signature.
+    pub refused: Refusals,
+}
+
+/// The signing timestamp at simulated time 0 of an in-process flight: 2025-01-01, in 10 µs
+/// units since 2015-01-01.
+pub const SIGNING_EPOCH: u64 = 315_532_800 * 100_000;
+
+fn signing_now(now_s: f64) -> u64 {
+    SIGNING_EPOCH + (now_s.max(0.0) * UNITS_PER_S) as u64
 }
 
 /// The mission's vehicles as simulated MAVLink vehicles, each with attitude gains `gains`.
@@ -81,7 +97,26 @@ impl InProcess {
             commands: Vec::new(),
             bytes: Vec::new(),
             out: Vec::new(),
+            signing: None,
+            refused: Refusals::default(),
         }
+    }
+
+    /// What arrived for the commander since its last tick: (peer, arrival time s, datagram).
+    pub fn pending(&self) -> &[(usize, f64, Vec<u8>)] {
+        &self.inbox
+    }
+
+    /// Queue `bytes` as a datagram from peer `from` (a vehicle's index, or any other number
+    /// for a stranger), handled at the next tick: forged and replayed telemetry for the tests.
+    pub fn inject(&mut self, from: usize, bytes: Vec<u8>) {
+        self.inbox.push((from, self.now_s, bytes));
+    }
+
+    /// The commander signs everything with `key` and accepts only telemetry signed with it.
+    pub fn with_signing(mut self, key: SecretKey) -> Self {
+        self.signing = Some(Signing::new(key, 0));
+        self
     }
 
     fn collect(&mut self, i: usize) {
@@ -101,7 +136,10 @@ impl InProcess {
             let t0 = Instant::now();
             for (i, at_s, bytes) in self.inbox.drain(..) {
                 self.frames.clear();
-                decode_datagram(&bytes, &mut self.frames);
+                let (signing, refused, commander) = (&mut self.signing, &mut self.refused, &mut self.commander);
+                decode_admitted(&bytes, &mut self.frames, |frame| {
+                    commander.admit(signing.as_mut(), refused, i, signing_now(at_s), frame)
+                });
                 for f in self.frames.drain(..) {
                     if let Inbound::Message { header, message } = f {
                         self.commander.on_message(at_s, i, &header, &message);
@@ -116,6 +154,9 @@ impl InProcess {
                 self.bytes.clear();
                 encode(MavHeader { system_id: 255, component_id: 190, sequence: self.sequence }, m, &mut self.bytes);
                 self.sequence = self.sequence.wrapping_add(1);
+                if let Some(s) = &mut self.signing {
+                    s.sign(signing_now(self.now_s), &mut self.bytes, 0);
+                }
                 encoded.push((i, self.bytes.clone()));
             }
             self.tick_work_s.push((self.commander.stage(), t0.elapsed().as_secs_f64()));

@@ -7,6 +7,12 @@
 //! freshest telemetry, and send each vehicle its `SET_ATTITUDE_TARGET`. A refusal or a lost
 //! vehicle aborts safely: every vehicle that is airborne is told to land.
 //!
+//! With a signing key (`--signing-key`) every frame sent is signed (link id: the link's index)
+//! on the wall clock's timestamp, and every frame that arrives is checked before it is decoded:
+//! unsigned, wrongly signed and replayed telemetry never reaches the flight sequence; it is
+//! counted (summary.json `commander.signing_refused`), warned about every 5 s at most, and a
+//! vehicle heard only so is named in the preflight error.
+//!
 //! Without `--connect` the mission's vehicles are started in the embedded simulator (the same
 //! code as `quadform sim`) on loopback, and the commander listens on their offboard ports, as it
 //! would for PX4 SITL.
@@ -19,7 +25,8 @@ use std::time::{Duration, Instant};
 
 use mavlink::MavHeader;
 use quadform_sim::fleet::{self, FleetOptions};
-use quadform_sim::link::codec::{decode_datagram, encode, Inbound};
+use quadform_sim::link::codec::{decode_admitted, encode, Inbound};
+use quadform_sim::link::signing::{RefusalLog, Refusals, SecretKey, Signing};
 use quadform_sim::link::{GeoPoint, PortPlan};
 
 use super::embedded::mission_nodes;
@@ -46,6 +53,9 @@ pub struct FlyOptions {
     pub connect: Vec<Endpoint>,
     /// The commander's own MAVLink system id (255, as QGroundControl and MAVProxy use).
     pub gcs_system_id: u8,
+    /// Sign everything and accept only telemetry signed with this key (the embedded
+    /// simulator's vehicles get it too).
+    pub signing_key: Option<SecretKey>,
 }
 
 /// The commander's component id: MAV_COMP_ID_MISSIONPLANNER, as ground stations use.
@@ -65,6 +75,8 @@ pub struct ShellStats {
     pub sent: u64,
     /// Datagrams the links dropped (a full queue, a link down).
     pub dropped: u64,
+    /// Frames refused by the signature check (signing on), by kind.
+    pub signing_refused: Refusals,
 }
 
 /// A flight and how it ended.
@@ -84,7 +96,11 @@ pub fn fly(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> Re
     options.ports.check(n)?;
     let fleet_stop = Arc::new(AtomicBool::new(false));
     let fleet = if options.embedded {
-        let nodes = mission_nodes(mission, GeoPoint::default());
+        let mut nodes = mission_nodes(mission, GeoPoint::default());
+        if let Some(key) = &options.signing_key {
+            let epoch = crate::commands::key::wall_timestamp();
+            nodes = nodes.into_iter().map(|n| n.with_signing(key.clone(), epoch)).collect();
+        }
         // The commander handles Ctrl-C (it lands the vehicles); the embedded fleet must not.
         let fleet_options = FleetOptions { ports: options.ports, handle_ctrl_c: false, ..FleetOptions::default() };
         let s = fleet_stop.clone();
@@ -171,6 +187,8 @@ async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> 
     let mut bytes = Vec::with_capacity(64);
     let mut sequence: u8 = 0;
     let mut last_tick: Option<Instant> = None;
+    let mut signing = options.signing_key.clone().map(|k| Signing::new(k, 0));
+    let mut refusal_log = RefusalLog::new(5.0);
     loop {
         interval.tick().await;
         let tick_start = Instant::now();
@@ -184,12 +202,19 @@ async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> 
             stats.received += 1;
             log_datagram(&mut tlog, &datagram);
             frames.clear();
-            decode_datagram(&datagram, &mut frames);
+            let refused = &mut stats.signing_refused;
+            let now_signing = crate::commands::key::wall_timestamp();
+            decode_admitted(&datagram, &mut frames, |frame| {
+                commander.admit(signing.as_mut(), refused, peer, now_signing, frame)
+            });
             for f in frames.drain(..) {
                 if let Inbound::Message { header, message } = f {
                     commander.on_message(arrived_s, peer, &header, &message);
                 }
             }
+        }
+        if let Some(since) = refusal_log.due(now, stats.signing_refused) {
+            tracing::warn!("signing is on: refused {since} frame(s) of telemetry");
         }
         out.clear();
         let step = commander.step(now, stop.load(Ordering::Relaxed), &mut out);
@@ -201,6 +226,9 @@ async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> 
                 &mut bytes,
             );
             sequence = sequence.wrapping_add(1);
+            if let Some(s) = &mut signing {
+                s.sign_with_link(crate::commands::key::wall_timestamp(), &mut bytes, 0, peer.link as u8);
+            }
             links.send_wait(peer, &bytes).await;
             stats.sent += 1;
             log_datagram(&mut tlog, &bytes);

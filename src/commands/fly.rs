@@ -26,6 +26,7 @@ pub fn run(args: &FlyArgs) -> Result<(), Failure> {
         )));
     }
     let ports = args.ports.plan().map_err(Failure::input)?;
+    let signing_key = args.signing_key.as_deref().map(super::key::load).transpose()?;
     if !(args.preflight_timeout_s.is_finite() && args.preflight_timeout_s > 0.0) {
         return Err(Failure::input(format!(
             "--preflight-timeout-s {} must be a positive number of seconds",
@@ -42,6 +43,7 @@ pub fn run(args: &FlyArgs) -> Result<(), Failure> {
         config,
         connect: args.connect.clone(),
         gcs_system_id: args.gcs_system_id,
+        signing_key,
     };
     if mission.vehicles.iter().any(|v| v.id == args.gcs_system_id) && !args.quiet {
         crate::say!(
@@ -66,6 +68,12 @@ pub fn run(args: &FlyArgs) -> Result<(), Failure> {
             mission.vehicle_count(),
             mission.control_rate_hz
         );
+        if let Some(path) = &args.signing_key {
+            crate::say!(
+                "  MAVLink 2 signing with the key in {}: everything sent is signed, unsigned telemetry refused",
+                path.display()
+            );
+        }
     }
     let started = Instant::now();
     let outcome = fly(&mission, &options, Arc::new(AtomicBool::new(false))).map_err(Failure::run)?;

@@ -4,5 +4,6 @@
 pub mod bench;
 pub mod check;
 pub mod fly;
+pub mod key;
 pub mod sim;
 pub mod simulate;

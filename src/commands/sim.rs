@@ -20,6 +20,7 @@ pub const PREFLIGHT_FAULT: &str = "accel 0 uncalibrated (injected)";
 
 pub fn run(args: &SimArgs) -> Result<(), Failure> {
     let ports = args.ports.plan().map_err(Failure::input)?;
+    let key = args.signing_key.as_deref().map(super::key::load).transpose()?;
     let home = GeoPoint { lat_deg: args.home_lat_deg, lon_deg: args.home_lon_deg, alt_m: args.home_alt_m };
     if !(home.lat_deg.abs() < 89.0 && home.lon_deg.abs() <= 180.0 && home.alt_m.is_finite()) {
         return Err(Failure::input("--home-lat-deg must be within ±89°, --home-lon-deg within ±180°"));
@@ -62,6 +63,8 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
     if let Some(id) = args.fail_preflight.iter().find(|id| !vehicles.iter().any(|(v, _)| v == *id)) {
         return Err(Failure::input(format!("--fail-preflight {id}: there is no vehicle {id}")));
     }
+    // Simulated time 0 is the wall clock now: signing timestamps run on from it.
+    let epoch = super::key::wall_timestamp();
     let nodes: Vec<VehicleNode> = vehicles
         .into_iter()
         .map(|(id, v)| {
@@ -69,7 +72,11 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
             if args.fail_preflight.contains(&id) {
                 ap.fail_preflight_check(PREFLIGHT_FAULT);
             }
-            VehicleNode::new(id, v, ap, home, 0.0)
+            let node = VehicleNode::new(id, v, ap, home, 0.0);
+            match &key {
+                Some(k) => node.with_signing(k.clone(), epoch),
+                None => node,
+            }
         })
         .collect();
     let n = nodes.len();
@@ -95,6 +102,9 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
             last.gcs_bind.port(),
             first.gcs_remote
         );
+        if let Some(path) = &args.signing_key {
+            crate::say!("  MAVLink 2 signing with the key in {}: unsigned and wrongly signed frames are refused", path.display());
+        }
         if !args.fail_preflight.is_empty() {
             let ids: Vec<String> = args.fail_preflight.iter().map(u8::to_string).collect();
             crate::say!("  failing a preflight check (arming refused): vehicle {}", ids.join(", "));
@@ -125,6 +135,16 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
             report.frames_out,
             report.send_errors
         );
+        if key.is_some() {
+            let r = report.refused_in;
+            crate::say!(
+                "signing: refused {} unsigned, {} wrongly signed, {} replayed, {} stale-stream frames",
+                r.unsigned,
+                r.bad_signature,
+                r.replay,
+                r.old_stream
+            );
+        }
     }
     Ok(())
 }

@@ -116,8 +116,29 @@ pub struct CommanderSummary {
     pub datagrams_received: u64,
     pub datagrams_sent: u64,
     pub datagrams_dropped: u64,
+    /// Frames of telemetry refused: for their signature (signing on) and for who sent them.
+    pub frames_refused: FramesRefused,
     /// What happened along the way (warnings, vehicles lost).
     pub events: Vec<crate::commander::flight::Event>,
+}
+
+/// Telemetry frames the commander refused, by why.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct FramesRefused {
+    /// Unsigned, while signing is required.
+    pub unsigned: u64,
+    /// Signed with another key, or damaged.
+    pub bad_signature: u64,
+    /// Replayed: a signing timestamp not newer than its stream's.
+    pub replay: u64,
+    /// A new signing stream more than a minute in the past.
+    pub old_stream: u64,
+    /// From a system id the mission does not have.
+    pub unknown_system: u64,
+    /// From a vehicle's system id on another link or address than it was first heard on.
+    pub other_peer: u64,
+    /// From a vehicle's system id but not its autopilot component.
+    pub other_component: u64,
 }
 
 impl CommanderSummary {
@@ -149,6 +170,15 @@ impl CommanderSummary {
             datagrams_received: stats.received,
             datagrams_dropped: stats.dropped,
             datagrams_sent: stats.sent,
+            frames_refused: FramesRefused {
+                unsigned: stats.signing_refused.unsigned,
+                bad_signature: stats.signing_refused.bad_signature,
+                replay: stats.signing_refused.replay,
+                old_stream: stats.signing_refused.old_stream,
+                unknown_system: flight.rejected.unknown_system,
+                other_peer: flight.rejected.other_peer,
+                other_component: flight.rejected.other_component,
+            },
             events: flight.events.clone(),
         }
     }
