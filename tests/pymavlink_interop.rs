@@ -1,7 +1,8 @@
 //! A real MAVLink client flies a vehicle of `quadform sim`: pymavlink (pinned in
 //! tests/python/requirements.txt, installed into `<target>/pyenv` by tests/python/setup_venv.sh)
 //! runs tests/python/interop.py as a ground station plus an offboard client against two simulated
-//! PX4-style vehicles over UDP on 127.0.0.1. See interop.py for the checks.
+//! PX4-style vehicles over UDP on 127.0.0.1, and tests/python/signing.py, pymavlink's own MAVLink 2
+//! signing against vehicles started with `--signing-key`. See each script for its checks.
 //!
 //! Ports: a block of free UDP ports is picked per run (derived from the process id, below the
 //! kernel's ephemeral range, and verified by binding every one), so parallel runs cannot collide.
@@ -125,12 +126,58 @@ fn wait_for(script: &mut Child, sim: &mut Child, limit: Duration) -> Option<Exit
 fn pymavlink_flies_a_simulated_vehicle() {
     let python = setup_venv();
     let ports = pick_ports();
+    let script_args = vec![
+        "--vehicles".to_string(),
+        VEHICLES.to_string(),
+        "--gcs-port".to_string(),
+        ports.gcs_remote.to_string(),
+        "--offboard-port".to_string(),
+        ports.offboard_remote.to_string(),
+    ];
+    let stdout = run_script(&python, ports, "interop", &[], "tests/python/interop.py", &script_args);
+    println!("{}", stdout.trim_end());
+}
 
+/// pymavlink's own signing (tests/python/signing.py) against a `quadform sim --signing-key`
+/// vehicle: it verifies the vehicle's signatures, its signed command is obeyed, its replay and
+/// its unsigned commands are not, and with another key it accepts nothing.
+#[test]
+fn pymavlink_checks_the_signatures_of_a_signing_vehicle() {
+    let python = setup_venv();
+    let ports = pick_ports();
+    let key_hex: String = (0..32u8).map(|i| format!("{:02x}", i.wrapping_mul(73).wrapping_add(5))).collect();
+    let key_path =
+        Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("pymavlink-signing-{}.key", std::process::id()));
+    // The hex form of a key file, with its newline (the raw form is tests/signing_udp.rs's).
+    std::fs::write(&key_path, format!("{key_hex}\n")).unwrap_or_else(|e| panic!("{}: {e}", key_path.display()));
+    let sim_extra = vec!["--signing-key".to_string(), key_path.display().to_string()];
+    let script_args = vec![
+        "--offboard-port".to_string(),
+        ports.offboard_remote.to_string(),
+        "--key-hex".to_string(),
+        key_hex,
+    ];
+    let stdout = run_script(&python, ports, "signing", &sim_extra, "tests/python/signing.py", &script_args);
+    let _ = std::fs::remove_file(&key_path);
+    println!("{}", stdout.trim_end());
+    assert!(stdout.contains("PASS: "), "{stdout}");
+}
+
+/// Run `quadform sim` (two vehicles on `ports`, plus `sim_extra`) and `script` with
+/// `script_args` against it; the script's stdout if it passed, else a panic with both logs.
+fn run_script(
+    python: &Path,
+    ports: Ports,
+    name: &str,
+    sim_extra: &[String],
+    script: &str,
+    script_args: &[String],
+) -> String {
     let log_path =
-        Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("pymavlink-interop-sim-{}.log", std::process::id()));
+        Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("pymavlink-{name}-sim-{}.log", std::process::id()));
     let log = std::fs::File::create(&log_path).unwrap_or_else(|e| panic!("create {}: {e}", log_path.display()));
     let log_err = log.try_clone().unwrap_or_else(|e| panic!("clone {}: {e}", log_path.display()));
-    let sim_args: Vec<String> = [
+    let mut sim_args: Vec<String> = [
         "sim",
         "--vehicles",
         &VEHICLES.to_string(),
@@ -150,6 +197,7 @@ fn pymavlink_flies_a_simulated_vehicle() {
     .iter()
     .map(|s| s.to_string())
     .collect();
+    sim_args.extend(sim_extra.iter().cloned());
     let sim = Command::new(env!("CARGO_BIN_EXE_quadform"))
         .args(&sim_args)
         .stdin(Stdio::null())
@@ -159,11 +207,9 @@ fn pymavlink_flies_a_simulated_vehicle() {
         .unwrap_or_else(|e| panic!("spawn quadform {}: {e}", sim_args.join(" ")));
     let mut sim = Reaper { child: sim };
 
-    let script = Command::new(&python)
-        .arg(repo().join("tests/python/interop.py"))
-        .args(["--vehicles", &VEHICLES.to_string()])
-        .args(["--gcs-port", &ports.gcs_remote.to_string()])
-        .args(["--offboard-port", &ports.offboard_remote.to_string()])
+    let script_child = Command::new(python)
+        .arg(repo().join(script))
+        .args(script_args)
         .env("PYTHONUNBUFFERED", "1")
         .env("PYTHONDONTWRITEBYTECODE", "1")
         .stdin(Stdio::null())
@@ -171,10 +217,10 @@ fn pymavlink_flies_a_simulated_vehicle() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap_or_else(|e| panic!("spawn {}: {e}", python.display()));
-    let mut script = Reaper { child: script };
-    let stdout = collect(script.child.stdout.take());
-    let stderr = collect(script.child.stderr.take());
-    let status = wait_for(&mut script.child, &mut sim.child, SCRIPT_TIMEOUT);
+    let mut script_child = Reaper { child: script_child };
+    let stdout = collect(script_child.child.stdout.take());
+    let stderr = collect(script_child.child.stderr.take());
+    let status = wait_for(&mut script_child.child, &mut sim.child, SCRIPT_TIMEOUT);
     let stdout = stdout.join().unwrap_or_default();
     let stderr = stderr.join().unwrap_or_default();
 
@@ -184,14 +230,13 @@ fn pymavlink_flies_a_simulated_vehicle() {
     let sim_log = std::fs::read_to_string(&log_path).unwrap_or_default();
 
     if status.is_some_and(|s| s.success()) {
-        println!("{}", stdout.trim_end());
         let _ = std::fs::remove_file(&log_path);
-        return;
+        return stdout;
     }
     let verdict = match (status, sim_early) {
-        (Some(s), _) => format!("interop.py failed ({s})"),
-        (None, Some(_)) => "interop.py killed: the simulator had stopped".to_string(),
-        (None, None) => format!("interop.py killed after {} s", SCRIPT_TIMEOUT.as_secs()),
+        (Some(s), _) => format!("{script} failed ({s})"),
+        (None, Some(_)) => format!("{script} killed: the simulator had stopped"),
+        (None, None) => format!("{script} killed after {} s", SCRIPT_TIMEOUT.as_secs()),
     };
     let sim_state = match sim_early {
         Some(s) => format!("simulator exited on its own before the script ended ({s})"),
@@ -199,7 +244,7 @@ fn pymavlink_flies_a_simulated_vehicle() {
     };
     panic!(
         "{verdict}; {sim_state}\nports: {ports:?}\nsimulator: quadform {}\n\
-         --- interop.py stdout ---\n{}\n--- interop.py stderr ---\n{}\n--- simulator log ({}, last 8000 bytes) ---\n{}",
+         --- {script} stdout ---\n{}\n--- {script} stderr ---\n{}\n--- simulator log ({}, last 8000 bytes) ---\n{}",
         sim_args.join(" "),
         stdout.trim_end(),
         stderr.trim_end(),
