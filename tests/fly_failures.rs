@@ -200,6 +200,38 @@ fn a_vehicle_that_never_appears_fails_preflight_in_time_naming_it() {
     eprintln!("missing vehicle: exit 1 after {wall:.1} s");
 }
 
+#[test]
+fn a_signing_commander_refuses_unsigned_vehicles_and_fails_preflight_naming_them() {
+    let (dir, mission) = setup("unsigned", 3.0);
+    let key = dir.join("key");
+    let _ = std::fs::write(&key, format!("{}\n", "5e".repeat(32)));
+    let plan = common::free_plan(3);
+    // Vehicles without a key: their telemetry is unsigned.
+    let _sim = start_sim(&plan, &["--vehicles", "3"]);
+    let started = Instant::now();
+    let out = Command::new(env!("CARGO_BIN_EXE_quadform"))
+        .args(["fly", "--external", "--quiet", "--preflight-timeout-s", "2", "--signing-key"])
+        .arg(&key)
+        .arg("--out")
+        .arg(dir.join("out"))
+        .arg(&mission)
+        .args(port_args(&plan))
+        .stdin(Stdio::null())
+        .output();
+    let Ok(out) = out else { panic!("could not run quadform fly") };
+    let wall = started.elapsed().as_secs_f64();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "stderr: {stderr}");
+    assert!(stderr.contains("no heartbeat from vehicle(s) 1, 2, 3 after 2 s"), "{stderr}");
+    assert!(stderr.contains("refused frames from system id(s) 1, 2, 3 that were not signed"), "{stderr}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("out/summary.json")).unwrap_or_default())
+            .unwrap_or(serde_json::Value::Null);
+    let unsigned = summary["commander"]["frames_refused"]["unsigned"].as_u64().unwrap_or(0);
+    assert!(unsigned > 100, "{summary}");
+    eprintln!("unsigned vehicles: exit 1 after {wall:.1} s, {unsigned} unsigned frames refused");
+}
+
 /// `quadform fly` on the embedded simulator with stdout piped; returns the child and a channel
 /// that receives each stdout line.
 fn start_fly(dir: &Path, mission: &Path, plan: &PortPlan) -> (Guard, std::sync::mpsc::Receiver<String>) {

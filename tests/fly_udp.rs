@@ -74,3 +74,65 @@ fn fly_takes_off_forms_up_lands_and_writes_its_outputs() {
         assert!(r.len() == 19 && (r[4] + 2.0).abs() < 0.2, "{r:?}");
     }
 }
+
+/// `fly --signing-key` on the embedded simulator: the vehicles get the same key, the flight
+/// flies with nothing refused, every frame on the wire is signed, and pymavlink still reads the
+/// .tlog.
+#[test]
+fn a_signed_fly_over_udp_flies_with_every_frame_signed() {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("fly-signed-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::create_dir_all(&dir);
+    let mission = dir.join("fly-signed.toml");
+    let _ = std::fs::write(&mission, common::three_vehicle_mission("fly-signed", 3.0));
+    let key = dir.join("key");
+    let _ = std::fs::write(&key, [0xC3u8; 32]);
+    let plan = common::free_plan(3);
+    let out = Command::new(env!("CARGO_BIN_EXE_quadform"))
+        .args(["fly", "--quiet", "--signing-key"])
+        .arg(&key)
+        .arg("--out")
+        .arg(dir.join("out"))
+        .arg("--log")
+        .arg(dir.join("flight.tlog"))
+        .arg(&mission)
+        .args(["--offboard-bind-base", &plan.offboard_bind_base.to_string()])
+        .args(["--offboard-remote-base", &plan.offboard_remote_base.to_string()])
+        .args(["--gcs-bind-base", &plan.gcs_bind_base.to_string()])
+        .args(["--gcs-remote-port", &plan.gcs_remote_port.to_string()])
+        .output();
+    let Ok(out) = out else { panic!("could not run quadform fly") };
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "quadform fly --signing-key failed: {stderr}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("out/summary.json")).unwrap_or_default())
+            .unwrap_or(serde_json::Value::Null);
+    let refused = &summary["commander"]["frames_refused"];
+    for kind in ["unsigned", "bad_signature", "replay", "old_stream", "other_peer"] {
+        assert_eq!(refused[kind], 0, "{kind}: {refused}");
+    }
+    let end = summary["formation_error_m"]["end"].as_f64().unwrap_or(f64::NAN);
+    assert!(end < 0.2, "formation error at the end: {end} m");
+    // Every frame in the log, sent and received, carries the signed flag.
+    let log = std::fs::read(dir.join("flight.tlog")).unwrap_or_default();
+    let (mut signed, mut unsigned) = (0u64, 0u64);
+    quadform_sim::link::codec::for_each_frame(&log, |frame, _| {
+        if frame.get(2).is_some_and(|f| f & 1 == 1) {
+            signed += 1;
+        } else {
+            unsigned += 1;
+        }
+    });
+    println!("signed fly: {signed} frames in the .tlog, {unsigned} unsigned; formation error at the end {end:.4} m; refused {refused}");
+    assert!(signed > 1000 && unsigned == 0, "{signed} signed, {unsigned} unsigned");
+    let python = common::setup_venv();
+    let inspect = Command::new(&python)
+        .arg(common::repo().join("tests/python/inspect_tlog.py"))
+        .arg(dir.join("flight.tlog"))
+        .output();
+    let Ok(inspect) = inspect else { panic!("could not run python") };
+    assert!(inspect.status.success(), "{}", String::from_utf8_lossy(&inspect.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&inspect.stdout).unwrap_or(serde_json::Value::Null);
+    assert_eq!(report["bad_count"], 0, "{report}");
+    assert_eq!(report["targets"], serde_json::json!([1, 2, 3]), "{report}");
+}
