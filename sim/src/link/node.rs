@@ -703,3 +703,173 @@ fn severity_of(s: Severity) -> MavSeverity {
         Severity::Debug => MavSeverity::MAV_SEVERITY_DEBUG,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::link::codec::{decode_datagram, encode};
+    use crate::link::signing::{SecretKey, Signing};
+    use crate::{Airframe, AttitudeGains, Ground, Profile, RigidBodyState, Vehicle};
+    use nalgebra::Vector3;
+
+    fn node() -> VehicleNode {
+        let a = Airframe::paper();
+        let p = Profile::realistic(&a, 2.5);
+        let v = Vehicle::new(a, p, AttitudeGains::default(), RigidBodyState::at_rest(Vector3::zeros()), Some(Ground { z_m: 0.0 }));
+        VehicleNode::new(1, v, Autopilot::new(&a, &p, AttitudeGains::default()), GeoPoint::default(), 0.0)
+    }
+
+    fn gcs() -> SocketAddr {
+        SocketAddr::from(([127, 0, 0, 1], 14540))
+    }
+
+    fn frame(m: &MavMessage) -> Vec<u8> {
+        let mut b = Vec::new();
+        encode(MavHeader { system_id: 255, component_id: 190, sequence: 0 }, m, &mut b);
+        b
+    }
+
+    fn answers(n: &mut VehicleNode, bytes: &[u8]) -> Vec<MavMessage> {
+        let mut out = Vec::new();
+        n.on_datagram(0.0, LinkKind::Offboard, gcs(), bytes, &mut out);
+        let mut decoded = Vec::new();
+        for o in &out {
+            decode_datagram(&o.bytes, &mut decoded);
+        }
+        decoded
+            .into_iter()
+            .filter_map(|d| match d {
+                Inbound::Message { message, .. } => Some(*message),
+                Inbound::UnknownCommand { .. } => None,
+            })
+            .collect()
+    }
+
+    /// Every targeted message the vehicle acts on (and some it does not), addressed to
+    /// `system`/`component`.
+    fn targeted(system: u8, component: u8) -> Vec<MavMessage> {
+        let command = COMMAND_LONG_DATA {
+            command: MavCmd::MAV_CMD_REQUEST_MESSAGE,
+            param1: 148.0,
+            target_system: system,
+            target_component: component,
+            ..COMMAND_LONG_DATA::default()
+        };
+        let command_int = COMMAND_INT_DATA {
+            command: MavCmd::MAV_CMD_REQUEST_MESSAGE,
+            param1: 148.0,
+            target_system: system,
+            target_component: component,
+            ..COMMAND_INT_DATA::default()
+        };
+        let mut param_id = [0u8; 16];
+        param_id[..13].copy_from_slice(b"MPC_THR_HOVER");
+        vec![
+            MavMessage::COMMAND_LONG(command.clone()),
+            MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+                command: MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+                param1: 30.0,
+                param2: 1000.0,
+                ..command
+            }),
+            MavMessage::COMMAND_INT(command_int),
+            MavMessage::PARAM_REQUEST_LIST(PARAM_REQUEST_LIST_DATA { target_system: system, target_component: component }),
+            MavMessage::PARAM_REQUEST_READ(PARAM_REQUEST_READ_DATA {
+                param_index: 0,
+                target_system: system,
+                target_component: component,
+                param_id: param_id.into(),
+            }),
+            MavMessage::PARAM_SET(PARAM_SET_DATA {
+                param_value: 0.45,
+                target_system: system,
+                target_component: component,
+                param_id: param_id.into(),
+                param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+            }),
+            MavMessage::MISSION_REQUEST_LIST(MISSION_REQUEST_LIST_DATA {
+                target_system: system,
+                target_component: component,
+                ..MISSION_REQUEST_LIST_DATA::default()
+            }),
+        ]
+    }
+
+    #[test]
+    fn messages_for_another_system_or_component_are_ignored_and_counted() {
+        for (system, component) in [(2, 1), (1, 2), (2, 0), (0, 190)] {
+            let mut n = node();
+            for m in targeted(system, component) {
+                assert_eq!(answers(&mut n, &frame(&m)), [], "{system}/{component}: {m:?}");
+            }
+            // Setpoints and mode changes for someone else change nothing either.
+            let sp = MavMessage::SET_ATTITUDE_TARGET(SET_ATTITUDE_TARGET_DATA {
+                q: [1.0, 0.0, 0.0, 0.0],
+                thrust: 0.9,
+                target_system: system,
+                target_component: component,
+                ..SET_ATTITUDE_TARGET_DATA::default()
+            });
+            let pos = MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+                target_system: system,
+                target_component: component,
+                ..SET_POSITION_TARGET_LOCAL_NED_DATA::default()
+            });
+            for m in [sp, pos] {
+                assert_eq!(answers(&mut n, &frame(&m)), []);
+            }
+            assert_eq!(n.last_target, None, "{system}/{component}: a setpoint for someone else was taken");
+            assert_eq!(n.stats.not_for_us, 9, "{system}/{component}");
+            assert_eq!(n.autopilot.param_by_name("MPC_THR_HOVER").map(|(_, v)| v), node().autopilot.param_by_name("MPC_THR_HOVER").map(|(_, v)| v));
+        }
+        // SET_MODE (deprecated, but a client may send it) names a system and no component.
+        #[allow(deprecated)]
+        let set_mode = MavMessage::SET_MODE(SET_MODE_DATA {
+            target_system: 2,
+            custom_mode: 0x0006_0000,
+            base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+        });
+        let mut n = node();
+        answers(&mut n, &frame(&set_mode));
+        assert_eq!(n.stats.not_for_us, 1);
+    }
+
+    #[test]
+    fn messages_for_us_or_broadcast_are_answered() {
+        for (system, component) in [(1, 1), (0, 0), (1, 0), (0, 1)] {
+            let mut n = node();
+            for m in targeted(system, component) {
+                assert!(!answers(&mut n, &frame(&m)).is_empty(), "{system}/{component}: {m:?}");
+            }
+            assert_eq!(n.stats.not_for_us, 0);
+        }
+    }
+
+    #[test]
+    fn a_signing_vehicle_refuses_unsigned_frames_without_making_their_sender_a_peer() {
+        let key = SecretKey::new([3; 32]);
+        let mut n = node().with_signing(key.clone(), 1_000_000);
+        let request = frame(&targeted(1, 1)[0]);
+        assert_eq!(answers(&mut n, &request), []);
+        assert_eq!(n.stats.refused.unsigned, 1);
+        assert_eq!(n.peer(LinkKind::Offboard), None, "an unsigned sender does not get the telemetry");
+        // Signed: answered, and every answer signed with link id 0 (offboard).
+        let mut signer = Signing::new(key.clone(), 0);
+        let mut signed = request.clone();
+        assert!(signer.sign(1_000_000, &mut signed, 0));
+        let mut out = Vec::new();
+        n.on_datagram(0.5, LinkKind::Offboard, gcs(), &signed, &mut out);
+        assert_eq!(n.peer(LinkKind::Offboard), Some(gcs()));
+        assert_eq!(out.len(), 2, "ACK and AUTOPILOT_VERSION");
+        let mut verifier = Signing::new(key, 9);
+        for o in &out {
+            assert_eq!(o.bytes[o.bytes.len() - 13], 0, "link id of the offboard link");
+            assert_eq!(verifier.verify(1_050_000, &o.bytes), crate::link::signing::Verdict::Accepted);
+        }
+        // Without a key, frames go out unsigned, exactly as encoded.
+        let mut plain = node();
+        let mut out = Vec::new();
+        plain.telemetry(1.0, &mut out);
+        assert!(!out.is_empty() && out.iter().all(|o| o.bytes[2] == 0));
+    }
+}
