@@ -14,8 +14,8 @@ use quadform_sim::link::codec::encode;
 use quadform_sim::link::signing::{SecretKey, Signing};
 
 fn mission() -> Mission {
-    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/commander_flight.rs"))
-        .unwrap_or_default();
+    let text =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/commander_flight.rs")).unwrap_or_default();
     // The three-vehicle mission of tests/commander_flight.rs, k3 = 100.
     let start = text.find("[mission]").unwrap_or_else(|| panic!("mission text"));
     let end = start + text[start..].find("\"#;").unwrap_or_else(|| panic!("mission end"));
@@ -71,7 +71,8 @@ fn a_signed_flight_flies_the_mission_with_nothing_refused() {
 #[test]
 fn a_commander_that_needs_signatures_refuses_unsigned_vehicles_and_names_them() {
     let m = mission();
-    let (flight, failure, s) = swarm(&m, None, Some(&key(7))).run(10.0, |_| false).unwrap_or_else(|| panic!("did not end"));
+    let (flight, failure, s) =
+        swarm(&m, None, Some(&key(7))).run(10.0, |_| false).unwrap_or_else(|| panic!("did not end"));
     let why = failure.unwrap_or_else(|| panic!("flew unsigned vehicles"));
     assert!(why.starts_with("no heartbeat from vehicle(s) 1, 2, 3 after 2 s"), "{why}");
     assert!(why.contains("refused frames from system id(s) 1, 2, 3 that were not signed"), "{why}");
@@ -98,7 +99,8 @@ fn vehicles_that_need_signatures_ignore_an_unsigned_commander() {
     let m = mission();
     // The commander hears the (signed) vehicles, but they act on nothing it says: no parameter
     // is answered, so the flight stops before anything arms.
-    let (flight, failure, s) = swarm(&m, Some(&key(7)), None).run(30.0, |_| false).unwrap_or_else(|| panic!("did not end"));
+    let (flight, failure, s) =
+        swarm(&m, Some(&key(7)), None).run(30.0, |_| false).unwrap_or_else(|| panic!("did not end"));
     let why = failure.unwrap_or_else(|| panic!("flew signing vehicles unsigned"));
     assert!(flight.phases.iter().all(|p| p.name != "arm"), "{why}");
     assert!(s.ever_armed.iter().all(|a| !a), "nothing armed: {why}");

@@ -146,17 +146,12 @@ fn pymavlink_checks_the_signatures_of_a_signing_vehicle() {
     let python = setup_venv();
     let ports = pick_ports();
     let key_hex: String = (0..32u8).map(|i| format!("{:02x}", i.wrapping_mul(73).wrapping_add(5))).collect();
-    let key_path =
-        Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("pymavlink-signing-{}.key", std::process::id()));
+    let key_path = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("pymavlink-signing-{}.key", std::process::id()));
     // The hex form of a key file, with its newline (the raw form is tests/signing_udp.rs's).
     std::fs::write(&key_path, format!("{key_hex}\n")).unwrap_or_else(|e| panic!("{}: {e}", key_path.display()));
     let sim_extra = vec!["--signing-key".to_string(), key_path.display().to_string()];
-    let script_args = vec![
-        "--offboard-port".to_string(),
-        ports.offboard_remote.to_string(),
-        "--key-hex".to_string(),
-        key_hex,
-    ];
+    let script_args =
+        vec!["--offboard-port".to_string(), ports.offboard_remote.to_string(), "--key-hex".to_string(), key_hex];
     let stdout = run_script(&python, ports, "signing", &sim_extra, "tests/python/signing.py", &script_args);
     let _ = std::fs::remove_file(&key_path);
     println!("{}", stdout.trim_end());

@@ -229,8 +229,9 @@ fn a_signing_vehicle_obeys_only_correctly_signed_fresh_frames_and_signs_its_own(
     let numbers: Vec<u64> = line.split_whitespace().filter_map(|w| w.parse().ok()).collect();
     assert_eq!(numbers.len(), 4, "{line}");
     let (unsigned, bad, replay) = (numbers[0], numbers[1], numbers[2]);
-    assert!(unsigned >= 1 + 25 + 12, "{line}");
-    assert!(bad >= 1 + 13, "{line}");
+    // 1 ARM, 25 setpoints and 12 more; 1 ARM and 13 setpoints with another key.
+    assert!(unsigned >= 38, "{line}");
+    assert!(bad >= 14, "{line}");
     assert_eq!(replay, 2, "{line}");
 }
 

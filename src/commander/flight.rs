@@ -394,7 +394,14 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
     /// `now`: true to decode it. Frames the commander could not take anyway pass unchecked (see
     /// [`Commander::could_take`]); the others must carry a good, new signature, and a refusal
     /// is counted in `refused` and noted for the preflight error.
-    pub fn admit(&mut self, signing: Option<&mut Signing>, refused: &mut Refusals, from: P, now: u64, frame: &[u8]) -> bool {
+    pub fn admit(
+        &mut self,
+        signing: Option<&mut Signing>,
+        refused: &mut Refusals,
+        from: P,
+        now: u64,
+        frame: &[u8],
+    ) -> bool {
         let Some(s) = signing else { return true };
         let Some((system, component)) = frame_source(frame) else { return true };
         if !self.could_take(from, u32::from(system), component) {

@@ -103,7 +103,10 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
             first.gcs_remote
         );
         if let Some(path) = &args.signing_key {
-            crate::say!("  MAVLink 2 signing with the key in {}: unsigned and wrongly signed frames are refused", path.display());
+            crate::say!(
+                "  MAVLink 2 signing with the key in {}: unsigned and wrongly signed frames are refused",
+                path.display()
+            );
         }
         if !args.fail_preflight.is_empty() {
             let ids: Vec<String> = args.fail_preflight.iter().map(u8::to_string).collect();

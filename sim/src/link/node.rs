@@ -152,11 +152,8 @@ impl VehicleNode {
     /// timestamp (10 µs units since 2015-01-01, [`super::signing::timestamp_10us`]) at simulated
     /// time 0: the shell reads the wall clock once, and simulated time counts on from it.
     pub fn with_signing(mut self, key: SecretKey, epoch: u64) -> Self {
-        self.signing = Some(NodeSigning {
-            signing: Signing::new(key, 0),
-            epoch,
-            log: RefusalLog::new(REFUSAL_WARNING_PERIOD_S),
-        });
+        self.signing =
+            Some(NodeSigning { signing: Signing::new(key, 0), epoch, log: RefusalLog::new(REFUSAL_WARNING_PERIOD_S) });
         self
     }
 
@@ -715,7 +712,13 @@ mod tests {
     fn node() -> VehicleNode {
         let a = Airframe::paper();
         let p = Profile::realistic(&a, 2.5);
-        let v = Vehicle::new(a, p, AttitudeGains::default(), RigidBodyState::at_rest(Vector3::zeros()), Some(Ground { z_m: 0.0 }));
+        let v = Vehicle::new(
+            a,
+            p,
+            AttitudeGains::default(),
+            RigidBodyState::at_rest(Vector3::zeros()),
+            Some(Ground { z_m: 0.0 }),
+        );
         VehicleNode::new(1, v, Autopilot::new(&a, &p, AttitudeGains::default()), GeoPoint::default(), 0.0)
     }
 
@@ -773,7 +776,10 @@ mod tests {
                 ..command
             }),
             MavMessage::COMMAND_INT(command_int),
-            MavMessage::PARAM_REQUEST_LIST(PARAM_REQUEST_LIST_DATA { target_system: system, target_component: component }),
+            MavMessage::PARAM_REQUEST_LIST(PARAM_REQUEST_LIST_DATA {
+                target_system: system,
+                target_component: component,
+            }),
             MavMessage::PARAM_REQUEST_READ(PARAM_REQUEST_READ_DATA {
                 param_index: 0,
                 target_system: system,
@@ -790,7 +796,6 @@ mod tests {
             MavMessage::MISSION_REQUEST_LIST(MISSION_REQUEST_LIST_DATA {
                 target_system: system,
                 target_component: component,
-                ..MISSION_REQUEST_LIST_DATA::default()
             }),
         ]
     }
@@ -820,7 +825,10 @@ mod tests {
             }
             assert_eq!(n.last_target, None, "{system}/{component}: a setpoint for someone else was taken");
             assert_eq!(n.stats.not_for_us, 9, "{system}/{component}");
-            assert_eq!(n.autopilot.param_by_name("MPC_THR_HOVER").map(|(_, v)| v), node().autopilot.param_by_name("MPC_THR_HOVER").map(|(_, v)| v));
+            assert_eq!(
+                n.autopilot.param_by_name("MPC_THR_HOVER").map(|(_, v)| v),
+                node().autopilot.param_by_name("MPC_THR_HOVER").map(|(_, v)| v)
+            );
         }
         // SET_MODE (deprecated, but a client may send it) names a system and no component.
         #[allow(deprecated)]
