@@ -5,6 +5,7 @@
 mod common;
 
 use std::collections::BTreeMap;
+use std::ffi::OsStr;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -178,22 +179,28 @@ fn a_vehicle_that_refuses_to_arm_lands_everyone_and_exits_1_naming_it() {
     eprintln!("refusal: exit 1 after {:.1} s", wall.as_secs_f64());
 }
 
+/// `quadform fly --external` with a 2 s preflight timeout and `extra` arguments, run to its
+/// end: the exit code, stderr and the wall time it took, s.
+fn fly_external_2s(mission: &Path, plan: &PortPlan, extra: &[&OsStr]) -> (Option<i32>, String, f64) {
+    let started = Instant::now();
+    let out = Command::new(env!("CARGO_BIN_EXE_quadform"))
+        .args(["fly", "--external", "--quiet", "--preflight-timeout-s", "2"])
+        .args(extra)
+        .arg(mission)
+        .args(port_args(plan))
+        .stdin(Stdio::null())
+        .output();
+    let Ok(out) = out else { panic!("could not run quadform fly") };
+    (out.status.code(), String::from_utf8_lossy(&out.stderr).into_owned(), started.elapsed().as_secs_f64())
+}
+
 #[test]
 fn a_vehicle_that_never_appears_fails_preflight_in_time_naming_it() {
     let (_dir, mission) = setup("missing", 3.0);
     let plan = common::free_plan(3);
     let _sim = start_sim(&plan, &["--vehicles", "2"]);
-    let started = Instant::now();
-    let out = Command::new(env!("CARGO_BIN_EXE_quadform"))
-        .args(["fly", "--external", "--quiet", "--preflight-timeout-s", "2"])
-        .arg(&mission)
-        .args(port_args(&plan))
-        .stdin(Stdio::null())
-        .output();
-    let Ok(out) = out else { panic!("could not run quadform fly") };
-    let wall = started.elapsed().as_secs_f64();
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(1), "stderr: {stderr}");
+    let (code, stderr, wall) = fly_external_2s(&mission, &plan, &[]);
+    assert_eq!(code, Some(1), "stderr: {stderr}");
     assert!(stderr.contains("no heartbeat from vehicle(s) 3 after 2 s"), "{stderr}");
     // The timeout is the one asked for, not the 15 s default (the process starts in well under 1 s).
     assert!((2.0..6.0).contains(&wall), "exited after {wall:.1} s");
@@ -208,20 +215,10 @@ fn a_signing_commander_refuses_unsigned_vehicles_and_fails_preflight_naming_them
     let plan = common::free_plan(3);
     // Vehicles without a key: their telemetry is unsigned.
     let _sim = start_sim(&plan, &["--vehicles", "3"]);
-    let started = Instant::now();
-    let out = Command::new(env!("CARGO_BIN_EXE_quadform"))
-        .args(["fly", "--external", "--quiet", "--preflight-timeout-s", "2", "--signing-key"])
-        .arg(&key)
-        .arg("--out")
-        .arg(dir.join("out"))
-        .arg(&mission)
-        .args(port_args(&plan))
-        .stdin(Stdio::null())
-        .output();
-    let Ok(out) = out else { panic!("could not run quadform fly") };
-    let wall = started.elapsed().as_secs_f64();
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(1), "stderr: {stderr}");
+    let out_dir = dir.join("out");
+    let extra = [OsStr::new("--signing-key"), key.as_os_str(), OsStr::new("--out"), out_dir.as_os_str()];
+    let (code, stderr, wall) = fly_external_2s(&mission, &plan, &extra);
+    assert_eq!(code, Some(1), "stderr: {stderr}");
     assert!(stderr.contains("no heartbeat from vehicle(s) 1, 2, 3 after 2 s"), "{stderr}");
     assert!(stderr.contains("refused frames from system id(s) 1, 2, 3 that were not signed"), "{stderr}");
     let summary: serde_json::Value =

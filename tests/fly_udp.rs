@@ -3,8 +3,41 @@
 
 mod common;
 
+use std::ffi::OsStr;
 use std::path::Path;
 use std::process::Command;
+
+/// `quadform fly --quiet` of `mission` with `extra` arguments on the embedded simulator (free
+/// ports), writing `dir`/out and `dir`/flight.tlog; it must succeed. Its summary.json.
+fn fly(dir: &Path, mission: &Path, extra: &[&OsStr]) -> serde_json::Value {
+    let plan = common::free_plan(3);
+    let out = Command::new(env!("CARGO_BIN_EXE_quadform"))
+        .args(["fly", "--quiet", "--out"])
+        .arg(dir.join("out"))
+        .arg("--log")
+        .arg(dir.join("flight.tlog"))
+        .args(extra)
+        .arg(mission)
+        .args(["--offboard-bind-base", &plan.offboard_bind_base.to_string()])
+        .args(["--offboard-remote-base", &plan.offboard_remote_base.to_string()])
+        .args(["--gcs-bind-base", &plan.gcs_bind_base.to_string()])
+        .args(["--gcs-remote-port", &plan.gcs_remote_port.to_string()])
+        .output();
+    let Ok(out) = out else { panic!("could not run quadform fly") };
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "quadform fly {extra:?} failed: {stderr}");
+    serde_json::from_str(&std::fs::read_to_string(dir.join("out/summary.json")).unwrap_or_default())
+        .unwrap_or(serde_json::Value::Null)
+}
+
+/// What tests/python/inspect_tlog.py (pymavlink) reads in the .tlog at `path`.
+fn inspect_tlog(path: &Path) -> serde_json::Value {
+    let python = common::setup_venv();
+    let inspect = Command::new(&python).arg(common::repo().join("tests/python/inspect_tlog.py")).arg(path).output();
+    let Ok(inspect) = inspect else { panic!("could not run python") };
+    assert!(inspect.status.success(), "{}", String::from_utf8_lossy(&inspect.stderr));
+    serde_json::from_slice(&inspect.stdout).unwrap_or(serde_json::Value::Null)
+}
 
 #[test]
 fn fly_takes_off_forms_up_lands_and_writes_its_outputs() {
@@ -13,24 +46,7 @@ fn fly_takes_off_forms_up_lands_and_writes_its_outputs() {
     let _ = std::fs::create_dir_all(&dir);
     let mission = dir.join("fly-test.toml");
     let _ = std::fs::write(&mission, common::three_vehicle_mission("fly-test", 5.0));
-    let plan = common::free_plan(3);
-    let out = Command::new(env!("CARGO_BIN_EXE_quadform"))
-        .args(["fly", "--quiet", "--out"])
-        .arg(dir.join("out"))
-        .arg("--log")
-        .arg(dir.join("flight.tlog"))
-        .arg(&mission)
-        .args(["--offboard-bind-base", &plan.offboard_bind_base.to_string()])
-        .args(["--offboard-remote-base", &plan.offboard_remote_base.to_string()])
-        .args(["--gcs-bind-base", &plan.gcs_bind_base.to_string()])
-        .args(["--gcs-remote-port", &plan.gcs_remote_port.to_string()])
-        .output();
-    let Ok(out) = out else { panic!("could not run quadform fly") };
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "quadform fly failed: {stderr}");
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("out/summary.json")).unwrap_or_default())
-            .unwrap_or(serde_json::Value::Null);
+    let summary = fly(&dir, &mission, &[]);
     let phases: Vec<&str> =
         summary["phases"].as_array().map_or(vec![], |p| p.iter().filter_map(|x| x["name"].as_str()).collect());
     assert_eq!(phases, ["preflight", "parameters", "stream", "offboard", "arm", "formation", "land"], "{summary}");
@@ -52,14 +68,7 @@ fn fly_takes_off_forms_up_lands_and_writes_its_outputs() {
     assert!(csv.starts_with("t,id,x,y,z,vx,vy,vz,qw,qx,qy,qz,wx,wy,wz,thrust,ref_x,ref_y,ref_z\n"));
     // pymavlink reads the .tlog: the GCS heartbeat, and setpoints that are all valid, for the
     // right targets, at the configured 50 Hz (within 10 %).
-    let python = common::setup_venv();
-    let inspect = Command::new(&python)
-        .arg(common::repo().join("tests/python/inspect_tlog.py"))
-        .arg(dir.join("flight.tlog"))
-        .output();
-    let Ok(inspect) = inspect else { panic!("could not run python") };
-    assert!(inspect.status.success(), "{}", String::from_utf8_lossy(&inspect.stderr));
-    let report: serde_json::Value = serde_json::from_slice(&inspect.stdout).unwrap_or(serde_json::Value::Null);
+    let report = inspect_tlog(&dir.join("flight.tlog"));
     assert!(report["gcs_heartbeats"].as_u64().unwrap_or(0) >= 3, "{report}");
     assert_eq!(report["bad_count"], 0, "{report}");
     assert_eq!(report["targets"], serde_json::json!([1, 2, 3]), "{report}");
@@ -87,26 +96,7 @@ fn a_signed_fly_over_udp_flies_with_every_frame_signed() {
     let _ = std::fs::write(&mission, common::three_vehicle_mission("fly-signed", 3.0));
     let key = dir.join("key");
     let _ = std::fs::write(&key, [0xC3u8; 32]);
-    let plan = common::free_plan(3);
-    let out = Command::new(env!("CARGO_BIN_EXE_quadform"))
-        .args(["fly", "--quiet", "--signing-key"])
-        .arg(&key)
-        .arg("--out")
-        .arg(dir.join("out"))
-        .arg("--log")
-        .arg(dir.join("flight.tlog"))
-        .arg(&mission)
-        .args(["--offboard-bind-base", &plan.offboard_bind_base.to_string()])
-        .args(["--offboard-remote-base", &plan.offboard_remote_base.to_string()])
-        .args(["--gcs-bind-base", &plan.gcs_bind_base.to_string()])
-        .args(["--gcs-remote-port", &plan.gcs_remote_port.to_string()])
-        .output();
-    let Ok(out) = out else { panic!("could not run quadform fly") };
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "quadform fly --signing-key failed: {stderr}");
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("out/summary.json")).unwrap_or_default())
-            .unwrap_or(serde_json::Value::Null);
+    let summary = fly(&dir, &mission, &[OsStr::new("--signing-key"), key.as_os_str()]);
     let refused = &summary["commander"]["frames_refused"];
     for kind in ["unsigned", "bad_signature", "replay", "old_stream", "other_peer"] {
         assert_eq!(refused[kind], 0, "{kind}: {refused}");
@@ -125,14 +115,7 @@ fn a_signed_fly_over_udp_flies_with_every_frame_signed() {
     });
     println!("signed fly: {signed} frames in the .tlog, {unsigned} unsigned; formation error at the end {end:.4} m; refused {refused}");
     assert!(signed > 1000 && unsigned == 0, "{signed} signed, {unsigned} unsigned");
-    let python = common::setup_venv();
-    let inspect = Command::new(&python)
-        .arg(common::repo().join("tests/python/inspect_tlog.py"))
-        .arg(dir.join("flight.tlog"))
-        .output();
-    let Ok(inspect) = inspect else { panic!("could not run python") };
-    assert!(inspect.status.success(), "{}", String::from_utf8_lossy(&inspect.stderr));
-    let report: serde_json::Value = serde_json::from_slice(&inspect.stdout).unwrap_or(serde_json::Value::Null);
+    let report = inspect_tlog(&dir.join("flight.tlog"));
     assert_eq!(report["bad_count"], 0, "{report}");
     assert_eq!(report["targets"], serde_json::json!([1, 2, 3]), "{report}");
 }
