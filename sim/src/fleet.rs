@@ -389,6 +389,13 @@ fn receive(
     });
 }
 
+/// The MAVLink signing timestamp now, by the wall clock (10 µs units since 2015-01-01): the
+/// epoch a signing vehicle's simulated time counts from, and the commander's signing clock.
+pub fn wall_signing_timestamp() -> u64 {
+    let unix_s = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64());
+    crate::link::signing::timestamp_10us(unix_s)
+}
+
 /// User + system CPU time of this process, s (Linux `/proc/self/stat`, 100 ticks per second).
 fn process_cpu_time_s() -> Option<f64> {
     let stat = std::fs::read_to_string("/proc/self/stat").ok()?;

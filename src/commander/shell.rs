@@ -10,7 +10,7 @@
 //! With a signing key (`--signing-key`) every frame sent is signed (link id: the link's index)
 //! on the wall clock's timestamp, and every frame that arrives is checked before it is decoded:
 //! unsigned, wrongly signed and replayed telemetry never reaches the flight sequence; it is
-//! counted (summary.json `commander.signing_refused`), warned about every 5 s at most, and a
+//! counted (summary.json `commander.frames_refused`), warned about every 5 s at most, and a
 //! vehicle heard only so is named in the preflight error.
 //!
 //! Without `--connect` the mission's vehicles are started in the embedded simulator (the same
@@ -98,7 +98,7 @@ pub fn fly(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> Re
     let fleet = if options.embedded {
         let mut nodes = mission_nodes(mission, GeoPoint::default());
         if let Some(key) = &options.signing_key {
-            let epoch = crate::commands::key::wall_timestamp();
+            let epoch = fleet::wall_signing_timestamp();
             nodes = nodes.into_iter().map(|n| n.with_signing(key.clone(), epoch)).collect();
         }
         // The commander handles Ctrl-C (it lands the vehicles); the embedded fleet must not.
@@ -203,7 +203,7 @@ async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> 
             log_datagram(&mut tlog, &datagram);
             frames.clear();
             let refused = &mut stats.signing_refused;
-            let now_signing = crate::commands::key::wall_timestamp();
+            let now_signing = fleet::wall_signing_timestamp();
             decode_admitted(&datagram, &mut frames, |frame| {
                 commander.admit(signing.as_mut(), refused, peer, now_signing, frame)
             });
@@ -227,7 +227,7 @@ async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> 
             );
             sequence = sequence.wrapping_add(1);
             if let Some(s) = &mut signing {
-                s.sign_with_link(crate::commands::key::wall_timestamp(), &mut bytes, 0, peer.link as u8);
+                s.sign_with_link(fleet::wall_signing_timestamp(), &mut bytes, 0, peer.link as u8);
             }
             links.send_wait(peer, &bytes).await;
             stats.sent += 1;

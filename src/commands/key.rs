@@ -14,9 +14,3 @@ pub fn load(path: &Path) -> Result<SecretKey, Failure> {
         .map_err(|e| Failure::input(format!("--signing-key {}: cannot read it: {e}", path.display())))?;
     SecretKey::parse(&bytes).map_err(|e| Failure::input(format!("--signing-key {}: {e}", path.display())))
 }
-
-/// The signing timestamp now, by the wall clock (10 µs units since 2015-01-01).
-pub fn wall_timestamp() -> u64 {
-    let unix_s = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64());
-    quadform_sim::link::signing::timestamp_10us(unix_s)
-}

@@ -64,7 +64,7 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
         return Err(Failure::input(format!("--fail-preflight {id}: there is no vehicle {id}")));
     }
     // Simulated time 0 is the wall clock now: signing timestamps run on from it.
-    let epoch = super::key::wall_timestamp();
+    let epoch = fleet::wall_signing_timestamp();
     let nodes: Vec<VehicleNode> = vehicles
         .into_iter()
         .map(|(id, v)| {
