@@ -5,6 +5,8 @@
 //! vehicles that need signatures ignore a commander that does not sign; replayed and forged
 //! telemetry never reaches the formation.
 
+mod common;
+
 use mavlink::dialects::common::*;
 use mavlink::MavHeader;
 use quadform::commander::flight::{CommanderConfig, Stage};
@@ -13,13 +15,12 @@ use quadform::mission::Mission;
 use quadform_sim::link::codec::encode;
 use quadform_sim::link::signing::{SecretKey, Signing};
 
+/// The three-vehicle mission of tests/common (fly_udp, fly_failures), 6 s of formation, with
+/// the leader's feed-forward as tests/commander_flight.rs flies it.
 fn mission() -> Mission {
-    let text =
-        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/commander_flight.rs")).unwrap_or_default();
-    // The three-vehicle mission of tests/commander_flight.rs, k3 = 100.
-    let start = text.find("[mission]").unwrap_or_else(|| panic!("mission text"));
-    let end = start + text[start..].find("\"#;").unwrap_or_else(|| panic!("mission end"));
-    Mission::parse(&text[start..end].replace("K3", "100.0"), "flight-test.toml").unwrap_or_else(|e| panic!("{e}"))
+    let text = common::three_vehicle_mission("signing", 6.0)
+        .replace("approach_accel_mps2 = 3.0", "approach_accel_mps2 = 3.0\ncentre_feedforward = \"leader\"");
+    Mission::parse(&text, "signing.toml").unwrap_or_else(|e| panic!("{e}"))
 }
 
 fn key(b: u8) -> SecretKey {
@@ -62,8 +63,8 @@ fn a_signed_flight_flies_the_mission_with_nothing_refused() {
         assert!(!n.autopilot.armed() && n.vehicle.on_ground);
     }
     println!(
-        "signed flight: formation error at the end {:.3} cm; vehicles took {} signed frames, refused 0",
-        last.formation_error_m * 100.0,
+        "signed flight: formation error at the last tick {:.1e} m; vehicles took {} signed frames, refused 0",
+        last.formation_error_m,
         s.nodes.iter().map(|n| n.stats.frames_in).sum::<u64>()
     );
 }
