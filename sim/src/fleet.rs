@@ -74,6 +74,8 @@ pub struct FleetReport {
     pub frames_in: u64,
     /// Frames or byte runs received that did not decode.
     pub dropped_in: u64,
+    /// Frames received that the signature check refused (signing on), by kind.
+    pub refused_in: crate::link::signing::Refusals,
     /// Frames sent.
     pub frames_out: u64,
     /// Datagrams the OS refused to send.
@@ -235,6 +237,7 @@ pub fn run(mut nodes: Vec<VehicleNode>, options: FleetOptions, stop: Arc<AtomicB
     for node in &nodes {
         report.frames_in += node.stats.frames_in;
         report.dropped_in += node.stats.dropped_in;
+        report.refused_in.add(node.stats.refused);
         report.frames_out += node.stats.frames_out;
     }
     Ok(report)
@@ -384,6 +387,13 @@ fn receive(
             }
         }
     });
+}
+
+/// The MAVLink signing timestamp now, by the wall clock (10 µs units since 2015-01-01): the
+/// epoch a signing vehicle's simulated time counts from, and the commander's signing clock.
+pub fn wall_signing_timestamp() -> u64 {
+    let unix_s = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64());
+    crate::link::signing::timestamp_10us(unix_s)
 }
 
 /// User + system CPU time of this process, s (Linux `/proc/self/stat`, 100 ticks per second).
