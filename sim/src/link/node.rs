@@ -10,14 +10,24 @@
 //! Who is answered: a request is answered to its sender on the link it came in on; telemetry
 //! goes to the link's default remote and, once someone else has talked to the link, to them
 //! too ("both links also answer whoever talks to them"). Messages addressed to another system
-//! id, or to a component other than the autopilot (1), are ignored.
+//! id, or to a component other than the autopilot (1), are ignored — every message type that
+//! has target fields, by the dialect's own `target_system_id`/`target_component_id`, so a type
+//! handled later cannot forget the check.
+//!
+//! Signing ([`VehicleNode::with_signing`]): every frame that arrives is checked before it is
+//! decoded (unsigned, wrongly signed, replayed and stale frames are refused, counted in
+//! [`NodeStats::refused`], and do not even make their sender a peer of the link), and every
+//! frame sent is signed, with link id 0 on the offboard link and 1 on the ground-station link.
+//! The timestamp is simulated time plus an epoch the shell reads from the wall clock once, so
+//! it stays monotonic at any speed factor. Without a key nothing changes, byte for byte.
 
 use std::net::SocketAddr;
 
 use mavlink::dialects::common::*;
-use mavlink::MavHeader;
+use mavlink::{MavHeader, Message};
 
-use super::codec::{decode_datagram, encode, encode_command_ack_raw, Inbound};
+use super::codec::{decode_admitted, encode, encode_command_ack_raw, Inbound};
+use super::signing::{RefusalLog, Refusals, SecretKey, Signing, Verdict, UNITS_PER_S};
 use super::telemetry::{ids, IntervalError, LinkKind, Telemetry};
 use crate::autopilot::{AttitudeTarget, Autopilot, CommandOutcome, LandedState, ParamValue, Severity, SystemStatus};
 use crate::vehicle::Vehicle;
@@ -62,6 +72,18 @@ pub struct NodeStats {
     pub not_for_us: u64,
     /// Frames sent.
     pub frames_out: u64,
+    /// Frames refused by the signature check, by kind (all zero without a key).
+    pub refused: Refusals,
+}
+
+/// How often a vehicle warns about refused frames at most, s (simulated).
+pub const REFUSAL_WARNING_PERIOD_S: f64 = 5.0;
+
+struct NodeSigning {
+    signing: Signing,
+    /// The signing timestamp at simulated time 0 (10 µs units since 2015).
+    epoch: u64,
+    log: RefusalLog,
 }
 
 struct Link {
@@ -87,6 +109,9 @@ pub struct VehicleNode {
     due: Vec<u32>,
     last_target: Option<AttitudeTarget>,
     last_heartbeat: Option<(u8, u32, SystemStatus)>,
+    signing: Option<NodeSigning>,
+    /// Simulated time of the call being handled (what a frame sent now is signed with), s.
+    clock_s: f64,
 }
 
 /// Our component id (MAV_COMP_ID_AUTOPILOT1).
@@ -118,7 +143,23 @@ impl VehicleNode {
             due: Vec::new(),
             last_target: None,
             last_heartbeat: None,
+            signing: None,
+            clock_s: now_s,
         }
+    }
+
+    /// Sign everything sent and accept only frames signed with `key`. `epoch` is the signing
+    /// timestamp (10 µs units since 2015-01-01, [`super::signing::timestamp_10us`]) at simulated
+    /// time 0: the shell reads the wall clock once, and simulated time counts on from it.
+    pub fn with_signing(mut self, key: SecretKey, epoch: u64) -> Self {
+        self.signing =
+            Some(NodeSigning { signing: Signing::new(key, 0), epoch, log: RefusalLog::new(REFUSAL_WARNING_PERIOD_S) });
+        self
+    }
+
+    /// Whether this vehicle signs (and requires signatures).
+    pub fn signs(&self) -> bool {
+        self.signing.is_some()
     }
 
     /// The last peer that talked to `link`, if any.
@@ -136,6 +177,7 @@ impl VehicleNode {
     /// mode, arming or system status is announced at once with an extra HEARTBEAT (MAVSDK
     /// gives up on an offboard start that the heartbeat does not confirm within 3 s).
     pub fn telemetry(&mut self, now_s: f64, out: &mut Vec<Outgoing>) {
+        self.clock_s = now_s;
         let hb = self.autopilot.heartbeat();
         let fields = (hb.base_mode, hb.custom_mode, hb.system_status);
         if self.last_heartbeat != Some(fields) {
@@ -166,9 +208,20 @@ impl VehicleNode {
 
     /// Handle the bytes `from` sent to `link` at `now_s`.
     pub fn on_datagram(&mut self, now_s: f64, link: LinkKind, from: SocketAddr, bytes: &[u8], out: &mut Vec<Outgoing>) {
+        self.clock_s = now_s;
         self.inbound.clear();
-        let dropped = decode_datagram(bytes, &mut self.inbound);
+        let now = signing_time(self.signing.as_ref(), now_s);
+        let (signing, refused) = (&mut self.signing, &mut self.stats.refused);
+        let dropped = decode_admitted(bytes, &mut self.inbound, |frame| match signing {
+            None => true,
+            Some(s) => {
+                let verdict = s.signing.verify(now, frame);
+                refused.count(verdict);
+                verdict == Verdict::Accepted
+            }
+        });
         self.stats.dropped_in += dropped;
+        self.warn_refusals(now_s, from);
         if !self.inbound.is_empty() {
             self.links[link_index(link)].peer = Some(from);
         }
@@ -180,8 +233,9 @@ impl VehicleNode {
                 Inbound::UnknownCommand { header, command, target_system, target_component } => {
                     if self.is_for_us(*target_system, *target_component) {
                         let h = self.header(link);
-                        let mut bytes = Vec::with_capacity(16);
+                        let mut bytes = Vec::with_capacity(32);
                         encode_command_ack_raw(h, *command, MavResult::MAV_RESULT_UNSUPPORTED as u8, &mut bytes);
+                        self.sign(now_s, link, &mut bytes);
                         self.stats.frames_out += 1;
                         out.push(Outgoing { link, to: Some(from), bytes });
                         tracing::debug!(system = self.system_id, command, from = header.system_id, "unknown command");
@@ -192,6 +246,22 @@ impl VehicleNode {
             }
         }
         self.inbound = inbound;
+    }
+
+    /// Log the refusals since the last warning, at most every [`REFUSAL_WARNING_PERIOD_S`].
+    fn warn_refusals(&mut self, now_s: f64, from: SocketAddr) {
+        let Some(s) = &mut self.signing else { return };
+        if let Some(since) = s.log.due(now_s, self.stats.refused) {
+            tracing::warn!(system = self.system_id, %from, "signing is on: refused {since} frame(s)");
+        }
+    }
+
+    /// Sign the frame in `bytes` if this vehicle signs.
+    fn sign(&mut self, now_s: f64, link: LinkKind, bytes: &mut Vec<u8>) {
+        let now = signing_time(self.signing.as_ref(), now_s);
+        if let Some(s) = &mut self.signing {
+            s.signing.sign_with_link(now, bytes, 0, link_index(link) as u8);
+        }
     }
 
     fn is_for_us(&self, target_system: u8, target_component: u8) -> bool {
@@ -210,6 +280,7 @@ impl VehicleNode {
         let header = self.header(link);
         let mut bytes = Vec::with_capacity(64);
         encode(header, message, &mut bytes);
+        self.sign(self.clock_s, link, &mut bytes);
         self.stats.frames_out += 1;
         out.push(Outgoing { link, to, bytes });
     }
@@ -224,18 +295,10 @@ impl VehicleNode {
         out: &mut Vec<Outgoing>,
     ) {
         use MavMessage as M;
-        let target = match m {
-            M::COMMAND_LONG(c) => Some((c.target_system, c.target_component)),
-            M::COMMAND_INT(c) => Some((c.target_system, c.target_component)),
-            M::PARAM_REQUEST_LIST(p) => Some((p.target_system, p.target_component)),
-            M::PARAM_REQUEST_READ(p) => Some((p.target_system, p.target_component)),
-            M::PARAM_SET(p) => Some((p.target_system, p.target_component)),
-            M::MISSION_REQUEST_LIST(p) => Some((p.target_system, p.target_component)),
-            M::SET_ATTITUDE_TARGET(p) => Some((p.target_system, p.target_component)),
-            _ => None,
-        };
-        if let Some((s, c)) = target {
-            if !self.is_for_us(s, c) {
+        // Every message type with target fields (a type with a system but no component, like
+        // SET_MODE, is for any component of the system).
+        if let Some(s) = m.target_system_id() {
+            if !self.is_for_us(s, m.target_component_id().unwrap_or(0)) {
                 self.stats.not_for_us += 1;
                 return;
             }
@@ -606,6 +669,11 @@ impl VehicleNode {
     }
 }
 
+/// The signing timestamp at simulated time `now_s` (0 without signing).
+fn signing_time(signing: Option<&NodeSigning>, now_s: f64) -> u64 {
+    signing.map_or(0, |s| s.epoch.saturating_add((now_s.max(0.0) * UNITS_PER_S) as u64))
+}
+
 fn nanos(now_s: f64) -> i64 {
     (now_s * 1e9) as i64
 }
@@ -630,5 +698,186 @@ fn severity_of(s: Severity) -> MavSeverity {
         Severity::Notice => MavSeverity::MAV_SEVERITY_NOTICE,
         Severity::Info => MavSeverity::MAV_SEVERITY_INFO,
         Severity::Debug => MavSeverity::MAV_SEVERITY_DEBUG,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::link::codec::{decode_datagram, encode};
+    use crate::link::signing::{SecretKey, Signing};
+    use crate::{Airframe, AttitudeGains, Ground, Profile, RigidBodyState, Vehicle};
+    use nalgebra::Vector3;
+
+    fn node() -> VehicleNode {
+        let a = Airframe::paper();
+        let p = Profile::realistic(&a, 2.5);
+        let v = Vehicle::new(
+            a,
+            p,
+            AttitudeGains::default(),
+            RigidBodyState::at_rest(Vector3::zeros()),
+            Some(Ground { z_m: 0.0 }),
+        );
+        VehicleNode::new(1, v, Autopilot::new(&a, &p, AttitudeGains::default()), GeoPoint::default(), 0.0)
+    }
+
+    fn gcs() -> SocketAddr {
+        SocketAddr::from(([127, 0, 0, 1], 14540))
+    }
+
+    fn frame(m: &MavMessage) -> Vec<u8> {
+        let mut b = Vec::new();
+        encode(MavHeader { system_id: 255, component_id: 190, sequence: 0 }, m, &mut b);
+        b
+    }
+
+    fn answers(n: &mut VehicleNode, bytes: &[u8]) -> Vec<MavMessage> {
+        let mut out = Vec::new();
+        n.on_datagram(0.0, LinkKind::Offboard, gcs(), bytes, &mut out);
+        let mut decoded = Vec::new();
+        for o in &out {
+            decode_datagram(&o.bytes, &mut decoded);
+        }
+        decoded
+            .into_iter()
+            .filter_map(|d| match d {
+                Inbound::Message { message, .. } => Some(*message),
+                Inbound::UnknownCommand { .. } => None,
+            })
+            .collect()
+    }
+
+    /// Every targeted message the vehicle acts on (and some it does not), addressed to
+    /// `system`/`component`.
+    fn targeted(system: u8, component: u8) -> Vec<MavMessage> {
+        let command = COMMAND_LONG_DATA {
+            command: MavCmd::MAV_CMD_REQUEST_MESSAGE,
+            param1: 148.0,
+            target_system: system,
+            target_component: component,
+            ..COMMAND_LONG_DATA::default()
+        };
+        let command_int = COMMAND_INT_DATA {
+            command: MavCmd::MAV_CMD_REQUEST_MESSAGE,
+            param1: 148.0,
+            target_system: system,
+            target_component: component,
+            ..COMMAND_INT_DATA::default()
+        };
+        let mut param_id = [0u8; 16];
+        param_id[..13].copy_from_slice(b"MPC_THR_HOVER");
+        vec![
+            MavMessage::COMMAND_LONG(command.clone()),
+            MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+                command: MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+                param1: 30.0,
+                param2: 1000.0,
+                ..command
+            }),
+            MavMessage::COMMAND_INT(command_int),
+            MavMessage::PARAM_REQUEST_LIST(PARAM_REQUEST_LIST_DATA {
+                target_system: system,
+                target_component: component,
+            }),
+            MavMessage::PARAM_REQUEST_READ(PARAM_REQUEST_READ_DATA {
+                param_index: 0,
+                target_system: system,
+                target_component: component,
+                param_id: param_id.into(),
+            }),
+            MavMessage::PARAM_SET(PARAM_SET_DATA {
+                param_value: 0.45,
+                target_system: system,
+                target_component: component,
+                param_id: param_id.into(),
+                param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+            }),
+            MavMessage::MISSION_REQUEST_LIST(MISSION_REQUEST_LIST_DATA {
+                target_system: system,
+                target_component: component,
+            }),
+        ]
+    }
+
+    #[test]
+    fn messages_for_another_system_or_component_are_ignored_and_counted() {
+        for (system, component) in [(2, 1), (1, 2), (2, 0), (0, 190)] {
+            let mut n = node();
+            for m in targeted(system, component) {
+                assert_eq!(answers(&mut n, &frame(&m)), [], "{system}/{component}: {m:?}");
+            }
+            // Setpoints and mode changes for someone else change nothing either.
+            let sp = MavMessage::SET_ATTITUDE_TARGET(SET_ATTITUDE_TARGET_DATA {
+                q: [1.0, 0.0, 0.0, 0.0],
+                thrust: 0.9,
+                target_system: system,
+                target_component: component,
+                ..SET_ATTITUDE_TARGET_DATA::default()
+            });
+            let pos = MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+                target_system: system,
+                target_component: component,
+                ..SET_POSITION_TARGET_LOCAL_NED_DATA::default()
+            });
+            for m in [sp, pos] {
+                assert_eq!(answers(&mut n, &frame(&m)), []);
+            }
+            assert_eq!(n.last_target, None, "{system}/{component}: a setpoint for someone else was taken");
+            assert_eq!(n.stats.not_for_us, 9, "{system}/{component}");
+            assert_eq!(
+                n.autopilot.param_by_name("MPC_THR_HOVER").map(|(_, v)| v),
+                node().autopilot.param_by_name("MPC_THR_HOVER").map(|(_, v)| v)
+            );
+        }
+        // SET_MODE (deprecated, but a client may send it) names a system and no component.
+        #[allow(deprecated)]
+        let set_mode = MavMessage::SET_MODE(SET_MODE_DATA {
+            target_system: 2,
+            custom_mode: 0x0006_0000,
+            base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+        });
+        let mut n = node();
+        answers(&mut n, &frame(&set_mode));
+        assert_eq!(n.stats.not_for_us, 1);
+    }
+
+    #[test]
+    fn messages_for_us_or_broadcast_are_answered() {
+        for (system, component) in [(1, 1), (0, 0), (1, 0), (0, 1)] {
+            let mut n = node();
+            for m in targeted(system, component) {
+                assert!(!answers(&mut n, &frame(&m)).is_empty(), "{system}/{component}: {m:?}");
+            }
+            assert_eq!(n.stats.not_for_us, 0);
+        }
+    }
+
+    #[test]
+    fn a_signing_vehicle_refuses_unsigned_frames_without_making_their_sender_a_peer() {
+        let key = SecretKey::new([3; 32]);
+        let mut n = node().with_signing(key.clone(), 1_000_000);
+        let request = frame(&targeted(1, 1)[0]);
+        assert_eq!(answers(&mut n, &request), []);
+        assert_eq!(n.stats.refused.unsigned, 1);
+        assert_eq!(n.peer(LinkKind::Offboard), None, "an unsigned sender does not get the telemetry");
+        // Signed: answered, and every answer signed with link id 0 (offboard).
+        let mut signer = Signing::new(key.clone(), 0);
+        let mut signed = request.clone();
+        assert!(signer.sign(1_000_000, &mut signed, 0));
+        let mut out = Vec::new();
+        n.on_datagram(0.5, LinkKind::Offboard, gcs(), &signed, &mut out);
+        assert_eq!(n.peer(LinkKind::Offboard), Some(gcs()));
+        assert_eq!(out.len(), 2, "ACK and AUTOPILOT_VERSION");
+        let mut verifier = Signing::new(key, 9);
+        for o in &out {
+            assert_eq!(o.bytes[o.bytes.len() - 13], 0, "link id of the offboard link");
+            assert_eq!(verifier.verify(1_050_000, &o.bytes), crate::link::signing::Verdict::Accepted);
+        }
+        // Without a key, frames go out unsigned, exactly as encoded.
+        let mut plain = node();
+        let mut out = Vec::new();
+        plain.telemetry(1.0, &mut out);
+        assert!(!out.is_empty() && out.iter().all(|o| o.bytes[2] == 0));
     }
 }
