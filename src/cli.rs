@@ -31,6 +31,9 @@ pub enum Command {
     /// Fly a mission over MAVLink: SET_ATTITUDE_TARGET from the control core at the mission's
     /// rate, to the embedded simulator (default) or external vehicles.
     Fly(FlyArgs),
+    /// Fly one vehicle of a decentralised formation: this agent commands only its own vehicle,
+    /// on its neighbours' telemetry from the swarm network (docs/agents.md).
+    Agent(AgentArgs),
     /// Measure the speed of the control tick + physics step (ns per vehicle-step).
     Bench(BenchArgs),
     /// Validate missions and summarise each: vehicles, slots, topology, the leader's path,
@@ -164,6 +167,57 @@ impl PortArgs {
     }
 }
 
+/// What makes `fly` one vehicle's agent (set by `quadform agent`, not a `fly` option).
+#[derive(Debug, Clone)]
+pub struct AgentSpec {
+    /// The system id of the vehicle this agent flies.
+    pub id: u8,
+    /// The swarm network's links.
+    pub swarm: Vec<crate::commander::link::Endpoint>,
+    /// When the mission clock starts, Unix time, s.
+    pub start_at_unix_s: f64,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct AgentArgs {
+    /// The mission file (TOML), the same for every agent of the formation.
+    pub mission: PathBuf,
+    /// The system id of the vehicle this agent flies (a `[[vehicle]] id` of the mission).
+    #[arg(long, value_name = "ID", value_parser = clap::value_parser!(u8).range(1..))]
+    pub id: u8,
+    /// The link to its own vehicle, e.g. udpin:0.0.0.0:14540 (PX4 SITL instance 0, or
+    /// `quadform sim`'s vehicle 1), udpout:…, tcpout:…, serial:… (docs/connections.md).
+    #[arg(long, value_name = "URL", value_parser = parse_endpoint)]
+    pub vehicle: crate::commander::link::Endpoint,
+    /// A link of the swarm network (repeat for several): its vehicle's telemetry and its own
+    /// heartbeat go out on every one, its neighbours' come in. udpout:ROUTER:PORT to a
+    /// mavlink-router or MAVProxy, or udpin:ADDR:PORT to be sent to (docs/agents.md).
+    #[arg(long, value_name = "URL", value_parser = parse_endpoint, required = true)]
+    pub swarm: Vec<crate::commander::link::Endpoint>,
+    /// When the mission clock starts, Unix time in seconds, the same for every agent (e.g.
+    /// `$(( $(date +%s) + 20 ))`): each arms its vehicle just before and takes off at it.
+    #[arg(long, value_name = "UNIX_S")]
+    pub start_at: f64,
+    /// The agent's own MAVLink system id towards its vehicle.
+    #[arg(long, default_value_t = 255, value_name = "ID", value_parser = clap::value_parser!(u8).range(1..))]
+    pub gcs_system_id: u8,
+    /// Write trajectory.csv (its vehicle and its neighbours, from telemetry) and summary.json here.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Record every MAVLink frame sent and received as a .tlog.
+    #[arg(long, value_name = "FILE.tlog")]
+    pub log: Option<PathBuf>,
+    /// How long preflight waits for a HEARTBEAT from its vehicle and every neighbour, s.
+    #[arg(long, default_value_t = 30.0, value_name = "S")]
+    pub preflight_timeout_s: f64,
+    /// MAVLink 2 signing: the 32-byte secret key shared by the whole swarm (docs/connections.md).
+    #[arg(long, value_name = "FILE")]
+    pub signing_key: Option<PathBuf>,
+    /// Print nothing but errors.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
 #[derive(Debug, clap::Args)]
 pub struct FlyArgs {
     /// The mission file (TOML), e.g. mission/paper-udp.toml.
@@ -206,6 +260,9 @@ pub struct FlyArgs {
     /// --external or --connect, and every mission vehicle armed and in the air.
     #[arg(long)]
     pub resume: bool,
+    /// Set by `quadform agent`.
+    #[arg(skip)]
+    pub agent: Option<AgentSpec>,
     #[command(flatten)]
     pub ports: PortArgs,
     /// Print nothing but errors.
@@ -286,6 +343,7 @@ pub fn main() -> ExitCode {
     let default_log = match &cli.command {
         Command::Sim(a) if !a.quiet => "info",
         Command::Fly(a) if a.quiet => "error",
+        Command::Agent(a) if a.quiet => "error",
         Command::Sim(_) => "warn",
         _ => "warn",
     };
@@ -300,6 +358,7 @@ pub fn main() -> ExitCode {
         Command::Simulate(args) => commands::simulate::run(&args),
         Command::Sim(args) => commands::sim::run(&args),
         Command::Fly(args) => commands::fly::run(&args),
+        Command::Agent(args) => commands::agent::run(&args),
         Command::Bench(args) => commands::bench::run(&args),
         Command::Check(args) => commands::check::run(&args),
     };

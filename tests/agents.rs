@@ -3,7 +3,13 @@
 //! against the real simulated vehicles over encoded MAVLink, in-process on simulated time.
 //!
 //! Compared with the central commander flying the same mission the same way, and with one agent
-//! killed in flight.
+//! killed in flight; and five real `quadform agent` processes flying five `quadform sim`
+//! vehicles over loopback UDP, with no central commander.
+
+mod common;
+
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
 
 use nalgebra::Vector3;
 use quadform::commander::flight::{CommanderConfig, Stage, Step};
@@ -173,4 +179,155 @@ fn a_killed_agent_leaves_its_vehicle_to_its_failsafe_and_the_others_fly_on() {
     assert!(noticed.iter().all(|(dt, _)| *dt < 0.5), "{noticed:?}");
     assert!(transient_m < 0.05 && worst_after_m < 0.01, "{transient_m} {worst_after_m}");
     assert!(v.vehicle.on_ground && !v.autopilot.armed(), "vehicle 2 failed safe and landed");
+}
+
+/// A child process killed (by its handle) when the test ends, however it ends.
+struct Guard(std::process::Child);
+
+impl Drop for Guard {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+#[test]
+fn five_agent_processes_fly_paper_udp_over_udp_with_no_central_commander() {
+    let m = paper_udp();
+    let n = m.vehicle_count();
+    let plan = common::free_plan(n);
+    let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("agents-udp-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::create_dir_all(&dir);
+    let bin = env!("CARGO_BIN_EXE_quadform");
+    let mission = common::repo().join("mission/paper-udp.toml");
+    let port_args = [
+        "--offboard-bind-base".to_string(),
+        plan.offboard_bind_base.to_string(),
+        "--offboard-remote-base".to_string(),
+        plan.offboard_remote_base.to_string(),
+        "--gcs-bind-base".to_string(),
+        plan.gcs_bind_base.to_string(),
+        "--gcs-remote-port".to_string(),
+        plan.gcs_remote_port.to_string(),
+    ];
+    let sim = Command::new(bin)
+        .args(["sim", "--quiet", "--duration-s", "120", "--mission"])
+        .arg(&mission)
+        .args(&port_args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap_or_else(|e| panic!("cannot start quadform sim: {e}"));
+    let _sim = Guard(sim);
+    // The swarm network: a mesh on loopback. Agent i listens on swarm(i) and sends to every
+    // other agent's (the topology is complete: everyone hears everyone).
+    let swarm = |i: usize| plan.offboard_bind_base + 85 + i as u16;
+    let now_unix_s =
+        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64());
+    let start_at = now_unix_s + 6.0;
+    let mut agents = Vec::new();
+    for (i, v) in m.vehicles.iter().enumerate() {
+        let mut cmd = Command::new(bin);
+        cmd.args(["agent", "--quiet", "--id", &v.id.to_string(), "--start-at", &format!("{start_at:.3}")])
+            .args(["--vehicle", &format!("udpin:127.0.0.1:{}", plan.vehicle(i).offboard_remote.port())])
+            .args(["--swarm", &format!("udpin:127.0.0.1:{}", swarm(i))]);
+        for j in (0..n).filter(|&j| j != i) {
+            cmd.args(["--swarm", &format!("udpout:127.0.0.1:{}", swarm(j))]);
+        }
+        cmd.arg("--out").arg(dir.join(format!("agent{}", v.id))).arg(&mission);
+        let child = cmd
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap_or_else(|e| panic!("cannot start agent {}: {e}", v.id));
+        agents.push(Guard(child));
+    }
+    let wall = Instant::now();
+    for (i, a) in agents.iter_mut().enumerate() {
+        let status = loop {
+            match a.0.try_wait() {
+                Ok(Some(s)) => break s,
+                Ok(None) if wall.elapsed() < Duration::from_secs(120) => std::thread::sleep(Duration::from_millis(100)),
+                other => panic!("agent {}: {other:?} after {:.0} s", i + 1, wall.elapsed().as_secs_f64()),
+            }
+        };
+        let mut err = String::new();
+        if let Some(mut e) = a.0.stderr.take() {
+            let _ = std::io::Read::read_to_string(&mut e, &mut err);
+        }
+        assert!(status.success(), "agent {} failed ({status}): {err}", i + 1);
+    }
+    // Every agent hears everyone here, so each one's trajectory.csv has the whole formation.
+    let udp = common::csv_errors(&dir.join("agent1/trajectory.csv"), &m);
+    let reference = central(&m);
+    let (rms, k) = rms_difference_m(&udp, &reference, 0.0);
+    let (rms_settled, _) = rms_difference_m(&udp, &reference, 4.0);
+    let circle: Vec<f64> = udp.iter().filter(|(t, _)| *t >= 10.0).map(|(_, e)| *e).collect();
+    let worst_circle = circle.iter().copied().fold(0.0, f64::max);
+    println!(
+        "5 agent processes over UDP, paper-udp: formation error vs the central commander's flight {:.3} cm RMS over \
+         {k} samples ({:.3} cm from 4 s); on the circle at most {:.2} cm; {:.0} s of wall time",
+        rms * 100.0,
+        rms_settled * 100.0,
+        worst_circle * 100.0,
+        wall.elapsed().as_secs_f64()
+    );
+    assert!(k > 1400, "{k} matched samples");
+    assert!(rms <= 0.02, "RMS difference {rms} m");
+}
+
+#[test]
+fn a_network_partition_splits_the_formation_into_groups_that_keep_their_slots() {
+    // Everyone hears everyone until mission time 15 s; then the network splits into {1, 2} and
+    // {3, 4, 5} (the leader, 5, in the second). Each group drops the other within 0.35 s (its
+    // agents' heartbeats stop) and flies on: the group without the leader around a virtual one,
+    // the trajectory every agent knows. So every vehicle keeps its slot of the one formation.
+    let m = paper_udp();
+    let mut s = swarm(&m);
+    let groups = [0usize, 0, 1, 1, 1];
+    let mut split_s = None;
+    let mut worst_after_m: f64 = 0.0;
+    while !s.advance() {
+        assert!(s.now_s < 120.0, "the agents did not finish");
+        let t = s.now_s - START_AT_S;
+        if split_s.is_none() && t >= 15.0 {
+            for a in 0..5 {
+                for i in 0..5 {
+                    s.hears[a][i] = groups[a] == groups[i];
+                }
+            }
+            split_s = Some(s.now_s);
+        }
+        if split_s.is_some_and(|k| s.now_s - k >= 3.0) && t <= m.duration_s {
+            let r = m.trajectory.sample(t).position_m;
+            let e = s
+                .nodes
+                .iter()
+                .zip(&m.vehicles)
+                .map(|(x, v)| (x.vehicle.state.position_m - r - v.offset_m).norm())
+                .fold(0.0, f64::max);
+            worst_after_m = worst_after_m.max(e);
+        }
+    }
+    let split_s = split_s.unwrap_or_else(|| panic!("never split"));
+    let mut dropped = Vec::new();
+    for (a, agent) in s.agents.iter_mut().enumerate() {
+        let (flight, failure) = agent.finish(s.now_s);
+        assert_eq!(failure, None, "agent {}: {:?}", a + 1, flight.events);
+        for e in flight.events.iter().filter(|e| e.text.starts_with("left the formation")) {
+            dropped.push((a + 1, e.vehicle.unwrap_or(0), e.t_s - split_s));
+        }
+    }
+    println!(
+        "partition {{1, 2}} | {{3, 4, 5}} at mission time 15 s: (agent, dropped vehicle, after s) {dropped:?}; \
+         every vehicle within {:.2} cm of its mission slot from 3 s after; all landed",
+        worst_after_m * 100.0
+    );
+    assert_eq!(dropped.len(), 2 * 3 + 3 * 2, "each agent dropped the other group: {dropped:?}");
+    assert!(dropped.iter().all(|(a, v, dt)| groups[a - 1] != groups[usize::from(*v) - 1] && *dt < 0.5));
+    assert!(worst_after_m < 0.05, "{worst_after_m}");
+    assert!(s.nodes.iter().all(|x| !x.autopilot.armed() && x.vehicle.on_ground), "all landed");
 }

@@ -18,7 +18,6 @@ use std::process::{Command, Output, Stdio};
 use std::time::Instant;
 
 use nalgebra::Vector3;
-use quadform::metrics::formation_errors;
 use quadform::mission::Mission;
 use quadform::trajectory::Trajectory;
 
@@ -42,53 +41,6 @@ fn run(what: &str, cmd: &mut Command) -> Output {
         String::from_utf8_lossy(&out.stdout),
         String::from_utf8_lossy(&out.stderr)
     );
-    out
-}
-
-/// A trajectory.csv as the formation error at each sample time: `(t, error)`, in file order.
-/// Rows are grouped by their `t` field; each time must hold every vehicle once.
-fn csv_errors(path: &Path, mission: &Mission) -> Vec<(f64, f64)> {
-    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("read {}: {e}", path.display()));
-    let mut lines = text.lines();
-    assert_eq!(
-        lines.next(),
-        Some("t,id,x,y,z,vx,vy,vz,qw,qx,qy,qz,wx,wy,wz,thrust,ref_x,ref_y,ref_z"),
-        "{}: header",
-        path.display()
-    );
-    let n = mission.vehicle_count();
-    let offsets: Vec<Vector3<f64>> = mission.vehicles.iter().map(|v| v.offset_m).collect();
-    let mut out = Vec::new();
-    let mut current: Option<(String, Vec<Option<Vector3<f64>>>)> = None;
-    let finish = |t: &str, at: Vec<Option<Vector3<f64>>>, out: &mut Vec<(f64, f64)>| {
-        let positions: Vec<Vector3<f64>> = at
-            .iter()
-            .enumerate()
-            .map(|(i, p)| p.unwrap_or_else(|| panic!("{}: t = {t} has no row for vehicle {}", path.display(), i + 1)))
-            .collect();
-        let t: f64 = t.parse().unwrap_or_else(|e| panic!("{}: t = {t:?}: {e}", path.display()));
-        out.push((t, formation_errors(&positions, &offsets, mission.leader).0));
-    };
-    for (k, line) in lines.enumerate() {
-        let f: Vec<&str> = line.split(',').collect();
-        assert_eq!(f.len(), 19, "{} line {}: {line}", path.display(), k + 2);
-        let num = |j: usize| -> f64 {
-            f[j].parse().unwrap_or_else(|e| panic!("{} line {} column {}: {e}: {line}", path.display(), k + 2, j + 1))
-        };
-        let id: usize = f[1].parse().unwrap_or(0);
-        assert!((1..=n).contains(&id), "{} line {}: id {id}", path.display(), k + 2);
-        if current.as_ref().is_some_and(|(t, _)| t != f[0]) {
-            if let Some((t, at)) = current.take() {
-                finish(&t, at, &mut out);
-            }
-        }
-        let (_, at) = current.get_or_insert_with(|| (f[0].to_string(), vec![None; n]));
-        assert!(at[id - 1].is_none(), "{} line {}: vehicle {id} twice at t = {}", path.display(), k + 2, f[0]);
-        at[id - 1] = Some(Vector3::new(num(2), num(3), num(4)));
-    }
-    if let Some((t, at)) = current.take() {
-        finish(&t, at, &mut out);
-    }
     out
 }
 
@@ -176,7 +128,7 @@ fn paper_udp_forms_up_holds_the_circle_and_agrees_with_lockstep() {
     }
 
     // 2. From the commander's trajectory.csv (t = 0 at the start of the formation phase).
-    let udp = csv_errors(&dir.join("udp/trajectory.csv"), &mission);
+    let udp = common::csv_errors(&dir.join("udp/trajectory.csv"), &mission);
     let expected = (mission.duration_s * mission.sample_rate_hz) as usize;
     assert!(udp.len() * 10 >= expected * 9, "trajectory.csv has {} sample times, want about {expected}", udp.len());
     let csv_settle = settling_time(&udp, SETTLED_M);
@@ -235,7 +187,7 @@ fn paper_udp_forms_up_holds_the_circle_and_agrees_with_lockstep() {
         "quadform simulate",
         Command::new(bin).arg("simulate").arg(&mission_path).arg("--out").arg(dir.join("lockstep")).arg("-q"),
     );
-    let lockstep = csv_errors(&dir.join("lockstep/trajectory.csv"), &mission);
+    let lockstep = common::csv_errors(&dir.join("lockstep/trajectory.csv"), &mission);
     // Lockstep samples at exactly k / rate; the flight's at its ticks, a little after (and now
     // and then one is skipped). Pair each flight sample with the lockstep sample nearest in t.
     let rate = mission.sample_rate_hz;

@@ -15,7 +15,7 @@ use std::time::Instant;
 
 use mavlink::MavHeader;
 use quadform_sim::autopilot::Autopilot;
-use quadform_sim::link::codec::{decode_admitted, encode, Inbound};
+use quadform_sim::link::codec::{decode_admitted, decode_datagram, encode, Inbound};
 use quadform_sim::link::signing::{Refusals, SecretKey, Signing, UNITS_PER_S};
 use quadform_sim::link::{GeoPoint, LinkKind, Outgoing, VehicleNode};
 use quadform_sim::AttitudeGains;

@@ -30,7 +30,7 @@ use quadform_sim::link::signing::{RefusalLog, Refusals, SecretKey, Signing};
 use quadform_sim::link::{GeoPoint, PortPlan};
 
 use super::embedded::mission_nodes;
-use super::flight::{Commander, CommanderConfig, Flight, Step};
+use super::flight::{Commander, CommanderConfig, Flight, Step, AGENT_COMPONENT};
 use super::link::{Endpoint, Links, Peer, Received};
 use super::status::StatusView;
 use crate::mission::Mission;
@@ -53,6 +53,12 @@ pub struct FlyOptions {
     pub connect: Vec<Endpoint>,
     /// The commander's own MAVLink system id (255, as QGroundControl and MAVProxy use).
     pub gcs_system_id: u8,
+    /// An agent's swarm network (`quadform agent`): opened after the vehicle links; what the
+    /// vehicle links receive is forwarded on every one, with the agent's own heartbeat.
+    pub swarm: Vec<Endpoint>,
+    /// An agent's agreed start, Unix time, s (its [`super::flight::AgentRole::start_at_s`] is
+    /// this in the shell's clock).
+    pub start_at_unix_s: Option<f64>,
     /// Sign everything and accept only telemetry signed with this key (the embedded
     /// simulator's vehicles get it too).
     pub signing_key: Option<SecretKey>,
@@ -139,6 +145,52 @@ fn log_datagram(tlog: &mut Option<TlogWriter<std::io::BufWriter<std::fs::File>>>
     }
 }
 
+/// An agent's swarm network: a task that forwards every datagram from the vehicle links
+/// `[0, vehicle_links)` to every swarm peer the moment it arrives (verbatim: signed as the vehicle
+/// signed it), and broadcasts what the returned sender is given (the agent's heartbeat); then
+/// passes each datagram on to the tick. The swarm peers are the udpout/tcp/serial swarm links'
+/// far ends, or, when there are none (a router connects to this agent), whoever has sent to a
+/// udpin swarm link (at most 255).
+fn forward_to_swarm(
+    links: Arc<Links>,
+    vehicle_links: usize,
+    all_links: usize,
+    mut raw: tokio::sync::mpsc::UnboundedReceiver<Received>,
+) -> (tokio::sync::mpsc::UnboundedReceiver<Received>, tokio::sync::mpsc::UnboundedSender<Vec<u8>>) {
+    let (tx, rx) = tokio::sync::mpsc::unbounded_channel::<Received>();
+    let (broadcast, mut to_broadcast) = tokio::sync::mpsc::unbounded_channel::<Vec<u8>>();
+    tokio::spawn(async move {
+        let mut peers: Vec<Peer> = (vehicle_links..all_links).filter_map(|i| links.fixed_peer(i)).collect();
+        let learn = peers.is_empty();
+        loop {
+            tokio::select! {
+                r = raw.recv() => {
+                    let Some(r) = r else { break };
+                    if r.peer.link >= vehicle_links {
+                        if learn && r.peer.addr.is_some() && !peers.contains(&r.peer) && peers.len() < 255 {
+                            peers.push(r.peer);
+                        }
+                    } else {
+                        for p in &peers {
+                            links.send(*p, &r.bytes);
+                        }
+                    }
+                    if tx.send(r).is_err() {
+                        break;
+                    }
+                }
+                b = to_broadcast.recv() => {
+                    let Some(b) = b else { break };
+                    for p in &peers {
+                        links.send(*p, &b);
+                    }
+                }
+            }
+        }
+    });
+    (rx, broadcast)
+}
+
 /// The links to open: `--connect`, or where PX4 SITL (and the embedded simulator) send their
 /// offboard traffic, 14540 + i capped at 14549 on the port plan's host.
 pub fn endpoints(options: &FlyOptions, vehicles: usize) -> Vec<Endpoint> {
@@ -150,13 +202,24 @@ pub fn endpoints(options: &FlyOptions, vehicles: usize) -> Vec<Endpoint> {
 }
 
 async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> Result<Outcome, String> {
-    let endpoints = endpoints(options, mission.vehicle_count());
-    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<Received>();
-    let links = Links::open(&endpoints, tx).await?;
+    let mut endpoints = endpoints(options, mission.vehicle_count());
+    // Links [0, vehicle_links) reach vehicles; the rest are an agent's swarm network.
+    let vehicle_links = endpoints.len();
+    endpoints.extend(options.swarm.iter().cloned());
+    let (tx, raw_rx) = tokio::sync::mpsc::unbounded_channel::<Received>();
+    let links = Arc::new(Links::open(&endpoints, tx).await?);
+    // An agent forwards its vehicle's traffic as it arrives, not at the next tick: a neighbour
+    // predicts its state from when the telemetry reached it, and a tick's wait would be error.
+    let (mut rx, swarm) = if vehicle_links < endpoints.len() {
+        let (rx, swarm) = forward_to_swarm(links.clone(), vehicle_links, endpoints.len(), raw_rx);
+        (rx, Some(swarm))
+    } else {
+        (raw_rx, None)
+    };
     for (i, e) in endpoints.iter().enumerate() {
         tracing::info!(link = i, "listening on {e}");
     }
-    let hello: Vec<Peer> = (0..endpoints.len()).filter_map(|i| links.fixed_peer(i)).collect();
+    let hello: Vec<Peer> = (0..vehicle_links).filter_map(|i| links.fixed_peer(i)).collect();
     // Ctrl-C: the first lands every vehicle, a second exits at once (the vehicles then fail safe).
     let ctrl_c_stop = stop.clone();
     tokio::spawn(async move {
@@ -175,11 +238,17 @@ async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> 
         }
         None => None,
     };
-    let mut commander: Commander<Peer> = Commander::new(mission, options.config.clone(), hello);
+    let mut config = options.config.clone();
+    let started = Instant::now();
+    if let (Some(role), Some(start_unix_s)) = (&mut config.agent, options.start_at_unix_s) {
+        let now_unix_s =
+            std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64());
+        role.start_at_s = start_unix_s - now_unix_s;
+    }
+    let mut commander: Commander<Peer> = Commander::new(mission, config, hello);
     let period = Duration::from_secs_f64(1.0 / mission.control_rate_hz);
     let mut interval = tokio::time::interval(period);
     interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-    let started = Instant::now();
     let mut stats = ShellStats::default();
     let mut view = StatusView::new(options.quiet, mission);
     let mut frames = Vec::new();
@@ -231,6 +300,18 @@ async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> 
             }
             links.send_wait(peer, &bytes).await;
             stats.sent += 1;
+            log_datagram(&mut tlog, &bytes);
+        }
+        if let (Some(hb), Some(id)) = (commander.agent_heartbeat(now), commander.agent_system_id()) {
+            bytes.clear();
+            encode(MavHeader { system_id: u32::from(id), component_id: AGENT_COMPONENT, sequence }, &hb, &mut bytes);
+            sequence = sequence.wrapping_add(1);
+            if let Some(s) = &mut signing {
+                s.sign_with_link(fleet::wall_signing_timestamp(), &mut bytes, 0, vehicle_links as u8);
+            }
+            if let Some(swarm) = &swarm {
+                let _ = swarm.send(bytes.clone());
+            }
             log_datagram(&mut tlog, &bytes);
         }
         if commander.stage() == super::flight::Stage::Formation {

@@ -6,7 +6,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use crate::cli::{Failure, FlyArgs};
-use crate::commander::flight::{CommanderConfig, STOPPED};
+use crate::commander::flight::{AgentRole, CommanderConfig, STOPPED};
 use crate::commander::shell::{fly, FlyOptions, Outcome};
 use crate::mission::Mission;
 use crate::record::summary::{CommanderSummary, Summary};
@@ -36,13 +36,31 @@ pub fn run(args: &FlyArgs) -> Result<(), Failure> {
     let embedded = !args.external && args.connect.is_empty();
     if args.resume && embedded {
         return Err(Failure::input(
-            "--resume takes over vehicles that are already flying; the embedded simulator's start on the ground:              use it with --external or --connect"
+            "--resume takes over vehicles that are already flying; the embedded simulator's start on the ground: \
+             use it with --external or --connect"
                 .to_string(),
         ));
     }
+    let agent = match &args.agent {
+        Some(a) => {
+            let Some(own) = mission.vehicles.iter().position(|v| v.id == a.id) else {
+                let ids: Vec<String> = mission.vehicles.iter().map(|v| v.id.to_string()).collect();
+                return Err(Failure::input(format!(
+                    "--id {}: {} has no such vehicle (its ids: {})",
+                    a.id,
+                    args.mission.display(),
+                    ids.join(", ")
+                )));
+            };
+            // The start in commander time is fixed when the shell's clock starts.
+            Some(AgentRole { own, start_at_s: f64::NAN })
+        }
+        None => None,
+    };
     let config = CommanderConfig {
         preflight_timeout_s: args.preflight_timeout_s,
         resume: args.resume,
+        agent,
         ..CommanderConfig::for_mission(&mission)
     };
     let options = FlyOptions {
@@ -54,6 +72,8 @@ pub fn run(args: &FlyArgs) -> Result<(), Failure> {
         connect: args.connect.clone(),
         gcs_system_id: args.gcs_system_id,
         signing_key,
+        swarm: args.agent.as_ref().map_or_else(Vec::new, |a| a.swarm.clone()),
+        start_at_unix_s: args.agent.as_ref().map(|a| a.start_at_unix_s),
     };
     if mission.vehicles.iter().any(|v| v.id == args.gcs_system_id) && !args.quiet {
         crate::say!(
@@ -72,12 +92,27 @@ pub fn run(args: &FlyArgs) -> Result<(), Failure> {
         } else {
             format!("external vehicles on {}", links.join(", "))
         };
-        crate::say!(
-            "quadform fly: {} ({} vehicles) on {where_}, {} Hz setpoints; Ctrl-C lands",
-            mission.name,
-            mission.vehicle_count(),
-            mission.control_rate_hz
-        );
+        match &args.agent {
+            None => crate::say!(
+                "quadform fly: {} ({} vehicles) on {where_}, {} Hz setpoints; Ctrl-C lands",
+                mission.name,
+                mission.vehicle_count(),
+                mission.control_rate_hz
+            ),
+            Some(a) => {
+                let swarm: Vec<String> = a.swarm.iter().map(ToString::to_string).collect();
+                let now_unix_s =
+                    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64());
+                crate::say!(
+                    "quadform agent: vehicle {} of {} on {}, swarm {}; the mission starts in {:.1} s; Ctrl-C lands it",
+                    a.id,
+                    mission.name,
+                    links.join(", "),
+                    swarm.join(", "),
+                    a.start_at_unix_s - now_unix_s
+                );
+            }
+        }
         if let Some(path) = &args.signing_key {
             crate::say!(
                 "  MAVLink 2 signing with the key in {}: everything sent is signed, unsigned telemetry refused",

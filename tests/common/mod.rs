@@ -6,6 +6,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicU16, Ordering};
 
+use nalgebra::Vector3;
+use quadform::metrics::formation_errors;
+use quadform::mission::Mission;
 use quadform_sim::link::PortPlan;
 
 /// A port plan whose every port is free now, distinct from every other test's.
@@ -129,3 +132,50 @@ id = 3
 position_m = [0.0, 2.0, 0.0]
 offset_m = [0.0, 1.5, 0.0]
 "#;
+
+/// A trajectory.csv as the formation error at each sample time: `(t, error)`, in file order.
+/// Rows are grouped by their `t` field; each time must hold every vehicle once.
+pub fn csv_errors(path: &Path, mission: &Mission) -> Vec<(f64, f64)> {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("read {}: {e}", path.display()));
+    let mut lines = text.lines();
+    assert_eq!(
+        lines.next(),
+        Some("t,id,x,y,z,vx,vy,vz,qw,qx,qy,qz,wx,wy,wz,thrust,ref_x,ref_y,ref_z"),
+        "{}: header",
+        path.display()
+    );
+    let n = mission.vehicle_count();
+    let offsets: Vec<Vector3<f64>> = mission.vehicles.iter().map(|v| v.offset_m).collect();
+    let mut out = Vec::new();
+    let mut current: Option<(String, Vec<Option<Vector3<f64>>>)> = None;
+    let finish = |t: &str, at: Vec<Option<Vector3<f64>>>, out: &mut Vec<(f64, f64)>| {
+        let positions: Vec<Vector3<f64>> = at
+            .iter()
+            .enumerate()
+            .map(|(i, p)| p.unwrap_or_else(|| panic!("{}: t = {t} has no row for vehicle {}", path.display(), i + 1)))
+            .collect();
+        let t: f64 = t.parse().unwrap_or_else(|e| panic!("{}: t = {t:?}: {e}", path.display()));
+        out.push((t, formation_errors(&positions, &offsets, mission.leader).0));
+    };
+    for (k, line) in lines.enumerate() {
+        let f: Vec<&str> = line.split(',').collect();
+        assert_eq!(f.len(), 19, "{} line {}: {line}", path.display(), k + 2);
+        let num = |j: usize| -> f64 {
+            f[j].parse().unwrap_or_else(|e| panic!("{} line {} column {}: {e}: {line}", path.display(), k + 2, j + 1))
+        };
+        let id: usize = f[1].parse().unwrap_or(0);
+        assert!((1..=n).contains(&id), "{} line {}: id {id}", path.display(), k + 2);
+        if current.as_ref().is_some_and(|(t, _)| t != f[0]) {
+            if let Some((t, at)) = current.take() {
+                finish(&t, at, &mut out);
+            }
+        }
+        let (_, at) = current.get_or_insert_with(|| (f[0].to_string(), vec![None; n]));
+        assert!(at[id - 1].is_none(), "{} line {}: vehicle {id} twice at t = {}", path.display(), k + 2, f[0]);
+        at[id - 1] = Some(Vector3::new(num(2), num(3), num(4)));
+    }
+    if let Some((t, at)) = current.take() {
+        finish(&t, at, &mut out);
+    }
+    out
+}
