@@ -131,7 +131,7 @@ fn a_session_flies_a_simulated_vehicle_through_offboard_and_its_failsafe() {
     assert!(b.session.armed() && b.session.offboard());
     let now_ms = (b.now_s * 1000.0) as u32;
     let (state, freshness) =
-        b.session.track.state_at(now_ms, None, &TrackLimits::default()).unwrap_or_else(|| panic!("no state"));
+        b.session.track.state_at(now_ms, &[], &TrackLimits::default()).unwrap_or_else(|| panic!("no state"));
     assert_eq!(freshness, Freshness::Fresh);
     assert!(state.position_m.z < -1.0, "climbed: z = {}", state.position_m.z);
 
@@ -154,7 +154,7 @@ fn commands_are_retried_over_a_lossy_uplink_and_given_up_on() {
     // Two lost sends: the third attempt gets through.
     b.drop_commands = 2;
     assert_eq!(b.command(MavCmd::MAV_CMD_NAV_LAND, [0.0; 7], None), CommandResult::Accepted);
-    // Every attempt lost: timed out after four.
+    // Every attempt lost: timed out after eight.
     b.drop_commands = 10;
     assert_eq!(b.command(MavCmd::MAV_CMD_NAV_LAND, [0.0; 7], None), CommandResult::TimedOut);
     // A refusal is reported as such: OFFBOARD without a stream.

@@ -28,7 +28,7 @@ use nalgebra::Vector3;
 use quadform_sim::RigidBodyState;
 use serde::Serialize;
 
-use super::session::{CommandResult, ParamWriteResult, VehicleSession};
+use super::session::{CommandResult, ParamWriteResult, VehicleSession, COMMAND_ATTEMPTS};
 use super::timesync::TimeSync;
 use super::track::{Freshness, TrackLimits};
 use super::wire::{set_attitude_target, ThrustScale};
@@ -66,6 +66,23 @@ pub struct CommanderConfig {
     pub track: TrackLimits,
     /// Turn off, on the commander's link, the streams it does not read (large swarms).
     pub trim_streams: bool,
+    /// How the state is predicted over the link's delay (latency compensation).
+    pub prediction: Prediction,
+}
+
+/// Latency compensation: how each vehicle's state is predicted to the instant its setpoint
+/// will reach it. Anything but the default is for measuring what compensation is worth.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Prediction {
+    /// Over the sample's age and the TIMESYNC one-way delay both ways, with every acceleration
+    /// commanded since the sample was taken (a Smith predictor).
+    #[default]
+    Commanded,
+    /// As `Commanded`, but with only the last acceleration commanded, held over the horizon.
+    LastCommand,
+    /// No delay estimate and no acceleration: the sample advanced by its velocity over the
+    /// time since it arrived (what a commander without TIMESYNC can do).
+    Off,
 }
 
 impl Default for CommanderConfig {
@@ -78,6 +95,7 @@ impl Default for CommanderConfig {
             telemetry_interval_us: 10_000.0,
             track: TrackLimits::default(),
             trim_streams: false,
+            prediction: Prediction::default(),
         }
     }
 }
@@ -97,6 +115,13 @@ impl CommanderConfig {
         c
     }
 }
+
+/// How much of the commanded accelerations is kept for prediction, s: more than the longest
+/// horizon (a stale sample, 0.5 s, plus a round trip clamped at 1 s).
+const COMMAND_HISTORY_S: f64 = 2.0;
+
+/// TIMESYNC exchanges before the vehicle's clock is read from its offset.
+const CLOCK_SAMPLES: usize = 4;
 
 /// Up to this many vehicles, telemetry is asked for at 100 Hz.
 pub const FULL_RATE_VEHICLES: usize = 32;
@@ -221,7 +246,9 @@ struct Slot<P> {
     scale: Option<ThrustScale>,
     gains: Gains,
     present: bool,
-    last_accel: Vector3<f64>,
+    /// The accelerations commanded, `(sent_s, accel)`, oldest first, over the last
+    /// [`COMMAND_HISTORY_S`].
+    commanded: Vec<(f64, Vector3<f64>)>,
     setpoints: u64,
     reads_sent: u8,
     last_read_s: f64,
@@ -253,6 +280,8 @@ pub struct Commander<P> {
     present_offsets: Vec<Vector3<f64>>,
     /// The last tick's commands (a buffer kept across ticks).
     commands: Vec<crate::control::VehicleCommand>,
+    /// Scratch: one vehicle's commanded accelerations as `(ago_s, accel)` for its prediction.
+    scratch_accel: Vec<(f64, Vector3<f64>)>,
     stage: Stage,
     stage_start_s: f64,
     phases: Vec<Phase>,
@@ -286,7 +315,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                 scale: None,
                 gains: Gains::Unknown,
                 present: true,
-                last_accel: Vector3::zeros(),
+                commanded: Vec::new(),
                 setpoints: 0,
                 reads_sent: 0,
                 last_read_s: f64::NEG_INFINITY,
@@ -310,6 +339,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             offsets: mission.vehicles.iter().map(|v| v.offset_m).collect(),
             states: mission.vehicles.iter().map(|v| v.initial_state).collect(),
             commands: Vec::with_capacity(n),
+            scratch_accel: Vec::new(),
             present_positions: Vec::with_capacity(n),
             present_offsets: Vec::with_capacity(n),
             timeline: TimelineRunner::new(
@@ -502,11 +532,20 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                     self.land_all(now_s);
                 } else if elapsed > 2.0 {
                     let external = self.external_leader();
+                    let stage_start_s = self.stage_start_s;
                     if let Some(id) = self
                         .slots
                         .iter()
                         .enumerate()
-                        .find(|(i, s)| s.present && !s.session.armed() && Some(*i) != external)
+                        // Disarmed by a heartbeat sent in this phase: over a lossy, jittery
+                        // link the last one heard may be from before the arming (a lost or
+                        // overtaken heartbeat), and that is no reason to land everyone.
+                        .find(|(i, s)| {
+                            s.present
+                                && !s.session.armed()
+                                && s.session.heartbeat.is_some_and(|h| h.received_s >= stage_start_s + 0.5)
+                                && Some(*i) != external
+                        })
                         .map(|(_, s)| s.session.system_id)
                     {
                         self.abort(now_s, format!("vehicle {id} disarmed in flight"));
@@ -681,7 +720,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                         } else {
                             s.gains = Gains::Done;
                         }
-                    } else if s.reads_sent >= 4 && now_s - s.last_read_s >= 0.5 {
+                    } else if s.reads_sent >= COMMAND_ATTEMPTS && now_s - s.last_read_s >= 0.5 {
                         notes.push((id, "has no QF_ATT_K3/QF_ATT_K4 (not a quadform vehicle): its own attitude controller flies, the mission's k3/k4 are not applied".to_string()));
                         s.gains = Gains::Done;
                     }
@@ -713,7 +752,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                     GAIN_PARAMS.into_iter().filter(|n| s.gains == Gains::Unknown && s.session.parameter(n).is_none()),
                 )
                 .collect();
-            if !missing.is_empty() && now_s - s.last_read_s >= 0.5 && s.reads_sent < 4 {
+            if !missing.is_empty() && now_s - s.last_read_s >= 0.5 && s.reads_sent < COMMAND_ATTEMPTS {
                 s.last_read_s = now_s;
                 s.reads_sent += 1;
                 for name in missing {
@@ -842,9 +881,29 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             }
             // Latency compensation: the state when this setpoint will arrive — the newest
             // sample advanced by its age here, its delay on the way in, and the way back out.
-            let one_way_s = s.timesync.one_way_s().unwrap_or(0.0).clamp(0.0, limits.stale_after_s);
-            let now_ms = s.session.vehicle_now_ms(now_s, 2.0 * one_way_s);
-            match now_ms.and_then(|t| s.session.track.state_at(t, Some(s.last_accel), &limits)) {
+            let prediction = self.config.prediction;
+            let one_way_s = match prediction {
+                Prediction::Off => 0.0,
+                _ => s.timesync.one_way_s().unwrap_or(0.0).clamp(0.0, limits.stale_after_s),
+            };
+            // The vehicle's clock from TIMESYNC once it rests on a few exchanges (the newest
+            // stamp's arrival jitters with the link), advanced by the way out.
+            let offset_s = s.timesync.vehicle_clock_offset_s().filter(|_| s.timesync.samples() >= CLOCK_SAMPLES);
+            let now_ms = match (prediction, offset_s) {
+                (Prediction::Off, _) | (_, None) => s.session.vehicle_now_ms(now_s, 2.0 * one_way_s),
+                (_, Some(offset_s)) => s.session.vehicle_now_ms_by_offset(now_s, offset_s, one_way_s),
+            };
+            self.scratch_accel.clear();
+            match prediction {
+                Prediction::Commanded => {
+                    self.scratch_accel.extend(s.commanded.iter().map(|&(sent_s, a)| (now_s - sent_s, a)));
+                }
+                Prediction::LastCommand => {
+                    self.scratch_accel.extend(s.commanded.last().map(|&(_, a)| (f64::INFINITY, a)));
+                }
+                Prediction::Off => {}
+            }
+            match now_ms.and_then(|t| s.session.track.state_at(t, &self.scratch_accel, &limits)) {
                 Some((mut state, f)) if f != Freshness::Stale => {
                     state.position_m += s.frame_shift_m;
                     self.states[i] = state;
@@ -946,7 +1005,14 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
         commands.extend_from_slice(self.controller.tick(&self.states, &leader_ref, self.mission.yaw_rad));
         let formation = self.stage == Stage::Formation;
         for (i, (s, c)) in self.slots.iter_mut().zip(&commands).enumerate() {
-            s.last_accel = c.accel_cmd_mps2;
+            let keep_from = s
+                .commanded
+                .iter()
+                .skip(1)
+                .position(|&(t, _)| t >= now_s - COMMAND_HISTORY_S)
+                .unwrap_or(s.commanded.len().saturating_sub(1));
+            s.commanded.drain(..keep_from);
+            s.commanded.push((now_s, c.accel_cmd_mps2));
             if Some(i) == external {
                 continue;
             }

@@ -18,8 +18,10 @@ use super::track::VehicleTrack;
 
 /// How long to wait for a COMMAND_ACK before resending, s (MAVSDK's default).
 pub const COMMAND_TIMEOUT_S: f64 = 0.5;
-/// How many times a command is sent before it counts as lost.
-pub const COMMAND_ATTEMPTS: u8 = 4;
+/// How many times a command is sent before it counts as lost. MAVSDK sends four; over a link
+/// that loses 20 % each way an attempt and its answer get through 64 % of the time, so four
+/// would lose 1.7 % of commands (a flight of five vehicles fails one in six), eight 0.03 %.
+pub const COMMAND_ATTEMPTS: u8 = 8;
 
 /// What became of a command.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -302,6 +304,17 @@ impl VehicleSession {
         let (t_ms, at_s) = self.clock?;
         let ahead_s = (now_s - at_s + one_way_s).clamp(0.0, 3600.0);
         Some(t_ms.saturating_add((ahead_s * 1e3).round() as u32))
+    }
+
+    /// The vehicle's clock now, ms, from the TIMESYNC clock offset (`vehicle − commander`, s)
+    /// rather than from the newest stamp's arrival: over a jittery link that arrival carries
+    /// its own delay's jitter, the offset (from the window's fastest exchange) does not.
+    /// Advanced by `ahead_s`; never before the newest stamp. None before any telemetry.
+    pub fn vehicle_now_ms_by_offset(&self, now_s: f64, offset_s: f64, ahead_s: f64) -> Option<u32> {
+        let (newest_ms, _) = self.clock?;
+        let t_ms = ((now_s + offset_s + ahead_s) * 1e3).round();
+        let t_ms = if t_ms.is_finite() { t_ms.clamp(0.0, f64::from(u32::MAX)) as u32 } else { newest_ms };
+        Some(t_ms.max(newest_ms))
     }
 
     /// Push what is due at `now_s` (a command's first send or a resend, a parameter write) into `out`.

@@ -4,9 +4,17 @@
 //! Position and velocity come from `LOCAL_POSITION_NED`, attitude and body rates from
 //! `ATTITUDE_QUATERNION`, each stamped with the vehicle's `time_boot_ms`. The control tick
 //! needs one [`RigidBodyState`] "now": [`VehicleTrack::state_at`] extrapolates the position
-//! with the last velocity (and the acceleration last commanded, if given) when the newest
-//! sample is a little old, and says how old it is, so that the caller can drop a vehicle whose
-//! link has gone quiet. Pure: times are passed in, in the vehicle's clock.
+//! with the last velocity and the accelerations commanded since the sample was taken, and says
+//! how old it is, so that the caller can drop a vehicle whose link has gone quiet. Pure: times
+//! are passed in, in the vehicle's clock.
+//!
+//! **Why the commanded accelerations, all of them.** Over a delayed link the sample is a round
+//! trip and a tick old when the setpoint it feeds reaches the vehicle (150 ms at 50 ms each
+//! way); in that time the vehicle flew every setpoint already sent and not yet seen in its
+//! telemetry. Integrating that history (a Smith predictor, with the vehicle's response to an
+//! acceleration command taken as immediate) takes the delay out of the position loop; with the
+//! last command alone the loop rings at 50 ms each way (docs/commander.md, "Latency
+//! compensation").
 
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use quadform_sim::RigidBodyState;
@@ -79,10 +87,14 @@ impl VehicleTrack {
 
     /// The state at vehicle time `now_ms`, predicted from the newest samples, and how fresh
     /// it is (by the older of position and attitude). None until both have arrived.
+    ///
+    /// `commanded` is the accelerations commanded, oldest first, each `(ago_s, accel)`: it acts
+    /// from `ago_s` before `now_ms` until the next one starts (the oldest also before its start;
+    /// none: no acceleration). A non-finite acceleration counts as zero.
     pub fn state_at(
         &self,
         now_ms: u32,
-        accel_mps2: Option<Vector3<f64>>,
+        commanded: &[(f64, Vector3<f64>)],
         limits: &TrackLimits,
     ) -> Option<(RigidBodyState, Freshness)> {
         let (tp, p, v) = self.position?;
@@ -99,13 +111,44 @@ impl VehicleTrack {
         };
         // Extrapolate over at most the prediction horizon: beyond it the caller stops flying on it.
         let h = age_p.min(limits.stale_after_s);
-        let a = accel_mps2.filter(|a| a.iter().all(|x| x.is_finite())).unwrap_or_else(Vector3::zeros);
-        let position_m = p + v * h + a * (0.5 * h * h);
-        let velocity_mps = v + a * h;
+        let (position_m, velocity_mps) = advance(p, v, h, commanded);
         let hq = age_q.min(limits.stale_after_s);
         let attitude = q * UnitQuaternion::from_scaled_axis(w * hq);
         Some((RigidBodyState { position_m, velocity_mps, attitude, body_rate_radps: w }, freshness))
     }
+}
+
+/// Position and velocity `h` seconds on under the piecewise-constant accelerations `commanded`
+/// (see [`VehicleTrack::state_at`]), ending at the prediction instant.
+fn advance(
+    mut p: Vector3<f64>,
+    mut v: Vector3<f64>,
+    h: f64,
+    commanded: &[(f64, Vector3<f64>)],
+) -> (Vector3<f64>, Vector3<f64>) {
+    let finite = |a: &Vector3<f64>| if a.iter().all(|x| x.is_finite()) { *a } else { Vector3::zeros() };
+    let mut a = commanded.first().map_or_else(Vector3::zeros, |(_, a)| finite(a));
+    // t runs from -h (the sample) to 0 (the prediction instant).
+    let mut t = -h;
+    let mut fly = |d: f64, a: &Vector3<f64>, p: &mut Vector3<f64>, v: &mut Vector3<f64>| {
+        if d > 0.0 {
+            *p += *v * d + a * (0.5 * d * d);
+            *v += a * d;
+        }
+    };
+    for (ago_s, next) in commanded {
+        let start = (-ago_s).min(0.0);
+        if start > t {
+            fly(start - t, &a, &mut p, &mut v);
+            t = start;
+        }
+        if t >= 0.0 {
+            break;
+        }
+        a = finite(next);
+    }
+    fly(-t, &a, &mut p, &mut v);
+    (p, v)
 }
 
 #[cfg(test)]
@@ -115,11 +158,11 @@ mod tests {
     #[test]
     fn nothing_until_both_halves_arrive() {
         let mut t = VehicleTrack::new();
-        assert!(t.state_at(0, None, &TrackLimits::default()).is_none());
+        assert!(t.state_at(0, &[], &TrackLimits::default()).is_none());
         t.on_local_position(10, [1.0, 2.0, -3.0], [0.0; 3]);
-        assert!(t.state_at(10, None, &TrackLimits::default()).is_none());
+        assert!(t.state_at(10, &[], &TrackLimits::default()).is_none());
         t.on_attitude(10, [1.0, 0.0, 0.0, 0.0], [0.0; 3]);
-        let (s, f) = t.state_at(10, None, &TrackLimits::default()).unwrap_or_else(|| panic!("no state"));
+        let (s, f) = t.state_at(10, &[], &TrackLimits::default()).unwrap_or_else(|| panic!("no state"));
         assert_eq!(f, Freshness::Fresh);
         assert_eq!(s.position_m, Vector3::new(1.0, 2.0, -3.0));
     }
@@ -130,13 +173,13 @@ mod tests {
         t.on_local_position(1000, [0.0, 0.0, -5.0], [2.0, 0.0, 0.0]);
         t.on_attitude(1000, [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0]);
         let l = TrackLimits::default();
-        let (s, f) = t.state_at(1200, Some(Vector3::new(0.0, 1.0, 0.0)), &l).unwrap_or_else(|| panic!());
+        let (s, f) = t.state_at(1200, &[(1.0, Vector3::new(0.0, 1.0, 0.0))], &l).unwrap_or_else(|| panic!());
         assert_eq!(f, Freshness::Predicted);
         assert!((s.position_m - Vector3::new(0.4, 0.02, -5.0)).norm() < 1e-9, "{:?}", s.position_m);
         assert!((s.velocity_mps - Vector3::new(2.0, 0.2, 0.0)).norm() < 1e-9);
         let (_, _, yaw) = s.attitude.euler_angles();
         assert!((yaw - 0.2).abs() < 1e-9, "yaw advanced by the body rate: {yaw}");
-        assert_eq!(t.state_at(2000, None, &l).map(|(_, f)| f), Some(Freshness::Stale));
+        assert_eq!(t.state_at(2000, &[], &l).map(|(_, f)| f), Some(Freshness::Stale));
     }
 
     #[test]
@@ -146,12 +189,31 @@ mod tests {
         t.on_local_position(400, [9.0, 9.0, 9.0], [0.0; 3]); // older: ignored
         t.on_local_position(600, [f32::NAN, 0.0, 0.0], [0.0; 3]); // not finite: ignored
         t.on_attitude(500, [0.5, 0.5, 0.5, 0.6], [0.0; 3]); // not unit: ignored
-        assert!(t.state_at(500, None, &TrackLimits::default()).is_none());
+        assert!(t.state_at(500, &[], &TrackLimits::default()).is_none());
         t.on_attitude(500, [1.0, 0.0, 0.0, 0.0], [0.0; 3]);
         let (s, _) = t
-            .state_at(500, Some(Vector3::new(f64::NAN, 0.0, 0.0)), &TrackLimits::default())
+            .state_at(500, &[(1.0, Vector3::new(f64::NAN, 0.0, 0.0))], &TrackLimits::default())
             .unwrap_or_else(|| panic!());
         assert_eq!(s.position_m, Vector3::new(1.0, 1.0, 1.0));
         assert!(s.is_finite());
+    }
+
+    #[test]
+    fn the_commanded_accelerations_since_the_sample_are_integrated_piecewise() {
+        let mut t = VehicleTrack::new();
+        t.on_local_position(1000, [0.0, 0.0, 0.0], [1.0, 0.0, 0.0]);
+        t.on_attitude(1000, [1.0, 0.0, 0.0, 0.0], [0.0; 3]);
+        let l = TrackLimits::default();
+        // 0.2 s on: +2 m/s² x from 0.3 s ago (before the sample), then -2 from 0.1 s ago.
+        let history = [(0.3, Vector3::new(2.0, 0.0, 0.0)), (0.1, Vector3::new(-2.0, 0.0, 0.0))];
+        let (s, _) = t.state_at(1200, &history, &l).unwrap_or_else(|| panic!());
+        // First 0.1 s at +2: v 1.2, x 0.11; then 0.1 s at -2: v 1.0, x 0.11 + 0.12 - 0.01.
+        assert!((s.velocity_mps.x - 1.0).abs() < 1e-9, "{}", s.velocity_mps.x);
+        assert!((s.position_m.x - 0.22).abs() < 1e-9, "{}", s.position_m.x);
+        // A command younger than the horizon's end (ago 0) changes nothing.
+        let (s2, _) = t
+            .state_at(1200, &[(0.3, Vector3::new(2.0, 0.0, 0.0)), (0.0, Vector3::new(9.0, 0.0, 0.0))], &l)
+            .unwrap_or_else(|| panic!());
+        assert!((s2.position_m.x - (0.2 + 0.04)).abs() < 1e-9, "{}", s2.position_m.x);
     }
 }
