@@ -6,12 +6,19 @@
 //! [`Commander::step`] and encodes what it says to send; the vehicles step at their physics rate
 //! in between. [`InProcess::tick_work_s`] is the wall time of that work per tick, which is the
 //! commander's cost without the operating system's.
+//!
+//! With [`InProcess::with_link_impairment`] every vehicle's link is impaired both ways
+//! (`quadform_sim::link::impair`: loss, delay, jitter, duplication, reordering, seeded per
+//! vehicle and direction): each frame is a datagram, submitted when it is sent and delivered
+//! at the first physics step at or after it is due, so a seed gives the same flight every
+//! time. `quadform simulate --link-*` flies through this, and so do the latency tests.
 
 use std::time::Instant;
 
 use mavlink::MavHeader;
 use quadform_sim::autopilot::Autopilot;
 use quadform_sim::link::codec::{decode_datagram, encode, Inbound};
+use quadform_sim::link::impair::{Direction, Impairment, LinkImpairment, LinkStats};
 use quadform_sim::link::{GeoPoint, LinkKind, Outgoing, VehicleNode};
 use quadform_sim::AttitudeGains;
 
@@ -44,6 +51,14 @@ pub struct InProcess {
     commands: Vec<(usize, mavlink::dialects::common::MavMessage)>,
     bytes: Vec<u8>,
     out: Vec<Outgoing>,
+    impaired: Option<Impaired>,
+}
+
+/// Each vehicle's link, impaired both ways.
+struct Impaired {
+    uplink: Vec<Impairment<Vec<u8>>>,
+    downlink: Vec<Impairment<Vec<u8>>>,
+    due: Vec<Vec<u8>>,
 }
 
 /// The mission's vehicles as simulated MAVLink vehicles, each with attitude gains `gains`.
@@ -81,13 +96,60 @@ impl InProcess {
             commands: Vec::new(),
             bytes: Vec::new(),
             out: Vec::new(),
+            impaired: None,
         }
+    }
+
+    /// Impair every vehicle's link both ways with `link` (nothing changes when it impairs
+    /// nothing).
+    pub fn with_link_impairment(mut self, link: &LinkImpairment) -> Self {
+        let n = self.nodes.len();
+        self.impaired = (!link.is_none()).then(|| Impaired {
+            uplink: (0..n).map(|i| link.for_vehicle(i, Direction::Uplink)).collect(),
+            downlink: (0..n).map(|i| link.for_vehicle(i, Direction::Downlink)).collect(),
+            due: Vec::new(),
+        });
+        self
+    }
+
+    /// What the impairment did so far, summed over the vehicles (None: not impaired).
+    pub fn link_stats(&self) -> Option<LinkStats> {
+        self.impaired.as_ref().map(|imp| {
+            let mut s = LinkStats::default();
+            imp.uplink.iter().for_each(|u| s.uplink.add(&u.stats()));
+            imp.downlink.iter().for_each(|d| s.downlink.add(&d.stats()));
+            s
+        })
     }
 
     fn collect(&mut self, i: usize) {
         for o in self.out.drain(..) {
             if o.link == LinkKind::Offboard && !self.silent[i] {
-                self.inbox.push((i, self.now_s, o.bytes));
+                match &mut self.impaired {
+                    Some(imp) => imp.downlink[i].submit(self.now_s, o.bytes),
+                    None => self.inbox.push((i, self.now_s, o.bytes)),
+                }
+            }
+        }
+    }
+
+    /// Deliver what the impaired links have due now: frames to the vehicles, telemetry to the
+    /// commander's inbox.
+    fn deliver_due(&mut self) {
+        let Some(imp) = &mut self.impaired else { return };
+        for i in 0..self.nodes.len() {
+            imp.downlink[i].drain_due(self.now_s, &mut imp.due);
+            for bytes in imp.due.drain(..) {
+                self.inbox.push((i, self.now_s, bytes));
+            }
+            imp.uplink[i].drain_due(self.now_s, &mut imp.due);
+            for bytes in imp.due.drain(..) {
+                self.nodes[i].on_datagram(self.now_s, LinkKind::Offboard, GCS, &bytes, &mut self.out);
+                for o in self.out.drain(..) {
+                    if o.link == LinkKind::Offboard && !self.silent[i] {
+                        imp.downlink[i].submit(self.now_s, o.bytes);
+                    }
+                }
             }
         }
     }
@@ -124,11 +186,16 @@ impl InProcess {
                 if self.silent[i] {
                     continue;
                 }
+                if let Some(imp) = &mut self.impaired {
+                    imp.uplink[i].submit(self.now_s, bytes);
+                    continue;
+                }
                 self.nodes[i].on_datagram(self.now_s, LinkKind::Offboard, GCS, &bytes, &mut self.out);
                 self.collect(i);
             }
             result = Some(step);
         }
+        self.deliver_due();
         for i in 0..self.nodes.len() {
             self.nodes[i].step(self.now_s, self.dt_s);
             self.ever_armed[i] |= self.nodes[i].autopilot.armed();
@@ -138,6 +205,7 @@ impl InProcess {
             self.nodes[i].telemetry(self.now_s, &mut self.out);
             self.collect(i);
         }
+        self.deliver_due();
         result
     }
 
