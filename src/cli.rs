@@ -85,6 +85,8 @@ pub struct SimArgs {
     /// Stop after this much simulated time [default: run until Ctrl-C].
     #[arg(long, value_name = "S")]
     pub duration_s: Option<f64>,
+    #[command(flatten)]
+    pub link: LinkArgs,
     /// Fault injection: these vehicles (system ids) fail a preflight check, as a PX4 vehicle with
     /// an uncalibrated sensor does: every arm request is refused (TEMPORARILY_REJECTED, with a
     /// STATUSTEXT "Arming denied: …"), forced or not, and SYS_STATUS shows the pre-arm check unhealthy.
@@ -120,9 +122,136 @@ pub struct SimulateArgs {
     /// Override the mission's physics step, in seconds (e.g. 0.0005 to check convergence).
     #[arg(long, value_name = "S")]
     pub physics_dt_s: Option<f64>,
+    /// With any of these, the mission is flown by the real commander and simulated MAVLink
+    /// vehicles in one process on simulated time (as `fly` flies it), through the impaired
+    /// link: deterministic for a seed.
+    #[command(flatten)]
+    pub link: LinkArgs,
     /// Print nothing but errors.
     #[arg(long, short)]
     pub quiet: bool,
+}
+
+/// Link impairment, shared by `sim`, `fly` (its embedded simulator) and `simulate` (which then
+/// flies the commander and the vehicles in-process): `--link-*` for both directions,
+/// `--uplink-*` (to the vehicles) and `--downlink-*` (from them) to override one direction.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct LinkArgs {
+    /// Probability that a datagram is lost, both directions (0–1).
+    #[arg(long, value_name = "P", help_heading = "Link impairment")]
+    pub link_loss: Option<f64>,
+    /// Delay added to every datagram, both directions, ms.
+    #[arg(long, value_name = "MS", help_heading = "Link impairment")]
+    pub link_delay_ms: Option<f64>,
+    /// Jitter: the delay is uniform in delay ± this, both directions, ms (at most the delay).
+    #[arg(long, value_name = "MS", help_heading = "Link impairment")]
+    pub link_jitter_ms: Option<f64>,
+    /// Probability that a datagram is delivered twice, both directions (0–1).
+    #[arg(long, value_name = "P", help_heading = "Link impairment")]
+    pub link_duplicate: Option<f64>,
+    /// Probability that a datagram is held back (2 × jitter + 20 ms) so that later ones overtake
+    /// it, both directions (0–1).
+    #[arg(long, value_name = "P", help_heading = "Link impairment")]
+    pub link_reorder: Option<f64>,
+    /// Seed of the impairment (each vehicle and direction draws its own stream from it).
+    #[arg(long, value_name = "N", help_heading = "Link impairment")]
+    pub link_seed: Option<u64>,
+    /// --link-loss, to the vehicles only.
+    #[arg(long, value_name = "P", help_heading = "Link impairment")]
+    pub uplink_loss: Option<f64>,
+    /// --link-delay-ms, to the vehicles only.
+    #[arg(long, value_name = "MS", help_heading = "Link impairment")]
+    pub uplink_delay_ms: Option<f64>,
+    /// --link-jitter-ms, to the vehicles only.
+    #[arg(long, value_name = "MS", help_heading = "Link impairment")]
+    pub uplink_jitter_ms: Option<f64>,
+    /// --link-duplicate, to the vehicles only.
+    #[arg(long, value_name = "P", help_heading = "Link impairment")]
+    pub uplink_duplicate: Option<f64>,
+    /// --link-reorder, to the vehicles only.
+    #[arg(long, value_name = "P", help_heading = "Link impairment")]
+    pub uplink_reorder: Option<f64>,
+    /// --link-loss, from the vehicles only.
+    #[arg(long, value_name = "P", help_heading = "Link impairment")]
+    pub downlink_loss: Option<f64>,
+    /// --link-delay-ms, from the vehicles only.
+    #[arg(long, value_name = "MS", help_heading = "Link impairment")]
+    pub downlink_delay_ms: Option<f64>,
+    /// --link-jitter-ms, from the vehicles only.
+    #[arg(long, value_name = "MS", help_heading = "Link impairment")]
+    pub downlink_jitter_ms: Option<f64>,
+    /// --link-duplicate, from the vehicles only.
+    #[arg(long, value_name = "P", help_heading = "Link impairment")]
+    pub downlink_duplicate: Option<f64>,
+    /// --link-reorder, from the vehicles only.
+    #[arg(long, value_name = "P", help_heading = "Link impairment")]
+    pub downlink_reorder: Option<f64>,
+}
+
+/// The default `--link-seed`.
+pub const DEFAULT_LINK_SEED: u64 = 1;
+
+impl LinkArgs {
+    /// Whether any `--link-*`, `--uplink-*` or `--downlink-*` option was given.
+    pub fn any(&self) -> bool {
+        [
+            self.link_loss,
+            self.link_delay_ms,
+            self.link_jitter_ms,
+            self.link_duplicate,
+            self.link_reorder,
+            self.uplink_loss,
+            self.uplink_delay_ms,
+            self.uplink_jitter_ms,
+            self.uplink_duplicate,
+            self.uplink_reorder,
+            self.downlink_loss,
+            self.downlink_delay_ms,
+            self.downlink_jitter_ms,
+            self.downlink_duplicate,
+            self.downlink_reorder,
+        ]
+        .iter()
+        .any(Option::is_some)
+            || self.link_seed.is_some()
+    }
+
+    /// The impairment these options describe, checked: probabilities in [0, 1], delays finite
+    /// and ≥ 0, jitter at most the delay (so that no delay is ever negative).
+    pub fn impairment(&self) -> Result<quadform_sim::link::impair::LinkImpairment, String> {
+        use quadform_sim::link::impair::ImpairConfig;
+        let one = |flag: &str, loss, delay_ms, jitter_ms, duplicate, reorder| -> Result<ImpairConfig, String> {
+            let pick = |own: Option<f64>, both: Option<f64>| own.or(both).unwrap_or(0.0);
+            let c = ImpairConfig {
+                loss_probability: pick(loss, self.link_loss),
+                delay_s: pick(delay_ms, self.link_delay_ms) * 1e-3,
+                jitter_s: pick(jitter_ms, self.link_jitter_ms) * 1e-3,
+                duplicate_probability: pick(duplicate, self.link_duplicate),
+                reorder_probability: pick(reorder, self.link_reorder),
+            };
+            c.validate(flag).map_err(|e| format!("{e} (--link-*/--{flag}-* options)"))?;
+            Ok(c)
+        };
+        Ok(quadform_sim::link::impair::LinkImpairment {
+            uplink: one(
+                "uplink",
+                self.uplink_loss,
+                self.uplink_delay_ms,
+                self.uplink_jitter_ms,
+                self.uplink_duplicate,
+                self.uplink_reorder,
+            )?,
+            downlink: one(
+                "downlink",
+                self.downlink_loss,
+                self.downlink_delay_ms,
+                self.downlink_jitter_ms,
+                self.downlink_duplicate,
+                self.downlink_reorder,
+            )?,
+            seed: self.link_seed.unwrap_or(DEFAULT_LINK_SEED),
+        })
+    }
 }
 
 /// The port plan options shared by `sim` and `fly`.
@@ -190,6 +319,9 @@ pub struct FlyArgs {
     /// naming the missing ones), s.
     #[arg(long, default_value_t = 15.0, value_name = "S")]
     pub preflight_timeout_s: f64,
+    /// Impair the embedded simulator's links (not allowed with --external or --connect).
+    #[command(flatten)]
+    pub link: LinkArgs,
     #[command(flatten)]
     pub ports: PortArgs,
     /// Print nothing but errors.

@@ -13,6 +13,14 @@
 //! report counts them, which is how real-time operation is measured (docs/performance.md).
 //! The loop may run up to [`LEAD`] (5 ms) ahead of the wall clock, so that a late wake-up from
 //! `sleep` does not make the following ticks miss their slots.
+//!
+//! With [`FleetOptions::link`] set, every vehicle's traffic is impaired on the physics thread,
+//! on simulated time (`link/impair.rs`): a datagram that arrives is submitted to the vehicle's
+//! uplink impairment and handed to the vehicle at the first tick it is due; every frame the
+//! vehicle sends is submitted to its downlink impairment before the sending thread packs what
+//! is due into datagrams (so the unit impaired is the frame as the vehicle sent it, one
+//! datagram each before packing). Both links (offboard and ground station) share a vehicle's
+//! two streams: a ground station sees the same radio as the commander.
 
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -20,6 +28,7 @@ use std::sync::mpsc;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use crate::link::impair::{Direction, Impairment, LinkImpairment, LinkStats};
 use crate::link::{LinkKind, Outgoing, PortPlan, VehicleNode};
 
 /// How far the physics may run ahead of the wall clock. An inbound message is applied at most
@@ -39,6 +48,8 @@ pub struct FleetOptions {
     pub physics_dt_s: f64,
     /// Stop on Ctrl-C (not when embedded in a commander that lands the vehicles first).
     pub handle_ctrl_c: bool,
+    /// Impair every vehicle's links (nothing, by default).
+    pub link: LinkImpairment,
 }
 
 impl Default for FleetOptions {
@@ -49,6 +60,7 @@ impl Default for FleetOptions {
             duration_s: None,
             physics_dt_s: 0.001,
             handle_ctrl_c: true,
+            link: LinkImpairment::default(),
         }
     }
 }
@@ -78,6 +90,8 @@ pub struct FleetReport {
     pub frames_out: u64,
     /// Datagrams the OS refused to send.
     pub send_errors: u64,
+    /// What the link impairment did, summed over the vehicles (None: not impaired).
+    pub link: Option<LinkStats>,
 }
 
 impl FleetReport {
@@ -91,6 +105,7 @@ impl FleetReport {
     }
 }
 
+#[derive(Clone)]
 struct Arrival {
     vehicle: usize,
     link: LinkKind,
@@ -169,6 +184,12 @@ pub fn run(mut nodes: Vec<VehicleNode>, options: FleetOptions, stop: Arc<AtomicB
     let mut out: Vec<Outgoing> = Vec::with_capacity(4096);
     let mut tick: u64 = 0;
     let mut next_log_s = 10.0;
+    let mut impaired = (!options.link.is_none()).then(|| Impaired {
+        uplink: (0..n).map(|i| options.link.for_vehicle(i, Direction::Uplink)).collect(),
+        downlink: (0..n).map(|i| options.link.for_vehicle(i, Direction::Downlink)).collect(),
+        arrivals: Vec::new(),
+        staged: Vec::new(),
+    });
     let mut deadline = started;
     while !stop.load(Ordering::Relaxed) {
         let now_s = tick as f64 * dt;
@@ -176,10 +197,30 @@ pub fn run(mut nodes: Vec<VehicleNode>, options: FleetOptions, stop: Arc<AtomicB
             break;
         }
         let mut batch = Vec::with_capacity(256);
-        while let Ok(a) = rx.try_recv() {
+        let mut deliver = |a: Arrival, out: &mut Vec<Outgoing>, batch: &mut Vec<Datagram>| {
             if let Some(node) = nodes.get_mut(a.vehicle) {
-                node.on_datagram(now_s, a.link, a.from, &a.bytes, &mut out);
-                address(a.vehicle, &remotes, node, &mut out, &mut batch);
+                node.on_datagram(now_s, a.link, a.from, &a.bytes, out);
+                address(a.vehicle, &remotes, node, out, batch);
+            }
+        };
+        match &mut impaired {
+            None => {
+                while let Ok(a) = rx.try_recv() {
+                    deliver(a, &mut out, &mut batch);
+                }
+            }
+            Some(imp) => {
+                while let Ok(a) = rx.try_recv() {
+                    if let Some(up) = imp.uplink.get_mut(a.vehicle) {
+                        up.submit(now_s, a);
+                    }
+                }
+                for up in &mut imp.uplink {
+                    up.drain_due(now_s, &mut imp.arrivals);
+                    for a in imp.arrivals.drain(..) {
+                        deliver(a, &mut out, &mut batch);
+                    }
+                }
             }
         }
         for node in &mut nodes {
@@ -190,6 +231,18 @@ pub fn run(mut nodes: Vec<VehicleNode>, options: FleetOptions, stop: Arc<AtomicB
         for (i, node) in nodes.iter_mut().enumerate() {
             node.telemetry(now_s, &mut out);
             address(i, &remotes, node, &mut out, &mut batch);
+        }
+        if let Some(imp) = &mut impaired {
+            for d in batch.drain(..) {
+                if let Some(down) = imp.downlink.get_mut(d.vehicle) {
+                    down.submit(now_s, d);
+                }
+            }
+            // Vehicle by vehicle, so that the sender still packs each vehicle's frames together.
+            for down in &mut imp.downlink {
+                down.drain_due(now_s, &mut imp.staged);
+                batch.append(&mut imp.staged);
+            }
         }
         if !batch.is_empty() && batches.send(batch).is_err() {
             return Err("the sending thread stopped".to_string());
@@ -232,6 +285,12 @@ pub fn run(mut nodes: Vec<VehicleNode>, options: FleetOptions, stop: Arc<AtomicB
         (Some(a), Some(b)) => Some(b - a),
         _ => None,
     };
+    report.link = impaired.as_ref().map(|imp| {
+        let mut stats = LinkStats::default();
+        imp.uplink.iter().for_each(|u| stats.uplink.add(&u.stats()));
+        imp.downlink.iter().for_each(|d| stats.downlink.add(&d.stats()));
+        stats
+    });
     for node in &nodes {
         report.frames_in += node.stats.frames_in;
         report.dropped_in += node.stats.dropped_in;
@@ -240,7 +299,16 @@ pub fn run(mut nodes: Vec<VehicleNode>, options: FleetOptions, stop: Arc<AtomicB
     Ok(report)
 }
 
+/// Every vehicle's links, impaired both ways, and the buffers that move what is due.
+struct Impaired {
+    uplink: Vec<Impairment<Arrival>>,
+    downlink: Vec<Impairment<Datagram>>,
+    arrivals: Vec<Arrival>,
+    staged: Vec<Datagram>,
+}
+
 /// One datagram for the sending thread.
+#[derive(Clone)]
 struct Datagram {
     vehicle: usize,
     link: LinkKind,

@@ -20,6 +20,7 @@ use std::time::{Duration, Instant};
 use mavlink::MavHeader;
 use quadform_sim::fleet::{self, FleetOptions};
 use quadform_sim::link::codec::{decode_datagram, encode, Inbound};
+use quadform_sim::link::impair::{LinkImpairment, LinkStats};
 use quadform_sim::link::{GeoPoint, PortPlan};
 
 use super::embedded::mission_nodes;
@@ -46,6 +47,8 @@ pub struct FlyOptions {
     pub connect: Vec<Endpoint>,
     /// The commander's own MAVLink system id (255, as QGroundControl and MAVProxy use).
     pub gcs_system_id: u8,
+    /// Impair the embedded simulator's links (both of each vehicle's, both ways).
+    pub link: LinkImpairment,
 }
 
 /// The commander's component id: MAV_COMP_ID_MISSIONPLANNER, as ground stations use.
@@ -75,6 +78,8 @@ pub struct Outcome {
     pub failure: Option<String>,
     /// The shell's own figures.
     pub stats: ShellStats,
+    /// What the embedded simulator's link impairment did (None: not impaired).
+    pub link: Option<LinkStats>,
 }
 
 /// Fly `mission`. `stop` asks for a landing (a second request is the caller's to handle).
@@ -86,7 +91,8 @@ pub fn fly(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> Re
     let fleet = if options.embedded {
         let nodes = mission_nodes(mission, GeoPoint::default());
         // The commander handles Ctrl-C (it lands the vehicles); the embedded fleet must not.
-        let fleet_options = FleetOptions { ports: options.ports, handle_ctrl_c: false, ..FleetOptions::default() };
+        let fleet_options =
+            FleetOptions { ports: options.ports, handle_ctrl_c: false, link: options.link, ..FleetOptions::default() };
         let s = fleet_stop.clone();
         Some(std::thread::spawn(move || fleet::run(nodes, fleet_options, s)))
     } else {
@@ -100,11 +106,15 @@ pub fn fly(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> Re
         .enable_time()
         .build()
         .map_err(|e| format!("cannot start the commander's runtime: {e}"))?;
-    let result = runtime.block_on(run(mission, options, stop));
+    let mut result = runtime.block_on(run(mission, options, stop));
     fleet_stop.store(true, Ordering::Relaxed);
     if let Some(f) = fleet {
         match f.join() {
-            Ok(Ok(_)) => {}
+            Ok(Ok(report)) => {
+                if let Ok(outcome) = &mut result {
+                    outcome.link = report.link;
+                }
+            }
             Ok(Err(e)) => return Err(format!("the embedded simulator failed: {e}")),
             Err(_) => return Err("the embedded simulator crashed".to_string()),
         }
@@ -219,5 +229,5 @@ async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> 
     }
     stats.dropped = links.dropped();
     let (flight, failure) = commander.finish(started.elapsed().as_secs_f64());
-    Ok(Outcome { flight, failure, stats })
+    Ok(Outcome { flight, failure, stats, link: None })
 }

@@ -130,7 +130,7 @@ fn advance(
     let mut a = commanded.first().map_or_else(Vector3::zeros, |(_, a)| finite(a));
     // t runs from -h (the sample) to 0 (the prediction instant).
     let mut t = -h;
-    let mut fly = |d: f64, a: &Vector3<f64>, p: &mut Vector3<f64>, v: &mut Vector3<f64>| {
+    let fly = |d: f64, a: &Vector3<f64>, p: &mut Vector3<f64>, v: &mut Vector3<f64>| {
         if d > 0.0 {
             *p += *v * d + a * (0.5 * d * d);
             *v += a * d;

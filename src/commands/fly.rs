@@ -32,16 +32,24 @@ pub fn run(args: &FlyArgs) -> Result<(), Failure> {
             args.preflight_timeout_s
         )));
     }
+    let link = args.link.impairment().map_err(Failure::input)?;
+    let embedded = !args.external && args.connect.is_empty();
+    if args.link.any() && !embedded {
+        return Err(Failure::input(
+            "--link-* impairs the embedded simulator's links; with --external or --connect the links are real (impair them with `quadform sim --link-*`)",
+        ));
+    }
     let config =
         CommanderConfig { preflight_timeout_s: args.preflight_timeout_s, ..CommanderConfig::for_mission(&mission) };
     let options = FlyOptions {
         ports,
-        embedded: !args.external && args.connect.is_empty(),
+        embedded,
         quiet: args.quiet,
         log: args.log.clone(),
         config,
         connect: args.connect.clone(),
         gcs_system_id: args.gcs_system_id,
+        link,
     };
     if mission.vehicles.iter().any(|v| v.id == args.gcs_system_id) && !args.quiet {
         crate::say!(
@@ -73,6 +81,10 @@ pub fn run(args: &FlyArgs) -> Result<(), Failure> {
     let summary = write_outputs(args, &mission, &outcome, wall)?;
     if !args.quiet {
         report(&summary);
+        if let Some(l) = outcome.link {
+            crate::say!("link        {}", crate::commands::sim::describe_link(&link));
+            crate::say!("            {l}");
+        }
     }
     match outcome.failure {
         Some(why) if why == STOPPED => Err(Failure::interrupted(format!("{why}; every vehicle landed and disarmed"))),

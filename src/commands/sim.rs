@@ -20,6 +20,7 @@ pub const PREFLIGHT_FAULT: &str = "accel 0 uncalibrated (injected)";
 
 pub fn run(args: &SimArgs) -> Result<(), Failure> {
     let ports = args.ports.plan().map_err(Failure::input)?;
+    let link = args.link.impairment().map_err(Failure::input)?;
     let home = GeoPoint { lat_deg: args.home_lat_deg, lon_deg: args.home_lon_deg, alt_m: args.home_alt_m };
     if !(home.lat_deg.abs() < 89.0 && home.lon_deg.abs() <= 180.0 && home.alt_m.is_finite()) {
         return Err(Failure::input("--home-lat-deg must be within ±89°, --home-lon-deg within ±180°"));
@@ -99,10 +100,18 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
             let ids: Vec<String> = args.fail_preflight.iter().map(u8::to_string).collect();
             crate::say!("  failing a preflight check (arming refused): vehicle {}", ids.join(", "));
         }
+        if !link.is_none() {
+            crate::say!("  link impaired: {}", describe_link(&link));
+        }
         crate::say!("  Ctrl-C stops.");
     }
-    let options =
-        FleetOptions { ports, speed_factor: args.speed_factor, duration_s: args.duration_s, ..FleetOptions::default() };
+    let options = FleetOptions {
+        ports,
+        speed_factor: args.speed_factor,
+        duration_s: args.duration_s,
+        link,
+        ..FleetOptions::default()
+    };
     let report = fleet::run(nodes, options, Arc::new(AtomicBool::new(false))).map_err(Failure::input)?;
     if !args.quiet {
         crate::say!(
@@ -125,6 +134,24 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
             report.frames_out,
             report.send_errors
         );
+        if let Some(l) = report.link {
+            crate::say!("link impairment: {l}");
+        }
     }
     Ok(())
+}
+
+/// One line for an impairment: each direction's loss, delay ± jitter, duplication, reordering.
+pub fn describe_link(link: &quadform_sim::link::impair::LinkImpairment) -> String {
+    let one = |c: &quadform_sim::link::impair::ImpairConfig| {
+        format!(
+            "loss {}, delay {} ± {} ms, duplicate {}, reorder {}",
+            c.loss_probability,
+            c.delay_s * 1e3,
+            c.jitter_s * 1e3,
+            c.duplicate_probability,
+            c.reorder_probability
+        )
+    };
+    format!("uplink {}; downlink {}; seed {}", one(&link.uplink), one(&link.downlink), link.seed)
 }

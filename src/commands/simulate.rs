@@ -1,4 +1,9 @@
 //! `quadform simulate MISSION [--out DIR] [--plot]`: lockstep run, then files.
+//!
+//! With any `--link-*` option the mission is flown instead as `fly` flies it — the real
+//! commander and simulated MAVLink vehicles, in one process on simulated time
+//! (`commander::inprocess`) — through the impaired link, so that a lossy, delayed flight is
+//! reproducible from its seed. Without them nothing here changes: lockstep, byte for byte.
 
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -48,6 +53,9 @@ pub fn run(args: &SimulateArgs) -> Result<(), Failure> {
         }
     };
 
+    if args.link.any() {
+        return run_linked(args, mission, &out_dir);
+    }
     let options =
         RunOptions { physics_dt_s: args.physics_dt_s, sample_rate_hz: args.sample_rate_hz, record_samples: true };
     let started = Instant::now();
@@ -149,4 +157,71 @@ fn print_report(s: &Summary, dir: &Path) {
     );
     crate::say!("run         {} vehicle-steps in {:.1} ms", s.vehicle_steps, s.wall_time_s * 1000.0);
     crate::say!("output      {}", dir.display());
+}
+
+/// The mission flown by the commander and simulated MAVLink vehicles in-process, on simulated
+/// time, through the link `args.link` describes; the outputs are fly's.
+fn run_linked(args: &SimulateArgs, mut mission: Mission, out_dir: &Path) -> Result<(), Failure> {
+    use crate::commander::flight::{CommanderConfig, Stage, STOPPED};
+    use crate::commander::inprocess::{nodes_for, InProcess};
+    use crate::commander::shell::ShellStats;
+    use crate::record::summary::CommanderSummary;
+
+    let link = args.link.impairment().map_err(Failure::input)?;
+    if mission.control_rate_hz > crate::commands::fly::MAX_RATE_HZ {
+        return Err(Failure::input(format!(
+            "{}: control_rate_hz = {} is more than the commander streams (at most {} Hz); --link-* flies the mission as quadform fly does",
+            args.mission.display(),
+            mission.control_rate_hz,
+            crate::commands::fly::MAX_RATE_HZ
+        )));
+    }
+    if let Some(dt) = args.physics_dt_s {
+        mission.physics_dt_s = dt;
+    }
+    if let Some(hz) = args.sample_rate_hz {
+        mission.sample_rate_hz = hz;
+    }
+    if !args.quiet {
+        crate::say!(
+            "quadform simulate: {} flown by the commander over in-process MAVLink, link {}",
+            mission.name,
+            crate::commands::sim::describe_link(&link)
+        );
+    }
+    let started = Instant::now();
+    let nodes = nodes_for(&mission, mission.vehicle_count(), mission.attitude_gains);
+    let swarm = InProcess::new(&mission, nodes, CommanderConfig::for_mission(&mission)).with_link_impairment(&link);
+    // Preflight, parameters and landing take their timeouts at most (15 + 10 + 90 s).
+    let max_s = mission.duration_s + 200.0;
+    let (flight, failure, swarm) = swarm
+        .run(max_s, |_| false)
+        .ok_or_else(|| Failure::run(format!("the flight did not end within {max_s:.0} s of simulated time")))?;
+    let wall = started.elapsed().as_secs_f64();
+    let stats = ShellStats {
+        tick_s: swarm.tick_work_s.iter().filter(|(stage, _)| *stage == Stage::Formation).map(|&(_, s)| s).collect(),
+        ..ShellStats::default()
+    };
+    let mut summary = Summary::new(&mission, &flight.result, wall);
+    summary.phases = flight.phases.clone();
+    summary.commander = Some(CommanderSummary::new(&flight, &stats, mission.control_rate_hz));
+    write_outputs(out_dir, &flight.result, &summary)?;
+    if args.plot && !flight.result.samples.is_empty() {
+        plot::draw(out_dir, &mission, &flight.result)
+            .map_err(|e| Failure::run(format!("drawing the figures failed: {e:#}")))?;
+    }
+    if !args.quiet {
+        print_report(&summary, out_dir);
+        for p in &summary.phases {
+            crate::say!("phase       {:<10} {:7.2} → {:7.2} s", p.name, p.start_s, p.end_s);
+        }
+        if let Some(l) = swarm.link_stats() {
+            crate::say!("link        {l}");
+        }
+    }
+    match failure {
+        Some(why) if why == STOPPED => Err(Failure::interrupted(why)),
+        Some(why) => Err(Failure::run(why)),
+        None => Ok(()),
+    }
 }
