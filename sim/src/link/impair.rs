@@ -311,10 +311,7 @@ pub struct LinkStats {
 impl std::fmt::Display for LinkStats {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let one = |s: &ImpairStats| {
-            format!(
-                "{} sent, {} lost, {} duplicated, {} reordered",
-                s.submitted, s.lost, s.duplicated, s.reordered
-            )
+            format!("{} sent, {} lost, {} duplicated, {} reordered", s.submitted, s.lost, s.duplicated, s.reordered)
         };
         write!(f, "uplink {}; downlink {}", one(&self.uplink), one(&self.downlink))
     }
