@@ -223,3 +223,60 @@ fn check_shortens_a_big_mission_to_its_budget_and_says_so() {
     assert_eq!(q["shortened"], simulated < 30.0);
     assert_eq!(q["within_limits"], true);
 }
+
+#[test]
+fn simulate_through_an_impaired_link_is_reproducible_from_its_seed_and_bad_link_options_are_refused() {
+    let (path, _) = edited("link", "paper-udp.toml", &[("duration_s = 32.0", "duration_s = 12.0")]);
+    let flags = [
+        "--link-loss",
+        "0.2",
+        "--link-delay-ms",
+        "50",
+        "--link-jitter-ms",
+        "20",
+        "--link-duplicate",
+        "0.05",
+        "--link-reorder",
+        "0.05",
+        "--downlink-loss",
+        "0.1",
+    ];
+    let fly = |name: &str, seed: &str| {
+        let out = scratch(name);
+        let o = bin()
+            .args(["simulate", "--out"])
+            .arg(&out)
+            .arg(&path)
+            .args(flags)
+            .args(["--link-seed", seed])
+            .output()
+            .unwrap_or_else(|e| panic!("{e}"));
+        let stdout = String::from_utf8_lossy(&o.stdout).to_string();
+        assert!(o.status.success(), "{stdout}{}", String::from_utf8_lossy(&o.stderr));
+        assert!(stdout.contains("duplicated") && stdout.contains("reordered"), "{stdout}");
+        assert!(out.join("summary.json").exists());
+        (std::fs::read(out.join("trajectory.csv")).unwrap_or_default(), stdout)
+    };
+    let (a, report) = fly("link-a", "5");
+    let (b, _) = fly("link-b", "5");
+    let (c, _) = fly("link-c", "6");
+    println!("{report}");
+    assert!(a.len() > 1000, "trajectory.csv written");
+    assert!(a == b, "the same seed, the same flight, byte for byte");
+    assert!(a != c, "another seed, another flight");
+    for (args, says) in [
+        (vec!["--link-loss", "1.5"], "loss probability must be in [0, 1]"),
+        (vec!["--link-delay-ms", "10", "--uplink-jitter-ms", "20"], "uplink jitter (20 ms) must not exceed the delay"),
+        (vec!["--downlink-delay-ms=-5"], "downlink delay must be a finite number"),
+        (vec!["--link-reorder", "NaN"], "reorder probability"),
+    ] {
+        let o = bin().arg("simulate").arg(&path).args(&args).output().unwrap_or_else(|e| panic!("{e}"));
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(stderr.contains(says), "{args:?}: {stderr}");
+    }
+    let o =
+        bin().args(["fly", "--external", "--link-loss", "0.1"]).arg(&path).output().unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("embedded simulator"));
+}

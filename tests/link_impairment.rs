@@ -32,6 +32,8 @@ struct Measured {
     failure: Option<String>,
     /// The true formation error at each control tick on the circle, m.
     steady_errors_m: Vec<f64>,
+    /// The largest true tilt of any vehicle at any tick, degrees, and its mission time.
+    peak_tilt: (f64, f64),
     link: Option<LinkStats>,
 }
 
@@ -39,9 +41,17 @@ fn fly(m: &Mission, config: CommanderConfig, link: &LinkImpairment) -> Measured 
     let swarm = InProcess::new(m, nodes_for(m, m.vehicle_count(), m.attitude_gains), config).with_link_impairment(link);
     let offsets: Vec<_> = m.vehicles.iter().map(|v| v.offset_m).collect();
     let mut steady = Vec::new();
+    let mut peak_tilt = (0.0f64, 0.0);
     let (flight, failure, swarm) = swarm
         .run(120.0, |s| {
             let t = s.commander.status(s.now_s).mission_t_s.unwrap_or(0.0);
+            for n in &s.nodes {
+                let up = n.vehicle.state.attitude * nalgebra::Vector3::z();
+                let tilt = up.z.clamp(-1.0, 1.0).acos().to_degrees();
+                if tilt > peak_tilt.0 {
+                    peak_tilt = (tilt, t);
+                }
+            }
             if s.commander.stage() == Stage::Formation && t >= STEADY_FROM_S {
                 let positions: Vec<_> = s.nodes.iter().map(|n| n.vehicle.state.position_m).collect();
                 steady.push(formation_errors(&positions, &offsets, m.leader).0);
@@ -54,7 +64,7 @@ fn fly(m: &Mission, config: CommanderConfig, link: &LinkImpairment) -> Measured 
             println!("vehicle {} said {:?}", session.system_id, session.status_texts);
         }
     }
-    Measured { flight, failure, steady_errors_m: steady, link: swarm.link_stats() }
+    Measured { flight, failure, steady_errors_m: steady, peak_tilt, link: swarm.link_stats() }
 }
 
 fn percentile(xs: &[f64], p: f64) -> f64 {
@@ -86,6 +96,8 @@ fn paper_udp_keeps_its_formation_through_20_percent_loss_and_50_ms_jitter_both_w
     );
     println!("link: {link}");
     println!("round trips by TIMESYNC: {:?}", r.flight.round_trip_s);
+    println!("true peak tilt {:.1}° (mission t {:.2} s)", r.peak_tilt.0, r.peak_tilt.1);
+    assert!(r.peak_tilt.0 <= m.profile.tilt_max_rad.to_degrees() + 1.0, "within the profile's tilt limit");
     let lost_fraction = link.downlink.lost as f64 / link.downlink.submitted as f64;
     assert!((0.18..0.22).contains(&lost_fraction), "downlink loss {lost_fraction}");
     assert!(p95 <= P95_MAX_M, "p95 {p95} m");
@@ -149,4 +161,5 @@ fn measure() {
         r.flight.round_trip_s
     );
     println!("phases {:?}", r.flight.phases);
+    println!("true peak tilt {:.1}° at mission t {:.2} s", r.peak_tilt.0, r.peak_tilt.1);
 }

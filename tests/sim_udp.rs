@@ -19,6 +19,7 @@ use nalgebra::Vector3;
 use quadform_sim::autopilot::Autopilot;
 use quadform_sim::fleet::{self, FleetOptions, FleetReport};
 use quadform_sim::link::codec::{decode_datagram, encode, Inbound};
+use quadform_sim::link::impair::{ImpairConfig, LinkImpairment};
 use quadform_sim::link::{GeoPoint, PortPlan, VehicleNode};
 use quadform_sim::{Airframe, AttitudeGains, Ground, Profile, RigidBodyState, Vehicle};
 
@@ -48,10 +49,15 @@ struct Fleet {
 
 impl Fleet {
     fn start(n: usize, speed_factor: f64) -> Self {
+        Self::start_with(n, speed_factor, LinkImpairment::default())
+    }
+
+    fn start_with(n: usize, speed_factor: f64, link: LinkImpairment) -> Self {
         let plan = free_plan(n);
         let stop = Arc::new(AtomicBool::new(false));
         let s = stop.clone();
-        let options = FleetOptions { ports: plan, speed_factor, duration_s: Some(600.0), ..FleetOptions::default() };
+        let options =
+            FleetOptions { ports: plan, speed_factor, duration_s: Some(600.0), link, ..FleetOptions::default() };
         let handle = std::thread::spawn(move || fleet::run(nodes(n), options, s));
         Self { plan, stop, handle: Some(handle) }
     }
@@ -428,4 +434,49 @@ fn hostile_bytes_never_stop_a_vehicle() {
     assert_eq!(alive, Some(1), "still heartbeating after 10,000 hostile datagrams");
     let report = fleet.finish();
     assert!(report.dropped_in > 0);
+}
+
+#[test]
+fn an_impaired_link_loses_and_delays_what_the_vehicle_sends_and_receives() {
+    // 30 % loss and 100 ms each way: a TIMESYNC answer takes at least 200 ms and about half the
+    // requests (0.7 × 0.7) are answered; the fleet counts what it did.
+    let one = ImpairConfig { loss_probability: 0.3, delay_s: 0.1, ..ImpairConfig::default() };
+    let fleet = Fleet::start_with(1, 1.0, LinkImpairment { uplink: one, downlink: one, seed: 3 });
+    let mut client = Peer::listen(fleet.plan.vehicle(0).offboard_remote.port());
+    client.connect(1);
+    let to = fleet.plan.vehicle(0).offboard_bind;
+    let requests = 60;
+    let started = Instant::now();
+    let mut sent_at = Vec::new();
+    let mut answers = Vec::new();
+    let mut buf = [0u8; 4096];
+    let mut frames = Vec::new();
+    while started.elapsed() < Duration::from_millis(3500) {
+        if sent_at.len() < requests && started.elapsed() >= Duration::from_millis(50 * sent_at.len() as u64) {
+            let ts1 = 1_000 + sent_at.len() as i64;
+            client.send(to, &MavMessage::TIMESYNC(TIMESYNC_DATA { tc1: 0, ts1 }));
+            sent_at.push(Instant::now());
+        }
+        if let Ok((n, _)) = client.socket.recv_from(&mut buf) {
+            frames.clear();
+            decode_datagram(&buf[..n], &mut frames);
+            for f in &frames {
+                let Inbound::Message { message, .. } = f else { continue };
+                if let MavMessage::TIMESYNC(t) = message.as_ref() {
+                    if t.tc1 != 0 && (1_000..1_000 + requests as i64).contains(&t.ts1) {
+                        answers.push(sent_at[(t.ts1 - 1_000) as usize].elapsed());
+                    }
+                }
+            }
+        }
+    }
+    let report = fleet.finish();
+    let link = report.link.unwrap_or_else(|| panic!("no link counters"));
+    let fastest = answers.iter().min().copied().unwrap_or_default();
+    println!("{} of {requests} answered, fastest {fastest:?}; {link}", answers.len());
+    assert!((12..=48).contains(&answers.len()), "about half answered: {}", answers.len());
+    assert!(fastest >= Duration::from_millis(195), "no answer beats the two delays: {fastest:?}");
+    let down = link.downlink.lost as f64 / link.downlink.submitted as f64;
+    assert!(link.downlink.submitted > 1000 && (0.27..0.33).contains(&down), "downlink loss {down}");
+    assert!(link.uplink.submitted >= requests as u64, "every datagram the vehicle was sent went through the uplink");
 }

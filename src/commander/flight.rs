@@ -833,7 +833,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                     };
                     let how = match r {
                         CommandResult::Refused(res) => format!("{res:?}"),
-                        _ => "no COMMAND_ACK after 4 attempts".to_string(),
+                        _ => format!("no COMMAND_ACK after {COMMAND_ATTEMPTS} attempts"),
                     };
                     let mut why = format!("vehicle {} refused {what}: {how}", s.session.system_id);
                     let serious = s

@@ -72,8 +72,11 @@ impl ImpairConfig {
             }
         }
         for (name, t) in [("delay", self.delay_s), ("jitter", self.jitter_s)] {
-            if !(t.is_finite() && t >= 0.0 && t <= 3600.0) {
-                return Err(format!("{what} {name} must be a finite number of milliseconds ≥ 0, got {} ms", t * 1e3));
+            if !(0.0..=3600.0).contains(&t) {
+                return Err(format!(
+                    "{what} {name} must be a finite number of milliseconds, 0 to 3,600,000, got {} ms",
+                    t * 1e3
+                ));
             }
         }
         if self.jitter_s > self.delay_s {
