@@ -889,9 +889,16 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             // The vehicle's clock from TIMESYNC once it rests on a few exchanges (the newest
             // stamp's arrival jitters with the link), advanced by the way out.
             let offset_s = s.timesync.vehicle_clock_offset_s().filter(|_| s.timesync.samples() >= CLOCK_SAMPLES);
+            // The two readings differ by the link's jitter; by more than a stale sample's age,
+            // the offset is the one that is wrong (a rebooted vehicle, before TIMESYNC notices).
+            let by_arrival = s.session.vehicle_now_ms(now_s, 2.0 * one_way_s);
             let now_ms = match (prediction, offset_s) {
-                (Prediction::Off, _) | (_, None) => s.session.vehicle_now_ms(now_s, 2.0 * one_way_s),
-                (_, Some(offset_s)) => s.session.vehicle_now_ms_by_offset(now_s, offset_s, one_way_s),
+                (Prediction::Off, _) | (_, None) => by_arrival,
+                (_, Some(offset_s)) => s
+                    .session
+                    .vehicle_now_ms_by_offset(now_s, offset_s, one_way_s)
+                    .filter(|&t| by_arrival.is_some_and(|a| f64::from(t.abs_diff(a)) * 1e-3 <= limits.stale_after_s))
+                    .or(by_arrival),
             };
             self.scratch_accel.clear();
             match prediction {
