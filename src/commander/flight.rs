@@ -35,7 +35,7 @@ use quadform_sim::link::signing::{Refusals, Signing, Verdict};
 use quadform_sim::RigidBodyState;
 use serde::Serialize;
 
-use super::session::{CommandResult, ParamWriteResult, VehicleSession};
+use super::session::{CommandResult, ParamWriteResult, VehicleSession, COMMAND_ATTEMPTS};
 use super::timesync::TimeSync;
 use super::track::{Freshness, TrackLimits};
 use super::wire::{set_attitude_target, ThrustScale};
@@ -53,6 +53,9 @@ pub const STOPPED: &str = "stopped by Ctrl-C";
 
 /// DO_SET_MODE to PX4 AUTO.LOITER (Hold): base mode CUSTOM, main mode 4, sub mode 3.
 const HOLD: [f32; 7] = [1.0, 4.0, 3.0, 0.0, 0.0, 0.0, 0.0];
+
+/// PX4's offboard-loss timeout, written from the mission's `[limits] offboard_loss_timeout_s`.
+pub const LOSS_TIMEOUT_PARAM: &str = "COM_OF_LOSS_T";
 
 /// The attitude-gain parameters of quadform's simulated vehicle (PX4 has no such law).
 pub const GAIN_PARAMS: [&str; 2] = ["QF_ATT_K3", "QF_ATT_K4"];
@@ -78,6 +81,23 @@ pub struct CommanderConfig {
     /// air instead of on the ground, arming is skipped, and the references fade from the
     /// formation as found onto the mission's ([`Handover`]).
     pub resume: bool,
+    /// How the state is predicted over the link's delay (latency compensation).
+    pub prediction: Prediction,
+}
+
+/// Latency compensation: how each vehicle's state is predicted to the instant its setpoint
+/// will reach it. Anything but the default is for measuring what compensation is worth.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Prediction {
+    /// Over the sample's age and the TIMESYNC one-way delay both ways, with every acceleration
+    /// commanded since the sample was taken (a Smith predictor).
+    #[default]
+    Commanded,
+    /// As `Commanded`, but with only the last acceleration commanded, held over the horizon.
+    LastCommand,
+    /// No delay estimate and no acceleration: the sample advanced by its velocity over the
+    /// time since it arrived (what a commander without TIMESYNC can do).
+    Off,
 }
 
 impl Default for CommanderConfig {
@@ -91,6 +111,7 @@ impl Default for CommanderConfig {
             track: TrackLimits::default(),
             trim_streams: false,
             resume: false,
+            prediction: Prediction::default(),
         }
     }
 }
@@ -116,6 +137,12 @@ pub const RESUME_FADE_ACCEL_MPS2: f64 = 1.0;
 
 /// ... and lasts at least this long, s.
 pub const RESUME_FADE_MIN_S: f64 = 3.0;
+/// How much of the commanded accelerations is kept for prediction, s: more than the longest
+/// horizon (a stale sample, 0.5 s, plus a round trip clamped at 1 s).
+const COMMAND_HISTORY_S: f64 = 2.0;
+
+/// TIMESYNC exchanges before the vehicle's clock is read from its offset.
+const CLOCK_SAMPLES: usize = 4;
 
 /// Up to this many vehicles, telemetry is asked for at 100 Hz.
 pub const FULL_RATE_VEHICLES: usize = 32;
@@ -250,17 +277,16 @@ enum Gains {
 
 struct Slot<P> {
     session: VehicleSession,
+    /// `COM_OF_LOSS_T` from the mission's `[limits] offboard_loss_timeout_s`: Unknown until
+    /// written, Writing until echoed, Done (also when the mission sets none).
+    loss_timeout: Gains,
     peer: Option<P>,
     scale: Option<ThrustScale>,
     gains: Gains,
     present: bool,
-    last_accel: Vector3<f64>,
-    /// The acceleration the prediction flies the newest sample on: the one commanded when that
-    /// sample was new. Not the latest command: over a gap, the latest is computed from the
-    /// prediction itself, and that loop (gain ∝ gap²) runs away within a few ticks.
-    predict_accel: Vector3<f64>,
-    /// Which sample `predict_accel` belongs to (its `time_boot_ms`).
-    predict_stamp_ms: Option<u32>,
+    /// The accelerations commanded, `(sent_s, accel)`, oldest first, over the last
+    /// [`COMMAND_HISTORY_S`].
+    commanded: Vec<(f64, Vector3<f64>)>,
     setpoints: u64,
     reads_sent: u8,
     last_read_s: f64,
@@ -297,6 +323,8 @@ pub struct Commander<P> {
     present_offsets: Vec<Vector3<f64>>,
     /// The last tick's commands (a buffer kept across ticks).
     commands: Vec<crate::control::VehicleCommand>,
+    /// Scratch: one vehicle's commanded accelerations as `(ago_s, accel)` for its prediction.
+    scratch_accel: Vec<(f64, Vector3<f64>)>,
     stage: Stage,
     stage_start_s: f64,
     phases: Vec<Phase>,
@@ -330,13 +358,16 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             .iter()
             .map(|v| Slot {
                 session: VehicleSession::new(v.id),
+                loss_timeout: if mission.limits.offboard_loss_timeout_s.is_some() {
+                    Gains::Unknown
+                } else {
+                    Gains::Done
+                },
                 peer: None,
                 scale: None,
                 gains: Gains::Unknown,
                 present: true,
-                last_accel: Vector3::zeros(),
-                predict_accel: Vector3::zeros(),
-                predict_stamp_ms: None,
+                commanded: Vec::new(),
                 setpoints: 0,
                 reads_sent: 0,
                 last_read_s: f64::NEG_INFINITY,
@@ -360,6 +391,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             offsets: mission.vehicles.iter().map(|v| v.offset_m).collect(),
             states: mission.vehicles.iter().map(|v| v.initial_state).collect(),
             commands: Vec::with_capacity(n),
+            scratch_accel: Vec::new(),
             present_positions: Vec::with_capacity(n),
             present_offsets: Vec::with_capacity(n),
             timeline: TimelineRunner::new(
@@ -626,11 +658,20 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                     self.land_all(now_s);
                 } else if elapsed > 2.0 {
                     let external = self.external_leader();
+                    let stage_start_s = self.stage_start_s;
                     if let Some(id) = self
                         .slots
                         .iter()
                         .enumerate()
-                        .find(|(i, s)| s.present && !s.session.armed() && Some(*i) != external)
+                        // Disarmed by a heartbeat sent in this phase: over a lossy, jittery
+                        // link the last one heard may be from before the arming (a lost or
+                        // overtaken heartbeat), and that is no reason to land everyone.
+                        .find(|(i, s)| {
+                            s.present
+                                && !s.session.armed()
+                                && s.session.heartbeat.is_some_and(|h| h.received_s >= stage_start_s + 0.5)
+                                && Some(*i) != external
+                        })
                         .map(|(_, s)| s.session.system_id)
                     {
                         self.abort(now_s, format!("vehicle {id} disarmed in flight"));
@@ -827,7 +868,28 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                 // Not ours: no parameter is read or written (no setpoint needs its thrust scale).
                 s.scale.get_or_insert(ThrustScale { weight_n, hover_throttle: 0.5 });
                 s.gains = Gains::Done;
+                s.loss_timeout = Gains::Done;
                 continue;
+            }
+            if let Some(t) = self.mission.limits.offboard_loss_timeout_s {
+                // How long it flies its last setpoint if this commander dies (PX4's own parameter).
+                match s.loss_timeout {
+                    Gains::Unknown => {
+                        s.session.write_parameter(now_s, LOSS_TIMEOUT_PARAM, t as f32);
+                        s.loss_timeout = Gains::Writing;
+                    }
+                    Gains::Writing => match s.session.parameter_write(LOSS_TIMEOUT_PARAM) {
+                        Some(ParamWriteResult::Applied) => s.loss_timeout = Gains::Done,
+                        Some(ParamWriteResult::Refused { value }) => problems.push(format!(
+                            "vehicle {id} refused {LOSS_TIMEOUT_PARAM} = {t} (kept {value}); check [limits] offboard_loss_timeout_s"
+                        )),
+                        Some(ParamWriteResult::TimedOut) => {
+                            problems.push(format!("vehicle {id} did not confirm {LOSS_TIMEOUT_PARAM}"))
+                        }
+                        None => {}
+                    },
+                    Gains::Done => {}
+                }
             }
             if s.scale.is_none() {
                 if let Some(h) = s.session.parameter("MPC_THR_HOVER") {
@@ -852,7 +914,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                         } else {
                             s.gains = Gains::Done;
                         }
-                    } else if s.reads_sent >= 4 && now_s - s.last_read_s >= 0.5 {
+                    } else if s.reads_sent >= COMMAND_ATTEMPTS && now_s - s.last_read_s >= 0.5 {
                         notes.push((id, "has no QF_ATT_K3/QF_ATT_K4 (not a quadform vehicle): its own attitude controller flies, the mission's k3/k4 are not applied".to_string()));
                         s.gains = Gains::Done;
                     }
@@ -884,7 +946,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                     GAIN_PARAMS.into_iter().filter(|n| s.gains == Gains::Unknown && s.session.parameter(n).is_none()),
                 )
                 .collect();
-            if !missing.is_empty() && now_s - s.last_read_s >= 0.5 && s.reads_sent < 4 {
+            if !missing.is_empty() && now_s - s.last_read_s >= 0.5 && s.reads_sent < COMMAND_ATTEMPTS {
                 s.last_read_s = now_s;
                 s.reads_sent += 1;
                 for name in missing {
@@ -900,7 +962,11 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             return;
         }
         let ready = self.slots.iter().all(|s| {
-            s.scale.is_some() && s.gains == Gains::Done && !s.session.busy() && !s.session.writing_parameters()
+            s.scale.is_some()
+                && s.gains == Gains::Done
+                && s.loss_timeout == Gains::Done
+                && !s.session.busy()
+                && !s.session.writing_parameters()
         }) && (elapsed > 1.0 || self.slots.iter().all(|s| s.session.origin.is_some()));
         if ready {
             self.align_frames(now_s);
@@ -965,7 +1031,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                     };
                     let how = match r {
                         CommandResult::Refused(res) => format!("{res:?}"),
-                        _ => "no COMMAND_ACK after 4 attempts".to_string(),
+                        _ => format!("no COMMAND_ACK after {COMMAND_ATTEMPTS} attempts"),
                     };
                     let mut why = format!("vehicle {} refused {what}: {how}", s.session.system_id);
                     let serious = s
@@ -1010,20 +1076,42 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
     fn control(&mut self, now_s: f64, out: &mut Vec<(P, MavMessage)>) {
         let limits = self.config.track;
         let mut lost = Vec::new();
-        for (i, s) in self.slots.iter_mut().enumerate() {
+        for (i, s) in self.slots.iter().enumerate() {
             if !s.present {
                 continue;
             }
-            let stamp = s.session.track.position_ms();
-            if stamp != s.predict_stamp_ms {
-                s.predict_stamp_ms = stamp;
-                s.predict_accel = s.last_accel;
-            }
             // Latency compensation: the state when this setpoint will arrive — the newest
             // sample advanced by its age here, its delay on the way in, and the way back out.
-            let one_way_s = s.timesync.one_way_s().unwrap_or(0.0).clamp(0.0, limits.stale_after_s);
-            let now_ms = s.session.vehicle_now_ms(now_s, 2.0 * one_way_s);
-            match now_ms.and_then(|t| s.session.track.state_at(t, Some(s.predict_accel), &limits)) {
+            let prediction = self.config.prediction;
+            let one_way_s = match prediction {
+                Prediction::Off => 0.0,
+                _ => s.timesync.one_way_s().unwrap_or(0.0).clamp(0.0, limits.stale_after_s),
+            };
+            // The vehicle's clock from TIMESYNC once it rests on a few exchanges (the newest
+            // stamp's arrival jitters with the link), advanced by the way out.
+            let offset_s = s.timesync.vehicle_clock_offset_s().filter(|_| s.timesync.samples() >= CLOCK_SAMPLES);
+            // The two readings differ by the link's jitter; by more than a stale sample's age,
+            // the offset is the one that is wrong (a rebooted vehicle, before TIMESYNC notices).
+            let by_arrival = s.session.vehicle_now_ms(now_s, 2.0 * one_way_s);
+            let now_ms = match (prediction, offset_s) {
+                (Prediction::Off, _) | (_, None) => by_arrival,
+                (_, Some(offset_s)) => s
+                    .session
+                    .vehicle_now_ms_by_offset(now_s, offset_s, one_way_s)
+                    .filter(|&t| by_arrival.is_some_and(|a| f64::from(t.abs_diff(a)) * 1e-3 <= limits.stale_after_s))
+                    .or(by_arrival),
+            };
+            self.scratch_accel.clear();
+            match prediction {
+                Prediction::Commanded => {
+                    self.scratch_accel.extend(s.commanded.iter().map(|&(sent_s, a)| (now_s - sent_s, a)));
+                }
+                Prediction::LastCommand => {
+                    self.scratch_accel.extend(s.commanded.last().map(|&(_, a)| (f64::INFINITY, a)));
+                }
+                Prediction::Off => {}
+            }
+            match now_ms.and_then(|t| s.session.track.state_at(t, &self.scratch_accel, &limits)) {
                 Some((mut state, f)) if f != Freshness::Stale => {
                     state.position_m += s.frame_shift_m;
                     self.states[i] = state;
@@ -1128,7 +1216,14 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
         commands.extend_from_slice(self.controller.tick(&self.states, &leader_ref, self.mission.yaw_rad));
         let formation = self.stage == Stage::Formation;
         for (i, (s, c)) in self.slots.iter_mut().zip(&commands).enumerate() {
-            s.last_accel = c.accel_cmd_mps2;
+            let keep_from = s
+                .commanded
+                .iter()
+                .skip(1)
+                .position(|&(t, _)| t >= now_s - COMMAND_HISTORY_S)
+                .unwrap_or(s.commanded.len().saturating_sub(1));
+            s.commanded.drain(..keep_from);
+            s.commanded.push((now_s, c.accel_cmd_mps2));
             if Some(i) == external {
                 continue;
             }
