@@ -13,9 +13,15 @@ use quadform::commander::flight::{Commander, CommanderConfig, Stage};
 use quadform::commander::inprocess::{nodes_for, InProcess};
 use quadform::mission::Mission;
 
+/// mission/paper-udp.toml; `QF_LOSS_T=S` in the environment flies it with another
+/// `[limits] offboard_loss_timeout_s` (how docs/reliability.md's sweep was measured).
 fn paper_udp() -> Mission {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("mission/paper-udp.toml");
-    Mission::load(&path).unwrap_or_else(|e| panic!("{e}"))
+    let mut m = Mission::load(&path).unwrap_or_else(|e| panic!("{e}"));
+    if let Some(t) = std::env::var("QF_LOSS_T").ok().and_then(|t| t.parse().ok()) {
+        m.limits.offboard_loss_timeout_s = Some(t);
+    }
+    m
 }
 
 fn swarm(m: &Mission) -> InProcess {
@@ -98,8 +104,10 @@ fn a_killed_commanders_vehicles_fail_safe_in_time_and_land_gently_apart() {
          on the last setpoint and the braking; all disarmed {down_s:.1} s after"
     );
     // The paper's slots are 0.5 m from the leader, flown at 3.1 m/s on the circle. Each vehicle
-    // flies its last setpoint for COM_OF_LOSS_T, then brakes and holds where it is, so they stay
-    // about as far apart as they flew: 0.3 m would be rotor to rotor for these 0.6 kg vehicles.
+    // flies its last setpoint for COM_OF_LOSS_T, then brakes and holds where it is. With PX4's
+    // default 1 s, small differences in the last setpoints carried two to 0.17 m: the mission
+    // sets 0.3 s ([limits] offboard_loss_timeout_s, written by the commander), and they stay
+    // about as far apart as they flew. 0.3 m would be rotor to rotor for these 0.6 kg vehicles.
     assert!(closest > 0.3, "two vehicles came within {closest} m");
 }
 

@@ -17,7 +17,6 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::Instant;
 
-use nalgebra::Vector3;
 use quadform::mission::Mission;
 use quadform::trajectory::Trajectory;
 

@@ -35,7 +35,7 @@ use quadform_sim::link::signing::{Refusals, Signing, Verdict};
 use quadform_sim::RigidBodyState;
 use serde::Serialize;
 
-use super::session::{CommandResult, ParamWriteResult, VehicleSession};
+use super::session::{CommandResult, ParamWriteResult, VehicleSession, COMMAND_ATTEMPTS};
 use super::timesync::TimeSync;
 use super::track::{Freshness, TrackLimits};
 use super::wire::{set_attitude_target, ThrustScale};
@@ -53,6 +53,9 @@ pub const STOPPED: &str = "stopped by Ctrl-C";
 
 /// DO_SET_MODE to PX4 AUTO.LOITER (Hold): base mode CUSTOM, main mode 4, sub mode 3.
 const HOLD: [f32; 7] = [1.0, 4.0, 3.0, 0.0, 0.0, 0.0, 0.0];
+
+/// PX4's offboard-loss timeout, written from the mission's `[limits] offboard_loss_timeout_s`.
+pub const LOSS_TIMEOUT_PARAM: &str = "COM_OF_LOSS_T";
 
 /// The attitude-gain parameters of quadform's simulated vehicle (PX4 has no such law).
 pub const GAIN_PARAMS: [&str; 2] = ["QF_ATT_K3", "QF_ATT_K4"];
@@ -81,6 +84,23 @@ pub struct CommanderConfig {
     /// Run as one vehicle's agent (`quadform agent`): command only that vehicle, on what it
     /// hears of its neighbours.
     pub agent: Option<AgentRole>,
+    /// How the state is predicted over the link's delay (latency compensation).
+    pub prediction: Prediction,
+}
+
+/// Latency compensation: how each vehicle's state is predicted to the instant its setpoint
+/// will reach it. Anything but the default is for measuring what compensation is worth.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Prediction {
+    /// Over the sample's age and the TIMESYNC one-way delay both ways, with every acceleration
+    /// commanded since the sample was taken (a Smith predictor).
+    #[default]
+    Commanded,
+    /// As `Commanded`, but with only the last acceleration commanded, held over the horizon.
+    LastCommand,
+    /// No delay estimate and no acceleration: the sample advanced by its velocity over the
+    /// time since it arrived (what a commander without TIMESYNC can do).
+    Off,
 }
 
 /// One agent's part in a decentralised formation: which mission slot it commands, and when the
@@ -121,6 +141,7 @@ impl Default for CommanderConfig {
             trim_streams: false,
             resume: false,
             agent: None,
+            prediction: Prediction::default(),
         }
     }
 }
@@ -146,6 +167,12 @@ pub const RESUME_FADE_ACCEL_MPS2: f64 = 1.0;
 
 /// ... and lasts at least this long, s.
 pub const RESUME_FADE_MIN_S: f64 = 3.0;
+/// How much of the commanded accelerations is kept for prediction, s: more than the longest
+/// horizon (a stale sample, 0.5 s, plus a round trip clamped at 1 s).
+const COMMAND_HISTORY_S: f64 = 2.0;
+
+/// TIMESYNC exchanges before the vehicle's clock is read from its offset.
+const CLOCK_SAMPLES: usize = 4;
 
 /// Up to this many vehicles, telemetry is asked for at 100 Hz.
 pub const FULL_RATE_VEHICLES: usize = 32;
@@ -281,21 +308,20 @@ enum Gains {
 struct Slot<P> {
     session: VehicleSession,
     /// This commander sends it setpoints and commands (not an external leader; an agent's own).
-    commanded: bool,
+    ours: bool,
     /// This commander hears it (every vehicle, or an agent's own and its neighbours). The state
     /// of one it does not hear is taken as its nominal place in the formation.
     observed: bool,
+    /// `COM_OF_LOSS_T` from the mission's `[limits] offboard_loss_timeout_s`: Unknown until
+    /// written, Writing until echoed, Done (also when the mission sets none).
+    loss_timeout: Gains,
     peer: Option<P>,
     scale: Option<ThrustScale>,
     gains: Gains,
     present: bool,
-    last_accel: Vector3<f64>,
-    /// The acceleration the prediction flies the newest sample on: the one commanded when that
-    /// sample was new. Not the latest command: over a gap, the latest is computed from the
-    /// prediction itself, and that loop (gain ∝ gap²) runs away within a few ticks.
-    predict_accel: Vector3<f64>,
-    /// Which sample `predict_accel` belongs to (its `time_boot_ms`).
-    predict_stamp_ms: Option<u32>,
+    /// The accelerations commanded, `(sent_s, accel)`, oldest first, over the last
+    /// [`COMMAND_HISTORY_S`].
+    commanded: Vec<(f64, Vector3<f64>)>,
     setpoints: u64,
     reads_sent: u8,
     last_read_s: f64,
@@ -334,6 +360,8 @@ pub struct Commander<P> {
     present_offsets: Vec<Vector3<f64>>,
     /// The last tick's commands (a buffer kept across ticks).
     commands: Vec<crate::control::VehicleCommand>,
+    /// Scratch: one vehicle's commanded accelerations as `(ago_s, accel)` for its prediction.
+    scratch_accel: Vec<(f64, Vector3<f64>)>,
     stage: Stage,
     stage_start_s: f64,
     phases: Vec<Phase>,
@@ -370,7 +398,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             .enumerate()
             .map(|(i, v)| Slot {
                 session: VehicleSession::new(v.id),
-                commanded: match config.agent {
+                ours: match config.agent {
                     None => !(mission.trajectory.is_external() && i == mission.leader),
                     Some(a) => i == a.own && !(mission.trajectory.is_external() && i == mission.leader),
                 },
@@ -378,13 +406,16 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                     None => true,
                     Some(a) => i == a.own || controller.spec().topology.hears(a.own, i),
                 },
+                loss_timeout: if mission.limits.offboard_loss_timeout_s.is_some() {
+                    Gains::Unknown
+                } else {
+                    Gains::Done
+                },
                 peer: None,
                 scale: None,
                 gains: Gains::Unknown,
                 present: true,
-                last_accel: Vector3::zeros(),
-                predict_accel: Vector3::zeros(),
-                predict_stamp_ms: None,
+                commanded: Vec::new(),
                 setpoints: 0,
                 reads_sent: 0,
                 last_read_s: f64::NEG_INFINITY,
@@ -409,6 +440,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             offsets: mission.vehicles.iter().map(|v| v.offset_m).collect(),
             states: mission.vehicles.iter().map(|v| v.initial_state).collect(),
             commands: Vec::with_capacity(n),
+            scratch_accel: Vec::new(),
             present_positions: Vec::with_capacity(n),
             present_offsets: Vec::with_capacity(n),
             timeline: TimelineRunner::new(
@@ -623,7 +655,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
     }
 
     fn land_all(&mut self, now_s: f64) {
-        for s in self.slots.iter_mut().filter(|s| s.commanded) {
+        for s in self.slots.iter_mut().filter(|s| s.ours) {
             if s.session.send_command(now_s, MavCmd::MAV_CMD_NAV_LAND, [0.0; 7]).is_err() {
                 s.session.queue_command(MavCmd::MAV_CMD_NAV_LAND, [0.0; 7]);
             }
@@ -647,7 +679,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             let hb = gcs_heartbeat();
             // An agent greets only its own vehicle: its neighbours are other agents' to talk to.
             let agent = self.config.agent.is_some();
-            let known: Vec<P> = self.slots.iter().filter(|s| !agent || s.commanded).filter_map(|s| s.peer).collect();
+            let known: Vec<P> = self.slots.iter().filter(|s| !agent || s.ours).filter_map(|s| s.peer).collect();
             for p in &known {
                 out.push((*p, hb.clone()));
             }
@@ -666,7 +698,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
         let agent = self.config.agent.is_some();
         for s in &mut self.slots {
             let Some(p) = s.peer else { continue };
-            if agent && !s.commanded {
+            if agent && !s.ours {
                 s.replies.clear();
                 continue;
             }
@@ -691,7 +723,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                 // An agent waits for the agreed start (its vehicle streamed to, on the ground).
                 let due = self.config.agent.is_none_or(|a| now_s >= a.start_at_s - AGENT_ARM_LEAD_S);
                 if elapsed >= self.config.stream_lead_s && due {
-                    for s in self.slots.iter_mut().filter(|s| s.commanded) {
+                    for s in self.slots.iter_mut().filter(|s| s.ours) {
                         // base mode CUSTOM, PX4 main mode OFFBOARD (6).
                         let _ = s.session.send_command(
                             now_s,
@@ -711,10 +743,19 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                 if self.mission_t0_s.is_some_and(|t0| now_s - t0 >= self.mission.duration_s) {
                     self.land_all(now_s);
                 } else if elapsed > 2.0 {
+                    let stage_start_s = self.stage_start_s;
                     if let Some(id) = self
                         .slots
                         .iter()
-                        .find(|s| s.present && s.commanded && !s.session.armed())
+                        // Disarmed by a heartbeat sent in this phase: over a lossy, jittery
+                        // link the last one heard may be from before the arming (a lost or
+                        // overtaken heartbeat), and that is no reason to land everyone.
+                        .find(|s| {
+                            s.present
+                                && s.ours
+                                && !s.session.armed()
+                                && s.session.heartbeat.is_some_and(|h| h.received_s >= stage_start_s + 0.5)
+                        })
                         .map(|s| s.session.system_id)
                     {
                         self.abort(now_s, format!("vehicle {id} disarmed in flight"));
@@ -723,7 +764,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             }
             Stage::Land => {
                 // Vehicles that went silent are theirs to land (their failsafe); wait for the rest.
-                let waiting = self.slots.iter().filter(|s| s.commanded).any(|s| {
+                let waiting = self.slots.iter().filter(|s| s.ours).any(|s| {
                     let heard = s.session.last_message_s.is_some_and(|t| now_s - t < 3.0);
                     heard && (s.session.armed() || s.session.busy())
                 });
@@ -738,7 +779,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                     let armed: Vec<String> = self
                         .slots
                         .iter()
-                        .filter(|s| s.session.armed() && s.commanded)
+                        .filter(|s| s.session.armed() && s.ours)
                         .map(|s| s.session.system_id.to_string())
                         .collect();
                     // This outranks a Ctrl-C: the user must know a vehicle did not land.
@@ -799,7 +840,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                     }
                     continue;
                 }
-                if !s.commanded {
+                if !s.ours {
                     // An agent's neighbour: its own agent checks it.
                     continue;
                 }
@@ -854,7 +895,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                     }
                 }
             }
-            for s in self.slots.iter_mut().filter(|s| s.commanded) {
+            for s in self.slots.iter_mut().filter(|s| s.ours) {
                 // The control tick needs fresh states: position and attitude at the asked rate.
                 // (An external leader's streams are left as its owner set them.)
                 let mut intervals =
@@ -908,11 +949,32 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
         let mut notes = Vec::new();
         for s in self.slots.iter_mut() {
             let id = s.session.system_id;
-            if !s.commanded {
+            if !s.ours {
                 // Not ours: no parameter is read or written (no setpoint needs its thrust scale).
                 s.scale.get_or_insert(ThrustScale { weight_n, hover_throttle: 0.5 });
                 s.gains = Gains::Done;
+                s.loss_timeout = Gains::Done;
                 continue;
+            }
+            if let Some(t) = self.mission.limits.offboard_loss_timeout_s {
+                // How long it flies its last setpoint if this commander dies (PX4's own parameter).
+                match s.loss_timeout {
+                    Gains::Unknown => {
+                        s.session.write_parameter(now_s, LOSS_TIMEOUT_PARAM, t as f32);
+                        s.loss_timeout = Gains::Writing;
+                    }
+                    Gains::Writing => match s.session.parameter_write(LOSS_TIMEOUT_PARAM) {
+                        Some(ParamWriteResult::Applied) => s.loss_timeout = Gains::Done,
+                        Some(ParamWriteResult::Refused { value }) => problems.push(format!(
+                            "vehicle {id} refused {LOSS_TIMEOUT_PARAM} = {t} (kept {value}); check [limits] offboard_loss_timeout_s"
+                        )),
+                        Some(ParamWriteResult::TimedOut) => {
+                            problems.push(format!("vehicle {id} did not confirm {LOSS_TIMEOUT_PARAM}"))
+                        }
+                        None => {}
+                    },
+                    Gains::Done => {}
+                }
             }
             if s.scale.is_none() {
                 if let Some(h) = s.session.parameter("MPC_THR_HOVER") {
@@ -937,7 +999,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                         } else {
                             s.gains = Gains::Done;
                         }
-                    } else if s.reads_sent >= 4 && now_s - s.last_read_s >= 0.5 {
+                    } else if s.reads_sent >= COMMAND_ATTEMPTS && now_s - s.last_read_s >= 0.5 {
                         notes.push((id, "has no QF_ATT_K3/QF_ATT_K4 (not a quadform vehicle): its own attitude controller flies, the mission's k3/k4 are not applied".to_string()));
                         s.gains = Gains::Done;
                     }
@@ -969,7 +1031,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                     GAIN_PARAMS.into_iter().filter(|n| s.gains == Gains::Unknown && s.session.parameter(n).is_none()),
                 )
                 .collect();
-            if !missing.is_empty() && now_s - s.last_read_s >= 0.5 && s.reads_sent < 4 {
+            if !missing.is_empty() && now_s - s.last_read_s >= 0.5 && s.reads_sent < COMMAND_ATTEMPTS {
                 s.last_read_s = now_s;
                 s.reads_sent += 1;
                 for name in missing {
@@ -985,7 +1047,11 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             return;
         }
         let ready = self.slots.iter().all(|s| {
-            s.scale.is_some() && s.gains == Gains::Done && !s.session.busy() && !s.session.writing_parameters()
+            s.scale.is_some()
+                && s.gains == Gains::Done
+                && s.loss_timeout == Gains::Done
+                && !s.session.busy()
+                && !s.session.writing_parameters()
         }) && (elapsed > 1.0 || self.slots.iter().all(|s| s.session.origin.is_some()));
         if ready {
             self.align_frames(now_s);
@@ -1050,7 +1116,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                     };
                     let how = match r {
                         CommandResult::Refused(res) => format!("{res:?}"),
-                        _ => "no COMMAND_ACK after 4 attempts".to_string(),
+                        _ => format!("no COMMAND_ACK after {COMMAND_ATTEMPTS} attempts"),
                     };
                     let mut why = format!("vehicle {} refused {what}: {how}", s.session.system_id);
                     let serious = s
@@ -1075,7 +1141,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                 // Taken over in the air: already armed, and the mission clock already runs.
                 self.advance(Stage::Formation, now_s);
             } else if self.stage == Stage::Offboard {
-                for s in self.slots.iter_mut().filter(|s| s.commanded) {
+                for s in self.slots.iter_mut().filter(|s| s.ours) {
                     let _ = s.session.send_command(
                         now_s,
                         MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
@@ -1095,20 +1161,42 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
     fn control(&mut self, now_s: f64, out: &mut Vec<(P, MavMessage)>) {
         let limits = self.config.track;
         let mut lost = Vec::new();
-        for (i, s) in self.slots.iter_mut().enumerate() {
+        for (i, s) in self.slots.iter().enumerate() {
             if !s.present || !s.observed {
                 continue;
             }
-            let stamp = s.session.track.position_ms();
-            if stamp != s.predict_stamp_ms {
-                s.predict_stamp_ms = stamp;
-                s.predict_accel = s.last_accel;
-            }
             // Latency compensation: the state when this setpoint will arrive — the newest
             // sample advanced by its age here, its delay on the way in, and the way back out.
-            let one_way_s = s.timesync.one_way_s().unwrap_or(0.0).clamp(0.0, limits.stale_after_s);
-            let now_ms = s.session.vehicle_now_ms(now_s, 2.0 * one_way_s);
-            match now_ms.and_then(|t| s.session.track.state_at(t, Some(s.predict_accel), &limits)) {
+            let prediction = self.config.prediction;
+            let one_way_s = match prediction {
+                Prediction::Off => 0.0,
+                _ => s.timesync.one_way_s().unwrap_or(0.0).clamp(0.0, limits.stale_after_s),
+            };
+            // The vehicle's clock from TIMESYNC once it rests on a few exchanges (the newest
+            // stamp's arrival jitters with the link), advanced by the way out.
+            let offset_s = s.timesync.vehicle_clock_offset_s().filter(|_| s.timesync.samples() >= CLOCK_SAMPLES);
+            // The two readings differ by the link's jitter; by more than a stale sample's age,
+            // the offset is the one that is wrong (a rebooted vehicle, before TIMESYNC notices).
+            let by_arrival = s.session.vehicle_now_ms(now_s, 2.0 * one_way_s);
+            let now_ms = match (prediction, offset_s) {
+                (Prediction::Off, _) | (_, None) => by_arrival,
+                (_, Some(offset_s)) => s
+                    .session
+                    .vehicle_now_ms_by_offset(now_s, offset_s, one_way_s)
+                    .filter(|&t| by_arrival.is_some_and(|a| f64::from(t.abs_diff(a)) * 1e-3 <= limits.stale_after_s))
+                    .or(by_arrival),
+            };
+            self.scratch_accel.clear();
+            match prediction {
+                Prediction::Commanded => {
+                    self.scratch_accel.extend(s.commanded.iter().map(|&(sent_s, a)| (now_s - sent_s, a)));
+                }
+                Prediction::LastCommand => {
+                    self.scratch_accel.extend(s.commanded.last().map(|&(_, a)| (f64::INFINITY, a)));
+                }
+                Prediction::Off => {}
+            }
+            match now_ms.and_then(|t| s.session.track.state_at(t, &self.scratch_accel, &limits)) {
                 Some((mut state, f)) if f != Freshness::Stale => {
                     state.position_m += s.frame_shift_m;
                     self.states[i] = state;
@@ -1126,7 +1214,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             for (i, s) in self.slots.iter().enumerate() {
                 // Its agent fell silent: the vehicle flies its last setpoint until its failsafe.
                 let agent_silent = s.agent_heard_s.is_some_and(|t| now_s - t > AGENT_SILENT_AFTER_S);
-                if s.present && s.observed && !s.commanded && agent_silent {
+                if s.present && s.observed && !s.ours && agent_silent {
                     let silent_s = now_s - s.agent_heard_s.unwrap_or(now_s);
                     gave_up.push((i, format!("its agent is silent for {silent_s:.2} s")));
                     continue;
@@ -1135,12 +1223,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                 let mode = px4_mode_name(h.base_mode, h.custom_mode);
                 let armed = h.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
                 let settled = now_s - self.stage_start_s >= 2.5;
-                if settled
-                    && s.present
-                    && s.observed
-                    && !s.commanded
-                    && !(armed && mode == "OFFBOARD")
-                    && !lost.contains(&i)
+                if settled && s.present && s.observed && !s.ours && !(armed && mode == "OFFBOARD") && !lost.contains(&i)
                 {
                     gave_up.push((i, format!("it flies {}", if armed { mode } else { "disarmed".to_string() })));
                 }
@@ -1163,7 +1246,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                 for (i, s) in self.slots.iter_mut().enumerate() {
                     if i != l && s.present {
                         s.present = false;
-                        if !s.commanded {
+                        if !s.ours {
                             continue;
                         }
                         if s.session.send_command(now_s, MavCmd::MAV_CMD_DO_SET_MODE, HOLD).is_err() {
@@ -1189,7 +1272,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                 let s = &mut self.slots[i];
                 s.present = false;
                 let (id, age) = (s.session.system_id, s.session.last_message_s.map_or(f64::NAN, |t| now_s - t));
-                if s.commanded {
+                if s.ours {
                     // PX4 AUTO.LOITER (Hold): main mode 4, sub mode 3.
                     s.session.queue_command(MavCmd::MAV_CMD_DO_SET_MODE, HOLD);
                     self.event(
@@ -1223,7 +1306,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                 for &i in &cut {
                     let s = &mut self.slots[i];
                     s.present = false;
-                    if s.commanded {
+                    if s.ours {
                         s.session.queue_command(MavCmd::MAV_CMD_DO_SET_MODE, HOLD);
                     }
                     self.present_mask[i] = false;
@@ -1296,15 +1379,22 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
         commands.extend_from_slice(self.controller.tick(&self.states, &leader_ref, self.mission.yaw_rad));
         let formation = self.stage == Stage::Formation;
         for (s, c) in self.slots.iter_mut().zip(&commands) {
-            s.last_accel = c.accel_cmd_mps2;
-            if !s.commanded {
+            let keep_from = s
+                .commanded
+                .iter()
+                .skip(1)
+                .position(|&(t, _)| t >= now_s - COMMAND_HISTORY_S)
+                .unwrap_or(s.commanded.len().saturating_sub(1));
+            s.commanded.drain(..keep_from);
+            // An idle vehicle (before an agent's start) is commanded nothing.
+            s.commanded.push((now_s, if idle { Vector3::zeros() } else { c.accel_cmd_mps2 }));
+            if !s.ours {
                 continue;
             }
             let (Some(scale), Some(peer), true) = (&s.scale, s.peer, s.present && c.present) else { continue };
             let one_way_s = s.timesync.one_way_s().unwrap_or(0.0);
             let stamp = s.session.vehicle_now_ms(now_s, one_way_s).unwrap_or(0);
             let setpoint = if idle {
-                s.last_accel = Vector3::zeros();
                 quadform_sim::AttitudeSetpoint {
                     attitude: nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, self.mission.yaw_rad),
                     body_rate_radps: Vector3::zeros(),

@@ -7,7 +7,7 @@
 //! telemetry (and its heartbeat) there, and starts the mission clock at the agreed instant. So
 //! this module only checks the agent's options and hands them to `fly`.
 
-use crate::cli::{AgentArgs, AgentSpec, Failure, FlyArgs, PortArgs};
+use crate::cli::{AgentArgs, AgentSpec, Failure, FlyArgs, LinkArgs, PortArgs};
 
 pub fn run(args: &AgentArgs) -> Result<(), Failure> {
     if !args.start_at.is_finite() || args.start_at <= 0.0 {
@@ -44,6 +44,7 @@ pub fn run(args: &AgentArgs) -> Result<(), Failure> {
             gcs_remote_port: 14550,
         },
         signing_key: args.signing_key.clone(),
+        link: LinkArgs::default(),
         quiet: args.quiet,
     };
     super::fly::run(&fly)

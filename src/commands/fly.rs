@@ -33,12 +33,17 @@ pub fn run(args: &FlyArgs) -> Result<(), Failure> {
             args.preflight_timeout_s
         )));
     }
+    let link = args.link.impairment().map_err(Failure::input)?;
     let embedded = !args.external && args.connect.is_empty();
+    if args.link.any() && !embedded {
+        return Err(Failure::input(
+            "--link-* impairs the embedded simulator's links; with --external or --connect the links are real (impair them with `quadform sim --link-*`)",
+        ));
+    }
     if args.resume && embedded {
         return Err(Failure::input(
             "--resume takes over vehicles that are already flying; the embedded simulator's start on the ground: \
-             use it with --external or --connect"
-                .to_string(),
+             use it with --external or --connect",
         ));
     }
     let agent = match &args.agent {
@@ -74,6 +79,7 @@ pub fn run(args: &FlyArgs) -> Result<(), Failure> {
         signing_key,
         swarm: args.agent.as_ref().map_or_else(Vec::new, |a| a.swarm.clone()),
         start_at_unix_s: args.agent.as_ref().map(|a| a.start_at_unix_s),
+        link,
     };
     if mission.vehicles.iter().any(|v| v.id == args.gcs_system_id) && !args.quiet {
         crate::say!(
@@ -126,6 +132,10 @@ pub fn run(args: &FlyArgs) -> Result<(), Failure> {
     let summary = write_outputs(args, &mission, &outcome, wall)?;
     if !args.quiet {
         report(&summary);
+        if let Some(l) = outcome.link {
+            crate::say!("link        {}", crate::commands::sim::describe_link(&link));
+            crate::say!("            {l}");
+        }
     }
     match outcome.failure {
         Some(why) if why == STOPPED => Err(Failure::interrupted(format!("{why}; every vehicle landed and disarmed"))),

@@ -5,6 +5,7 @@
 //! min_separation_m = 1.0      # no two slots, and no two starting positions, closer
 //! max_speed_mps = 4.0         # the leader's trajectory may not go faster
 //! max_tilt_deg = 35.0         # tightens the commander's tilt (realistic profile only)
+//! offboard_loss_timeout_s = 0.3   # COM_OF_LOSS_T, written to every vehicle before it arms
 //! fence = { kind = "box", min_m = [-10, -10, -12], max_m = [10, 10, 0] }   # NED: z down
 //! # fence = { kind = "cylinder", center_m = [0, 0], radius_m = 8, floor_alt_m = 0.5, ceiling_alt_m = 12 }
 //! ```
@@ -35,6 +36,8 @@ pub struct LimitsSection {
     pub max_speed_mps: Option<S<f64>>,
     #[serde(default)]
     pub max_tilt_deg: Option<S<f64>>,
+    #[serde(default)]
+    pub offboard_loss_timeout_s: Option<S<f64>>,
     #[serde(default)]
     pub fence: Option<S<FenceSection>>,
 }
@@ -69,7 +72,13 @@ pub struct Limits {
     pub max_tilt_rad: Option<f64>,
     /// The region no reference may leave.
     pub fence: Option<Fence>,
+    /// How long a vehicle flies its last setpoint when the commander falls silent before its
+    /// failsafe holds it (PX4's `COM_OF_LOSS_T`, which `fly` writes to every vehicle), s.
+    pub offboard_loss_timeout_s: Option<f64>,
 }
+
+/// The range PX4 allows `COM_OF_LOSS_T`, s.
+pub const OFFBOARD_LOSS_TIMEOUT_RANGE_S: (f64, f64) = (0.1, 60.0);
 
 /// What the limits are checked against.
 pub(super) struct Flight<'a> {
@@ -126,6 +135,19 @@ pub(super) fn limits(
             ));
         }
         out.min_separation_m = Some(d_min);
+    }
+
+    if let Some(v) = &s.offboard_loss_timeout_s {
+        let x = positive(loc, v, "offboard_loss_timeout_s", "how long a vehicle flies on without setpoints, s")?;
+        let (lo, hi) = OFFBOARD_LOSS_TIMEOUT_RANGE_S;
+        if !(lo..=hi).contains(&x) {
+            return Err(loc.error(
+                v.span(),
+                format!("offboard_loss_timeout_s = {x} is outside PX4's range for COM_OF_LOSS_T, [{lo}, {hi}] s"),
+                Some("0.2–0.5 s suits a tight, fast formation; PX4's default is 1 s".to_string()),
+            ));
+        }
+        out.offboard_loss_timeout_s = Some(x);
     }
 
     if let Some(v) = &s.max_tilt_deg {
