@@ -331,3 +331,142 @@ fn a_network_partition_splits_the_formation_into_groups_that_keep_their_slots() 
     assert!(worst_after_m < 0.05, "{worst_after_m}");
     assert!(s.nodes.iter().all(|x| !x.autopilot.armed() && x.vehicle.on_ground), "all landed");
 }
+
+/// The formation error at each sample time from every agent's own rows: agent k's
+/// trajectory.csv has its own vehicle (and the neighbours it hears); the union of the own rows is
+/// the whole formation, on the one mission clock every agent shares.
+fn union_errors(dir: &std::path::Path, m: &Mission) -> Vec<(f64, f64)> {
+    use std::collections::BTreeMap;
+    let n = m.vehicle_count();
+    let mut at: BTreeMap<i64, Vec<Option<Vector3<f64>>>> = BTreeMap::new();
+    for v in &m.vehicles {
+        let path = dir.join(format!("agent{}/trajectory.csv", v.id));
+        let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        for line in text.lines().skip(1) {
+            let f: Vec<&str> = line.split(',').collect();
+            let (Ok(t), Ok(id)) = (f[0].parse::<f64>(), f[1].parse::<u8>()) else { continue };
+            if id != v.id {
+                continue;
+            }
+            let num = |j: usize| f[j].parse::<f64>().unwrap_or(f64::NAN);
+            // Each agent samples on its own ticks: bring the sample to its sample time by its
+            // velocity (the agents' ticks are up to one period apart).
+            let k = (t * m.sample_rate_hz).round() as i64;
+            let dt = k as f64 / m.sample_rate_hz - t;
+            let row = at.entry(k).or_insert_with(|| vec![None; n]);
+            if let Some(i) = m.vehicles.iter().position(|x| x.id == id) {
+                row[i] = Some(Vector3::new(num(2), num(3), num(4)) + Vector3::new(num(5), num(6), num(7)) * dt);
+            }
+        }
+    }
+    let offsets: Vec<Vector3<f64>> = m.vehicles.iter().map(|v| v.offset_m).collect();
+    at.into_iter()
+        .filter_map(|(k, row)| {
+            let p: Option<Vec<Vector3<f64>>> = row.into_iter().collect();
+            p.map(|p| (k as f64 / m.sample_rate_hz, quadform::metrics::formation_errors(&p, &offsets, m.leader).0))
+        })
+        .collect()
+}
+
+/// 50 `quadform agent` processes and one 50-vehicle `quadform sim`, on this machine: the scale-out
+/// check of docs/agents.md. Release build, about 70 s:
+/// `cargo test --release --test agents fifty -- --ignored --nocapture`.
+#[test]
+#[ignore = "50 processes for a minute: run it by hand (docs/agents.md)"]
+fn fifty_agent_processes_fly_swarm_50() {
+    let path = common::repo().join("mission/swarm-50.toml");
+    let m = Mission::load(&path).unwrap_or_else(|e| panic!("{e}"));
+    let n = m.vehicle_count();
+    // A port block of our own: vehicle binds B.., the capped remote B+60.., ground-station binds
+    // B+100.., its remote B+160, the swarm B+200.. (agent i listens on B+200+i).
+    let base = (30_000 + (std::process::id() as usize % 100) * 300) as u16;
+    let plan = quadform_sim::link::PortPlan {
+        host: std::net::IpAddr::from([127, 0, 0, 1]),
+        offboard_bind_base: base,
+        offboard_remote_base: base + 60,
+        gcs_bind_base: base + 100,
+        gcs_remote_port: base + 160,
+    };
+    plan.check(n).unwrap_or_else(|e| panic!("{e}"));
+    let swarm = |i: usize| base + 200 + i as u16;
+    let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("agents-50-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::create_dir_all(&dir);
+    let bin = env!("CARGO_BIN_EXE_quadform");
+    let sim = Command::new(bin)
+        .args(["sim", "--quiet", "--duration-s", "150", "--mission"])
+        .arg(&path)
+        .args(["--offboard-bind-base", &base.to_string(), "--offboard-remote-base", &(base + 60).to_string()])
+        .args(["--gcs-bind-base", &(base + 100).to_string(), "--gcs-remote-port", &(base + 160).to_string()])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap_or_else(|e| panic!("cannot start quadform sim: {e}"));
+    let _sim = Guard(sim);
+    let topology = quadform::lockstep::controller_for(&m).spec().topology.clone();
+    let now_unix_s =
+        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64());
+    let start_at = now_unix_s + 15.0;
+    let mut agents = Vec::new();
+    for (i, v) in m.vehicles.iter().enumerate() {
+        let mut cmd = Command::new(bin);
+        cmd.args(["agent", "--quiet", "--id", &v.id.to_string(), "--start-at", &format!("{start_at:.3}")])
+            // Its vehicle's own port: the vehicle answers whoever talks to it.
+            .args(["--vehicle", &format!("udpout:127.0.0.1:{}", plan.vehicle(i).offboard_bind.port())])
+            .args(["--swarm", &format!("udpin:127.0.0.1:{}", swarm(i))]);
+        // It sends to the agents that hear its vehicle (the topology's out-neighbours).
+        for a in (0..n).filter(|&a| a != i && topology.hears(a, i)) {
+            cmd.args(["--swarm", &format!("udpout:127.0.0.1:{}", swarm(a))]);
+        }
+        cmd.arg("--out").arg(dir.join(format!("agent{}", v.id))).arg(&path);
+        let child = cmd
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap_or_else(|e| panic!("cannot start agent {}: {e}", v.id));
+        agents.push(Guard(child));
+    }
+    let wall = Instant::now();
+    let mut failed = Vec::new();
+    for (i, a) in agents.iter_mut().enumerate() {
+        let status = loop {
+            match a.0.try_wait() {
+                Ok(Some(s)) => break s,
+                Ok(None) if wall.elapsed() < Duration::from_secs(150) => std::thread::sleep(Duration::from_millis(100)),
+                other => panic!("agent {}: {other:?} after {:.0} s", i + 1, wall.elapsed().as_secs_f64()),
+            }
+        };
+        if !status.success() {
+            let mut err = String::new();
+            if let Some(mut e) = a.0.stderr.take() {
+                let _ = std::io::Read::read_to_string(&mut e, &mut err);
+            }
+            failed.push(format!("agent {}: {status}: {err}", i + 1));
+        }
+    }
+    assert!(failed.is_empty(), "{}", failed.join("\n"));
+    let mut rates = Vec::new();
+    for v in &m.vehicles {
+        let p = dir.join(format!("agent{}/summary.json", v.id));
+        let text = std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+        let j: serde_json::Value = serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+        // Its own vehicle's rate (an agent sends nothing to the others).
+        rates.push(j["commander"]["setpoint_rate_hz"][v.id.to_string()].as_f64().unwrap_or(f64::NAN));
+    }
+    let series = union_errors(&dir, &m);
+    let settled: Vec<f64> = series.iter().filter(|(t, _)| *t >= 15.0 && *t <= m.duration_s).map(|(_, e)| *e).collect();
+    let worst = settled.iter().copied().fold(0.0, f64::max);
+    let lowest_rate = rates.iter().copied().fold(f64::INFINITY, f64::min);
+    println!(
+        "50 agents, swarm-50: all exited 0 after {:.0} s; each sent its vehicle ≥ {lowest_rate:.2} Hz of setpoints; \
+         formation error over all 50 from mission time 15 s: at most {:.2} cm ({} sample times)",
+        wall.elapsed().as_secs_f64(),
+        worst * 100.0,
+        settled.len()
+    );
+    assert!(settled.len() > 100, "{} sample times", settled.len());
+    assert!(worst < 0.05, "{worst}");
+    assert!(lowest_rate > 45.0, "{rates:?}");
+}

@@ -278,6 +278,8 @@ pub struct Flight {
     pub vehicle_ids: Vec<u8>,
     /// SET_ATTITUDE_TARGET sent to each vehicle during the formation phase.
     pub setpoints_sent: Vec<u64>,
+    /// Which vehicles this commander flew (not an external leader; an agent's own only).
+    pub flown: Vec<bool>,
     /// Each vehicle's round trip by TIMESYNC at the end, s.
     pub round_trip_s: Vec<Option<f64>>,
     /// How long the formation phase ran, s.
@@ -1575,6 +1577,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             events: std::mem::take(&mut self.events),
             vehicle_ids: self.slots.iter().map(|s| s.session.system_id).collect(),
             setpoints_sent: self.slots.iter().map(|s| s.setpoints).collect(),
+            flown: self.slots.iter().map(|s| s.ours).collect(),
             round_trip_s: self.slots.iter().map(|s| s.timesync.round_trip_s()).collect(),
             formation_s,
             rejected: self.rejected,

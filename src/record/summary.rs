@@ -148,12 +148,20 @@ impl CommanderSummary {
         stats: &crate::commander::shell::ShellStats,
         control_rate_hz: f64,
     ) -> Self {
-        let rates: Vec<f64> = flight
-            .setpoints_sent
-            .iter()
-            .map(|&k| if flight.formation_s > 0.0 { k as f64 / flight.formation_s } else { 0.0 })
+        // Over the vehicles it flew: an external leader, or an agent's neighbours, get none.
+        let flown = |i: &usize| flight.flown.get(*i).copied().unwrap_or(true);
+        let rates: Vec<f64> = (0..flight.setpoints_sent.len())
+            .filter(flown)
+            .map(|i| {
+                let k = flight.setpoints_sent[i];
+                if flight.formation_s > 0.0 {
+                    k as f64 / flight.formation_s
+                } else {
+                    0.0
+                }
+            })
             .collect();
-        let ids = flight.vehicle_ids.iter().map(u8::to_string);
+        let ids = (0..flight.vehicle_ids.len()).filter(flown).map(|i| flight.vehicle_ids[i].to_string());
         Self {
             tick_us: Percentiles::of_seconds(&stats.tick_s),
             late_ticks: stats.late_ticks,
