@@ -470,3 +470,47 @@ fn fifty_agent_processes_fly_swarm_50() {
     assert!(worst < 0.05, "{worst}");
     assert!(lowest_rate > 45.0, "{rates:?}");
 }
+
+#[test]
+fn an_agent_that_loses_every_neighbour_holds_its_vehicle_and_the_others_fly_on() {
+    // At mission time 15 s agent 1's network goes: it hears nobody, nobody hears vehicle 1.
+    let m = paper_udp();
+    let mut s = swarm(&m);
+    let mut cut_s = None;
+    let mut worst_after_m: f64 = 0.0;
+    while !s.advance() {
+        assert!(s.now_s < 120.0, "the agents did not finish");
+        let t = s.now_s - START_AT_S;
+        if cut_s.is_none() && t >= 15.0 {
+            for k in 1..5 {
+                s.hears[0][k] = false;
+                s.hears[k][0] = false;
+            }
+            cut_s = Some(s.now_s);
+        }
+        if cut_s.is_some_and(|k| s.now_s - k >= 3.0) && t <= m.duration_s {
+            worst_after_m = worst_after_m.max(formation_error_m(&m, &s.nodes, |i| i != 0));
+        }
+    }
+    let cut_s = cut_s.unwrap_or_else(|| panic!("never cut"));
+    let (flight, failure) = s.agents[0].finish(s.now_s);
+    let why = failure.unwrap_or_else(|| panic!("agent 1 flew on without neighbours: {:?}", flight.events));
+    let held = flight.events.iter().find(|e| e.text.contains("lost every neighbour")).map(|e| e.t_s - cut_s);
+    for (a, agent) in s.agents.iter_mut().enumerate().skip(1) {
+        let (flight, failure) = agent.finish(s.now_s);
+        assert_eq!(failure, None, "agent {}: {:?}", a + 1, flight.events);
+    }
+    let v1 = &s.nodes[0];
+    println!(
+        "agent 1 cut off at mission time 15 s: \"{why}\" {held:?} s after; vehicle 1 in {:?}, {}; the others within \
+         {:.2} cm from 3 s after, and landed",
+        v1.autopilot.mode(),
+        if v1.vehicle.on_ground { "on the ground" } else { "in the air" },
+        worst_after_m * 100.0
+    );
+    assert!(why.contains("lost every neighbour") && held.is_some_and(|dt| dt < 0.6), "{why} {held:?}");
+    assert_eq!(format!("{:?}", v1.autopilot.mode()), "Hold", "vehicle 1 holds");
+    assert!(!v1.vehicle.on_ground && v1.autopilot.armed(), "vehicle 1 holds in the air");
+    assert!(worst_after_m < 0.05, "{worst_after_m}");
+    assert!(s.nodes.iter().skip(1).all(|x| !x.autopilot.armed() && x.vehicle.on_ground), "the others landed");
+}

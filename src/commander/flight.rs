@@ -1296,6 +1296,29 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                 return;
             }
         }
+        if let Some(own) = self.config.agent.map(|a| a.own).filter(|_| self.stage == Stage::Formation) {
+            // An agent that hears none of its neighbours any more has nothing to keep formation
+            // with: it holds its vehicle where it is, and leaves it to its pilot or failsafe.
+            let neighbours = || self.slots.iter().enumerate().filter(|(i, s)| *i != own && s.observed);
+            if neighbours().count() > 0 && neighbours().all(|(_, s)| !s.present) {
+                let s = &mut self.slots[own];
+                if s.session.send_command(now_s, MavCmd::MAV_CMD_DO_SET_MODE, HOLD).is_err() {
+                    s.session.queue_command(MavCmd::MAV_CMD_DO_SET_MODE, HOLD);
+                }
+                s.present = false;
+                let id = s.session.system_id;
+                let why = format!("vehicle {id}'s agent lost every neighbour: sent to Hold");
+                self.event(now_s, Some(id), why.clone());
+                self.failure.get_or_insert(why);
+                self.phases.push(Phase {
+                    name: self.stage.name().to_string(),
+                    start_s: self.stage_start_s,
+                    end_s: now_s,
+                });
+                self.finished = true;
+                return;
+            }
+        }
         for (m, s) in self.present_mask.iter_mut().zip(&self.slots) {
             *m = s.present;
         }
