@@ -215,6 +215,7 @@ enum Gains {
     Done,
 }
 
+#[derive(Clone)]
 struct Slot<P> {
     session: VehicleSession,
     peer: Option<P>,
@@ -233,7 +234,9 @@ struct Slot<P> {
     replies: Vec<TIMESYNC_DATA>,
 }
 
-/// The flight sequence over every mission vehicle.
+/// The flight sequence over every mission vehicle. Clone: a fuzz target flies once to the
+/// formation and starts every input from a copy.
+#[derive(Clone)]
 pub struct Commander<P> {
     mission: Mission,
     config: CommanderConfig,

@@ -19,7 +19,9 @@ use super::flight::{Commander, CommanderConfig, Flight, Stage, Step};
 use crate::lockstep::vehicles_for;
 use crate::mission::Mission;
 
-/// The commander and the vehicles; peers are vehicle indices.
+/// The commander and the vehicles; peers are vehicle indices. Clone: a fuzz target flies once
+/// to the formation and starts every input from a copy.
+#[derive(Clone)]
 pub struct InProcess {
     /// The flight sequence under test.
     pub commander: Commander<usize>,

@@ -64,6 +64,7 @@ pub struct NodeStats {
     pub frames_out: u64,
 }
 
+#[derive(Clone)]
 struct Link {
     kind: LinkKind,
     telemetry: Telemetry,
@@ -71,7 +72,9 @@ struct Link {
     sequence: u8,
 }
 
-/// One vehicle's MAVLink system.
+/// One vehicle's MAVLink system. Clone: a fuzz target flies once and starts every input from a
+/// copy.
+#[derive(Clone)]
 pub struct VehicleNode {
     /// MAVLink system id.
     pub system_id: u8,
