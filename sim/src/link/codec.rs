@@ -8,7 +8,7 @@
 //! as [`Inbound::UnknownCommand`] and [`encode_command_ack_raw`] builds the answer by hand.
 
 use mavlink::dialects::common::MavMessage;
-use mavlink::{MAVLinkMessageRaw, MavHeader, MavlinkReader, Message};
+use mavlink::{MAVLinkMessageRaw, MavHeader, MavlinkReader, MavlinkVersion, Message};
 
 /// One frame that arrived.
 #[derive(Clone, Debug, PartialEq)]
@@ -134,23 +134,50 @@ pub fn encode(header: MavHeader, message: &MavMessage, buf: &mut Vec<u8>) {
 
 /// A `COMMAND_ACK` for a command number the dialect does not know, built byte by byte.
 pub fn encode_command_ack_raw(header: MavHeader, command: u16, result: u8, buf: &mut Vec<u8>) {
-    let payload = [command.to_le_bytes()[0], command.to_le_bytes()[1], result];
-    let id = COMMAND_ACK_ID.to_le_bytes();
+    let c = command.to_le_bytes();
+    encode_raw(MavlinkVersion::V2, header, COMMAND_ACK_ID, &[c[0], c[1], result], 0, buf);
+}
+
+/// Append a frame of message `id` whose payload is `payload` as it is (at most 255 bytes; no
+/// trailing zeros cut, nothing parsed), with a valid CRC: what the dialect cannot encode (a
+/// command number it does not know), and, in the fuzz targets and the random-frame test,
+/// frames of any id and payload that get past the CRC. `incompat_flags` is MAVLink 2's (1:
+/// signed, the caller appends the 13-byte signature); a MAVLink 1 id is its low byte.
+pub fn encode_raw(
+    version: MavlinkVersion,
+    header: MavHeader,
+    id: u32,
+    payload: &[u8],
+    incompat_flags: u8,
+    buf: &mut Vec<u8>,
+) {
+    let payload = &payload[..payload.len().min(255)];
     let start = buf.len();
-    buf.extend_from_slice(&[
-        mavlink::MAV_STX_V2,
-        payload.len() as u8,
-        0, // incompatibility flags
-        0, // compatibility flags
-        header.sequence,
-        header.system_id as u8,
-        header.component_id,
-        id[0],
-        id[1],
-        id[2],
-    ]);
-    buf.extend_from_slice(&payload);
-    let crc = mavlink::calculate_crc(&buf[start + 1..], MavMessage::extra_crc(COMMAND_ACK_ID));
+    let (system, component, sequence) = (header.system_id as u8, header.component_id, header.sequence);
+    let id = match version {
+        MavlinkVersion::V1 => {
+            buf.extend_from_slice(&[mavlink::MAV_STX, payload.len() as u8, sequence, system, component, id as u8]);
+            id & 0xff
+        }
+        MavlinkVersion::V2 => {
+            let i = id.to_le_bytes();
+            buf.extend_from_slice(&[
+                mavlink::MAV_STX_V2,
+                payload.len() as u8,
+                incompat_flags,
+                0, // compatibility flags
+                sequence,
+                system,
+                component,
+                i[0],
+                i[1],
+                i[2],
+            ]);
+            id & 0xff_ffff
+        }
+    };
+    buf.extend_from_slice(payload);
+    let crc = mavlink::calculate_crc(&buf[start + 1..], MavMessage::extra_crc(id));
     buf.extend_from_slice(&crc.to_le_bytes());
 }
 
@@ -172,6 +199,26 @@ mod tests {
             system_status: MavState::MAV_STATE_STANDBY,
             mavlink_version: 3,
         })
+    }
+
+    #[test]
+    fn raw_frames_are_the_frames_the_dialect_writes() {
+        let m = heartbeat();
+        for version in [MavlinkVersion::V1, MavlinkVersion::V2] {
+            let mut payload = [0u8; 255];
+            let n = m.ser(version, &mut payload);
+            let (mut ours, mut theirs) = (Vec::new(), Vec::new());
+            encode_raw(version, header(3), m.message_id(), &payload[..n], 0, &mut ours);
+            let _ = mavlink::write_versioned_msg(&mut theirs, version, header(3), &m);
+            assert_eq!(ours, theirs, "{version:?}");
+        }
+        // Any id and payload: a frame whose CRC holds, which the dialect cannot parse.
+        let mut buf = Vec::new();
+        encode_raw(MavlinkVersion::V2, header(3), 0xAB_CDEF, &[1, 2, 3], 0, &mut buf);
+        assert_eq!(for_each_frame(&buf, |_, _| {}), 0);
+        let mut out = Vec::new();
+        assert_eq!(decode_datagram(&buf, &mut out), 1);
+        assert!(out.is_empty());
     }
 
     #[test]
