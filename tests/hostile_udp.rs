@@ -38,7 +38,7 @@ use std::time::{Duration, Instant};
 
 use mavlink::dialects::common::*;
 use mavlink::{MavHeader, MavlinkVersion, Message};
-use quadform_sim::link::codec::{decode_datagram, Inbound};
+use quadform_sim::link::codec::{decode_datagram, encode_raw, Inbound};
 
 /// The altitude the setpoint stream holds, m (NED z = −2).
 const HOLD_Z_M: f32 = -2.0;
@@ -101,8 +101,8 @@ impl Rng {
     }
 }
 
-/// A CRC-valid frame of `payload` as message `id`, whatever the payload says; `signed` sets
-/// the signed flag and appends 13 random signature bytes (MAVLink 2).
+/// A CRC-valid frame of `payload` as message `id`, whatever the payload says; a signature
+/// sets the signed flag and is appended (MAVLink 2).
 fn raw_frame(
     version: MavlinkVersion,
     id: u32,
@@ -111,39 +111,7 @@ fn raw_frame(
     signature: Option<[u8; 13]>,
     out: &mut Vec<u8>,
 ) {
-    let payload = &payload[..payload.len().min(255)];
-    let start = out.len();
-    match version {
-        MavlinkVersion::V1 => {
-            out.extend_from_slice(&[
-                mavlink::MAV_STX,
-                payload.len() as u8,
-                h.sequence,
-                h.system_id as u8,
-                h.component_id,
-            ]);
-            out.push(id as u8);
-        }
-        MavlinkVersion::V2 => {
-            let i = id.to_le_bytes();
-            let flags = u8::from(signature.is_some());
-            out.extend_from_slice(&[
-                mavlink::MAV_STX_V2,
-                payload.len() as u8,
-                flags,
-                0,
-                h.sequence,
-                h.system_id as u8,
-                h.component_id,
-                i[0],
-                i[1],
-                i[2],
-            ]);
-        }
-    }
-    out.extend_from_slice(payload);
-    let crc = mavlink::calculate_crc(&out[start + 1..], MavMessage::extra_crc(id));
-    out.extend_from_slice(&crc.to_le_bytes());
+    encode_raw(version, h, id, payload, u8::from(signature.is_some()), out);
     if let (MavlinkVersion::V2, Some(s)) = (version, signature) {
         out.extend_from_slice(&s);
     }
