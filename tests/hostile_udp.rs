@@ -417,7 +417,7 @@ fn pilot(socket: UdpSocket, vehicle: SocketAddr, shared: Arc<Shared>, deadline: 
         if shared.finish.load(Ordering::Relaxed) && finish_sent.is_none_or(|t| now - t > Duration::from_millis(300)) {
             finish_sent = Some(now);
             send(&command(MavCmd::MAV_CMD_REQUEST_MESSAGE, 148.0, 0.0)); // AUTOPILOT_VERSION
-            send(&MavMessage::TIMESYNC(TIMESYNC_DATA { tc1: 0, ts1: 42, ..TIMESYNC_DATA::default() }));
+            send(&MavMessage::TIMESYNC(TIMESYNC_DATA { tc1: 0, ts1: 42 }));
         }
         if let Some(h) = hover {
             if now >= next_setpoint {
@@ -582,13 +582,13 @@ fn a_live_vehicle_flies_its_setpoints_through_a_random_frame_blast() {
     let t0 = Instant::now();
     while blaster.sent.frames < frames {
         blaster.datagram(&mut datagram);
-        let to = if blaster.sent.datagrams % 4 == 0 { ports.gcs_bind } else { ports.offboard_bind };
+        let to = if blaster.sent.datagrams.is_multiple_of(4) { ports.gcs_bind } else { ports.offboard_bind };
         let _ = blaster_socket.send_to(&datagram, to);
         let due = Duration::from_secs_f64(blaster.sent.frames as f64 / rate as f64);
         if let Some(ahead) = due.checked_sub(t0.elapsed()) {
             std::thread::sleep(ahead);
         }
-        if blaster.sent.datagrams % 4096 == 0 {
+        if blaster.sent.datagrams.is_multiple_of(4096) {
             assert!(alive(&mut sim), "the vehicle process died after {} frames", blaster.sent.frames);
         }
     }
