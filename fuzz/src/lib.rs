@@ -46,26 +46,11 @@ pub const COMMANDS: [MavCmd; 12] = [
     MavCmd::MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN,
 ];
 
-/// Parameter names the vehicle and the commander know (and one they do not).
-pub const PARAMS: [&str; 17] = [
-    "MPC_THR_HOVER",
-    "COM_OF_LOSS_T",
-    "COM_OBL_ACT",
-    "COM_FAIL_ACT_T",
-    "MIS_TAKEOFF_ALT",
-    "MPC_TKO_SPEED",
-    "MPC_LAND_SPEED",
-    "COM_DISARM_LAND",
-    "COM_DISARM_PRFLT",
-    "QF_MASS_KG",
-    "QF_IXX",
-    "QF_IYY",
-    "QF_IZZ",
-    "QF_T2W",
-    "QF_ATT_K3",
-    "QF_ATT_K4",
-    "NO_SUCH_PARAM",
-];
+/// The `i`-th of the vehicle's parameter names, or one it does not know.
+pub fn param_name(i: u8) -> &'static str {
+    use quadform_sim::autopilot::params::PARAM_NAMES;
+    PARAM_NAMES.get(usize::from(i) % (PARAM_NAMES.len() + 1)).copied().unwrap_or("NO_SUCH_PARAM")
+}
 
 /// A message with the fields that matter chosen by the fuzzer.
 #[derive(Arbitrary, Debug)]
@@ -74,7 +59,7 @@ pub enum Known {
     Command { command: u8, raw: Option<u16>, params: [f32; 7], target: [u8; 2], int: bool, xy: [i32; 2] },
     /// SET_ATTITUDE_TARGET.
     Setpoint { q: [f32; 4], rates: [f32; 3], thrust: f32, mask: u8, target: [u8; 2] },
-    /// PARAM_SET of a name from [`PARAMS`].
+    /// PARAM_SET of a name from [`param_name`].
     ParamSet { name: u8, value: f32, int: bool, target: [u8; 2] },
     /// PARAM_REQUEST_READ by index or name, PARAM_REQUEST_LIST.
     ParamRequest { name: u8, index: i16, list: bool, target: [u8; 2] },
@@ -188,7 +173,7 @@ impl Known {
                     param_value: value,
                     target_system,
                     target_component,
-                    param_id: PARAMS[usize::from(name) % PARAMS.len()].into(),
+                    param_id: param_name(name).into(),
                     param_type: if int {
                         MavParamType::MAV_PARAM_TYPE_INT32
                     } else {
@@ -205,7 +190,7 @@ impl Known {
                         param_index: index,
                         target_system,
                         target_component,
-                        param_id: PARAMS[usize::from(name) % PARAMS.len()].into(),
+                        param_id: param_name(name).into(),
                     })
                 }
             }
@@ -213,7 +198,7 @@ impl Known {
                 param_value: value,
                 param_count: count,
                 param_index: index,
-                param_id: PARAMS[usize::from(name) % PARAMS.len()].into(),
+                param_id: param_name(name).into(),
                 param_type: if int { MavParamType::MAV_PARAM_TYPE_INT32 } else { MavParamType::MAV_PARAM_TYPE_REAL32 },
             }),
             Known::Heartbeat { base_mode, custom_mode, state, autopilot } => MavMessage::HEARTBEAT(HEARTBEAT_DATA {
