@@ -117,7 +117,7 @@ impl Known {
         match *self {
             Known::Command { command, raw, params: p, target: t, int, xy } => {
                 let (target_system, target_component) = target(t);
-                let command = match raw.and_then(|r| known_command(r)) {
+                let command = match raw.and_then(known_command) {
                     Some(c) => c,
                     None => COMMANDS[usize::from(command) % COMMANDS.len()],
                 };
