@@ -514,3 +514,160 @@ fn an_agent_that_loses_every_neighbour_holds_its_vehicle_and_the_others_fly_on()
     assert!(worst_after_m < 0.05, "{worst_after_m}");
     assert!(s.nodes.iter().skip(1).all(|x| !x.autopilot.armed() && x.vehicle.on_ground), "the others landed");
 }
+
+#[test]
+fn a_sigkilled_agent_process_leaves_its_vehicle_to_its_failsafe_and_the_others_fly_on() {
+    // Three `quadform agent` processes and one `quadform sim`; agent 2 is SIGKILLed 4 s into the
+    // mission. The test watches the vehicles on the simulator's ground-station port, as
+    // QGroundControl would, to see vehicle 2 fail safe, land and disarm.
+    use mavlink::dialects::common::{MavLandedState, MavMessage, MavModeFlag};
+    use quadform_sim::link::codec::{decode_datagram, Inbound};
+    let plan = common::free_plan(3);
+    let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("agents-kill-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::create_dir_all(&dir);
+    let mission = dir.join("mission.toml");
+    // With the leader's feed-forward, as docs/agents.md advises for agents (the solved one
+    // couples every follower, and an agent hears only its neighbours).
+    let text = common::three_vehicle_mission("agents-kill", 10.0)
+        .replace("approach_accel_mps2 = 3.0", "approach_accel_mps2 = 3.0\ncentre_feedforward = \"leader\"");
+    let _ = std::fs::write(&mission, text);
+    let m = Mission::load(&mission).unwrap_or_else(|e| panic!("{e}"));
+    let gcs = std::net::UdpSocket::bind(("127.0.0.1", plan.gcs_remote_port)).unwrap_or_else(|e| panic!("bind: {e}"));
+    let _ = gcs.set_nonblocking(true);
+    let bin = env!("CARGO_BIN_EXE_quadform");
+    let sim = Command::new(bin)
+        .args(["sim", "--quiet", "--duration-s", "90", "--mission"])
+        .arg(&mission)
+        .args(["--offboard-bind-base", &plan.offboard_bind_base.to_string()])
+        .args(["--offboard-remote-base", &plan.offboard_remote_base.to_string()])
+        .args(["--gcs-bind-base", &plan.gcs_bind_base.to_string()])
+        .args(["--gcs-remote-port", &plan.gcs_remote_port.to_string()])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap_or_else(|e| panic!("cannot start quadform sim: {e}"));
+    let _sim = Guard(sim);
+    let swarm = |i: usize| plan.offboard_bind_base + 85 + i as u16;
+    let now_unix_s =
+        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64());
+    let start_at = now_unix_s + 5.0;
+    let mut agents: Vec<Guard> = (0..3)
+        .map(|i| {
+            let mut cmd = Command::new(bin);
+            cmd.args(["agent", "--quiet", "--id", &(i + 1).to_string(), "--start-at", &format!("{start_at:.3}")])
+                .args(["--vehicle", &format!("udpin:127.0.0.1:{}", plan.vehicle(i).offboard_remote.port())])
+                .args(["--swarm", &format!("udpin:127.0.0.1:{}", swarm(i))]);
+            for j in (0..3).filter(|&j| j != i) {
+                cmd.args(["--swarm", &format!("udpout:127.0.0.1:{}", swarm(j))]);
+            }
+            cmd.arg("--out").arg(dir.join(format!("agent{}", i + 1))).arg(&mission);
+            Guard(
+                cmd.stdin(Stdio::null())
+                    .stdout(Stdio::null())
+                    .stderr(Stdio::piped())
+                    .spawn()
+                    .unwrap_or_else(|e| panic!("cannot start agent {}: {e}", i + 1)),
+            )
+        })
+        .collect();
+    let kill_at = start_at + 4.0;
+    let mut killed_at: Option<Instant> = None;
+    let mut failsafe_after_s = None;
+    let mut landed_after_s = None;
+    let mut disarmed_after_s = None;
+    let mut buf = [0u8; 2048];
+    let mut frames = Vec::new();
+    let wall = Instant::now();
+    let done = |a: &mut Guard| matches!(a.0.try_wait(), Ok(Some(_)));
+    while wall.elapsed() < Duration::from_secs(80) {
+        std::thread::sleep(Duration::from_millis(5));
+        let unix_s =
+            std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64());
+        if killed_at.is_none() && unix_s >= kill_at {
+            let status = Command::new("kill").args(["-KILL", &agents[1].0.id().to_string()]).status();
+            assert!(matches!(status, Ok(s) if s.success()), "kill -KILL failed: {status:?}");
+            killed_at = Some(Instant::now());
+        }
+        while let Ok(n) = gcs.recv(&mut buf) {
+            frames.clear();
+            decode_datagram(&buf[..n], &mut frames);
+            let Some(k) = killed_at else { continue };
+            let since = k.elapsed().as_secs_f64();
+            for f in &frames {
+                let Inbound::Message { header, message } = f else { continue };
+                if header.system_id != 2 {
+                    continue;
+                }
+                match &**message {
+                    MavMessage::STATUSTEXT(t) if t.text.to_str().unwrap_or("").contains("offboard lost") => {
+                        failsafe_after_s.get_or_insert(since);
+                    }
+                    MavMessage::EXTENDED_SYS_STATE(e)
+                        if e.landed_state == MavLandedState::MAV_LANDED_STATE_ON_GROUND =>
+                    {
+                        landed_after_s.get_or_insert(since);
+                    }
+                    MavMessage::HEARTBEAT(h)
+                        if landed_after_s.is_some()
+                            && !h.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED) =>
+                    {
+                        disarmed_after_s.get_or_insert(since);
+                    }
+                    _ => {}
+                }
+            }
+        }
+        if disarmed_after_s.is_some() && done(&mut agents[0]) && done(&mut agents[2]) {
+            break;
+        }
+    }
+    for i in [0, 2] {
+        let status = agents[i].0.try_wait();
+        let mut err = String::new();
+        if let Some(mut e) = agents[i].0.stderr.take() {
+            let _ = std::io::Read::read_to_string(&mut e, &mut err);
+        }
+        assert!(matches!(status, Ok(Some(s)) if s.success()), "agent {}: {status:?} {err}", i + 1);
+    }
+    let summary = dir.join("agent1/summary.json");
+    let text = std::fs::read_to_string(&summary).unwrap_or_else(|e| panic!("{}: {e}", summary.display()));
+    let j: serde_json::Value = serde_json::from_str(&text).unwrap_or_else(|e| panic!("{e}"));
+    let noticed = j["commander"]["events"]
+        .as_array()
+        .and_then(|e| e.iter().find(|e| e["vehicle"] == 2))
+        .map(|e| e["text"].as_str().unwrap_or("").to_string());
+    // Vehicles 1 (the leader) and 3 from agent 1's trajectory.csv: how far 3 is from its slot
+    // around 1.
+    let csv = std::fs::read_to_string(dir.join("agent1/trajectory.csv")).unwrap_or_else(|e| panic!("{e}"));
+    let mut rows: std::collections::BTreeMap<String, [Option<Vector3<f64>>; 2]> = Default::default();
+    for line in csv.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        let num = |j: usize| f[j].parse::<f64>().unwrap_or(f64::NAN);
+        let slot = match f[1] {
+            "1" => 0,
+            "3" => 1,
+            _ => continue,
+        };
+        rows.entry(f[0].to_string()).or_default()[slot] = Some(Vector3::new(num(2), num(3), num(4)));
+    }
+    let slot = m.vehicles[2].offset_m - m.vehicles[0].offset_m;
+    let after: Vec<f64> = rows
+        .iter()
+        .filter_map(|(t, [a, b])| Some((t.parse::<f64>().ok()?, ((*b)? - (*a)? - slot).norm())))
+        .filter(|(t, _)| *t >= 7.0 && *t <= m.duration_s)
+        .map(|(_, e)| e)
+        .collect();
+    let worst = after.iter().copied().fold(0.0, f64::max);
+    println!(
+        "agent 2 SIGKILLed 4 s into the mission: vehicle 2 said \"offboard lost\" {failsafe_after_s:?} s after, \
+         landed {landed_after_s:?} s, disarmed {disarmed_after_s:?} s after; agent 1 noticed: {noticed:?}; \
+         vehicles 1 and 3 within {:.2} cm of their slots from mission time 7 s; agents 1 and 3 exited 0",
+        worst * 100.0
+    );
+    assert!(failsafe_after_s.is_some_and(|t| t < 1.6), "{failsafe_after_s:?}");
+    assert!(disarmed_after_s.is_some(), "vehicle 2 landed and disarmed");
+    assert!(noticed.is_some_and(|t| t.contains("left the formation")), "agent 1 dropped vehicle 2");
+    assert!(after.len() > 10 && worst < 0.05, "{worst} over {}", after.len());
+}

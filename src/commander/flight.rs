@@ -307,6 +307,7 @@ enum Gains {
     Done,
 }
 
+#[derive(Clone)]
 struct Slot<P> {
     session: VehicleSession,
     /// This commander sends it setpoints and commands (not an external leader; an agent's own).
@@ -337,7 +338,9 @@ struct Slot<P> {
     agent_heard_s: Option<f64>,
 }
 
-/// The flight sequence over every mission vehicle.
+/// The flight sequence over every mission vehicle. Clone: a fuzz target flies once to the
+/// formation and starts every input from a copy.
+#[derive(Clone)]
 pub struct Commander<P> {
     mission: Mission,
     config: CommanderConfig,

@@ -57,6 +57,13 @@ pub fn run(args: &FlyArgs) -> Result<(), Failure> {
                     ids.join(", ")
                 )));
             };
+            if mission.centre_feedforward == crate::control::CentreFeedforward::Solved && !args.quiet {
+                crate::say!(
+                    "note: {} uses centre_feedforward = \"solved\", which couples every follower; an agent hears only \
+                     its neighbours, so it is approximate here and may ring: \"leader\" suits agents (docs/agents.md)",
+                    args.mission.display()
+                );
+            }
             // The start in commander time is fixed when the shell's clock starts.
             Some(AgentRole { own, start_at_s: f64::NAN })
         }

@@ -79,6 +79,7 @@ pub struct NodeStats {
 /// How often a vehicle warns about refused frames at most, s (simulated).
 pub const REFUSAL_WARNING_PERIOD_S: f64 = 5.0;
 
+#[derive(Clone)]
 struct NodeSigning {
     signing: Signing,
     /// The signing timestamp at simulated time 0 (10 µs units since 2015).
@@ -86,6 +87,7 @@ struct NodeSigning {
     log: RefusalLog,
 }
 
+#[derive(Clone)]
 struct Link {
     kind: LinkKind,
     telemetry: Telemetry,
@@ -93,7 +95,9 @@ struct Link {
     sequence: u8,
 }
 
-/// One vehicle's MAVLink system.
+/// One vehicle's MAVLink system. Clone: a fuzz target flies once and starts every input from a
+/// copy.
+#[derive(Clone)]
 pub struct VehicleNode {
     /// MAVLink system id.
     pub system_id: u8,
