@@ -191,73 +191,101 @@ impl Drop for Guard {
     }
 }
 
-#[test]
-fn five_agent_processes_fly_paper_udp_over_udp_with_no_central_commander() {
-    let m = paper_udp();
-    let n = m.vehicle_count();
-    let plan = common::free_plan(n);
-    let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("agents-udp-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    let _ = std::fs::create_dir_all(&dir);
-    let bin = env!("CARGO_BIN_EXE_quadform");
-    let mission = common::repo().join("mission/paper-udp.toml");
-    let port_args = [
-        "--offboard-bind-base".to_string(),
-        plan.offboard_bind_base.to_string(),
-        "--offboard-remote-base".to_string(),
-        plan.offboard_remote_base.to_string(),
-        "--gcs-bind-base".to_string(),
-        plan.gcs_bind_base.to_string(),
-        "--gcs-remote-port".to_string(),
-        plan.gcs_remote_port.to_string(),
-    ];
-    let sim = Command::new(bin)
-        .args(["sim", "--quiet", "--duration-s", "120", "--mission"])
-        .arg(&mission)
-        .args(&port_args)
+fn unix_now_s() -> f64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64())
+}
+
+/// `quadform sim --mission MISSION` on `plan`, for at most `duration_s`.
+fn start_sim(mission: &std::path::Path, plan: &quadform_sim::link::PortPlan, duration_s: u32) -> Guard {
+    let sim = Command::new(env!("CARGO_BIN_EXE_quadform"))
+        .args(["sim", "--quiet", "--duration-s", &duration_s.to_string(), "--mission"])
+        .arg(mission)
+        .args(["--offboard-bind-base", &plan.offboard_bind_base.to_string()])
+        .args(["--offboard-remote-base", &plan.offboard_remote_base.to_string()])
+        .args(["--gcs-bind-base", &plan.gcs_bind_base.to_string()])
+        .args(["--gcs-remote-port", &plan.gcs_remote_port.to_string()])
         .stdin(Stdio::null())
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
         .unwrap_or_else(|e| panic!("cannot start quadform sim: {e}"));
-    let _sim = Guard(sim);
-    // The swarm network: a mesh on loopback. Agent i listens on swarm(i) and sends to every
-    // other agent's (the topology is complete: everyone hears everyone).
-    let swarm = |i: usize| plan.offboard_bind_base + 85 + i as u16;
-    let now_unix_s =
-        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64());
-    let start_at = now_unix_s + 6.0;
-    let mut agents = Vec::new();
-    for (i, v) in m.vehicles.iter().enumerate() {
-        let mut cmd = Command::new(bin);
-        cmd.args(["agent", "--quiet", "--id", &v.id.to_string(), "--start-at", &format!("{start_at:.3}")])
-            .args(["--vehicle", &format!("udpin:127.0.0.1:{}", plan.vehicle(i).offboard_remote.port())])
-            .args(["--swarm", &format!("udpin:127.0.0.1:{}", swarm(i))]);
-        for j in (0..n).filter(|&j| j != i) {
-            cmd.args(["--swarm", &format!("udpout:127.0.0.1:{}", swarm(j))]);
+    Guard(sim)
+}
+
+/// One `quadform agent` per vehicle of `m` in a loopback mesh: agent i listens on port
+/// `listen(i)` and sends to the agents that hear its vehicle (the topology's out-neighbours);
+/// `vehicle(i)` is its `--vehicle` link. Each writes `DIR/agentID`.
+fn start_mesh(
+    m: &Mission,
+    mission: &std::path::Path,
+    vehicle: impl Fn(usize) -> String,
+    listen: impl Fn(usize) -> u16,
+    start_at: f64,
+    dir: &std::path::Path,
+) -> Vec<Guard> {
+    let topology = quadform::lockstep::controller_for(m).spec().topology.clone();
+    let n = m.vehicle_count();
+    m.vehicles
+        .iter()
+        .enumerate()
+        .map(|(i, v)| {
+            let mut cmd = Command::new(env!("CARGO_BIN_EXE_quadform"));
+            cmd.args(["agent", "--quiet", "--id", &v.id.to_string(), "--start-at", &format!("{start_at:.3}")])
+                .args(["--vehicle", &vehicle(i)])
+                .args(["--swarm", &format!("udpin:127.0.0.1:{}", listen(i))]);
+            for a in (0..n).filter(|&a| a != i && topology.hears(a, i)) {
+                cmd.args(["--swarm", &format!("udpout:127.0.0.1:{}", listen(a))]);
+            }
+            cmd.arg("--out").arg(dir.join(format!("agent{}", v.id))).arg(mission);
+            let child = cmd
+                .stdin(Stdio::null())
+                .stdout(Stdio::null())
+                .stderr(Stdio::piped())
+                .spawn()
+                .unwrap_or_else(|e| panic!("cannot start agent {}: {e}", v.id));
+            Guard(child)
+        })
+        .collect()
+}
+
+/// Wait for an agent to exit, until `deadline`: its status and what it wrote on stderr.
+fn wait_agent(a: &mut Guard, deadline: Instant) -> (std::process::ExitStatus, String) {
+    let status = loop {
+        match a.0.try_wait() {
+            Ok(Some(s)) => break s,
+            Ok(None) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(100)),
+            other => panic!("agent {}: {other:?}", a.0.id()),
         }
-        cmd.arg("--out").arg(dir.join(format!("agent{}", v.id))).arg(&mission);
-        let child = cmd
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap_or_else(|e| panic!("cannot start agent {}: {e}", v.id));
-        agents.push(Guard(child));
+    };
+    let mut err = String::new();
+    if let Some(mut e) = a.0.stderr.take() {
+        let _ = std::io::Read::read_to_string(&mut e, &mut err);
     }
+    (status, err)
+}
+
+/// A fresh folder for one test.
+fn test_dir(name: &str) -> std::path::PathBuf {
+    let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::create_dir_all(&dir);
+    dir
+}
+
+#[test]
+fn five_agent_processes_fly_paper_udp_over_udp_with_no_central_commander() {
+    let m = paper_udp();
+    let plan = common::free_plan(m.vehicle_count());
+    let dir = test_dir("agents-udp");
+    let mission = common::repo().join("mission/paper-udp.toml");
+    let _sim = start_sim(&mission, &plan, 120);
+    // The swarm network: a mesh on loopback (the topology is complete: everyone hears everyone).
+    let vehicle = |i: usize| format!("udpin:127.0.0.1:{}", plan.vehicle(i).offboard_remote.port());
+    let listen = |i: usize| plan.offboard_bind_base + 85 + i as u16;
+    let mut agents = start_mesh(&m, &mission, vehicle, listen, unix_now_s() + 6.0, &dir);
     let wall = Instant::now();
     for (i, a) in agents.iter_mut().enumerate() {
-        let status = loop {
-            match a.0.try_wait() {
-                Ok(Some(s)) => break s,
-                Ok(None) if wall.elapsed() < Duration::from_secs(120) => std::thread::sleep(Duration::from_millis(100)),
-                other => panic!("agent {}: {other:?} after {:.0} s", i + 1, wall.elapsed().as_secs_f64()),
-            }
-        };
-        let mut err = String::new();
-        if let Some(mut e) = a.0.stderr.take() {
-            let _ = std::io::Read::read_to_string(&mut e, &mut err);
-        }
+        let (status, err) = wait_agent(a, wall + Duration::from_secs(120));
         assert!(status.success(), "agent {} failed ({status}): {err}", i + 1);
     }
     // Every agent hears everyone here, so each one's trajectory.csv has the whole formation.
@@ -388,61 +416,18 @@ fn fifty_agent_processes_fly_swarm_50() {
         gcs_remote_port: base + 160,
     };
     plan.check(n).unwrap_or_else(|e| panic!("{e}"));
-    let swarm = |i: usize| base + 200 + i as u16;
-    let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("agents-50-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    let _ = std::fs::create_dir_all(&dir);
-    let bin = env!("CARGO_BIN_EXE_quadform");
-    let sim = Command::new(bin)
-        .args(["sim", "--quiet", "--duration-s", "150", "--mission"])
-        .arg(&path)
-        .args(["--offboard-bind-base", &base.to_string(), "--offboard-remote-base", &(base + 60).to_string()])
-        .args(["--gcs-bind-base", &(base + 100).to_string(), "--gcs-remote-port", &(base + 160).to_string()])
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap_or_else(|e| panic!("cannot start quadform sim: {e}"));
-    let _sim = Guard(sim);
-    let topology = quadform::lockstep::controller_for(&m).spec().topology.clone();
-    let now_unix_s =
-        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64());
-    let start_at = now_unix_s + 15.0;
-    let mut agents = Vec::new();
-    for (i, v) in m.vehicles.iter().enumerate() {
-        let mut cmd = Command::new(bin);
-        cmd.args(["agent", "--quiet", "--id", &v.id.to_string(), "--start-at", &format!("{start_at:.3}")])
-            // Its vehicle's own port: the vehicle answers whoever talks to it.
-            .args(["--vehicle", &format!("udpout:127.0.0.1:{}", plan.vehicle(i).offboard_bind.port())])
-            .args(["--swarm", &format!("udpin:127.0.0.1:{}", swarm(i))]);
-        // It sends to the agents that hear its vehicle (the topology's out-neighbours).
-        for a in (0..n).filter(|&a| a != i && topology.hears(a, i)) {
-            cmd.args(["--swarm", &format!("udpout:127.0.0.1:{}", swarm(a))]);
-        }
-        cmd.arg("--out").arg(dir.join(format!("agent{}", v.id))).arg(&path);
-        let child = cmd
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap_or_else(|e| panic!("cannot start agent {}: {e}", v.id));
-        agents.push(Guard(child));
-    }
+    let dir = test_dir("agents-50");
+    let _sim = start_sim(&path, &plan, 150);
+    // Its vehicle's own port (the vehicle answers whoever talks to it): beyond 10 vehicles the
+    // offboard links' remote ports are shared.
+    let vehicle = |i: usize| format!("udpout:127.0.0.1:{}", plan.vehicle(i).offboard_bind.port());
+    let listen = |i: usize| base + 200 + i as u16;
+    let mut agents = start_mesh(&m, &path, vehicle, listen, unix_now_s() + 15.0, &dir);
     let wall = Instant::now();
     let mut failed = Vec::new();
     for (i, a) in agents.iter_mut().enumerate() {
-        let status = loop {
-            match a.0.try_wait() {
-                Ok(Some(s)) => break s,
-                Ok(None) if wall.elapsed() < Duration::from_secs(150) => std::thread::sleep(Duration::from_millis(100)),
-                other => panic!("agent {}: {other:?} after {:.0} s", i + 1, wall.elapsed().as_secs_f64()),
-            }
-        };
+        let (status, err) = wait_agent(a, wall + Duration::from_secs(150));
         if !status.success() {
-            let mut err = String::new();
-            if let Some(mut e) = a.0.stderr.take() {
-                let _ = std::io::Read::read_to_string(&mut e, &mut err);
-            }
             failed.push(format!("agent {}: {status}: {err}", i + 1));
         }
     }
@@ -523,9 +508,7 @@ fn a_sigkilled_agent_process_leaves_its_vehicle_to_its_failsafe_and_the_others_f
     use mavlink::dialects::common::{MavLandedState, MavMessage, MavModeFlag};
     use quadform_sim::link::codec::{decode_datagram, Inbound};
     let plan = common::free_plan(3);
-    let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("agents-kill-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    let _ = std::fs::create_dir_all(&dir);
+    let dir = test_dir("agents-kill");
     let mission = dir.join("mission.toml");
     // With the leader's feed-forward, as docs/agents.md advises for agents (the solved one
     // couples every follower, and an agent hears only its neighbours).
@@ -535,43 +518,11 @@ fn a_sigkilled_agent_process_leaves_its_vehicle_to_its_failsafe_and_the_others_f
     let m = Mission::load(&mission).unwrap_or_else(|e| panic!("{e}"));
     let gcs = std::net::UdpSocket::bind(("127.0.0.1", plan.gcs_remote_port)).unwrap_or_else(|e| panic!("bind: {e}"));
     let _ = gcs.set_nonblocking(true);
-    let bin = env!("CARGO_BIN_EXE_quadform");
-    let sim = Command::new(bin)
-        .args(["sim", "--quiet", "--duration-s", "90", "--mission"])
-        .arg(&mission)
-        .args(["--offboard-bind-base", &plan.offboard_bind_base.to_string()])
-        .args(["--offboard-remote-base", &plan.offboard_remote_base.to_string()])
-        .args(["--gcs-bind-base", &plan.gcs_bind_base.to_string()])
-        .args(["--gcs-remote-port", &plan.gcs_remote_port.to_string()])
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap_or_else(|e| panic!("cannot start quadform sim: {e}"));
-    let _sim = Guard(sim);
-    let swarm = |i: usize| plan.offboard_bind_base + 85 + i as u16;
-    let now_unix_s =
-        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64());
-    let start_at = now_unix_s + 5.0;
-    let mut agents: Vec<Guard> = (0..3)
-        .map(|i| {
-            let mut cmd = Command::new(bin);
-            cmd.args(["agent", "--quiet", "--id", &(i + 1).to_string(), "--start-at", &format!("{start_at:.3}")])
-                .args(["--vehicle", &format!("udpin:127.0.0.1:{}", plan.vehicle(i).offboard_remote.port())])
-                .args(["--swarm", &format!("udpin:127.0.0.1:{}", swarm(i))]);
-            for j in (0..3).filter(|&j| j != i) {
-                cmd.args(["--swarm", &format!("udpout:127.0.0.1:{}", swarm(j))]);
-            }
-            cmd.arg("--out").arg(dir.join(format!("agent{}", i + 1))).arg(&mission);
-            Guard(
-                cmd.stdin(Stdio::null())
-                    .stdout(Stdio::null())
-                    .stderr(Stdio::piped())
-                    .spawn()
-                    .unwrap_or_else(|e| panic!("cannot start agent {}: {e}", i + 1)),
-            )
-        })
-        .collect();
+    let _sim = start_sim(&mission, &plan, 90);
+    let vehicle = |i: usize| format!("udpin:127.0.0.1:{}", plan.vehicle(i).offboard_remote.port());
+    let listen = |i: usize| plan.offboard_bind_base + 85 + i as u16;
+    let start_at = unix_now_s() + 5.0;
+    let mut agents = start_mesh(&m, &mission, vehicle, listen, start_at, &dir);
     let kill_at = start_at + 4.0;
     let mut killed_at: Option<Instant> = None;
     let mut failsafe_after_s = None;
@@ -583,9 +534,7 @@ fn a_sigkilled_agent_process_leaves_its_vehicle_to_its_failsafe_and_the_others_f
     let done = |a: &mut Guard| matches!(a.0.try_wait(), Ok(Some(_)));
     while wall.elapsed() < Duration::from_secs(80) {
         std::thread::sleep(Duration::from_millis(5));
-        let unix_s =
-            std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64());
-        if killed_at.is_none() && unix_s >= kill_at {
+        if killed_at.is_none() && unix_now_s() >= kill_at {
             let status = Command::new("kill").args(["-KILL", &agents[1].0.id().to_string()]).status();
             assert!(matches!(status, Ok(s) if s.success()), "kill -KILL failed: {status:?}");
             killed_at = Some(Instant::now());
@@ -624,12 +573,8 @@ fn a_sigkilled_agent_process_leaves_its_vehicle_to_its_failsafe_and_the_others_f
         }
     }
     for i in [0, 2] {
-        let status = agents[i].0.try_wait();
-        let mut err = String::new();
-        if let Some(mut e) = agents[i].0.stderr.take() {
-            let _ = std::io::Read::read_to_string(&mut e, &mut err);
-        }
-        assert!(matches!(status, Ok(Some(s)) if s.success()), "agent {}: {status:?} {err}", i + 1);
+        let (status, err) = wait_agent(&mut agents[i], Instant::now() + Duration::from_secs(5));
+        assert!(status.success(), "agent {}: {status} {err}", i + 1);
     }
     let summary = dir.join("agent1/summary.json");
     let text = std::fs::read_to_string(&summary).unwrap_or_else(|e| panic!("{}: {e}", summary.display()));

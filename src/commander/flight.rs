@@ -652,6 +652,15 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
         self.finished = true;
     }
 
+    /// End the flight here with `why`, about vehicle `id`, leaving the vehicles as they are (sent
+    /// to Hold already): for when landing them is not this commander's to do.
+    fn end_in_flight(&mut self, now_s: f64, id: u8, why: String) {
+        self.event(now_s, Some(id), why.clone());
+        self.failure.get_or_insert(why);
+        self.phases.push(Phase { name: self.stage.name().to_string(), start_s: self.stage_start_s, end_s: now_s });
+        self.finished = true;
+    }
+
     /// Abort once vehicles may be airborne: land every one, and end with `why`.
     fn abort(&mut self, now_s: f64, why: String) {
         tracing::info!("{why}: landing every vehicle");
@@ -1263,14 +1272,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                 let why = format!(
                     "lost the telemetry of the external leader (vehicle {id}): the followers were sent to Hold"
                 );
-                self.event(now_s, Some(id), why.clone());
-                self.failure.get_or_insert(why);
-                self.phases.push(Phase {
-                    name: self.stage.name().to_string(),
-                    start_s: self.stage_start_s,
-                    end_s: now_s,
-                });
-                self.finished = true;
+                self.end_in_flight(now_s, id, why);
                 return;
             }
             for i in lost {
@@ -1310,15 +1312,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                 }
                 s.present = false;
                 let id = s.session.system_id;
-                let why = format!("vehicle {id}'s agent lost every neighbour: sent to Hold");
-                self.event(now_s, Some(id), why.clone());
-                self.failure.get_or_insert(why);
-                self.phases.push(Phase {
-                    name: self.stage.name().to_string(),
-                    start_s: self.stage_start_s,
-                    end_s: now_s,
-                });
-                self.finished = true;
+                self.end_in_flight(now_s, id, format!("vehicle {id}'s agent lost every neighbour: sent to Hold"));
                 return;
             }
         }
@@ -1350,13 +1344,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                     // An agent whose neighbours are gone holds its vehicle; nothing else to do.
                     let id = self.slots[own].session.system_id;
                     let why = format!("vehicle {id} no longer hears the leader through its neighbours: sent to Hold");
-                    self.failure.get_or_insert(why);
-                    self.phases.push(Phase {
-                        name: self.stage.name().to_string(),
-                        start_s: self.stage_start_s,
-                        end_s: now_s,
-                    });
-                    self.finished = true;
+                    self.end_in_flight(now_s, id, why);
                     return;
                 }
             }
