@@ -89,11 +89,43 @@ fn a_malformed_mission_is_refused_with_its_line_and_column() {
 }
 
 #[test]
+fn agent_and_resume_refuse_what_they_cannot_fly_before_opening_anything() {
+    let run = |args: &[&str]| {
+        let out = bin().args(args).output();
+        let Ok(out) = out else { panic!("could not run quadform") };
+        (out.status.code(), String::from_utf8_lossy(&out.stderr).to_string())
+    };
+    let paper = mission("paper-udp.toml");
+    let paper = paper.to_str().unwrap_or_default();
+    let swarm = ["--vehicle", "udpin:127.0.0.1:1", "--swarm", "udpin:127.0.0.1:2"];
+    // A vehicle the mission does not have, named with the ids it has.
+    let mut args = vec!["agent", paper, "--id", "9", "--start-at", "4000000000"];
+    args.extend(swarm);
+    let (code, err) = run(&args);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("--id 9") && err.contains("its ids: 1, 2, 3, 4, 5"), "{err}");
+    // A start long gone.
+    let mut args = vec!["agent", paper, "--id", "1", "--start-at", "1000"];
+    args.extend(swarm);
+    let (code, err) = run(&args);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("in the past"), "{err}");
+    // No swarm network at all.
+    let (code, err) = run(&["agent", paper, "--id", "1", "--start-at", "4000000000", "--vehicle", "udpin:127.0.0.1:1"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("--swarm"), "{err}");
+    // --resume takes over vehicles in the air: not the embedded simulator's, on the ground.
+    let (code, err) = run(&["fly", "--resume", paper]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("--resume") && err.contains("--external or --connect"), "{err}");
+}
+
+#[test]
 fn help_names_every_command() {
     let out = bin().arg("--help").output();
     let Ok(out) = out else { panic!("could not run quadform") };
     let text = String::from_utf8_lossy(&out.stdout);
-    for c in ["simulate", "bench", "check"] {
+    for c in ["simulate", "sim", "fly", "agent", "bench", "check"] {
         assert!(text.contains(c), "{text}");
     }
 }
