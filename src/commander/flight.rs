@@ -24,6 +24,13 @@
 //! the air: preflight wants them armed and flying, arming is skipped, and every reference starts
 //! at the vehicle's own state and fades onto the mission's ([`Handover`]), so the first setpoint
 //! after OFFBOARD is the one the vehicle is already flying.
+//!
+//! With [`CommanderConfig::agent`] (`quadform agent`) it is one vehicle's agent of a
+//! decentralised formation: it commands only that vehicle (`Slot::ours`), hears its topology
+//! neighbours (`Slot::observed`; the rest are stand-ins at their nominal slots), starts the
+//! mission clock at the agreed instant, drops a neighbour whose agent falls silent or whose
+//! vehicle leaves OFFBOARD, and holds its vehicle when it hears no neighbour at all
+//! (docs/agents.md). The control core is the same tick.
 
 use std::collections::BTreeSet;
 
