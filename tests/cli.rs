@@ -286,7 +286,12 @@ fn simulate_through_an_impaired_link_is_reproducible_from_its_seed_and_bad_link_
         let stdout = String::from_utf8_lossy(&o.stdout).to_string();
         assert!(o.status.success(), "{stdout}{}", String::from_utf8_lossy(&o.stderr));
         assert!(stdout.contains("duplicated") && stdout.contains("reordered"), "{stdout}");
-        assert!(out.join("summary.json").exists());
+        // summary.json records what the link did: about 20 % of the uplink lost.
+        let text = std::fs::read_to_string(out.join("summary.json")).unwrap_or_default();
+        let j: serde_json::Value = serde_json::from_str(&text).unwrap_or_else(|e| panic!("summary.json: {e}"));
+        let up = &j["commander"]["link"]["uplink"];
+        let (lost, sent) = (up["lost"].as_f64().unwrap_or(0.0), up["submitted"].as_f64().unwrap_or(0.0));
+        assert!(sent > 100.0 && (lost / sent - 0.2).abs() < 0.05, "uplink {lost} of {sent} lost: {text}");
         (std::fs::read(out.join("trajectory.csv")).unwrap_or_default(), stdout)
     };
     let (a, report) = fly("link-a", "5");

@@ -155,7 +155,11 @@ fn write_outputs(args: &FlyArgs, mission: &Mission, outcome: &Outcome, wall_s: f
     let flight = &outcome.flight;
     let mut summary = Summary::new(mission, &flight.result, wall_s);
     summary.phases = flight.phases.clone();
-    summary.commander = Some(CommanderSummary::new(flight, &outcome.stats, mission.control_rate_hz));
+    let mut commander = CommanderSummary::new(flight, &outcome.stats, mission.control_rate_hz);
+    if let (Some(stats), Ok(link)) = (&outcome.link, args.link.impairment()) {
+        commander.link = Some(crate::record::summary::LinkSummary::new(&link, stats));
+    }
+    summary.commander = Some(commander);
     let Some(dir) = &args.out else { return Ok(summary) };
     std::fs::create_dir_all(dir).map_err(|e| Failure::input(format!("cannot create {}: {e}", dir.display())))?;
     let csv_path = dir.join("trajectory.csv");

@@ -204,7 +204,9 @@ fn run_linked(args: &SimulateArgs, mut mission: Mission, out_dir: &Path) -> Resu
     };
     let mut summary = Summary::new(&mission, &flight.result, wall);
     summary.phases = flight.phases.clone();
-    summary.commander = Some(CommanderSummary::new(&flight, &stats, mission.control_rate_hz));
+    let mut commander = CommanderSummary::new(&flight, &stats, mission.control_rate_hz);
+    commander.link = swarm.link_stats().map(|l| crate::record::summary::LinkSummary::new(&link, &l));
+    summary.commander = Some(commander);
     write_outputs(out_dir, &flight.result, &summary)?;
     if args.plot && !flight.result.samples.is_empty() {
         plot::draw(out_dir, &mission, &flight.result)

@@ -120,6 +120,51 @@ pub struct CommanderSummary {
     pub frames_refused: FramesRefused,
     /// What happened along the way (warnings, vehicles lost).
     pub events: Vec<crate::commander::flight::Event>,
+    /// What the link impairment did (`--link-*`; absent without it).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub link: Option<LinkSummary>,
+}
+
+/// What `--link-*` did to the datagrams, each way (summed over the vehicles).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct LinkSummary {
+    /// The impairment, as `quadform sim` prints it.
+    pub config: String,
+    /// To the vehicles.
+    pub uplink: LinkCounts,
+    /// From the vehicles.
+    pub downlink: LinkCounts,
+}
+
+/// One direction's counts.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct LinkCounts {
+    pub submitted: u64,
+    pub lost: u64,
+    pub duplicated: u64,
+    pub reordered: u64,
+    pub delivered: u64,
+}
+
+impl LinkSummary {
+    /// `stats` of the impairment `link`.
+    pub fn new(
+        link: &quadform_sim::link::impair::LinkImpairment,
+        stats: &quadform_sim::link::impair::LinkStats,
+    ) -> Self {
+        let counts = |s: &quadform_sim::link::impair::ImpairStats| LinkCounts {
+            submitted: s.submitted,
+            lost: s.lost,
+            duplicated: s.duplicated,
+            reordered: s.reordered,
+            delivered: s.delivered,
+        };
+        Self {
+            config: crate::commands::sim::describe_link(link),
+            uplink: counts(&stats.uplink),
+            downlink: counts(&stats.downlink),
+        }
+    }
 }
 
 /// Telemetry frames the commander refused, by why.
@@ -188,6 +233,7 @@ impl CommanderSummary {
                 other_component: flight.rejected.other_component,
             },
             events: flight.events.clone(),
+            link: None,
         }
     }
 }
