@@ -454,8 +454,35 @@ fn a_sigkilled_commanders_vehicles_fail_safe_and_a_restarted_one_takes_them_over
     // so on its link); a new commander with --resume takes them over in the air, flies the
     // mission and lands them.
     let (dir, mission) = setup("resume", 8.0);
+    // The leader's feed-forward (the solved one rings over UDP, and a vehicle left on a ringing
+    // setpoint drifts far), and a short offboard-loss timeout, as a mission that expects its
+    // commander to die should have (docs/reliability.md).
+    let text = std::fs::read_to_string(&mission)
+        .unwrap_or_default()
+        .replace("approach_accel_mps2 = 3.0", "approach_accel_mps2 = 3.0\ncentre_feedforward = \"leader\"")
+        + "\n[limits]\noffboard_loss_timeout_s = 0.3\n";
+    let _ = std::fs::write(&mission, text);
     let plan = common::free_plan(3);
     let _sim = start_sim(&plan, &["--mission", mission.to_str().unwrap_or_default()]);
+    // Hold 25 s (PX4's longest COM_FAIL_ACT_T) before the failsafe lands them: the test starts
+    // two commanders after the kill, and the vehicles must still be in the air for the second.
+    std::thread::sleep(Duration::from_millis(500));
+    let setter = std::net::UdpSocket::bind(("127.0.0.1", 0)).unwrap_or_else(|e| panic!("bind: {e}"));
+    for i in 0..3u8 {
+        let mut bytes = Vec::new();
+        quadform_sim::link::codec::encode(
+            mavlink::MavHeader { system_id: 254, component_id: 190, sequence: 0 },
+            &MavMessage::PARAM_SET(mavlink::dialects::common::PARAM_SET_DATA {
+                param_value: 25.0,
+                target_system: i + 1,
+                target_component: 1,
+                param_id: "COM_FAIL_ACT_T".into(),
+                param_type: mavlink::dialects::common::MavParamType::MAV_PARAM_TYPE_REAL32,
+            }),
+            &mut bytes,
+        );
+        let _ = setter.send_to(&bytes, plan.vehicle(usize::from(i)).offboard_bind);
+    }
     let mut first = start_fly_external(&dir, &mission, &plan, "first.tlog", &[]);
     // In formation: the first commander's log shows every vehicle armed in offboard.
     let start = Instant::now();
@@ -510,11 +537,11 @@ fn a_sigkilled_commanders_vehicles_fail_safe_and_a_restarted_one_takes_them_over
     }
     drop(sockets);
     eprintln!(
-        "SIGKILL in formation: the vehicles said \"offboard lost\" {failsafe_s:?} s after the kill (COM_OF_LOSS_T 1 s)"
+        "SIGKILL in formation: the vehicles said \"offboard lost\" {failsafe_s:?} s after the kill (COM_OF_LOSS_T 0.3 s)"
     );
     for (i, f) in failsafe_s.iter().enumerate() {
         let f = f.unwrap_or_else(|| panic!("vehicle {} never failed safe", i + 1));
-        assert!(f <= 1.5, "vehicle {} failed safe {f} s after the kill", i + 1);
+        assert!(f <= 0.8, "vehicle {} failed safe {f} s after the kill", i + 1);
     }
 
     // A restarted commander without --resume refuses them, and says how to take them over.
