@@ -281,7 +281,8 @@ fn five_agent_processes_fly_paper_udp_over_udp_with_no_central_commander() {
     let _sim = start_sim(&mission, &plan, 120);
     // The swarm network: a mesh on loopback (the topology is complete: everyone hears everyone).
     let vehicle = |i: usize| format!("udpin:127.0.0.1:{}", plan.vehicle(i).offboard_remote.port());
-    let listen = |i: usize| plan.offboard_bind_base + 85 + i as u16;
+    let swarm_ports = common::free_udp_ports(m.vehicle_count());
+    let listen = |i: usize| swarm_ports[i];
     let mut agents = start_mesh(&m, &mission, vehicle, listen, unix_now_s() + 6.0, &dir);
     let wall = Instant::now();
     for (i, a) in agents.iter_mut().enumerate() {
@@ -421,7 +422,8 @@ fn fifty_agent_processes_fly_swarm_50() {
     // Its vehicle's own port (the vehicle answers whoever talks to it): beyond 10 vehicles the
     // offboard links' remote ports are shared.
     let vehicle = |i: usize| format!("udpout:127.0.0.1:{}", plan.vehicle(i).offboard_bind.port());
-    let listen = |i: usize| base + 200 + i as u16;
+    let swarm_ports = common::free_udp_ports(n);
+    let listen = |i: usize| swarm_ports[i];
     let mut agents = start_mesh(&m, &path, vehicle, listen, unix_now_s() + 15.0, &dir);
     let wall = Instant::now();
     let mut failed = Vec::new();
@@ -520,7 +522,8 @@ fn a_sigkilled_agent_process_leaves_its_vehicle_to_its_failsafe_and_the_others_f
     let _ = gcs.set_nonblocking(true);
     let _sim = start_sim(&mission, &plan, 90);
     let vehicle = |i: usize| format!("udpin:127.0.0.1:{}", plan.vehicle(i).offboard_remote.port());
-    let listen = |i: usize| plan.offboard_bind_base + 85 + i as u16;
+    let swarm_ports = common::free_udp_ports(m.vehicle_count());
+    let listen = |i: usize| swarm_ports[i];
     let start_at = unix_now_s() + 5.0;
     let mut agents = start_mesh(&m, &mission, vehicle, listen, start_at, &dir);
     let kill_at = start_at + 4.0;

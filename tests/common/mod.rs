@@ -45,6 +45,16 @@ pub fn free_plan(n: usize) -> PortPlan {
     panic!("no free port range found");
 }
 
+/// `n` UDP ports on 127.0.0.1 that the OS has just handed out (bound to port 0 together, then
+/// released): the OS never hands out a port that is bound, so unlike fixed offsets inside a
+/// probed block these cannot be another test's, short of a bind in the moment between.
+pub fn free_udp_ports(n: usize) -> Vec<u16> {
+    let held: Vec<UdpSocket> = (0..n)
+        .map(|_| UdpSocket::bind(("127.0.0.1", 0)).unwrap_or_else(|e| panic!("cannot bind a UDP port: {e}")))
+        .collect();
+    held.iter().map(|s| s.local_addr().map_or(0, |a| a.port())).collect()
+}
+
 pub fn repo() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
 }
