@@ -407,8 +407,9 @@ fn fifty_agent_processes_fly_swarm_50() {
     let m = Mission::load(&path).unwrap_or_else(|e| panic!("{e}"));
     let n = m.vehicle_count();
     // A port block of our own: vehicle binds B.., the capped remote B+60.., ground-station binds
-    // B+100.., its remote B+160, the swarm B+200.. (agent i listens on B+200+i).
-    let base = (30_000 + (std::process::id() as usize % 100) * 300) as u16;
+    // B+100.., its remote B+160; the swarm's ports come from the OS.
+    let block = common::reserve_port_block();
+    let base = block.base;
     let plan = quadform_sim::link::PortPlan {
         host: std::net::IpAddr::from([127, 0, 0, 1]),
         offboard_bind_base: base,

@@ -4,14 +4,13 @@
 //! PX4-style vehicles over UDP on 127.0.0.1, and tests/python/signing.py, pymavlink's own MAVLink 2
 //! signing against vehicles started with `--signing-key`. See each script for its checks.
 //!
-//! Ports: a block of free UDP ports is picked per run (derived from the process id, below the
-//! kernel's ephemeral range, and verified by binding every one), so parallel runs cannot collide.
+//! Ports: each test takes a block of its own from `common::reserve_port_block` (a lock file per
+//! block, held until the simulator is gone), so parallel tests and runs cannot collide.
 
 mod common;
 use common::{repo, setup_venv};
 
 use std::io::Read;
-use std::net::UdpSocket;
 use std::path::Path;
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::thread::JoinHandle;
@@ -53,29 +52,19 @@ impl Ports {
     }
 }
 
-/// A block of `3 n + 1` consecutive UDP ports on 127.0.0.1, all free when probed. The start is
-/// derived from the process id into 20000..32000: below Linux's ephemeral range (32768..60999), so
-/// sockets bound to port 0 elsewhere do not land in it, and away from PX4's default ports.
-fn pick_ports() -> Ports {
-    let width = 3 * VEHICLES + 1;
-    let slots = (32000 - 20000) / width as u32;
-    let pid = std::process::id();
-    for attempt in 0..64u32 {
-        let slot = (pid.wrapping_mul(2_654_435_761).wrapping_add(attempt.wrapping_mul(40_503))) % slots;
-        let base = (20000 + slot * width as u32) as u16;
-        let ports = Ports {
-            offboard_bind: base,
-            offboard_remote: base + VEHICLES,
-            gcs_bind: base + 2 * VEHICLES,
-            gcs_remote: base + 3 * VEHICLES,
-        };
-        // Hold every socket at once, then release them all for the simulator and the script.
-        let held: Vec<_> = ports.all().into_iter().map(|p| UdpSocket::bind(("127.0.0.1", p))).collect();
-        if held.iter().all(Result::is_ok) {
-            return ports;
-        }
-    }
-    panic!("no block of {width} free UDP ports on 127.0.0.1 in 20000..32000 after 64 tries");
+/// `3 n + 1` consecutive UDP ports on 127.0.0.1 at the start of a block reserved for this test
+/// (`common::reserve_port_block`), which the caller holds until the simulator is gone.
+fn pick_ports() -> (Ports, common::PortBlock) {
+    let block = common::reserve_port_block();
+    let base = block.base;
+    let ports = Ports {
+        offboard_bind: base,
+        offboard_remote: base + VEHICLES,
+        gcs_bind: base + 2 * VEHICLES,
+        gcs_remote: base + 3 * VEHICLES,
+    };
+    assert!(ports.all().iter().all(|&p| p < base + common::BLOCK_PORTS));
+    (ports, block)
 }
 
 /// Reads a pipe to the end on a thread, so a chatty child never blocks on a full pipe.
@@ -125,7 +114,7 @@ fn wait_for(script: &mut Child, sim: &mut Child, limit: Duration) -> Option<Exit
 #[test]
 fn pymavlink_flies_a_simulated_vehicle() {
     let python = setup_venv();
-    let ports = pick_ports();
+    let (ports, _block) = pick_ports();
     let script_args = vec![
         "--vehicles".to_string(),
         VEHICLES.to_string(),
@@ -144,7 +133,7 @@ fn pymavlink_flies_a_simulated_vehicle() {
 #[test]
 fn pymavlink_checks_the_signatures_of_a_signing_vehicle() {
     let python = setup_venv();
-    let ports = pick_ports();
+    let (ports, _block) = pick_ports();
     let key_hex: String = (0..32u8).map(|i| format!("{:02x}", i.wrapping_mul(73).wrapping_add(5))).collect();
     let key_path = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("pymavlink-signing-{}.key", std::process::id()));
     // The hex form of a key file, with its newline (the raw form is tests/signing_udp.rs's).

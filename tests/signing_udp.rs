@@ -4,7 +4,7 @@
 //! correctly signed command with a signed COMMAND_ACK, and refuses a byte-for-byte replay of
 //! an accepted frame; a bad key file is refused with exit 2, naming the file.
 //!
-//! Ports come from `common::free_plan` (probed free, distinct per test and process).
+//! Ports come from `common::free_plan` (a port block locked for the test, see `common::reserve_port_block`).
 
 mod common;
 

@@ -1,7 +1,7 @@
 //! The simulated vehicles over real loopback UDP, driven with the real mavlink crate: what a
 //! PX4 SITL client (QGroundControl, MAVSDK, a commander) sees.
 //!
-//! Every test runs its own fleet in-process on ports no other test uses (probed free), and
+//! Every test runs its own fleet in-process on ports no other test uses (`common::free_plan`), and
 //! times are read from the vehicles' own `time_boot_ms`, never from the wall clock.
 
 mod common;
@@ -20,7 +20,7 @@ use quadform_sim::autopilot::Autopilot;
 use quadform_sim::fleet::{self, FleetOptions, FleetReport};
 use quadform_sim::link::codec::{decode_datagram, encode, Inbound};
 use quadform_sim::link::impair::{ImpairConfig, LinkImpairment};
-use quadform_sim::link::{GeoPoint, PortPlan, VehicleNode};
+use quadform_sim::link::{GeoPoint, VehicleNode};
 use quadform_sim::{Airframe, AttitudeGains, Ground, Profile, RigidBodyState, Vehicle};
 
 fn nodes(n: usize) -> Vec<VehicleNode> {
@@ -42,7 +42,7 @@ fn nodes(n: usize) -> Vec<VehicleNode> {
 }
 
 struct Fleet {
-    plan: PortPlan,
+    plan: common::PlanLease,
     stop: Arc<AtomicBool>,
     handle: Option<JoinHandle<Result<FleetReport, String>>>,
 }
@@ -57,7 +57,7 @@ impl Fleet {
         let stop = Arc::new(AtomicBool::new(false));
         let s = stop.clone();
         let options =
-            FleetOptions { ports: plan, speed_factor, duration_s: Some(600.0), link, ..FleetOptions::default() };
+            FleetOptions { ports: *plan, speed_factor, duration_s: Some(600.0), link, ..FleetOptions::default() };
         let handle = std::thread::spawn(move || fleet::run(nodes(n), options, s));
         Self { plan, stop, handle: Some(handle) }
     }
@@ -479,4 +479,21 @@ fn an_impaired_link_loses_and_delays_what_the_vehicle_sends_and_receives() {
     let down = link.downlink.lost as f64 / link.downlink.submitted as f64;
     assert!(link.downlink.submitted > 1000 && (0.27..0.33).contains(&down), "downlink loss {down}");
     assert!(link.uplink.submitted >= requests as u64, "every datagram the vehicle was sent went through the uplink");
+}
+
+/// The tests' port allocator: blocks held at once are distinct, even in one process (the two
+/// pymavlink tests once probed the same block free and their simulators fought for it).
+#[test]
+fn port_blocks_held_at_once_are_distinct() {
+    let held: Vec<common::PortBlock> = (0..6).map(|_| common::reserve_port_block()).collect();
+    let mut bases: Vec<u16> = held.iter().map(|b| b.base).collect();
+    bases.sort_unstable();
+    bases.dedup();
+    assert_eq!(bases.len(), held.len(), "{bases:?}");
+    for b in &bases {
+        // Every port of a held block is free for its holder to bind.
+        for p in *b..*b + common::BLOCK_PORTS {
+            assert!(UdpSocket::bind(("127.0.0.1", p)).is_ok(), "port {p} of held block {b} is busy");
+        }
+    }
 }

@@ -4,45 +4,92 @@
 use std::net::UdpSocket;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
-use std::sync::atomic::{AtomicU16, Ordering};
 
 use nalgebra::Vector3;
 use quadform::metrics::formation_errors;
 use quadform::mission::Mission;
 use quadform_sim::link::PortPlan;
 
-/// A port plan whose every port is free now, distinct from every other test's.
-pub fn free_plan(n: usize) -> PortPlan {
-    static NEXT: AtomicU16 = AtomicU16::new(0);
-    let pid = std::process::id() as usize;
-    for _ in 0..500 {
-        let k = NEXT.fetch_add(1, Ordering::Relaxed) as usize;
-        let base = 20_000 + ((pid * 7919 + k * 1231) % 400) * 100;
-        let plan = PortPlan {
-            host: "127.0.0.1".parse().unwrap_or(std::net::IpAddr::from([127, 0, 0, 1])),
-            offboard_bind_base: base as u16,
-            offboard_remote_base: (base + 30) as u16,
-            gcs_bind_base: (base + 50) as u16,
-            gcs_remote_port: (base + 80) as u16,
-        };
-        if plan.check(n).is_err() {
-            continue;
+/// Ports per block of [`reserve_port_block`].
+pub const BLOCK_PORTS: u16 = 200;
+/// The blocks tile 20000..32600: below Linux's ephemeral range (32768..60999), so no socket
+/// bound to port 0 (by a test, the commander or pymavlink) can land in one, and away from PX4's
+/// defaults (14540.., 14550, 18570..).
+const FIRST_BLOCK_PORT: u16 = 20_000;
+const BLOCKS: u16 = 63;
+
+/// A block of [`BLOCK_PORTS`] consecutive UDP ports on 127.0.0.1, this test's alone until it is
+/// dropped.
+///
+/// Probing ports free and letting them go is not enough: two tests (in one process or two) can
+/// probe the same block before either's simulator binds it, which is what failed CI. So each
+/// block has a lock file in the system's temporary directory, shared by every test binary and
+/// every checkout on the machine, and a block is taken only under its exclusive `flock`, which
+/// the kernel releases when the holder exits, however it exits. Its ports are then probed too,
+/// for anything else on the machine that holds one.
+pub struct PortBlock {
+    pub base: u16,
+    _lock: std::fs::File,
+}
+
+pub fn reserve_port_block() -> PortBlock {
+    let dir = std::env::temp_dir().join("quadform-test-ports");
+    std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("create {}: {e}", dir.display()));
+    // Start at a place of our own so that concurrent binaries rarely contend for one lock.
+    let start = (std::process::id() % u32::from(BLOCKS)) as u16;
+    for round in 0..20 {
+        for k in 0..BLOCKS {
+            let index = (start + k) % BLOCKS;
+            let path = dir.join(format!("block-{index}.lock"));
+            let file = std::fs::OpenOptions::new()
+                .create(true)
+                .truncate(false)
+                .write(true)
+                .open(&path)
+                .unwrap_or_else(|e| panic!("open {}: {e}", path.display()));
+            if file.try_lock().is_err() {
+                continue;
+            }
+            let base = FIRST_BLOCK_PORT + index * BLOCK_PORTS;
+            let held: Vec<_> =
+                (base..base + BLOCK_PORTS).map_while(|p| UdpSocket::bind(("127.0.0.1", p)).ok()).collect();
+            if held.len() == usize::from(BLOCK_PORTS) {
+                return PortBlock { base, _lock: file };
+            }
         }
-        let ports: Vec<u16> = (0..n)
-            .flat_map(|i| {
-                let v = plan.vehicle(i);
-                [v.offboard_bind.port(), v.offboard_remote.port(), v.gcs_bind.port(), v.gcs_remote.port()]
-            })
-            .collect();
-        let held: Vec<_> = ports.iter().filter_map(|&p| UdpSocket::bind(("127.0.0.1", p)).ok()).collect();
-        let mut unique = ports.clone();
-        unique.sort_unstable();
-        unique.dedup();
-        if held.len() == unique.len() {
-            return plan;
-        }
+        // Every block is held or busy: wait for a test to finish.
+        std::thread::sleep(std::time::Duration::from_millis(100 * (round + 1)));
     }
-    panic!("no free port range found");
+    panic!("no free block of {BLOCK_PORTS} UDP ports in {FIRST_BLOCK_PORT}.. after 20 rounds");
+}
+
+/// A [`PortPlan`] for `n` vehicles in a [`PortBlock`] of its own, which it holds while it lives.
+pub struct PlanLease {
+    pub plan: PortPlan,
+    _block: PortBlock,
+}
+
+impl std::ops::Deref for PlanLease {
+    type Target = PortPlan;
+    fn deref(&self) -> &PortPlan {
+        &self.plan
+    }
+}
+
+/// A port plan for `n` ≤ 40 vehicles in a block reserved for the caller (see [`PortBlock`]).
+pub fn free_plan(n: usize) -> PlanLease {
+    assert!(n <= 40, "free_plan is for up to 40 vehicles, not {n}");
+    let block = reserve_port_block();
+    let base = block.base;
+    let plan = PortPlan {
+        host: std::net::IpAddr::from([127, 0, 0, 1]),
+        offboard_bind_base: base,
+        offboard_remote_base: base + 40,
+        gcs_bind_base: base + 80,
+        gcs_remote_port: base + 120,
+    };
+    plan.check(n).unwrap_or_else(|e| panic!("{e}"));
+    PlanLease { plan, _block: block }
 }
 
 /// `n` UDP ports on 127.0.0.1 that the OS has just handed out (bound to port 0 together, then
