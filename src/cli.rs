@@ -342,6 +342,11 @@ pub struct AgentArgs {
     /// MAVLink 2 signing: the 32-byte secret key shared by the whole swarm (docs/connections.md).
     #[arg(long, value_name = "FILE")]
     pub signing_key: Option<PathBuf>,
+    /// Leave a neighbour out for good once it has left this agent's consensus. By default one
+    /// heard again for 2 s, flying OFFBOARD for its own agent, is taken back (a healed
+    /// partition merges; docs/agents.md).
+    #[arg(long)]
+    pub no_rejoin: bool,
     /// Print nothing but errors.
     #[arg(long, short)]
     pub quiet: bool,
@@ -389,6 +394,12 @@ pub struct FlyArgs {
     /// --external or --connect, and every mission vehicle armed and in the air.
     #[arg(long)]
     pub resume: bool,
+    /// Leave out for good a follower that left the formation. By default one that lost its link
+    /// (or was cut off from the leader) and was sent to Hold is taken back once it has been
+    /// heard again for 2 s, armed and holding: its slot fades from where it is onto its own
+    /// (docs/commander.md).
+    #[arg(long)]
+    pub no_rejoin: bool,
     /// Set by `quadform agent`.
     #[arg(skip)]
     pub agent: Option<AgentSpec>,

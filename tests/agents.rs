@@ -331,13 +331,7 @@ fn a_network_partition_splits_the_formation_into_groups_that_keep_their_slots() 
             split_s = Some(s.now_s);
         }
         if split_s.is_some_and(|k| s.now_s - k >= 3.0) && t <= m.duration_s {
-            let r = m.trajectory.sample(t).position_m;
-            let e = s
-                .nodes
-                .iter()
-                .zip(&m.vehicles)
-                .map(|(x, v)| (x.vehicle.state.position_m - r - v.offset_m).norm())
-                .fold(0.0, f64::max);
+            let e = off_mission_m(&m, &s.nodes, t);
             worst_after_m = worst_after_m.max(e);
         }
     }
@@ -619,4 +613,56 @@ fn a_sigkilled_agent_process_leaves_its_vehicle_to_its_failsafe_and_the_others_f
     assert!(disarmed_after_s.is_some(), "vehicle 2 landed and disarmed");
     assert!(noticed.is_some_and(|t| t.contains("left the formation")), "agent 1 dropped vehicle 2");
     assert!(after.len() > 10 && worst < 0.05, "{worst} over {}", after.len());
+}
+
+#[test]
+fn a_healed_partition_merges_back_into_one_formation() {
+    // As above, split {1, 2} | {3, 4, 5} at mission time 12 s; healed at 16 s. Each agent takes
+    // the other group's followers back once it has heard them for 2 s, flying OFFBOARD for their
+    // own agents; the leader (5) stays virtual for {1, 2}, as the trajectory is the same.
+    let m = paper_udp();
+    let mut s = swarm(&m);
+    let groups = [0usize, 0, 1, 1, 1];
+    let (split_t, heal_t) = (12.0, 16.0);
+    let mut worst_m: f64 = 0.0;
+    while !s.advance() {
+        assert!(s.now_s < 120.0, "the agents did not finish");
+        let t = s.now_s - START_AT_S;
+        for a in 0..5 {
+            for i in 0..5 {
+                s.hears[a][i] = !(split_t..heal_t).contains(&t) || groups[a] == groups[i];
+            }
+        }
+        if t >= split_t + 3.0 && t <= m.duration_s {
+            let e = off_mission_m(&m, &s.nodes, t);
+            worst_m = worst_m.max(e);
+        }
+    }
+    let mut back = Vec::new();
+    for (a, agent) in s.agents.iter_mut().enumerate() {
+        let (flight, failure) = agent.finish(s.now_s);
+        assert_eq!(failure, None, "agent {}: {:?}", a + 1, flight.events);
+        for e in flight.events.iter().filter(|e| e.text.contains("back in the consensus")) {
+            back.push((a + 1, e.vehicle.unwrap_or(0), e.t_s - START_AT_S - heal_t));
+        }
+    }
+    println!(
+        "partition {{1, 2}} | {{3, 4, 5}} from mission time {split_t} s to {heal_t} s: taken back (agent, vehicle, s \
+         after the heal) {back:?}; every vehicle within {:.2} cm of its mission slot from 3 s after the split; all landed",
+        worst_m * 100.0
+    );
+    let leader_id = m.vehicles[m.leader].id;
+    let expected: usize =
+        (0..5).map(|a| (0..5).filter(|&i| groups[i] != groups[a] && m.vehicles[i].id != leader_id).count()).sum();
+    assert_eq!(back.len(), expected, "every agent took the other group's followers back: {back:?}");
+    assert!(back.iter().all(|(a, v, dt)| groups[a - 1] != groups[usize::from(*v) - 1] && *dt < 3.0), "{back:?}");
+    assert!(worst_m < 0.05, "{worst_m}");
+    assert!(s.nodes.iter().all(|x| !x.autopilot.armed() && x.vehicle.on_ground), "all landed");
+}
+
+/// The largest distance of a vehicle from where the mission puts it at mission time `t_s` (the
+/// leader's trajectory plus its slot), m, from the vehicles' true states.
+fn off_mission_m(m: &Mission, nodes: &[quadform_sim::link::VehicleNode], t_s: f64) -> f64 {
+    let r = m.trajectory.sample(t_s).position_m;
+    nodes.iter().zip(&m.vehicles).map(|(x, v)| (x.vehicle.state.position_m - r - v.offset_m).norm()).fold(0.0, f64::max)
 }

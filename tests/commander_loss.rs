@@ -355,3 +355,162 @@ fn survivors_error_m(m: &Mission, s: &InProcess, victim: usize) -> f64 {
     let c = alive().map(|(x, v)| x.vehicle.state.position_m - v.offset_m).sum::<Vector3<f64>>() / n;
     alive().map(|(x, v)| (x.vehicle.state.position_m - c - v.offset_m).norm()).fold(0.0, f64::max)
 }
+
+/// What a follower's link blackout did: the flight, and what the test measured.
+struct Blackout {
+    flight: quadform::commander::flight::Flight,
+    failure: Option<String>,
+    /// The others' formation error (true states), m: worst from the blackout on, and from when
+    /// the commander took it back.
+    others_m: f64,
+    others_back_m: f64,
+    /// After the commander took it back: the worst angle between a setpoint to it and its
+    /// attitude in the 2 s after it flew OFFBOARD again, degrees; its worst acceleration in the
+    /// first second of that, and to the end of its fade, m/s²; its distance to its mission
+    /// reference (trajectory + slot) from the end of the fade to the end of the mission, m.
+    jump_deg: f64,
+    accel_start_mps2: f64,
+    accel_mps2: f64,
+    on_slot_m: f64,
+    /// When it flew OFFBOARD again, mission time, s.
+    back_t_s: Option<f64>,
+}
+
+/// Fly paper-udp and cut follower `victim`'s link both ways from mission time `from_s` for
+/// `for_s` (a radio blackout: it fails safe and holds, the commander drops it and sends it to
+/// Hold), with `config`.
+fn blackout(victim: usize, from_s: f64, for_s: f64, config: CommanderConfig) -> Blackout {
+    let m = paper_udp();
+    let mut s = InProcess::new(&m, nodes_for(&m, m.vehicle_count(), m.attitude_gains), config);
+    let id = m.vehicles[victim].id;
+    let (mut others_m, mut others_back_m, mut jump_deg) = (0.0f64, 0.0f64, 0.0f64);
+    let (mut accel_start_mps2, mut accel_mps2, mut on_slot_m) = (0.0f64, 0.0f64, 0.0f64);
+    let mut taken_back = false;
+    let mut back_t_s: Option<f64> = None;
+    let mut fade_end_t_s: Option<f64> = None;
+    let mut prev_v = Vector3::zeros();
+    let mut prev_t = 0.0;
+    loop {
+        assert!(s.now_s < 120.0, "the flight did not end");
+        let step = s.advance(false);
+        if step.is_none() {
+            continue;
+        }
+        if step == Some(quadform::commander::flight::Step::Finished) {
+            break;
+        }
+        let t = mission_t(&s);
+        s.silent[victim] = t >= from_s && t < from_s + for_s;
+        let x = &s.nodes[victim];
+        let dt = s.now_s - prev_t;
+        let a = ((x.vehicle.state.velocity_mps - prev_v) / dt).norm();
+        prev_v = x.vehicle.state.velocity_mps;
+        prev_t = s.now_s;
+        if s.commander.stage() != Stage::Formation || t < from_s {
+            continue;
+        }
+        let others = survivors_error_m(&m, &s, victim);
+        others_m = others_m.max(others);
+        let events = s.commander.events();
+        taken_back |= events.iter().any(|e| e.vehicle == Some(id) && e.text.contains("taking it back"));
+        if taken_back {
+            others_back_m = others_back_m.max(others);
+        }
+        if back_t_s.is_none() && events.iter().any(|e| e.vehicle == Some(id) && e.text.contains("back in OFFBOARD")) {
+            back_t_s = Some(t);
+            // "its slot fades D m onto its own over T s"
+            let text = events.iter().rev().find(|e| e.text.contains("back in OFFBOARD")).map(|e| e.text.clone());
+            let fade_s = text
+                .as_deref()
+                .and_then(|t| t.rsplit("over ").next())
+                .and_then(|t| t.trim_end_matches(" s").parse::<f64>().ok())
+                .unwrap_or_else(|| panic!("no fade time in {text:?}"));
+            fade_end_t_s = Some(t + fade_s);
+        }
+        let Some(back) = back_t_s else { continue };
+        if t - back <= 2.0 {
+            for (i, msg) in &s.last_sent {
+                if let (true, MavMessage::SET_ATTITUDE_TARGET(sp)) = (*i == victim, msg) {
+                    let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                        f64::from(sp.q[0]),
+                        f64::from(sp.q[1]),
+                        f64::from(sp.q[2]),
+                        f64::from(sp.q[3]),
+                    ));
+                    jump_deg = jump_deg.max(angle_deg(&q, &x.vehicle.state.attitude));
+                }
+            }
+        }
+        let fade_end = fade_end_t_s.unwrap_or(f64::INFINITY);
+        if t - back <= 1.0 {
+            accel_start_mps2 = accel_start_mps2.max(a);
+        }
+        if t <= fade_end {
+            accel_mps2 = accel_mps2.max(a);
+        } else if t <= m.duration_s {
+            let r = m.trajectory.sample(t).position_m;
+            on_slot_m = on_slot_m.max((x.vehicle.state.position_m - r - m.vehicles[victim].offset_m).norm());
+        }
+    }
+    let (flight, failure) = s.commander.finish(s.now_s);
+    assert!(s.nodes.iter().all(|x| !x.autopilot.armed() && x.vehicle.on_ground), "all landed at the end");
+    Blackout { flight, failure, others_m, others_back_m, jump_deg, accel_start_mps2, accel_mps2, on_slot_m, back_t_s }
+}
+
+#[test]
+fn a_follower_whose_link_comes_back_is_taken_back_into_its_slot_without_a_jump() {
+    let m = paper_udp();
+    let victim = 1;
+    let id = m.vehicles[victim].id;
+    // 2 s of radio silence on the circle: it fails safe (COM_OF_LOSS_T 0.3 s) and holds.
+    let b = blackout(victim, 10.0, 2.0, CommanderConfig::for_mission(&m));
+    assert_eq!(b.failure, None, "{:?}", b.flight.events);
+    let said: Vec<&str> = b.flight.events.iter().filter(|e| e.vehicle == Some(id)).map(|e| e.text.as_str()).collect();
+    println!(
+        "vehicle {id}: {said:?}; OFFBOARD again at mission time {:?} s; in the 2 s after, setpoints within {:.2}° of \
+         its attitude; its acceleration ≤ {:.2} m/s² in the first second, ≤ {:.2} m/s² to the end of its fade (its \
+         slot circles at {:.2} m/s²); from then on within {:.2} cm of its mission reference; the others' formation \
+         error ≤ {:.2} cm from the blackout on, ≤ {:.2} cm from when it was taken back",
+        b.back_t_s,
+        b.jump_deg,
+        b.accel_start_mps2,
+        b.accel_mps2,
+        circle_accel_mps2(&m),
+        b.on_slot_m * 100.0,
+        b.others_m * 100.0,
+        b.others_back_m * 100.0
+    );
+    assert!(said.iter().any(|t| t.contains("left the formation, sent to Hold")), "{said:?}");
+    assert!(said.iter().any(|t| t.contains("taking it back")), "{said:?}");
+    let back = b.back_t_s.unwrap_or_else(|| panic!("never back in OFFBOARD: {said:?}"));
+    assert!(back < 10.0 + 2.0 + 5.0, "back only at mission time {back} s");
+    assert!(b.jump_deg < 3.0, "a setpoint {} ° from its attitude as it came back", b.jump_deg);
+    assert!(b.accel_start_mps2 < 1.5, "it accelerated at {} m/s² as it came back", b.accel_start_mps2);
+    let bound = circle_accel_mps2(&m) + 1.5;
+    assert!(b.accel_mps2 < bound, "it accelerated at {} m/s² on its way back (bound {bound})", b.accel_mps2);
+    assert!(b.on_slot_m < 0.05, "{} m off its slot after its fade", b.on_slot_m);
+    assert!(b.others_m < 0.1, "the others were {} m out of formation", b.others_m);
+    assert!(b.others_back_m < 0.01, "taking it back moved the others {} m", b.others_back_m);
+    // Its setpoint rate counts it as flown to the end.
+    assert!(b.flight.setpoints_sent[victim] > 0);
+}
+
+#[test]
+fn with_no_rejoin_a_follower_whose_link_comes_back_is_left_in_hold() {
+    let m = paper_udp();
+    let victim = 1;
+    let id = m.vehicles[victim].id;
+    let config = CommanderConfig { rejoin_after_s: None, ..CommanderConfig::for_mission(&m) };
+    let b = blackout(victim, 10.0, 2.0, config);
+    assert_eq!(b.failure, None, "{:?}", b.flight.events);
+    let said: Vec<&str> = b.flight.events.iter().filter(|e| e.vehicle == Some(id)).map(|e| e.text.as_str()).collect();
+    assert!(said.iter().any(|t| t.contains("left the formation, sent to Hold")), "{said:?}");
+    assert!(!said.iter().any(|t| t.contains("taking it back")), "{said:?}");
+    assert_eq!(b.back_t_s, None);
+    assert!(b.others_m < 0.1, "the others were {} m out of formation", b.others_m);
+}
+
+/// The centripetal acceleration of the mission's circle, m/s².
+fn circle_accel_mps2(m: &Mission) -> f64 {
+    (0..200).map(|k| m.trajectory.sample(20.0 + f64::from(k) * 0.01).accel_mps2.norm()).fold(0.0, f64::max)
+}

@@ -46,7 +46,7 @@ use super::session::{CommandResult, ParamWriteResult, VehicleSession, COMMAND_AT
 use super::timesync::TimeSync;
 use super::track::{Freshness, TrackLimits};
 use super::wire::{set_attitude_target, ThrustScale};
-use crate::control::handover::{self, Handover};
+use crate::control::handover::{self, Approach, Handover, Rejoin};
 use crate::control::{FormationController, FormationFrame};
 use crate::lockstep::{Peaks, RunResult, Sample, TickMetrics};
 use crate::metrics::formation_centroid;
@@ -93,6 +93,11 @@ pub struct CommanderConfig {
     pub agent: Option<AgentRole>,
     /// How the state is predicted over the link's delay (latency compensation).
     pub prediction: Prediction,
+    /// A follower that left the formation for its link (or was cut off from the leader) comes
+    /// back once its telemetry has been fresh this long, s, if it is armed and holding (or, for
+    /// an agent's neighbour, flying OFFBOARD for its own agent): its slot fades from where it is
+    /// onto its own ([`Rejoin`]). None: it stays out (`fly --no-rejoin`).
+    pub rejoin_after_s: Option<f64>,
 }
 
 /// Latency compensation: how each vehicle's state is predicted to the instant its setpoint
@@ -149,9 +154,22 @@ impl Default for CommanderConfig {
             resume: false,
             agent: None,
             prediction: Prediction::default(),
+            rejoin_after_s: Some(REJOIN_AFTER_S),
         }
     }
 }
+
+/// How long a vehicle that left the formation must be heard again before it is taken back, s:
+/// long enough that a link which flickers does not take a vehicle in and out, and that its
+/// heartbeat (1 Hz) shows how it flies now.
+pub const REJOIN_AFTER_S: f64 = 2.0;
+
+/// A rejoining slot's fade asks at most this acceleration, m/s², and takes at least
+/// [`REJOIN_FADE_MIN_S`] (as a take-over's).
+pub const REJOIN_FADE_ACCEL_MPS2: f64 = 1.0;
+
+/// See [`REJOIN_FADE_ACCEL_MPS2`], s.
+pub const REJOIN_FADE_MIN_S: f64 = 3.0;
 
 impl CommanderConfig {
     /// The defaults, with the telemetry rate fitted to `mission`: 100 Hz (two samples per
@@ -343,6 +361,27 @@ struct Slot<P> {
     replies: Vec<TIMESYNC_DATA>,
     /// When its agent's heartbeat last arrived (decentralised formations), s.
     agent_heard_s: Option<f64>,
+    /// Out of the formation, since when its telemetry has been fresh again, s.
+    fresh_since_s: Option<f64>,
+    /// Coming back into the formation.
+    rejoin: Option<Rejoining>,
+    /// It was taken back once and would not fly OFFBOARD: it is left alone.
+    rejoin_refused: bool,
+}
+
+/// A vehicle coming back into the formation ([`CommanderConfig::rejoin_after_s`]).
+#[derive(Clone, Copy, Debug)]
+struct Rejoining {
+    /// When it was taken back, s.
+    since_s: f64,
+    /// When OFFBOARD was asked for (our own vehicles), s.
+    asked_s: Option<f64>,
+    /// It flies our setpoints (OFFBOARD acknowledged; a neighbour's at once): its slot's fade
+    /// runs. Before, the fade is anchored on it afresh every tick, so its reference is where it
+    /// is.
+    flying: bool,
+    /// Its slot's fade onto its own.
+    fade: Rejoin,
 }
 
 /// The flight sequence over every mission vehicle. Clone: a fuzz target flies once to the
@@ -367,6 +406,10 @@ pub struct Commander<P> {
     /// Buffers of the take-over: the vehicles as found, and the faded slots.
     found: Vec<handover::Found>,
     faded: Vec<crate::control::Offset>,
+    /// The slots flown with the fades of vehicles coming back, and whether the controller has
+    /// them (buffers of [`Commander::rejoins`]).
+    rejoin_slots: Vec<crate::control::Offset>,
+    rejoin_faded: bool,
     /// The present vehicles' positions and slots at the last tick (buffers kept across ticks).
     present_positions: Vec<Vector3<f64>>,
     present_offsets: Vec<Vector3<f64>>,
@@ -436,6 +479,9 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                 frame_shift_m: Vector3::zeros(),
                 replies: Vec::new(),
                 agent_heard_s: None,
+                fresh_since_s: None,
+                rejoin: None,
+                rejoin_refused: false,
             })
             .collect();
         let mut by_system_id = vec![None; 256];
@@ -463,6 +509,8 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             handover: None,
             found: Vec::with_capacity(n),
             faded: Vec::with_capacity(n),
+            rejoin_slots: Vec::with_capacity(n),
+            rejoin_faded: false,
             stage: Stage::Preflight,
             // Set by the first step: a commander may start at any time of its shell's clock.
             stage_start_s: f64::NAN,
@@ -1178,51 +1226,70 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
         }
     }
 
+    /// Vehicle `i`'s state when a setpoint sent now will reach it, in the commander's frame:
+    /// its newest telemetry, latency-compensated; None when that is stale (or there is none).
+    fn predict(&mut self, i: usize, now_s: f64) -> Option<RigidBodyState> {
+        let limits = self.config.track;
+        let s = &self.slots[i];
+        // Latency compensation: the state when this setpoint will arrive — the newest
+        // sample advanced by its age here, its delay on the way in, and the way back out.
+        let prediction = self.config.prediction;
+        let one_way_s = match prediction {
+            Prediction::Off => 0.0,
+            _ => s.timesync.one_way_s().unwrap_or(0.0).clamp(0.0, limits.stale_after_s),
+        };
+        // The vehicle's clock from TIMESYNC once it rests on a few exchanges (the newest
+        // stamp's arrival jitters with the link), advanced by the way out.
+        let offset_s = s.timesync.vehicle_clock_offset_s().filter(|_| s.timesync.samples() >= CLOCK_SAMPLES);
+        // The two readings differ by the link's jitter; by more than a stale sample's age,
+        // the offset is the one that is wrong (a rebooted vehicle, before TIMESYNC notices).
+        let by_arrival = s.session.vehicle_now_ms(now_s, 2.0 * one_way_s);
+        let now_ms = match (prediction, offset_s) {
+            (Prediction::Off, _) | (_, None) => by_arrival,
+            (_, Some(offset_s)) => s
+                .session
+                .vehicle_now_ms_by_offset(now_s, offset_s, one_way_s)
+                .filter(|&t| by_arrival.is_some_and(|a| f64::from(t.abs_diff(a)) * 1e-3 <= limits.stale_after_s))
+                .or(by_arrival),
+        };
+        self.scratch_accel.clear();
+        match prediction {
+            Prediction::Commanded => {
+                self.scratch_accel.extend(s.commanded.iter().map(|&(sent_s, a)| (now_s - sent_s, a)));
+            }
+            Prediction::LastCommand => {
+                self.scratch_accel.extend(s.commanded.last().map(|&(_, a)| (f64::INFINITY, a)));
+            }
+            Prediction::Off => {}
+        }
+        match now_ms.and_then(|t| s.session.track.state_at(t, &self.scratch_accel, &limits)) {
+            Some((mut state, f)) if f != Freshness::Stale => {
+                state.position_m += s.frame_shift_m;
+                Some(state)
+            }
+            _ => None,
+        }
+    }
+
     /// The control core on the freshest telemetry; setpoints to every vehicle still flying.
     fn control(&mut self, now_s: f64, out: &mut Vec<(P, MavMessage)>) {
-        let limits = self.config.track;
         let mut lost = Vec::new();
-        for (i, s) in self.slots.iter().enumerate() {
-            if !s.present || !s.observed {
+        for i in 0..self.slots.len() {
+            let s = &self.slots[i];
+            // One that left may come back (`rejoin_after_s`): its telemetry is watched too.
+            let returning = !s.present && self.may_rejoin(i);
+            if !s.observed || !(s.present || returning) {
                 continue;
             }
-            // Latency compensation: the state when this setpoint will arrive — the newest
-            // sample advanced by its age here, its delay on the way in, and the way back out.
-            let prediction = self.config.prediction;
-            let one_way_s = match prediction {
-                Prediction::Off => 0.0,
-                _ => s.timesync.one_way_s().unwrap_or(0.0).clamp(0.0, limits.stale_after_s),
-            };
-            // The vehicle's clock from TIMESYNC once it rests on a few exchanges (the newest
-            // stamp's arrival jitters with the link), advanced by the way out.
-            let offset_s = s.timesync.vehicle_clock_offset_s().filter(|_| s.timesync.samples() >= CLOCK_SAMPLES);
-            // The two readings differ by the link's jitter; by more than a stale sample's age,
-            // the offset is the one that is wrong (a rebooted vehicle, before TIMESYNC notices).
-            let by_arrival = s.session.vehicle_now_ms(now_s, 2.0 * one_way_s);
-            let now_ms = match (prediction, offset_s) {
-                (Prediction::Off, _) | (_, None) => by_arrival,
-                (_, Some(offset_s)) => s
-                    .session
-                    .vehicle_now_ms_by_offset(now_s, offset_s, one_way_s)
-                    .filter(|&t| by_arrival.is_some_and(|a| f64::from(t.abs_diff(a)) * 1e-3 <= limits.stale_after_s))
-                    .or(by_arrival),
-            };
-            self.scratch_accel.clear();
-            match prediction {
-                Prediction::Commanded => {
-                    self.scratch_accel.extend(s.commanded.iter().map(|&(sent_s, a)| (now_s - sent_s, a)));
-                }
-                Prediction::LastCommand => {
-                    self.scratch_accel.extend(s.commanded.last().map(|&(_, a)| (f64::INFINITY, a)));
-                }
-                Prediction::Off => {}
-            }
-            match now_ms.and_then(|t| s.session.track.state_at(t, &self.scratch_accel, &limits)) {
-                Some((mut state, f)) if f != Freshness::Stale => {
-                    state.position_m += s.frame_shift_m;
+            match self.predict(i, now_s) {
+                Some(state) => {
                     self.states[i] = state;
+                    if returning {
+                        self.slots[i].fresh_since_s.get_or_insert(now_s);
+                    }
                 }
-                _ => lost.push(i),
+                None if returning => self.slots[i].fresh_since_s = None,
+                None => lost.push(i),
             }
         }
         // (A vehicle's heartbeat comes once a second: 2.5 s in, every neighbour's shows how it
@@ -1370,6 +1437,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
         if self.config.resume {
             leader_ref = self.fade(t, &leader_ref);
         }
+
         // An external leader's reference is where it is: its latest state (latency-compensated
         // above), with zero acceleration and jerk (no feedforward from a differentiated noisy
         // estimate).
@@ -1381,6 +1449,9 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             },
             None => leader_ref,
         };
+        if self.stage == Stage::Formation {
+            self.rejoins(now_s, t, &leader_ref);
+        }
         // What an agent does not hear is taken as where the formation puts it: its own command
         // reads only its neighbours' states (eq. 21–23), and these stand-ins share exactly the
         // formation's centre.
@@ -1409,8 +1480,11 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                 .position(|&(t, _)| t >= now_s - COMMAND_HISTORY_S)
                 .unwrap_or(s.commanded.len().saturating_sub(1));
             s.commanded.drain(..keep_from);
-            // An idle vehicle (before an agent's start) is commanded nothing.
-            s.commanded.push((now_s, if idle { Vector3::zeros() } else { c.accel_cmd_mps2 }));
+            // An idle vehicle (before an agent's start) is commanded nothing, nor is one out of
+            // the formation or not yet flying our setpoints on its way back (its own autopilot
+            // flies it: its prediction carries its velocity).
+            let flies = s.present && c.present && s.rejoin.is_none_or(|r| r.flying);
+            s.commanded.push((now_s, if idle || !flies { Vector3::zeros() } else { c.accel_cmd_mps2 }));
             if !s.ours {
                 continue;
             }
@@ -1445,8 +1519,9 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
         // Buffers kept across ticks: the figures allocate nothing per tick.
         self.present_positions.clear();
         self.present_offsets.clear();
+        // One on its way back is not in the figures until it is in its slot.
         for (i, s) in self.slots.iter().enumerate() {
-            if s.present && s.observed {
+            if s.present && s.observed && s.rejoin.is_none() {
                 self.present_positions.push(self.states[i].position_m);
                 self.present_offsets.push(self.offsets[i]);
             }
@@ -1456,7 +1531,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
         let mut worst: f64 = 0.0;
         for i in 0..self.slots.len() {
             self.slots[i].error_m = None;
-            if !self.slots[i].present || !self.slots[i].observed {
+            if !self.slots[i].present || !self.slots[i].observed || self.slots[i].rejoin.is_some() {
                 continue;
             }
             let (p, o) = (&self.states[i].position_m, &self.offsets[i]);
@@ -1504,6 +1579,164 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             }
         }
         self.commands = commands;
+    }
+
+    /// Whether slot `i`, out of the formation, may be taken back ([`CommanderConfig::rejoin_after_s`]):
+    /// a follower (a lost leader stays virtual) of a fixed formation frame, in the formation
+    /// phase, not an agent's own vehicle (an agent that lost it has ended), not one that would
+    /// not fly OFFBOARD when taken back before.
+    fn may_rejoin(&self, i: usize) -> bool {
+        let s = &self.slots[i];
+        self.config.rejoin_after_s.is_some()
+            && self.stage == Stage::Formation
+            && !self.timeline.landed()
+            && i != self.mission.leader
+            && self.controller.spec().frame == FormationFrame::Fixed
+            && !s.rejoin_refused
+            && !(self.config.agent.is_some() && s.ours)
+    }
+
+    /// Take back the vehicles that left the formation and are heard again, and run the fades of
+    /// those coming back ([`CommanderConfig::rejoin_after_s`]), at mission time `t` with the
+    /// leader's reference `leader_ref`; then the controller's slots and presence follow.
+    fn rejoins(&mut self, now_s: f64, t: f64, leader_ref: &TrajectorySample) {
+        let Some(after_s) = self.config.rejoin_after_s else { return };
+        let returning = |s: &Slot<P>| s.rejoin.is_some() || (!s.present && s.fresh_since_s.is_some());
+        if !self.rejoin_faded && !self.slots.iter().any(returning) {
+            return;
+        }
+        let leader = self.mission.leader;
+        let lead_slot = self.flown[leader];
+        let centre = TrajectorySample {
+            position_m: leader_ref.position_m - lead_slot.position_m,
+            velocity_mps: leader_ref.velocity_mps - lead_slot.velocity_mps,
+            accel_mps2: leader_ref.accel_mps2 - lead_slot.accel_mps2,
+            jerk_mps3: leader_ref.jerk_mps3 - lead_slot.jerk_mps3,
+        };
+        let base: &[crate::control::Offset] = if self.handover.is_some() { &self.faded } else { &self.flown };
+        let base = base.to_vec();
+        // Those coming back: OFFBOARD asked for and confirmed, or given up.
+        for (i, slot) in base.iter().enumerate() {
+            let found = (self.states[i].position_m, self.states[i].velocity_mps);
+            let stream_lead_s = self.config.stream_lead_s;
+            let s = &mut self.slots[i];
+            let Some(mut r) = s.rejoin else { continue };
+            if !s.present {
+                // Lost again on the way back: out, as before.
+                s.rejoin = None;
+                continue;
+            }
+            if !r.flying {
+                let result = s.session.take_result();
+                let id = s.session.system_id;
+                match result {
+                    Some((MavCmd::MAV_CMD_DO_SET_MODE, CommandResult::Accepted)) => r.flying = true,
+                    Some((_, CommandResult::Accepted)) | None => r.flying = s.session.offboard(),
+                    Some((_, refused)) => {
+                        let how = match refused {
+                            CommandResult::Refused(res) => format!("{res:?}"),
+                            _ => format!("no COMMAND_ACK after {COMMAND_ATTEMPTS} attempts"),
+                        };
+                        s.present = false;
+                        s.rejoin = None;
+                        s.rejoin_refused = true;
+                        s.session.queue_command(MavCmd::MAV_CMD_DO_SET_MODE, HOLD);
+                        self.event(now_s, Some(id), format!("refused OFFBOARD on its way back ({how}): left in Hold"));
+                        continue;
+                    }
+                }
+                // Until it flies our setpoints, its reference is where it is.
+                let (a, min) = (REJOIN_FADE_ACCEL_MPS2, REJOIN_FADE_MIN_S);
+                r.fade = Rejoin::new(Approach::FromRest, &found, &centre, slot, t, a, min);
+                if r.flying {
+                    let text = format!(
+                        "back in OFFBOARD: its slot fades {:.2} m onto its own over {:.1} s",
+                        r.fade.distance_m(),
+                        r.fade.duration_s
+                    );
+                    self.event(now_s, Some(id), text);
+                } else if r.asked_s.is_none() && now_s - r.since_s >= stream_lead_s {
+                    // After a stream of setpoints, as at the start (PX4 wants one first).
+                    let offboard = [1.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+                    if s.session.send_command(now_s, MavCmd::MAV_CMD_DO_SET_MODE, offboard).is_ok() {
+                        r.asked_s = Some(now_s);
+                    }
+                }
+                self.slots[i].rejoin = Some(r);
+            } else if r.fade.done(t) {
+                s.rejoin = None;
+            }
+        }
+        // Those heard again long enough, holding (ours) or flying for their agent (a neighbour's),
+        // and joined to the leader through the formation when back.
+        let mut back: Vec<usize> = (0..self.slots.len())
+            .filter(|&i| {
+                let s = &self.slots[i];
+                let heard = s.fresh_since_s.is_some_and(|f| now_s - f >= after_s);
+                let Some(h) = s.session.heartbeat.filter(|h| heard && h.received_s >= s.fresh_since_s.unwrap_or(now_s))
+                else {
+                    return false;
+                };
+                let mode = px4_mode_name(h.base_mode, h.custom_mode);
+                let armed = h.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
+                let flies = if s.ours {
+                    armed && (mode == "HOLD" || mode == "OFFBOARD") && !s.session.busy()
+                } else {
+                    let agent_heard = s.agent_heard_s.is_some_and(|a| now_s - a <= AGENT_SILENT_AFTER_S);
+                    armed && mode == "OFFBOARD" && agent_heard
+                };
+                !s.present && s.observed && flies && self.may_rejoin(i)
+            })
+            .collect();
+        if !back.is_empty() {
+            let mut mask: Vec<bool> = self.slots.iter().map(|s| s.present).collect();
+            back.iter().for_each(|&i| mask[i] = true);
+            let cut = self.controller.spec().topology.cut_off_from_leader(leader, &mask);
+            back.retain(|i| !cut.contains(i));
+        }
+        for i in back {
+            let found = (self.states[i].position_m, self.states[i].velocity_mps);
+            // Ours comes from Hold, at rest; a neighbour flies with the formation for its agent.
+            let ours = self.slots[i].ours;
+            let (a, min) = (REJOIN_FADE_ACCEL_MPS2, REJOIN_FADE_MIN_S);
+            let approach = if ours { Approach::FromRest } else { Approach::Alongside };
+            let fade = Rejoin::new(approach, &found, &centre, &base[i], t, a, min);
+            let s = &mut self.slots[i];
+            let heard_s = now_s - s.fresh_since_s.unwrap_or(now_s);
+            // What a command answered while it was away is not about this.
+            let _ = s.session.take_result();
+            s.present = true;
+            s.fresh_since_s = None;
+            s.rejoin = Some(Rejoining { since_s: now_s, asked_s: None, flying: !ours, fade });
+            let (id, mode) =
+                (s.session.system_id, s.session.heartbeat.map(|h| px4_mode_name(h.base_mode, h.custom_mode)));
+            let text = if ours {
+                format!(
+                    "heard again for {heard_s:.1} s, {}: taking it back into the formation",
+                    mode.unwrap_or_default()
+                )
+            } else {
+                format!("heard again for {heard_s:.1} s, flying for its agent: back in the consensus, {:.2} m from its slot", fade.distance_m())
+            };
+            self.event(now_s, Some(id), text);
+        }
+        // The controller flies the slots as faded, and the vehicles back.
+        let fading = self.slots.iter().any(|s| s.rejoin.is_some());
+        if fading || self.rejoin_faded {
+            self.rejoin_slots.clear();
+            self.rejoin_slots.extend_from_slice(&base);
+            for (slot, s) in self.rejoin_slots.iter_mut().zip(&self.slots) {
+                if let Some(r) = &s.rejoin {
+                    r.fade.slot(t, &centre, slot);
+                }
+            }
+            self.controller.set_offsets(&self.rejoin_slots);
+            self.rejoin_faded = fading;
+        }
+        for (m, s) in self.present_mask.iter_mut().zip(&self.slots) {
+            *m = s.present;
+        }
+        self.controller.set_present(&self.present_mask);
     }
 
     /// A take-over (`resume`): until OFFBOARD is asked for, a fade that starts at every

@@ -73,6 +73,7 @@ pub fn run(args: &FlyArgs) -> Result<(), Failure> {
         preflight_timeout_s: args.preflight_timeout_s,
         resume: args.resume,
         agent,
+        rejoin_after_s: if args.no_rejoin { None } else { Some(crate::commander::flight::REJOIN_AFTER_S) },
         ..CommanderConfig::for_mission(&mission)
     };
     let options = FlyOptions {

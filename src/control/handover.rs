@@ -23,6 +23,12 @@
 //! the leader), and its rate `δ̇ᵢ = vᵢ − v_L`. Shapes are kept in mission order (each vehicle to
 //! its own slot), which is where a formation that was flying when its commander stopped already
 //! is. [`duration_for`] picks `T` so the fade's own acceleration stays gentle.
+//!
+//! [`Rejoin`] is the same fade for one follower coming back to a formation that kept flying (its
+//! link was lost a while, and it held where it was): its slot fades from where it is, around the
+//! formation's centre, onto its own, and the others' references are left alone. With its slot so,
+//! what it shares with its neighbours (`pᵢ − δᵢ`, eq. 21–23) is the centre itself, so taking it
+//! back into the consensus moves nobody else.
 
 use nalgebra::Vector3;
 
@@ -153,6 +159,140 @@ impl Handover {
     }
 }
 
+/// One follower's return to a formation in flight, over [`Rejoin::duration_s`] from mission time
+/// [`Rejoin::start_s`]. Two cases:
+///
+/// - **From rest** ([`Approach::FromRest`]): a vehicle taken back from Hold, at or near rest
+///   while its slot may be circling at 1 g. Its reference blends from its own motion onto its
+///   slot:
+///   ```text
+///   r(t) = H₀(τ)·q(t) + (1 − H₀(τ))·m(t),   q(t) = p₀ + v₀·T·H₁(τ),   m(t) = c(t) + δ(t)
+///   ```
+///   with `p₀, v₀` the vehicle as found, `c` the formation's centre and `δ` its slot. The
+///   blend scales the formation's own motion in: at `t₀` the reference is the vehicle's
+///   position and velocity with **zero acceleration**, and the blend adds at most
+///   `2·max|H₀'|·w + max|H₀''|·d = 3.75 w/T + 5.77 d/T²` to the formation's acceleration (`d`,
+///   `w`: how far and how fast it is from its slot), which the fade time keeps within a bound.
+///   As a slot: `δᵣ = δ + H₀·(q − m)`, with its rates.
+/// - **Alongside** ([`Approach::Alongside`]): a vehicle that already flies with the formation
+///   (an agent's neighbour, flown by its own agent): its slot is shifted by where it is off it,
+///   the shift fading out as a take-over's does, `δᵣ = δ + d·H₀ + w·T·H₁`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Rejoin {
+    kind: RejoinKind,
+    /// Mission time the fade starts, s.
+    pub start_s: f64,
+    /// How long it takes, s.
+    pub duration_s: f64,
+    distance_m: f64,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum RejoinKind {
+    FromRest(Found),
+    Alongside(Fade),
+}
+
+/// How a vehicle comes back ([`Rejoin`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Approach {
+    /// From Hold, at or near rest: its reference blends its own motion into its slot's.
+    FromRest,
+    /// Flying with the formation already: its slot is shifted by where it is off it, the shift
+    /// faded out.
+    Alongside,
+}
+
+impl Rejoin {
+    /// A vehicle found at `found` at mission time `t_s`, back to `slot` in a formation whose
+    /// centre is at `centre` then (the leader's reference less the leader's slot). The fade takes
+    /// as long as keeps what it adds to the formation's acceleration within `accel_mps2` (peaks
+    /// `3.75 w/T + 5.77 d/T²` for the blend, `3.95 w/T + 5.77 d/T²` for the shift), and at least
+    /// `min_s`.
+    pub fn new(
+        approach: Approach,
+        found: &Found,
+        centre: &TrajectorySample,
+        slot: &Offset,
+        t_s: f64,
+        accel_mps2: f64,
+        min_s: f64,
+    ) -> Self {
+        let fade = Fade::off_slot(found, centre, slot);
+        let (kind, w_gain) = match approach {
+            Approach::FromRest => (RejoinKind::FromRest(*found), 3.75),
+            Approach::Alongside => (RejoinKind::Alongside(fade), 3.95),
+        };
+        let duration_s = fade_time_s(fade.d_m.norm(), fade.w_mps.norm(), w_gain, accel_mps2, min_s);
+        Self { kind, start_s: t_s, duration_s, distance_m: fade.d_m.norm() }
+    }
+
+    /// Whether the fade is over at mission time `t_s`.
+    pub fn done(&self, t_s: f64) -> bool {
+        t_s - self.start_s >= self.duration_s
+    }
+
+    /// The slot to fly at mission time `t_s`, given the formation's centre then and the
+    /// mission's slot, in place (the slot itself once the fade is over).
+    pub fn slot(&self, t_s: f64, centre: &TrajectorySample, slot: &mut Offset) {
+        if self.done(t_s) || !t_s.is_finite() {
+            return;
+        }
+        let h = bases(t_s - self.start_s, self.duration_s);
+        let e = match self.kind {
+            RejoinKind::Alongside(fade) => fade.eval(&h),
+            RejoinKind::FromRest((p0, v0)) => {
+                let (h0, h1) = h;
+                // D = q − m and its rates; the slot gets H₀·D, differentiated.
+                let q = [p0 + v0 * h1[0], v0 * h1[1], v0 * h1[2], v0 * h1[3]];
+                let m = [
+                    centre.position_m + slot.position_m,
+                    centre.velocity_mps + slot.velocity_mps,
+                    centre.accel_mps2 + slot.accel_mps2,
+                    centre.jerk_mps3 + slot.jerk_mps3,
+                ];
+                let d: [Vector3<f64>; 4] = [0, 1, 2, 3].map(|k| q[k] - m[k]);
+                [
+                    d[0] * h0[0],
+                    d[0] * h0[1] + d[1] * h0[0],
+                    d[0] * h0[2] + d[1] * (2.0 * h0[1]) + d[2] * h0[0],
+                    d[0] * h0[3] + d[1] * (3.0 * h0[2]) + d[2] * (3.0 * h0[1]) + d[3] * h0[0],
+                ]
+            }
+        };
+        slot.position_m += e[0];
+        slot.velocity_mps += e[1];
+        slot.accel_mps2 += e[2];
+        slot.jerk_mps3 += e[3];
+    }
+
+    /// How far the vehicle was from its slot when found, m.
+    pub fn distance_m(&self) -> f64 {
+        self.distance_m
+    }
+}
+
+impl Fade {
+    /// How a vehicle found at `found` is off `slot` around `centre`.
+    fn off_slot(found: &Found, centre: &TrajectorySample, slot: &Offset) -> Self {
+        let (p, v) = found;
+        Self { d_m: p - centre.position_m - slot.position_m, w_mps: v - centre.velocity_mps - slot.velocity_mps }
+    }
+}
+
+/// The fade time at which a fade of `d_m` and `w_mps` asks no more than `accel_mps2`, and at least
+/// `min_s`: the positive root of `a T² − k w T − 10/√3 · d = 0`, `k = w_gain` the peak of the
+/// velocity term's basis (see [`duration_for`]).
+fn fade_time_s(d_m: f64, w_mps: f64, w_gain: f64, accel_mps2: f64, min_s: f64) -> f64 {
+    let (b, c) = (w_gain * w_mps, 10.0 / 3f64.sqrt() * d_m);
+    let t = ((b + (b * b + 4.0 * accel_mps2 * c).sqrt()) / (2.0 * accel_mps2)).max(min_s);
+    if t.is_finite() {
+        t
+    } else {
+        min_s
+    }
+}
+
 /// The fade time at which no reference's fade asks more than `accel_mps2`, and at least `min_s`.
 /// A fade's acceleration is at most `10/√3 · d/T² + 3.95 · w/T` (the peaks of |H₀''| and
 /// |H₁''|), so `T` is the positive root of `a T² − 3.95 w T − 10/√3 · d = 0`, the longest over
@@ -166,21 +306,11 @@ pub fn duration_for(
     min_s: f64,
 ) -> f64 {
     let h = Handover::new(found, leader, reference, slots, 1.0);
-    let a = accel_mps2;
-    let t = h
-        .slot_fades
+    h.slot_fades
         .iter()
         .chain([&h.leader_fade])
-        .map(|f| {
-            let (b, c) = (3.95 * f.w_mps.norm(), 10.0 / 3f64.sqrt() * f.d_m.norm());
-            (b + (b * b + 4.0 * a * c).sqrt()) / (2.0 * a)
-        })
-        .fold(min_s, f64::max);
-    if t.is_finite() {
-        t
-    } else {
-        min_s
-    }
+        .map(|f| fade_time_s(f.d_m.norm(), f.w_mps.norm(), 3.95, accel_mps2, min_s))
+        .fold(min_s, f64::max)
 }
 
 #[cfg(test)]
@@ -268,5 +398,87 @@ mod tests {
         // Nothing to fade: the minimum.
         let still = [(v(0.0, 0.0, -5.0), Vector3::zeros()), (v(1.0, 0.0, -5.0), Vector3::zeros())];
         assert_eq!(duration_for(&still, 0, &mission_ref, &slots, a_max, 2.0), 2.0);
+    }
+
+    /// A centre on a 1 m circle at π rad/s (about 1 g of centripetal acceleration), with its rates.
+    fn circling(t: f64) -> TrajectorySample {
+        let w = std::f64::consts::PI;
+        let (s, c) = (w * t).sin_cos();
+        TrajectorySample {
+            position_m: v(c, s, -5.0),
+            velocity_mps: v(-w * s, w * c, 0.0),
+            accel_mps2: v(-w * w * c, -w * w * s, 0.0),
+            jerk_mps3: v(w * w * w * s, -w * w * w * c, 0.0),
+        }
+    }
+
+    #[test]
+    fn a_rejoining_slot_starts_at_the_vehicle_at_rest_and_ends_on_its_own() {
+        let slot = Offset::fixed(v(0.0, 1.5, 0.0));
+        // Found 5 m away, drifting (it held where its link went), while the formation circles.
+        let found = (v(5.0, -2.0, -4.0), v(0.1, 0.0, 0.0));
+        let t0 = 20.0;
+        let r = Rejoin::new(Approach::FromRest, &found, &circling(t0), &slot, t0, 1.0, 3.0);
+        // The reference centre + slot, and its rates.
+        let reference = |t: f64| {
+            let c = circling(t);
+            let mut s = slot;
+            r.slot(t, &c, &mut s);
+            [
+                c.position_m + s.position_m,
+                c.velocity_mps + s.velocity_mps,
+                c.accel_mps2 + s.accel_mps2,
+                c.jerk_mps3 + s.jerk_mps3,
+            ]
+        };
+        let at0 = reference(t0);
+        assert!((at0[0] - found.0).norm() < 1e-12, "where it is");
+        assert!((at0[1] - found.1).norm() < 1e-12, "moving as it moves");
+        assert!(
+            at0[2].norm() < 1e-9,
+            "with no acceleration, though its slot circles at {:.1} m/s²",
+            circling(t0).accel_mps2.norm()
+        );
+        // Each rate is the derivative of the one before.
+        let h = 1e-5;
+        for t in [t0 + 0.3, t0 + 2.0, t0 + r.duration_s * 0.7] {
+            let (a, b, m) = (reference(t - h), reference(t + h), reference(t));
+            for k in 0..3 {
+                let fd = (b[k] - a[k]) / (2.0 * h);
+                assert!(
+                    (fd - m[k + 1]).norm() < 1e-4 * (1.0 + m[k + 1].norm()),
+                    "rate {k} at {t}: {fd} vs {}",
+                    m[k + 1]
+                );
+            }
+        }
+        // What it adds to the formation's own acceleration stays within the bound.
+        let mut extra: f64 = 0.0;
+        for k in 0..=2000 {
+            let t = t0 + r.duration_s * f64::from(k) / 2000.0;
+            let u = (t - t0) / r.duration_s;
+            let h0 = 1.0 - 10.0 * u.powi(3) + 15.0 * u.powi(4) - 6.0 * u.powi(5);
+            extra = extra.max((reference(t)[2] - (1.0 - h0) * circling(t).accel_mps2).norm());
+        }
+        assert!(extra <= 1.0 * 1.05, "the fade adds {extra} m/s² over {} s", r.duration_s);
+        // ... and ends on the slot itself.
+        assert!(!r.done(t0 + r.duration_s - 0.01) && r.done(t0 + r.duration_s));
+        let end = circling(t0 + r.duration_s);
+        let mut s = slot;
+        r.slot(t0 + r.duration_s, &end, &mut s);
+        assert_eq!(s, slot);
+        assert!((r.distance_m() - (found.0 - circling(t0).position_m - slot.position_m).norm()).abs() < 1e-12);
+        // Nothing to fade: the minimum time.
+        let c = circling(0.0);
+        let on_slot = (c.position_m + slot.position_m, c.velocity_mps);
+        assert_eq!(Rejoin::new(Approach::FromRest, &on_slot, &c, &slot, 0.0, 1.0, 3.0).duration_s, 3.0);
+        // Alongside: a vehicle flying on its slot keeps flying it exactly.
+        let a = Rejoin::new(Approach::Alongside, &on_slot, &c, &slot, 0.0, 1.0, 3.0);
+        assert_eq!(a.duration_s, 3.0);
+        for t in [0.0, 0.7, 2.9] {
+            let mut s = slot;
+            a.slot(t, &circling(t), &mut s);
+            assert!((s.position_m - slot.position_m).norm() < 1e-12 && (s.accel_mps2 - slot.accel_mps2).norm() < 1e-12);
+        }
     }
 }
