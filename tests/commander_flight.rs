@@ -379,3 +379,45 @@ fn a_silent_external_leader_holds_the_followers_and_fails_the_flight() {
         assert_eq!(n.autopilot.mode(), quadform_sim::autopilot::FlightMode::Hold, "followers hold");
     }
 }
+
+/// A vehicle whose local frame starts 20 m north of the others' (as each PX4 SITL vehicle's
+/// starts where it spawned), and the GPS_GLOBAL_ORIGIN that says so lost on the way, three
+/// times: the commander asks again until it comes, and puts the vehicle in the one frame. (Asked
+/// once, it went without, took the frame to be the first vehicle's, and flew the vehicle 20 m
+/// off its slot.)
+#[test]
+fn a_lost_gps_global_origin_is_asked_for_again_and_every_frame_is_aligned() {
+    use quadform_sim::link::{GeoPoint, VehicleNode};
+    let m = mission(100.0);
+    let north_m = 20.0;
+    let mut nodes = nodes_for(&m, 3, m.attitude_gains);
+    let home = GeoPoint::default();
+    let shifted = GeoPoint { lat_deg: home.lat_deg + (north_m / 6_371_000.0f64).to_degrees(), ..home };
+    let n = &nodes[2];
+    let mut vehicle = n.vehicle.clone();
+    vehicle.state.position_m.x -= north_m;
+    nodes[2] = VehicleNode::new(n.system_id, vehicle, n.autopilot.clone(), shifted, 0.0);
+    let mut swarm = InProcess::new(&m, nodes, CommanderConfig::default());
+    // GPS_GLOBAL_ORIGIN is message 49.
+    swarm.lose_next.push((2, 49, 3));
+    let (flight, failure, swarm) = run(swarm, 60.0, |_| false);
+    assert_eq!(failure, None, "{:?}", flight.events);
+    assert!(flight.events.iter().all(|e| !e.text.contains("GPS_GLOBAL_ORIGIN")), "{:?}", flight.events);
+    let last = flight.result.ticks.last().unwrap_or_else(|| panic!("no ticks"));
+    assert!(last.formation_error_m < 0.05, "formation error at the end {} m", last.formation_error_m);
+    // In the one true frame, from where each landed: vehicle 3 (its own frame + 20 m north) sits
+    // at its slot from the leader's.
+    let world = |i: usize| {
+        let p = swarm.nodes[i].vehicle.state.position_m;
+        if i == 2 {
+            p + nalgebra::Vector3::new(north_m, 0.0, 0.0)
+        } else {
+            p
+        }
+    };
+    let (l, v3) = (m.leader, 2);
+    let slot = m.vehicles[v3].offset_m - m.vehicles[l].offset_m;
+    let off = (world(v3) - world(l) - slot).norm();
+    assert!(off < 0.1, "vehicle 3 landed {off} m from its slot from the leader");
+    assert_eq!(swarm.lose_next, [(2, 49, 0)], "the three were lost");
+}

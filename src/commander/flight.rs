@@ -159,6 +159,15 @@ impl Default for CommanderConfig {
     }
 }
 
+/// MAV_CMD_REQUEST_MESSAGE for GPS_GLOBAL_ORIGIN (message 49).
+const ORIGIN_REQUEST: [f32; 7] = [49.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+
+/// GPS_GLOBAL_ORIGIN is asked for this many times at most, this far apart (s), until it comes.
+pub const ORIGIN_REQUESTS: u8 = 6;
+
+/// See [`ORIGIN_REQUESTS`], s.
+pub const ORIGIN_RETRY_S: f64 = 0.5;
+
 /// How long a vehicle that left the formation must be heard again before it is taken back, s:
 /// long enough that a link which flickers does not take a vehicle in and out, and that its
 /// heartbeat (1 Hz) shows how it flies now.
@@ -367,6 +376,9 @@ struct Slot<P> {
     rejoin: Option<Rejoining>,
     /// It was taken back once and would not fly OFFBOARD: it is left alone.
     rejoin_refused: bool,
+    /// GPS_GLOBAL_ORIGIN requests sent, and when the last was, s.
+    origin_requests: u8,
+    origin_asked_s: f64,
 }
 
 /// A vehicle coming back into the formation ([`CommanderConfig::rejoin_after_s`]).
@@ -482,6 +494,8 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                 fresh_since_s: None,
                 rejoin: None,
                 rejoin_refused: false,
+                origin_requests: 0,
+                origin_asked_s: f64::NEG_INFINITY,
             })
             .collect();
         let mut by_system_id = vec![None; 256];
@@ -980,7 +994,9 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                 }
                 // Where its local frame is (PX4: where its estimator started), to put every
                 // vehicle in one frame.
-                s.session.queue_command(MavCmd::MAV_CMD_REQUEST_MESSAGE, [49.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+                s.session.queue_command(MavCmd::MAV_CMD_REQUEST_MESSAGE, ORIGIN_REQUEST);
+                s.origin_requests = 1;
+                s.origin_asked_s = now_s;
             }
             self.advance(Stage::Parameters, now_s);
         } else if elapsed > self.config.preflight_timeout_s {
@@ -1115,13 +1131,35 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             self.refuse(now_s, p);
             return;
         }
+        // The origin comes in a message of its own, which a lossy link can lose after the
+        // request was acknowledged: asked again until it comes, ORIGIN_REQUESTS times at most (a
+        // vehicle without one, no GPS, is then taken to share the first frame). Without it a
+        // PX4 SITL vehicle's frame, which starts where it spawned, would be metres out.
+        for s in self.slots.iter_mut().filter(|s| s.ours && s.session.origin.is_none()) {
+            let due = now_s - s.origin_asked_s >= ORIGIN_RETRY_S && !s.session.busy();
+            if due && s.origin_requests < ORIGIN_REQUESTS {
+                s.session.queue_command(MavCmd::MAV_CMD_REQUEST_MESSAGE, ORIGIN_REQUEST);
+                s.origin_requests += 1;
+                s.origin_asked_s = now_s;
+            }
+        }
+        let origin_settled = |s: &Slot<P>| {
+            s.session.origin.is_some()
+                || if s.ours {
+                    s.origin_requests >= ORIGIN_REQUESTS && now_s - s.origin_asked_s >= ORIGIN_RETRY_S
+                } else {
+                    // An external leader is asked nothing: what it sends on its own, in a second.
+                    elapsed > 1.0
+                }
+        };
         let ready = self.slots.iter().all(|s| {
             s.scale.is_some()
                 && s.gains == Gains::Done
                 && s.loss_timeout == Gains::Done
                 && !s.session.busy()
                 && !s.session.writing_parameters()
-        }) && (elapsed > 1.0 || self.slots.iter().all(|s| s.session.origin.is_some()));
+                && origin_settled(s)
+        });
         if ready {
             self.align_frames(now_s);
             self.advance(Stage::Stream, now_s);
@@ -1560,8 +1598,11 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
         for (i, (st, c)) in self.states.iter().zip(&commands).enumerate() {
             let pk = &mut self.peaks[i];
             pk.thrust_n = pk.thrust_n.max(c.setpoint.thrust_n);
-            pk.tilt_rad = pk.tilt_rad.max(quadform_sim::frame::tilt_rad(&st.attitude));
-            pk.body_rate_radps = pk.body_rate_radps.sup(&st.body_rate_radps.abs());
+            // What the vehicle reported, not the prediction the control used: over 50 ms of delay
+            // the prediction's tilt overshot the vehicle's by 20–40°.
+            let (q, w) = self.slots[i].session.track.measured_attitude().unwrap_or((st.attitude, st.body_rate_radps));
+            pk.tilt_rad = pk.tilt_rad.max(quadform_sim::frame::tilt_rad(&q));
+            pk.body_rate_radps = pk.body_rate_radps.sup(&w.abs());
         }
         if t + 1e-9 >= self.next_sample_s {
             self.next_sample_s += 1.0 / self.mission.sample_rate_hz;

@@ -21,7 +21,7 @@ use std::time::Instant;
 
 use mavlink::MavHeader;
 use quadform_sim::autopilot::Autopilot;
-use quadform_sim::link::codec::{decode_admitted, decode_datagram, encode, Inbound};
+use quadform_sim::link::codec::{decode_admitted, decode_datagram, encode, for_each_frame, Inbound};
 use quadform_sim::link::impair::{Direction, Impairment, LinkImpairment, LinkStats};
 use quadform_sim::link::signing::{Refusals, SecretKey, Signing, UNITS_PER_S};
 use quadform_sim::link::{GeoPoint, LinkKind, Outgoing, VehicleNode};
@@ -61,6 +61,10 @@ pub struct InProcess {
     signing: Option<Signing>,
     /// Frames the commander refused for their signature.
     pub refused: Refusals,
+    /// Lose the next `count` datagrams carrying message `id` from vehicle `i`, as
+    /// `(i, id, count)`: one message lost on its way, for the tests (a lossy link that loses
+    /// exactly what matters).
+    pub lose_next: Vec<(usize, u32, u32)>,
     impaired: Option<Impaired>,
 }
 
@@ -117,6 +121,7 @@ impl InProcess {
             out: Vec::new(),
             signing: None,
             refused: Refusals::default(),
+            lose_next: Vec::new(),
             impaired: None,
         }
     }
@@ -160,8 +165,19 @@ impl InProcess {
         })
     }
 
+    /// Whether `lose_next` takes this datagram from vehicle `i` (and counts it).
+    fn lost(lose_next: &mut [(usize, u32, u32)], i: usize, bytes: &[u8]) -> bool {
+        let mut ids = Vec::new();
+        for_each_frame(bytes, |_, raw| ids.push(raw.message_id()));
+        let hit = lose_next.iter_mut().find(|(v, id, count)| *v == i && *count > 0 && ids.contains(id));
+        hit.map(|(_, _, count)| *count -= 1).is_some()
+    }
+
     fn collect(&mut self, i: usize) {
         for o in self.out.drain(..) {
+            if !self.lose_next.is_empty() && Self::lost(&mut self.lose_next, i, &o.bytes) {
+                continue;
+            }
             if o.link == LinkKind::Offboard && !self.silent[i] {
                 match &mut self.impaired {
                     Some(imp) => imp.downlink[i].submit(self.now_s, o.bytes),
@@ -184,6 +200,9 @@ impl InProcess {
             for bytes in imp.due.drain(..) {
                 self.nodes[i].on_datagram(self.now_s, LinkKind::Offboard, GCS, &bytes, &mut self.out);
                 for o in self.out.drain(..) {
+                    if !self.lose_next.is_empty() && Self::lost(&mut self.lose_next, i, &o.bytes) {
+                        continue;
+                    }
                     if o.link == LinkKind::Offboard && !self.silent[i] {
                         imp.downlink[i].submit(self.now_s, o.bytes);
                     }

@@ -85,6 +85,12 @@ impl VehicleTrack {
         self.attitude = Some((time_boot_ms, UnitQuaternion::new_normalize(q), w));
     }
 
+    /// The newest attitude and body rates as measured (not predicted): what the vehicle
+    /// reported, for the figures (a prediction over a long delay overshoots its peaks).
+    pub fn measured_attitude(&self) -> Option<(UnitQuaternion<f64>, Vector3<f64>)> {
+        self.attitude.map(|(_, q, w)| (q, w))
+    }
+
     /// The state at vehicle time `now_ms`, predicted from the newest samples, and how fresh
     /// it is (by the older of position and attitude). None until both have arrived.
     ///
