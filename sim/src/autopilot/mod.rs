@@ -562,7 +562,7 @@ impl Autopilot {
             FlightMode::Offboard => p,
             // The goal is fixed when the climb starts: at once if armed, else at arming.
             FlightMode::Takeoff => p - Vector3::new(0.0, 0.0, self.takeoff_height_m),
-            _ => position_hold::braking_point(&p, &s.velocity_mps, &self.controller.gains),
+            _ => self.controller.braking_point(&p, &s.velocity_mps),
         };
     }
 

@@ -6,14 +6,22 @@
 //! not the paper's backstepping law, because the simulator crate must not depend on the
 //! commander crate and an autopilot's hold/land controller only has to be steady and gentle:
 //! ```text
-//! v_sp = clamp(K_p (p_t − p))                  (speed limits; Land sets v_sp,z itself)
+//! v_sp = clamp(φ(p_t − p))                     (speed limits; Land sets v_sp,z itself)
 //! a_sp = clamp(K_v (v_sp − v))                 (acceleration limits)
 //! u    = g e3 − a_sp                           (specific thrust along body z, NED)
 //! u    ← altitude first: u_z ≤ T_max/m, ‖u_xy‖ ≤ min(u_z tan θ_max, √((T_max/m)² − u_z²))
 //! T    = m ‖u‖,  body z = u/‖u‖,  heading held  →  q_d
 //! ```
 //! With `K_v = 4 K_p` each axis is critically damped, `s² + K_v s + K_v K_p = (s + 2K_p)²`, so a
-//! takeoff or a hold settles without overshoot. The thrust and tilt limits are the profile's;
+//! takeoff or a hold settles without overshoot. The position loop `φ` is that P law only near
+//! the target: a linear law asks for a deceleration `K_p v` when approaching at `v`, more than
+//! the acceleration limit above `a/K_p` (3 m/s), and the saturated cascade then overshoots by
+//! metres and swings back. Beyond `r* = b/K_p²` (horizontal norm; vertical on its own) `φ`
+//! asks for `√(2b(r − r*/2))`, the speed from which braking at `b` (the limits' `brake_*`,
+//! below the acceleration limit to leave the velocity loop room) stops exactly at the target;
+//! it is C¹ at `r*`. [`PositionController::braking_point`] inverts `φ`, so a hold entered at
+//! any speed starts with `v_sp = v` and comes to rest on its point. The thrust and tilt
+//! limits are the profile's;
 //! an unlimited (ideal) profile still gets [`DEFAULT_TILT_MAX_RAD`] so that a hold never asks
 //! for an absurd attitude. Everything here is a pure function of the state and the target,
 //! total over its inputs: a non-finite input gives a level hover setpoint, never a NaN.
@@ -63,6 +71,12 @@ pub struct MotionLimits {
     pub acc_up_max_mps2: f64,
     /// Downward acceleration, m/s² (PX4 `MPC_ACC_DOWN_MAX` 3).
     pub acc_down_max_mps2: f64,
+    /// Horizontal deceleration the position loop plans its approach with, m/s² (2.5): below
+    /// `acc_xy_max_mps2`, the rest being the velocity loop's room to catch up.
+    pub brake_xy_mps2: f64,
+    /// Vertical deceleration the position loop plans its approach with, m/s² (2.5, below
+    /// both vertical acceleration limits).
+    pub brake_z_mps2: f64,
 }
 
 impl Default for MotionLimits {
@@ -74,6 +88,8 @@ impl Default for MotionLimits {
             acc_xy_max_mps2: 3.0,
             acc_up_max_mps2: 4.0,
             acc_down_max_mps2: 3.0,
+            brake_xy_mps2: 2.5,
+            brake_z_mps2: 2.5,
         }
     }
 }
@@ -155,11 +171,14 @@ impl PositionController {
         let l = &self.limits;
         let e = target.position_m - state.position_m;
         let v = state.velocity_mps;
-        let (vx, vy) = clamp_norm2(g.pos_xy_p_per_s * e.x, g.pos_xy_p_per_s * e.y, l.vel_xy_max_mps);
+        let r_xy = e.x.hypot(e.y);
+        let speed_xy = approach_speed_mps(r_xy, g.pos_xy_p_per_s, l.brake_xy_mps2);
+        let scale = if r_xy > 0.0 { speed_xy / r_xy } else { 0.0 };
+        let (vx, vy) = clamp_norm2(scale * e.x, scale * e.y, l.vel_xy_max_mps);
         let climb_max = target.climb_speed_max_mps.min(l.vel_up_max_mps).max(0.0);
         let vz = match target.vertical_speed_mps {
             Some(speed) => speed,
-            None => g.pos_z_p_per_s * e.z,
+            None => e.z.signum() * approach_speed_mps(e.z.abs(), g.pos_z_p_per_s, l.brake_z_mps2),
         }
         .max(-climb_max)
         .min(l.vel_down_max_mps);
@@ -231,17 +250,57 @@ pub fn attitude_from_thrust_direction(body_z_world: &Vector3<f64>, yaw_rad: f64)
     UnitQuaternion::from_rotation_matrix(&r)
 }
 
-/// Where to hold when switching to a hold while moving at `velocity_mps`: the point the
-/// cascade would bring the vehicle to rest at without a jolt (`p + v/K_p`, so that the first
-/// velocity setpoint is the velocity the vehicle already has).
-pub fn braking_point(position_m: &Vector3<f64>, velocity_mps: &Vector3<f64>, gains: &PositionGains) -> Vector3<f64> {
-    let kxy = gains.pos_xy_p_per_s.max(1e-6);
-    let kz = gains.pos_z_p_per_s.max(1e-6);
-    let p = position_m + Vector3::new(velocity_mps.x / kxy, velocity_mps.y / kxy, velocity_mps.z / kz);
-    if p.iter().all(|v| v.is_finite()) {
-        p
+/// The speed the position loop asks for at `distance_m` from its target, m/s: `gain · r` up to
+/// `r* = brake/gain²`, then `√(2·brake·(r − r*/2))`, the speed from which braking at
+/// `brake_mps2` stops at the target (C¹ at `r*`). A gain or deceleration that is not
+/// positive (or is ∞) leaves the law linear; a NaN distance gives 0.
+fn approach_speed_mps(distance_m: f64, gain_per_s: f64, brake_mps2: f64) -> f64 {
+    let r = if distance_m.is_nan() { 0.0 } else { distance_m.max(0.0) };
+    let k = gain_per_s.max(1e-6);
+    if !(brake_mps2 > 0.0 && brake_mps2.is_finite()) {
+        return k * r;
+    }
+    let r_star = brake_mps2 / (k * k);
+    if r <= r_star {
+        k * r
     } else {
-        *position_m
+        (2.0 * brake_mps2 * (r - 0.5 * r_star)).sqrt()
+    }
+}
+
+/// The inverse of [`approach_speed_mps`]: the distance at which the position loop asks for
+/// `speed_mps`, m.
+fn approach_distance_m(speed_mps: f64, gain_per_s: f64, brake_mps2: f64) -> f64 {
+    let v = if speed_mps.is_nan() { 0.0 } else { speed_mps.abs() };
+    let k = gain_per_s.max(1e-6);
+    if !(brake_mps2 > 0.0 && brake_mps2.is_finite()) || v <= brake_mps2 / k {
+        v / k
+    } else {
+        v * v / (2.0 * brake_mps2) + brake_mps2 / (2.0 * k * k)
+    }
+}
+
+impl PositionController {
+    /// Where to hold when switching to a hold while moving at `velocity_mps`: the point the
+    /// cascade brings the vehicle to rest at without a jolt or an overshoot. It lies along
+    /// the horizontal velocity at the distance where the position loop asks for the
+    /// horizontal speed the vehicle has (and likewise vertically), so that the first velocity
+    /// setpoint is the velocity the vehicle already has (up to the speed limits) and the
+    /// deceleration asked for after it never exceeds the planned `brake_*`: `p + v/K_p` at
+    /// low speed, `p + v̂ (v²/2b + b/2K_p²)` above `b/K_p`. A non-finite result gives `p`.
+    pub fn braking_point(&self, position_m: &Vector3<f64>, velocity_mps: &Vector3<f64>) -> Vector3<f64> {
+        let g = &self.gains;
+        let l = &self.limits;
+        let speed_xy = velocity_mps.x.hypot(velocity_mps.y);
+        let d_xy = approach_distance_m(speed_xy, g.pos_xy_p_per_s, l.brake_xy_mps2);
+        let scale = if speed_xy > 0.0 { d_xy / speed_xy } else { 0.0 };
+        let d_z = velocity_mps.z.signum() * approach_distance_m(velocity_mps.z, g.pos_z_p_per_s, l.brake_z_mps2);
+        let p = position_m + Vector3::new(scale * velocity_mps.x, scale * velocity_mps.y, d_z);
+        if p.iter().all(|v| v.is_finite()) {
+            p
+        } else {
+            *position_m
+        }
     }
 }
 
@@ -333,11 +392,55 @@ mod tests {
     }
 
     #[test]
+    fn approach_speed_is_linear_then_a_braking_curve_and_c1_at_the_knee() {
+        let (k, b) = (1.0, 2.5);
+        let knee = b / (k * k);
+        assert!((approach_speed_mps(1.0, k, b) - 1.0).abs() < 1e-12, "linear near the target");
+        let (below, above) = (approach_speed_mps(knee - 1e-7, k, b), approach_speed_mps(knee + 1e-7, k, b));
+        assert!((below - above).abs() < 1e-6, "continuous at the knee");
+        let slope = |r: f64| (approach_speed_mps(r + 1e-6, k, b) - approach_speed_mps(r - 1e-6, k, b)) / 2e-6;
+        assert!((slope(knee - 1e-4) - slope(knee + 1e-4)).abs() < 1e-3, "C¹ at the knee");
+        for i in 0..2000 {
+            let r = 0.01 * f64::from(i);
+            let v = approach_speed_mps(r, k, b);
+            // Following v_sp = φ(r) in to the target asks for a deceleration φ'(r)·φ(r) ≤ b.
+            assert!(slope(r + 1e-3) * v <= b + 1e-3, "r {r}: {}", slope(r + 1e-3) * v);
+            assert!((approach_distance_m(v, k, b) - r).abs() < 1e-9, "inverse at r {r}");
+        }
+        // Degenerate limits fall back to the linear law; NaN and negative distances to 0.
+        for bad in [0.0, -1.0, f64::INFINITY, f64::NAN] {
+            assert_eq!(approach_speed_mps(7.0, k, bad), 7.0);
+            assert_eq!(approach_distance_m(7.0, k, bad), 7.0);
+        }
+        assert_eq!(approach_speed_mps(f64::NAN, k, b), 0.0);
+        assert_eq!(approach_speed_mps(-3.0, k, b), 0.0);
+        assert_eq!(approach_distance_m(f64::NAN, k, b), 0.0);
+    }
+
+    #[test]
+    fn braking_point_is_far_enough_to_stop_at_the_planned_deceleration() {
+        let (_, _, c) = controller();
+        let p = Vector3::new(1.0, 2.0, -10.0);
+        // 8 m/s across: v²/2b + b/2K_p² = 12.8 + 1.25 m ahead, along the velocity.
+        let bp = c.braking_point(&p, &Vector3::new(0.0, -8.0, 0.0));
+        assert!((bp - Vector3::new(1.0, 2.0 - 14.05, -10.0)).norm() < 1e-9, "{bp:?}");
+        // Slow: the linear law's p + v/K_p.
+        let bp = c.braking_point(&p, &Vector3::new(0.6, 0.8, -1.0));
+        assert!((bp - Vector3::new(1.6, 2.8, -11.0)).norm() < 1e-9, "{bp:?}");
+        // Not finite: where the vehicle is.
+        for v in
+            [Vector3::new(f64::NAN, 0.0, 0.0), Vector3::new(0.0, f64::INFINITY, 0.0), Vector3::new(0.0, 0.0, 1e300)]
+        {
+            assert_eq!(c.braking_point(&p, &v), p, "{v:?}");
+        }
+    }
+
+    #[test]
     fn braking_point_starts_the_hold_without_a_jolt() {
         let (_, _, c) = controller();
         let mut s = RigidBodyState::at_rest(Vector3::new(0.0, 0.0, -5.0));
         s.velocity_mps = Vector3::new(1.0, -0.5, -2.0);
-        let t = PositionTarget::hold(braking_point(&s.position_m, &s.velocity_mps, &c.gains), 0.0);
+        let t = PositionTarget::hold(c.braking_point(&s.position_m, &s.velocity_mps), 0.0);
         assert!(c.acceleration_mps2(&s, &t).norm() < 1e-12);
     }
 

@@ -712,3 +712,160 @@ proptest! {
         prop_assert!(s.v.state.position_m.z <= 1e-9);
     }
 }
+
+// ----- hold from a fast, tilted flight -----
+
+/// What a hold did after it was entered: the figures the hold tests assert on.
+#[derive(Debug)]
+struct HoldFigures {
+    /// Speed when the hold began, horizontal and vertical, m/s.
+    entry_speed_mps: (f64, f64),
+    /// Horizontal distance to the hold point when the hold began, m.
+    braking_distance_m: f64,
+    /// How far the vehicle went past the hold point on each axis, in the direction it was
+    /// approaching it from, m.
+    overshoot_m: Vector3<f64>,
+    /// Sign changes of each velocity component (beyond ±0.1 m/s).
+    velocity_flips: [u32; 3],
+    /// From entry until the speed fell below 0.2 m/s for good, s (`None`: never).
+    settle_s: Option<f64>,
+    /// Distance from the hold point at the end, m.
+    final_error_m: f64,
+    /// Largest speed after the first velocity sign change on any axis, m/s.
+    swing_speed_mps: f64,
+}
+
+/// Fly `seconds` in the mode the autopilot is in now, measuring against its hold point.
+fn hold_figures(s: &mut Sim, seconds: f64) -> HoldFigures {
+    let hold = s.ap.hold_point_m;
+    let p0 = s.v.state.position_m;
+    let v0 = s.v.state.velocity_mps;
+    let approach = (hold - p0).map(|d| if d.abs() < 1e-3 { 0.0 } else { d.signum() });
+    let t0 = s.t;
+    let mut f = HoldFigures {
+        entry_speed_mps: (v0.xy().norm(), v0.z),
+        braking_distance_m: (hold - p0).xy().norm(),
+        overshoot_m: Vector3::zeros(),
+        velocity_flips: [0; 3],
+        settle_s: None,
+        final_error_m: 0.0,
+        swing_speed_mps: 0.0,
+    };
+    let mut last_sign = [0.0f64; 3];
+    s.run(seconds, |s| {
+        let p = s.v.state.position_m;
+        let v = s.v.state.velocity_mps;
+        for k in 0..3 {
+            f.overshoot_m[k] = f.overshoot_m[k].max((p[k] - hold[k]) * approach[k]);
+            if v[k].abs() > 0.1 {
+                if last_sign[k] != 0.0 && v[k].signum() != last_sign[k] {
+                    f.velocity_flips[k] += 1;
+                }
+                last_sign[k] = v[k].signum();
+            }
+        }
+        if f.velocity_flips.iter().any(|&n| n > 0) {
+            f.swing_speed_mps = f.swing_speed_mps.max(v.norm());
+        }
+        if v.norm() >= 0.2 {
+            f.settle_s = None;
+        } else if f.settle_s.is_none() {
+            f.settle_s = Some(s.t - t0);
+        }
+    });
+    f.final_error_m = (s.v.state.position_m - hold).norm();
+    f
+}
+
+/// The slowest braking the settling bound below allows for, m/s² (two thirds of
+/// `MPC_ACC_HOR`; the hold plans with `MotionLimits::brake_xy_mps2`, 2.5).
+const HOLD_BRAKE_MPS2: f64 = 2.0;
+
+/// A hold comes to rest on its hold point: speed under 0.2 m/s within the time braking at
+/// [`HOLD_BRAKE_MPS2`] takes plus 3 s (the linear tail from the 2 m/s knee of the cascade,
+/// poles at −2/s, takes under 2 s to fall below 0.2 m/s, and the attitude needs ~0.2 s to
+/// turn from the entry tilt), less than 0.5 m past the hold point on any axis, each velocity
+/// component changing sign at most once, and within 5 cm of the point at the end.
+fn assert_hold_settles(what: &str, f: &HoldFigures) {
+    eprintln!("{what}: {f:.2?}");
+    let bound_s = f.entry_speed_mps.0.max(f.entry_speed_mps.1.abs()) / HOLD_BRAKE_MPS2 + 3.0;
+    assert!(f.settle_s.is_some_and(|t| t <= bound_s), "{what}: did not settle within {bound_s:.1} s: {f:.2?}");
+    assert!(f.overshoot_m.iter().all(|&o| o < 0.5), "{what}: overshoot {:.2?}", f.overshoot_m);
+    assert!(f.velocity_flips.iter().all(|&n| n <= 1), "{what}: velocity oscillates {:?}", f.velocity_flips);
+    assert!(f.final_error_m < 0.05, "{what}: {:.3} m off the hold point", f.final_error_m);
+    // The point is one the vehicle can reach: past the stop at the acceleration limit.
+    let acc_max = position_hold::MotionLimits::default().acc_xy_max_mps2;
+    assert!(f.braking_distance_m >= f.entry_speed_mps.0.powi(2) / (2.0 * acc_max), "{what}: hold point too close");
+}
+
+/// A vehicle at 40 m, flying at `velocity_mps` with its thrust tilted `tilt_deg` along its
+/// horizontal motion (so it is still accelerating when the hold begins), motors at its weight.
+fn fast_tilted(profile: Profile, velocity_mps: Vector3<f64>, tilt_deg: f64) -> Sim {
+    let mut s = Sim::new(profile, -40.0);
+    s.v.state.velocity_mps = velocity_mps;
+    let h = velocity_mps.xy().normalize();
+    // Thrust is −body z: leaning it along h is a rotation about (−h_y, h_x, 0) by −tilt.
+    let axis = nalgebra::Unit::new_normalize(Vector3::new(-h.y, h.x, 0.0));
+    let q = nalgebra::UnitQuaternion::from_axis_angle(&axis, -tilt_deg.to_radians());
+    s.v.state.attitude = q;
+    s.v.setpoint.attitude = q;
+    s
+}
+
+#[test]
+fn hold_entered_at_speed_and_tilt_comes_to_rest_on_its_braking_point() {
+    let cases = [
+        (Vector3::new(8.0, 0.5, 1.5), 45.0),
+        (Vector3::new(-4.0, 5.0, -1.5), 30.0),
+        (Vector3::new(5.0, -3.0, 2.0), 40.0),
+        (Vector3::new(0.5, -6.0, 1.0), 35.0),
+    ];
+    for (name, profile) in [("realistic", realistic()), ("ideal", Profile::ideal())] {
+        for (v, tilt) in cases {
+            let mut s = fast_tilted(profile, v, tilt);
+            assert!(tilt_rad(&s.v.state.attitude).to_degrees() > tilt - 0.1);
+            assert_eq!(s.set_mode(4, 3), CommandOutcome::Accepted);
+            // Forced arming in the air enters Hold, capturing the braking point.
+            assert_eq!(s.ap.command_arm(s.t, true, true, &s.v), CommandOutcome::Accepted);
+            assert_eq!(s.ap.mode(), FlightMode::Hold);
+            let f = hold_figures(&mut s, 20.0);
+            assert_hold_settles(&format!("hold {name} v {:?} tilt {tilt}°", v.as_slice()), &f);
+        }
+    }
+}
+
+#[test]
+fn offboard_loss_on_a_tilted_setpoint_holds_without_swinging() {
+    for (name, profile) in [("realistic", realistic()), ("ideal", Profile::ideal())] {
+        // 30° and 40° tilt at hover thrust, the stream lost after 0.3 s: with COM_OF_LOSS_T
+        // that is 1.3 s on the tilted attitude, 5–8 m/s across and 1–3 m/s down at the hold.
+        for (tilt_deg, heading_deg) in [(30.0f64, 30.0f64), (40.0, -120.0)] {
+            let mut s = Sim::new(profile, -40.0);
+            assert!(s.ap.param_set("COM_FAIL_ACT_T", 25.0).is_ok());
+            let h = heading_deg.to_radians();
+            let axis = nalgebra::Unit::new_normalize(Vector3::new(-h.sin(), h.cos(), 0.0));
+            let q = nalgebra::UnitQuaternion::from_axis_angle(&axis, -tilt_deg.to_radians());
+            let tilted = AttitudeTarget {
+                q_wxyz: [q.w as f32, q.i as f32, q.j as f32, q.k as f32],
+                body_rate_radps: [0.0; 3],
+                thrust_norm: s.ap.hover_throttle() as f32,
+                type_mask: 0,
+            };
+            s.setpoint(tilted).unwrap_or_else(|e| panic!("{e}"));
+            assert_eq!(s.set_mode(6, 0), CommandOutcome::Accepted);
+            assert_eq!(s.ap.command_arm(s.t, true, true, &s.v), CommandOutcome::Accepted);
+            s.run(0.3, |s| {
+                if s.tick_50hz() {
+                    s.setpoint(tilted).unwrap_or_else(|e| panic!("{e}"));
+                }
+            });
+            assert!(s.run_until(1.1, |s| s.ap.mode() == FlightMode::Hold), "no failsafe");
+            assert!(s.ap.failsafe_active());
+            let f = hold_figures(&mut s, 20.0);
+            let (across, down) = f.entry_speed_mps;
+            assert!((5.0..=8.5).contains(&across) && (1.0..=3.0).contains(&down), "entry {across} {down}");
+            assert_hold_settles(&format!("failsafe {name} tilt {tilt_deg}° heading {heading_deg}°"), &f);
+            assert_eq!(s.ap.mode(), FlightMode::Hold);
+        }
+    }
+}
