@@ -294,7 +294,7 @@ impl VehicleNode {
         now_s: f64,
         link: LinkKind,
         from: SocketAddr,
-        _h: &MavHeader,
+        h: &MavHeader,
         m: &MavMessage,
         out: &mut Vec<Outgoing>,
     ) {
@@ -385,6 +385,23 @@ impl VehicleNode {
             // A request has tc1 = 0: answer with our time in tc1 and their ts1 echoed.
             M::TIMESYNC(t) if t.tc1 == 0 => {
                 let reply = MavMessage::TIMESYNC(TIMESYNC_DATA { tc1: nanos(now_s), ts1: t.ts1 });
+                self.send(link, Some(from), &reply, out);
+            }
+            // A request has target 0/0 (PX4's `handle_message_ping`): echo time_usec and seq,
+            // addressed to the sender. Anything else is a response to a ping of someone's
+            // (this vehicle sends none): never answered, so two pingers cannot loop. The dialect
+            // marks PING superseded by TIMESYNC; PX4 still answers it.
+            #[allow(deprecated)]
+            M::PING(p) if p.target_system == 0 && p.target_component == 0 => {
+                let Ok(target_system) = u8::try_from(h.system_id) else {
+                    return; // no MAVLink frame carries a system id above 255
+                };
+                let reply = MavMessage::PING(PING_DATA {
+                    time_usec: p.time_usec,
+                    seq: p.seq,
+                    target_system,
+                    target_component: h.component_id,
+                });
                 self.send(link, Some(from), &reply, out);
             }
             _ => {}
@@ -714,6 +731,10 @@ mod tests {
     use nalgebra::Vector3;
 
     fn node() -> VehicleNode {
+        node_with_id(1)
+    }
+
+    fn node_with_id(system_id: u8) -> VehicleNode {
         let a = Airframe::paper();
         let p = Profile::realistic(&a, 2.5);
         let v = Vehicle::new(
@@ -723,7 +744,7 @@ mod tests {
             RigidBodyState::at_rest(Vector3::zeros()),
             Some(Ground { z_m: 0.0 }),
         );
-        VehicleNode::new(1, v, Autopilot::new(&a, &p, AttitudeGains::default()), GeoPoint::default(), 0.0)
+        VehicleNode::new(system_id, v, Autopilot::new(&a, &p, AttitudeGains::default()), GeoPoint::default(), 0.0)
     }
 
     fn gcs() -> SocketAddr {
@@ -855,6 +876,57 @@ mod tests {
             }
             assert_eq!(n.stats.not_for_us, 0);
         }
+    }
+
+    #[allow(deprecated)] // PING: superseded by TIMESYNC in the dialect, still answered by PX4
+    fn ping(time_usec: u64, seq: u32, target_system: u8, target_component: u8) -> MavMessage {
+        MavMessage::PING(PING_DATA { time_usec, seq, target_system, target_component })
+    }
+
+    #[test]
+    fn a_ping_request_is_answered_to_its_sender_with_its_time_and_seq() {
+        let mut n = node();
+        let mut out = Vec::new();
+        n.on_datagram(3.0, LinkKind::Gcs, gcs(), &frame(&ping(123_456_789, 42, 0, 0)), &mut out);
+        assert_eq!(out.len(), 1, "{out:?}");
+        assert_eq!((out[0].link, out[0].to), (LinkKind::Gcs, Some(gcs())), "on the link it came in on, to the sender");
+        let mut decoded = Vec::new();
+        decode_datagram(&out[0].bytes, &mut decoded);
+        match decoded.as_slice() {
+            [Inbound::Message { header, message }] => {
+                assert_eq!((header.system_id, header.component_id), (1, COMPONENT));
+                // frame() sends as system 255, component 190.
+                assert_eq!(**message, ping(123_456_789, 42, 255, 190));
+            }
+            other => panic!("{other:?}"),
+        }
+        assert_eq!(n.stats.not_for_us, 0);
+    }
+
+    #[test]
+    fn ping_responses_and_pings_for_others_are_not_answered() {
+        let mut n = node();
+        // Not requests (a non-zero target): a response to us, to our system, to any system's 1.
+        for (system, component) in [(1, 1), (1, 0), (0, 1)] {
+            assert_eq!(answers(&mut n, &frame(&ping(7, 1, system, component))), [], "{system}/{component}");
+        }
+        // A request relayed to another system, or a response for one: ignored and counted.
+        let mut n = node();
+        for (system, component) in [(2, 0), (2, 1), (0, 190)] {
+            assert_eq!(answers(&mut n, &frame(&ping(7, 1, system, component))), [], "{system}/{component}");
+        }
+        assert_eq!(n.stats.not_for_us, 3);
+        // Vehicle 2 pings vehicle 1: vehicle 1's answer is addressed to 2/1, and vehicle 2 does
+        // not answer it (no ping-pong between two simulated vehicles).
+        let (mut one, mut two) = (node(), node_with_id(2));
+        let mut request = Vec::new();
+        encode(MavHeader { system_id: 2, component_id: COMPONENT, sequence: 0 }, &ping(9, 2, 0, 0), &mut request);
+        let reply = answers(&mut one, &request);
+        assert_eq!(reply, [ping(9, 2, 2, COMPONENT)]);
+        let mut b = Vec::new();
+        encode(MavHeader { system_id: 1, component_id: COMPONENT, sequence: 0 }, &reply[0], &mut b);
+        assert_eq!(answers(&mut two, &b), []);
+        assert_eq!(two.stats.not_for_us, 0, "it is for vehicle 2: a response, not answered");
     }
 
     #[test]
