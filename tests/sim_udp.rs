@@ -205,7 +205,7 @@ fn every_vehicle_heartbeats_to_the_ground_station_as_a_px4_quadrotor() {
 }
 
 #[test]
-#[allow(deprecated)] // command 520, which MAVSDK still sends
+#[allow(deprecated)] // command 520, which MAVSDK still sends, and PING, which PX4 still answers
 fn commands_are_acknowledged_and_other_targets_ignored() {
     let fleet = Fleet::start(2, 1.0);
     let mut peer = Peer::listen(fleet.plan.vehicle(0).offboard_remote.port());
@@ -243,6 +243,19 @@ fn commands_are_acknowledged_and_other_targets_ignored() {
         _ => None,
     });
     assert_eq!(count, Some(0));
+    // A PING request (target 0/0) comes back with its time and seq, addressed to us; a PING
+    // response (a target) is not answered.
+    let ping = |seq, target_system, target_component| {
+        MavMessage::PING(PING_DATA { time_usec: 987_654_321, seq, target_system, target_component })
+    };
+    peer.send(v1, &ping(7, 0, 0));
+    let pong = peer.wait(WAIT, |h, m| match m {
+        MavMessage::PING(p) if h.system_id == 1 => Some(p.clone()),
+        _ => None,
+    });
+    assert_eq!(pong.map(MavMessage::PING), Some(ping(7, 255, 190)));
+    peer.send(v1, &ping(8, 1, 1));
+    assert_eq!(peer.wait(Duration::from_millis(600), |_, m| matches!(m, MavMessage::PING(_)).then_some(())), None);
     drop(fleet);
 }
 
