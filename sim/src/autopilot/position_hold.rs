@@ -389,6 +389,10 @@ mod tests {
         let s = RigidBodyState::at_rest(Vector3::zeros());
         let sp = c.setpoint(&s, &PositionTarget::hold(Vector3::new(f64::INFINITY, 0.0, 0.0), f64::NAN));
         assert!(sp.is_valid());
+        // Finite, but the error overflows to ∞.
+        let s = RigidBodyState::at_rest(Vector3::repeat(-f64::MAX));
+        let sp = c.setpoint(&s, &PositionTarget::hold(Vector3::repeat(f64::MAX), 0.0));
+        assert!(sp.is_valid() && sp.thrust_n <= c.thrust_max_n);
     }
 
     #[test]
