@@ -36,9 +36,10 @@ pub struct AttitudeGains {
 }
 
 impl Default for AttitudeGains {
-    /// k3 = 40 /s and k4 = 16 N·m·s: for the paper's inertia the attitude error decays about
-    /// four times faster than the position error (poles near −20, −80 rad/s about roll and
-    /// pitch), which keeps the cascade's time-scale separation. See docs/attitude-law.md.
+    /// k3 = 100 /s and k4 = 30 N·m·s: for the paper's inertia the poles about roll and pitch
+    /// are near −k3/2 = −50 and −k4/J = −150 rad/s, five to fifteen times faster than the
+    /// position loop, which keeps the cascade's time-scale separation (k3 = 40, k4 = 16 was too
+    /// slow on the paper's circle). See docs/attitude-law.md.
     fn default() -> Self {
         Self { k3: 100.0, k4: 30.0 }
     }
