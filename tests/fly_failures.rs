@@ -595,3 +595,108 @@ fn a_sigkilled_commanders_vehicles_fail_safe_and_a_restarted_one_takes_them_over
     eprintln!("--resume: the first 100 setpoints to each vehicle within {worst_deg:.2}° of its attitude; all landed");
     assert!(worst_deg < 5.0, "a setpoint {worst_deg}° from the vehicle's attitude");
 }
+
+/// One MAVLink message from a test ground station (system 254) to `to`.
+fn send_as_gcs(socket: &std::net::UdpSocket, to: std::net::SocketAddr, message: &MavMessage) {
+    let mut bytes = Vec::new();
+    quadform_sim::link::codec::encode(
+        mavlink::MavHeader { system_id: 254, component_id: 190, sequence: 0 },
+        message,
+        &mut bytes,
+    );
+    let _ = socket.send_to(&bytes, to);
+}
+
+/// MAV_CMD_INJECT_FAILURE of the MAVLink signal (FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL, 105), `off`
+/// (FAILURE_TYPE_OFF) or ok, for vehicle `system`.
+fn mavlink_signal(system: u8, off: bool) -> MavMessage {
+    MavMessage::COMMAND_LONG(mavlink::dialects::common::COMMAND_LONG_DATA {
+        target_system: system,
+        target_component: 1,
+        command: mavlink::dialects::common::MavCmd::MAV_CMD_INJECT_FAILURE,
+        param1: 105.0,
+        param2: if off { 1.0 } else { 0.0 },
+        ..Default::default()
+    })
+}
+
+/// Over real UDP, two processes: vehicle 2's offboard link is blacked out for 2.5 s in
+/// formation (MAV_CMD_INJECT_FAILURE of its MAVLink signal, from the ground-station port, as
+/// MAVSDK's failure plugin sends it). It fails safe and holds; `quadform fly` drops it, sends it
+/// to Hold, hears it again when the link comes back, takes it back into its slot, flies the
+/// mission and lands all three.
+#[test]
+fn a_vehicle_whose_link_blacks_out_is_taken_back_into_the_formation_over_udp() {
+    let (dir, mission) = setup("rejoin", 16.0);
+    let text = std::fs::read_to_string(&mission)
+        .unwrap_or_default()
+        .replace("approach_accel_mps2 = 3.0", "approach_accel_mps2 = 3.0\ncentre_feedforward = \"leader\"")
+        + "\n[limits]\noffboard_loss_timeout_s = 0.3\n";
+    let _ = std::fs::write(&mission, text);
+    let plan = common::free_plan(3);
+    let _sim = start_sim(&plan, &["--vehicles", "3"]);
+    std::thread::sleep(Duration::from_millis(500));
+    let gcs = std::net::UdpSocket::bind(("127.0.0.1", 0)).unwrap_or_else(|e| panic!("bind: {e}"));
+    let vehicle2 = plan.vehicle(1).gcs_bind;
+    send_as_gcs(
+        &gcs,
+        vehicle2,
+        &MavMessage::PARAM_SET(mavlink::dialects::common::PARAM_SET_DATA {
+            param_value: 1.0,
+            target_system: 2,
+            target_component: 1,
+            param_id: "SYS_FAILURE_EN".into(),
+            param_type: mavlink::dialects::common::MavParamType::MAV_PARAM_TYPE_INT32,
+        }),
+    );
+    let out_dir = dir.join("out");
+    let out = out_dir.to_str().unwrap_or_default();
+    let mut fly = start_fly_external(&dir, &mission, &plan, "flight.tlog", &["--out", out]);
+    // In formation: every vehicle armed in the commander's log; then 2 s more.
+    let start = Instant::now();
+    loop {
+        assert!(start.elapsed() < Duration::from_secs(30), "the flight never formed up");
+        std::thread::sleep(Duration::from_millis(500));
+        let log = read_tlog(&dir.join("flight.tlog"));
+        let armed = (1..=3u32).filter(|id| {
+            log.get(id)
+                .and_then(|v| v.heartbeat)
+                .is_some_and(|(m, _)| m.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED))
+        });
+        if armed.count() == 3 {
+            break;
+        }
+    }
+    std::thread::sleep(Duration::from_secs(2));
+    send_as_gcs(&gcs, vehicle2, &mavlink_signal(2, true));
+    std::thread::sleep(Duration::from_millis(2500));
+    send_as_gcs(&gcs, vehicle2, &mavlink_signal(2, false));
+    let status = wait_for(&mut fly.0, Duration::from_secs(60));
+    let err = stderr_of(&mut fly.0);
+    assert_eq!(status.and_then(|s| s.code()), Some(0), "the flight failed: {err}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out_dir.join("summary.json")).unwrap_or_default())
+            .unwrap_or(serde_json::Value::Null);
+    let events: Vec<(f64, String)> = summary["commander"]["events"]
+        .as_array()
+        .map(|a| {
+            a.iter()
+                .filter(|e| e["vehicle"].as_u64() == Some(2))
+                .map(|e| (e["t_s"].as_f64().unwrap_or(f64::NAN), e["text"].as_str().unwrap_or("").to_string()))
+                .collect()
+        })
+        .unwrap_or_default();
+    eprintln!("vehicle 2 over UDP: {events:?}");
+    let at = |what: &str| events.iter().find(|(_, t)| t.contains(what)).map(|(t, _)| *t);
+    let (left, taken, back) = (at("left the formation"), at("taking it back"), at("back in OFFBOARD"));
+    let (Some(left), Some(taken), Some(back)) = (left, taken, back) else {
+        panic!("vehicle 2 was not dropped and taken back: {events:?}")
+    };
+    assert!(left < taken && taken < back, "{events:?}");
+    // Heard again for 2 s after its link came back (2.5 s after the blackout, about 2 s after
+    // the drop), then OFFBOARD after the stream of setpoints.
+    assert!(taken - left > 2.0 && taken - left < 6.0, "taken back {:.2} s after the drop", taken - left);
+    let end_error = summary["formation_error_m"]["end"].as_f64().unwrap_or(f64::NAN);
+    assert!(end_error < 0.05, "formation error at the end {end_error} m: {summary}");
+    assert_all_down(&read_tlog(&dir.join("flight.tlog")));
+}

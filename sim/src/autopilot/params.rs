@@ -24,6 +24,7 @@
 //! | 13 | `QF_T2W` | thrust max / weight (ideal: 0 = unlimited) | – | read-only |
 //! | 14 | `QF_ATT_K3` | the gains given | 1/s | yes, [1, 500] |
 //! | 15 | `QF_ATT_K4` | the gains given | N·m·s/rad | yes, [0.01, 1] × J_min · 1000 Hz |
+//! | 16 | `SYS_FAILURE_EN` | 0 (int) | – | yes, 1 = MAV_CMD_INJECT_FAILURE accepted (as PX4) |
 
 use std::fmt;
 
@@ -127,10 +128,11 @@ pub const PARAM_NAMES: [&str; PARAM_COUNT] = [
     "QF_T2W",
     "QF_ATT_K3",
     "QF_ATT_K4",
+    "SYS_FAILURE_EN",
 ];
 
 /// How many parameters there are.
-pub const PARAM_COUNT: usize = 16;
+pub const PARAM_COUNT: usize = 17;
 
 /// What to do when the offboard stream is lost (`COM_OBL_ACT`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -164,6 +166,8 @@ pub struct Params {
     pub disarm_preflight_s: f64,
     /// `QF_ATT_K3`, `QF_ATT_K4`: the onboard attitude law's gains.
     pub attitude_gains: AttitudeGains,
+    /// `SYS_FAILURE_EN`: failure injection (MAV_CMD_INJECT_FAILURE) allowed.
+    pub failure_injection: bool,
     mass_kg: f64,
     inertia_kgm2: [f64; 3],
     thrust_to_weight: f64,
@@ -190,6 +194,7 @@ impl Params {
             disarm_land_s: 2.0,
             disarm_preflight_s: 10.0,
             attitude_gains: gains,
+            failure_injection: false,
             mass_kg: airframe.mass_kg,
             inertia_kgm2: [airframe.inertia_kgm2.x, airframe.inertia_kgm2.y, airframe.inertia_kgm2.z],
             thrust_to_weight,
@@ -223,6 +228,7 @@ impl Params {
             13 => real(self.thrust_to_weight),
             14 => real(self.attitude_gains.k3),
             15 => real(self.attitude_gains.k4),
+            16 => ParamValue::Int32(i32::from(self.failure_injection)),
             _ => return None,
         };
         Some((PARAM_NAMES[i], value))
@@ -274,6 +280,15 @@ impl Params {
                     return Err(ParamError::OutOfRange(format!("{name} not in [{min:.3}, {max:.3}]")));
                 }
                 self.attitude_gains.k4 = v;
+            }
+            16 => {
+                self.failure_injection = if value == 0.0 {
+                    false
+                } else if value == 1.0 {
+                    true
+                } else {
+                    return Err(ParamError::OutOfRange(format!("{name} must be 0 or 1")));
+                }
             }
             _ => return Err(ParamError::Unknown),
         }

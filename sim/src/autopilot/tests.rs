@@ -538,7 +538,7 @@ fn takeoff_commanded_disarmed_waits_for_arming_and_takes_the_height_given() {
 fn params_list_read_set_round_trip() {
     let mut s = Sim::on_ground();
     let n = s.ap.param_count();
-    assert_eq!(n, 16);
+    assert_eq!(n, 17);
     for i in 0..n {
         let (name, value) = s.ap.param_by_index(i).unwrap_or_else(|| panic!("no param {i}"));
         assert!(name.len() <= 16);
@@ -555,6 +555,10 @@ fn params_list_read_set_round_trip() {
     assert_eq!(s.ap.param_set("MPC_THR_HOVER", 0.5), Ok((0, ParamValue::Real32(0.5))));
     assert_eq!(s.ap.hover_throttle(), 0.5);
     assert_eq!(s.ap.param_set("COM_OF_LOSS_T", 2.0), Ok((1, ParamValue::Real32(2.0))));
+    assert_eq!(s.ap.param_by_name("SYS_FAILURE_EN"), Some((16, ParamValue::Int32(0))));
+    assert_eq!(s.ap.param_set("SYS_FAILURE_EN", 1.0), Ok((16, ParamValue::Int32(1))));
+    assert!(s.ap.params().failure_injection);
+    assert!(s.ap.param_set("SYS_FAILURE_EN", 0.5).is_err());
 
     for ro in ["QF_MASS_KG", "QF_IXX", "QF_IYY", "QF_IZZ", "QF_T2W"] {
         let before = s.ap.param_by_name(ro);

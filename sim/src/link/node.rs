@@ -20,6 +20,13 @@
 //! frame sent is signed, with link id 0 on the offboard link and 1 on the ground-station link.
 //! The timestamp is simulated time plus an epoch the shell reads from the wall clock once, so
 //! it stays monotonic at any speed factor. Without a key nothing changes, byte for byte.
+//!
+//! Failure injection (PX4's `failure mavlink_signal off`, MAVSDK's failure plugin): with
+//! `SYS_FAILURE_EN = 1`, MAV_CMD_INJECT_FAILURE with unit FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL
+//! and type OFF takes the **offboard link** dark both ways — nothing is sent on it, everything
+//! that arrives on it is dropped and counted ([`NodeStats::dark_in`]) — as a radio link to the
+//! companion or commander that fails; type OK brings it back. The ground-station link keeps
+//! working, so a test (or a pilot) can end the blackout from there.
 
 use std::net::SocketAddr;
 
@@ -31,6 +38,22 @@ use super::signing::{RefusalLog, Refusals, SecretKey, Signing, Verdict, UNITS_PE
 use super::telemetry::{ids, IntervalError, LinkKind, Telemetry};
 use crate::autopilot::{AttitudeTarget, Autopilot, CommandOutcome, LandedState, ParamValue, Severity, SystemStatus};
 use crate::vehicle::Vehicle;
+
+/// What MAV_CMD_INJECT_FAILURE with `p` does, with failure injection `enabled`
+/// (`SYS_FAILURE_EN`): its result, and the offboard link's darkness to set. Only the MAVLink
+/// signal (FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL, 105) off (1) or ok (0) is simulated; every other
+/// unit or type is unsupported, as PX4 answers for what it cannot inject.
+fn inject_failure(enabled: bool, p: [f32; 7]) -> (MavResult, Option<bool>) {
+    if !enabled {
+        return (MavResult::MAV_RESULT_DENIED, None);
+    }
+    let (unit, kind) = (p[0], p[1]);
+    match (unit == FailureUnit::FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL as u32 as f32, kind) {
+        (true, k) if k == FailureType::FAILURE_TYPE_OFF as u32 as f32 => (MavResult::MAV_RESULT_ACCEPTED, Some(true)),
+        (true, k) if k == FailureType::FAILURE_TYPE_OK as u32 as f32 => (MavResult::MAV_RESULT_ACCEPTED, Some(false)),
+        _ => (MavResult::MAV_RESULT_UNSUPPORTED, None),
+    }
+}
 
 /// A point on the Earth: where the simulated vehicles' local origin is.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -74,6 +97,8 @@ pub struct NodeStats {
     pub frames_out: u64,
     /// Frames refused by the signature check, by kind (all zero without a key).
     pub refused: Refusals,
+    /// Datagrams dropped on the offboard link while it was dark (failure injection).
+    pub dark_in: u64,
 }
 
 /// How often a vehicle warns about refused frames at most, s (simulated).
@@ -116,6 +141,8 @@ pub struct VehicleNode {
     signing: Option<NodeSigning>,
     /// Simulated time of the call being handled (what a frame sent now is signed with), s.
     clock_s: f64,
+    /// The offboard link is dark (failure injection: MAVLink signal off).
+    offboard_dark: bool,
 }
 
 /// Our component id (MAV_COMP_ID_AUTOPILOT1).
@@ -149,7 +176,13 @@ impl VehicleNode {
             last_heartbeat: None,
             signing: None,
             clock_s: now_s,
+            offboard_dark: false,
         }
+    }
+
+    /// Whether the offboard link is dark (an injected MAVLink signal failure).
+    pub fn offboard_dark(&self) -> bool {
+        self.offboard_dark
     }
 
     /// Sign everything sent and accept only frames signed with `key`. `epoch` is the signing
@@ -213,6 +246,10 @@ impl VehicleNode {
     /// Handle the bytes `from` sent to `link` at `now_s`.
     pub fn on_datagram(&mut self, now_s: f64, link: LinkKind, from: SocketAddr, bytes: &[u8], out: &mut Vec<Outgoing>) {
         self.clock_s = now_s;
+        if link == LinkKind::Offboard && self.offboard_dark {
+            self.stats.dark_in += 1;
+            return;
+        }
         self.inbound.clear();
         let now = signing_time(self.signing.as_ref(), now_s);
         let (signing, refused) = (&mut self.signing, &mut self.stats.refused);
@@ -240,8 +277,7 @@ impl VehicleNode {
                         let mut bytes = Vec::with_capacity(32);
                         encode_command_ack_raw(h, *command, MavResult::MAV_RESULT_UNSUPPORTED as u8, &mut bytes);
                         self.sign(now_s, link, &mut bytes);
-                        self.stats.frames_out += 1;
-                        out.push(Outgoing { link, to: Some(from), bytes });
+                        self.emit(Outgoing { link, to: Some(from), bytes }, out);
                         tracing::debug!(system = self.system_id, command, from = header.system_id, "unknown command");
                     } else {
                         self.stats.not_for_us += 1;
@@ -285,8 +321,16 @@ impl VehicleNode {
         let mut bytes = Vec::with_capacity(64);
         encode(header, message, &mut bytes);
         self.sign(self.clock_s, link, &mut bytes);
+        self.emit(Outgoing { link, to, bytes }, out);
+    }
+
+    /// Push `o`, unless its link is dark.
+    fn emit(&mut self, o: Outgoing, out: &mut Vec<Outgoing>) {
+        if o.link == LinkKind::Offboard && self.offboard_dark {
+            return;
+        }
         self.stats.frames_out += 1;
-        out.push(Outgoing { link, to, bytes });
+        out.push(o);
     }
 
     fn on_message(
@@ -471,6 +515,26 @@ impl VehicleNode {
                 self.ack(link, from, command, MavResult::MAV_RESULT_ACCEPTED, out);
                 if let Some(m) = self.build(id, now_s) {
                     self.send(link, Some(from), &m, out);
+                }
+                return;
+            }
+            C::MAV_CMD_INJECT_FAILURE => {
+                let (result, dark) = inject_failure(self.autopilot.params().failure_injection, p);
+                self.ack(link, from, command, result, out);
+                if let Some(dark) = dark.filter(|&d| d != self.offboard_dark) {
+                    let text = if dark {
+                        "Failure injected: MAVLink signal off (offboard link dark)"
+                    } else {
+                        "Failure cleared: MAVLink signal back (offboard link)"
+                    };
+                    self.offboard_dark = dark;
+                    let m = MavMessage::STATUSTEXT(STATUSTEXT_DATA {
+                        severity: MavSeverity::MAV_SEVERITY_WARNING,
+                        text: text.into(),
+                    });
+                    self.send(LinkKind::Gcs, None, &m, out);
+                    self.send(LinkKind::Offboard, None, &m, out);
+                    tracing::warn!(system = self.system_id, dark, "failure injection: offboard link");
                 }
                 return;
             }
@@ -881,6 +945,104 @@ mod tests {
     #[allow(deprecated)] // PING: superseded by TIMESYNC in the dialect, still answered by PX4
     fn ping(time_usec: u64, seq: u32, target_system: u8, target_component: u8) -> MavMessage {
         MavMessage::PING(PING_DATA { time_usec, seq, target_system, target_component })
+    }
+
+    fn command(command: MavCmd, p: [f32; 3]) -> MavMessage {
+        MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            target_system: 1,
+            target_component: 1,
+            command,
+            param1: p[0],
+            param2: p[1],
+            param3: p[2],
+            ..COMMAND_LONG_DATA::default()
+        })
+    }
+
+    /// What arrives on `link` from the GCS port at `now_s`, decoded, with the links it went out on.
+    fn on_link(n: &mut VehicleNode, now_s: f64, link: LinkKind, m: &MavMessage) -> Vec<(LinkKind, MavMessage)> {
+        let mut out = Vec::new();
+        n.on_datagram(now_s, link, gcs(), &frame(m), &mut out);
+        out.iter()
+            .flat_map(|o| {
+                let mut d = Vec::new();
+                decode_datagram(&o.bytes, &mut d);
+                d.into_iter().filter_map(move |x| match x {
+                    Inbound::Message { message, .. } => Some((o.link, *message)),
+                    Inbound::UnknownCommand { .. } => None,
+                })
+            })
+            .collect()
+    }
+
+    fn acked(replies: &[(LinkKind, MavMessage)]) -> Option<MavResult> {
+        replies.iter().find_map(|(_, m)| match m {
+            MavMessage::COMMAND_ACK(a) if a.command == MavCmd::MAV_CMD_INJECT_FAILURE => Some(a.result),
+            _ => None,
+        })
+    }
+
+    #[test]
+    fn an_injected_mavlink_signal_failure_darkens_the_offboard_link_until_cleared() {
+        let mut n = node();
+        let signal = FailureUnit::FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL as u32 as f32;
+        let (off, ok) = (FailureType::FAILURE_TYPE_OFF as u32 as f32, FailureType::FAILURE_TYPE_OK as u32 as f32);
+        let inject = MavCmd::MAV_CMD_INJECT_FAILURE;
+        // Off by default, as PX4's SYS_FAILURE_EN.
+        assert_eq!(
+            acked(&on_link(&mut n, 0.0, LinkKind::Gcs, &command(inject, [signal, off, 0.0]))),
+            Some(MavResult::MAV_RESULT_DENIED)
+        );
+        assert!(!n.offboard_dark());
+        let enable = MavMessage::PARAM_SET(PARAM_SET_DATA {
+            param_value: 1.0,
+            target_system: 1,
+            target_component: 1,
+            param_id: "SYS_FAILURE_EN".into(),
+            param_type: MavParamType::MAV_PARAM_TYPE_INT32,
+        });
+        on_link(&mut n, 0.1, LinkKind::Gcs, &enable);
+        // Units and types it does not simulate are unsupported.
+        for p in [
+            [FailureUnit::FAILURE_UNIT_SENSOR_GPS as u32 as f32, off, 0.0],
+            [signal, FailureType::FAILURE_TYPE_SLOW as u32 as f32, 0.0],
+        ] {
+            assert_eq!(
+                acked(&on_link(&mut n, 0.2, LinkKind::Gcs, &command(inject, p))),
+                Some(MavResult::MAV_RESULT_UNSUPPORTED)
+            );
+        }
+        // MAVLink signal off, from the ground station: accepted, said on both links, then dark.
+        let replies = on_link(&mut n, 1.0, LinkKind::Gcs, &command(inject, [signal, off, 0.0]));
+        assert_eq!(acked(&replies), Some(MavResult::MAV_RESULT_ACCEPTED));
+        assert!(n.offboard_dark());
+        assert!(
+            replies.iter().any(|(l, m)| *l == LinkKind::Gcs && matches!(m, MavMessage::STATUSTEXT(_))),
+            "{replies:?}"
+        );
+        // Nothing goes out on the offboard link, nothing that arrives there is handled; the
+        // ground-station link still streams and answers.
+        let mut out = Vec::new();
+        for k in 0..200 {
+            n.telemetry(1.0 + f64::from(k) * 0.01, &mut out);
+        }
+        assert!(out.iter().all(|o| o.link == LinkKind::Gcs) && !out.is_empty(), "only the GCS link streams");
+        let ping = ping(5, 5, 0, 0);
+        assert!(on_link(&mut n, 3.0, LinkKind::Offboard, &ping).is_empty());
+        assert_eq!(n.stats.dark_in, 1);
+        assert!(!on_link(&mut n, 3.0, LinkKind::Gcs, &ping).is_empty());
+        // Cleared: the offboard link answers and streams again.
+        assert_eq!(
+            acked(&on_link(&mut n, 4.0, LinkKind::Gcs, &command(inject, [signal, ok, 0.0]))),
+            Some(MavResult::MAV_RESULT_ACCEPTED)
+        );
+        assert!(!n.offboard_dark());
+        assert!(!on_link(&mut n, 4.1, LinkKind::Offboard, &ping).is_empty());
+        out.clear();
+        for k in 0..50 {
+            n.telemetry(4.2 + f64::from(k) * 0.01, &mut out);
+        }
+        assert!(out.iter().any(|o| o.link == LinkKind::Offboard));
     }
 
     #[test]
