@@ -421,3 +421,34 @@ fn a_lost_gps_global_origin_is_asked_for_again_and_every_frame_is_aligned() {
     assert!(off < 0.1, "vehicle 3 landed {off} m from its slot from the leader");
     assert_eq!(swarm.lose_next, [(2, 49, 0)], "the three were lost");
 }
+
+/// Vehicles 2 and 3 stand on each other's start positions: flown from there to their slots
+/// their paths would cross. `fly` refuses before anything arms, and says they look swapped. A
+/// vehicle 0.6 m off its spot (within the default 1 m) flies.
+#[test]
+fn vehicles_not_where_the_mission_starts_them_are_refused_before_anything_arms() {
+    let m = mission(100.0);
+    let mut nodes = nodes_for(&m, 3, m.attitude_gains);
+    let (p2, p3) = (nodes[1].vehicle.state.position_m, nodes[2].vehicle.state.position_m);
+    nodes[1].vehicle.state.position_m = p3;
+    nodes[2].vehicle.state.position_m = p2;
+    let (flight, failure, swarm) = run(InProcess::new(&m, nodes, CommanderConfig::default()), 30.0, |_| false);
+    let why = failure.unwrap_or_else(|| panic!("swapped vehicles flew: {:?}", flight.events));
+    assert!(why.contains("vehicle 2 stands at (0.00, 2.00) m, 2.83 m from where the mission starts it"), "{why}");
+    assert!(why.contains("are 2 and 3 swapped?") && why.contains("start_tolerance_m"), "{why}");
+    assert!(swarm.ever_armed.iter().all(|a| !a), "nothing armed");
+    assert!(!phase_names(&flight).contains(&"arm"), "{:?}", phase_names(&flight));
+
+    let mut nodes = nodes_for(&m, 3, m.attitude_gains);
+    nodes[2].vehicle.state.position_m.x += 0.6;
+    let (flight, failure, _) = run(InProcess::new(&m, nodes, CommanderConfig::default()), 60.0, |_| false);
+    assert_eq!(failure, None, "{:?}", flight.events);
+
+    // A mission may allow more (plain GPS).
+    let mut loose = mission(100.0);
+    loose.limits.start_tolerance_m = Some(3.0);
+    let mut nodes = nodes_for(&loose, 3, loose.attitude_gains);
+    nodes[2].vehicle.state.position_m.x += 2.5;
+    let (flight, failure, _) = run(InProcess::new(&loose, nodes, CommanderConfig::default()), 60.0, |_| false);
+    assert_eq!(failure, None, "{:?}", flight.events);
+}

@@ -207,6 +207,35 @@ fn a_vehicle_that_never_appears_fails_preflight_in_time_naming_it() {
     eprintln!("missing vehicle: exit 1 after {wall:.1} s");
 }
 
+/// The mission puts vehicle 2 where `quadform sim --vehicles 3` puts vehicle 3 and the other
+/// way round: flown, their paths to their slots would cross. `fly` refuses before anything
+/// arms, naming the swap (exit 1).
+#[test]
+fn swapped_vehicles_are_refused_before_anything_arms() {
+    let (dir, mission) = setup("swapped", 3.0);
+    let text = std::fs::read_to_string(&mission)
+        .unwrap_or_default()
+        .replace("position_m = [0.0, 2.0, 0.0]", "position_m = [9.0, 9.0, 9.0]")
+        .replace("position_m = [2.0, 0.0, 0.0]", "position_m = [0.0, 2.0, 0.0]")
+        .replace("position_m = [9.0, 9.0, 9.0]", "position_m = [2.0, 0.0, 0.0]");
+    let _ = std::fs::write(&mission, text);
+    let plan = common::free_plan(3);
+    let _sim = start_sim(&plan, &["--vehicles", "3"]);
+    let log = dir.join("swapped.tlog");
+    let extra = [OsStr::new("--log"), log.as_os_str()];
+    let (code, stderr, wall) = fly_external_2s(&mission, &plan, &extra);
+    assert_eq!(code, Some(1), "stderr: {stderr}");
+    assert!(
+        stderr.contains("vehicle 2 stands at (0.00, 2.00) m") && stderr.contains("are 2 and 3 swapped?"),
+        "{stderr}"
+    );
+    let armed = read_tlog(&log)
+        .values()
+        .any(|v| v.heartbeat.is_some_and(|(m, _)| m.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED)));
+    assert!(!armed, "a vehicle armed");
+    eprintln!("swapped vehicles: exit 1 after {wall:.1} s: {}", stderr.trim());
+}
+
 #[test]
 fn a_signing_commander_refuses_unsigned_vehicles_and_fails_preflight_naming_them() {
     let (dir, mission) = setup("unsigned", 3.0);

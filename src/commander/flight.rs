@@ -1162,6 +1162,10 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
         });
         if ready {
             self.align_frames(now_s);
+            if let Some(why) = self.misplaced() {
+                self.refuse(now_s, why);
+                return;
+            }
             self.advance(Stage::Stream, now_s);
         } else if elapsed > self.config.parameters_timeout_s {
             let slow: Vec<String> =
@@ -1180,6 +1184,45 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             };
             self.refuse(now_s, why);
         }
+    }
+
+    /// Why a vehicle of ours is not where the mission starts it (farther than `[limits]
+    /// start_tolerance_m` horizontally, in the one frame), if one is not: the mission's paths
+    /// are planned from its `position_m`, and a vehicle that stands elsewhere — swapped with
+    /// another, or on the wrong spot — would fly across the others to its slot. A take-over
+    /// (`resume`) finds the vehicles wherever they are, and is not checked.
+    fn misplaced(&self) -> Option<String> {
+        if self.config.resume {
+            return None;
+        }
+        let tolerance_m =
+            self.mission.limits.start_tolerance_m.unwrap_or(crate::mission::limits::DEFAULT_START_TOLERANCE_M);
+        let horizontal = |a: &Vector3<f64>, b: &Vector3<f64>| (a.xy() - b.xy()).norm();
+        let starts: Vec<Vector3<f64>> = self.mission.vehicles.iter().map(|v| v.initial_state.position_m).collect();
+        for (i, s) in self.slots.iter().enumerate().filter(|(_, s)| s.ours) {
+            let Some(p) = s.session.track.measured_position().map(|p| p + s.frame_shift_m) else { continue };
+            let d = horizontal(&p, &starts[i]);
+            if d <= tolerance_m {
+                continue;
+            }
+            let id = s.session.system_id;
+            let mut why = format!(
+                "vehicle {id} stands at ({:.2}, {:.2}) m, {d:.2} m from where the mission starts it, ({:.2}, {:.2}) m \
+                 (more than start_tolerance_m = {tolerance_m} m): flown from there to its slot it could cross the others",
+                p.x, p.y, starts[i].x, starts[i].y
+            );
+            let other = starts.iter().enumerate().find(|(j, q)| *j != i && horizontal(&p, q) <= tolerance_m);
+            if let Some((j, _)) = other {
+                why += &format!(
+                    "; it stands where vehicle {} should: are {id} and {} swapped?",
+                    self.mission.vehicles[j].id, self.mission.vehicles[j].id
+                );
+            }
+            why +=
+                "; place it there, correct its position_m, or raise [limits] start_tolerance_m (plain GPS needs 2–3 m)";
+            return Some(why);
+        }
+        None
     }
 
     /// Put every vehicle's local frame into the first one's: PX4 vehicles each start their

@@ -85,6 +85,11 @@ impl VehicleTrack {
         self.attitude = Some((time_boot_ms, UnitQuaternion::new_normalize(q), w));
     }
 
+    /// The newest position as measured (in the vehicle's own local frame), m.
+    pub fn measured_position(&self) -> Option<Vector3<f64>> {
+        self.position.map(|(_, p, _)| p)
+    }
+
     /// The newest attitude and body rates as measured (not predicted): what the vehicle
     /// reported, for the figures (a prediction over a long delay overshoots its peaks).
     pub fn measured_attitude(&self) -> Option<(UnitQuaternion<f64>, Vector3<f64>)> {

@@ -6,6 +6,7 @@
 //! max_speed_mps = 4.0         # the leader's trajectory may not go faster
 //! max_tilt_deg = 35.0         # tightens the commander's tilt (realistic profile only)
 //! offboard_loss_timeout_s = 0.3   # COM_OF_LOSS_T, written to every vehicle before it arms
+//! start_tolerance_m = 1.0     # fly refuses a vehicle farther than this from its position_m
 //! fence = { kind = "box", min_m = [-10, -10, -12], max_m = [10, 10, 0] }   # NED: z down
 //! # fence = { kind = "cylinder", center_m = [0, 0], radius_m = 8, floor_alt_m = 0.5, ceiling_alt_m = 12 }
 //! ```
@@ -38,6 +39,8 @@ pub struct LimitsSection {
     pub max_tilt_deg: Option<S<f64>>,
     #[serde(default)]
     pub offboard_loss_timeout_s: Option<S<f64>>,
+    #[serde(default)]
+    pub start_tolerance_m: Option<S<f64>>,
     #[serde(default)]
     pub fence: Option<S<FenceSection>>,
 }
@@ -75,7 +78,14 @@ pub struct Limits {
     /// How long a vehicle flies its last setpoint when the commander falls silent before its
     /// failsafe holds it (PX4's `COM_OF_LOSS_T`, which `fly` writes to every vehicle), s.
     pub offboard_loss_timeout_s: Option<f64>,
+    /// How far (horizontally) `fly` lets a vehicle stand from its `position_m` before it
+    /// refuses to take off, m (None: [`DEFAULT_START_TOLERANCE_M`]).
+    pub start_tolerance_m: Option<f64>,
 }
+
+/// `fly` refuses a vehicle farther than this from its `position_m` (horizontally) unless the
+/// mission says otherwise, m: a hand-placed vehicle, or RTK; plain GPS needs 2–3 m.
+pub const DEFAULT_START_TOLERANCE_M: f64 = 1.0;
 
 /// The range PX4 allows `COM_OF_LOSS_T`, s.
 pub const OFFBOARD_LOSS_TIMEOUT_RANGE_S: (f64, f64) = (0.1, 60.0);
@@ -148,6 +158,12 @@ pub(super) fn limits(
             ));
         }
         out.offboard_loss_timeout_s = Some(x);
+    }
+
+    if let Some(v) = &s.start_tolerance_m {
+        let x =
+            positive(loc, v, "start_tolerance_m", "how far a vehicle may stand from its position_m at take-off, m")?;
+        out.start_tolerance_m = Some(x);
     }
 
     if let Some(v) = &s.max_tilt_deg {

@@ -135,7 +135,9 @@ pub fn setup_venv() -> PathBuf {
 }
 
 /// Three realistic vehicles on the ground 2 m apart: the leader (1) climbs to 2 m and holds,
-/// 2 and 3 take slots 1.5 m north and east of it, for `duration_s` of formation at 50 Hz.
+/// 2 and 3 take slots 1.5 m east and north of it, for `duration_s` of formation at 50 Hz. They
+/// stand where `quadform sim --vehicles 3` puts its grid (vehicle 2 at 2 m east, 3 at 2 m north),
+/// as `fly` checks.
 /// The flights of tests/fly_udp.rs and tests/fly_failures.rs.
 pub fn three_vehicle_mission(name: &str, duration_s: f64) -> String {
     THREE_VEHICLES.replace("{name}", name).replace("{duration}", &format!("{duration_s:.1}"))
@@ -181,13 +183,13 @@ position_m = [0.0, 0.0, 0.0]
 
 [[vehicle]]
 id = 2
-position_m = [2.0, 0.0, 0.0]
-offset_m = [1.5, 0.0, 0.0]
+position_m = [0.0, 2.0, 0.0]
+offset_m = [0.0, 1.5, 0.0]
 
 [[vehicle]]
 id = 3
-position_m = [0.0, 2.0, 0.0]
-offset_m = [0.0, 1.5, 0.0]
+position_m = [2.0, 0.0, 0.0]
+offset_m = [1.5, 0.0, 0.0]
 "#;
 
 /// A trajectory.csv as the formation error at each sample time: `(t, error)`, in file order.
