@@ -150,6 +150,11 @@ pub struct QuickRun {
     pub over_limits: Vec<u8>,
     /// Smallest distance between two vehicles over the recorded samples, m.
     pub min_pairwise_distance_m: f64,
+    /// The two vehicles (ids) that came closest, and when, s.
+    pub closest_pair: Option<(u8, u8, f64)>,
+    /// The separation the mission wants kept (`[limits]` or the timeline's
+    /// `min_separation_m`), m: a closer approach in the rehearsal is warned about.
+    pub separation_m: f64,
     /// The rate those samples were taken at, Hz.
     pub sample_rate_hz: f64,
     /// Largest follower formation error at the end of the run, m.
@@ -325,13 +330,21 @@ impl Report {
                 format!("NO (vehicles {})", id_ranges(&q.over_limits))
             };
             let settled = q.settling_time_5cm_s.map_or("never".to_string(), |t| format!("at {t:.2} s"));
+            let pair = q.closest_pair.map_or(String::new(), |(a, b, t)| format!(", vehicles {a} and {b} at {t:.2} s"));
             let _ = writeln!(
                 s,
-                "              within limits: {within}; closest approach {:.3} m (sampled at {} Hz); settles to 5 cm {settled}, error at the end {:.3} cm",
+                "              within limits: {within}; closest approach {:.3} m{pair} (sampled at {} Hz); settles to 5 cm {settled}, error at the end {:.3} cm",
                 q.min_pairwise_distance_m,
                 short(q.sample_rate_hz),
                 q.formation_error_end_m * 100.0
             );
+            if q.min_pairwise_distance_m < q.separation_m {
+                let _ = writeln!(
+                    s,
+                    "              WARNING: closer than min_separation_m = {} m in the rehearsal{pair}: their paths to the slots cross or converge; start them nearer their slots (start = \"shape\", or assign = \"nearest\" with start = \"grid\"), lower approach_accel_mps2, or widen the spacing",
+                    short(q.separation_m)
+                );
+            }
             if let Some(d) = q.diverged {
                 let _ = writeln!(s, "              DIVERGED: vehicle {} at t = {:.3} s", d.vehicle, d.t_s);
             }
@@ -368,12 +381,31 @@ impl QuickRun {
             within_limits: summary.within_limits,
             over_limits,
             min_pairwise_distance_m: summary.min_pairwise_distance_m,
+            closest_pair: closest_pair(result).map(|(a, b, t)| (id(a), id(b), t)),
+            separation_m: mission.limits.min_separation_m.unwrap_or(mission.timeline.min_separation_m),
             sample_rate_hz: plan.sample_rate_hz,
             formation_error_end_m: result.ticks.last().map_or(f64::NAN, |m| m.formation_error_m),
             settling_time_5cm_s: summary.settling_time_5cm_s,
             diverged: result.diverged.map(|(i, t_s)| Divergence { vehicle: id(i), t_s }),
         }
     }
+}
+
+/// The two vehicles (indices) that came closest over the samples of `result`, and when, s.
+fn closest_pair(result: &RunResult) -> Option<(usize, usize, f64)> {
+    let n = result.final_states.len();
+    let mut best: Option<(f64, usize, usize, f64)> = None;
+    for c in result.samples.chunks(n).filter(|c| c.len() == n && n >= 2) {
+        for i in 0..n {
+            for j in (i + 1)..n {
+                let d = (c[i].state.position_m - c[j].state.position_m).norm();
+                if best.is_none_or(|b| d < b.0) {
+                    best = Some((d, c[i].index, c[j].index, c[i].t_s));
+                }
+            }
+        }
+    }
+    best.map(|(_, a, b, t)| (a, b, t))
 }
 
 /// At most three decimals, no trailing zeros: `3.949`, `9.5`, `30`.

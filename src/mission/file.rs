@@ -166,6 +166,8 @@ pub struct VehiclesSection {
     pub start: Option<S<String>>,
     #[serde(default)]
     pub start_spacing_m: Option<S<f64>>,
+    #[serde(default)]
+    pub assign: Option<S<String>>,
 }
 
 /// One `[[phase]]` of the timeline.

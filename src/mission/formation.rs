@@ -164,7 +164,7 @@ pub(super) fn formation(f: &MissionFile, loc: &Locator, cx: &Context) -> Result<
 
     let vehicles = match list {
         List::Tables(tables) => vehicles_from_tables(loc, tables, leader, shape.is_some(), &slots, &offsets, cx)?,
-        List::Compact(block) => vehicles_from_block(loc, block, first_id, n, &shape, &slots, &offsets, cx)?,
+        List::Compact(block) => vehicles_from_block(loc, block, first_id, n, leader, &shape, &slots, &offsets, cx)?,
     };
     for i in 0..n {
         for j in (i + 1)..n {
@@ -453,6 +453,7 @@ fn vehicles_from_block(
     block: &S<VehiclesSection>,
     first_id: usize,
     n: usize,
+    leader: usize,
     shape: &Option<(Shape, f64)>,
     slots: &[Vector3<f64>],
     offsets: &[Vector3<f64>],
@@ -501,12 +502,36 @@ fn vehicles_from_block(
             ))
         }
     };
+    // Which follower takes which follower slot: in id order, or the assignment that minimises
+    // the squared distances from where they stand (the leader keeps its own).
+    let mut slot_of: Vec<usize> = (0..n).collect();
+    match b.assign.as_ref().map(|a| (a.get_ref().as_str(), a.span())) {
+        None | Some(("id", _)) => {}
+        Some(("nearest", _)) => {
+            let followers: Vec<usize> = (0..n).filter(|&i| i != leader).collect();
+            let target = |k: usize| Vector3::new(origin.x + offsets[k].x, origin.y + offsets[k].y, ground.z_m);
+            let cost: Vec<Vec<f64>> = followers
+                .iter()
+                .map(|&i| followers.iter().map(|&k| (positions[i] - target(k)).norm_squared()).collect())
+                .collect();
+            for (r, c) in crate::control::assignment::assign(&cost).into_iter().enumerate() {
+                slot_of[followers[r]] = followers[c];
+            }
+        }
+        Some((other, span)) => {
+            return Err(loc.error(
+                span,
+                format!("unknown assign \"{other}\""),
+                Some("use \"id\" (follower slots in id order) or \"nearest\" (each follower the slot that keeps the paths from the start shortest)".to_string()),
+            ))
+        }
+    }
     Ok((0..n)
         .map(|i| MissionVehicle {
             id: (first_id + i) as u8,
             initial_state: at_rest(positions[i], Vector3::zeros(), cx.yaw_rad),
-            offset_m: offsets[i],
-            slot_m: slots[i],
+            offset_m: offsets[slot_of[i]],
+            slot_m: slots[slot_of[i]],
         })
         .collect())
 }

@@ -571,6 +571,42 @@ fn malformed_vehicle_counts_and_ids_are_refused() {
     refused(&t, line + 1, "finite");
     let (t, line) = edit_in(WEDGE, "count = ", "counts = 7");
     refused(&t, line, "unknown field");
+    let (t, line) = edit_in(WEDGE, "start = ", "start = \"grid\"\nassign = \"closest\"");
+    let e = refused(&t, line + 1, "unknown assign \"closest\"");
+    assert!(e.hint.as_deref().is_some_and(|h| h.contains("\"nearest\"")));
+}
+
+/// `assign = "nearest"`: each follower takes the follower slot that keeps the total of the
+/// squared distances from the starting grid least (the leader keeps its own); the same slots
+/// as in id order, only handed out otherwise, and never a longer total.
+#[test]
+fn nearest_assignment_hands_the_follower_slots_out_by_distance() {
+    let grid = include_str!("../../mission/shape-grid.toml");
+    let by_id = ok(grid);
+    let nearest = ok(&grid.replace("start = \"grid\"", "start = \"grid\"\nassign = \"nearest\""));
+    let leader = by_id.leader;
+    assert_eq!(nearest.vehicles[leader].offset_m, by_id.vehicles[leader].offset_m, "the leader keeps its slot");
+    let origin = by_id.trajectory.sample(0.0).position_m;
+    let total = |m: &Mission| -> f64 {
+        m.vehicles
+            .iter()
+            .map(|v| {
+                let p = v.initial_state.position_m;
+                (p.xy() - (origin + v.offset_m).xy()).norm_squared()
+            })
+            .sum()
+    };
+    let key = |v: &nalgebra::Vector3<f64>| ((v.x * 1e6).round() as i64, (v.y * 1e6).round() as i64);
+    let mut a: Vec<_> = by_id.vehicles.iter().map(|v| key(&v.offset_m)).collect();
+    let mut b: Vec<_> = nearest.vehicles.iter().map(|v| key(&v.offset_m)).collect();
+    a.sort_unstable();
+    b.sort_unstable();
+    assert_eq!(a, b, "the same slots");
+    let (t_id, t_nearest) = (total(&by_id), total(&nearest));
+    assert!(t_nearest < t_id, "nearest {t_nearest} m² vs id order {t_id} m²");
+    for (x, y) in by_id.vehicles.iter().zip(&nearest.vehicles) {
+        assert_eq!(x.initial_state.position_m, y.initial_state.position_m, "the vehicles stand where they stood");
+    }
 }
 
 #[test]
