@@ -206,7 +206,7 @@ mod tests {
             let sp_now = AttitudeSetpoint { attitude: qd, ..sp };
             let (tau, err) = law.torque(&s, &sp_now, &Vector3::zeros());
             vs.push(err.lyapunov);
-            step_rk4(a, 0.0, &mut s, &Wrench { thrust_n: 0.0, torque_nm: tau }, dt);
+            step_rk4(a, 0.0, &Vector3::zeros(), &mut s, &Wrench { thrust_n: 0.0, torque_nm: tau }, dt);
             // The desired attitude itself moves with ω_d (a consistent reference).
             qd = UnitQuaternion::new_normalize(
                 qd.into_inner() + qd.into_inner() * nalgebra::Quaternion::from_imag(sp.body_rate_radps) * (0.5 * dt),

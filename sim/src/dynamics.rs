@@ -2,12 +2,14 @@
 //!
 //! ```text
 //! ξ̇ = v
-//! v̇ = g e3 − (T/m) R(q) e3 − (d/m) v        (NED, thrust along body −z, linear drag d)
+//! v̇ = g e3 − (T/m) R(q) e3 − (d/m)(v − w)  (NED, thrust along body −z, linear drag d, wind w)
 //! q̇ = ½ q ⊗ (0, ω)
 //! J ω̇ = τ − ω × J ω
 //! ```
 //! The paper prints `R(q)ᵀ e3` and `ω̇ = τ − S(ω)ω`; with `R` rotating body → world the thrust
-//! direction is `R e3`, and Euler's equation needs the inertia (see docs/equations.md).
+//! direction is `R e3`, and Euler's equation needs the inertia (see docs/equations.md). The
+//! drag acts on the velocity relative to the air, `w` being the wind ([`crate::wind`]), held
+//! over the step like the inputs; with `w = 0` the term is exactly the paper's `−(d/m) v`.
 //!
 //! Integration is classical fourth-order Runge–Kutta with the inputs held over the step
 //! (zero-order hold, as a digital controller applies them), then the quaternion is
@@ -43,6 +45,8 @@ struct Coefficients {
     gravity: f64,
     thrust_per_mass: f64,
     drag_per_mass: f64,
+    /// The air's velocity (the wind), m/s, NED.
+    air: Vector3<f64>,
     inertia: Vector3<f64>,
     inertia_inv: Vector3<f64>,
     torque: Vector3<f64>,
@@ -54,7 +58,7 @@ fn derivative(c: &Coefficients, v: &Vector3<f64>, q: &Quaternion<f64>, w: &Vecto
     let (qw, qx, qy, qz) = (q.w, q.i, q.j, q.k);
     let body_z =
         Vector3::new(2.0 * (qx * qz + qw * qy), 2.0 * (qy * qz - qw * qx), qw * qw - qx * qx - qy * qy + qz * qz);
-    let acceleration = Vector3::new(0.0, 0.0, c.gravity) - body_z * c.thrust_per_mass - v * c.drag_per_mass;
+    let acceleration = Vector3::new(0.0, 0.0, c.gravity) - body_z * c.thrust_per_mass - (v - c.air) * c.drag_per_mass;
     // q̇ = ½ q ⊗ (0, ω)
     let q_dot = Quaternion::new(
         -0.5 * (qx * w.x + qy * w.y + qz * w.z),
@@ -68,20 +72,35 @@ fn derivative(c: &Coefficients, v: &Vector3<f64>, q: &Quaternion<f64>, w: &Vecto
     Derivative { velocity: *v, acceleration, q_dot, body_accel }
 }
 
-/// The world-frame acceleration the model gives for this state and wrench (m/s², NED).
-pub fn acceleration_mps2(airframe: &Airframe, drag_nspm: f64, state: &RigidBodyState, thrust_n: f64) -> Vector3<f64> {
+/// The world-frame acceleration the model gives for this state, wrench and wind (m/s², NED).
+pub fn acceleration_mps2(
+    airframe: &Airframe,
+    drag_nspm: f64,
+    air_mps: &Vector3<f64>,
+    state: &RigidBodyState,
+    thrust_n: f64,
+) -> Vector3<f64> {
     let body_z = crate::frame::body_z_in_world(&state.attitude);
     Vector3::new(0.0, 0.0, airframe.gravity_mps2)
         - body_z * (thrust_n / airframe.mass_kg)
-        - state.velocity_mps * (drag_nspm / airframe.mass_kg)
+        - (state.velocity_mps - air_mps) * (drag_nspm / airframe.mass_kg)
 }
 
-/// Advance `state` by `dt_s` under a constant `wrench` with RK4; the attitude stays unit.
-pub fn step_rk4(airframe: &Airframe, drag_nspm: f64, state: &mut RigidBodyState, wrench: &Wrench, dt_s: f64) {
+/// Advance `state` by `dt_s` under a constant `wrench` and air velocity `air_mps` (m/s, NED)
+/// with RK4; the attitude stays unit.
+pub fn step_rk4(
+    airframe: &Airframe,
+    drag_nspm: f64,
+    air_mps: &Vector3<f64>,
+    state: &mut RigidBodyState,
+    wrench: &Wrench,
+    dt_s: f64,
+) {
     let c = Coefficients {
         gravity: airframe.gravity_mps2,
         thrust_per_mass: wrench.thrust_n / airframe.mass_kg,
         drag_per_mass: drag_nspm / airframe.mass_kg,
+        air: *air_mps,
         inertia: airframe.inertia_kgm2,
         inertia_inv: airframe.inertia_kgm2.map(|j| 1.0 / j),
         torque: wrench.torque_nm,
@@ -120,6 +139,8 @@ mod tests {
     use super::*;
     use crate::frame::STANDARD_GRAVITY_MPS2;
 
+    const CALM: Vector3<f64> = Vector3::new(0.0, 0.0, 0.0);
+
     fn paper() -> Airframe {
         Airframe::paper()
     }
@@ -130,7 +151,7 @@ mod tests {
         let mut s = RigidBodyState::at_rest(Vector3::new(1.0, -2.0, -3.0));
         let w = Wrench { thrust_n: a.weight_n(), torque_nm: Vector3::zeros() };
         for _ in 0..10_000 {
-            step_rk4(&a, 0.0, &mut s, &w, 1e-3);
+            step_rk4(&a, 0.0, &CALM, &mut s, &w, 1e-3);
         }
         assert!((s.position_m - Vector3::new(1.0, -2.0, -3.0)).norm() < 1e-9, "{:?}", s.position_m);
         assert!(s.velocity_mps.norm() < 1e-9);
@@ -144,7 +165,7 @@ mod tests {
         let w = Wrench { thrust_n: 0.0, torque_nm: Vector3::zeros() };
         let t = 2.0;
         for _ in 0..2000 {
-            step_rk4(&a, 0.0, &mut s, &w, 1e-3);
+            step_rk4(&a, 0.0, &CALM, &mut s, &w, 1e-3);
         }
         let g = STANDARD_GRAVITY_MPS2;
         assert!((s.position_m.z - 0.5 * g * t * t).abs() < 1e-9, "z = {}", s.position_m.z);
@@ -158,10 +179,10 @@ mod tests {
         let a = paper();
         let mut s = RigidBodyState::at_rest(Vector3::zeros());
         s.attitude = UnitQuaternion::from_euler_angles(0.3, 0.0, 0.0);
-        let acc = acceleration_mps2(&a, 0.0, &s, a.weight_n() / 0.3f64.cos());
+        let acc = acceleration_mps2(&a, 0.0, &CALM, &s, a.weight_n() / 0.3f64.cos());
         assert!(acc.y > 0.0 && acc.z.abs() < 1e-12 && acc.x.abs() < 1e-12, "{acc:?}");
         let w = Wrench { thrust_n: a.weight_n() / 0.3f64.cos(), torque_nm: Vector3::zeros() };
-        step_rk4(&a, 0.0, &mut s, &w, 1e-3);
+        step_rk4(&a, 0.0, &CALM, &mut s, &w, 1e-3);
         assert!(s.velocity_mps.y > 0.0);
     }
 
@@ -179,7 +200,7 @@ mod tests {
         let w = Wrench { thrust_n: 0.0, torque_nm: Vector3::zeros() };
         let mut max_unit_err: f64 = 0.0;
         for _ in 0..20_000 {
-            step_rk4(&a, 0.0, &mut s, &w, 1e-3);
+            step_rk4(&a, 0.0, &CALM, &mut s, &w, 1e-3);
             max_unit_err = max_unit_err.max((s.attitude.quaternion().norm() - 1.0).abs());
         }
         assert!(max_unit_err < 1e-12, "|q| drifted by {max_unit_err}");
@@ -196,9 +217,29 @@ mod tests {
         let mut s = RigidBodyState::at_rest(Vector3::zeros());
         let w = Wrench { thrust_n: 0.0, torque_nm: Vector3::zeros() };
         for _ in 0..60_000 {
-            step_rk4(&a, d, &mut s, &w, 1e-3);
+            step_rk4(&a, d, &CALM, &mut s, &w, 1e-3);
         }
         let terminal = a.mass_kg * a.gravity_mps2 / d;
         assert!((s.velocity_mps.z - terminal).abs() < 1e-3 * terminal);
+    }
+
+    #[test]
+    fn drag_carries_the_vehicle_with_the_wind() {
+        // Weight balanced, level: drag alone accelerates it towards the wind's velocity, with
+        // the time constant m/d, and it ends moving with the air.
+        let a = paper();
+        let d = 0.3;
+        let wind = Vector3::new(3.0, -1.0, 0.0);
+        let mut s = RigidBodyState::at_rest(Vector3::zeros());
+        let acc = acceleration_mps2(&a, d, &wind, &s, a.weight_n());
+        assert!((acc - wind * (d / a.mass_kg)).norm() < 1e-12, "{acc:?}");
+        let w = Wrench { thrust_n: a.weight_n(), torque_nm: Vector3::zeros() };
+        let tau_s = a.mass_kg / d;
+        for _ in 0..(tau_s * 1000.0).round() as usize {
+            step_rk4(&a, d, &wind, &mut s, &w, 1e-3);
+        }
+        // After one time constant: 1 − e⁻¹ of the wind's velocity.
+        let expected = wind * (1.0 - (-1.0f64).exp());
+        assert!((s.velocity_mps - expected).norm() < 1e-9, "{:?} vs {:?}", s.velocity_mps, expected);
     }
 }

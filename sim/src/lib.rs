@@ -3,9 +3,11 @@
 //! This crate is the vehicle side of quadform. It holds the rigid-body model of the paper's
 //! eq. 6 ([`dynamics`]), the vehicle limits ([`profile`]), the onboard unit-quaternion
 //! backstepping attitude law of eq. 19–20 ([`attitude`]) and the airframe that ties them
-//! together and steps them at a fixed rate ([`vehicle`]). On top of it sits the vehicle's
-//! onboard autopilot ([`autopilot`]): PX4-like modes, arming, failsafes and parameters, so
-//! that a MAVLink shell can make a simulated vehicle behave like a PX4 SITL one.
+//! together and steps them at a fixed rate ([`vehicle`]), in a wind ([`wind`]) and reporting
+//! through noisy sensors ([`sensors`]) if a run asks for them (both seeded, [`rng`]). On top
+//! of it sits the vehicle's onboard autopilot ([`autopilot`]): PX4-like modes, arming,
+//! failsafes and parameters, so that a MAVLink shell can make a simulated vehicle behave like
+//! a PX4 SITL one.
 //!
 //! It knows nothing of the commander: the root `quadform` crate depends on this one (lockstep
 //! simulation needs the model), never the other way round. The few types both sides must agree
@@ -23,13 +25,18 @@ pub mod fleet;
 pub mod frame;
 pub mod link;
 pub mod profile;
+pub mod rng;
+pub mod sensors;
 pub mod setpoint;
 pub mod state;
 pub mod vehicle;
+pub mod wind;
 
 pub use attitude::{AttitudeGains, AttitudeLaw};
 pub use autopilot::Autopilot;
 pub use profile::{Airframe, Profile};
+pub use sensors::{SensorNoise, Sensors};
 pub use setpoint::AttitudeSetpoint;
 pub use state::RigidBodyState;
 pub use vehicle::{Ground, Vehicle};
+pub use wind::{Wind, WindConfig};

@@ -3,9 +3,11 @@
 //!
 //! Each [`Vehicle::step`] runs, in order: the attitude law on the current state and setpoint
 //! (at its own fixed rate, [`ATTITUDE_LAW_RATE_HZ`], like PX4's rate loop, whatever the
-//! physics step), the thrust and torque limits, the first-order motor lag, one RK4 step of
-//! eq. 6, and the ground contact. The setpoint is whatever the commander last sent; it is
-//! held between commands. Because the controller's rate does not follow the physics step,
+//! physics step), the thrust and torque limits, the first-order motor lag, the wind
+//! ([`crate::wind`]), one RK4 step of eq. 6 in that wind, and the ground contact. The setpoint
+//! is whatever the commander last sent; it is held between commands. What the vehicle
+//! reports ([`Vehicle::reported_state`]) is its state through its sensors ([`crate::sensors`]):
+//! the true state unless the sensors are noisy. Because the controller's rate does not follow the physics step,
 //! halving the step changes only the integration, which is how its accuracy is tested.
 
 use nalgebra::{UnitQuaternion, Vector3};
@@ -13,8 +15,10 @@ use nalgebra::{UnitQuaternion, Vector3};
 use crate::attitude::{AttitudeError, AttitudeGains, AttitudeLaw};
 use crate::dynamics::{step_rk4, Wrench};
 use crate::profile::{Airframe, Profile};
+use crate::sensors::Sensors;
 use crate::setpoint::AttitudeSetpoint;
 use crate::state::RigidBodyState;
+use crate::wind::Wind;
 
 /// Rate of the onboard attitude law, Hz.
 pub const ATTITUDE_LAW_RATE_HZ: f64 = 1000.0;
@@ -49,6 +53,12 @@ pub struct Vehicle {
     pub on_ground: bool,
     /// The attitude law's error terms at the last step.
     pub attitude_error: AttitudeError,
+    /// The air it flies through (calm unless set).
+    pub wind: Wind,
+    /// Its sensors (exact unless set).
+    pub sensors: Sensors,
+    /// Physics steps taken (what the sensor noise is drawn for).
+    steps: u64,
     /// `(dt, 1 − e^(−dt/τ))`: the motor-lag factor for the last step size, kept to avoid an
     /// `exp` per step.
     lag_alpha: (f64, f64),
@@ -80,12 +90,33 @@ impl Vehicle {
             ground,
             on_ground: false,
             attitude_error: AttitudeError { eta: 1.0, z3: Vector3::zeros(), z4: Vector3::zeros(), lyapunov: 0.0 },
+            wind: Wind::default(),
+            sensors: Sensors::default(),
+            steps: 0,
             lag_alpha: (0.0, 1.0),
             torque_cmd: Vector3::zeros(),
             since_law_s: f64::INFINITY,
         };
         v.resolve_contact();
         v
+    }
+
+    /// The same vehicle in `wind`.
+    pub fn with_wind(mut self, wind: Wind) -> Self {
+        self.wind = wind;
+        self
+    }
+
+    /// The same vehicle reporting through `sensors`.
+    pub fn with_sensors(mut self, sensors: Sensors) -> Self {
+        self.sensors = sensors;
+        self
+    }
+
+    /// The state as the vehicle reports it now: [`Self::state`] through its sensors (the same
+    /// sample until the next step).
+    pub fn reported_state(&self) -> RigidBodyState {
+        self.sensors.measure(&self.state, self.steps)
     }
 
     /// Track `setpoint` from now on. An invalid setpoint (NaN/inf, negative thrust) is
@@ -121,7 +152,9 @@ impl Vehicle {
         } else {
             self.wrench = Wrench { thrust_n: thrust_cmd, torque_nm: torque_cmd };
         }
-        step_rk4(&self.airframe, self.profile.drag_coefficient_nspm, &mut self.state, &self.wrench, dt_s);
+        let air_mps = self.wind.step(dt_s);
+        step_rk4(&self.airframe, self.profile.drag_coefficient_nspm, &air_mps, &mut self.state, &self.wrench, dt_s);
+        self.steps = self.steps.wrapping_add(1);
         if self.ground.is_some() {
             self.resolve_contact();
         }

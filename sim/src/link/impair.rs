@@ -116,30 +116,7 @@ impl ImpairStats {
     }
 }
 
-/// splitmix64 (Steele, Lea & Flood 2014): small, fast, and every seed is a good one.
-#[derive(Clone, Debug)]
-pub struct SplitMix64(u64);
-
-impl SplitMix64 {
-    /// A generator from `seed`.
-    pub fn new(seed: u64) -> Self {
-        Self(seed)
-    }
-
-    /// The next 64 random bits.
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in [0, 1), 53 bits.
-    pub fn next_f64(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
-    }
-}
+pub use crate::rng::SplitMix64;
 
 /// Which way a datagram goes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -157,8 +134,7 @@ pub fn stream_seed(link_seed: u64, vehicle: usize, direction: Direction) -> u64 
         Direction::Uplink => 1u64,
         Direction::Downlink => 2u64,
     };
-    let mut g = SplitMix64::new(link_seed ^ (vehicle as u64).wrapping_mul(0xD1B5_4A32_D192_ED03) ^ (d << 62));
-    g.next_u64()
+    crate::rng::vehicle_stream(link_seed, vehicle, d)
 }
 
 /// The nanosecond a time falls in (due times are ordered as integers).

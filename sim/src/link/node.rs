@@ -499,11 +499,13 @@ impl VehicleNode {
         }))
     }
 
-    /// Build message `id` from the vehicle's current state (None: not one we can send).
+    /// Build message `id` from the vehicle's current state as its sensors report it
+    /// ([`Vehicle::reported_state`]: the true state unless they are noisy), None: not one we
+    /// can send.
     // PROTOCOL_VERSION is deprecated but QGroundControl still asks for it.
     #[allow(deprecated)]
     pub fn build(&self, id: u32, now_s: f64) -> Option<MavMessage> {
-        let s = &self.vehicle.state;
+        let s = &self.vehicle.reported_state();
         let t_ms = (now_s * 1000.0).max(0.0) as u32;
         let (roll, pitch, yaw) = s.attitude.euler_angles();
         let w = s.body_rate_radps;
