@@ -171,4 +171,46 @@ mod tests {
         assert!(SensorNoise { position_m: -0.1, ..noise(1) }.validate().is_err());
         assert!(SensorNoise { attitude_rad: f64::INFINITY, ..noise(1) }.validate().is_err());
     }
+
+    #[test]
+    fn the_vehicle_reports_through_its_sensors_on_the_wire() {
+        use crate::link::node::{GeoPoint, VehicleNode};
+        use crate::link::telemetry::ids;
+        use crate::{Airframe, AttitudeGains, Autopilot, Profile, Vehicle};
+        use mavlink::dialects::common::MavMessage;
+
+        let node = |noise: SensorNoise| {
+            let a = Airframe::paper();
+            let p = Profile::ideal();
+            let v = Vehicle::new(a, p, AttitudeGains::default(), truth(), None).with_sensors(Sensors::new(noise, 0));
+            VehicleNode::new(1, v, Autopilot::new(&a, &p, AttitudeGains::default()), GeoPoint::default(), 0.0)
+        };
+        let reported = |n: &VehicleNode| {
+            let Some(MavMessage::LOCAL_POSITION_NED(p)) = n.build(ids::LOCAL_POSITION_NED, 0.0) else {
+                panic!("no LOCAL_POSITION_NED")
+            };
+            let Some(MavMessage::ATTITUDE_QUATERNION(q)) = n.build(ids::ATTITUDE_QUATERNION, 0.0) else {
+                panic!("no ATTITUDE_QUATERNION")
+            };
+            ([p.x, p.y, p.z, p.vx, p.vy, p.vz], [q.q1, q.q2, q.q3, q.q4])
+        };
+        let t = truth();
+        let q = t.attitude;
+        let exact = (
+            [t.position_m.x, t.position_m.y, t.position_m.z, t.velocity_mps.x, t.velocity_mps.y, t.velocity_mps.z]
+                .map(|x| x as f32),
+            [q.w, q.i, q.j, q.k].map(|x| x as f32),
+        );
+        assert_eq!(reported(&node(SensorNoise::default())), exact);
+        let noisy = node(noise(7));
+        let (pv, att) = reported(&noisy);
+        assert_ne!((pv, att), exact);
+        // The same sample in both messages, and in the vehicle's own report.
+        let m = noisy.vehicle.reported_state();
+        assert_eq!(pv[0], m.position_m.x as f32);
+        assert_eq!(att[0], m.attitude.w as f32);
+        assert!((m.position_m - t.position_m).amax() < 0.2 && t.attitude.angle_to(&m.attitude) < 0.1);
+        // The true state is the vehicle's own.
+        assert_eq!(noisy.vehicle.state, t);
+    }
 }
