@@ -75,6 +75,8 @@ pub fn synthetic_mission(n: usize, realistic: bool, duration_s: f64) -> Mission 
         centre_feedforward: crate::control::CentreFeedforward::Solved,
         timeline: crate::mission::Timeline::default(),
         limits: crate::mission::Limits::default(),
+        wind: quadform_sim::WindConfig::default(),
+        sensor_noise: quadform_sim::SensorNoise::default(),
     }
 }
 
@@ -150,7 +152,7 @@ pub fn time_ticks(mission: &Mission, ticks: usize) -> TickTiming {
     let mut times = Vec::with_capacity(ticks);
     for k in 0..ticks {
         for (s, v) in states.iter_mut().zip(&vehicles) {
-            *s = v.state;
+            *s = v.reported_state();
         }
         let leader = mission.trajectory.sample(k as f64 * control_dt);
         let t0 = Instant::now();

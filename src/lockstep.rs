@@ -3,8 +3,10 @@
 //! Each control tick: gather every vehicle's state, run [`FormationController::tick`],
 //! hand each vehicle its setpoint, then step every vehicle's physics (and its onboard
 //! attitude law) `steps_per_tick` times. No network, no clock: the same mission gives the
-//! same numbers, bit for bit, on every run. The UDP commander runs the same tick on
-//! telemetry instead of on these states.
+//! same numbers, bit for bit, on every run (wind and sensor noise included: they are seeded).
+//! The controller gets the states as the vehicles report them (through their sensors, the
+//! mission's `[sensors]`); the trajectory and the formation error are the true states. The
+//! UDP commander runs the same tick on telemetry instead of on these states.
 //!
 //! A mission with a `[[phase]]` timeline also runs a [`TimelineRunner`]: before each tick it
 //! gives the leader reference (held after `hold`) and the slots (blended during a shape
@@ -13,7 +15,7 @@
 //! its trigger holds. A `land` phase ends the run there.
 
 use nalgebra::Vector3;
-use quadform_sim::{RigidBodyState, Vehicle};
+use quadform_sim::{RigidBodyState, Sensors, Vehicle, Wind};
 
 use crate::control::FormationController;
 use crate::control::Offset;
@@ -117,13 +119,17 @@ impl Default for RunOptions {
     }
 }
 
-/// The vehicles of a mission, at their initial states.
+/// The vehicles of a mission, at their initial states, each in its own stream of the
+/// mission's wind and sensor noise (by index: adding a vehicle does not change the others').
 pub fn vehicles_for(mission: &Mission) -> Vec<Vehicle> {
     mission
         .vehicles
         .iter()
-        .map(|v| {
+        .enumerate()
+        .map(|(i, v)| {
             Vehicle::new(mission.airframe, mission.profile, mission.attitude_gains, v.initial_state, mission.ground)
+                .with_wind(Wind::new(mission.wind, i))
+                .with_sensors(Sensors::new(mission.sensor_noise, i))
         })
         .collect()
 }
@@ -184,11 +190,10 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
     let mut diverged = None;
     for tick in 0..ticks {
         let t = tick as f64 * control_dt;
-        for (s, v) in states.iter_mut().zip(&vehicles) {
-            *s = v.state;
-        }
-        for (p, s) in positions.iter_mut().zip(&states) {
-            *p = s.position_m;
+        // The controller sees what the vehicles report; the error is measured on the truth.
+        for ((s, p), v) in states.iter_mut().zip(positions.iter_mut()).zip(&vehicles) {
+            *s = v.reported_state();
+            *p = v.state.position_m;
         }
 
         let leader_ref = if timed { timeline.reference(t, &mission.trajectory) } else { mission.trajectory.sample(t) };

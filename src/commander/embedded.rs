@@ -8,7 +8,8 @@ use crate::lockstep::vehicles_for;
 use crate::mission::Mission;
 
 /// One simulated vehicle per mission vehicle, where the mission places it, with its airframe,
-/// profile, gains and ground.
+/// profile, gains and ground, in the mission's wind and reporting through its sensor noise
+/// (`[world]`, `[sensors]`: the same streams as `simulate`'s).
 pub fn mission_nodes(m: &Mission, home: GeoPoint) -> Vec<VehicleNode> {
     vehicles_for(m)
         .into_iter()

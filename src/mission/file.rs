@@ -33,6 +33,12 @@ pub struct MissionFile {
     /// Hard limits and the geofence (`limits.rs`).
     #[serde(default)]
     pub limits: Option<S<super::limits::LimitsSection>>,
+    /// The wind (`disturbances.rs`).
+    #[serde(default)]
+    pub world: Option<S<super::disturbances::WorldSection>>,
+    /// Sensor noise (`disturbances.rs`).
+    #[serde(default)]
+    pub sensors: Option<S<super::disturbances::SensorsSection>>,
 }
 
 #[derive(Debug, Deserialize)]

@@ -4,6 +4,7 @@
 //! cannot be flown with `file:line:column`, the problem and a hint, before anything moves.
 //! The format reference, with examples, is docs/missions.md.
 
+mod disturbances;
 mod error;
 mod exact;
 mod file;
@@ -16,7 +17,7 @@ use std::path::Path;
 
 use nalgebra::Vector3;
 use quadform_sim::frame::STANDARD_GRAVITY_MPS2;
-use quadform_sim::{Airframe, AttitudeGains, Ground, Profile, RigidBodyState};
+use quadform_sim::{Airframe, AttitudeGains, Ground, Profile, RigidBodyState, SensorNoise, WindConfig};
 
 pub use error::{Locator, MissionError};
 use file::{MissionFile, Vec3, S};
@@ -85,6 +86,10 @@ pub struct Mission {
     pub timeline: Timeline,
     /// `[limits]`: separation, speed, tilt and the geofence (none set: no limits).
     pub limits: Limits,
+    /// `[world]`: the wind every vehicle flies through (calm by default).
+    pub wind: WindConfig,
+    /// `[sensors]`: the noise on what every vehicle reports (exact by default).
+    pub sensor_noise: SensorNoise,
 }
 
 impl Mission {
@@ -384,6 +389,10 @@ fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
     };
     let limits = limits::limits(loc, f.limits.as_ref(), &flight)?;
 
+    // [world], [sensors]
+    let wind = disturbances::world(loc, f.world.as_ref(), &profile)?;
+    let sensor_noise = disturbances::sensors(loc, f.sensors.as_ref())?;
+
     Ok(Mission {
         name: f.mission.name.clone(),
         description: f.mission.description.clone().unwrap_or_default(),
@@ -405,6 +414,8 @@ fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
         centre_feedforward,
         timeline,
         limits,
+        wind,
+        sensor_noise,
     })
 }
 

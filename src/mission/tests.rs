@@ -909,3 +909,30 @@ fn an_external_leader_starts_and_holds_where_its_vehicle_starts() {
     let e = parse(&with_trajectory("kind = \"external\"")).err();
     assert!(e.is_some_and(|e| e.message.contains("external trajectory, and has no position_m")));
 }
+
+#[test]
+fn world_and_sensors_are_read_with_their_units_and_default_to_nothing() {
+    // Without the sections: calm and exact, seed 1.
+    let m = parse(PAPER).unwrap_or_else(|e| panic!("{e}"));
+    assert!(m.wind.is_calm() && m.sensor_noise.is_exact());
+    assert_eq!((m.wind.seed, m.sensor_noise.seed), (1, 1));
+    let windy = parse(include_str!("../../mission/paper-windy.toml")).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(windy.wind.steady_mps, Vector3::new(3.0, 0.0, 0.0));
+    assert_eq!((windy.wind.gust_std_mps, windy.wind.gust_time_s, windy.wind.seed), (1.0, 2.0, 7));
+    let n = windy.sensor_noise;
+    assert_eq!((n.position_m, n.velocity_mps, n.seed), (0.02, 0.05, 7));
+    assert!((n.attitude_rad - 0.5f64.to_radians()).abs() < 1e-15);
+    // A steady wind needs no gust time; only the sensors' own keys are theirs.
+    let realistic = include_str!("../../mission/paper-realistic.toml");
+    let steady = format!("{realistic}\n[world]\nwind_mps = [0.0, 2.0, 0.0]\n");
+    let m = parse(&steady).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!((m.wind.steady_mps.y, m.wind.gust_std_mps), (2.0, 0.0));
+    let line = realistic.lines().count() + 3;
+    refused(&format!("{realistic}\n[sensors]\nwind_mps = [1.0, 0.0, 0.0]\n"), line, "unknown field `wind_mps`");
+    // The ideal vehicle has no drag: a wind would do nothing, and is refused.
+    let (text, line) = edit("zzz", "[world]\nwind_mps = [3.0, 0.0, 0.0]");
+    refused(&text, line + 1, "this wind would do nothing");
+    // Sensor noise needs no drag.
+    let (text, _) = edit("zzz", "[sensors]\nposition_noise_m = 0.1");
+    assert_eq!(parse(&text).map(|m| m.sensor_noise.position_m), Ok(0.1));
+}
