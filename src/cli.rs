@@ -68,7 +68,8 @@ pub struct CheckArgs {
 #[derive(Debug, clap::Args)]
 #[command(group(clap::ArgGroup::new("fleet").required(true).args(["mission", "vehicles"])))]
 pub struct SimArgs {
-    /// Start the vehicles where this mission places them, with its airframe, profile and ground.
+    /// Start the vehicles where this mission places them, with its airframe, profile, ground,
+    /// wind and sensor noise.
     #[arg(long, value_name = "MISSION")]
     pub mission: Option<PathBuf>,
     /// Start N vehicles landed on a ground plane in a grid (1–255).
@@ -90,6 +91,8 @@ pub struct SimArgs {
     pub duration_s: Option<f64>,
     #[command(flatten)]
     pub link: LinkArgs,
+    #[command(flatten)]
+    pub disturbances: DisturbanceArgs,
     /// Fault injection: these vehicles (system ids) fail a preflight check, as a PX4 vehicle with
     /// an uncalibrated sensor does: every arm request is refused (TEMPORARILY_REJECTED, with a
     /// STATUSTEXT "Arming denied: …"), forced or not, and SYS_STATUS shows the pre-arm check unhealthy.
@@ -143,6 +146,80 @@ pub struct SimulateArgs {
 /// Link impairment, shared by `sim`, `fly` (its embedded simulator) and `simulate` (which then
 /// flies the commander and the vehicles in-process): `--link-*` for both directions,
 /// `--uplink-*` (to the vehicles) and `--downlink-*` (from them) to override one direction.
+/// Wind and sensor noise for `sim --vehicles N` (a mission sets them in `[world]` and
+/// `[sensors]`; docs/simulator.md, "Wind and sensor noise"). All zero by default.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct DisturbanceArgs {
+    /// Steady wind, the air's velocity north, east, down, m/s (needs drag: not with --profile ideal).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        value_name = "N,E,D",
+        allow_negative_numbers = true,
+        help_heading = "Wind and sensor noise"
+    )]
+    pub wind_mps: Option<Vec<f64>>,
+    /// Standard deviation of each gust axis (Ornstein–Uhlenbeck), m/s.
+    #[arg(long, value_name = "MPS", help_heading = "Wind and sensor noise")]
+    pub gust_std_mps: Option<f64>,
+    /// Correlation time of the gusts, s (needed with --gust-std-mps).
+    #[arg(long, value_name = "S", help_heading = "Wind and sensor noise")]
+    pub gust_time_s: Option<f64>,
+    /// Seed of the wind (each vehicle draws its own stream from it) [default: 1].
+    #[arg(long, value_name = "N", help_heading = "Wind and sensor noise")]
+    pub wind_seed: Option<u64>,
+    /// White Gaussian noise on the reported position, per axis, m.
+    #[arg(long, value_name = "M", help_heading = "Wind and sensor noise")]
+    pub position_noise_m: Option<f64>,
+    /// White Gaussian noise on the reported velocity, per axis, m/s.
+    #[arg(long, value_name = "MPS", help_heading = "Wind and sensor noise")]
+    pub velocity_noise_mps: Option<f64>,
+    /// A random rotation of the reported attitude, per body axis, degrees.
+    #[arg(long, value_name = "DEG", help_heading = "Wind and sensor noise")]
+    pub attitude_noise_deg: Option<f64>,
+    /// Seed of the sensor noise [default: 1].
+    #[arg(long, value_name = "N", help_heading = "Wind and sensor noise")]
+    pub noise_seed: Option<u64>,
+}
+
+impl DisturbanceArgs {
+    /// True when no option is given.
+    pub fn is_empty(&self) -> bool {
+        self.wind_mps.is_none()
+            && self.gust_std_mps.is_none()
+            && self.gust_time_s.is_none()
+            && self.wind_seed.is_none()
+            && self.position_noise_m.is_none()
+            && self.velocity_noise_mps.is_none()
+            && self.attitude_noise_deg.is_none()
+            && self.noise_seed.is_none()
+    }
+
+    /// The wind and the noise, checked (an error names the option).
+    pub fn models(&self) -> Result<(quadform_sim::WindConfig, quadform_sim::SensorNoise), String> {
+        let steady_mps = match self.wind_mps.as_deref() {
+            None => nalgebra::Vector3::zeros(),
+            Some([n, e, d]) => nalgebra::Vector3::new(*n, *e, *d),
+            Some(other) => return Err(format!("--wind-mps takes three numbers N,E,D, got {}", other.len())),
+        };
+        let wind = quadform_sim::WindConfig {
+            steady_mps,
+            gust_std_mps: self.gust_std_mps.unwrap_or(0.0),
+            gust_time_s: self.gust_time_s.unwrap_or(0.0),
+            seed: self.wind_seed.unwrap_or(1),
+        };
+        wind.validate().map_err(|e| format!("--wind-mps/--gust-std-mps/--gust-time-s: {e}"))?;
+        let noise = quadform_sim::SensorNoise {
+            position_m: self.position_noise_m.unwrap_or(0.0),
+            velocity_mps: self.velocity_noise_mps.unwrap_or(0.0),
+            attitude_rad: self.attitude_noise_deg.unwrap_or(0.0).to_radians(),
+            seed: self.noise_seed.unwrap_or(1),
+        };
+        noise.validate().map_err(|e| format!("--position-noise-m/--velocity-noise-mps/--attitude-noise-deg: {e}"))?;
+        Ok((wind, noise))
+    }
+}
+
 #[derive(Debug, Clone, Default, clap::Args)]
 pub struct LinkArgs {
     /// Probability that a datagram is lost, both directions (0–1).

@@ -317,3 +317,42 @@ fn simulate_through_an_impaired_link_is_reproducible_from_its_seed_and_bad_link_
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("embedded simulator"));
 }
+
+#[test]
+fn a_windy_simulation_is_reproducible_and_sim_refuses_bad_wind_and_noise_options() {
+    // paper-windy.toml (wind with gusts, noisy sensors) flies the same file twice, byte for byte.
+    let run = |name: &str| {
+        let out = scratch(name);
+        let o = bin()
+            .args(["simulate", "--quiet", "--out"])
+            .arg(&out)
+            .arg(mission("paper-windy.toml"))
+            .output()
+            .unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+        std::fs::read(out.join("trajectory.csv")).unwrap_or_default()
+    };
+    let (a, b) = (run("windy-a"), run("windy-b"));
+    assert!(a.len() > 1000 && a == b, "the same seeds, the same trajectory.csv");
+    // `sim` refuses before it opens a socket.
+    for (args, says) in [
+        (vec!["--vehicles", "2", "--gust-std-mps", "1"], "gust correlation time must be finite and > 0"),
+        (vec!["--vehicles", "2", "--position-noise-m=-0.1"], "position noise must be finite and ≥ 0"),
+        (vec!["--vehicles", "2", "--profile", "ideal", "--wind-mps", "3,0,0"], "the ideal profile has no drag"),
+        (vec!["--vehicles", "2", "--wind-mps", "3,0"], "--wind-mps takes three numbers N,E,D, got 2"),
+        (
+            vec!["--mission", "mission/paper-realistic.toml", "--wind-mps", "3,0,0"],
+            "set them in its [world] and [sensors]",
+        ),
+    ] {
+        let o = bin()
+            .arg("sim")
+            .args(&args)
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .output()
+            .unwrap_or_else(|e| panic!("{e}"));
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(stderr.contains(says), "{args:?}: {stderr}");
+    }
+}

@@ -10,7 +10,7 @@ use nalgebra::{UnitQuaternion, Vector3};
 use quadform_sim::autopilot::Autopilot;
 use quadform_sim::fleet::{self, FleetOptions};
 use quadform_sim::link::{GeoPoint, VehicleNode};
-use quadform_sim::{Airframe, AttitudeGains, Ground, Profile, RigidBodyState, Vehicle};
+use quadform_sim::{Airframe, AttitudeGains, Ground, Profile, RigidBodyState, Sensors, Vehicle, Wind};
 
 use crate::cli::{Failure, SimArgs};
 use crate::mission::Mission;
@@ -28,6 +28,11 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
     }
     let vehicles = match (&args.mission, args.vehicles) {
         (Some(path), None) => {
+            if !args.disturbances.is_empty() {
+                return Err(Failure::input(
+                    "the wind and noise options are for --vehicles N; with --mission, set them in its [world] and [sensors] (docs/missions.md)",
+                ));
+            }
             let m = Mission::load(path).map_err(|e| Failure::input(e.to_string()))?;
             crate::lockstep::vehicles_for(&m).into_iter().zip(&m.vehicles).map(|(v, mv)| (mv.id, v)).collect::<Vec<_>>()
         }
@@ -46,6 +51,12 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
                 "ideal" => Profile::ideal(),
                 other => return Err(Failure::input(format!("--profile must be ideal or realistic, not {other}"))),
             };
+            let (wind, noise) = args.disturbances.models().map_err(Failure::input)?;
+            if !wind.is_calm() && profile.drag_coefficient_nspm == 0.0 {
+                return Err(Failure::input(
+                    "--wind-mps/--gust-std-mps: the ideal profile has no drag, so a wind would do nothing; use --profile realistic",
+                ));
+            }
             let side = (n as f64).sqrt().ceil() as usize;
             (0..n)
                 .map(|i| {
@@ -54,7 +65,9 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
                     s.attitude = UnitQuaternion::identity();
                     (
                         (i + 1) as u8,
-                        Vehicle::new(airframe, profile, AttitudeGains::default(), s, Some(Ground { z_m: 0.0 })),
+                        Vehicle::new(airframe, profile, AttitudeGains::default(), s, Some(Ground { z_m: 0.0 }))
+                            .with_wind(Wind::new(wind, i))
+                            .with_sensors(Sensors::new(noise, i)),
                     )
                 })
                 .collect()
