@@ -101,6 +101,70 @@ pub struct ProfileReport {
     pub tilt_max_deg: Option<f64>,
 }
 
+/// `[world]` and `[sensors]`: the wind and the sensor noise (absent when calm and exact).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct DisturbanceReport {
+    /// The steady wind, m/s, NED.
+    pub wind_mps: [f64; 3],
+    pub gust_std_mps: f64,
+    pub gust_time_s: f64,
+    pub wind_seed: u64,
+    pub position_noise_m: f64,
+    pub velocity_noise_mps: f64,
+    pub attitude_noise_deg: f64,
+    pub noise_seed: u64,
+}
+
+impl DisturbanceReport {
+    fn new(mission: &Mission) -> Option<Self> {
+        let (w, n) = (&mission.wind, &mission.sensor_noise);
+        (!w.is_calm() || !n.is_exact()).then(|| Self {
+            wind_mps: [w.steady_mps.x, w.steady_mps.y, w.steady_mps.z],
+            gust_std_mps: w.gust_std_mps,
+            gust_time_s: w.gust_time_s,
+            wind_seed: w.seed,
+            position_noise_m: n.position_m,
+            velocity_noise_mps: n.velocity_mps,
+            attitude_noise_deg: n.attitude_rad.to_degrees(),
+            noise_seed: n.seed,
+        })
+    }
+
+    fn text(&self) -> String {
+        let [x, y, z] = self.wind_mps;
+        let speed = (x * x + y * y + z * z).sqrt();
+        let wind = if speed == 0.0 && self.gust_std_mps == 0.0 {
+            "calm".to_string()
+        } else {
+            let gusts = if self.gust_std_mps > 0.0 {
+                format!(", gusts σ {:.2} m/s, τ {} s", self.gust_std_mps, short(self.gust_time_s))
+            } else {
+                String::new()
+            };
+            format!(
+                "wind {speed:.2} m/s ({}, {}, {} NED){gusts}, seed {}",
+                short(x),
+                short(y),
+                short(z),
+                self.wind_seed
+            )
+        };
+        let noise = if self.position_noise_m == 0.0 && self.velocity_noise_mps == 0.0 && self.attitude_noise_deg == 0.0
+        {
+            "exact sensors".to_string()
+        } else {
+            format!(
+                "sensor noise {} m, {} m/s, {}° (σ per axis), seed {}",
+                short(self.position_noise_m),
+                short(self.velocity_noise_mps),
+                short(self.attitude_noise_deg),
+                self.noise_seed
+            )
+        };
+        format!("  world       {wind}; {noise}\n")
+    }
+}
+
 /// What the mission alone says.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Report {
@@ -120,6 +184,9 @@ pub struct Report {
     /// `[limits]` and the fence margin (absent when the mission sets none).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub limits: Option<LimitsReport>,
+    /// `[world]` and `[sensors]` (absent when calm and exact).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub disturbances: Option<DisturbanceReport>,
     /// The lockstep run's predictions (`None` until it has run).
     pub quick_run: Option<QuickRun>,
 }
@@ -246,6 +313,7 @@ impl Report {
                 tilt_max_deg: limited(p.tilt_max_rad.to_degrees()),
             },
             limits: LimitsReport::new(mission),
+            disturbances: DisturbanceReport::new(mission),
             quick_run: None,
         }
     }
@@ -303,6 +371,9 @@ impl Report {
         let _ = writeln!(s, "  profile     {}: {limits}", pr.kind);
         if let Some(l) = &self.limits {
             s.push_str(&l.text());
+        }
+        if let Some(d) = &self.disturbances {
+            s.push_str(&d.text());
         }
         if let Some(q) = &self.quick_run {
             let span = if q.shortened {

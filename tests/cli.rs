@@ -334,6 +334,14 @@ fn a_windy_simulation_is_reproducible_and_sim_refuses_bad_wind_and_noise_options
     };
     let (a, b) = (run("windy-a"), run("windy-b"));
     assert!(a.len() > 1000 && a == b, "the same seeds, the same trajectory.csv");
+    // `check` says what the disturbances are, and nothing for a mission without them.
+    let check = |name: &str| {
+        let o = bin().args(["check", "--no-run"]).arg(mission(name)).output().unwrap_or_else(|e| panic!("{e}"));
+        String::from_utf8_lossy(&o.stdout).to_string()
+    };
+    let windy = check("paper-windy.toml");
+    assert!(windy.contains("world       wind 3.00 m/s (3, 0, 0 NED), gusts σ 1.00 m/s, τ 2 s, seed 7; sensor noise 0.02 m, 0.05 m/s, 0.5°"), "{windy}");
+    assert!(!check("paper-realistic.toml").contains("world"));
     // `sim` refuses before it opens a socket.
     for (args, says) in [
         (vec!["--vehicles", "2", "--gust-std-mps", "1"], "gust correlation time must be finite and > 0"),
