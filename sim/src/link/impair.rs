@@ -3,9 +3,9 @@
 //!
 //! **What it is for.** Radio links drop, delay, repeat and reorder packets; the commander must
 //! keep a formation through that (issue 6), and a result worth quoting must be reproducible.
-//! So the impairment is a pure unit with its own small PRNG: the shell passes the time in
-//! ([`Impairment::submit`] when a datagram is sent, [`Impairment::drain_due`] when it may be
-//! delivered) and the same seed and the same submissions give the same schedule, on real
+//! So the impairment is a pure unit with its own small PRNG ([`crate::rng`]): the shell passes
+//! the time in ([`Impairment::submit`] when a datagram is sent, [`Impairment::drain_due`] when
+//! it may be delivered) and the same seed and the same submissions give the same schedule, on real
 //! sockets (`fleet.rs`, on simulated time) and in the in-process harness alike
 //! (`quadform::commander::inprocess`). It knows nothing of MAVLink: a datagram is any `T`.
 //!
