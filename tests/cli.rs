@@ -364,3 +364,28 @@ fn a_windy_simulation_is_reproducible_and_sim_refuses_bad_wind_and_noise_options
         assert!(stderr.contains(says), "{args:?}: {stderr}");
     }
 }
+
+#[test]
+fn the_in_process_commander_flies_the_missions_wind_and_noise_reproducibly() {
+    // `simulate --link-*` flies as `fly` does, with the vehicles `fly`'s embedded simulator
+    // builds (lockstep::vehicles_for): the mission's [world] and [sensors] are in them, and the
+    // noise is on the wire (trajectory.csv is the commander's telemetry here).
+    let last = "offset_m = [0.0, 0.0, 0.0]\n";
+    let sections = "offset_m = [0.0, 0.0, 0.0]\n\n[world]\nwind_mps = [3.0, 0.0, 0.0]\ngust_std_mps = 1.0\ngust_time_s = 2.0\n\n[sensors]\nposition_noise_m = 0.02\n";
+    let (windy, _) = edited("inprocess-windy", "paper-udp.toml", &[(last, sections)]);
+    let fly = |name: &str, path: &Path| {
+        let out = scratch(name);
+        let o = bin()
+            .args(["simulate", "--quiet", "--link-loss", "0", "--out"])
+            .arg(&out)
+            .arg(path)
+            .output()
+            .unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+        std::fs::read(out.join("trajectory.csv")).unwrap_or_default()
+    };
+    let (a, b) = (fly("inprocess-windy-a", &windy), fly("inprocess-windy-b", &windy));
+    let calm = fly("inprocess-calm", &mission("paper-udp.toml"));
+    assert!(a.len() > 1000 && a == b, "the same seeds, the same flight, byte for byte");
+    assert!(a != calm, "the wind and the noise are flown");
+}
