@@ -317,3 +317,75 @@ fn simulate_through_an_impaired_link_is_reproducible_from_its_seed_and_bad_link_
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("embedded simulator"));
 }
+
+#[test]
+fn a_windy_simulation_is_reproducible_and_sim_refuses_bad_wind_and_noise_options() {
+    // paper-windy.toml (wind with gusts, noisy sensors) flies the same file twice, byte for byte.
+    let run = |name: &str| {
+        let out = scratch(name);
+        let o = bin()
+            .args(["simulate", "--quiet", "--out"])
+            .arg(&out)
+            .arg(mission("paper-windy.toml"))
+            .output()
+            .unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+        std::fs::read(out.join("trajectory.csv")).unwrap_or_default()
+    };
+    let (a, b) = (run("windy-a"), run("windy-b"));
+    assert!(a.len() > 1000 && a == b, "the same seeds, the same trajectory.csv");
+    // `check` says what the disturbances are, and nothing for a mission without them.
+    let check = |name: &str| {
+        let o = bin().args(["check", "--no-run"]).arg(mission(name)).output().unwrap_or_else(|e| panic!("{e}"));
+        String::from_utf8_lossy(&o.stdout).to_string()
+    };
+    let windy = check("paper-windy.toml");
+    assert!(windy.contains("world       wind 3.00 m/s (3, 0, 0 NED), gusts σ 1.00 m/s, τ 2 s, seed 7; sensor noise 0.02 m, 0.05 m/s, 0.5°"), "{windy}");
+    assert!(!check("paper-realistic.toml").contains("world"));
+    // `sim` refuses before it opens a socket.
+    for (args, says) in [
+        (vec!["--vehicles", "2", "--gust-std-mps", "1"], "gust correlation time must be finite and > 0"),
+        (vec!["--vehicles", "2", "--position-noise-m=-0.1"], "position noise must be finite and ≥ 0"),
+        (vec!["--vehicles", "2", "--profile", "ideal", "--wind-mps", "3,0,0"], "the ideal profile has no drag"),
+        (vec!["--vehicles", "2", "--wind-mps", "3,0"], "--wind-mps takes three numbers N,E,D, got 2"),
+        (
+            vec!["--mission", "mission/paper-realistic.toml", "--wind-mps", "3,0,0"],
+            "set them in its [world] and [sensors]",
+        ),
+    ] {
+        let o = bin()
+            .arg("sim")
+            .args(&args)
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .output()
+            .unwrap_or_else(|e| panic!("{e}"));
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(stderr.contains(says), "{args:?}: {stderr}");
+    }
+}
+
+#[test]
+fn the_in_process_commander_flies_the_missions_wind_and_noise_reproducibly() {
+    // `simulate --link-*` flies as `fly` does, with the vehicles `fly`'s embedded simulator
+    // builds (lockstep::vehicles_for): the mission's [world] and [sensors] are in them, and the
+    // noise is on the wire (trajectory.csv is the commander's telemetry here).
+    let last = "offset_m = [0.0, 0.0, 0.0]\n";
+    let sections = "offset_m = [0.0, 0.0, 0.0]\n\n[world]\nwind_mps = [3.0, 0.0, 0.0]\ngust_std_mps = 1.0\ngust_time_s = 2.0\n\n[sensors]\nposition_noise_m = 0.02\n";
+    let (windy, _) = edited("inprocess-windy", "paper-udp.toml", &[(last, sections)]);
+    let fly = |name: &str, path: &Path| {
+        let out = scratch(name);
+        let o = bin()
+            .args(["simulate", "--quiet", "--link-loss", "0", "--out"])
+            .arg(&out)
+            .arg(path)
+            .output()
+            .unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+        std::fs::read(out.join("trajectory.csv")).unwrap_or_default()
+    };
+    let (a, b) = (fly("inprocess-windy-a", &windy), fly("inprocess-windy-b", &windy));
+    let calm = fly("inprocess-calm", &mission("paper-udp.toml"));
+    assert!(a.len() > 1000 && a == b, "the same seeds, the same flight, byte for byte");
+    assert!(a != calm, "the wind and the noise are flown");
+}
