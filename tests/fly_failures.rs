@@ -482,15 +482,7 @@ fn a_sigkilled_commanders_vehicles_fail_safe_and_a_restarted_one_takes_them_over
     // commander is SIGKILLed in formation; the vehicles' own failsafe must catch them (each says
     // so on its link); a new commander with --resume takes them over in the air, flies the
     // mission and lands them.
-    let (dir, mission) = setup("resume", 8.0);
-    // The leader's feed-forward (the solved one rings over UDP, and a vehicle left on a ringing
-    // setpoint drifts far), and a short offboard-loss timeout, as a mission that expects its
-    // commander to die should have (docs/reliability.md).
-    let text = std::fs::read_to_string(&mission)
-        .unwrap_or_default()
-        .replace("approach_accel_mps2 = 3.0", "approach_accel_mps2 = 3.0\ncentre_feedforward = \"leader\"")
-        + "\n[limits]\noffboard_loss_timeout_s = 0.3\n";
-    let _ = std::fs::write(&mission, text);
+    let (dir, mission) = setup_for_link_loss("resume", 8.0);
     let plan = common::free_plan(3);
     let _sim = start_sim(&plan, &["--mission", mission.to_str().unwrap_or_default()]);
     // Hold 25 s (PX4's longest COM_FAIL_ACT_T) before the failsafe lands them: the test starts
@@ -498,36 +490,11 @@ fn a_sigkilled_commanders_vehicles_fail_safe_and_a_restarted_one_takes_them_over
     std::thread::sleep(Duration::from_millis(500));
     let setter = std::net::UdpSocket::bind(("127.0.0.1", 0)).unwrap_or_else(|e| panic!("bind: {e}"));
     for i in 0..3u8 {
-        let mut bytes = Vec::new();
-        quadform_sim::link::codec::encode(
-            mavlink::MavHeader { system_id: 254, component_id: 190, sequence: 0 },
-            &MavMessage::PARAM_SET(mavlink::dialects::common::PARAM_SET_DATA {
-                param_value: 25.0,
-                target_system: i + 1,
-                target_component: 1,
-                param_id: "COM_FAIL_ACT_T".into(),
-                param_type: mavlink::dialects::common::MavParamType::MAV_PARAM_TYPE_REAL32,
-            }),
-            &mut bytes,
-        );
-        let _ = setter.send_to(&bytes, plan.vehicle(usize::from(i)).offboard_bind);
+        send_as_gcs(&setter, plan.vehicle(usize::from(i)).offboard_bind, &param_set(i + 1, "COM_FAIL_ACT_T", 25.0));
     }
     let mut first = start_fly_external(&dir, &mission, &plan, "first.tlog", &[]);
     // In formation: the first commander's log shows every vehicle armed in offboard.
-    let start = Instant::now();
-    loop {
-        assert!(start.elapsed() < Duration::from_secs(30), "the first flight never formed up");
-        std::thread::sleep(Duration::from_millis(500));
-        let log = read_tlog(&dir.join("first.tlog"));
-        let armed = (1..=3).filter(|id| {
-            log.get(id)
-                .and_then(|v| v.heartbeat)
-                .is_some_and(|(m, _)| m.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED))
-        });
-        if armed.count() == 3 {
-            break;
-        }
-    }
+    wait_all_armed(&dir.join("first.tlog"));
     std::thread::sleep(Duration::from_secs(4));
     let status = Command::new("kill").args(["-KILL", &first.0.id().to_string()]).status();
     assert!(matches!(status, Ok(s) if s.success()), "kill -KILL failed: {status:?}");
@@ -625,6 +592,48 @@ fn a_sigkilled_commanders_vehicles_fail_safe_and_a_restarted_one_takes_them_over
     assert!(worst_deg < 5.0, "a setpoint {worst_deg}° from the vehicle's attitude");
 }
 
+/// As [`setup`], for a flight that loses a link: the leader's feed-forward (the solved one rings
+/// over UDP, and a vehicle left on a ringing setpoint drifts far) and a short offboard-loss
+/// timeout, as a mission that expects to lose its commander should have (docs/reliability.md).
+fn setup_for_link_loss(test: &str, duration_s: f64) -> (PathBuf, PathBuf) {
+    let (dir, mission) = setup(test, duration_s);
+    let text = std::fs::read_to_string(&mission)
+        .unwrap_or_default()
+        .replace("approach_accel_mps2 = 3.0", "approach_accel_mps2 = 3.0\ncentre_feedforward = \"leader\"")
+        + "\n[limits]\noffboard_loss_timeout_s = 0.3\n";
+    let _ = std::fs::write(&mission, text);
+    (dir, mission)
+}
+
+/// Wait (30 s at most) until the commander's .tlog shows vehicles 1–3 armed: in formation.
+fn wait_all_armed(log: &Path) {
+    let start = Instant::now();
+    loop {
+        assert!(start.elapsed() < Duration::from_secs(30), "the flight never formed up");
+        std::thread::sleep(Duration::from_millis(500));
+        let last = read_tlog(log);
+        let armed = (1..=3u32).filter(|id| {
+            last.get(id)
+                .and_then(|v| v.heartbeat)
+                .is_some_and(|(m, _)| m.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED))
+        });
+        if armed.count() == 3 {
+            return;
+        }
+    }
+}
+
+/// PARAM_SET of `name` = `value` (REAL32 on the wire, as PX4's C cast) for vehicle `system`.
+fn param_set(system: u8, name: &str, value: f32) -> MavMessage {
+    MavMessage::PARAM_SET(mavlink::dialects::common::PARAM_SET_DATA {
+        param_value: value,
+        target_system: system,
+        target_component: 1,
+        param_id: name.into(),
+        param_type: mavlink::dialects::common::MavParamType::MAV_PARAM_TYPE_REAL32,
+    })
+}
+
 /// One MAVLink message from a test ground station (system 254) to `to`.
 fn send_as_gcs(socket: &std::net::UdpSocket, to: std::net::SocketAddr, message: &MavMessage) {
     let mut bytes = Vec::new();
@@ -656,46 +665,18 @@ fn mavlink_signal(system: u8, off: bool) -> MavMessage {
 /// mission and lands all three.
 #[test]
 fn a_vehicle_whose_link_blacks_out_is_taken_back_into_the_formation_over_udp() {
-    let (dir, mission) = setup("rejoin", 16.0);
-    let text = std::fs::read_to_string(&mission)
-        .unwrap_or_default()
-        .replace("approach_accel_mps2 = 3.0", "approach_accel_mps2 = 3.0\ncentre_feedforward = \"leader\"")
-        + "\n[limits]\noffboard_loss_timeout_s = 0.3\n";
-    let _ = std::fs::write(&mission, text);
+    let (dir, mission) = setup_for_link_loss("rejoin", 16.0);
     let plan = common::free_plan(3);
     let _sim = start_sim(&plan, &["--vehicles", "3"]);
     std::thread::sleep(Duration::from_millis(500));
     let gcs = std::net::UdpSocket::bind(("127.0.0.1", 0)).unwrap_or_else(|e| panic!("bind: {e}"));
     let vehicle2 = plan.vehicle(1).gcs_bind;
-    send_as_gcs(
-        &gcs,
-        vehicle2,
-        &MavMessage::PARAM_SET(mavlink::dialects::common::PARAM_SET_DATA {
-            param_value: 1.0,
-            target_system: 2,
-            target_component: 1,
-            param_id: "SYS_FAILURE_EN".into(),
-            param_type: mavlink::dialects::common::MavParamType::MAV_PARAM_TYPE_INT32,
-        }),
-    );
+    send_as_gcs(&gcs, vehicle2, &param_set(2, "SYS_FAILURE_EN", 1.0));
     let out_dir = dir.join("out");
     let out = out_dir.to_str().unwrap_or_default();
     let mut fly = start_fly_external(&dir, &mission, &plan, "flight.tlog", &["--out", out]);
     // In formation: every vehicle armed in the commander's log; then 2 s more.
-    let start = Instant::now();
-    loop {
-        assert!(start.elapsed() < Duration::from_secs(30), "the flight never formed up");
-        std::thread::sleep(Duration::from_millis(500));
-        let log = read_tlog(&dir.join("flight.tlog"));
-        let armed = (1..=3u32).filter(|id| {
-            log.get(id)
-                .and_then(|v| v.heartbeat)
-                .is_some_and(|(m, _)| m.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED))
-        });
-        if armed.count() == 3 {
-            break;
-        }
-    }
+    wait_all_armed(&dir.join("flight.tlog"));
     std::thread::sleep(Duration::from_secs(2));
     send_as_gcs(&gcs, vehicle2, &mavlink_signal(2, true));
     std::thread::sleep(Duration::from_millis(2500));
