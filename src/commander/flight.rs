@@ -17,7 +17,9 @@
 //! accept OFFBOARD) → **offboard** → **arm** → **formation** (the mission clock runs) →
 //! **land** (NAV_LAND, then every vehicle disarmed). A refusal aborts: every vehicle is told to
 //! land. A vehicle whose telemetry goes stale in flight leaves the consensus and is sent to
-//! Hold; the others fly on. An external leader (`kind = "external"`) is never commanded: its
+//! Hold; the others fly on; heard again for [`REJOIN_AFTER_S`], armed and holding, it is taken
+//! back ([`CommanderConfig::rejoin_after_s`], [`Rejoin`]). Before the stream starts, every
+//! vehicle must stand within `[limits] start_tolerance_m` of its mission start. An external leader (`kind = "external"`) is never commanded: its
 //! telemetry is the reference, and when it goes stale the followers hold and the flight fails.
 //!
 //! With [`CommanderConfig::resume`] (`fly --resume`) the sequence takes over vehicles already in
