@@ -63,6 +63,9 @@ pub const STOPPED: &str = "stopped by Ctrl-C";
 /// DO_SET_MODE to PX4 AUTO.LOITER (Hold): base mode CUSTOM, main mode 4, sub mode 3.
 const HOLD: [f32; 7] = [1.0, 4.0, 3.0, 0.0, 0.0, 0.0, 0.0];
 
+/// DO_SET_MODE to PX4 OFFBOARD: base mode CUSTOM, main mode 6.
+const OFFBOARD: [f32; 7] = [1.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+
 /// PX4's offboard-loss timeout, written from the mission's `[limits] offboard_loss_timeout_s`.
 pub const LOSS_TIMEOUT_PARAM: &str = "COM_OF_LOSS_T";
 
@@ -809,12 +812,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                 let due = self.config.agent.is_none_or(|a| now_s >= a.start_at_s - AGENT_ARM_LEAD_S);
                 if elapsed >= self.config.stream_lead_s && due {
                     for s in self.slots.iter_mut().filter(|s| s.ours) {
-                        // base mode CUSTOM, PX4 main mode OFFBOARD (6).
-                        let _ = s.session.send_command(
-                            now_s,
-                            MavCmd::MAV_CMD_DO_SET_MODE,
-                            [1.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-                        );
+                        let _ = s.session.send_command(now_s, MavCmd::MAV_CMD_DO_SET_MODE, OFFBOARD);
                     }
                     if self.config.resume {
                         // The take-over's fade is fixed from here: the mission clock starts.
@@ -1266,11 +1264,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                         MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => "arming",
                         _ => "a command",
                     };
-                    let how = match r {
-                        CommandResult::Refused(res) => format!("{res:?}"),
-                        _ => format!("no COMMAND_ACK after {COMMAND_ATTEMPTS} attempts"),
-                    };
-                    let mut why = format!("vehicle {} refused {what}: {how}", s.session.system_id);
+                    let mut why = format!("vehicle {} refused {what}: {}", s.session.system_id, r.describe());
                     let serious = s
                         .session
                         .status_texts
@@ -1473,9 +1467,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                 return;
             }
         }
-        for (m, s) in self.present_mask.iter_mut().zip(&self.slots) {
-            *m = s.present;
-        }
+        self.copy_presence();
         if self.controller.present() != self.present_mask.as_slice() {
             self.controller.set_present(&self.present_mask);
             // Followers that no longer hear the leader through anyone cannot keep the
@@ -1719,10 +1711,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                     Some((MavCmd::MAV_CMD_DO_SET_MODE, CommandResult::Accepted)) => r.flying = true,
                     Some((_, CommandResult::Accepted)) | None => r.flying = s.session.offboard(),
                     Some((_, refused)) => {
-                        let how = match refused {
-                            CommandResult::Refused(res) => format!("{res:?}"),
-                            _ => format!("no COMMAND_ACK after {COMMAND_ATTEMPTS} attempts"),
-                        };
+                        let how = refused.describe();
                         s.present = false;
                         s.rejoin = None;
                         s.rejoin_refused = true;
@@ -1743,8 +1732,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                     self.event(now_s, Some(id), text);
                 } else if r.asked_s.is_none() && now_s - r.since_s >= stream_lead_s {
                     // After a stream of setpoints, as at the start (PX4 wants one first).
-                    let offboard = [1.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0];
-                    if s.session.send_command(now_s, MavCmd::MAV_CMD_DO_SET_MODE, offboard).is_ok() {
+                    if s.session.send_command(now_s, MavCmd::MAV_CMD_DO_SET_MODE, OFFBOARD).is_ok() {
                         r.asked_s = Some(now_s);
                     }
                 }
@@ -1819,10 +1807,15 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             self.controller.set_offsets(&self.rejoin_slots);
             self.rejoin_faded = fading;
         }
+        self.copy_presence();
+        self.controller.set_present(&self.present_mask);
+    }
+
+    /// `present_mask` from the slots (a buffer kept across ticks), for the controller.
+    fn copy_presence(&mut self) {
         for (m, s) in self.present_mask.iter_mut().zip(&self.slots) {
             *m = s.present;
         }
-        self.controller.set_present(&self.present_mask);
     }
 
     /// A take-over (`resume`): until OFFBOARD is asked for, a fade that starts at every

@@ -34,6 +34,18 @@ pub enum CommandResult {
     TimedOut,
 }
 
+impl CommandResult {
+    /// How a command that was not accepted went, for an error or an event:
+    /// `MAV_RESULT_DENIED`, or "no COMMAND_ACK after 8 attempts".
+    pub fn describe(&self) -> String {
+        match self {
+            CommandResult::Accepted => "accepted".to_string(),
+            CommandResult::Refused(res) => format!("{res:?}"),
+            CommandResult::TimedOut => format!("no COMMAND_ACK after {COMMAND_ATTEMPTS} attempts"),
+        }
+    }
+}
+
 /// The vehicle's last heartbeat.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct HeartbeatInfo {
