@@ -79,7 +79,8 @@ pub struct InnerLoopModel {
     /// The stack it models.
     pub stack: FlightStack,
     /// First-order time constant of the attitude response to an attitude setpoint, per body
-    /// axis (roll, pitch, yaw), s. Zero: the vehicle's law is fast enough to ignore.
+    /// axis (roll, pitch, yaw), s, as the lead uses it. Zero: not led (the vehicle's law is
+    /// fast enough to ignore, or, for yaw, the heading is held rather than tracked).
     pub attitude_time_constant_s: Vector3<f64>,
     /// What the lead cannot cancel: the rate loop, the motors, the setpoint hold and the link,
     /// as one lag, s.
@@ -108,7 +109,10 @@ impl InnerLoopModel {
         let tau = |p: f64| if p.is_finite() && p > 0.0 { 1.0 / p } else { 0.0 };
         Self {
             stack: FlightStack::Px4,
-            attitude_time_constant_s: Vector3::new(tau(roll_p), tau(pitch_p), tau(yaw_p * yaw_weight)),
+            // Yaw is not led: at a fixed heading the body yaw rate is a by-product of tilting,
+            // and leading along it would turn the heading, not the thrust (whose direction only
+            // roll and pitch move). PX4's yaw loop holds the heading the quaternion carries.
+            attitude_time_constant_s: Vector3::new(tau(roll_p), tau(pitch_p), 0.0),
             residual_lag_s: finite_or_zero(rate_lag_s),
             rate_feedforward: RateFeedforward::None,
             attitude_gain_per_s: Vector3::new(roll_p, pitch_p, yaw_p * yaw_weight).map(finite_or_zero),
@@ -129,7 +133,8 @@ impl InnerLoopModel {
         let gain = if tc > 0.0 { 1.0 / tc } else { 20.0 };
         Self {
             stack: FlightStack::ArduPilot,
-            attitude_time_constant_s: Vector3::new(tc, tc, tc),
+            // Yaw is not led (see [`Self::px4`]).
+            attitude_time_constant_s: Vector3::new(tc, tc, 0.0),
             residual_lag_s: finite_or_zero(rate_lag_s),
             rate_feedforward: RateFeedforward::None,
             attitude_gain_per_s: Vector3::new(gain, gain, gain),
