@@ -7,10 +7,9 @@
 //! vehicle keeps its last one, and its offboard-loss failsafe covers a silent commander).
 
 use mavlink::dialects::common::{AttitudeTargetTypemask, SET_ATTITUDE_TARGET_DATA};
-use nalgebra::UnitQuaternion;
 use quadform_sim::AttitudeSetpoint;
 
-use crate::control::inner_loop::{body_rate_command, InnerLoopModel, RateFeedforward, SetpointMode};
+use crate::control::inner_loop::ShapedSetpoint;
 
 /// What a vehicle's thrust normalisation needs.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -68,67 +67,37 @@ pub fn set_attitude_target(
     })
 }
 
-/// What goes on the wire for one vehicle: the tick's setpoint shaped for the vehicle's own
-/// attitude loop ([`InnerLoopModel`]) in the setpoint mode flown, and the type_mask that says
-/// which fields the vehicle must use.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct WireSetpoint {
-    /// Attitude, body rates and thrust (N); the fields the mask ignores are zero or level.
-    pub setpoint: AttitudeSetpoint,
-    /// The `SET_ATTITUDE_TARGET` type_mask.
-    pub type_mask: AttitudeTargetTypemask,
-}
-
-/// Shape the tick's `setpoint` for `model` in `mode`; `attitude` is the vehicle's measured (or
-/// predicted) attitude, which body-rate mode closes its loop on.
-///
-/// - Attitude mode, a vehicle using every feed-forward rate (quadform's): the setpoint as it is,
-///   nothing ignored: bit for bit today's message.
-/// - Attitude mode, PX4 or ArduPilot: `q_d` turned ahead by the lead, the body rates ignored
-///   (PX4 would read the yaw rate as a world-frame heading rate and drops roll and pitch).
-/// - Body-rate mode: the rates of [`body_rate_command`], the attitude ignored.
-pub fn shape(
-    model: &InnerLoopModel,
-    mode: SetpointMode,
-    setpoint: &AttitudeSetpoint,
-    attitude: &UnitQuaternion<f64>,
-) -> WireSetpoint {
-    let rates_ignored = AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
-        | AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
-        | AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE;
-    match (mode, model.rate_feedforward) {
-        (SetpointMode::Attitude, RateFeedforward::All) => {
-            WireSetpoint { setpoint: *setpoint, type_mask: AttitudeTargetTypemask::empty() }
-        }
-        (SetpointMode::Attitude, RateFeedforward::None) => {
-            WireSetpoint { setpoint: model.lead(setpoint), type_mask: rates_ignored }
-        }
-        (SetpointMode::BodyRate, _) => WireSetpoint {
-            setpoint: AttitudeSetpoint {
-                attitude: UnitQuaternion::identity(),
-                body_rate_radps: body_rate_command(model, setpoint, attitude),
-                thrust_n: setpoint.thrust_n,
-            },
-            type_mask: AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE,
-        },
+/// The `SET_ATTITUDE_TARGET` type_mask of a shaped setpoint.
+pub fn type_mask(shaped: &ShapedSetpoint) -> AttitudeTargetTypemask {
+    let mut mask = AttitudeTargetTypemask::empty();
+    if shaped.ignore_body_rates {
+        mask |= AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+            | AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+            | AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE;
     }
+    if shaped.ignore_attitude {
+        mask |= AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE;
+    }
+    mask
 }
 
-/// [`set_attitude_target`] of a [`WireSetpoint`]: its fields, with its type_mask.
+/// [`set_attitude_target`] of a [`ShapedSetpoint`] (see [`crate::control::inner_loop::shape`]):
+/// its fields, with its type_mask.
 pub fn shaped_attitude_target(
-    wire: &WireSetpoint,
+    shaped: &ShapedSetpoint,
     scale: &ThrustScale,
     target_system: u8,
     time_boot_ms: u32,
 ) -> Option<SET_ATTITUDE_TARGET_DATA> {
-    let mut m = set_attitude_target(&wire.setpoint, scale, target_system, time_boot_ms)?;
-    m.type_mask = wire.type_mask;
+    let mut m = set_attitude_target(&shaped.setpoint, scale, target_system, time_boot_ms)?;
+    m.type_mask = type_mask(shaped);
     Some(m)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::control::inner_loop::{shape, InnerLoopModel, SetpointMode};
     use nalgebra::{UnitQuaternion, Vector3};
 
     fn scale() -> ThrustScale {
@@ -169,16 +138,16 @@ mod tests {
         let level = UnitQuaternion::identity();
         // quadform's own vehicle: today's message.
         let own = shape(&InnerLoopModel::quadform(), SetpointMode::Attitude, &sp, &level);
-        assert_eq!((own.setpoint, own.type_mask), (sp, AttitudeTargetTypemask::empty()));
+        assert_eq!((own.setpoint, type_mask(&own)), (sp, AttitudeTargetTypemask::empty()));
         // PX4, attitude mode: rates ignored, attitude led by 0.65/6.5 = 0.1 rad in roll.
         let px4 = shape(&InnerLoopModel::px4_default(), SetpointMode::Attitude, &sp, &level);
-        assert_eq!(px4.type_mask.bits(), 1 | 2 | 4);
+        assert_eq!(type_mask(&px4).bits(), 1 | 2 | 4);
         assert!((px4.setpoint.attitude.euler_angles().0 - 0.3).abs() < 1e-3);
         let m = shaped_attitude_target(&px4, &scale(), 2, 0).unwrap_or_else(|| panic!("refused"));
         assert_eq!(m.type_mask.bits(), 7);
         // Body-rate mode: attitude ignored, the rates close on the measured attitude.
         let rate = shape(&InnerLoopModel::px4_default(), SetpointMode::BodyRate, &sp, &level);
-        assert_eq!(rate.type_mask.bits(), 128);
+        assert_eq!(type_mask(&rate).bits(), 128);
         assert!(rate.setpoint.body_rate_radps.x > 0.65, "{}", rate.setpoint.body_rate_radps);
         assert_eq!(rate.setpoint.thrust_n, 6.0);
     }

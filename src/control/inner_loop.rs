@@ -208,6 +208,52 @@ impl InnerLoopModel {
     }
 }
 
+/// The tick's setpoint shaped for one vehicle's attitude loop, and which of its fields the
+/// vehicle must ignore (the wire's `SET_ATTITUDE_TARGET` type_mask; lockstep hands the same to
+/// its simulated vehicles).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ShapedSetpoint {
+    /// Attitude, body rates and thrust (N); ignored fields are level or zero.
+    pub setpoint: AttitudeSetpoint,
+    /// The three body rates are to be ignored.
+    pub ignore_body_rates: bool,
+    /// The attitude is to be ignored (body-rate mode).
+    pub ignore_attitude: bool,
+}
+
+/// Shape the tick's `setpoint` for `model` in `mode`; `attitude` is the vehicle's measured (or
+/// predicted) attitude, which body-rate mode closes its loop on.
+///
+/// - Attitude mode, a vehicle using every feed-forward rate (quadform's): the setpoint as it is,
+///   nothing ignored: bit for bit the message it always got.
+/// - Attitude mode, PX4 or ArduPilot: `q_d` turned ahead by the lead, the body rates ignored
+///   (PX4 would read the yaw rate as a world-frame heading rate and drops roll and pitch).
+/// - Body-rate mode: the rates of [`body_rate_command`], the attitude ignored.
+pub fn shape(
+    model: &InnerLoopModel,
+    mode: SetpointMode,
+    setpoint: &AttitudeSetpoint,
+    attitude: &UnitQuaternion<f64>,
+) -> ShapedSetpoint {
+    match (mode, model.rate_feedforward) {
+        (SetpointMode::Attitude, RateFeedforward::All) => {
+            ShapedSetpoint { setpoint: *setpoint, ignore_body_rates: false, ignore_attitude: false }
+        }
+        (SetpointMode::Attitude, RateFeedforward::None) => {
+            ShapedSetpoint { setpoint: model.lead(setpoint), ignore_body_rates: true, ignore_attitude: false }
+        }
+        (SetpointMode::BodyRate, _) => ShapedSetpoint {
+            setpoint: AttitudeSetpoint {
+                attitude: UnitQuaternion::identity(),
+                body_rate_radps: body_rate_command(model, setpoint, attitude),
+                thrust_n: setpoint.thrust_n,
+            },
+            ignore_body_rates: false,
+            ignore_attitude: true,
+        },
+    }
+}
+
 /// Body-rate mode: the rates that fly `setpoint` from the measured `attitude`: the desired
 /// body rates, seen from the vehicle's body, plus the attitude gain on the error's rotation
 /// vector (shortest way round). PX4's attitude P law with its missing feed-forward put back.
