@@ -7,6 +7,7 @@
 //! Nothing here does I/O, reads a clock or spawns a task: lockstep simulation, the UDP
 //! commander and the per-vehicle agent all call [`tick::FormationController::tick`].
 
+pub mod adapter;
 pub mod assignment;
 pub mod attitude_reference;
 pub mod consensus;
