@@ -73,6 +73,7 @@ pub fn synthetic_mission(n: usize, realistic: bool, duration_s: f64) -> Mission 
         formation_frame: crate::control::FormationFrame::Fixed,
         trajectory,
         centre_feedforward: crate::control::CentreFeedforward::Solved,
+        setpoint_mode: crate::control::SetpointMode::Attitude,
         timeline: crate::mission::Timeline::default(),
         limits: crate::mission::Limits::default(),
         wind: quadform_sim::WindConfig::default(),

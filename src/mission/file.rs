@@ -90,6 +90,8 @@ pub struct ControlSection {
     pub approach_accel_mps2: Option<S<f64>>,
     #[serde(default)]
     pub centre_feedforward: Option<S<String>>,
+    #[serde(default)]
+    pub setpoint: Option<S<String>>,
 }
 
 #[derive(Debug, Deserialize)]

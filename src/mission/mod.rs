@@ -26,7 +26,9 @@ pub use timeline::Timeline;
 
 use crate::control::saturation::TILT_MARGIN_RAD;
 use crate::control::tick::VehicleModel;
-use crate::control::{CentreFeedforward, FormationFrame, FormationSpec, Offset, PositionGains, ThrustLimits, Topology};
+use crate::control::{
+    CentreFeedforward, FormationFrame, FormationSpec, Offset, PositionGains, SetpointMode, ThrustLimits, Topology,
+};
 use crate::trajectory::Trajectory;
 
 /// One vehicle of a mission.
@@ -81,6 +83,9 @@ pub struct Mission {
     pub trajectory: Trajectory,
     /// How followers feed their centre's acceleration forward.
     pub centre_feedforward: CentreFeedforward,
+    /// `[control] setpoint`: attitude (the autopilot's attitude loop runs) or body rates (the
+    /// commander closes the attitude loop), see `control::inner_loop`.
+    pub setpoint_mode: SetpointMode,
     /// The `[[phase]]` timeline (shape changes in flight, hold, land) and the minimum
     /// separation; empty for a mission that flies one shape.
     pub timeline: Timeline,
@@ -346,6 +351,24 @@ fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
             },
         };
 
+    let setpoint_mode = match &c.setpoint {
+        None => SetpointMode::Attitude,
+        Some(v) => match v.get_ref().as_str() {
+            "attitude" => SetpointMode::Attitude,
+            "body_rate" => SetpointMode::BodyRate,
+            other => {
+                return Err(loc.error(
+                    v.span(),
+                    format!("unknown setpoint \"{other}\""),
+                    Some(
+                        "use \"attitude\" (default: the autopilot's attitude loop) or \"body_rate\" (the commander closes it); see docs/autopilots.md"
+                            .to_string(),
+                    ),
+                ))
+            }
+        },
+    };
+
     // [ground]
     let ground = match &f.ground {
         Some(g) => Some(Ground { z_m: finite(loc, &g.z_m, "z_m")? }),
@@ -412,6 +435,7 @@ fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
         formation_frame,
         trajectory,
         centre_feedforward,
+        setpoint_mode,
         timeline,
         limits,
         wind,
