@@ -142,6 +142,7 @@ pub fn controller_for(mission: &Mission) -> FormationController {
         mission.vehicle_models(),
         mission.airframe.gravity_mps2,
     )
+    .with_integral(mission.integral_gain, 1.0 / mission.control_rate_hz)
 }
 
 /// Fly `mission` in lockstep. `progress` is called with the fraction done, about a hundred

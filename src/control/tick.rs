@@ -165,6 +165,12 @@ pub struct FormationController {
     // Every vehicle present and joined: the tick passes the consensus no mask (`&[]`), which
     // skips its membership checks.
     all_joined: bool,
+    // Integral action (off unless `with_integral`): `ki`, 1/s³, the tick's period, s, and per
+    // vehicle `∫ z1 dt` (m·s) and this tick's `z1`.
+    integral_gain: f64,
+    integral_dt_s: f64,
+    integral: Vec<Vector3<f64>>,
+    position_error: Vec<Vector3<f64>>,
 }
 
 impl FormationController {
@@ -222,7 +228,30 @@ impl FormationController {
             clamps: vec![None; n],
             outside: vec![false; n],
             all_joined,
+            integral_gain: 0.0,
+            integral_dt_s: 0.0,
+            integral: vec![Vector3::zeros(); n],
+            position_error: vec![Vector3::zeros(); n],
         }
+    }
+
+    /// The same controller with integral action on each vehicle's position error: the
+    /// feedback gains `−ki ∫ z1 dt`, integrated once per tick of `tick_dt_s` while the
+    /// vehicle's command is not limited (conditional integration: a saturated vehicle does not
+    /// wind up) and its error is within [`INTEGRAL_ZONE_M`], and each integral bounded so that it never asks more than
+    /// [`INTEGRAL_ACCEL_MAX_MPS2`]. A steady disturbance (wind, a thrust scale a few per cent
+    /// off, a tilt the autopilot flies a little steeper than asked) then leaves no steady
+    /// error. `ki = 0` (the default) is the paper's law, bit for bit. See docs/equations.md.
+    pub fn with_integral(mut self, ki_per_s3: f64, tick_dt_s: f64) -> Self {
+        let ok = ki_per_s3.is_finite() && ki_per_s3 > 0.0 && tick_dt_s.is_finite() && tick_dt_s > 0.0;
+        self.integral_gain = if ok { ki_per_s3 } else { 0.0 };
+        self.integral_dt_s = if ok { tick_dt_s } else { 0.0 };
+        self
+    }
+
+    /// The integral action's acceleration per vehicle now, m/s² (zero without it).
+    pub fn integral_accel_mps2(&self, i: usize) -> Vector3<f64> {
+        -self.integral_gain * self.integral.get(i).copied().unwrap_or_else(Vector3::zeros)
     }
 
     /// Which vehicles had their reference clamped to the fence at the last tick (all false
@@ -416,6 +445,11 @@ impl FormationController {
             let out = feedback(&self.gains, &z1, &e_dot);
             self.feedback[i] = out.feedback_accel_mps2;
             self.feedback_jerk[i] = out.feedback_jerk_mps3;
+            if self.integral_gain > 0.0 {
+                self.position_error[i] = z1;
+                self.feedback[i] -= self.integral_gain * self.integral[i];
+                self.feedback_jerk[i] -= self.integral_gain * z1;
+            }
         }
 
         // 3. The leader's command, then the followers' centre acceleration c̈_i with every
@@ -507,6 +541,20 @@ impl FormationController {
                 if j == leader { (lead_u, lead_limited) } else { self.vehicles[j].limits.apply(&self.demand[j]) };
             self.thrust[j] = u;
             self.limited[j] = limited;
+        }
+
+        // The integrals step once the tick knows who is limited (conditional integration).
+        if self.integral_gain > 0.0 {
+            let bound = INTEGRAL_ACCEL_MAX_MPS2 / self.integral_gain;
+            for i in 0..n {
+                if !here(i) || !self.position_error[i].iter().all(|v| v.is_finite()) {
+                    self.integral[i] = Vector3::zeros();
+                } else if !self.limited[i] && self.position_error[i].norm_squared() <= INTEGRAL_ZONE_M * INTEGRAL_ZONE_M {
+                    let next = self.integral[i] + self.position_error[i] * self.integral_dt_s;
+                    let norm = next.norm();
+                    self.integral[i] = if norm > bound { next * (bound / norm) } else { next };
+                }
+            }
         }
 
         // 4. The same loop one derivative up, for the feed-forward body rates. A limited
@@ -606,6 +654,15 @@ impl FormationController {
         }
     }
 }
+
+/// The most an integral may ask, m/s²: enough for a 5 m/s wind on a draggy airframe or a
+/// thrust scale 20 % off, small beside the 1 g a formation manoeuvre takes.
+pub const INTEGRAL_ACCEL_MAX_MPS2: f64 = 2.0;
+
+/// The integrals step only while the position error is within this, m ("integral
+/// separation"): a take-off from the ground or a form-up from far away is the proportional
+/// law's job, and must not wind the integral up on the way.
+pub const INTEGRAL_ZONE_M: f64 = 0.5;
 
 /// True when every vehicle is present and joined to the leader: the consensus needs no mask.
 fn everyone_joined(present: &[bool], membership: &[Membership]) -> bool {

@@ -92,6 +92,8 @@ pub struct ControlSection {
     pub centre_feedforward: Option<S<String>>,
     #[serde(default)]
     pub setpoint: Option<S<String>>,
+    #[serde(default)]
+    pub ki: Option<S<f64>>,
 }
 
 #[derive(Debug, Deserialize)]

@@ -86,6 +86,8 @@ pub struct Mission {
     /// `[control] setpoint`: attitude (the autopilot's attitude loop runs) or body rates (the
     /// commander closes the attitude loop), see `control::inner_loop`.
     pub setpoint_mode: SetpointMode,
+    /// `[control] ki`: integral action on the position error, 1/s³ (0: none, the paper's law).
+    pub integral_gain: f64,
     /// The `[[phase]]` timeline (shape changes in flight, hold, land) and the minimum
     /// separation; empty for a mission that flies one shape.
     pub timeline: Timeline,
@@ -369,6 +371,24 @@ fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
         },
     };
 
+    let integral_gain = match &c.ki {
+        None => 0.0,
+        Some(v) => {
+            let ki = *v.get_ref();
+            if !(ki.is_finite() && (0.0..=(k1 * k2).max(1.0) * (k1 + k2)).contains(&ki)) {
+                return Err(loc.error(
+                    v.span(),
+                    format!("ki = {ki} is not an integral gain this law can carry"),
+                    Some(format!(
+                        "use 0 (none) up to k1·k2·(k1+k2) = {:.0}, in 1/s³; about a tenth of (1 + k1·k2)·k1 is usual; see docs/equations.md",
+                        (k1 * k2).max(1.0) * (k1 + k2)
+                    )),
+                ));
+            }
+            ki
+        }
+    };
+
     // [ground]
     let ground = match &f.ground {
         Some(g) => Some(Ground { z_m: finite(loc, &g.z_m, "z_m")? }),
@@ -436,6 +456,7 @@ fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
         trajectory,
         centre_feedforward,
         setpoint_mode,
+        integral_gain,
         timeline,
         limits,
         wind,
