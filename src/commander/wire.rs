@@ -137,16 +137,16 @@ mod tests {
         };
         let level = UnitQuaternion::identity();
         // quadform's own vehicle: today's message.
-        let own = shape(&InnerLoopModel::quadform(), SetpointMode::Attitude, &sp, &level);
+        let own = shape(&InnerLoopModel::quadform(), SetpointMode::Attitude, &sp, &sp.body_rate_radps, &level);
         assert_eq!((own.setpoint, type_mask(&own)), (sp, AttitudeTargetTypemask::empty()));
         // PX4, attitude mode: rates ignored, attitude led by 0.65/6.5 = 0.1 rad in roll.
-        let px4 = shape(&InnerLoopModel::px4_default(), SetpointMode::Attitude, &sp, &level);
+        let px4 = shape(&InnerLoopModel::px4_default(), SetpointMode::Attitude, &sp, &sp.body_rate_radps, &level);
         assert_eq!(type_mask(&px4).bits(), 1 | 2 | 4);
         assert!((px4.setpoint.attitude.euler_angles().0 - 0.3).abs() < 1e-3);
         let m = shaped_attitude_target(&px4, &scale(), 2, 0).unwrap_or_else(|| panic!("refused"));
         assert_eq!(m.type_mask.bits(), 7);
         // Body-rate mode: attitude ignored, the rates close on the measured attitude.
-        let rate = shape(&InnerLoopModel::px4_default(), SetpointMode::BodyRate, &sp, &level);
+        let rate = shape(&InnerLoopModel::px4_default(), SetpointMode::BodyRate, &sp, &sp.body_rate_radps, &level);
         assert_eq!(type_mask(&rate).bits(), 128);
         assert!(rate.setpoint.body_rate_radps.x > 0.65, "{}", rate.setpoint.body_rate_radps);
         assert_eq!(rate.setpoint.thrust_n, 6.0);

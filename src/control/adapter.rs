@@ -9,7 +9,7 @@
 //! shape and scale every setpoint the same way, and lockstep is the digital twin of a flight.
 //! Pure: the shell passes the vehicle's time and telemetry in.
 
-use nalgebra::UnitQuaternion;
+use nalgebra::{UnitQuaternion, Vector3};
 use quadform_sim::{AttitudeSetpoint, RigidBodyState};
 
 use super::hover_thrust::HoverThrustEstimator;
@@ -96,9 +96,10 @@ impl VehicleAdapter {
         &mut self,
         t_s: f64,
         setpoint: &AttitudeSetpoint,
+        reference_rate_radps: &Vector3<f64>,
         attitude: &UnitQuaternion<f64>,
     ) -> Option<AdaptedSetpoint> {
-        let shaped = shape(&self.model, self.mode, setpoint, attitude);
+        let shaped = shape(&self.model, self.mode, setpoint, reference_rate_radps, attitude);
         let thrust_norm = self.normalise(shaped.setpoint.thrust_n)?;
         if let HoverSource::Measured(e) = &mut self.hover {
             e.sent(t_s, thrust_norm);
@@ -110,7 +111,6 @@ impl VehicleAdapter {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::Vector3;
 
     #[test]
     fn a_parameter_scales_the_thrust_and_a_measurement_starts_from_its_prior() {
@@ -118,7 +118,8 @@ mod tests {
         let mut a =
             VehicleAdapter::new(InnerLoopModel::quadform(), SetpointMode::Attitude, w, HoverSource::Parameter(0.4));
         let sp = AttitudeSetpoint::level(w);
-        let out = a.command(0.0, &sp, &UnitQuaternion::identity()).unwrap_or_else(|| panic!("refused"));
+        let out =
+            a.command(0.0, &sp, &Vector3::zeros(), &UnitQuaternion::identity()).unwrap_or_else(|| panic!("refused"));
         assert!((out.thrust_norm - 0.4).abs() < 1e-12);
         assert_eq!(out.shaped.setpoint, sp);
         assert_eq!(a.normalise(f64::NAN), None);
@@ -151,7 +152,7 @@ mod tests {
                 // A vertical position loop in newtons, as the tick's would be.
                 let thrust = w * (1.0 + 0.5 * (state.position_m.z + 5.0) + 0.8 * state.velocity_mps.z);
                 let sp = AttitudeSetpoint::level(thrust);
-                u = a.command(t, &sp, &state.attitude).map_or(u, |o| o.thrust_norm);
+                u = a.command(t, &sp, &Vector3::zeros(), &state.attitude).map_or(u, |o| o.thrust_norm);
             }
             if k % 33 == 0 {
                 a.observe(t, &state, true);

@@ -191,10 +191,16 @@ impl InnerLoopModel {
     }
 
     /// The attitude setpoint this vehicle should be sent for the tick's `setpoint`: `q_d` turned
-    /// ahead along `ω_d` by each axis's time constant, the body rates dropped where the vehicle
-    /// ignores them; the thrust as it is. quadform's own vehicle gets `setpoint` unchanged.
-    pub fn lead(&self, setpoint: &AttitudeSetpoint) -> AttitudeSetpoint {
-        let lead = self.attitude_time_constant_s.component_mul(&setpoint.body_rate_radps);
+    /// ahead along the reference's own body rates `reference_rate_radps` by each axis's time
+    /// constant, the body rates dropped where the vehicle ignores them; the thrust as it is.
+    ///
+    /// The lead is taken along the reference's rates, not the setpoint's `ω_d`: `ω_d` also
+    /// carries the feedback's derivative along the *ideal* closed loop (the error decaying at
+    /// the position law's own rate), and led by a slow loop's time constant that derivative
+    /// cancels most of the feedback it belongs to (measured: a PX4 vehicle sat level under a
+    /// 2° correction).
+    pub fn lead(&self, setpoint: &AttitudeSetpoint, reference_rate_radps: &Vector3<f64>) -> AttitudeSetpoint {
+        let lead = self.attitude_time_constant_s.component_mul(reference_rate_radps);
         let attitude = if lead.iter().all(|v| v.is_finite()) && lead.norm_squared() > 0.0 {
             setpoint.attitude * UnitQuaternion::from_scaled_axis(lead)
         } else {
@@ -233,19 +239,22 @@ pub fn shape(
     model: &InnerLoopModel,
     mode: SetpointMode,
     setpoint: &AttitudeSetpoint,
+    reference_rate_radps: &Vector3<f64>,
     attitude: &UnitQuaternion<f64>,
 ) -> ShapedSetpoint {
     match (mode, model.rate_feedforward) {
         (SetpointMode::Attitude, RateFeedforward::All) => {
             ShapedSetpoint { setpoint: *setpoint, ignore_body_rates: false, ignore_attitude: false }
         }
-        (SetpointMode::Attitude, RateFeedforward::None) => {
-            ShapedSetpoint { setpoint: model.lead(setpoint), ignore_body_rates: true, ignore_attitude: false }
-        }
+        (SetpointMode::Attitude, RateFeedforward::None) => ShapedSetpoint {
+            setpoint: model.lead(setpoint, reference_rate_radps),
+            ignore_body_rates: true,
+            ignore_attitude: false,
+        },
         (SetpointMode::BodyRate, _) => ShapedSetpoint {
             setpoint: AttitudeSetpoint {
                 attitude: UnitQuaternion::identity(),
-                body_rate_radps: body_rate_command(model, setpoint, attitude),
+                body_rate_radps: body_rate_command(model, setpoint, reference_rate_radps, attitude),
                 thrust_n: setpoint.thrust_n,
             },
             ignore_body_rates: false,
@@ -254,12 +263,14 @@ pub fn shape(
     }
 }
 
-/// Body-rate mode: the rates that fly `setpoint` from the measured `attitude`: the desired
-/// body rates, seen from the vehicle's body, plus the attitude gain on the error's rotation
-/// vector (shortest way round). PX4's attitude P law with its missing feed-forward put back.
+/// Body-rate mode: the rates that fly `setpoint` from the measured `attitude`: the reference's
+/// own body rates (see [`InnerLoopModel::lead`] for why not `ω_d`), seen from the vehicle's
+/// body, plus the attitude gain on the error's rotation vector (shortest way round). PX4's
+/// attitude P law with its missing feed-forward put back.
 pub fn body_rate_command(
     model: &InnerLoopModel,
     setpoint: &AttitudeSetpoint,
+    reference_rate_radps: &Vector3<f64>,
     attitude: &UnitQuaternion<f64>,
 ) -> Vector3<f64> {
     // q_e = q* ⊗ q_d: the rotation from the body to the desired body, in body axes.
@@ -267,7 +278,7 @@ pub fn body_rate_command(
     let q_e = if q_e.w < 0.0 { UnitQuaternion::new_unchecked(-q_e.into_inner()) } else { q_e };
     let feedback = model.attitude_gain_per_s.component_mul(&q_e.scaled_axis());
     // ω_d is expressed in the desired body frame; the vehicle needs it in its own.
-    let feedforward = q_e * setpoint.body_rate_radps;
+    let feedforward = q_e * reference_rate_radps;
     let rate = feedforward + feedback;
     if rate.iter().all(|v| v.is_finite()) {
         rate
@@ -308,7 +319,7 @@ mod tests {
             body_rate_radps: Vector3::new(1.0, -2.0, 0.5),
             thrust_n: 7.0,
         };
-        assert_eq!(m.lead(&sp), sp);
+        assert_eq!(m.lead(&sp, &sp.body_rate_radps), sp);
         assert_eq!(m.position_gains(paper_gains(), 0.02, 0.01), paper_gains());
     }
 
@@ -320,7 +331,7 @@ mod tests {
             body_rate_radps: Vector3::new(0.65, 0.0, 0.0),
             thrust_n: 5.0,
         };
-        let out = m.lead(&sp);
+        let out = m.lead(&sp, &sp.body_rate_radps);
         let (roll, pitch, yaw) = out.attitude.euler_angles();
         // 0.65 rad/s × (1/6.5) s = 0.1 rad ahead in roll.
         assert!((roll - 0.1).abs() < 1e-12 && pitch.abs() < 1e-12 && yaw.abs() < 1e-12, "{roll} {pitch} {yaw}");
@@ -342,7 +353,7 @@ mod tests {
                 body_rate_radps: Vector3::new(rate, 0.0, 0.0),
                 thrust_n: 1.0,
             };
-            let (theta_sp, _, _) = m.lead(&sp).attitude.euler_angles();
+            let (theta_sp, _, _) = m.lead(&sp, &sp.body_rate_radps).attitude.euler_angles();
             theta += (theta_sp - theta) / tau * dt;
         }
         let t_end = 10_000.0 * dt;
@@ -373,13 +384,13 @@ mod tests {
             thrust_n: 5.0,
         };
         // On the setpoint: the feed-forward alone.
-        let on = body_rate_command(&m, &sp, &sp.attitude);
+        let on = body_rate_command(&m, &sp, &sp.body_rate_radps, &sp.attitude);
         assert!((on - Vector3::new(0.0, 0.5, 0.0)).norm() < 1e-12);
         // Level, 0.1 rad short in roll: the P law's 6.5 × 0.1 on top, in the vehicle's body.
-        let off = body_rate_command(&m, &sp, &UnitQuaternion::identity());
+        let off = body_rate_command(&m, &sp, &sp.body_rate_radps, &UnitQuaternion::identity());
         assert!((off.x - 0.65).abs() < 1e-9, "{off}");
         // Nothing non-finite comes out.
         let bad = AttitudeSetpoint { body_rate_radps: Vector3::new(f64::NAN, 0.0, 0.0), ..sp };
-        assert_eq!(body_rate_command(&m, &bad, &UnitQuaternion::identity()), Vector3::zeros());
+        assert_eq!(body_rate_command(&m, &bad, &bad.body_rate_radps, &UnitQuaternion::identity()), Vector3::zeros());
     }
 }

@@ -130,6 +130,12 @@ pub struct VehicleCommand {
     /// a level hover at the mission's heading with the vehicle's nominal slot as reference,
     /// computed without its state and never meant to be sent; the shell sends it to hold.
     pub present: bool,
+    /// The body rates of the desired attitude from the reference's motion alone (its jerk),
+    /// without the feedback's nominal derivative, rad/s; zero unless the controller was built
+    /// [`FormationController::with_reference_rates`]. This is what a lead on a slow attitude
+    /// loop may use: the feedback's derivative assumes the error decays as the ideal closed loop
+    /// would, and led by a slow loop's time constant it cancels the feedback itself.
+    pub reference_body_rate_radps: Vector3<f64>,
 }
 
 /// The control core for a formation.
@@ -171,6 +177,8 @@ pub struct FormationController {
     integral_dt_s: f64,
     integral: Vec<Vector3<f64>>,
     position_error: Vec<Vector3<f64>>,
+    // Whether commands carry the reference's own body rates (`with_reference_rates`).
+    reference_rates: bool,
 }
 
 impl FormationController {
@@ -191,6 +199,7 @@ impl FormationController {
             accel_cmd_mps2: Vector3::zeros(),
             limited: false,
             present: true,
+            reference_body_rate_radps: Vector3::zeros(),
         };
         let present = vec![true; n];
         let mut membership = vec![Membership::Joined; n];
@@ -232,7 +241,16 @@ impl FormationController {
             integral_dt_s: 0.0,
             integral: vec![Vector3::zeros(); n],
             position_error: vec![Vector3::zeros(); n],
+            reference_rates: false,
         }
+    }
+
+    /// The same controller, its commands carrying
+    /// [`VehicleCommand::reference_body_rate_radps`] (one more attitude-rate evaluation per
+    /// vehicle per tick; off by default, and nothing else changes).
+    pub fn with_reference_rates(mut self) -> Self {
+        self.reference_rates = true;
+        self
     }
 
     /// The same controller with integral action on each vehicle's position error: the
@@ -549,7 +567,8 @@ impl FormationController {
             for i in 0..n {
                 if !here(i) || !self.position_error[i].iter().all(|v| v.is_finite()) {
                     self.integral[i] = Vector3::zeros();
-                } else if !self.limited[i] && self.position_error[i].norm_squared() <= INTEGRAL_ZONE_M * INTEGRAL_ZONE_M {
+                } else if !self.limited[i] && self.position_error[i].norm_squared() <= INTEGRAL_ZONE_M * INTEGRAL_ZONE_M
+                {
                     let next = self.integral[i] + self.position_error[i] * self.integral_dt_s;
                     let norm = next.norm();
                     self.integral[i] = if norm > bound { next * (bound / norm) } else { next };
@@ -610,14 +629,24 @@ impl FormationController {
             // Held at the fence: the reference's motion out of it is dropped.
             let clamp = self.clamps[i].as_ref().filter(|_| here);
             // A gone vehicle: a level hover, its thrust the hover demand of step 3.
-            let u_dot = if here {
+            let ref_jerk = if here {
                 let ref_jerk = if i == leader { leader_ref.jerk_mps3 } else { self.centre_jerk[i] + o.jerk_mps3 };
-                let ref_jerk = clamp.map_or(ref_jerk, |c| c.project(&ref_jerk));
+                clamp.map_or(ref_jerk, |c| c.project(&ref_jerk))
+            } else {
+                Vector3::zeros()
+            };
+            let u_dot = if here {
                 self.vehicles[i].limits.rate_of_change(&self.demand[i], &-(ref_jerk + self.feedback_jerk[i]))
             } else {
                 Vector3::zeros()
             };
             let att = attitude_reference(&u, &u_dot, yaw_rad, 0.0);
+            let reference_body_rate_radps = if self.reference_rates && here {
+                let u_dot_ref = self.vehicles[i].limits.rate_of_change(&self.demand[i], &-ref_jerk);
+                attitude_reference(&u, &u_dot_ref, yaw_rad, 0.0).body_rate_radps
+            } else {
+                Vector3::zeros()
+            };
             self.commands[i] = if here {
                 let thrust_n = self.vehicles[i].mass_kg * u.norm();
                 VehicleCommand {
@@ -634,6 +663,7 @@ impl FormationController {
                     accel_cmd_mps2: Vector3::new(-u.x, -u.y, g - u.z),
                     limited: self.limited[i],
                     present: true,
+                    reference_body_rate_radps,
                 }
             } else {
                 // Its nominal slot around the mission's centre.
@@ -649,6 +679,7 @@ impl FormationController {
                     accel_cmd_mps2: Vector3::zeros(),
                     limited: false,
                     present: false,
+                    reference_body_rate_radps,
                 }
             };
         }
