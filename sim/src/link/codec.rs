@@ -2,13 +2,23 @@
 //!
 //! A datagram may hold several frames, garbage, truncated frames or frames of messages this
 //! dialect does not know. [`decode_datagram`] returns every frame that passes its CRC and
-//! parses, and counts the rest; it never panics. One case gets special care: a `COMMAND_LONG`
-//! or `COMMAND_INT` whose command number is unknown to the dialect fails to parse (its `command`
-//! field is an enum), yet a vehicle must answer it with `MAV_RESULT_UNSUPPORTED`; it comes out
-//! as [`Inbound::UnknownCommand`] and [`encode_command_ack_raw`] builds the answer by hand.
+//! parses, and counts the rest; it never panics. Both sides decode here: the vehicle
+//! ([`super::node`]) and the commander (its shell and its in-process runs), so both hear the
+//! same frames the same way.
+//!
+//! A frame whose CRC holds but which carries an enum value the dialect does not define (a newer
+//! MAV_TYPE, MAV_RESULT, MAV_CMD, …) would fail rust-mavlink's parser whole; it is parsed
+//! leniently ([`super::lenient`]): handed on with the value replaced by a known one and the
+//! number that arrived in [`Inbound::Message::unknown`]. One case gets special care: a
+//! `COMMAND_LONG` or `COMMAND_INT` whose command number is unknown is never handed on as a
+//! command with a stand-in number, yet a vehicle must answer it with `MAV_RESULT_UNSUPPORTED`;
+//! it comes out as [`Inbound::UnknownCommand`] and [`encode_command_ack_raw`] builds the answer
+//! by hand.
 
 use mavlink::dialects::common::MavMessage;
 use mavlink::{MAVLinkMessageRaw, MavHeader, MavlinkReader, MavlinkVersion, Message};
+
+use super::lenient::{parse_lenient, raw_of, UnknownValue};
 
 /// One frame that arrived.
 #[derive(Clone, Debug, PartialEq)]
@@ -18,7 +28,12 @@ pub enum Inbound {
         /// Who sent it.
         header: MavHeader,
         /// What it says (boxed: the largest common-dialect message is far larger than the rest).
+        /// An enum value the dialect does not define is replaced here by a known one
+        /// ([`super::lenient::substitute`]); `unknown` has the number that arrived.
         message: Box<MavMessage>,
+        /// The enum values of the frame that the dialect does not define, as they arrived
+        /// (empty for nearly every frame: no allocation then).
+        unknown: Vec<UnknownValue>,
     },
     /// A command whose number the dialect does not know.
     UnknownCommand {
@@ -33,8 +48,6 @@ pub enum Inbound {
     },
 }
 
-const COMMAND_INT_ID: u32 = 75;
-const COMMAND_LONG_ID: u32 = 76;
 const COMMAND_ACK_ID: u32 = 77;
 
 /// Call `f` with every CRC-valid frame of `bytes` (its exact bytes, and the frame) and return
@@ -98,22 +111,23 @@ pub fn decode_admitted(bytes: &[u8], out: &mut Vec<Inbound>, mut admit: impl FnM
         let header =
             MavHeader { system_id: raw.system_id(), component_id: raw.component_id(), sequence: raw.sequence() };
         let id = raw.message_id();
-        match MavMessage::parse(raw.version(), id, raw.payload()) {
-            Ok(message) => out.push(Inbound::Message { header, message: Box::new(message) }),
-            Err(_) if id == COMMAND_LONG_ID || id == COMMAND_INT_ID => {
-                // command u16 at 28, target_system at 30, target_component at 31 in both
-                // (MAVLink 2 truncates trailing zeros: pad).
-                let mut p = [0u8; 32];
-                let payload = raw.payload();
-                let n = payload.len().min(32);
-                p[..n].copy_from_slice(&payload[..n]);
-                out.push(Inbound::UnknownCommand {
+        match parse_lenient(raw.version(), id, raw.payload()) {
+            Ok(l) => match (&l.message, raw_of(&l.unknown, "MavCmd")) {
+                // A command number the dialect does not know: not a command to act on.
+                (MavMessage::COMMAND_LONG(c), Some(command)) => out.push(Inbound::UnknownCommand {
                     header,
-                    command: u16::from_le_bytes([p[28], p[29]]),
-                    target_system: p[30],
-                    target_component: p[31],
-                });
-            }
+                    command: command as u16,
+                    target_system: c.target_system,
+                    target_component: c.target_component,
+                }),
+                (MavMessage::COMMAND_INT(c), Some(command)) => out.push(Inbound::UnknownCommand {
+                    header,
+                    command: command as u16,
+                    target_system: c.target_system,
+                    target_component: c.target_component,
+                }),
+                _ => out.push(Inbound::Message { header, message: Box::new(l.message), unknown: l.unknown }),
+            },
             Err(_) => dropped += 1,
         }
     });
@@ -202,6 +216,8 @@ mod tests {
     use super::*;
     use mavlink::dialects::common::*;
 
+    const COMMAND_LONG_ID: u32 = 76;
+
     fn header(sys: u32) -> MavHeader {
         MavHeader { system_id: sys, component_id: 1, sequence: 7 }
     }
@@ -246,7 +262,7 @@ mod tests {
         assert_eq!(decode_datagram(&buf, &mut out), 0);
         assert_eq!(out.len(), 2);
         match &out[1] {
-            Inbound::Message { header, message } => {
+            Inbound::Message { header, message, .. } => {
                 assert_eq!(header.system_id, 4);
                 assert_eq!(**message, heartbeat());
             }
@@ -343,10 +359,18 @@ mod tests {
         let mut ack = Vec::new();
         encode_command_ack_raw(header(2), 31999, MavResult::MAV_RESULT_UNSUPPORTED as u8, &mut ack);
         let mut back = Vec::new();
-        decode_datagram(&ack, &mut back);
-        // The common dialect cannot name command 31999 either, so the ACK does not parse as a
-        // typed message here; its frame and CRC are valid (it was read as a frame).
-        assert!(back.is_empty());
+        assert_eq!(decode_datagram(&ack, &mut back), 0);
+        // The common dialect cannot name command 31999 either: the ACK is heard leniently,
+        // with the number beside it and a stand-in in the message.
+        match back.as_slice() {
+            [Inbound::Message { message, unknown, .. }] => {
+                assert!(
+                    matches!(**message, MavMessage::COMMAND_ACK(ref a) if a.result == MavResult::MAV_RESULT_UNSUPPORTED)
+                );
+                assert_eq!(raw_of(unknown, "MavCmd"), Some(31999));
+            }
+            other => panic!("{other:?}"),
+        }
         let mut reader = MavlinkReader::new(&ack[..]);
         let raw = reader.read_any_raw_message::<MavMessage>();
         assert!(raw.is_ok_and(|r| r.message_id() == COMMAND_ACK_ID && r.payload()[2] == 3));

@@ -4,6 +4,7 @@
 
 pub mod codec;
 pub mod impair;
+pub mod lenient;
 pub mod node;
 pub mod port_plan;
 pub mod signing;

@@ -34,6 +34,7 @@ use mavlink::dialects::common::*;
 use mavlink::{MavHeader, Message};
 
 use super::codec::{decode_admitted, encode, encode_command_ack_raw, Inbound};
+use super::lenient::{HeardHeartbeat, UnknownValue};
 use super::signing::{RefusalLog, Refusals, SecretKey, Signing, Verdict, UNITS_PER_S};
 use super::telemetry::{ids, IntervalError, LinkKind, Telemetry};
 use crate::autopilot::{AttitudeTarget, Autopilot, CommandOutcome, LandedState, ParamValue, Severity, SystemStatus};
@@ -99,6 +100,26 @@ pub struct NodeStats {
     pub refused: Refusals,
     /// Datagrams dropped on the offboard link while it was dark (failure injection).
     pub dark_in: u64,
+    /// Frames heard only thanks to the lenient decode: an enum value the dialect does not
+    /// define (counted in `frames_in` too; a command with an unknown number as well).
+    pub lenient_in: u64,
+    /// HEARTBEATs heard (from a ground station, a commander, another vehicle).
+    pub heartbeats_in: u64,
+}
+
+/// The last HEARTBEAT a vehicle heard: from whom, when, and its numbers as sent.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PeerHeartbeat {
+    /// The link it came in on.
+    pub link: LinkKind,
+    /// Its sender's system id.
+    pub system_id: u32,
+    /// Its sender's component id.
+    pub component_id: u8,
+    /// Simulated time it arrived, s.
+    pub at_s: f64,
+    /// Its numbers, the ones the dialect does not define too.
+    pub heartbeat: HeardHeartbeat,
 }
 
 /// How often a vehicle warns about refused frames at most, s (simulated).
@@ -138,6 +159,7 @@ pub struct VehicleNode {
     due: Vec<u32>,
     last_target: Option<AttitudeTarget>,
     last_heartbeat: Option<(u8, u32, SystemStatus)>,
+    heard_heartbeat: Option<PeerHeartbeat>,
     signing: Option<NodeSigning>,
     /// Simulated time of the call being handled (what a frame sent now is signed with), s.
     clock_s: f64,
@@ -174,10 +196,16 @@ impl VehicleNode {
             due: Vec::new(),
             last_target: None,
             last_heartbeat: None,
+            heard_heartbeat: None,
             signing: None,
             clock_s: now_s,
             offboard_dark: false,
         }
+    }
+
+    /// The last HEARTBEAT this vehicle heard, on either link.
+    pub fn heard_heartbeat(&self) -> Option<PeerHeartbeat> {
+        self.heard_heartbeat
     }
 
     /// Whether the offboard link is dark (an injected MAVLink signal failure).
@@ -270,8 +298,25 @@ impl VehicleNode {
         for frame in &inbound {
             self.stats.frames_in += 1;
             match frame {
-                Inbound::Message { header, message } => self.on_message(now_s, link, from, header, message, out),
+                Inbound::Message { header, message, unknown } => {
+                    if !unknown.is_empty() {
+                        self.stats.lenient_in += 1;
+                        self.note_unknown(header, message, unknown);
+                    }
+                    if let Some(heartbeat) = HeardHeartbeat::of(message, unknown) {
+                        self.stats.heartbeats_in += 1;
+                        self.heard_heartbeat = Some(PeerHeartbeat {
+                            link,
+                            system_id: header.system_id,
+                            component_id: header.component_id,
+                            at_s: now_s,
+                            heartbeat,
+                        });
+                    }
+                    self.on_message(now_s, link, from, header, message, out)
+                }
                 Inbound::UnknownCommand { header, command, target_system, target_component } => {
+                    self.stats.lenient_in += 1;
                     if self.is_for_us(*target_system, *target_component) {
                         let h = self.header(link);
                         let mut bytes = Vec::with_capacity(32);
@@ -286,6 +331,20 @@ impl VehicleNode {
             }
         }
         self.inbound = inbound;
+    }
+
+    /// Say (at debug level) what was heard with values the dialect does not define.
+    fn note_unknown(&self, header: &MavHeader, message: &MavMessage, unknown: &[UnknownValue]) {
+        for u in unknown {
+            tracing::debug!(
+                system = self.system_id,
+                from = header.system_id,
+                message = message.message_name(),
+                enum_type = u.enum_type,
+                raw = u.raw,
+                "a value this dialect does not define, heard leniently"
+            );
+        }
     }
 
     /// Log the refusals since the last warning, at most every [`REFUSAL_WARNING_PERIOD_S`].
@@ -1057,7 +1116,7 @@ mod tests {
         let mut decoded = Vec::new();
         decode_datagram(&out[0].bytes, &mut decoded);
         match decoded.as_slice() {
-            [Inbound::Message { header, message }] => {
+            [Inbound::Message { header, message, .. }] => {
                 assert_eq!((header.system_id, header.component_id), (1, COMPONENT));
                 // frame() sends as system 255, component 190.
                 assert_eq!(**message, ping(123_456_789, 42, 255, 190));
