@@ -543,7 +543,7 @@ fn a_sigkilled_agent_process_leaves_its_vehicle_to_its_failsafe_and_the_others_f
             let Some(k) = killed_at else { continue };
             let since = k.elapsed().as_secs_f64();
             for f in &frames {
-                let Inbound::Message { header, message } = f else { continue };
+                let Inbound::Message { header, message, .. } = f else { continue };
                 if header.system_id != 2 {
                     continue;
                 }

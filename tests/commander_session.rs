@@ -59,7 +59,7 @@ impl Bench {
             frames.clear();
             decode_datagram(&o.bytes, &mut frames);
             for f in &frames {
-                if let Inbound::Message { header, message } = f {
+                if let Inbound::Message { header, message, .. } = f {
                     self.session.on_message(self.now_s, header, message);
                 }
             }

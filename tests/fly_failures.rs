@@ -113,7 +113,7 @@ fn read_tlog(path: &Path) -> BTreeMap<u32, Last> {
     }
     let mut last: BTreeMap<u32, Last> = BTreeMap::new();
     for f in frames {
-        let Inbound::Message { header, message } = f else { continue };
+        let Inbound::Message { header, message, .. } = f else { continue };
         if header.component_id != 1 {
             continue; // the commander's own frames (component 190)
         }
@@ -562,7 +562,7 @@ fn a_sigkilled_commanders_vehicles_fail_safe_and_a_restarted_one_takes_them_over
         let mut attitude = None;
         let mut checked = 0;
         for (_, f) in &frames {
-            let Inbound::Message { header, message } = f else { continue };
+            let Inbound::Message { header, message, .. } = f else { continue };
             match &**message {
                 MavMessage::ATTITUDE_QUATERNION(a) if header.system_id == u32::from(id) => {
                     attitude = Some(nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(

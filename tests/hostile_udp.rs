@@ -12,8 +12,8 @@
 //! vehicle would act on, so without those a vehicle that obeyed everything would pass too (it
 //! did, when tried). A frame that could command the vehicle is addressed to another system id
 //! (2–255: never 0, the broadcast, nor 1, the vehicle) or to system 1's component other than the
-//! autopilot, by rewriting the target of any message that has one after it is parsed (and the
-//! raw target byte of a COMMAND_LONG/INT the dialect cannot parse), so a vehicle that obeys
+//! autopilot, by rewriting the target of any message that has one after it is parsed as the
+//! vehicle parses it (leniently: enum values the dialect lacks kept as drawn), so a vehicle that obeys
 //! only what is addressed to it must ignore every one of them. (Flips go only into the payload and the CRC:
 //! the CRC-16 catches every error of up to 3 bits in a frame of fixed length and id, so no
 //! corrupted setpoint can pass as a real one; a flip in the length or the id would make a
@@ -39,12 +39,11 @@ use std::time::{Duration, Instant};
 use mavlink::dialects::common::*;
 use mavlink::{MavHeader, MavlinkVersion, Message};
 use quadform_sim::link::codec::{decode_datagram, encode_raw, Inbound};
+use quadform_sim::link::lenient::{layout, parse_lenient, Lenient};
 
 /// The altitude the setpoint stream holds, m (NED z = −2).
 const HOLD_Z_M: f32 = -2.0;
 const OFFBOARD_MODE: u32 = 0x0006_0000;
-const COMMAND_INT_ID: u32 = 75;
-const COMMAND_LONG_ID: u32 = 76;
 
 /// splitmix64: small, seeded, good enough to make hostile bytes.
 struct Rng(u64);
@@ -159,33 +158,47 @@ impl Blaster {
         };
         let h = self.rng.header();
         let max = if self.rng.below(4) == 0 { 255 } else { 64 };
-        let mut payload = self.rng.payload(max);
+        let payload = self.rng.payload(max);
         let signature = (version == MavlinkVersion::V2 && self.rng.below(8) == 0).then(|| {
             self.sent.signed += 1;
             let mut s = [0u8; 13];
             s.iter_mut().for_each(|b| *b = self.rng.byte());
             s
         });
-        match MavMessage::parse(version, id, &payload) {
-            Ok(mut m) => {
-                if let Some(t) = m.target_system_id_mut() {
+        self.retargeted(version, id, h, &payload, signature, out);
+    }
+
+    /// The frame of message `id` with `payload`, parsed as the vehicle parses it (leniently: an
+    /// enum value the dialect lacks is heard, an unknown command too), so that whatever the
+    /// vehicle would act on is addressed elsewhere; a payload that does not parse as it is.
+    fn retargeted(
+        &mut self,
+        version: MavlinkVersion,
+        id: u32,
+        h: MavHeader,
+        payload: &[u8],
+        signature: Option<[u8; 13]>,
+        out: &mut Vec<u8>,
+    ) {
+        match parse_lenient(version, id, &payload) {
+            Ok(Lenient { mut message, unknown }) => {
+                if let Some(t) = message.target_system_id_mut() {
                     *t = self.rng.elsewhere();
                     self.sent.parsed_retargeted += 1;
                 }
                 let mut buf = [0u8; 255];
-                let n = m.ser(version, &mut buf);
+                let mut n = message.ser(version, &mut buf);
+                // The numbers the dialect does not define go out as they were drawn.
+                for u in &unknown {
+                    let at = usize::from(u.offset);
+                    if let Some(f) = layout(id).and_then(|l| l.fields.iter().find(|f| f.offset == at)) {
+                        buf[at..at + f.width].copy_from_slice(&u.raw.to_le_bytes()[..f.width]);
+                        n = n.max(at + f.width);
+                    }
+                }
                 raw_frame(version, id, h, &buf[..n], signature, out);
             }
-            Err(_) => {
-                if id == COMMAND_LONG_ID || id == COMMAND_INT_ID {
-                    // Unparseable (an unknown command number): the vehicle still reads its target.
-                    if payload.len() < 31 {
-                        payload.resize(31, 0);
-                    }
-                    payload[30] = self.rng.elsewhere();
-                }
-                raw_frame(version, id, h, &payload, signature, out);
-            }
+            Err(_) => raw_frame(version, id, h, payload, signature, out),
         }
     }
 
@@ -266,13 +279,9 @@ impl Blaster {
                 // Any 24-bit id (almost all unknown), CRC-valid.
                 self.sent.any_id += 1;
                 let id = (self.rng.next() as u32) & 0xff_ffff;
-                let mut payload = self.rng.payload(255);
-                if id == COMMAND_LONG_ID || id == COMMAND_INT_ID {
-                    payload.resize(payload.len().max(31), 0);
-                    payload[30] = self.rng.elsewhere();
-                }
+                let payload = self.rng.payload(255);
                 let h = self.rng.header();
-                raw_frame(MavlinkVersion::V2, id, h, &payload, None, out);
+                self.retargeted(MavlinkVersion::V2, id, h, &payload, None, out);
             }
             5 => {
                 // A valid frame cut short (by at least one byte).
@@ -437,7 +446,7 @@ fn pilot(socket: UdpSocket, vehicle: SocketAddr, shared: Arc<Shared>, deadline: 
         let blasting = shared.blasting.load(Ordering::Relaxed);
         let mut s = lock(&shared);
         for f in &frames {
-            let Inbound::Message { header, message } = f else { continue };
+            let Inbound::Message { header, message, .. } = f else { continue };
             if header.system_id != 1 {
                 continue;
             }

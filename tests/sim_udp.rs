@@ -123,7 +123,7 @@ impl Peer {
                 frames.clear();
                 decode_datagram(&buf[..n], &mut frames);
                 out.extend(frames.drain(..).filter_map(|f| match f {
-                    Inbound::Message { header, message } => Some((from, header, *message)),
+                    Inbound::Message { header, message, .. } => Some((from, header, *message)),
                     Inbound::UnknownCommand { .. } => None,
                 }));
             }
@@ -141,7 +141,7 @@ impl Peer {
                 frames.clear();
                 decode_datagram(&buf[..n], &mut frames);
                 for f in &frames {
-                    if let Inbound::Message { header, message } = f {
+                    if let Inbound::Message { header, message, .. } = f {
                         if let Some(t) = pick(header, message) {
                             return Some(t);
                         }

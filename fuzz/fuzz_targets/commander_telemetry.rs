@@ -21,7 +21,8 @@ use quadform::commander::flight::{CommanderConfig, Stage, Step};
 use quadform::commander::inprocess::{nodes_for, InProcess};
 use quadform::mission::Mission;
 use quadform_fuzz::{datagram, Chunk};
-use quadform_sim::link::codec::{decode_datagram, Inbound};
+use quadform::commander::shell;
+use quadform_sim::link::codec::decode_datagram;
 
 const MISSION: &str = r#"
 [mission]
@@ -114,14 +115,13 @@ fn check(sent: &[(usize, MavMessage)]) {
     }
 }
 
-/// Deliver `bytes` as if they arrived on `peer`'s link at `at_s`.
+/// Deliver `bytes` as if they arrived on `peer`'s link at `at_s` (decoded leniently, handed
+/// over by the shell's own receive step).
 fn deliver(s: &mut InProcess, at_s: f64, peer: usize, bytes: &[u8]) {
     let mut frames = Vec::new();
     decode_datagram(bytes, &mut frames);
     for f in &frames {
-        if let Inbound::Message { header, message } = f {
-            s.commander.on_message(at_s, peer, header, message);
-        }
+        shell::deliver(&mut s.commander, &mut s.unknown_values, at_s, peer, f);
     }
 }
 

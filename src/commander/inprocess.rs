@@ -23,11 +23,13 @@ use mavlink::MavHeader;
 use quadform_sim::autopilot::Autopilot;
 use quadform_sim::link::codec::{decode_admitted, decode_datagram, encode, for_each_frame, Inbound};
 use quadform_sim::link::impair::{Direction, Impairment, LinkImpairment, LinkStats};
+use quadform_sim::link::lenient::UnknownLedger;
 use quadform_sim::link::signing::{Refusals, SecretKey, Signing, UNITS_PER_S};
 use quadform_sim::link::{GeoPoint, LinkKind, Outgoing, VehicleNode};
 use quadform_sim::AttitudeGains;
 
 use super::flight::{Commander, CommanderConfig, Flight, Stage, Step};
+use super::shell::deliver;
 use crate::lockstep::vehicles_for;
 use crate::mission::Mission;
 
@@ -49,6 +51,8 @@ pub struct InProcess {
     pub tick_work_s: Vec<(Stage, f64)>,
     /// What the commander sent at the last tick, to whom.
     pub last_sent: Vec<(usize, mavlink::dialects::common::MavMessage)>,
+    /// Values the commander heard that the dialect does not define, as the shell keeps them.
+    pub unknown_values: UnknownLedger,
     period_s: f64,
     dt_s: f64,
     next_tick_s: f64,
@@ -108,6 +112,7 @@ impl InProcess {
             ever_armed: vec![false; nodes.len()],
             tick_work_s: Vec::new(),
             last_sent: Vec::new(),
+            unknown_values: UnknownLedger::default(),
             nodes,
             now_s: 0.0,
             period_s: 1.0 / m.control_rate_hz,
@@ -225,9 +230,7 @@ impl InProcess {
                     commander.admit(signing.as_mut(), refused, i, signing_now(at_s), frame)
                 });
                 for f in self.frames.drain(..) {
-                    if let Inbound::Message { header, message } = f {
-                        self.commander.on_message(at_s, i, &header, &message);
-                    }
+                    deliver(&mut self.commander, &mut self.unknown_values, at_s, i, &f);
                 }
             }
             self.commands.clear();
@@ -309,6 +312,8 @@ pub struct AgentSwarm {
     pub now_s: f64,
     /// Who hears whom: `hears[a][i]` when agent `a` receives vehicle `i`'s frames.
     pub hears: Vec<Vec<bool>>,
+    /// Values each agent heard that the dialect does not define.
+    pub unknown_values: Vec<UnknownLedger>,
     period_s: f64,
     dt_s: f64,
     next_tick_s: f64,
@@ -340,6 +345,7 @@ impl AgentSwarm {
             nodes,
             now_s: 0.0,
             hears,
+            unknown_values: vec![UnknownLedger::default(); n],
             period_s: 1.0 / m.control_rate_hz,
             dt_s: m.physics_dt_s,
             next_tick_s: 0.0,
@@ -372,13 +378,13 @@ impl AgentSwarm {
                 self.frames.clear();
                 decode_datagram(&bytes, &mut self.frames);
                 for f in self.frames.drain(..) {
-                    if let Inbound::Message { header, message } = f {
-                        for (a, agent) in self.agents.iter_mut().enumerate() {
-                            // Its own agent's heartbeats do not come back to it.
-                            let hears = if a == i { header.component_id == 1 } else { self.hears[a][i] };
-                            if hears && !self.dead[a] {
-                                agent.on_message(at_s, i, &header, &message);
-                            }
+                    let Inbound::Message { header, .. } = &f else { continue };
+                    let from_vehicle = header.component_id == 1;
+                    for (a, agent) in self.agents.iter_mut().enumerate() {
+                        // Its own agent's heartbeats do not come back to it.
+                        let hears = if a == i { from_vehicle } else { self.hears[a][i] };
+                        if hears && !self.dead[a] {
+                            deliver(agent, &mut self.unknown_values[a], at_s, i, &f);
                         }
                     }
                 }

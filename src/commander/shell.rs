@@ -27,6 +27,7 @@ use mavlink::MavHeader;
 use quadform_sim::fleet::{self, FleetOptions};
 use quadform_sim::link::codec::{decode_admitted, encode, Inbound};
 use quadform_sim::link::impair::{LinkImpairment, LinkStats};
+use quadform_sim::link::lenient::UnknownLedger;
 use quadform_sim::link::signing::{RefusalLog, Refusals, SecretKey, Signing};
 use quadform_sim::link::{GeoPoint, PortPlan};
 
@@ -86,6 +87,34 @@ pub struct ShellStats {
     pub dropped: u64,
     /// Frames refused by the signature check (signing on), by kind.
     pub signing_refused: Refusals,
+    /// Values heard that the dialect does not define (a newer MAV_TYPE, MAV_RESULT, …), per
+    /// sender: the frames were handed on with stand-ins, the numbers are kept here.
+    pub unknown_values: UnknownLedger,
+}
+
+/// Hand one decoded frame that arrived from `peer` at `at_s` to `commander`, noting (and, when
+/// new, logging) the values in it that the dialect does not define. The one receive step of the
+/// shell and the in-process runs. A command with an unknown number is not for a commander.
+pub fn deliver<P: Copy + PartialEq + std::fmt::Debug>(
+    commander: &mut Commander<P>,
+    unknown_values: &mut UnknownLedger,
+    at_s: f64,
+    peer: P,
+    frame: &Inbound,
+) {
+    let Inbound::Message { header, message, unknown } = frame else { return };
+    if !unknown.is_empty() && unknown_values.note(header.system_id, message, unknown) {
+        for u in unknown {
+            tracing::info!(
+                system = header.system_id,
+                message = message.message_name(),
+                "{} {} is not in this MAVLink dialect: heard with a stand-in, the number kept",
+                u.enum_type,
+                u.raw
+            );
+        }
+    }
+    commander.on_message(at_s, peer, header, message);
 }
 
 /// A flight and how it ended.
@@ -287,9 +316,7 @@ async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> 
                 commander.admit(signing.as_mut(), refused, peer, now_signing, frame)
             });
             for f in frames.drain(..) {
-                if let Inbound::Message { header, message } = f {
-                    commander.on_message(arrived_s, peer, &header, &message);
-                }
+                deliver(&mut commander, &mut stats.unknown_values, arrived_s, peer, &f);
             }
         }
         if let Some(since) = refusal_log.due(now, stats.signing_refused) {

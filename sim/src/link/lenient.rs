@@ -17,7 +17,7 @@
 //! not only those quadform handles. The parser stops at the first bad field in wire order, so
 //! the field to rewrite is the first one of the named enum type that holds the reported value.
 
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 use std::sync::OnceLock;
 
 use mavlink::dialects::common::MavMissionResult;
@@ -173,6 +173,66 @@ pub fn parse_lenient(version: MavlinkVersion, id: u32, payload: &[u8]) -> Result
         }
     }
     Err(error)
+}
+
+/// How many (sender, message, enum) keys an [`UnknownLedger`] keeps at most: forged senders
+/// cannot make it grow without bound.
+pub const LEDGER_KEYS: usize = 256;
+
+/// The values a receiver heard that the dialect does not define: per sender system id,
+/// message and enum type, the last number and how many frames carried one. What lets a log or
+/// a test say "vehicle 3 sends MAV_TYPE 250" although the message handed on says GENERIC.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct UnknownLedger {
+    entries: BTreeMap<(u32, &'static str, &'static str), HeardUnknown>,
+}
+
+/// One key of an [`UnknownLedger`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct HeardUnknown {
+    /// The last number heard.
+    pub raw: u32,
+    /// How many frames carried an unknown value in this field.
+    pub frames: u64,
+}
+
+impl UnknownLedger {
+    /// Note `unknown`, heard from `system_id` in `message`. True when something is new: a key
+    /// not seen before, or another number in it (worth a log line; a flood is not).
+    pub fn note(&mut self, system_id: u32, message: &MavMessage, unknown: &[UnknownValue]) -> bool {
+        let mut new = false;
+        for u in unknown {
+            let key = (system_id, message.message_name(), u.enum_type);
+            match self.entries.get_mut(&key) {
+                Some(e) => {
+                    new |= e.raw != u.raw;
+                    (e.raw, e.frames) = (u.raw, e.frames + 1);
+                }
+                None if self.entries.len() < LEDGER_KEYS => {
+                    self.entries.insert(key, HeardUnknown { raw: u.raw, frames: 1 });
+                    new = true;
+                }
+                None => {}
+            }
+        }
+        new
+    }
+
+    /// The last unknown number `system_id` sent in field `enum_type` of message `message`
+    /// ("HEARTBEAT", "MavType").
+    pub fn get(&self, system_id: u32, message: &str, enum_type: &str) -> Option<HeardUnknown> {
+        self.entries.iter().find(|((s, m, e), _)| *s == system_id && *m == message && *e == enum_type).map(|(_, h)| *h)
+    }
+
+    /// Every key: (system id, message, enum type) and what was heard.
+    pub fn iter(&self) -> impl Iterator<Item = ((u32, &'static str, &'static str), HeardUnknown)> + '_ {
+        self.entries.iter().map(|(k, v)| (*k, *v))
+    }
+
+    /// Whether nothing unknown was heard.
+    pub fn is_empty(&self) -> bool {
+        self.entries.is_empty()
+    }
 }
 
 /// A HEARTBEAT as it arrived: its numbers, the unknown ones too.
@@ -362,44 +422,46 @@ mod tests {
     }
 
     /// Random payloads (random length up to the whole payload, random bytes) of the messages
-    /// `ids`: the fraction the crate's parser drops, and the fraction the lenient parse drops.
-    fn drop_fractions(ids: &[u32], frames_per_id: usize, seed: u64) -> (f64, f64) {
+    /// `ids`: the fractions dropped by the crate's parser alone, by quadform's decoder before
+    /// the lenient parse (the crate's parser, and any COMMAND_LONG/INT that failed taken for an
+    /// unknown command), and by the lenient parse.
+    fn drop_fractions(ids: &[u32], frames_per_id: usize, seed: u64) -> [f64; 3] {
         let mut rng = SplitMix64::new(seed);
-        let (mut before, mut after, mut total) = (0usize, 0usize, 0usize);
+        let (mut crate_alone, mut before, mut after, mut total) = (0usize, 0usize, 0usize, 0usize);
         for &id in ids {
             let Some(l) = layout(id) else { continue };
             for _ in 0..frames_per_id {
                 let len = 1 + (rng.next_u64() as usize) % l.default.len().max(1);
                 let p: Vec<u8> = (0..len).map(|_| rng.next_u64() as u8).collect();
                 total += 1;
-                before += usize::from(MavMessage::parse(MavlinkVersion::V2, id, &p).is_err());
+                let failed = MavMessage::parse(MavlinkVersion::V2, id, &p).is_err();
+                crate_alone += usize::from(failed);
+                before += usize::from(failed && id != 75 && id != 76);
                 after += usize::from(parse_lenient(MavlinkVersion::V2, id, &p).is_err());
             }
         }
-        (before as f64 / total as f64, after as f64 / total as f64)
+        [crate_alone, before, after].map(|n| n as f64 / total as f64 * 100.0)
     }
 
     /// The figures of docs/reliability.md:
-    /// `cargo test -p quadform-sim --lib lenient::tests::random_frames -- --nocapture`.
+    /// `cargo test -p quadform-sim --lib random_frames -- --nocapture`.
     #[test]
     fn random_frames_of_the_dialect_are_no_longer_dropped_for_their_enums() {
         let all = ids();
-        let (before, after) = drop_fractions(&all, 1000, 7);
+        let [c, b, a] = drop_fractions(&all, 1000, 7);
         println!(
-            "all {} messages of the dialect, 1000 random payloads each: dropped {:.2} % before, {:.4} % after",
-            all.len(),
-            before * 100.0,
-            after * 100.0
+            "all {} messages of the dialect, 1,000 random payloads each: dropped by the crate's parser {c:.2} %, \
+             by quadform's decoder before {b:.2} %, now {a:.4} %",
+            all.len()
         );
-        let (hb, ha) = drop_fractions(&HANDLED, 10_000, 8);
+        let [hc, hb, ha] = drop_fractions(&HANDLED, 10_000, 8);
         println!(
-            "the {} messages quadform handles, 10,000 each: dropped {:.2} % before, {:.4} % after",
-            HANDLED.len(),
-            hb * 100.0,
-            ha * 100.0
+            "the {} messages quadform handles, 10,000 each: dropped by the crate's parser {hc:.2} %, \
+             by quadform's decoder before {hb:.2} %, now {ha:.4} %",
+            HANDLED.len()
         );
-        assert!(before > 0.1 && hb > 0.1, "the crate drops many: {before} {hb}");
-        assert_eq!((after, ha), (0.0, 0.0));
+        assert!(b > 5.0 && hb > 5.0, "many were dropped: {b} {hb}");
+        assert_eq!((a, ha), (0.0, 0.0));
     }
 
     proptest! {

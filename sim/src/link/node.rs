@@ -1179,4 +1179,103 @@ mod tests {
         plain.telemetry(1.0, &mut out);
         assert!(!out.is_empty() && out.iter().all(|o| o.bytes[2] == 0));
     }
+
+    /// `m`'s frame from `from` (system, component), its payload whole and byte `at` set to
+    /// `value`, the CRC made good: what a newer ground station or autopilot sends.
+    fn patched(m: &MavMessage, from: (u32, u8), at: usize, value: &[u8]) -> Vec<u8> {
+        let mut p = [0u8; 255];
+        let n = m.ser(mavlink::MavlinkVersion::V1, &mut p);
+        p[at..at + value.len()].copy_from_slice(value);
+        let mut b = Vec::new();
+        let h = MavHeader { system_id: from.0, component_id: from.1, sequence: 0 };
+        crate::link::codec::encode_raw(mavlink::MavlinkVersion::V2, h, m.message_id(), &p[..n], 0, &mut b);
+        b
+    }
+
+    fn gcs_heartbeat() -> MavMessage {
+        MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: 0,
+            mavtype: MavType::MAV_TYPE_GCS,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+            base_mode: MavModeFlag::empty(),
+            system_status: MavState::MAV_STATE_ACTIVE,
+            mavlink_version: 3,
+        })
+    }
+
+    #[test]
+    fn five_hundred_heartbeats_with_mav_type_250_all_reach_the_vehicle() {
+        // MAV_TYPE 250: not in this dialect (HEARTBEAT byte 4). The crate alone drops it.
+        let frame = patched(&gcs_heartbeat(), (255, 190), 4, &[250]);
+        let mut reader = mavlink::MavlinkReader::new(&frame[..]);
+        let raw = reader.read_any_raw_message::<MavMessage>().unwrap_or_else(|e| panic!("{e:?}"));
+        assert!(MavMessage::parse(raw.version(), raw.message_id(), raw.payload()).is_err());
+        let mut n = node();
+        let mut out = Vec::new();
+        for k in 0..500 {
+            n.on_datagram(f64::from(k) * 0.01, LinkKind::Gcs, gcs(), &frame, &mut out);
+            let heard = n.heard_heartbeat().unwrap_or_else(|| panic!("heartbeat {k} not heard"));
+            assert_eq!((heard.at_s, heard.heartbeat.mavtype), (f64::from(k) * 0.01, 250));
+        }
+        assert_eq!((n.stats.frames_in, n.stats.heartbeats_in, n.stats.lenient_in, n.stats.dropped_in), (500, 500, 500, 0));
+        let heard = n.heard_heartbeat().unwrap_or_else(|| panic!("none"));
+        assert_eq!((heard.link, heard.system_id, heard.component_id), (LinkKind::Gcs, 255, 190));
+        assert_eq!(heard.heartbeat.autopilot, MavAutopilot::MAV_AUTOPILOT_INVALID as u8);
+        assert_eq!(n.peer(LinkKind::Gcs), Some(gcs()), "its sender is a peer of the link: it gets the telemetry");
+    }
+
+    #[test]
+    fn a_command_with_an_unknown_number_is_answered_unsupported_with_that_number() {
+        for (int, id) in [(false, 76u32), (true, 75)] {
+            let command = if int {
+                MavMessage::COMMAND_INT(COMMAND_INT_DATA {
+                    command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+                    param1: 1.0,
+                    target_system: 1,
+                    target_component: 1,
+                    ..COMMAND_INT_DATA::default()
+                })
+            } else {
+                command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 21196.0, 0.0])
+            };
+            assert_eq!(command.message_id(), id);
+            // The command number (u16 at 28 in both) set to 31999, which the dialect lacks.
+            let frame = patched(&command, (255, 190), 28, &31999u16.to_le_bytes());
+            let mut n = node();
+            let mut out = Vec::new();
+            n.on_datagram(0.0, LinkKind::Offboard, gcs(), &frame, &mut out);
+            assert!(!n.autopilot.armed(), "not taken for the command it stands in for");
+            let mut back = Vec::new();
+            for o in &out {
+                decode_datagram(&o.bytes, &mut back);
+            }
+            match back.as_slice() {
+                [Inbound::Message { message, unknown, .. }] => {
+                    assert!(
+                        matches!(**message, MavMessage::COMMAND_ACK(ref a) if a.result == MavResult::MAV_RESULT_UNSUPPORTED),
+                        "{message:?}"
+                    );
+                    assert_eq!(crate::link::lenient::raw_of(unknown, "MavCmd"), Some(31999), "the number it came with");
+                }
+                other => panic!("{other:?}"),
+            }
+            assert_eq!((n.stats.frames_in, n.stats.lenient_in), (1, 1));
+        }
+    }
+
+    #[test]
+    fn a_frame_with_an_unknown_value_is_still_refused_unsigned_by_a_signing_vehicle() {
+        let key = SecretKey::new([5; 32]);
+        let mut n = node().with_signing(key.clone(), 1_000_000);
+        let frame = patched(&gcs_heartbeat(), (255, 190), 4, &[250]);
+        let mut out = Vec::new();
+        n.on_datagram(0.0, LinkKind::Gcs, gcs(), &frame, &mut out);
+        assert_eq!((n.stats.refused.unsigned, n.stats.frames_in), (1, 0));
+        assert_eq!(n.heard_heartbeat(), None);
+        // Signed with the key: checked on its raw bytes, then heard leniently.
+        let mut signed = frame.clone();
+        assert!(Signing::new(key, 0).sign(1_000_000, &mut signed, 0));
+        n.on_datagram(0.5, LinkKind::Gcs, gcs(), &signed, &mut out);
+        assert_eq!(n.heard_heartbeat().map(|h| h.heartbeat.mavtype), Some(250));
+    }
 }

@@ -33,7 +33,7 @@ fn heartbeats_from(bytes: &[u8]) -> Vec<u32> {
     decode_datagram(bytes, &mut out);
     out.iter()
         .filter_map(|f| match f {
-            Inbound::Message { header, message } if matches!(**message, MavMessage::HEARTBEAT(_)) => {
+            Inbound::Message { header, message, .. } if matches!(**message, MavMessage::HEARTBEAT(_)) => {
                 Some(header.system_id)
             }
             _ => None,
