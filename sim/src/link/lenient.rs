@@ -203,12 +203,13 @@ impl UnknownLedger {
         let mut new = false;
         for u in unknown {
             let key = (system_id, message.message_name(), u.enum_type);
+            let room = self.entries.len() < LEDGER_KEYS;
             match self.entries.get_mut(&key) {
                 Some(e) => {
                     new |= e.raw != u.raw;
                     (e.raw, e.frames) = (u.raw, e.frames + 1);
                 }
-                None if self.entries.len() < LEDGER_KEYS => {
+                None if room => {
                     self.entries.insert(key, HeardUnknown { raw: u.raw, frames: 1 });
                     new = true;
                 }

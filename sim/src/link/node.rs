@@ -1217,7 +1217,10 @@ mod tests {
             let heard = n.heard_heartbeat().unwrap_or_else(|| panic!("heartbeat {k} not heard"));
             assert_eq!((heard.at_s, heard.heartbeat.mavtype), (f64::from(k) * 0.01, 250));
         }
-        assert_eq!((n.stats.frames_in, n.stats.heartbeats_in, n.stats.lenient_in, n.stats.dropped_in), (500, 500, 500, 0));
+        assert_eq!(
+            (n.stats.frames_in, n.stats.heartbeats_in, n.stats.lenient_in, n.stats.dropped_in),
+            (500, 500, 500, 0)
+        );
         let heard = n.heard_heartbeat().unwrap_or_else(|| panic!("none"));
         assert_eq!((heard.link, heard.system_id, heard.component_id), (LinkKind::Gcs, 255, 190));
         assert_eq!(heard.heartbeat.autopilot, MavAutopilot::MAV_AUTOPILOT_INVALID as u8);
