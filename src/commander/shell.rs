@@ -23,7 +23,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use mavlink::MavHeader;
+use mavlink::{MavHeader, Message};
 use quadform_sim::fleet::{self, FleetOptions};
 use quadform_sim::link::codec::{decode_admitted, encode, Inbound};
 use quadform_sim::link::impair::{LinkImpairment, LinkStats};
