@@ -180,7 +180,7 @@ impl Blaster {
         signature: Option<[u8; 13]>,
         out: &mut Vec<u8>,
     ) {
-        match parse_lenient(version, id, &payload) {
+        match parse_lenient(version, id, payload) {
             Ok(Lenient { mut message, unknown }) => {
                 if let Some(t) = message.target_system_id_mut() {
                     *t = self.rng.elsewhere();
