@@ -21,6 +21,12 @@
 //! The timestamp is simulated time plus an epoch the shell reads from the wall clock once, so
 //! it stays monotonic at any speed factor. Without a key nothing changes, byte for byte.
 //!
+//! Enum values the dialect does not define (a newer ground station's MAV_TYPE, a command
+//! number added after this dialect) do not make a frame unheard: the codec parses it leniently
+//! after the signature check, and the node acts on the message with a neutral stand-in while
+//! the number is kept ([`NodeStats::lenient_in`], [`VehicleNode::heard_heartbeat`]); an unknown
+//! command is answered UNSUPPORTED carrying its own number.
+//!
 //! Failure injection (PX4's `failure mavlink_signal off`, MAVSDK's failure plugin): with
 //! `SYS_FAILURE_EN = 1`, MAV_CMD_INJECT_FAILURE with unit FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL
 //! and type OFF takes the **offboard link** dark both ways — nothing is sent on it, everything
