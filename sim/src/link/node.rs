@@ -21,6 +21,12 @@
 //! The timestamp is simulated time plus an epoch the shell reads from the wall clock once, so
 //! it stays monotonic at any speed factor. Without a key nothing changes, byte for byte.
 //!
+//! Enum values the dialect does not define (a newer ground station's MAV_TYPE, a command
+//! number added after this dialect) do not make a frame unheard: the codec parses it leniently
+//! after the signature check, and the node acts on the message with a neutral stand-in while
+//! the number is kept ([`NodeStats::lenient_in`], [`VehicleNode::heard_heartbeat`]); an unknown
+//! command is answered UNSUPPORTED carrying its own number.
+//!
 //! Failure injection (PX4's `failure mavlink_signal off`, MAVSDK's failure plugin): with
 //! `SYS_FAILURE_EN = 1`, MAV_CMD_INJECT_FAILURE with unit FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL
 //! and type OFF takes the **offboard link** dark both ways — nothing is sent on it, everything
@@ -34,6 +40,7 @@ use mavlink::dialects::common::*;
 use mavlink::{MavHeader, Message};
 
 use super::codec::{decode_admitted, encode, encode_command_ack_raw, Inbound};
+use super::lenient::{HeardHeartbeat, UnknownValue};
 use super::signing::{RefusalLog, Refusals, SecretKey, Signing, Verdict, UNITS_PER_S};
 use super::telemetry::{ids, IntervalError, LinkKind, Telemetry};
 use crate::autopilot::{AttitudeTarget, Autopilot, CommandOutcome, LandedState, ParamValue, Severity, SystemStatus};
@@ -99,6 +106,26 @@ pub struct NodeStats {
     pub refused: Refusals,
     /// Datagrams dropped on the offboard link while it was dark (failure injection).
     pub dark_in: u64,
+    /// Frames heard only thanks to the lenient decode: an enum value the dialect does not
+    /// define (counted in `frames_in` too; a command with an unknown number as well).
+    pub lenient_in: u64,
+    /// HEARTBEATs heard (from a ground station, a commander, another vehicle).
+    pub heartbeats_in: u64,
+}
+
+/// The last HEARTBEAT a vehicle heard: from whom, when, and its numbers as sent.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PeerHeartbeat {
+    /// The link it came in on.
+    pub link: LinkKind,
+    /// Its sender's system id.
+    pub system_id: u32,
+    /// Its sender's component id.
+    pub component_id: u8,
+    /// Simulated time it arrived, s.
+    pub at_s: f64,
+    /// Its numbers, the ones the dialect does not define too.
+    pub heartbeat: HeardHeartbeat,
 }
 
 /// How often a vehicle warns about refused frames at most, s (simulated).
@@ -138,6 +165,7 @@ pub struct VehicleNode {
     due: Vec<u32>,
     last_target: Option<AttitudeTarget>,
     last_heartbeat: Option<(u8, u32, SystemStatus)>,
+    heard_heartbeat: Option<PeerHeartbeat>,
     signing: Option<NodeSigning>,
     /// Simulated time of the call being handled (what a frame sent now is signed with), s.
     clock_s: f64,
@@ -174,10 +202,16 @@ impl VehicleNode {
             due: Vec::new(),
             last_target: None,
             last_heartbeat: None,
+            heard_heartbeat: None,
             signing: None,
             clock_s: now_s,
             offboard_dark: false,
         }
+    }
+
+    /// The last HEARTBEAT this vehicle heard, on either link.
+    pub fn heard_heartbeat(&self) -> Option<PeerHeartbeat> {
+        self.heard_heartbeat
     }
 
     /// Whether the offboard link is dark (an injected MAVLink signal failure).
@@ -270,8 +304,25 @@ impl VehicleNode {
         for frame in &inbound {
             self.stats.frames_in += 1;
             match frame {
-                Inbound::Message { header, message } => self.on_message(now_s, link, from, header, message, out),
+                Inbound::Message { header, message, unknown } => {
+                    if !unknown.is_empty() {
+                        self.stats.lenient_in += 1;
+                        self.note_unknown(header, message, unknown);
+                    }
+                    if let Some(heartbeat) = HeardHeartbeat::of(message, unknown) {
+                        self.stats.heartbeats_in += 1;
+                        self.heard_heartbeat = Some(PeerHeartbeat {
+                            link,
+                            system_id: header.system_id,
+                            component_id: header.component_id,
+                            at_s: now_s,
+                            heartbeat,
+                        });
+                    }
+                    self.on_message(now_s, link, from, header, message, out)
+                }
                 Inbound::UnknownCommand { header, command, target_system, target_component } => {
+                    self.stats.lenient_in += 1;
                     if self.is_for_us(*target_system, *target_component) {
                         let h = self.header(link);
                         let mut bytes = Vec::with_capacity(32);
@@ -286,6 +337,20 @@ impl VehicleNode {
             }
         }
         self.inbound = inbound;
+    }
+
+    /// Say (at debug level) what was heard with values the dialect does not define.
+    fn note_unknown(&self, header: &MavHeader, message: &MavMessage, unknown: &[UnknownValue]) {
+        for u in unknown {
+            tracing::debug!(
+                system = self.system_id,
+                from = header.system_id,
+                message = message.message_name(),
+                enum_type = u.enum_type,
+                raw = u.raw,
+                "a value this dialect does not define, heard leniently"
+            );
+        }
     }
 
     /// Log the refusals since the last warning, at most every [`REFUSAL_WARNING_PERIOD_S`].
@@ -1057,7 +1122,7 @@ mod tests {
         let mut decoded = Vec::new();
         decode_datagram(&out[0].bytes, &mut decoded);
         match decoded.as_slice() {
-            [Inbound::Message { header, message }] => {
+            [Inbound::Message { header, message, .. }] => {
                 assert_eq!((header.system_id, header.component_id), (1, COMPONENT));
                 // frame() sends as system 255, component 190.
                 assert_eq!(**message, ping(123_456_789, 42, 255, 190));
@@ -1119,5 +1184,107 @@ mod tests {
         let mut out = Vec::new();
         plain.telemetry(1.0, &mut out);
         assert!(!out.is_empty() && out.iter().all(|o| o.bytes[2] == 0));
+    }
+
+    /// `m`'s frame from `from` (system, component), its payload whole and byte `at` set to
+    /// `value`, the CRC made good: what a newer ground station or autopilot sends.
+    fn patched(m: &MavMessage, from: (u32, u8), at: usize, value: &[u8]) -> Vec<u8> {
+        let mut p = [0u8; 255];
+        let n = m.ser(mavlink::MavlinkVersion::V1, &mut p);
+        p[at..at + value.len()].copy_from_slice(value);
+        let mut b = Vec::new();
+        let h = MavHeader { system_id: from.0, component_id: from.1, sequence: 0 };
+        crate::link::codec::encode_raw(mavlink::MavlinkVersion::V2, h, m.message_id(), &p[..n], 0, &mut b);
+        b
+    }
+
+    fn gcs_heartbeat() -> MavMessage {
+        MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: 0,
+            mavtype: MavType::MAV_TYPE_GCS,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+            base_mode: MavModeFlag::empty(),
+            system_status: MavState::MAV_STATE_ACTIVE,
+            mavlink_version: 3,
+        })
+    }
+
+    #[test]
+    fn five_hundred_heartbeats_with_mav_type_250_all_reach_the_vehicle() {
+        // MAV_TYPE 250: not in this dialect (HEARTBEAT byte 4). The crate alone drops it.
+        let frame = patched(&gcs_heartbeat(), (255, 190), 4, &[250]);
+        let mut reader = mavlink::MavlinkReader::new(&frame[..]);
+        let raw = reader.read_any_raw_message::<MavMessage>().unwrap_or_else(|e| panic!("{e:?}"));
+        assert!(MavMessage::parse(raw.version(), raw.message_id(), raw.payload()).is_err());
+        let mut n = node();
+        let mut out = Vec::new();
+        for k in 0..500 {
+            n.on_datagram(f64::from(k) * 0.01, LinkKind::Gcs, gcs(), &frame, &mut out);
+            let heard = n.heard_heartbeat().unwrap_or_else(|| panic!("heartbeat {k} not heard"));
+            assert_eq!((heard.at_s, heard.heartbeat.mavtype), (f64::from(k) * 0.01, 250));
+        }
+        assert_eq!(
+            (n.stats.frames_in, n.stats.heartbeats_in, n.stats.lenient_in, n.stats.dropped_in),
+            (500, 500, 500, 0)
+        );
+        let heard = n.heard_heartbeat().unwrap_or_else(|| panic!("none"));
+        assert_eq!((heard.link, heard.system_id, heard.component_id), (LinkKind::Gcs, 255, 190));
+        assert_eq!(heard.heartbeat.autopilot, MavAutopilot::MAV_AUTOPILOT_INVALID as u8);
+        assert_eq!(n.peer(LinkKind::Gcs), Some(gcs()), "its sender is a peer of the link: it gets the telemetry");
+    }
+
+    #[test]
+    fn a_command_with_an_unknown_number_is_answered_unsupported_with_that_number() {
+        for (int, id) in [(false, 76u32), (true, 75)] {
+            let command = if int {
+                MavMessage::COMMAND_INT(COMMAND_INT_DATA {
+                    command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+                    param1: 1.0,
+                    target_system: 1,
+                    target_component: 1,
+                    ..COMMAND_INT_DATA::default()
+                })
+            } else {
+                command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 21196.0, 0.0])
+            };
+            assert_eq!(command.message_id(), id);
+            // The command number (u16 at 28 in both) set to 31999, which the dialect lacks.
+            let frame = patched(&command, (255, 190), 28, &31999u16.to_le_bytes());
+            let mut n = node();
+            let mut out = Vec::new();
+            n.on_datagram(0.0, LinkKind::Offboard, gcs(), &frame, &mut out);
+            assert!(!n.autopilot.armed(), "not taken for the command it stands in for");
+            let mut back = Vec::new();
+            for o in &out {
+                decode_datagram(&o.bytes, &mut back);
+            }
+            match back.as_slice() {
+                [Inbound::Message { message, unknown, .. }] => {
+                    assert!(
+                        matches!(**message, MavMessage::COMMAND_ACK(ref a) if a.result == MavResult::MAV_RESULT_UNSUPPORTED),
+                        "{message:?}"
+                    );
+                    assert_eq!(crate::link::lenient::raw_of(unknown, "MavCmd"), Some(31999), "the number it came with");
+                }
+                other => panic!("{other:?}"),
+            }
+            assert_eq!((n.stats.frames_in, n.stats.lenient_in), (1, 1));
+        }
+    }
+
+    #[test]
+    fn a_frame_with_an_unknown_value_is_still_refused_unsigned_by_a_signing_vehicle() {
+        let key = SecretKey::new([5; 32]);
+        let mut n = node().with_signing(key.clone(), 1_000_000);
+        let frame = patched(&gcs_heartbeat(), (255, 190), 4, &[250]);
+        let mut out = Vec::new();
+        n.on_datagram(0.0, LinkKind::Gcs, gcs(), &frame, &mut out);
+        assert_eq!((n.stats.refused.unsigned, n.stats.frames_in), (1, 0));
+        assert_eq!(n.heard_heartbeat(), None);
+        // Signed with the key: checked on its raw bytes, then heard leniently.
+        let mut signed = frame.clone();
+        assert!(Signing::new(key, 0).sign(1_000_000, &mut signed, 0));
+        n.on_datagram(0.5, LinkKind::Gcs, gcs(), &signed, &mut out);
+        assert_eq!(n.heard_heartbeat().map(|h| h.heartbeat.mavtype), Some(250));
     }
 }
