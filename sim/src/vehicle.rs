@@ -9,14 +9,26 @@
 //! reports ([`Vehicle::reported_state`]) is its state through its sensors ([`crate::sensors`]):
 //! the true state unless the sensors are noisy. Because the controller's rate does not follow the physics step,
 //! halving the step changes only the integration, which is how its accuracy is tested.
+//!
+//! The attitude controller is the vehicle's flight stack's ([`crate::stack`]): quadform's own
+//! law by default ([`Vehicle::new`]), or PX4's or ArduPilot's inner loop
+//! ([`Vehicle::with_stack`]), which track an [`InnerCommand`] — an attitude or body rates and a
+//! collective — instead of the newtons-and-feed-forward [`AttitudeSetpoint`]. Both kinds of
+//! command reach every stack: a setpoint becomes an attitude command, and an inner command on
+//! the quadform stack becomes a setpoint; the quadform path itself is unchanged.
 
 use nalgebra::{UnitQuaternion, Vector3};
 
 use crate::attitude::{AttitudeError, AttitudeGains, AttitudeLaw};
+use crate::autopilot::offboard::AttitudeTarget;
 use crate::dynamics::{step_rk4, Wrench};
 use crate::profile::{Airframe, Profile};
 use crate::sensors::Sensors;
 use crate::setpoint::AttitudeSetpoint;
+use crate::stack::{
+    ArduPilotGains, ArduPilotInnerLoop, Collective, Feedforward, FlightStack, InnerCommand, InnerLoop, Px4Gains,
+    Px4InnerLoop, TargetEffect,
+};
 use crate::state::RigidBodyState;
 use crate::wind::Wind;
 
@@ -57,6 +69,13 @@ pub struct Vehicle {
     pub wind: Wind,
     /// Its sensors (exact unless set).
     pub sensors: Sensors,
+    /// The flight stack's inner loop ([`InnerLoop::Quadform`]: [`Self::law`]).
+    pub inner: InnerLoop,
+    /// What a PX4 or ArduPilot inner loop tracks (held between commands; on the quadform stack
+    /// [`Self::setpoint`] is what is tracked).
+    pub inner_command: InnerCommand,
+    /// Quadform stack given body rates (attitude ignored): the setpoint's attitude turns at them.
+    quadform_rates_radps: Option<Vector3<f64>>,
     /// Physics steps taken (what the sensor noise is drawn for).
     steps: u64,
     /// `(dt, 1 − e^(−dt/τ))`: the motor-lag factor for the last step size, kept to avoid an
@@ -92,6 +111,9 @@ impl Vehicle {
             attitude_error: AttitudeError { eta: 1.0, z3: Vector3::zeros(), z4: Vector3::zeros(), lyapunov: 0.0 },
             wind: Wind::default(),
             sensors: Sensors::default(),
+            inner: InnerLoop::Quadform,
+            inner_command: InnerCommand::level(Collective::Newtons(thrust)),
+            quadform_rates_radps: None,
             steps: 0,
             lag_alpha: (0.0, 1.0),
             torque_cmd: Vector3::zeros(),
@@ -99,6 +121,140 @@ impl Vehicle {
         };
         v.resolve_contact();
         v
+    }
+
+    /// The same vehicle flying `stack`'s inner loop with that stack's default parameters
+    /// ([`FlightStack::Quadform`]: unchanged). The held command becomes level at the weight.
+    pub fn with_stack(self, stack: FlightStack) -> Self {
+        let inner = InnerLoop::new(stack, &self.airframe, &self.profile);
+        self.with_inner_loop(inner)
+    }
+
+    /// The same vehicle flying PX4's inner loop with `gains`.
+    pub fn with_px4(self, gains: Px4Gains) -> Self {
+        let l = Px4InnerLoop::new(gains, &self.airframe, &self.profile);
+        self.with_inner_loop(InnerLoop::Px4(Box::new(l)))
+    }
+
+    /// The same vehicle flying ArduCopter's inner loop with `gains`.
+    pub fn with_ardupilot(self, gains: ArduPilotGains) -> Self {
+        let l = ArduPilotInnerLoop::new(gains, &self.airframe, &self.profile);
+        self.with_inner_loop(InnerLoop::ArduPilot(Box::new(l)))
+    }
+
+    /// The same vehicle flying `inner`.
+    pub fn with_inner_loop(mut self, inner: InnerLoop) -> Self {
+        self.inner = inner;
+        self.quadform_rates_radps = None;
+        let setpoint = self.setpoint;
+        self.command(setpoint);
+        self
+    }
+
+    /// The flight stack it flies.
+    pub fn stack(&self) -> FlightStack {
+        self.inner.stack()
+    }
+
+    /// The normalised collective its stack needs to hold its weight (PX4's ideal
+    /// `MPC_THR_HOVER`, ArduPilot's learned `MOT_THST_HOVER`); `None` on the quadform stack,
+    /// whose normalisation is the autopilot's `MPC_THR_HOVER`.
+    pub fn hover_throttle(&self) -> Option<f64> {
+        self.inner.hover_throttle(self.airframe.weight_n())
+    }
+
+    /// What its stack does with the valid `SET_ATTITUDE_TARGET` `target`, the quadform stack
+    /// normalising thrust with `hover_throttle` (see [`InnerLoop::command_from_target`]).
+    pub fn command_from_target(&self, target: &AttitudeTarget, hover_throttle: f64) -> TargetEffect {
+        let thrust_max_n = if self.profile.thrust_max_n > 0.0 { self.profile.thrust_max_n } else { f64::INFINITY };
+        let rate_max = self.profile.body_rate_max_radps.map(|r| {
+            if r.is_finite() && r > 0.0 {
+                r
+            } else {
+                crate::autopilot::OFFBOARD_RATE_MAX_RADPS
+            }
+        });
+        self.inner.command_from_target(target, self.airframe.weight_n(), hover_throttle, thrust_max_n, &rate_max)
+    }
+
+    /// Track a commander's `setpoint` the way it would arrive over MAVLink: on the quadform
+    /// stack exactly [`Self::command`] (lockstep's path, unchanged); on PX4 and ArduPilot as
+    /// the `SET_ATTITUDE_TARGET` a commander sends (f32 fields, nothing ignored, thrust
+    /// normalised linearly `T / W · hover_throttle` and clamped to [0, 1], as
+    /// `commander::wire` does) through the stack's own rules. Returns whether it was applied.
+    pub fn command_over_wire(&mut self, setpoint: &AttitudeSetpoint, hover_throttle: f64) -> bool {
+        if matches!(self.inner, InnerLoop::Quadform) {
+            return self.command(*setpoint);
+        }
+        let weight = self.airframe.weight_n();
+        if !setpoint.is_valid() || !(hover_throttle > 0.0 && hover_throttle <= 1.0) || !(weight > 0.0) {
+            return false;
+        }
+        let q = setpoint.attitude;
+        let w = setpoint.body_rate_radps;
+        let target = AttitudeTarget {
+            q_wxyz: [q.w as f32, q.i as f32, q.j as f32, q.k as f32],
+            body_rate_radps: [w.x as f32, w.y as f32, w.z as f32],
+            thrust_norm: (setpoint.thrust_n / weight * hover_throttle).clamp(0.0, 1.0) as f32,
+            type_mask: 0,
+        };
+        if target.validate().is_err() {
+            return false;
+        }
+        match self.command_from_target(&target, hover_throttle) {
+            TargetEffect::Track(c) => self.command_inner(c),
+            TargetEffect::Ignore | TargetEffect::Stop => false,
+        }
+    }
+
+    /// Track the inner command `command` from now on. An invalid one (NaN/inf, negative
+    /// newtons) is refused and the previous one kept; returns whether it was applied. On the
+    /// quadform stack it becomes the setpoint: the attitude with its body-rate feed-forward
+    /// (a world yaw rate as body rates), thrust in newtons, a normalised thrust as that fraction
+    /// of the stack's thrust limit (`stack::thrust_max_n`), a climb rate as the weight; body
+    /// rates turn the held attitude, as an offboard rate setpoint does today.
+    pub fn command_inner(&mut self, command: InnerCommand) -> bool {
+        if !command.is_valid() {
+            return false;
+        }
+        if matches!(self.inner, InnerLoop::Quadform) {
+            let thrust_n = match command.thrust() {
+                Collective::Newtons(t) => t,
+                Collective::Normalised(u) => {
+                    u.clamp(0.0, 1.0) * crate::stack::thrust_max_n(&self.airframe, &self.profile)
+                }
+                Collective::ClimbRateUp(_) => self.airframe.weight_n(),
+            };
+            let setpoint = match command {
+                InnerCommand::Attitude { attitude, feedforward, .. } => {
+                    self.quadform_rates_radps = None;
+                    let body_rate_radps = match feedforward {
+                        Feedforward::None => Vector3::zeros(),
+                        Feedforward::BodyRates(w) => w,
+                        Feedforward::WorldYawRate(r) => attitude.inverse() * Vector3::z() * r,
+                    };
+                    AttitudeSetpoint { attitude, body_rate_radps, thrust_n }
+                }
+                InnerCommand::BodyRate { body_rate_radps, .. } => {
+                    let w = Vector3::from(body_rate_radps.map(|r| r.unwrap_or(0.0)));
+                    self.quadform_rates_radps = Some(w);
+                    AttitudeSetpoint { body_rate_radps: w, thrust_n, ..self.setpoint }
+                }
+            };
+            let applied = self.command_setpoint(setpoint);
+            if applied {
+                self.inner_command = command;
+            }
+            return applied;
+        }
+        self.inner_command = command;
+        if let InnerLoop::ArduPilot(l) = &mut self.inner {
+            l.set_command(&command);
+        }
+        if let InnerCommand::Attitude { attitude, .. } = command {
+            self.setpoint.attitude = attitude;
+        }
+        true
     }
 
     /// The same vehicle in `wind`.
@@ -121,7 +277,25 @@ impl Vehicle {
 
     /// Track `setpoint` from now on. An invalid setpoint (NaN/inf, negative thrust) is
     /// refused and the previous one is kept; returns whether it was applied.
+    ///
+    /// On a PX4 or ArduPilot stack the setpoint goes through the stack's attitude path: its
+    /// attitude, its rates as feed-forward, its thrust in newtons (the stack's normalisation
+    /// inverted exactly, as a well-tuned hover thrust would).
     pub fn command(&mut self, setpoint: AttitudeSetpoint) -> bool {
+        if !matches!(self.inner, InnerLoop::Quadform) && setpoint.is_valid() {
+            self.setpoint = setpoint;
+            let command = InnerCommand::Attitude {
+                attitude: setpoint.attitude,
+                feedforward: Feedforward::BodyRates(setpoint.body_rate_radps),
+                thrust: Collective::Newtons(setpoint.thrust_n),
+            };
+            return self.command_inner(command);
+        }
+        self.quadform_rates_radps = None;
+        self.command_setpoint(setpoint)
+    }
+
+    fn command_setpoint(&mut self, setpoint: AttitudeSetpoint) -> bool {
         if setpoint.is_valid() {
             self.setpoint = setpoint;
             true
@@ -132,15 +306,22 @@ impl Vehicle {
 
     /// Advance the vehicle by `dt_s`.
     pub fn step(&mut self, dt_s: f64) {
-        if self.since_law_s >= 1.0 / ATTITUDE_LAW_RATE_HZ - 1e-9 {
-            let (torque, err) = self.law.torque(&self.state, &self.setpoint, &self.body_accel_ff_radps2);
-            self.torque_cmd = torque;
-            self.attitude_error = err;
-            self.since_law_s = 0.0;
-        }
-        self.since_law_s += dt_s;
-        let torque_cmd = self.torque_cmd;
-        let thrust_cmd = self.setpoint.thrust_n.clamp(0.0, self.profile.thrust_max_n);
+        let (torque_cmd, thrust_cmd) = if matches!(self.inner, InnerLoop::Quadform) {
+            if let Some(w) = self.quadform_rates_radps {
+                self.setpoint.attitude =
+                    crate::autopilot::offboard::integrate_body_rate(&self.setpoint.attitude, &w, dt_s);
+            }
+            if self.since_law_s >= 1.0 / ATTITUDE_LAW_RATE_HZ - 1e-9 {
+                let (torque, err) = self.law.torque(&self.state, &self.setpoint, &self.body_accel_ff_radps2);
+                self.torque_cmd = torque;
+                self.attitude_error = err;
+                self.since_law_s = 0.0;
+            }
+            self.since_law_s += dt_s;
+            (self.torque_cmd, self.setpoint.thrust_n.clamp(0.0, self.profile.thrust_max_n))
+        } else {
+            self.step_stack(dt_s)
+        };
         let tau = self.profile.motor_time_constant_s;
         if tau > 0.0 {
             if self.lag_alpha.0 != dt_s {
@@ -158,6 +339,19 @@ impl Vehicle {
         if self.ground.is_some() {
             self.resolve_contact();
         }
+    }
+
+    /// The PX4 or ArduPilot inner loop's torque and thrust for this step (NaN-free, limited).
+    fn step_stack(&mut self, dt_s: f64) -> (Vector3<f64>, f64) {
+        let (torque, thrust) = self.inner.step(dt_s, &self.state, self.on_ground, &self.inner_command);
+        let torque =
+            torque.zip_map(&self.profile.torque_max_nm, |t, m| if t.is_finite() { t.max(-m).min(m) } else { 0.0 });
+        let thrust = if thrust.is_finite() { thrust.clamp(0.0, self.profile.thrust_max_n) } else { 0.0 };
+        if let InnerCommand::Attitude { attitude, .. } = self.inner_command {
+            let (eta, z3, _) = crate::attitude::error_quaternion(&self.state.attitude, &attitude);
+            self.attitude_error = AttitudeError { eta, z3, z4: Vector3::zeros(), lyapunov: 2.0 * (1.0 - eta) };
+        }
+        (torque, thrust)
     }
 
     /// Keep the vehicle on or above the ground. On the ground it rests (no velocity, no body
