@@ -187,7 +187,7 @@ impl Vehicle {
             return self.command(*setpoint);
         }
         let weight = self.airframe.weight_n();
-        if !setpoint.is_valid() || !(hover_throttle > 0.0 && hover_throttle <= 1.0) || !(weight > 0.0) {
+        if !(setpoint.is_valid() && hover_throttle > 0.0 && hover_throttle <= 1.0 && weight > 0.0) {
             return false;
         }
         let q = setpoint.attitude;

@@ -82,6 +82,7 @@ pub use position_hold::{PositionController, PositionTarget};
 use crate::attitude::AttitudeGains;
 use crate::profile::{Airframe, Profile};
 use crate::setpoint::AttitudeSetpoint;
+use crate::stack::{FlightStack, InnerCommand, TargetEffect};
 use crate::vehicle::Vehicle;
 
 /// The longest STATUSTEXT this autopilot emits, in bytes (MAVLink 1 `text` is `char[50]`).
@@ -140,6 +141,11 @@ struct OffboardState {
     body_rate_radps: Vector3<f64>,
     /// Thrust, N (`None`: none given yet; hover).
     thrust_n: Option<f64>,
+    /// The latest valid setpoint as received, and whether the vehicle has not had it yet: a
+    /// PX4 or ArduPilot stack applies it by its own rules (`Vehicle::command_from_target`).
+    target: Option<(AttitudeTarget, bool)>,
+    /// What such a stack made of it.
+    inner: Option<InnerCommand>,
 }
 
 /// The onboard autopilot of one simulated vehicle. See the [module docs](self).
@@ -205,6 +211,8 @@ impl Autopilot {
                 attitude_from_rates: false,
                 body_rate_radps: Vector3::zeros(),
                 thrust_n: None,
+                target: None,
+                inner: None,
             },
             rejected_setpoints: 0,
             hold_point_m: Vector3::zeros(),
@@ -396,6 +404,7 @@ impl Autopilot {
         }
         let o = &mut self.offboard;
         o.received_s = Some(now);
+        o.target = Some((*target, true));
         match target.attitude() {
             Some(q) => {
                 o.attitude = Some(q);
@@ -439,6 +448,9 @@ impl Autopilot {
                 }
             }
             self.supervise(now, vehicle);
+        }
+        if self.armed && self.mode == FlightMode::Offboard && vehicle.stack() != FlightStack::Quadform {
+            return self.offboard_inner_command(vehicle);
         }
         let setpoint = if !self.armed {
             motors_off(vehicle)
@@ -617,6 +629,25 @@ impl Autopilot {
         }
         let thrust_n = o.thrust_n.unwrap_or(self.weight_n.min(self.thrust_max_n));
         AttitudeSetpoint { attitude, body_rate_radps: o.body_rate_radps, thrust_n }
+    }
+
+    /// Offboard on a PX4 or ArduPilot stack: the latest setpoint as that stack applies its
+    /// type_mask; one the stack ignores or stops on leaves the vehicle tracking what it did.
+    fn offboard_inner_command(&mut self, vehicle: &mut Vehicle) {
+        let o = &mut self.offboard;
+        let mut fresh = false;
+        if let Some((target, true)) = o.target {
+            o.target = Some((target, false));
+            if let TargetEffect::Track(c) = vehicle.command_from_target(&target, self.params.hover_throttle) {
+                o.inner = Some(c);
+                fresh = true;
+            }
+        }
+        if let Some(c) = o.inner {
+            if fresh || vehicle.inner_command != c {
+                vehicle.command_inner(c);
+            }
+        }
     }
 
     fn position_command(&self, vehicle: &Vehicle) -> AttitudeSetpoint {

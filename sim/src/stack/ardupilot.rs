@@ -192,7 +192,7 @@ pub fn command_from_target(
         None
     } else {
         let n2 = target.q_wxyz.iter().map(|&c| f64::from(c) * f64::from(c)).sum::<f64>();
-        if !((n2 - 1.0).abs() < 1e-3) {
+        if (n2 - 1.0).abs().partial_cmp(&1e-3) != Some(std::cmp::Ordering::Less) {
             return TargetEffect::Stop;
         }
         match target.attitude() {
@@ -595,7 +595,7 @@ impl ArduPilotInnerLoop {
                     self.attitude_target = self.attitude_desired;
                     self.ang_vel_target_radps = ff;
                 }
-                self.attitude_desired = self.attitude_desired * from_rotation_vector(&(ff * dt));
+                self.attitude_desired *= from_rotation_vector(&(ff * dt));
             }
             InnerCommand::BodyRate { body_rate_radps, .. } => {
                 // input_rate_bf_roll_pitch_yaw
@@ -606,7 +606,7 @@ impl ArduPilotInnerLoop {
                             input_shaping_ang_vel(self.ang_vel_target_radps[i], w[i], accel[i], dt);
                     }
                 } else {
-                    self.attitude_target = self.attitude_target * from_rotation_vector(&(w * dt));
+                    self.attitude_target *= from_rotation_vector(&(w * dt));
                     self.ang_vel_target_radps = Vector3::zeros();
                 }
             }
@@ -693,7 +693,7 @@ impl ArduPilotInnerLoop {
             rate += ff;
         }
         if g.atc_rate_ff_enab {
-            self.attitude_target = self.attitude_target * from_rotation_vector(&(self.ang_vel_target_radps * dt));
+            self.attitude_target *= from_rotation_vector(&(self.ang_vel_target_radps * dt));
         }
         self.attitude_target = UnitQuaternion::new_normalize(self.attitude_target.into_inner());
         if !self.attitude_target.coords.iter().all(|v| v.is_finite()) {

@@ -16,7 +16,7 @@ use std::f64::consts::PI;
 /// `dt / (dt + 1/(2π f_c))` (PX4 `AlphaFilter::setCutoffFreq`, ArduPilot
 /// `calc_lowpass_alpha_dt`). A cutoff ≤ 0 or a bad interval disables the filter (factor 1).
 pub fn alpha(dt_s: f64, cutoff_hz: f64) -> f64 {
-    if !(dt_s > 0.0 && cutoff_hz > 0.0) || !dt_s.is_finite() || !cutoff_hz.is_finite() {
+    if !(dt_s > 0.0 && cutoff_hz > 0.0 && dt_s.is_finite() && cutoff_hz.is_finite()) {
         return 1.0;
     }
     let rc = 1.0 / (2.0 * PI * cutoff_hz);

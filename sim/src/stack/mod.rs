@@ -23,6 +23,9 @@ pub mod ardupilot;
 pub mod filter;
 pub mod px4;
 
+#[cfg(test)]
+mod tests_inner;
+
 use std::fmt;
 use std::str::FromStr;
 
