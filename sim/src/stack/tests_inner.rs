@@ -408,7 +408,7 @@ fn the_autopilot_flies_each_stack_through_takeoff_hold_and_an_offboard_stream() 
             .with_stack(stack);
         let mut ap = Autopilot::new(&a, &p, gains);
         let mut t = 0.0;
-        let mut run = |ap: &mut Autopilot, v: &mut Vehicle, seconds: f64, t: &mut f64, sp: Option<AttitudeTarget>| {
+        let run = |ap: &mut Autopilot, v: &mut Vehicle, seconds: f64, t: &mut f64, sp: Option<AttitudeTarget>| {
             let end = *t + seconds;
             while *t < end - 1e-9 {
                 if let Some(sp) = sp {
