@@ -77,6 +77,7 @@ pub fn synthetic_mission(n: usize, realistic: bool, duration_s: f64) -> Mission 
         limits: crate::mission::Limits::default(),
         wind: quadform_sim::WindConfig::default(),
         sensor_noise: quadform_sim::SensorNoise::default(),
+        autopilot: quadform_sim::FlightStack::Quadform,
     }
 }
 

@@ -81,6 +81,12 @@ pub struct SimArgs {
     /// Vehicle profile for --vehicles: realistic (thrust-to-weight 2.5, limits) or ideal.
     #[arg(long, default_value = "realistic")]
     pub profile: String,
+    /// The flight stack's inner loop the vehicles fly: quadform (quadform's own attitude law),
+    /// px4 (PX4's attitude and rate controllers, thrust model and SET_ATTITUDE_TARGET rules) or
+    /// ardupilot (ArduCopter's; docs/autopilots.md) [default: the mission's [vehicles]
+    /// autopilot, else quadform].
+    #[arg(long, value_name = "STACK", value_parser = parse_autopilot)]
+    pub autopilot: Option<quadform_sim::FlightStack>,
     #[command(flatten)]
     pub ports: PortArgs,
     /// Simulated seconds per wall-clock second.
@@ -513,6 +519,10 @@ pub struct BenchArgs {
     /// encoding the setpoints — everything but the sockets.
     #[arg(long, value_name = "MISSION")]
     pub commander: Option<PathBuf>,
+}
+
+fn parse_autopilot(s: &str) -> Result<quadform_sim::FlightStack, String> {
+    s.parse().map_err(|e: quadform_sim::stack::UnknownStack| e.to_string())
 }
 
 fn parse_endpoint(s: &str) -> Result<crate::commander::link::Endpoint, String> {

@@ -119,8 +119,9 @@ impl Default for RunOptions {
     }
 }
 
-/// The vehicles of a mission, at their initial states, each in its own stream of the
-/// mission's wind and sensor noise (by index: adding a vehicle does not change the others').
+/// The vehicles of a mission, at their initial states, flying the mission's autopilot
+/// (`[vehicles] autopilot`), each in its own stream of the mission's wind and sensor noise (by
+/// index: adding a vehicle does not change the others').
 pub fn vehicles_for(mission: &Mission) -> Vec<Vehicle> {
     mission
         .vehicles
@@ -128,10 +129,22 @@ pub fn vehicles_for(mission: &Mission) -> Vec<Vehicle> {
         .enumerate()
         .map(|(i, v)| {
             Vehicle::new(mission.airframe, mission.profile, mission.attitude_gains, v.initial_state, mission.ground)
+                .with_stack(mission.autopilot)
                 .with_wind(Wind::new(mission.wind, i))
                 .with_sensors(Sensors::new(mission.sensor_noise, i))
         })
         .collect()
+}
+
+/// Set a lockstep vehicle up as a commander flying it over MAVLink would: an ArduPilot vehicle
+/// reads `SET_ATTITUDE_TARGET.thrust` as thrust (`GUID_OPTIONS` bit 3; ArduCopter's default
+/// reads it as a climb rate). The setpoints then reach it through its stack's rules
+/// (`Vehicle::command_over_wire`), normalised with its exact hover throttle — a commander
+/// whose `MPC_THR_HOVER`/`MOT_THST_HOVER` matches the vehicle. The quadform stack is untouched.
+fn lockstep_commanded(v: &mut Vehicle) {
+    if let quadform_sim::stack::InnerLoop::ArduPilot(l) = &mut v.inner {
+        l.gains.guid_options |= quadform_sim::stack::ardupilot::GUID_OPTIONS_THRUST_AS_THRUST;
+    }
 }
 
 /// The control core of a mission.
@@ -161,6 +174,9 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
     let mut flown = vec![Offset::default(); n];
 
     let mut vehicles = vehicles_for(mission);
+    for v in &mut vehicles {
+        lockstep_commanded(v);
+    }
     let mut controller = controller_for(mission);
     let mut states: Vec<RigidBodyState> = vehicles.iter().map(|v| v.state).collect();
     let mut positions: Vec<Vector3<f64>> = states.iter().map(|s| s.position_m).collect();
@@ -206,7 +222,14 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
         }
         let commands = controller.tick(&states, &leader_ref, mission.yaw_rad);
         for ((v, c), r) in vehicles.iter_mut().zip(commands).zip(references.iter_mut()) {
-            v.command(c.setpoint);
+            match v.hover_throttle() {
+                None => {
+                    v.command(c.setpoint);
+                }
+                Some(hover) => {
+                    v.command_over_wire(&c.setpoint, hover);
+                }
+            }
             *r = c.reference_position_m;
         }
         // A turning formation is judged against the slots flown now.

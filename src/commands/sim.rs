@@ -33,7 +33,10 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
                     "the wind and noise options are for --vehicles N; with --mission, set them in its [world] and [sensors] (docs/missions.md)",
                 ));
             }
-            let m = Mission::load(path).map_err(|e| Failure::input(e.to_string()))?;
+            let mut m = Mission::load(path).map_err(|e| Failure::input(e.to_string()))?;
+            if let Some(stack) = args.autopilot {
+                m.autopilot = stack;
+            }
             crate::lockstep::vehicles_for(&m).into_iter().zip(&m.vehicles).map(|(v, mv)| (mv.id, v)).collect::<Vec<_>>()
         }
         (None, Some(n)) => {
@@ -66,6 +69,7 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
                     (
                         (i + 1) as u8,
                         Vehicle::new(airframe, profile, AttitudeGains::default(), s, Some(Ground { z_m: 0.0 }))
+                            .with_stack(args.autopilot.unwrap_or_default())
                             .with_wind(Wind::new(wind, i))
                             .with_sensors(Sensors::new(noise, i)),
                     )
@@ -77,6 +81,7 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
     if let Some(id) = args.fail_preflight.iter().find(|id| !vehicles.iter().any(|(v, _)| v == *id)) {
         return Err(Failure::input(format!("--fail-preflight {id}: there is no vehicle {id}")));
     }
+    let stack = vehicles.first().map_or(quadform_sim::FlightStack::Quadform, |(_, v)| v.stack());
     // Simulated time 0 is the wall clock now: signing timestamps run on from it.
     let epoch = fleet::wall_signing_timestamp();
     let nodes: Vec<VehicleNode> = vehicles
@@ -99,7 +104,7 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
         let first = ports.vehicle(0);
         let last = ports.vehicle(n - 1);
         crate::say!(
-            "quadform sim: {n} vehicle{} (system ids 1–{n}), {}× real time",
+            "quadform sim: {n} vehicle{} (system ids 1–{n}), {stack} inner loop, {}× real time",
             if n == 1 { "" } else { "s" },
             args.speed_factor
         );

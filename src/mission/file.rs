@@ -165,7 +165,9 @@ pub struct VehicleSection {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct VehiclesSection {
-    pub count: S<i64>,
+    /// Required unless the block only names the `autopilot` of `[[vehicle]]` tables.
+    #[serde(default)]
+    pub count: Option<S<i64>>,
     #[serde(default)]
     pub first_id: Option<S<i64>>,
     #[serde(default)]
@@ -174,6 +176,20 @@ pub struct VehiclesSection {
     pub start_spacing_m: Option<S<f64>>,
     #[serde(default)]
     pub assign: Option<S<String>>,
+    /// The flight stack every vehicle runs: "quadform" (default), "px4" or "ardupilot".
+    #[serde(default)]
+    pub autopilot: Option<S<String>>,
+}
+
+impl VehiclesSection {
+    /// True when the block sets nothing but `autopilot` (allowed beside `[[vehicle]]` tables).
+    pub fn only_autopilot(&self) -> bool {
+        self.count.is_none()
+            && self.first_id.is_none()
+            && self.start.is_none()
+            && self.start_spacing_m.is_none()
+            && self.assign.is_none()
+    }
 }
 
 /// One `[[phase]]` of the timeline.

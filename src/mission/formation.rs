@@ -9,7 +9,7 @@
 //! in `shapes.rs`, the turning frame in `control/frame.rs`.
 
 use nalgebra::{UnitQuaternion, Vector3};
-use quadform_sim::{Ground, RigidBodyState};
+use quadform_sim::{FlightStack, Ground, RigidBodyState};
 
 use super::file::{FormationSection, MissionFile, VehiclesSection, S};
 use super::shapes::{follower_slots, Shape};
@@ -48,9 +48,24 @@ enum List<'a> {
     Compact(&'a S<VehiclesSection>),
 }
 
+/// `[vehicles] autopilot`: the flight stack every vehicle runs (quadform unless set).
+pub(super) fn autopilot(f: &MissionFile, loc: &Locator) -> Result<FlightStack, MissionError> {
+    let Some(key) = f.vehicle_block.as_ref().and_then(|b| b.get_ref().autopilot.as_ref()) else {
+        return Ok(FlightStack::default());
+    };
+    key.get_ref().parse::<FlightStack>().map_err(|_| {
+        loc.error(
+            key.span(),
+            format!("unknown autopilot \"{}\"", key.get_ref()),
+            Some("use \"quadform\" (quadform's own attitude law, the default), \"px4\" (PX4's attitude and rate controllers) or \"ardupilot\" (ArduCopter's); see docs/autopilots.md".to_string()),
+        )
+    })
+}
+
 pub(super) fn formation(f: &MissionFile, loc: &Locator, cx: &Context) -> Result<Formation, MissionError> {
     let fs = &f.formation;
     let list = match (&f.vehicle_block, f.vehicles.is_empty()) {
+        (Some(block), false) if block.get_ref().only_autopilot() => List::Tables(&f.vehicles),
         (Some(block), false) => {
             return Err(loc.error(
                 block.span(),
@@ -92,10 +107,17 @@ pub(super) fn formation(f: &MissionFile, loc: &Locator, cx: &Context) -> Result<
         }
         List::Compact(block) => {
             let b = block.get_ref();
-            let count = *b.count.get_ref();
+            let Some(count_key) = &b.count else {
+                return Err(loc.error(
+                    block.span(),
+                    "[vehicles] needs count = N",
+                    Some("give [vehicles] count = N (with a [formation] shape), or list the vehicles with [[vehicle]] tables; alone, [vehicles] may only set autopilot".to_string()),
+                ));
+            };
+            let count = *count_key.get_ref();
             if !(2..=255).contains(&count) {
                 return Err(loc.error(
-                    b.count.span(),
+                    count_key.span(),
                     format!("count = {count}: a formation has from 2 to 255 vehicles"),
                     Some("MAVLink system ids are 8-bit, so at most 255 vehicles can share a network".to_string()),
                 ));
@@ -106,7 +128,7 @@ pub(super) fn formation(f: &MissionFile, loc: &Locator, cx: &Context) -> Result<
             };
             let last = first + count - 1;
             if first < 1 || last > 255 {
-                let span = b.first_id.as_ref().map_or(b.count.span(), |v| v.span());
+                let span = b.first_id.as_ref().map_or(count_key.span(), |v| v.span());
                 return Err(loc.error(
                     span,
                     format!("ids {first} to {last} are not all MAVLink system ids (1 to 255)"),

@@ -17,7 +17,7 @@ use std::path::Path;
 
 use nalgebra::Vector3;
 use quadform_sim::frame::STANDARD_GRAVITY_MPS2;
-use quadform_sim::{Airframe, AttitudeGains, Ground, Profile, RigidBodyState, SensorNoise, WindConfig};
+use quadform_sim::{Airframe, AttitudeGains, FlightStack, Ground, Profile, RigidBodyState, SensorNoise, WindConfig};
 
 pub use error::{Locator, MissionError};
 use file::{MissionFile, Vec3, S};
@@ -90,6 +90,8 @@ pub struct Mission {
     pub wind: WindConfig,
     /// `[sensors]`: the noise on what every vehicle reports (exact by default).
     pub sensor_noise: SensorNoise,
+    /// `[vehicles] autopilot`: the flight stack every simulated vehicle runs (quadform by default).
+    pub autopilot: FlightStack,
 }
 
 impl Mission {
@@ -392,6 +394,7 @@ fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
     // [world], [sensors]
     let wind = disturbances::world(loc, f.world.as_ref(), &profile)?;
     let sensor_noise = disturbances::sensors(loc, f.sensors.as_ref())?;
+    let autopilot = formation::autopilot(&f, loc)?;
 
     Ok(Mission {
         name: f.mission.name.clone(),
@@ -416,6 +419,7 @@ fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
         limits,
         wind,
         sensor_noise,
+        autopilot,
     })
 }
 

@@ -625,6 +625,31 @@ fn the_two_vehicle_forms_cannot_be_mixed_and_the_compact_one_needs_a_shape_and_g
     refused(&no_ground, line, "on the ground, and this mission has none");
 }
 
+/// `[vehicles] autopilot`: quadform unless set; in the compact form beside `count`, and alone
+/// in a `[vehicles]` block beside `[[vehicle]]` tables; an unknown stack is refused at its value.
+#[test]
+fn the_autopilot_key_names_the_flight_stack() {
+    use quadform_sim::FlightStack;
+    assert_eq!(ok(PAPER).autopilot, FlightStack::Quadform);
+    assert_eq!(ok(WEDGE).autopilot, FlightStack::Quadform);
+    let (t, _) = edit_in(WEDGE, "count = ", "count = 7\nautopilot = \"px4\"");
+    assert_eq!(ok(&t).autopilot, FlightStack::Px4);
+    let tables = format!("{PAPER}\n[vehicles]\nautopilot = \"ardupilot\"\n");
+    let m = ok(&tables);
+    assert_eq!((m.autopilot, m.vehicles.len()), (FlightStack::ArduPilot, ok(PAPER).vehicles.len()));
+    let (t, line) = edit_in(WEDGE, "count = ", "count = 7\nautopilot = \"PX4\"");
+    let e = refused(&t, line + 1, "unknown autopilot \"PX4\"");
+    assert!(e.hint.as_deref().is_some_and(|h| h.contains("\"px4\"") && h.contains("\"ardupilot\"")));
+    // Beside tables, [vehicles] may set nothing else; alone it needs a count.
+    let mixed = format!("{PAPER}\n[vehicles]\nautopilot = \"px4\"\nassign = \"nearest\"\n");
+    let line = mixed.lines().position(|l| l.starts_with("[vehicles]")).map_or(0, |i| i + 1);
+    refused(&mixed, line, "cannot be mixed");
+    let (t, line) = edit_in(WEDGE, "count = ", "autopilot = \"px4\"");
+    let _ = line;
+    let line = t.lines().position(|l| l.starts_with("[vehicles]")).map_or(0, |i| i + 1);
+    refused(&t, line, "[vehicles] needs count = N");
+}
+
 #[test]
 fn unreachable_followers_are_named_for_every_id_numbering() {
     // Edges with first_id = 11: vehicles 15 and 17 hear nobody who hears the leader.
