@@ -123,6 +123,27 @@ pub fn thrust_max_n(airframe: &Airframe, profile: &Profile) -> f64 {
     }
 }
 
+/// The normalised collective that holds the weight level on `stack` with its default
+/// parameters, for this airframe and profile (`None` for quadform, whose thrust is a force): what
+/// a commander should use as PX4's `MPC_THR_HOVER` or ArduPilot's `MOT_THST_HOVER`.
+pub fn hover_throttle(stack: FlightStack, airframe: &Airframe, profile: &Profile) -> Option<f64> {
+    InnerLoop::new(stack, airframe, profile).hover_throttle(airframe.weight_n())
+}
+
+/// The time constant of `stack`'s tilt response to a small attitude step with its default
+/// parameters, s: quadform `2/k3` (its rate reference is `k3·θ/2`), PX4 `1/MC_ROLL_P`, ArduPilot
+/// `ATC_INPUT_TC` (the input shaping leads). Measured on the paper's airframe (realistic
+/// profile), 63 % of a 10° roll step takes 0.168 s on PX4 (0.154 predicted) and 0.197 s on
+/// ArduPilot (0.15 predicted; the angle loop adds its own lag): a commander's outer loop must be
+/// several times slower than this.
+pub fn attitude_time_constant_s(stack: FlightStack, quadform: &crate::attitude::AttitudeGains) -> f64 {
+    match stack {
+        FlightStack::Quadform => 2.0 / quadform.k3.max(f64::MIN_POSITIVE),
+        FlightStack::Px4 => Px4Gains::default().attitude_time_constant_s(),
+        FlightStack::ArduPilot => ArduPilotGains::default().attitude_time_constant_s(),
+    }
+}
+
 /// The collective thrust an inner command asks for, in the unit its stack reads it in.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Collective {

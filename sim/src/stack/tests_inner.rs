@@ -439,3 +439,42 @@ fn the_autopilot_flies_each_stack_through_takeoff_hold_and_an_offboard_stream() 
         assert!((v.state.position_m.z - z0).abs() < 0.2, "{stack}: {} → {}", z0, v.state.position_m.z);
     }
 }
+
+#[test]
+fn large_tilt_steps_do_not_overshoot() {
+    // 0 → 55° → −55° → 0 of roll, 1.5 s each: the largest tilt stays within 2° of the command.
+    for stack in [FlightStack::Px4, FlightStack::ArduPilot] {
+        let mut v = vehicle(stack);
+        let hover = v.hover_throttle().unwrap_or(0.4);
+        for roll_deg in [55f64, -55.0, 0.0] {
+            let attitude = UnitQuaternion::from_euler_angles(roll_deg.to_radians(), 0.0, 0.0);
+            let thrust = Collective::Normalised(hover);
+            assert!(v.command_inner(InnerCommand::Attitude { attitude, feedforward: Feedforward::None, thrust }));
+            let mut beyond: f64 = 0.0;
+            for _ in 0..1500 {
+                v.step(1e-3);
+                let r = v.state.attitude.euler_angles().0.to_degrees();
+                beyond = beyond.max(if roll_deg == 0.0 { 0.0 } else { roll_deg.signum() * r - roll_deg.abs() });
+            }
+            let end = v.state.attitude.euler_angles().0.to_degrees();
+            assert!(
+                beyond < 2.0 && (end - roll_deg).abs() < 1.0,
+                "{stack} to {roll_deg}°: {beyond:.2}° beyond, ends {end:.2}°"
+            );
+        }
+    }
+}
+
+#[test]
+fn commander_helpers() {
+    let a = Airframe::paper();
+    let p = Profile::realistic(&a, 2.5);
+    assert_eq!(hover_throttle(FlightStack::Quadform, &a, &p), None);
+    for stack in [FlightStack::Px4, FlightStack::ArduPilot] {
+        assert!(hover_throttle(stack, &a, &p).is_some_and(|h| (h - 0.4).abs() < 1e-12), "{stack}");
+    }
+    let g = AttitudeGains::default();
+    assert!((attitude_time_constant_s(FlightStack::Quadform, &g) - 0.02).abs() < 1e-15);
+    assert!((attitude_time_constant_s(FlightStack::Px4, &g) - 1.0 / 6.5).abs() < 1e-15);
+    assert!((attitude_time_constant_s(FlightStack::ArduPilot, &g) - 0.15).abs() < 1e-15);
+}
