@@ -333,3 +333,30 @@ impl RunResult {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// paper-realistic.toml hovering, with position gains soft enough for a real autopilot's
+    /// attitude loop (k1 = k2 = 2; the paper's 10 assume quadform's), on each stack: the
+    /// setpoints reach PX4 and ArduPilot vehicles through their wire rules and the formation
+    /// settles (docs/autopilots.md).
+    #[test]
+    fn px4_and_ardupilot_vehicles_fly_a_lockstep_formation() {
+        let text = include_str!("../mission/paper-realistic.toml");
+        let (head, rest) = text.split_once("[leader_trajectory]").unwrap_or((text, ""));
+        let vehicles = rest.find("[[vehicle]]").map_or("", |i| &rest[i..]);
+        let hover = "[leader_trajectory]\nkind = \"hover\"\nposition_m = [0.0, 0.0, 5.0]\n\n";
+        let base = format!("{head}{hover}{vehicles}").replace("k1 = 10.0", "k1 = 2.0").replace("k2 = 10.0", "k2 = 2.0");
+        for stack in ["px4", "ardupilot"] {
+            let m = Mission::parse(&format!("{base}\n[vehicles]\nautopilot = \"{stack}\"\n"), "m.toml")
+                .unwrap_or_else(|e| panic!("{e}"));
+            assert_eq!(m.autopilot.name(), stack);
+            let r = run(&m, RunOptions { record_samples: false, ..RunOptions::default() }, &mut |_| {});
+            assert!(r.diverged.is_none(), "{stack}");
+            let end = r.ticks.last().map_or(f64::INFINITY, |t| t.formation_error_m);
+            assert!(end < 0.01, "{stack}: formation error {end} m at the end");
+        }
+    }
+}
