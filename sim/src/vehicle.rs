@@ -186,21 +186,9 @@ impl Vehicle {
         if matches!(self.inner, InnerLoop::Quadform) {
             return self.command(*setpoint);
         }
-        let weight = self.airframe.weight_n();
-        if !(setpoint.is_valid() && hover_throttle > 0.0 && hover_throttle <= 1.0 && weight > 0.0) {
+        let Some(target) = crate::stack::wire_target(setpoint, self.airframe.weight_n(), hover_throttle) else {
             return false;
-        }
-        let q = setpoint.attitude;
-        let w = setpoint.body_rate_radps;
-        let target = AttitudeTarget {
-            q_wxyz: [q.w as f32, q.i as f32, q.j as f32, q.k as f32],
-            body_rate_radps: [w.x as f32, w.y as f32, w.z as f32],
-            thrust_norm: (setpoint.thrust_n / weight * hover_throttle).clamp(0.0, 1.0) as f32,
-            type_mask: 0,
         };
-        if target.validate().is_err() {
-            return false;
-        }
         match self.command_from_target(&target, hover_throttle) {
             TargetEffect::Track(c) => self.command_inner(c),
             TargetEffect::Ignore | TargetEffect::Stop => false,
