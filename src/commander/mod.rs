@@ -17,6 +17,7 @@
 //! - [`inprocess`]: the commander and simulated vehicles in one process, on simulated time
 //!   (tests, `bench --commander`).
 
+pub mod dialect;
 pub mod embedded;
 pub mod flight;
 pub mod inprocess;
