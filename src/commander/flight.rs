@@ -44,7 +44,8 @@ use quadform_sim::link::signing::{Refusals, Signing, Verdict};
 use quadform_sim::RigidBodyState;
 use serde::Serialize;
 
-use super::session::{CommandResult, ParamWriteResult, VehicleSession, COMMAND_ATTEMPTS};
+use super::dialect::{ModeClass, ModeRequest};
+use super::session::{CommandResult, VehicleSession};
 use super::timesync::TimeSync;
 use super::track::{Freshness, TrackLimits};
 use super::wire::{set_attitude_target, ThrustScale};
@@ -60,14 +61,11 @@ use crate::trajectory::TrajectorySample;
 /// The failure of a flight stopped by the user (Ctrl-C) that landed as asked.
 pub const STOPPED: &str = "stopped by Ctrl-C";
 
-/// DO_SET_MODE to PX4 AUTO.LOITER (Hold): base mode CUSTOM, main mode 4, sub mode 3.
-const HOLD: [f32; 7] = [1.0, 4.0, 3.0, 0.0, 0.0, 0.0, 0.0];
+pub use super::stages::Stage;
 
-/// DO_SET_MODE to PX4 OFFBOARD: base mode CUSTOM, main mode 6.
-const OFFBOARD: [f32; 7] = [1.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0];
-
-/// PX4's offboard-loss timeout, written from the mission's `[limits] offboard_loss_timeout_s`.
-pub const LOSS_TIMEOUT_PARAM: &str = "COM_OF_LOSS_T";
+/// PX4's offboard-loss timeout, written from the mission's `[limits] offboard_loss_timeout_s`
+/// (ArduPilot's are GUID_TIMEOUT and FS_GCS_TIMEOUT: [`super::dialect::Dialect::parameters`]).
+pub const LOSS_TIMEOUT_PARAM: &str = super::dialect::px4::LOSS_TIMEOUT_PARAM;
 
 /// The attitude-gain parameters of quadform's simulated vehicle (PX4 has no such law).
 pub const GAIN_PARAMS: [&str; 2] = ["QF_ATT_K3", "QF_ATT_K4"];
@@ -165,7 +163,7 @@ impl Default for CommanderConfig {
 }
 
 /// MAV_CMD_REQUEST_MESSAGE for GPS_GLOBAL_ORIGIN (message 49).
-const ORIGIN_REQUEST: [f32; 7] = [49.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+pub(super) const ORIGIN_REQUEST: [f32; 7] = [49.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
 
 /// GPS_GLOBAL_ORIGIN is asked for this many times at most, this far apart (s), until it comes.
 pub const ORIGIN_REQUESTS: u8 = 6;
@@ -216,40 +214,6 @@ const CLOCK_SAMPLES: usize = 4;
 /// Up to this many vehicles, telemetry is asked for at 100 Hz.
 pub const FULL_RATE_VEHICLES: usize = 32;
 
-/// Where the sequence is.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Stage {
-    /// Waiting for every vehicle's heartbeat and checking its health.
-    Preflight,
-    /// Reading the hover throttle, writing the attitude gains.
-    Parameters,
-    /// Streaming setpoints before OFFBOARD.
-    Stream,
-    /// DO_SET_MODE OFFBOARD sent, waiting for the ACKs.
-    Offboard,
-    /// COMPONENT_ARM_DISARM sent, waiting for the ACKs.
-    Arm,
-    /// The mission clock runs.
-    Formation,
-    /// NAV_LAND sent, waiting for every vehicle to disarm.
-    Land,
-}
-
-impl Stage {
-    /// The phase name in summary.json and the status.
-    pub fn name(self) -> &'static str {
-        match self {
-            Stage::Preflight => "preflight",
-            Stage::Parameters => "parameters",
-            Stage::Stream => "stream",
-            Stage::Offboard => "offboard",
-            Stage::Arm => "arm",
-            Stage::Formation => "formation",
-            Stage::Land => "land",
-        }
-    }
-}
-
 /// Something worth telling the user, with when it happened (s of commander time).
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Event {
@@ -275,7 +239,7 @@ pub enum Step {
 pub struct VehicleStatus {
     /// System id.
     pub id: u8,
-    /// PX4 mode name, e.g. "OFFBOARD".
+    /// Mode name as its autopilot's ground station shows it, e.g. "OFFBOARD", "GUIDED".
     pub mode: String,
     /// Armed, by its heartbeat.
     pub armed: bool,
@@ -339,56 +303,49 @@ pub struct Rejected {
     pub other_component: u64,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Gains {
-    Unknown,
-    Writing,
-    Done,
-}
-
+/// One mission vehicle as the sequence keeps it: its session, what this commander does with
+/// it, and the sequence's and the control core's bookkeeping.
 #[derive(Clone)]
-struct Slot<P> {
-    session: VehicleSession,
+pub(super) struct Slot<P> {
+    pub(super) session: VehicleSession,
     /// This commander sends it setpoints and commands (not an external leader; an agent's own).
-    ours: bool,
+    pub(super) ours: bool,
     /// This commander hears it (every vehicle, or an agent's own and its neighbours). The state
     /// of one it does not hear is taken as its nominal place in the formation.
-    observed: bool,
-    /// `COM_OF_LOSS_T` from the mission's `[limits] offboard_loss_timeout_s`: Unknown until
-    /// written, Writing until echoed, Done (also when the mission sets none).
-    loss_timeout: Gains,
-    peer: Option<P>,
-    scale: Option<ThrustScale>,
-    gains: Gains,
-    present: bool,
+    pub(super) observed: bool,
+    pub(super) peer: Option<P>,
+    pub(super) scale: Option<ThrustScale>,
+    /// The parameter exchange (the parameters stage).
+    pub(super) exchange: super::stages::parameters::Exchange,
+    /// Take-off (ArduPilot): the local `z` it climbs from and the height it climbs to, m.
+    pub(super) climb: Option<(f64, f64)>,
+    pub(super) present: bool,
     /// The accelerations commanded, `(sent_s, accel)`, oldest first, over the last
     /// [`COMMAND_HISTORY_S`].
-    commanded: Vec<(f64, Vector3<f64>)>,
-    setpoints: u64,
-    reads_sent: u8,
-    last_read_s: f64,
-    error_m: Option<f64>,
-    timesync: TimeSync,
+    pub(super) commanded: Vec<(f64, Vector3<f64>)>,
+    pub(super) setpoints: u64,
+    pub(super) error_m: Option<f64>,
+    pub(super) timesync: TimeSync,
     /// Its local frame's origin in the commander's frame (the first vehicle's local frame), m.
-    frame_shift_m: Vector3<f64>,
+    pub(super) frame_shift_m: Vector3<f64>,
     /// TIMESYNC answers owed to the vehicle's own requests.
-    replies: Vec<TIMESYNC_DATA>,
+    pub(super) replies: Vec<TIMESYNC_DATA>,
     /// When its agent's heartbeat last arrived (decentralised formations), s.
-    agent_heard_s: Option<f64>,
+    pub(super) agent_heard_s: Option<f64>,
     /// Out of the formation, since when its telemetry has been fresh again, s.
-    fresh_since_s: Option<f64>,
+    pub(super) fresh_since_s: Option<f64>,
     /// Coming back into the formation.
-    rejoin: Option<Rejoining>,
+    pub(super) rejoin: Option<Rejoining>,
     /// It was taken back once and would not fly OFFBOARD: it is left alone.
-    rejoin_refused: bool,
+    pub(super) rejoin_refused: bool,
     /// GPS_GLOBAL_ORIGIN requests sent, and when the last was, s.
-    origin_requests: u8,
-    origin_asked_s: f64,
+    pub(super) origin_requests: u8,
+    pub(super) origin_asked_s: f64,
 }
 
 /// A vehicle coming back into the formation ([`CommanderConfig::rejoin_after_s`]).
 #[derive(Clone, Copy, Debug)]
-struct Rejoining {
+pub(super) struct Rejoining {
     /// When it was taken back, s.
     since_s: f64,
     /// When OFFBOARD was asked for (our own vehicles), s.
@@ -405,60 +362,62 @@ struct Rejoining {
 /// formation and starts every input from a copy.
 #[derive(Clone)]
 pub struct Commander<P> {
-    mission: Mission,
-    config: CommanderConfig,
-    slots: Vec<Slot<P>>,
+    pub(super) mission: Mission,
+    pub(super) config: CommanderConfig,
+    pub(super) slots: Vec<Slot<P>>,
     /// Slot index by system id.
-    by_system_id: Vec<Option<usize>>,
-    hello: Vec<P>,
-    controller: FormationController,
-    offsets: Vec<Vector3<f64>>,
-    states: Vec<RigidBodyState>,
+    pub(super) by_system_id: Vec<Option<usize>>,
+    pub(super) hello: Vec<P>,
+    pub(super) controller: FormationController,
+    pub(super) offsets: Vec<Vector3<f64>>,
+    pub(super) states: Vec<RigidBodyState>,
     /// The mission's timeline (shape changes, hold, land), run on the measured error.
-    timeline: TimelineRunner,
+    pub(super) timeline: TimelineRunner,
     /// The offsets the timeline says to fly now.
-    flown: Vec<crate::control::Offset>,
+    pub(super) flown: Vec<crate::control::Offset>,
     /// A take-over in progress (`resume`): fixed when OFFBOARD is asked for, until it is done.
-    handover: Option<Handover>,
+    pub(super) handover: Option<Handover>,
     /// Buffers of the take-over: the vehicles as found, and the faded slots.
-    found: Vec<handover::Found>,
-    faded: Vec<crate::control::Offset>,
+    pub(super) found: Vec<handover::Found>,
+    pub(super) faded: Vec<crate::control::Offset>,
     /// The slots flown with the fades of vehicles coming back, and whether the controller has
     /// them (buffers of [`Commander::rejoins`]).
-    rejoin_slots: Vec<crate::control::Offset>,
-    rejoin_faded: bool,
+    pub(super) rejoin_slots: Vec<crate::control::Offset>,
+    pub(super) rejoin_faded: bool,
     /// The present vehicles' positions and slots at the last tick (buffers kept across ticks).
-    present_positions: Vec<Vector3<f64>>,
-    present_offsets: Vec<Vector3<f64>>,
+    pub(super) present_positions: Vec<Vector3<f64>>,
+    pub(super) present_offsets: Vec<Vector3<f64>>,
     /// The last tick's commands (a buffer kept across ticks).
-    commands: Vec<crate::control::VehicleCommand>,
+    pub(super) commands: Vec<crate::control::VehicleCommand>,
     /// Scratch: one vehicle's commanded accelerations as `(ago_s, accel)` for its prediction.
-    scratch_accel: Vec<(f64, Vector3<f64>)>,
-    stage: Stage,
-    stage_start_s: f64,
-    phases: Vec<Phase>,
-    events: Vec<Event>,
-    mission_t0_s: Option<f64>,
-    formation_end_s: Option<f64>,
-    last_heartbeat_s: f64,
-    last_agent_heartbeat_s: f64,
-    last_timesync_s: f64,
-    present_mask: Vec<bool>,
-    unknown_systems: BTreeSet<u32>,
+    pub(super) scratch_accel: Vec<(f64, Vector3<f64>)>,
+    /// The autopilot the flight speaks to (decided in preflight).
+    pub(super) dialect: super::dialect::Dialect,
+    pub(super) stage: Stage,
+    pub(super) stage_start_s: f64,
+    pub(super) phases: Vec<Phase>,
+    pub(super) events: Vec<Event>,
+    pub(super) mission_t0_s: Option<f64>,
+    pub(super) formation_end_s: Option<f64>,
+    pub(super) last_heartbeat_s: f64,
+    pub(super) last_agent_heartbeat_s: f64,
+    pub(super) last_timesync_s: f64,
+    pub(super) present_mask: Vec<bool>,
+    pub(super) unknown_systems: BTreeSet<u32>,
     /// System ids whose frames the shell refused for their signature (signing on), for the
     /// preflight error.
-    unsigned_systems: BTreeSet<u32>,
-    rejected: Rejected,
-    failure: Option<String>,
-    finished: bool,
-    samples: Vec<Sample>,
-    ticks: Vec<TickMetrics>,
-    peaks: Vec<Peaks>,
-    next_sample_s: f64,
-    scratch: Vec<MavMessage>,
+    pub(super) unsigned_systems: BTreeSet<u32>,
+    pub(super) rejected: Rejected,
+    pub(super) failure: Option<String>,
+    pub(super) finished: bool,
+    pub(super) samples: Vec<Sample>,
+    pub(super) ticks: Vec<TickMetrics>,
+    pub(super) peaks: Vec<Peaks>,
+    pub(super) next_sample_s: f64,
+    pub(super) scratch: Vec<MavMessage>,
 }
 
-impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
+impl<P: super::stages::Peer> Commander<P> {
     /// A commander for `mission`; `hello` are peers to greet with the ground-station heartbeat
     /// before anything was heard from them (links with a fixed far end: udpout, tcp, serial).
     pub fn new(mission: &Mission, config: CommanderConfig, hello: Vec<P>) -> Self {
@@ -478,19 +437,13 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                     None => true,
                     Some(a) => i == a.own || controller.spec().topology.hears(a.own, i),
                 },
-                loss_timeout: if mission.limits.offboard_loss_timeout_s.is_some() {
-                    Gains::Unknown
-                } else {
-                    Gains::Done
-                },
                 peer: None,
                 scale: None,
-                gains: Gains::Unknown,
+                exchange: Default::default(),
+                climb: None,
                 present: true,
                 commanded: Vec::new(),
                 setpoints: 0,
-                reads_sent: 0,
-                last_read_s: f64::NEG_INFINITY,
                 error_m: None,
                 timesync: TimeSync::new(),
                 frame_shift_m: Vector3::zeros(),
@@ -530,6 +483,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             faded: Vec::with_capacity(n),
             rejoin_slots: Vec::with_capacity(n),
             rejoin_faded: false,
+            dialect: super::dialect::Dialect::default(),
             stage: Stage::Preflight,
             // Set by the first step: a commander may start at any time of its shell's clock.
             stage_start_s: f64::NAN,
@@ -694,7 +648,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
         slot.session.on_message(now_s, header, message);
     }
 
-    fn event(&mut self, now_s: f64, vehicle: Option<u8>, text: String) {
+    pub(super) fn event(&mut self, now_s: f64, vehicle: Option<u8>, text: String) {
         // The live status shows events; the log has them at info level for RUST_LOG=info.
         match vehicle {
             Some(id) => tracing::info!(vehicle = id, "{text}"),
@@ -703,27 +657,10 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
         self.events.push(Event { t_s: now_s, vehicle, text });
     }
 
-    fn advance(&mut self, next: Stage, now_s: f64) {
-        self.phases.push(Phase { name: self.stage.name().to_string(), start_s: self.stage_start_s, end_s: now_s });
-        tracing::info!(stage = next.name(), t_s = now_s, "flight");
-        if self.stage == Stage::Formation {
-            self.formation_end_s = Some(now_s);
-        }
-        self.stage = next;
-        self.stage_start_s = now_s;
-    }
-
     /// The external leader's slot (`[leader_trajectory] kind = "external"`): flown by someone
     /// else, never sent a setpoint or a command.
-    fn external_leader(&self) -> Option<usize> {
+    pub(super) fn external_leader(&self) -> Option<usize> {
         self.mission.trajectory.is_external().then_some(self.mission.leader)
-    }
-
-    /// Give up before anything flies: the flight ends with `why`.
-    fn refuse(&mut self, now_s: f64, why: String) {
-        self.failure.get_or_insert(why);
-        self.phases.push(Phase { name: self.stage.name().to_string(), start_s: self.stage_start_s, end_s: now_s });
-        self.finished = true;
     }
 
     /// End the flight here with `why`, about vehicle `id`, leaving the vehicles as they are (sent
@@ -733,24 +670,6 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
         self.failure.get_or_insert(why);
         self.phases.push(Phase { name: self.stage.name().to_string(), start_s: self.stage_start_s, end_s: now_s });
         self.finished = true;
-    }
-
-    /// Abort once vehicles may be airborne: land every one, and end with `why`.
-    fn abort(&mut self, now_s: f64, why: String) {
-        tracing::info!("{why}: landing every vehicle");
-        self.failure.get_or_insert(why);
-        self.land_all(now_s);
-    }
-
-    fn land_all(&mut self, now_s: f64) {
-        for s in self.slots.iter_mut().filter(|s| s.ours) {
-            if s.session.send_command(now_s, MavCmd::MAV_CMD_NAV_LAND, [0.0; 7]).is_err() {
-                s.session.queue_command(MavCmd::MAV_CMD_NAV_LAND, [0.0; 7]);
-            }
-        }
-        if self.stage != Stage::Land {
-            self.advance(Stage::Land, now_s);
-        }
     }
 
     /// One control tick at `now_s`: advance the sequence, run the control core, and push what
@@ -803,84 +722,9 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             }
             self.land_all(now_s);
         }
-        let elapsed = now_s - self.stage_start_s;
-        match self.stage {
-            Stage::Preflight => self.preflight(now_s, elapsed),
-            Stage::Parameters => self.parameters(now_s, elapsed),
-            Stage::Stream => {
-                // An agent waits for the agreed start (its vehicle streamed to, on the ground).
-                let due = self.config.agent.is_none_or(|a| now_s >= a.start_at_s - AGENT_ARM_LEAD_S);
-                if elapsed >= self.config.stream_lead_s && due {
-                    for s in self.slots.iter_mut().filter(|s| s.ours) {
-                        let _ = s.session.send_command(now_s, MavCmd::MAV_CMD_DO_SET_MODE, OFFBOARD);
-                    }
-                    if self.config.resume {
-                        // The take-over's fade is fixed from here: the mission clock starts.
-                        self.mission_t0_s = Some(now_s);
-                    }
-                    self.advance(Stage::Offboard, now_s);
-                }
-            }
-            Stage::Offboard | Stage::Arm => self.acknowledged(now_s),
-            Stage::Formation => {
-                if self.mission_t0_s.is_some_and(|t0| now_s - t0 >= self.mission.duration_s) {
-                    self.land_all(now_s);
-                } else if elapsed > 2.0 {
-                    let stage_start_s = self.stage_start_s;
-                    if let Some(id) = self
-                        .slots
-                        .iter()
-                        // Disarmed by a heartbeat sent in this phase: over a lossy, jittery
-                        // link the last one heard may be from before the arming (a lost or
-                        // overtaken heartbeat), and that is no reason to land everyone.
-                        .find(|s| {
-                            s.present
-                                && s.ours
-                                && !s.session.armed()
-                                && s.session.heartbeat.is_some_and(|h| h.received_s >= stage_start_s + 0.5)
-                        })
-                        .map(|s| s.session.system_id)
-                    {
-                        self.abort(now_s, format!("vehicle {id} disarmed in flight"));
-                    }
-                }
-            }
-            Stage::Land => {
-                // Vehicles that went silent are theirs to land (their failsafe); wait for the rest.
-                let waiting = self.slots.iter().filter(|s| s.ours).any(|s| {
-                    let heard = s.session.last_message_s.is_some_and(|t| now_s - t < 3.0);
-                    heard && (s.session.armed() || s.session.busy())
-                });
-                if !waiting {
-                    self.phases.push(Phase {
-                        name: self.stage.name().to_string(),
-                        start_s: self.stage_start_s,
-                        end_s: now_s,
-                    });
-                    self.finished = true;
-                } else if elapsed > self.config.land_timeout_s {
-                    let armed: Vec<String> = self
-                        .slots
-                        .iter()
-                        .filter(|s| s.session.armed() && s.ours)
-                        .map(|s| s.session.system_id.to_string())
-                        .collect();
-                    // This outranks a Ctrl-C: the user must know a vehicle did not land.
-                    self.failure = Some(format!(
-                        "vehicle(s) {} did not land and disarm within {} s",
-                        armed.join(", "),
-                        self.config.land_timeout_s
-                    ));
-                    self.phases.push(Phase {
-                        name: self.stage.name().to_string(),
-                        start_s: self.stage_start_s,
-                        end_s: now_s,
-                    });
-                    self.finished = true;
-                }
-            }
-        }
-        if matches!(self.stage, Stage::Stream | Stage::Offboard | Stage::Arm | Stage::Formation) && !self.finished {
+        // The sequence: the stage now runs its tick and says where to go (stages/).
+        self.run_stage(now_s);
+        if self.streams() && !self.finished {
             self.control(now_s, out);
         }
         for s in &mut self.slots {
@@ -894,412 +738,6 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             Step::Finished
         } else {
             Step::Continue
-        }
-    }
-
-    fn preflight(&mut self, now_s: f64, elapsed: f64) {
-        let heard = self.slots.iter().filter(|s| s.observed).all(|s| s.session.heartbeat.is_some() && s.peer.is_some());
-        if heard && self.config.resume && self.controller.spec().frame != FormationFrame::Fixed {
-            // The fade is in NED; a velocity frame turns its slots (not planned for).
-            self.refuse(
-                now_s,
-                "--resume needs a fixed formation frame (this mission's turns with the leader)".to_string(),
-            );
-            return;
-        }
-        if heard {
-            // Health: not armed already, not in a critical state, landed as the mission expects.
-            let ground = self.mission.ground.map(|g| g.z_m);
-            let external = self.external_leader();
-            for (i, (s, v)) in self.slots.iter().zip(&self.mission.vehicles).enumerate() {
-                let id = s.session.system_id;
-                let Some(hb) = s.session.heartbeat else { continue };
-                if Some(i) == external {
-                    // Someone else's vehicle: armed and airborne is how it may well be.
-                    if matches!(hb.system_status, MavState::MAV_STATE_CRITICAL | MavState::MAV_STATE_EMERGENCY) {
-                        let why = format!("the external leader (vehicle {id}) reports {:?}", hb.system_status);
-                        self.refuse(now_s, why);
-                        return;
-                    }
-                    continue;
-                }
-                if !s.ours {
-                    // An agent's neighbour: its own agent checks it.
-                    continue;
-                }
-                let in_air = s.session.landed_state.is_some_and(|l| {
-                    !matches!(
-                        l,
-                        MavLandedState::MAV_LANDED_STATE_ON_GROUND | MavLandedState::MAV_LANDED_STATE_UNDEFINED
-                    )
-                });
-                if self.config.resume {
-                    // A take-over: every vehicle flying. A failsafe (PX4: CRITICAL) is what a
-                    // commander that stopped leaves behind; an emergency is not taken over.
-                    if !(s.session.armed() && in_air) {
-                        let why = format!(
-                            "vehicle {id} is not flying ({}, {}): --resume takes over vehicles that are armed and in the air",
-                            if s.session.armed() { "armed" } else { "disarmed" },
-                            if in_air { "in the air" } else { "on the ground" },
-                        );
-                        self.refuse(now_s, why);
-                        return;
-                    }
-                    if hb.system_status == MavState::MAV_STATE_EMERGENCY {
-                        self.refuse(now_s, format!("vehicle {id} reports an emergency; not taking it over"));
-                        return;
-                    }
-                    continue;
-                }
-                if s.session.armed() {
-                    let why = format!(
-                        "vehicle {id} is already armed; quadform fly starts from disarmed vehicles{}",
-                        if in_air {
-                            " (to take over vehicles left flying by a commander that stopped, pass --resume)"
-                        } else {
-                            ""
-                        }
-                    );
-                    self.refuse(now_s, why);
-                    return;
-                }
-                if matches!(hb.system_status, MavState::MAV_STATE_CRITICAL | MavState::MAV_STATE_EMERGENCY) {
-                    let why = format!("vehicle {id} reports {:?}; fix it before flying", hb.system_status);
-                    self.refuse(now_s, why);
-                    return;
-                }
-                let on_ground_expected = ground.is_some_and(|z| v.initial_state.position_m.z >= z - 0.05);
-                if let Some(l) = s.session.landed_state {
-                    let in_air = matches!(l, MavLandedState::MAV_LANDED_STATE_IN_AIR);
-                    if on_ground_expected && in_air {
-                        let why = format!("vehicle {id} is in the air, but the mission starts it on the ground");
-                        self.refuse(now_s, why);
-                        return;
-                    }
-                }
-            }
-            for s in self.slots.iter_mut().filter(|s| s.ours) {
-                // The control tick needs fresh states: position and attitude at the asked rate.
-                // (An external leader's streams are left as its owner set them.)
-                let mut intervals =
-                    vec![(32.0, self.config.telemetry_interval_us), (31.0, self.config.telemetry_interval_us)];
-                if self.config.trim_streams {
-                    // What the commander does not read, on its own link only: ATTITUDE (30, PX4
-                    // onboard: 100 Hz; ATTITUDE_QUATERNION carries it) off, GLOBAL_POSITION_INT
-                    // (33, 50 Hz) down to 2 Hz.
-                    intervals.extend([(30.0, -1.0), (33.0, 500_000.0)]);
-                }
-                for (id, us) in intervals {
-                    s.session.queue_command(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, [id, us, 0.0, 0.0, 0.0, 0.0, 0.0]);
-                }
-                // Where its local frame is (PX4: where its estimator started), to put every
-                // vehicle in one frame.
-                s.session.queue_command(MavCmd::MAV_CMD_REQUEST_MESSAGE, ORIGIN_REQUEST);
-                s.origin_requests = 1;
-                s.origin_asked_s = now_s;
-            }
-            self.advance(Stage::Parameters, now_s);
-        } else if elapsed > self.config.preflight_timeout_s {
-            let missing: Vec<String> = self
-                .slots
-                .iter()
-                .filter(|s| s.observed && s.session.heartbeat.is_none())
-                .map(|s| s.session.system_id.to_string())
-                .collect();
-            let mut why = format!(
-                "no heartbeat from vehicle(s) {} after {} s; are they running and sending to this commander?",
-                missing.join(", "),
-                self.config.preflight_timeout_s
-            );
-            if !self.unknown_systems.is_empty() {
-                let heard: Vec<String> = self.unknown_systems.iter().map(u32::to_string).collect();
-                why += &format!(" (heard system id(s) {} that the mission does not have)", heard.join(", "));
-            }
-            if !self.unsigned_systems.is_empty() {
-                let refused: Vec<String> = self.unsigned_systems.iter().map(u32::to_string).collect();
-                why += &format!(
-                    "; refused frames from system id(s) {} that were not signed with this commander's key \
-                     (unsigned, another key, or replayed): give the vehicles the same --signing-key",
-                    refused.join(", ")
-                );
-            }
-            self.refuse(now_s, why);
-        }
-    }
-
-    fn parameters(&mut self, now_s: f64, elapsed: f64) {
-        let weight_n = self.mission.airframe.weight_n();
-        let gains = [self.mission.attitude_gains.k3 as f32, self.mission.attitude_gains.k4 as f32];
-        let mut problems = Vec::new();
-        let mut notes = Vec::new();
-        for s in self.slots.iter_mut() {
-            let id = s.session.system_id;
-            if !s.ours {
-                // Not ours: no parameter is read or written (no setpoint needs its thrust scale).
-                s.scale.get_or_insert(ThrustScale { weight_n, hover_throttle: 0.5 });
-                s.gains = Gains::Done;
-                s.loss_timeout = Gains::Done;
-                continue;
-            }
-            if let Some(t) = self.mission.limits.offboard_loss_timeout_s {
-                // How long it flies its last setpoint if this commander dies (PX4's own parameter).
-                match s.loss_timeout {
-                    Gains::Unknown => {
-                        s.session.write_parameter(now_s, LOSS_TIMEOUT_PARAM, t as f32);
-                        s.loss_timeout = Gains::Writing;
-                    }
-                    Gains::Writing => match s.session.parameter_write(LOSS_TIMEOUT_PARAM) {
-                        Some(ParamWriteResult::Applied) => s.loss_timeout = Gains::Done,
-                        Some(ParamWriteResult::Refused { value }) => problems.push(format!(
-                            "vehicle {id} refused {LOSS_TIMEOUT_PARAM} = {t} (kept {value}); check [limits] offboard_loss_timeout_s"
-                        )),
-                        Some(ParamWriteResult::TimedOut) => {
-                            problems.push(format!("vehicle {id} did not confirm {LOSS_TIMEOUT_PARAM}"))
-                        }
-                        None => {}
-                    },
-                    Gains::Done => {}
-                }
-            }
-            if s.scale.is_none() {
-                if let Some(h) = s.session.parameter("MPC_THR_HOVER") {
-                    let scale = ThrustScale { weight_n, hover_throttle: f64::from(h) };
-                    if scale.normalise(weight_n).is_none() {
-                        problems.push(format!("vehicle {id} reports MPC_THR_HOVER = {h}, outside (0, 1]"));
-                    }
-                    s.scale = Some(scale);
-                }
-            }
-            match s.gains {
-                Gains::Unknown => {
-                    let have = GAIN_PARAMS.map(|n| s.session.parameter(n));
-                    if let [Some(k3), Some(k4)] = have {
-                        if (k3 - gains[0]).abs() > 1e-4 * gains[0].abs()
-                            || (k4 - gains[1]).abs() > 1e-4 * gains[1].abs()
-                        {
-                            for (name, value) in GAIN_PARAMS.iter().zip(gains) {
-                                s.session.write_parameter(now_s, name, value);
-                            }
-                            s.gains = Gains::Writing;
-                        } else {
-                            s.gains = Gains::Done;
-                        }
-                    } else if s.reads_sent >= COMMAND_ATTEMPTS && now_s - s.last_read_s >= 0.5 {
-                        notes.push((id, "has no QF_ATT_K3/QF_ATT_K4 (not a quadform vehicle): its own attitude controller flies, the mission's k3/k4 are not applied".to_string()));
-                        s.gains = Gains::Done;
-                    }
-                }
-                Gains::Writing => {
-                    let results = GAIN_PARAMS.map(|n| s.session.parameter_write(n));
-                    if results.iter().all(|r| *r == Some(ParamWriteResult::Applied)) {
-                        tracing::info!(vehicle = id, k3 = gains[0], k4 = gains[1], "attitude gains applied");
-                        s.gains = Gains::Done;
-                    }
-                    for (name, r) in GAIN_PARAMS.iter().zip(results) {
-                        match r {
-                            Some(ParamWriteResult::Refused { value }) => {
-                                problems.push(format!("vehicle {id} refused {name} (kept {value}); check the mission's k3/k4 against the vehicle's limits"));
-                            }
-                            Some(ParamWriteResult::TimedOut) => {
-                                problems.push(format!("vehicle {id} did not confirm {name}"));
-                            }
-                            _ => {}
-                        }
-                    }
-                }
-                Gains::Done => {}
-            }
-            // Ask by name (fast even on PX4's ~1,000 parameters); resend while something is missing.
-            let missing: Vec<&str> = std::iter::once("MPC_THR_HOVER")
-                .filter(|_| s.scale.is_none())
-                .chain(
-                    GAIN_PARAMS.into_iter().filter(|n| s.gains == Gains::Unknown && s.session.parameter(n).is_none()),
-                )
-                .collect();
-            if !missing.is_empty() && now_s - s.last_read_s >= 0.5 && s.reads_sent < COMMAND_ATTEMPTS {
-                s.last_read_s = now_s;
-                s.reads_sent += 1;
-                for name in missing {
-                    s.session.queue_read(name);
-                }
-            }
-        }
-        for (id, text) in notes {
-            self.event(now_s, Some(id), text);
-        }
-        if let Some(p) = problems.into_iter().next() {
-            self.refuse(now_s, p);
-            return;
-        }
-        // The origin comes in a message of its own, which a lossy link can lose after the
-        // request was acknowledged: asked again until it comes, ORIGIN_REQUESTS times at most (a
-        // vehicle without one, no GPS, is then taken to share the first frame). Without it a
-        // PX4 SITL vehicle's frame, which starts where it spawned, would be metres out.
-        for s in self.slots.iter_mut().filter(|s| s.ours && s.session.origin.is_none()) {
-            let due = now_s - s.origin_asked_s >= ORIGIN_RETRY_S && !s.session.busy();
-            if due && s.origin_requests < ORIGIN_REQUESTS {
-                s.session.queue_command(MavCmd::MAV_CMD_REQUEST_MESSAGE, ORIGIN_REQUEST);
-                s.origin_requests += 1;
-                s.origin_asked_s = now_s;
-            }
-        }
-        let origin_settled = |s: &Slot<P>| {
-            s.session.origin.is_some()
-                || if s.ours {
-                    s.origin_requests >= ORIGIN_REQUESTS && now_s - s.origin_asked_s >= ORIGIN_RETRY_S
-                } else {
-                    // An external leader is asked nothing: what it sends on its own, in a second.
-                    elapsed > 1.0
-                }
-        };
-        let ready = self.slots.iter().all(|s| {
-            s.scale.is_some()
-                && s.gains == Gains::Done
-                && s.loss_timeout == Gains::Done
-                && !s.session.busy()
-                && !s.session.writing_parameters()
-                && origin_settled(s)
-        });
-        if ready {
-            self.align_frames(now_s);
-            if let Some(why) = self.misplaced() {
-                self.refuse(now_s, why);
-                return;
-            }
-            self.advance(Stage::Stream, now_s);
-        } else if elapsed > self.config.parameters_timeout_s {
-            let slow: Vec<String> =
-                self.slots.iter().filter(|s| s.scale.is_none()).map(|s| s.session.system_id.to_string()).collect();
-            let why = if slow.is_empty() {
-                format!(
-                    "the vehicles did not finish the parameter exchange within {} s",
-                    self.config.parameters_timeout_s
-                )
-            } else {
-                format!(
-                    "vehicle(s) {} did not report MPC_THR_HOVER within {} s",
-                    slow.join(", "),
-                    self.config.parameters_timeout_s
-                )
-            };
-            self.refuse(now_s, why);
-        }
-    }
-
-    /// Why a vehicle of ours is not where the mission starts it (farther than `[limits]
-    /// start_tolerance_m` horizontally, in the one frame), if one is not: the mission's paths
-    /// are planned from its `position_m`, and a vehicle that stands elsewhere — swapped with
-    /// another, or on the wrong spot — would fly across the others to its slot. A take-over
-    /// (`resume`) finds the vehicles wherever they are, and is not checked.
-    fn misplaced(&self) -> Option<String> {
-        if self.config.resume {
-            return None;
-        }
-        let tolerance_m =
-            self.mission.limits.start_tolerance_m.unwrap_or(crate::mission::limits::DEFAULT_START_TOLERANCE_M);
-        let horizontal = |a: &Vector3<f64>, b: &Vector3<f64>| (a.xy() - b.xy()).norm();
-        let starts: Vec<Vector3<f64>> = self.mission.vehicles.iter().map(|v| v.initial_state.position_m).collect();
-        for (i, s) in self.slots.iter().enumerate().filter(|(_, s)| s.ours) {
-            let Some(p) = s.session.track.measured_position().map(|p| p + s.frame_shift_m) else { continue };
-            let d = horizontal(&p, &starts[i]);
-            if d <= tolerance_m {
-                continue;
-            }
-            let id = s.session.system_id;
-            let mut why = format!(
-                "vehicle {id} stands at ({:.2}, {:.2}) m, {d:.2} m from where the mission starts it, ({:.2}, {:.2}) m \
-                 (more than start_tolerance_m = {tolerance_m} m): flown from there to its slot it could cross the others",
-                p.x, p.y, starts[i].x, starts[i].y
-            );
-            let other = starts.iter().enumerate().find(|(j, q)| *j != i && horizontal(&p, q) <= tolerance_m);
-            if let Some((j, _)) = other {
-                why += &format!(
-                    "; it stands where vehicle {} should: are {id} and {} swapped?",
-                    self.mission.vehicles[j].id, self.mission.vehicles[j].id
-                );
-            }
-            why +=
-                "; place it there, correct its position_m, or raise [limits] start_tolerance_m (plain GPS needs 2–3 m)";
-            return Some(why);
-        }
-        None
-    }
-
-    /// Put every vehicle's local frame into the first one's: PX4 vehicles each start their
-    /// local NED frame where their estimator started, so two vehicles' `x = 0` are not the same
-    /// place. Each frame's shift comes from its GPS_GLOBAL_ORIGIN (flat earth: fine over a
-    /// formation's extent); a vehicle that did not send one is taken to share the first frame.
-    fn align_frames(&mut self, now_s: f64) {
-        let Some(reference) = self.slots.iter().find_map(|s| s.session.origin) else { return };
-        let mut missing = Vec::new();
-        for s in &mut self.slots {
-            match s.session.origin {
-                Some(o) => s.frame_shift_m = origin_shift_m(&reference, &o),
-                None => missing.push(s.session.system_id.to_string()),
-            }
-        }
-        if !missing.is_empty() {
-            let text = format!(
-                "vehicle(s) {} sent no GPS_GLOBAL_ORIGIN: their local frames are taken to be the first vehicle's",
-                missing.join(", ")
-            );
-            self.event(now_s, None, text);
-        }
-        for s in &self.slots {
-            if s.frame_shift_m.norm() > 1e-3 {
-                tracing::info!(vehicle = s.session.system_id, shift_m = ?s.frame_shift_m, "local frame shifted");
-            }
-        }
-    }
-
-    fn acknowledged(&mut self, now_s: f64) {
-        let mut all_done = true;
-        let mut refusal = None;
-        for s in &mut self.slots {
-            match s.session.take_result() {
-                Some((_, CommandResult::Accepted)) => {}
-                Some((cmd, r)) => {
-                    let what = match cmd {
-                        MavCmd::MAV_CMD_DO_SET_MODE => "OFFBOARD",
-                        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => "arming",
-                        _ => "a command",
-                    };
-                    let mut why = format!("vehicle {} refused {what}: {}", s.session.system_id, r.describe());
-                    let serious = s
-                        .session
-                        .status_texts
-                        .iter()
-                        .rev()
-                        .find(|(sev, _)| (*sev as u8) <= (MavSeverity::MAV_SEVERITY_WARNING as u8));
-                    if let Some((_, text)) = serious {
-                        why += &format!(" (it said \"{text}\")");
-                    }
-                    refusal.get_or_insert(why);
-                }
-                None => {}
-            }
-            all_done &= !s.session.busy();
-        }
-        if let Some(why) = refusal {
-            self.abort(now_s, why);
-        } else if all_done {
-            if self.stage == Stage::Offboard && self.config.resume {
-                // Taken over in the air: already armed, and the mission clock already runs.
-                self.advance(Stage::Formation, now_s);
-            } else if self.stage == Stage::Offboard {
-                for s in self.slots.iter_mut().filter(|s| s.ours) {
-                    let _ = s.session.send_command(
-                        now_s,
-                        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-                        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-                    );
-                }
-                self.advance(Stage::Arm, now_s);
-            } else {
-                // An agent's clock is the agreed one: every agent's formation starts together.
-                self.mission_t0_s = Some(self.config.agent.map_or(now_s, |a| a.start_at_s));
-                self.advance(Stage::Formation, now_s);
-            }
         }
     }
 
@@ -1385,11 +823,10 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                     continue;
                 }
                 let Some(h) = s.session.heartbeat else { continue };
-                let mode = px4_mode_name(h.base_mode, h.custom_mode);
+                let (mode, offboard) = (s.session.mode_name(), s.session.offboard());
                 let armed = h.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
                 let settled = now_s - self.stage_start_s >= 2.5;
-                if settled && s.present && s.observed && !s.ours && !(armed && mode == "OFFBOARD") && !lost.contains(&i)
-                {
+                if settled && s.present && s.observed && !s.ours && !(armed && offboard) && !lost.contains(&i) {
                     gave_up.push((i, format!("it flies {}", if armed { mode } else { "disarmed".to_string() })));
                 }
             }
@@ -1414,9 +851,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                         if !s.ours {
                             continue;
                         }
-                        if s.session.send_command(now_s, MavCmd::MAV_CMD_DO_SET_MODE, HOLD).is_err() {
-                            s.session.queue_command(MavCmd::MAV_CMD_DO_SET_MODE, HOLD);
-                        }
+                        s.hold(now_s);
                     }
                 }
                 self.slots[l].present = false;
@@ -1432,7 +867,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                 let (id, age) = (s.session.system_id, s.session.last_message_s.map_or(f64::NAN, |t| now_s - t));
                 if s.ours {
                     // PX4 AUTO.LOITER (Hold): main mode 4, sub mode 3.
-                    s.session.queue_command(MavCmd::MAV_CMD_DO_SET_MODE, HOLD);
+                    s.queue_hold();
                     self.event(
                         now_s,
                         Some(id),
@@ -1458,9 +893,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             let neighbours = || self.slots.iter().enumerate().filter(|(i, s)| *i != own && s.observed);
             if neighbours().count() > 0 && neighbours().all(|(_, s)| !s.present) {
                 let s = &mut self.slots[own];
-                if s.session.send_command(now_s, MavCmd::MAV_CMD_DO_SET_MODE, HOLD).is_err() {
-                    s.session.queue_command(MavCmd::MAV_CMD_DO_SET_MODE, HOLD);
-                }
+                s.hold(now_s);
                 s.present = false;
                 let id = s.session.system_id;
                 self.end_in_flight(now_s, id, format!("vehicle {id}'s agent lost every neighbour: sent to Hold"));
@@ -1478,7 +911,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                     let s = &mut self.slots[i];
                     s.present = false;
                     if s.ours {
-                        s.session.queue_command(MavCmd::MAV_CMD_DO_SET_MODE, HOLD);
+                        s.queue_hold();
                     }
                     self.present_mask[i] = false;
                 }
@@ -1715,8 +1148,9 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                         s.present = false;
                         s.rejoin = None;
                         s.rejoin_refused = true;
-                        s.session.queue_command(MavCmd::MAV_CMD_DO_SET_MODE, HOLD);
-                        self.event(now_s, Some(id), format!("refused OFFBOARD on its way back ({how}): left in Hold"));
+                        s.queue_hold();
+                        let mode = s.session.dialect().offboard_name();
+                        self.event(now_s, Some(id), format!("refused {mode} on its way back ({how}): left in Hold"));
                         continue;
                     }
                 }
@@ -1732,7 +1166,8 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                     self.event(now_s, Some(id), text);
                 } else if r.asked_s.is_none() && now_s - r.since_s >= stream_lead_s {
                     // After a stream of setpoints, as at the start (PX4 wants one first).
-                    if s.session.send_command(now_s, MavCmd::MAV_CMD_DO_SET_MODE, OFFBOARD).is_ok() {
+                    let (command, params) = s.session.dialect().mode_command(ModeRequest::Offboard);
+                    if s.session.send_command(now_s, command, params).is_ok() {
                         r.asked_s = Some(now_s);
                     }
                 }
@@ -1751,13 +1186,15 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                 else {
                     return false;
                 };
-                let mode = px4_mode_name(h.base_mode, h.custom_mode);
+                // Ours from a hold (Hold, Position, Loiter, Brake: a failsafe's fallback or ours) or
+                // still offboard; never from a pilot, nor from a landing or a return.
+                let mode = s.session.dialect().mode(h.base_mode, h.custom_mode);
                 let armed = h.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
                 let flies = if s.ours {
-                    armed && (mode == "HOLD" || mode == "OFFBOARD") && !s.session.busy()
+                    armed && mode.class.may_take_over() && !s.session.busy()
                 } else {
                     let agent_heard = s.agent_heard_s.is_some_and(|a| now_s - a <= AGENT_SILENT_AFTER_S);
-                    armed && mode == "OFFBOARD" && agent_heard
+                    armed && mode.class == ModeClass::Ours && agent_heard
                 };
                 !s.present && s.observed && flies && self.may_rejoin(i)
             })
@@ -1782,8 +1219,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
             s.present = true;
             s.fresh_since_s = None;
             s.rejoin = Some(Rejoining { since_s: now_s, asked_s: None, flying: !ours, fade });
-            let (id, mode) =
-                (s.session.system_id, s.session.heartbeat.map(|h| px4_mode_name(h.base_mode, h.custom_mode)));
+            let (id, mode) = (s.session.system_id, s.session.heartbeat.map(|_| s.session.mode_name()));
             let text = if ours {
                 format!(
                     "heard again for {heard_s:.1} s, {}: taking it back into the formation",
@@ -1877,7 +1313,7 @@ impl<P: Copy + PartialEq + std::fmt::Debug> Commander<P> {
                 .iter()
                 .map(|s| VehicleStatus {
                     id: s.session.system_id,
-                    mode: s.session.heartbeat.map_or("-".to_string(), |h| px4_mode_name(h.base_mode, h.custom_mode)),
+                    mode: s.session.mode_name(),
                     armed: s.session.armed(),
                     link_age_s: s.session.last_message_s.map(|t| now_s - t),
                     error_m: s.error_m,
@@ -1941,33 +1377,26 @@ pub fn gcs_heartbeat() -> MavMessage {
     })
 }
 
-/// The name PX4 and QGroundControl give a heartbeat's mode.
+/// The name PX4 and QGroundControl give a heartbeat's mode ([`super::dialect::px4::mode_name`]).
 pub fn px4_mode_name(base_mode: MavModeFlag, custom_mode: u32) -> String {
-    if !base_mode.contains(MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED) {
-        return "-".to_string();
+    super::dialect::px4::mode_name(base_mode, custom_mode)
+}
+
+impl<P> Slot<P> {
+    /// Send it to hold where it is (PX4 Hold, ArduCopter BRAKE), now or after the command in
+    /// flight.
+    pub(super) fn hold(&mut self, now_s: f64) {
+        let (command, params) = self.session.dialect().mode_command(ModeRequest::Hold);
+        if self.session.send_command(now_s, command, params).is_err() {
+            self.session.queue_command(command, params);
+        }
     }
-    let main = (custom_mode >> 16) & 0xff;
-    let sub = (custom_mode >> 24) & 0xff;
-    let name = match (main, sub) {
-        (1, _) => "MANUAL",
-        (2, _) => "ALTCTL",
-        (3, 0) => "POSCTL",
-        (3, 1) => "ORBIT",
-        (4, 1) => "READY",
-        (4, 2) => "TAKEOFF",
-        (4, 3) => "HOLD",
-        (4, 4) => "MISSION",
-        (4, 5) => "RTL",
-        (4, 6) => "LAND",
-        (4, 8) => "FOLLOW",
-        (4, 9) => "PRECLAND",
-        (5, _) => "ACRO",
-        (6, _) => "OFFBOARD",
-        (7, _) => "STABILIZED",
-        (8, _) => "RATTITUDE",
-        _ => return format!("{main}.{sub}"),
-    };
-    name.to_string()
+
+    /// Send it to hold after whatever is in flight or queued.
+    pub(super) fn queue_hold(&mut self) {
+        let (command, params) = self.session.dialect().mode_command(ModeRequest::Hold);
+        self.session.queue_command(command, params);
+    }
 }
 
 #[cfg(test)]

@@ -24,6 +24,7 @@ pub mod inprocess;
 pub mod link;
 pub mod session;
 pub mod shell;
+pub mod stages;
 pub mod status;
 pub mod timesync;
 pub mod track;

@@ -8,12 +8,20 @@
 //! ([`VehicleSession::poll`] does the timing from the `now_s` it is given). The async shell
 //! of `quadform fly` will own the sockets and call these; the tests drive a simulated vehicle
 //! through it in-process.
+//!
+//! The session also recognises the vehicle's autopilot from its heartbeat (the `autopilot`
+//! field, [`Dialect::recognise`]) and reads and writes parameters in that autopilot's encoding
+//! ([`ParamEncoding`]: PX4's byte-wise integers, ArduPilot's cast ones), so that everything above
+//! it deals in values, never in how they travel. It keeps the vehicle's hover throttle and where
+//! it came from ([`HoverThrottle`]) for the thrust scale: the hook where the control side puts a
+//! hover throttle measured in flight.
 
 use std::collections::BTreeMap;
 
 use mavlink::dialects::common::*;
 use mavlink::MavHeader;
 
+use super::dialect::{Dialect, Mode, ParamEncoding};
 use super::track::VehicleTrack;
 
 /// How long to wait for a COMMAND_ACK before resending, s (MAVSDK's default).
@@ -55,6 +63,8 @@ pub struct HeartbeatInfo {
     pub base_mode: MavModeFlag,
     /// MAV_STATE.
     pub system_status: MavState,
+    /// MAV_AUTOPILOT: which autopilot says so.
+    pub autopilot: MavAutopilot,
     /// Commander time it arrived, s.
     pub received_s: f64,
 }
@@ -97,6 +107,43 @@ fn same_value(a: f32, b: f32) -> bool {
     (a - b).abs() <= 1e-5 * a.abs().max(b.abs()).max(1.0)
 }
 
+/// Where a vehicle's hover throttle came from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum HoverSource {
+    /// A tuning value the vehicle reports (PX4's MPC_THR_HOVER): what its own position
+    /// controller assumes, not a measurement; worth measuring in flight.
+    Tuning,
+    /// The vehicle's own measurement (ArduCopter learns MOT_THST_HOVER in flight).
+    Measured,
+    /// Measured by the commander in flight (the control side sets it).
+    InFlight,
+}
+
+/// A vehicle's hover throttle (the normalised thrust that holds it in a hover) and where it
+/// came from: what the thrust scale of its setpoints rests on.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HoverThrottle {
+    /// Normalised thrust, (0, 1].
+    pub value: f64,
+    /// Where it came from.
+    pub source: HoverSource,
+}
+
+impl HoverThrottle {
+    /// A measurement (the vehicle's or the commander's), not a tuning value.
+    pub fn trusted(&self) -> bool {
+        self.source != HoverSource::Tuning
+    }
+}
+
+/// A parameter as it last arrived: the value on the wire, its type, and when, s.
+#[derive(Clone, Copy, Debug)]
+struct Param {
+    raw: f32,
+    param_type: MavParamType,
+    received_s: f64,
+}
+
 /// How many STATUSTEXTs a session keeps (the newest).
 pub const MAX_STATUS_TEXTS: usize = 32;
 
@@ -132,7 +179,13 @@ pub struct VehicleSession {
     /// Its newest telemetry `time_boot_ms` and the commander time it arrived, s: the vehicle's
     /// clock as far as the commander can read it (see [`vehicle_now_ms`](Self::vehicle_now_ms)).
     clock: Option<(u32, f64)>,
-    params: BTreeMap<String, (f32, MavParamType)>,
+    /// Its hover throttle, once known, and where it came from: [`HoverSource::Tuning`] from
+    /// PX4's MPC_THR_HOVER ([`Dialect::hover_throttle_is_measured`] false), which the control
+    /// side may replace with a value measured in flight ([`HoverSource::InFlight`]).
+    pub hover: Option<HoverThrottle>,
+    /// The autopilot its heartbeat names, once one did ([`Dialect::recognise`]).
+    recognised: Option<Dialect>,
+    params: BTreeMap<String, Param>,
     writes: Vec<ParamWrite>,
     param_count: Option<u16>,
     reads: Vec<String>,
@@ -156,6 +209,8 @@ impl VehicleSession {
             last_message_s: None,
             origin: None,
             clock: None,
+            hover: None,
+            recognised: None,
             params: BTreeMap::new(),
             writes: Vec::new(),
             reads: Vec::new(),
@@ -196,8 +251,12 @@ impl VehicleSession {
                     custom_mode: h.custom_mode,
                     base_mode: h.base_mode,
                     system_status: h.system_status,
+                    autopilot: h.autopilot,
                     received_s: now_s,
-                })
+                });
+                if let Some(d) = Dialect::recognise(h.autopilot) {
+                    self.recognised = Some(d);
+                }
             }
             MavMessage::EXTENDED_SYS_STATE(e) => self.landed_state = Some(e.landed_state),
             MavMessage::GPS_GLOBAL_ORIGIN(o) => {
@@ -216,14 +275,19 @@ impl VehicleSession {
                 [a.rollspeed, a.pitchspeed, a.yawspeed],
             ),
             MavMessage::PARAM_VALUE(p) => {
+                let encoding = self.encoding();
                 if let Ok(name) = p.param_id.to_str() {
                     let name = name.trim_end_matches('\0');
-                    if !name.is_empty() && p.param_value.is_finite() {
-                        self.params.insert(name.to_string(), (p.param_value, p.param_type));
+                    // A NaN float may be a byte-wise integer (PX4's −1): decoded before judged.
+                    let value =
+                        encoding.decode(p.param_value, p.param_type).map(|v| v as f32).filter(|v| v.is_finite());
+                    if let (false, Some(value)) = (name.is_empty(), value) {
+                        let param = Param { raw: p.param_value, param_type: p.param_type, received_s: now_s };
+                        self.params.insert(name.to_string(), param);
                         if let Some(w) = self.writes.iter_mut().find(|w| w.name == name && w.result.is_none()) {
                             if w.attempts > 0 {
-                                w.seen = Some(p.param_value);
-                                if same_value(p.param_value, w.value) {
+                                w.seen = Some(value);
+                                if same_value(value, w.value) {
                                     w.result = Some(ParamWriteResult::Applied);
                                 }
                             }
@@ -331,6 +395,7 @@ impl VehicleSession {
 
     /// Push what is due at `now_s` (a command's first send or a resend, a parameter write) into `out`.
     pub fn poll(&mut self, now_s: f64, out: &mut Vec<MavMessage>) {
+        let encoding = self.encoding();
         for name in self.reads.drain(..) {
             out.push(MavMessage::PARAM_REQUEST_READ(PARAM_REQUEST_READ_DATA {
                 param_index: -1,
@@ -350,9 +415,9 @@ impl VehicleSession {
                 });
                 continue;
             }
-            let param_type = self.params.get(&w.name).map_or(MavParamType::MAV_PARAM_TYPE_REAL32, |p| p.1);
+            let param_type = self.params.get(&w.name).map_or(MavParamType::MAV_PARAM_TYPE_REAL32, |p| p.param_type);
             out.push(MavMessage::PARAM_SET(PARAM_SET_DATA {
-                param_value: w.value,
+                param_value: encoding.encode(f64::from(w.value), param_type),
                 target_system: self.system_id,
                 target_component: 1,
                 param_id: w.name.as_str().into(),
@@ -408,9 +473,41 @@ impl VehicleSession {
         MavMessage::PARAM_REQUEST_LIST(PARAM_REQUEST_LIST_DATA { target_system: self.system_id, target_component: 1 })
     }
 
-    /// A parameter's value, once it has arrived.
+    /// A parameter's value, once it has arrived (decoded: [`ParamEncoding`]).
     pub fn parameter(&self, name: &str) -> Option<f32> {
-        self.params.get(name).map(|p| p.0)
+        let p = self.params.get(name)?;
+        self.encoding().decode(p.raw, p.param_type).map(|v| v as f32)
+    }
+
+    /// When parameter `name` last arrived (commander time, s).
+    pub fn parameter_received_s(&self, name: &str) -> Option<f64> {
+        self.params.get(name).map(|p| p.received_s)
+    }
+
+    /// The autopilot its heartbeat named, once one did.
+    pub fn recognised(&self) -> Option<Dialect> {
+        self.recognised
+    }
+
+    /// The dialect to speak to it: the one its heartbeat named, PX4 until then (and for an
+    /// autopilot the commander has no dialect for).
+    pub fn dialect(&self) -> Dialect {
+        self.recognised.unwrap_or_default()
+    }
+
+    /// How its parameter values travel.
+    pub fn encoding(&self) -> ParamEncoding {
+        self.dialect().encoding()
+    }
+
+    /// Its mode by the last heartbeat, named and classified by its dialect.
+    pub fn mode(&self) -> Option<Mode> {
+        self.heartbeat.map(|h| self.dialect().mode(h.base_mode, h.custom_mode))
+    }
+
+    /// Its mode's name by the last heartbeat, for the status ("-" before one).
+    pub fn mode_name(&self) -> String {
+        self.heartbeat.map_or("-".to_string(), |h| self.dialect().mode_name(h.base_mode, h.custom_mode))
     }
 
     /// True once every parameter the vehicle announced has arrived.
@@ -423,9 +520,9 @@ impl VehicleSession {
         self.heartbeat.is_some_and(|h| h.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED))
     }
 
-    /// In PX4's OFFBOARD mode, by the last heartbeat.
+    /// Flying our setpoints (PX4 OFFBOARD, ArduCopter GUIDED), by the last heartbeat.
     pub fn offboard(&self) -> bool {
-        self.heartbeat.is_some_and(|h| h.custom_mode == PX4_OFFBOARD)
+        self.mode().is_some_and(|m| m.class == super::dialect::ModeClass::Ours)
     }
 }
 

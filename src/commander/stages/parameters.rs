@@ -1,0 +1,310 @@
+//! Parameters: the vehicle's hover throttle for the thrust scale, the failsafe parameters the
+//! mission sets, quadform's attitude gains where the vehicle has them — each written and read
+//! back — and every vehicle's GPS_GLOBAL_ORIGIN; then the frames are aligned and the start
+//! positions checked ([`super::placement`]).
+//!
+//! What is asked comes from the vehicle's [`Dialect`] ([`Dialect::parameters`]): only what that
+//! autopilot has. quadform's own `QF_ATT_K3`/`QF_ATT_K4` are asked of PX4-speaking vehicles (the
+//! simulator's speak PX4) and done without once the vehicle has shown it does not have them:
+//! a vehicle that answers the other reads of a round (the hover throttle is re-read each round
+//! as the probe) but not these, [`ABSENT_AFTER_ROUNDS`] rounds running, has none. (Before, every
+//! absent parameter was asked [`COMMAND_ATTEMPTS`] times: 4.1 s on PX4 SITL for two parameters
+//! it never had.) A parameter is written only once read, so its type — and with it its
+//! encoding — is the vehicle's own.
+
+use mavlink::dialects::common::MavCmd;
+
+use super::{Next, Peer, Stage, StageTask};
+use crate::commander::dialect::{Dialect, ParamNeed, Want};
+use crate::commander::flight::{Commander, GAIN_PARAMS, ORIGIN_REQUEST, ORIGIN_REQUESTS, ORIGIN_RETRY_S};
+use crate::commander::session::{HoverSource, HoverThrottle, ParamWriteResult, VehicleSession, COMMAND_ATTEMPTS};
+use crate::commander::wire::ThrustScale;
+
+/// Reads go out in rounds this far apart, s.
+pub const ROUND_S: f64 = 0.5;
+
+/// A parameter not answered in this many rounds in which the vehicle answered another read is
+/// taken to be absent.
+pub const ABSENT_AFTER_ROUNDS: u8 = 2;
+
+/// Where one parameter of the exchange is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum State {
+    /// Not read yet.
+    Unread,
+    /// Written, waiting for the echo.
+    Writing,
+    /// As wanted.
+    Done,
+    /// The vehicle has no such parameter.
+    Absent,
+}
+
+/// One vehicle's parameter exchange.
+#[derive(Clone, Debug, Default)]
+pub struct Exchange {
+    needs: Vec<ParamNeed>,
+    states: Vec<State>,
+    /// Rounds in which the vehicle answered another read but not this one.
+    misses: Vec<u8>,
+    /// Which needs the last round asked.
+    asked: Vec<usize>,
+    /// Read rounds sent, and when the last was, s.
+    rounds: u8,
+    round_s: f64,
+    /// The gains' absence was told.
+    noted: bool,
+}
+
+impl Exchange {
+    /// The exchange with a vehicle of `dialect` for a mission with `loss_timeout_s` and
+    /// attitude gains `gains` (k3, k4).
+    pub fn new(dialect: Dialect, loss_timeout_s: Option<f64>, gains: [f32; 2]) -> Self {
+        let mut needs = dialect.parameters(loss_timeout_s);
+        if dialect.may_have_gain_params() {
+            for (name, k) in GAIN_PARAMS.into_iter().zip(gains) {
+                let hint = "check the mission's k3/k4 against the vehicle's limits";
+                needs.push(ParamNeed { name, want: Want::Set(k), required: false, hint });
+            }
+        }
+        let n = needs.len();
+        Self { needs, states: vec![State::Unread; n], misses: vec![0; n], ..Self::default() }
+    }
+
+    /// Nothing left to read or write (informational reads do not hold the flight up).
+    pub fn done(&self) -> bool {
+        self.needs.iter().zip(&self.states).all(|(n, s)| !blocks(n) || matches!(s, State::Done | State::Absent))
+    }
+
+    /// The parameter `name` is absent on the vehicle.
+    pub fn absent(&self, name: &str) -> bool {
+        self.needs.iter().zip(&self.states).any(|(n, s)| n.name == name && *s == State::Absent)
+    }
+}
+
+/// Whether `need` holds the flight up until it is settled: everything but an optional read.
+fn blocks(need: &ParamNeed) -> bool {
+    need.required || need.want != Want::Read
+}
+
+/// `a` and `b` equal as a parameter's value.
+fn same(a: f32, b: f32) -> bool {
+    (a - b).abs() <= 1e-4 * a.abs().max(b.abs()).max(1e-3)
+}
+
+/// The parameters stage.
+pub struct Parameters;
+
+impl StageTask for Parameters {
+    const STAGE: Stage = Stage::Parameters;
+
+    fn activate<P: Peer>(c: &mut Commander<P>, now_s: f64) {
+        let gains = [c.mission.attitude_gains.k3 as f32, c.mission.attitude_gains.k4 as f32];
+        let loss_timeout_s = c.mission.limits.offboard_loss_timeout_s;
+        let weight_n = c.mission.airframe.weight_n();
+        for s in c.slots.iter_mut() {
+            if !s.ours {
+                // Not ours: no parameter is read or written (no setpoint needs its thrust scale).
+                s.scale.get_or_insert(ThrustScale { weight_n, hover_throttle: 0.5 });
+                s.exchange = Exchange::default();
+                continue;
+            }
+            s.exchange = Exchange::new(s.session.dialect(), loss_timeout_s, gains);
+            // The control tick needs fresh states: position and attitude at the asked rate.
+            // (An external leader's streams are left as its owner set them.)
+            let mut intervals = vec![(32.0, c.config.telemetry_interval_us), (31.0, c.config.telemetry_interval_us)];
+            if c.config.trim_streams {
+                // What the commander does not read, on its own link only: ATTITUDE (30, PX4
+                // onboard: 100 Hz; ATTITUDE_QUATERNION carries it) off, GLOBAL_POSITION_INT
+                // (33, 50 Hz) down to 2 Hz.
+                intervals.extend([(30.0, -1.0), (33.0, 500_000.0)]);
+            }
+            for (id, us) in intervals {
+                s.session.queue_command(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, [id, us, 0.0, 0.0, 0.0, 0.0, 0.0]);
+            }
+            // Where its local frame is (PX4: where its estimator started), to put every
+            // vehicle in one frame.
+            s.session.queue_command(MavCmd::MAV_CMD_REQUEST_MESSAGE, ORIGIN_REQUEST);
+            s.origin_requests = 1;
+            s.origin_asked_s = now_s;
+        }
+    }
+
+    fn update<P: Peer>(c: &mut Commander<P>, now_s: f64, elapsed_s: f64) -> Next {
+        let weight_n = c.mission.airframe.weight_n();
+        let mut problems = Vec::new();
+        let mut notes = Vec::new();
+        for s in c.slots.iter_mut().filter(|s| s.ours) {
+            let dialect = s.session.dialect();
+            let id = s.session.system_id;
+            exchange(&mut s.exchange, &mut s.session, now_s, &mut problems);
+            if s.scale.is_none() {
+                let name = dialect.hover_param();
+                if let Some(h) = s.session.parameter(name) {
+                    let scale = ThrustScale { weight_n, hover_throttle: f64::from(h) };
+                    if scale.normalise(weight_n).is_none() {
+                        problems.push(format!("vehicle {id} reports {name} = {h}, outside (0, 1]"));
+                    }
+                    let source =
+                        if dialect.hover_throttle_is_measured() { HoverSource::Measured } else { HoverSource::Tuning };
+                    s.session.hover = Some(HoverThrottle { value: f64::from(h), source });
+                    s.scale = Some(scale);
+                }
+            }
+            let x = &mut s.exchange;
+            if !x.noted && GAIN_PARAMS.iter().all(|n| x.absent(n)) {
+                x.noted = true;
+                notes.push((id, "has no QF_ATT_K3/QF_ATT_K4 (not a quadform vehicle): its own attitude controller flies, the mission's k3/k4 are not applied".to_string()));
+            }
+        }
+        for (id, text) in notes {
+            c.event(now_s, Some(id), text);
+        }
+        if let Some(p) = problems.into_iter().next() {
+            return Next::Refuse(p);
+        }
+        // The origin comes in a message of its own, which a lossy link can lose after the
+        // request was acknowledged: asked again until it comes, ORIGIN_REQUESTS times at most (a
+        // vehicle without one, no GPS, is then taken to share the first frame). Without it a
+        // PX4 SITL vehicle's frame, which starts where it spawned, would be metres out.
+        for s in c.slots.iter_mut().filter(|s| s.ours && s.session.origin.is_none()) {
+            let due = now_s - s.origin_asked_s >= ORIGIN_RETRY_S && !s.session.busy();
+            if due && s.origin_requests < ORIGIN_REQUESTS {
+                s.session.queue_command(MavCmd::MAV_CMD_REQUEST_MESSAGE, ORIGIN_REQUEST);
+                s.origin_requests += 1;
+                s.origin_asked_s = now_s;
+            }
+        }
+        let ready = c.slots.iter().all(|s| {
+            let origin_settled = s.session.origin.is_some()
+                || if s.ours {
+                    s.origin_requests >= ORIGIN_REQUESTS && now_s - s.origin_asked_s >= ORIGIN_RETRY_S
+                } else {
+                    // An external leader is asked nothing: what it sends on its own, in a second.
+                    elapsed_s > 1.0
+                };
+            s.scale.is_some()
+                && s.exchange.done()
+                && !s.session.busy()
+                && !s.session.writing_parameters()
+                && origin_settled
+        });
+        if ready {
+            c.align_frames(now_s);
+            if let Some(why) = c.misplaced() {
+                return Next::Refuse(why);
+            }
+            return Next::Done;
+        }
+        if elapsed_s > c.config.parameters_timeout_s {
+            let slow: Vec<String> =
+                c.slots.iter().filter(|s| s.scale.is_none()).map(|s| s.session.system_id.to_string()).collect();
+            let why = if slow.is_empty() {
+                format!("the vehicles did not finish the parameter exchange within {} s", c.config.parameters_timeout_s)
+            } else {
+                format!(
+                    "vehicle(s) {} did not report {} within {} s",
+                    slow.join(", "),
+                    c.dialect.hover_param(),
+                    c.config.parameters_timeout_s
+                )
+            };
+            return Next::Refuse(why);
+        }
+        Next::Stay
+    }
+}
+
+/// One tick of a vehicle's exchange: what arrived is judged (written where it is not as
+/// wanted), what was written is checked, what is still missing is asked for again.
+fn exchange(x: &mut Exchange, session: &mut VehicleSession, now_s: f64, problems: &mut Vec<String>) {
+    let id = session.system_id;
+    let round_due = x.rounds == 0 || now_s - x.round_s >= ROUND_S;
+    if round_due && x.rounds > 0 {
+        // The last round: did the vehicle answer any of it? Then what it did not answer, it
+        // may well not have.
+        let heard = |name: &str| session.parameter_received_s(name).is_some_and(|t| t >= x.round_s);
+        let answered = x.asked.iter().any(|&k| heard(x.needs[k].name));
+        for &k in &x.asked {
+            if answered && x.states[k] == State::Unread && session.parameter(x.needs[k].name).is_none() {
+                x.misses[k] += 1;
+                if x.misses[k] >= ABSENT_AFTER_ROUNDS {
+                    x.states[k] = State::Absent;
+                }
+            }
+        }
+    }
+    for k in 0..x.needs.len() {
+        let n = x.needs[k];
+        match x.states[k] {
+            State::Unread => {
+                let Some(v) = session.parameter(n.name) else { continue };
+                let write = match n.want {
+                    Want::Read => None,
+                    Want::Set(want) => (!same(v, want)).then_some(want),
+                    Want::Bits(bits) => {
+                        let have = if v.is_finite() && v >= 0.0 { v as u32 } else { 0 };
+                        (have & bits != bits).then_some((have | bits) as f32)
+                    }
+                };
+                if let Some(fallback) = session.dialect().fallback(n.name, v) {
+                    tracing::info!(vehicle = id, param = n.name, value = v, "after losing this commander: {fallback}");
+                }
+                match write {
+                    Some(value) => {
+                        session.write_parameter(now_s, n.name, value);
+                        x.states[k] = State::Writing;
+                    }
+                    None => x.states[k] = State::Done,
+                }
+            }
+            State::Writing => match session.parameter_write(n.name) {
+                Some(ParamWriteResult::Applied) => {
+                    tracing::info!(vehicle = id, param = n.name, "parameter written");
+                    x.states[k] = State::Done;
+                }
+                Some(ParamWriteResult::Refused { value }) => {
+                    let asked = match n.want {
+                        Want::Set(v) => format!(" = {v}"),
+                        Want::Bits(b) => format!(" with bits {b} set"),
+                        Want::Read => String::new(),
+                    };
+                    problems.push(format!("vehicle {id} refused {}{asked} (kept {value}); {}", n.name, n.hint));
+                }
+                Some(ParamWriteResult::TimedOut) => problems.push(format!("vehicle {id} did not confirm {}", n.name)),
+                None => {}
+            },
+            State::Absent if n.required => problems.push(format!(
+                "vehicle {id} has no {} ({}): is it a {}?",
+                n.name,
+                n.hint,
+                session.dialect().name()
+            )),
+            State::Done | State::Absent => {}
+        }
+    }
+    // Ask by name (fast even on PX4's ~1,000 parameters); resend while something is missing.
+    // Informational reads go in the first round only.
+    if round_due && x.rounds < COMMAND_ATTEMPTS {
+        x.asked.clear();
+        for k in 0..x.needs.len() {
+            let first = x.rounds == 0;
+            if x.states[k] == State::Unread && (blocks(&x.needs[k]) || first) {
+                x.asked.push(k);
+            }
+        }
+        if x.asked.is_empty() {
+            return;
+        }
+        // The probe: a parameter the vehicle has shown it has, re-read so that its answer says
+        // the round got through (the hover throttle, the first of the list).
+        if let Some(probe) = (0..x.needs.len()).find(|&k| x.states[k] == State::Done && !x.asked.contains(&k)) {
+            x.asked.push(probe);
+        }
+        for &k in &x.asked {
+            session.queue_read(x.needs[k].name);
+        }
+        x.rounds += 1;
+        x.round_s = now_s;
+    }
+}
