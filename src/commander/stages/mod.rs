@@ -251,3 +251,6 @@ impl<P: Peer> Commander<P> {
         }
     }
 }
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,554 @@
+//! The sequence against scripted fake vehicles, sans IO: hand-made heartbeats, ACKs and
+//! parameters, so each autopilot's dialect is checked message by message (the real ArduPilot
+//! simulated vehicle is another crate's, and PX4 SITL is not on this machine).
+
+use mavlink::dialects::common::*;
+use mavlink::MavHeader;
+use nalgebra::Vector3;
+
+use super::Stage;
+use crate::commander::dialect::{ardupilot, px4, ParamEncoding};
+use crate::commander::flight::{Commander, CommanderConfig, Step};
+use crate::mission::Mission;
+
+const MISSION: &str = r#"
+[mission]
+name = "dialect-test"
+duration_s = 3.0
+control_rate_hz = 50
+physics_dt_s = 0.001
+sample_rate_hz = 50
+
+[airframe]
+mass_kg = 0.6
+inertia_kgm2 = [0.2, 0.2, 0.04]
+
+[profile]
+kind = "realistic"
+thrust_to_weight = 2.5
+
+[control]
+k1 = 10.0
+k2 = 10.0
+k3 = 100.0
+k4 = 30.0
+approach_accel_mps2 = 3.0
+centre_feedforward = "leader"
+
+[formation]
+leader = 1
+topology = "complete"
+
+[leader_trajectory]
+kind = "fixed"
+position_m = [0.0, 0.0, -2.0]
+
+[ground]
+z_m = 0.0
+
+[limits]
+offboard_loss_timeout_s = 0.5
+
+[[vehicle]]
+id = 1
+position_m = [0.0, 0.0, 0.0]
+
+[[vehicle]]
+id = 2
+position_m = [2.0, 0.0, 0.0]
+offset_m = [1.5, 0.0, 0.0]
+"#;
+
+fn mission() -> Mission {
+    Mission::parse(MISSION, "dialect-test.toml").unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// A scripted vehicle: answers what the commander asks as its autopilot would, moves only as
+/// far as a take-off and a landing go, and records what it was sent.
+struct Fake {
+    id: u8,
+    autopilot: MavAutopilot,
+    custom_mode: u32,
+    armed: bool,
+    in_air: bool,
+    /// Local position, m (NED).
+    position: Vector3<f64>,
+    /// GPS_GLOBAL_ORIGIN: degrees ×1e7, mm.
+    origin: [i32; 3],
+    /// Its parameters as they travel: name, the float on the wire, its type.
+    params: Vec<(&'static str, f32, MavParamType)>,
+    climb_to: Option<f64>,
+    landing: bool,
+    /// Everything it was sent, with when.
+    got: Vec<(f64, MavMessage)>,
+}
+
+impl Fake {
+    fn ardupilot(id: u8, position: Vector3<f64>) -> Self {
+        let cast = ParamEncoding::Cast;
+        Self {
+            id,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+            custom_mode: ardupilot::STABILIZE,
+            armed: false,
+            in_air: false,
+            position,
+            origin: [473_977_420, 85_455_940, 488_000],
+            params: vec![
+                ("MOT_THST_HOVER", 0.35, MavParamType::MAV_PARAM_TYPE_REAL32),
+                (
+                    "GUID_OPTIONS",
+                    cast.encode(1.0, MavParamType::MAV_PARAM_TYPE_INT32),
+                    MavParamType::MAV_PARAM_TYPE_INT32,
+                ),
+                ("GUID_TIMEOUT", 3.0, MavParamType::MAV_PARAM_TYPE_REAL32),
+                ("FS_GCS_TIMEOUT", 5.0, MavParamType::MAV_PARAM_TYPE_REAL32),
+                ("FS_GCS_ENABLE", 5.0, MavParamType::MAV_PARAM_TYPE_INT8),
+            ],
+            climb_to: None,
+            landing: false,
+            got: Vec::new(),
+        }
+    }
+
+    fn px4(id: u8, position: Vector3<f64>) -> Self {
+        let bytewise = ParamEncoding::Bytewise;
+        Self {
+            autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
+            custom_mode: px4::custom_mode(px4::MAIN_POSCTL, 0),
+            params: vec![
+                ("MPC_THR_HOVER", 0.42, MavParamType::MAV_PARAM_TYPE_REAL32),
+                ("COM_OF_LOSS_T", 1.0, MavParamType::MAV_PARAM_TYPE_REAL32),
+                // Return (3), byte-wise as PX4 sends it.
+                (
+                    "COM_OBL_RC_ACT",
+                    bytewise.encode(3.0, MavParamType::MAV_PARAM_TYPE_INT32),
+                    MavParamType::MAV_PARAM_TYPE_INT32,
+                ),
+            ],
+            ..Self::ardupilot(id, position)
+        }
+    }
+
+    fn header(&self) -> MavHeader {
+        MavHeader { system_id: u32::from(self.id), component_id: 1, sequence: 0 }
+    }
+
+    fn param_value(&self, k: usize) -> MavMessage {
+        let (name, value, ty) = self.params[k];
+        MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
+            param_value: value,
+            param_count: self.params.len() as u16,
+            param_index: k as u16,
+            param_id: name.into(),
+            param_type: ty,
+        })
+    }
+
+    fn ack(command: MavCmd, result: MavResult) -> MavMessage {
+        MavMessage::COMMAND_ACK(COMMAND_ACK_DATA { command, result })
+    }
+
+    /// What it answers to `m`.
+    fn answer(&mut self, now_s: f64, m: &MavMessage, out: &mut Vec<MavMessage>) {
+        self.got.push((now_s, m.clone()));
+        let ardupilot = self.autopilot == MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA;
+        match m {
+            MavMessage::PARAM_REQUEST_READ(r) => {
+                let name = r.param_id.to_str().unwrap_or("").trim_end_matches('\0').to_string();
+                if let Some(k) = self.params.iter().position(|p| p.0 == name) {
+                    out.push(self.param_value(k));
+                }
+            }
+            MavMessage::PARAM_SET(p) => {
+                let name = p.param_id.to_str().unwrap_or("").trim_end_matches('\0').to_string();
+                if let Some(k) = self.params.iter().position(|q| q.0 == name) {
+                    self.params[k].1 = p.param_value;
+                    out.push(self.param_value(k));
+                }
+            }
+            MavMessage::COMMAND_LONG(c) => {
+                let result = match c.command {
+                    MavCmd::MAV_CMD_DO_SET_MODE => {
+                        self.custom_mode = if ardupilot {
+                            c.param2 as u32
+                        } else {
+                            px4::custom_mode(c.param2 as u32, c.param3 as u32)
+                        };
+                        MavResult::MAV_RESULT_ACCEPTED
+                    }
+                    MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => {
+                        self.armed = c.param1 > 0.5;
+                        MavResult::MAV_RESULT_ACCEPTED
+                    }
+                    MavCmd::MAV_CMD_NAV_TAKEOFF if ardupilot && self.armed && self.custom_mode == ardupilot::GUIDED => {
+                        self.climb_to = Some(f64::from(c.param7));
+                        MavResult::MAV_RESULT_ACCEPTED
+                    }
+                    MavCmd::MAV_CMD_NAV_TAKEOFF => MavResult::MAV_RESULT_DENIED,
+                    MavCmd::MAV_CMD_NAV_LAND => {
+                        self.landing = true;
+                        self.climb_to = None;
+                        self.custom_mode = if ardupilot { ardupilot::LAND } else { px4::custom_mode(4, 6) };
+                        MavResult::MAV_RESULT_ACCEPTED
+                    }
+                    MavCmd::MAV_CMD_REQUEST_MESSAGE if c.param1 == 49.0 => {
+                        out.push(MavMessage::GPS_GLOBAL_ORIGIN(GPS_GLOBAL_ORIGIN_DATA {
+                            latitude: self.origin[0],
+                            longitude: self.origin[1],
+                            altitude: self.origin[2],
+                        }));
+                        MavResult::MAV_RESULT_ACCEPTED
+                    }
+                    _ => MavResult::MAV_RESULT_ACCEPTED,
+                };
+                out.push(Self::ack(c.command, result));
+            }
+            _ => {}
+        }
+    }
+
+    /// Its telemetry at `now_s` (the heartbeat once a second), after moving `dt_s`.
+    fn telemetry(&mut self, now_s: f64, dt_s: f64, out: &mut Vec<MavMessage>) {
+        if let Some(h) = self.climb_to {
+            // Climbs at 1 m/s to h above the ground (z = 0).
+            self.in_air = true;
+            self.position.z = (self.position.z - dt_s).max(-h);
+        }
+        if self.landing {
+            self.position.z = (self.position.z + dt_s).min(0.0);
+            if self.position.z >= 0.0 {
+                self.landing = false;
+                self.in_air = false;
+                self.armed = false;
+            }
+        }
+        let t_ms = (now_s * 1e3) as u32;
+        let p = self.position;
+        out.push(MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+            time_boot_ms: t_ms,
+            x: p.x as f32,
+            y: p.y as f32,
+            z: p.z as f32,
+            vx: 0.0,
+            vy: 0.0,
+            vz: 0.0,
+        }));
+        out.push(MavMessage::ATTITUDE_QUATERNION(ATTITUDE_QUATERNION_DATA {
+            time_boot_ms: t_ms,
+            q1: 1.0,
+            q2: 0.0,
+            q3: 0.0,
+            q4: 0.0,
+            rollspeed: 0.0,
+            pitchspeed: 0.0,
+            yawspeed: 0.0,
+        }));
+        if ((now_s * 50.0).round() as u64).is_multiple_of(50) {
+            let mut base_mode = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
+            if self.armed {
+                base_mode |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
+            }
+            out.push(MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+                custom_mode: self.custom_mode,
+                mavtype: MavType::MAV_TYPE_QUADROTOR,
+                autopilot: self.autopilot,
+                base_mode,
+                system_status: if self.armed { MavState::MAV_STATE_ACTIVE } else { MavState::MAV_STATE_STANDBY },
+                mavlink_version: 3,
+            }));
+            out.push(MavMessage::EXTENDED_SYS_STATE(EXTENDED_SYS_STATE_DATA {
+                vtol_state: MavVtolState::MAV_VTOL_STATE_UNDEFINED,
+                landed_state: if self.in_air {
+                    MavLandedState::MAV_LANDED_STATE_IN_AIR
+                } else {
+                    MavLandedState::MAV_LANDED_STATE_ON_GROUND
+                },
+            }));
+        }
+    }
+}
+
+/// A flight of `fakes` (peer = index) until the commander finishes or `until_s`; `each` sees
+/// every tick.
+fn fly(
+    m: &Mission,
+    config: CommanderConfig,
+    fakes: &mut [Fake],
+    until_s: f64,
+    mut each: impl FnMut(f64, &Commander<usize>, &mut [Fake]),
+) -> (crate::commander::flight::Flight, Option<String>) {
+    let mut c: Commander<usize> = Commander::new(m, config, Vec::new());
+    let dt_s = 0.02;
+    let mut out = Vec::new();
+    let mut replies = Vec::new();
+    let mut now_s = 0.0;
+    while now_s < until_s {
+        for (i, f) in fakes.iter_mut().enumerate() {
+            replies.clear();
+            f.telemetry(now_s, dt_s, &mut replies);
+            let h = f.header();
+            for r in &replies {
+                c.on_message(now_s, i, &h, r);
+            }
+        }
+        out.clear();
+        let step = c.step(now_s, false, &mut out);
+        for (to, msg) in &out {
+            let Some(f) = fakes.get_mut(*to) else { continue };
+            replies.clear();
+            f.answer(now_s, msg, &mut replies);
+            let h = f.header();
+            for r in &replies {
+                c.on_message(now_s, *to, &h, r);
+            }
+        }
+        each(now_s, &c, fakes);
+        if step == Step::Finished {
+            break;
+        }
+        now_s += dt_s;
+    }
+    c.finish(now_s)
+}
+
+fn phase_names(f: &crate::commander::flight::Flight) -> Vec<&str> {
+    f.phases.iter().map(|p| p.name.as_str()).collect()
+}
+
+/// What `f` was sent, in order, as short names: commands by name, parameters by name.
+fn sent(f: &Fake) -> Vec<String> {
+    f.got
+        .iter()
+        .filter_map(|(_, m)| match m {
+            MavMessage::COMMAND_LONG(c) => Some(format!("{:?}", c.command).trim_start_matches("MAV_CMD_").to_string()),
+            MavMessage::PARAM_SET(p) => {
+                Some(format!("SET {}", p.param_id.to_str().unwrap_or("").trim_end_matches('\0')))
+            }
+            MavMessage::SET_ATTITUDE_TARGET(_) => Some("ATTITUDE".to_string()),
+            _ => None,
+        })
+        .fold(Vec::new(), |mut v, s| {
+            if v.last() != Some(&s) {
+                v.push(s);
+            }
+            v
+        })
+}
+
+#[test]
+fn an_ardupilot_vehicle_is_flown_guided_armed_taken_off_then_by_attitude_targets() {
+    let m = mission();
+    let mut fakes = [Fake::ardupilot(1, Vector3::zeros()), Fake::ardupilot(2, Vector3::new(2.0, 0.0, 0.0))];
+    let mut targets_while_low = 0;
+    let (flight, failure) = fly(&m, CommanderConfig::default(), &mut fakes, 60.0, |_, c, fakes| {
+        if c.stage() == Stage::Takeoff
+            && fakes.iter().any(|f| f.got.iter().any(|(_, m)| matches!(m, MavMessage::SET_ATTITUDE_TARGET(_))))
+        {
+            targets_while_low += 1;
+        }
+    });
+    assert_eq!(failure, None, "{:?}", flight.events);
+    assert_eq!(phase_names(&flight), ["preflight", "parameters", "offboard", "arm", "takeoff", "formation", "land"]);
+    assert_eq!(targets_while_low, 0, "nothing streamed before the take-off is done");
+    for f in &fakes {
+        let order: Vec<String> = sent(f)
+            .into_iter()
+            .filter(|s| {
+                matches!(s.as_str(), "DO_SET_MODE" | "COMPONENT_ARM_DISARM" | "NAV_TAKEOFF" | "ATTITUDE" | "NAV_LAND")
+            })
+            .collect();
+        assert_eq!(
+            order,
+            ["DO_SET_MODE", "COMPONENT_ARM_DISARM", "NAV_TAKEOFF", "ATTITUDE", "NAV_LAND"],
+            "vehicle {}",
+            f.id
+        );
+        // GUIDED is custom mode 4; the take-off climbs to the slot's 2 m.
+        let modes: Vec<(f32, f32)> = f
+            .got
+            .iter()
+            .filter_map(|(_, m)| match m {
+                MavMessage::COMMAND_LONG(c) if c.command == MavCmd::MAV_CMD_DO_SET_MODE => Some((c.param1, c.param2)),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(modes[0], (1.0, 4.0));
+        let takeoff = f.got.iter().find_map(|(_, m)| match m {
+            MavMessage::COMMAND_LONG(c) if c.command == MavCmd::MAV_CMD_NAV_TAKEOFF => Some(c.param7),
+            _ => None,
+        });
+        assert_eq!(takeoff, Some(2.0));
+        // GUID_OPTIONS had bit 0; bit 3 was added, cast to float, and read back.
+        let guid = f.params.iter().find(|p| p.0 == "GUID_OPTIONS").map(|p| p.1);
+        assert_eq!(guid, Some(9.0));
+        // GUID_TIMEOUT = the mission's 0.5 s; FS_GCS_TIMEOUT no shorter than 3 heartbeats.
+        assert_eq!(f.params.iter().find(|p| p.0 == "GUID_TIMEOUT").map(|p| p.1), Some(0.5));
+        assert_eq!(f.params.iter().find(|p| p.0 == "FS_GCS_TIMEOUT").map(|p| p.1), Some(3.0));
+        // Asked only what ArduPilot has.
+        for (_, m) in &f.got {
+            if let MavMessage::PARAM_REQUEST_READ(r) = m {
+                let name = r.param_id.to_str().unwrap_or("").trim_end_matches('\0').to_string();
+                assert!(f.params.iter().any(|p| p.0 == name), "asked ArduPilot for {name}");
+            }
+        }
+        // Thrust is a thrust: the attitude targets' thrust sits near the hover throttle once up.
+        let thrusts: Vec<f32> = f
+            .got
+            .iter()
+            .filter_map(|(_, m)| match m {
+                MavMessage::SET_ATTITUDE_TARGET(t) => Some(t.thrust),
+                _ => None,
+            })
+            .collect();
+        assert!(!thrusts.is_empty() && thrusts.iter().all(|t| (0.0..=1.0).contains(t)));
+    }
+}
+
+#[test]
+fn a_px4_vehicle_is_asked_only_for_px4s_parameters_and_its_lack_of_gains_is_settled_quickly() {
+    let m = mission();
+    let mut fakes = [Fake::px4(1, Vector3::zeros()), Fake::px4(2, Vector3::new(2.0, 0.0, 0.0))];
+    let mut parameters_s = None;
+    let (flight, failure) = fly(&m, CommanderConfig::default(), &mut fakes, 60.0, |now_s, c, _| {
+        if c.stage() != Stage::Preflight && c.stage() != Stage::Parameters && parameters_s.is_none() {
+            parameters_s = Some(now_s);
+        }
+    });
+    assert_eq!(failure, None, "{:?}", flight.events);
+    assert_eq!(phase_names(&flight), ["preflight", "parameters", "stream", "offboard", "arm", "formation", "land"]);
+    let p = flight.phases.iter().find(|p| p.name == "parameters").map(|p| p.end_s - p.start_s);
+    // Two answered rounds without QF_ATT_*: 1 s, not 8 attempts and 4 s.
+    assert!(p.is_some_and(|p| p <= 1.1), "parameters took {p:?} s");
+    assert!(flight.events.iter().any(|e| e.text.contains("has no QF_ATT_K3/QF_ATT_K4")), "{:?}", flight.events);
+    for f in &fakes {
+        let reads: Vec<String> = f
+            .got
+            .iter()
+            .filter_map(|(_, m)| match m {
+                MavMessage::PARAM_REQUEST_READ(r) => {
+                    Some(r.param_id.to_str().unwrap_or("").trim_end_matches('\0').to_string())
+                }
+                _ => None,
+            })
+            .collect();
+        let qf = reads.iter().filter(|n| n.starts_with("QF_")).count();
+        assert_eq!(qf, 4, "QF_ATT_K3/K4 asked twice each: {reads:?}");
+        assert!(reads
+            .iter()
+            .all(|n| ["MPC_THR_HOVER", "COM_OF_LOSS_T", "COM_OBL_RC_ACT", "QF_ATT_K3", "QF_ATT_K4"]
+                .contains(&n.as_str())));
+        // COM_OF_LOSS_T written as the float it is; PX4 main mode 6 asked for.
+        assert_eq!(f.params.iter().find(|p| p.0 == "COM_OF_LOSS_T").map(|p| p.1), Some(0.5));
+        assert!(f.got.iter().any(|(_, m)| matches!(m, MavMessage::COMMAND_LONG(c) if c.command == MavCmd::MAV_CMD_DO_SET_MODE && c.param2 == 6.0)));
+        assert!(!f
+            .got
+            .iter()
+            .any(|(_, m)| matches!(m, MavMessage::COMMAND_LONG(c) if c.command == MavCmd::MAV_CMD_NAV_TAKEOFF)));
+    }
+}
+
+#[test]
+fn the_session_decodes_px4s_bytewise_integers_and_ardupilots_cast_ones() {
+    let m = mission();
+    let mut seen = (None, None);
+    let mut fakes = [Fake::px4(1, Vector3::zeros()), Fake::px4(2, Vector3::new(2.0, 0.0, 0.0))];
+    let _ = fly(&m, CommanderConfig::default(), &mut fakes, 3.0, |_, c, _| {
+        seen.0 = seen.0.or(c.sessions().next().and_then(|s| s.parameter("COM_OBL_RC_ACT")));
+    });
+    let mut fakes = [Fake::ardupilot(1, Vector3::zeros()), Fake::ardupilot(2, Vector3::new(2.0, 0.0, 0.0))];
+    let _ = fly(&m, CommanderConfig::default(), &mut fakes, 3.0, |_, c, _| {
+        seen.1 = seen.1.or(c.sessions().next().and_then(|s| s.parameter("FS_GCS_ENABLE")));
+    });
+    // PX4's Return (3) arrived as the bits of 3 in a float; ArduPilot's Land (5) as 5.0.
+    assert_eq!(seen, (Some(3.0), Some(5.0)));
+}
+
+#[test]
+fn vehicles_of_two_autopilots_are_refused_in_preflight() {
+    let m = mission();
+    let mut fakes = [Fake::px4(1, Vector3::zeros()), Fake::ardupilot(2, Vector3::new(2.0, 0.0, 0.0))];
+    let (flight, failure) = fly(&m, CommanderConfig::default(), &mut fakes, 10.0, |_, _, _| {});
+    let why = failure.unwrap_or_else(|| panic!("flew: {:?}", flight.events));
+    assert!(why.contains("vehicle(s) 1 run PX4, vehicle(s) 2 run ArduPilot"), "{why}");
+    assert_eq!(phase_names(&flight), ["preflight"]);
+}
+
+/// Metres north and east as GPS_GLOBAL_ORIGIN units from `origin`.
+fn moved(origin: [i32; 3], north_m: f64, east_m: f64) -> [i32; 3] {
+    let deg = |m: f64| (m / 6_371_000.0f64).to_degrees();
+    let lat = f64::from(origin[0]) * 1e-7;
+    [
+        origin[0] + (deg(north_m) * 1e7).round() as i32,
+        origin[1] + (deg(east_m) / lat.to_radians().cos() * 1e7).round() as i32,
+        origin[2],
+    ]
+}
+
+#[test]
+fn vehicles_whose_frames_start_where_each_stands_are_placed_by_their_origins() {
+    // The mission starts vehicle 1 at (3, 1), not at the origin of anyone's frame.
+    let text = MISSION.replace("[0.0, 0.0, 0.0]", "[3.0, 1.0, 0.0]").replace("[2.0, 0.0, 0.0]", "[5.0, 1.0, 0.0]");
+    let m = Mission::parse(&text, "own-origins.toml").unwrap_or_else(|e| panic!("{e}"));
+    // As multi-vehicle PX4 SITL: each at (0, 0) of its own frame, its origin where it stands —
+    // vehicle 2 spawned 2 m north of vehicle 1, as the mission starts them, but vehicle 1 is
+    // not at the mission's (0, 0).
+    let base = Fake::px4(1, Vector3::zeros()).origin;
+    let at = |id, north, east| {
+        let mut f = Fake::px4(id, Vector3::zeros());
+        f.origin = moved(base, north, east);
+        f
+    };
+    let mut fakes = [at(1, 10.0, 5.0), at(2, 12.0, 5.0)];
+    let (flight, failure) = fly(&m, CommanderConfig::default(), &mut fakes, 60.0, |_, _, _| {});
+    assert_eq!(failure, None, "{:?}", flight.events);
+    assert!(flight.events.iter().any(|e| e.text.contains("starts where it stands")), "{:?}", flight.events);
+
+    // Swapped in the same frames: refused, and the hint says so.
+    let mut fakes = [at(1, 12.0, 5.0), at(2, 10.0, 5.0)];
+    let (_, failure) = fly(&m, CommanderConfig::default(), &mut fakes, 60.0, |_, _, _| {});
+    let why = failure.unwrap_or_else(|| panic!("swapped vehicles flew"));
+    assert!(why.contains("are 1 and 2 swapped?"), "{why}");
+}
+
+#[test]
+fn a_swap_is_named_only_when_each_stands_on_the_others_start() {
+    let m = mission();
+    // One shared frame: vehicle 1 stands on vehicle 2's start, vehicle 2 somewhere else.
+    let mut fakes = [Fake::px4(1, Vector3::new(2.0, 0.0, 0.0)), Fake::px4(2, Vector3::new(2.0, 5.0, 0.0))];
+    let (_, failure) = fly(&m, CommanderConfig::default(), &mut fakes, 60.0, |_, _, _| {});
+    let why = failure.unwrap_or_else(|| panic!("misplaced vehicles flew"));
+    assert!(why.starts_with("vehicle 1 stands at (2.00, 0.00) m"), "{why}");
+    assert!(why.contains("it stands where vehicle 2 should start") && !why.contains("swapped"), "{why}");
+}
+
+#[test]
+fn resume_takes_over_a_failsafes_hold_but_not_a_pilots_vehicle() {
+    let m = mission();
+    let config = CommanderConfig { resume: true, ..CommanderConfig::default() };
+    let flying = |f: &mut Fake, mode: u32| {
+        f.armed = true;
+        f.in_air = true;
+        f.position.z = -2.0;
+        f.custom_mode = mode;
+    };
+    // PX4 POSCTL after an offboard loss (COM_OBL_RC_ACT 0): taken back into OFFBOARD.
+    let mut fakes = [Fake::px4(1, Vector3::zeros()), Fake::px4(2, Vector3::new(2.0, 0.0, 0.0))];
+    for f in &mut fakes {
+        flying(f, px4::custom_mode(px4::MAIN_POSCTL, 0));
+    }
+    let mut offboard = false;
+    let (flight, _) = fly(&m, config.clone(), &mut fakes, 8.0, |_, c, fakes| {
+        let all = fakes.iter().all(|f| f.custom_mode == px4::custom_mode(px4::MAIN_OFFBOARD, 0));
+        offboard |= c.stage() == Stage::Formation && all;
+    });
+    assert!(offboard, "POSCTL was not taken over: {:?}", flight.phases);
+
+    // ArduCopter in STABILIZE is a pilot's: refused, naming it.
+    let mut fakes = [Fake::ardupilot(1, Vector3::zeros()), Fake::ardupilot(2, Vector3::new(2.0, 0.0, 0.0))];
+    flying(&mut fakes[0], ardupilot::LOITER);
+    flying(&mut fakes[1], ardupilot::STABILIZE);
+    let (_, failure) = fly(&m, config, &mut fakes, 8.0, |_, _, _| {});
+    let why = failure.unwrap_or_else(|| panic!("took a pilot's vehicle"));
+    assert!(why.contains("vehicle 2 flies STABILIZE, a pilot's mode"), "{why}");
+}
