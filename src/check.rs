@@ -165,6 +165,63 @@ impl DisturbanceReport {
     }
 }
 
+/// The autopilot the mission assumes its vehicles run, and what `fly` will ask of it.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct AutopilotReport {
+    /// `[vehicles] autopilot`: "quadform", "px4" or "ardupilot".
+    pub stack: String,
+    /// The dialect `fly` speaks to it: "PX4" or "ArduPilot".
+    pub dialect: String,
+    /// The mode the setpoints fly in: "OFFBOARD" or "GUIDED".
+    pub offboard_mode: String,
+    /// How the vehicles leave the ground: "offboard" (the formation's setpoints) or
+    /// "NAV_TAKEOFF" (ArduCopter, in GUIDED, before any setpoint).
+    pub takeoff: String,
+    /// The parameters `fly` reads or writes, by name.
+    pub parameters: Vec<String>,
+    /// Whether the hover throttle the vehicle reports is measured (ArduCopter) or a tuning value.
+    pub hover_throttle_measured: bool,
+}
+
+impl AutopilotReport {
+    fn new(mission: &Mission) -> Self {
+        use crate::commander::dialect::{Dialect, Takeoff};
+        // TODO(merge: mission autopilot): `mission.autopilot` once `Mission` has the
+        // `[vehicles] autopilot` key (another engineer's change); until then every mission is
+        // flown as quadform's simulator's.
+        let stack = quadform_sim::FlightStack::default();
+        let d = Dialect::for_stack(stack);
+        let mut parameters: Vec<String> =
+            d.parameters(mission.limits.offboard_loss_timeout_s).iter().map(|n| n.name.to_string()).collect();
+        if stack == quadform_sim::FlightStack::Quadform {
+            parameters.extend(crate::commander::flight::GAIN_PARAMS.map(String::from));
+        }
+        Self {
+            stack: stack.name().to_string(),
+            dialect: d.name().to_string(),
+            offboard_mode: d.offboard_name().to_string(),
+            takeoff: match d.takeoff() {
+                Takeoff::InOffboard => "offboard",
+                Takeoff::Command => "NAV_TAKEOFF",
+            }
+            .to_string(),
+            parameters,
+            hover_throttle_measured: d.hover_throttle_is_measured(),
+        }
+    }
+
+    fn text(&self) -> String {
+        format!(
+            "  autopilot   {} (flown in the {} dialect: {}, take-off {}, parameters {})\n",
+            self.stack,
+            self.dialect,
+            self.offboard_mode,
+            self.takeoff,
+            self.parameters.join(", ")
+        )
+    }
+}
+
 /// What the mission alone says.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Report {
@@ -181,6 +238,8 @@ pub struct Report {
     pub control_rate_hz: f64,
     pub physics_dt_s: f64,
     pub profile: ProfileReport,
+    /// The autopilot the mission assumes, and what `fly` asks of it.
+    pub autopilot: AutopilotReport,
     /// `[limits]` and the fence margin (absent when the mission sets none).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub limits: Option<LimitsReport>,
@@ -317,6 +376,7 @@ impl Report {
                 thrust_to_weight: limited(p.thrust_max_n / weight_n),
                 tilt_max_deg: limited(p.tilt_max_rad.to_degrees()),
             },
+            autopilot: AutopilotReport::new(mission),
             limits: LimitsReport::new(mission),
             disturbances: DisturbanceReport::new(mission),
             quick_run: None,
@@ -374,6 +434,7 @@ impl Report {
             _ => "no limits".to_string(),
         };
         let _ = writeln!(s, "  profile     {}: {limits}", pr.kind);
+        s.push_str(&self.autopilot.text());
         if let Some(l) = &self.limits {
             s.push_str(&l.text());
         }

@@ -132,6 +132,11 @@ fn the_json_names_every_part() {
     assert_eq!(v["report"]["topology"]["edges"], 20);
     assert_eq!(v["report"]["trajectory"]["kind"], "circle");
     assert!(v["report"]["quick_run"].is_null());
+    assert_eq!(v["report"]["autopilot"]["stack"], "quadform");
+    assert_eq!(v["report"]["autopilot"]["dialect"], "PX4");
+    assert_eq!(v["report"]["autopilot"]["offboard_mode"], "OFFBOARD");
+    let text = Report::new(&m).text("m.toml");
+    assert!(text.contains("  autopilot   quadform (flown in the PX4 dialect: OFFBOARD, take-off offboard"), "{text}");
     let e = Mission::parse(&PAPER.replace("k2 = 10.0", "k2 = -1.0"), "m.toml").err();
     let Some(e) = e else { panic!("accepted k2 = -1") };
     let v = serde_json::to_value(Outcome::invalid("m.toml", &e)).unwrap_or_default();

@@ -194,6 +194,15 @@ pub struct ParamNeed {
 }
 
 impl Dialect {
+    /// The dialect a vehicle running `stack` speaks: quadform's simulated autopilot and PX4
+    /// speak PX4, ArduPilot its own.
+    pub fn for_stack(stack: quadform_sim::FlightStack) -> Dialect {
+        match stack {
+            quadform_sim::FlightStack::Quadform | quadform_sim::FlightStack::Px4 => Dialect::Px4,
+            quadform_sim::FlightStack::ArduPilot => Dialect::ArduPilot,
+        }
+    }
+
     /// The dialect of a vehicle whose heartbeat says `autopilot`; None for an autopilot the
     /// commander has no dialect for (a GCS, an onboard computer, MAV_AUTOPILOT_GENERIC…).
     pub fn recognise(autopilot: MavAutopilot) -> Option<Dialect> {
@@ -494,5 +503,8 @@ mod tests {
         assert_eq!(Dialect::ArduPilot.fallback("FS_GCS_ENABLE", 5.0), Some("Land"));
         assert_eq!(Dialect::Px4.takeoff(), Takeoff::InOffboard);
         assert_eq!(Dialect::ArduPilot.takeoff(), Takeoff::Command);
+        assert_eq!(Dialect::for_stack(quadform_sim::FlightStack::Quadform), Dialect::Px4);
+        assert_eq!(Dialect::for_stack(quadform_sim::FlightStack::Px4), Dialect::Px4);
+        assert_eq!(Dialect::for_stack(quadform_sim::FlightStack::ArduPilot), Dialect::ArduPilot);
     }
 }
