@@ -11,16 +11,26 @@
 //! address); the commander only stores and compares it.
 //!
 //! The sequence: **preflight** (a heartbeat from every vehicle; healthy, disarmed, landed if
-//! the mission starts it on the ground) → **parameters** (MPC_THR_HOVER for the thrust
-//! scale; the mission's attitude gains written to vehicles that have `QF_ATT_K3`/`QF_ATT_K4`,
-//! and read back) → **stream** (setpoints before anything else: PX4 needs a live stream to
-//! accept OFFBOARD) → **offboard** → **arm** → **formation** (the mission clock runs) →
-//! **land** (NAV_LAND, then every vehicle disarmed). A refusal aborts: every vehicle is told to
-//! land. A vehicle whose telemetry goes stale in flight leaves the consensus and is sent to
-//! Hold; the others fly on; heard again for [`REJOIN_AFTER_S`], armed and holding, it is taken
-//! back ([`CommanderConfig::rejoin_after_s`], [`Rejoin`]). Before the stream starts, every
-//! vehicle must stand within `[limits] start_tolerance_m` of its mission start. An external leader (`kind = "external"`) is never commanded: its
-//! telemetry is the reference, and when it goes stale the followers hold and the flight fails.
+//! the mission starts it on the ground; one autopilot) → **parameters** (the hover throttle for
+//! the thrust scale, the failsafe parameters, the mission's attitude gains written to vehicles
+//! that have `QF_ATT_K3`/`QF_ATT_K4`, each read back; the frames aligned and the start positions
+//! checked) → **stream** (setpoints before anything else: PX4 needs a live stream to accept
+//! OFFBOARD) → **offboard** (OFFBOARD or GUIDED) → **arm** → **takeoff** (ArduPilot:
+//! NAV_TAKEOFF) → **formation** (the mission clock runs) → **land** (NAV_LAND, then every vehicle
+//! disarmed). Each stage is its own unit in `stages/` (an entry and a tick, [`StageTask`]); what
+//! differs between PX4 and ArduPilot is in `dialect/` ([`Dialect`]). This file keeps the
+//! commander's state, its public face, and the control core's tick ([`Commander::step`] runs
+//! the stage, then the control tick where the stage streams setpoints). A refusal aborts: every
+//! vehicle is told to land. A vehicle whose telemetry goes stale in flight leaves the consensus
+//! and is sent to Hold; the others fly on; heard again for [`REJOIN_AFTER_S`], armed and holding
+//! (a failsafe's fallback: Hold, Position, Loiter, Brake — not a pilot's mode), it is taken back
+//! ([`CommanderConfig::rejoin_after_s`], [`Rejoin`]). Before the stream starts, every vehicle
+//! must stand within `[limits] start_tolerance_m` of its mission start. An external leader
+//! (`kind = "external"`) is never commanded: its telemetry is the reference, and when it goes
+//! stale the followers hold and the flight fails.
+//!
+//! [`StageTask`]: super::stages::StageTask
+//! [`Dialect`]: super::dialect::Dialect
 //!
 //! With [`CommanderConfig::resume`] (`fly --resume`) the sequence takes over vehicles already in
 //! the air: preflight wants them armed and flying, arming is skipped, and every reference starts

@@ -3,6 +3,10 @@
 //! - [`flight`]: the flight sequence as a state machine without sockets or clocks — MAVLink
 //!   messages in, MAVLink messages out (preflight → parameters → stream → OFFBOARD → arm →
 //!   formation → land), on the control core (`FormationController`, as `simulate`);
+//! - [`stages`]: that sequence's stages, one file each with an entry and a tick, and the one
+//!   place that says which follows which;
+//! - [`dialect`]: what differs between PX4 and ArduPilot (modes, take-off, parameters and their
+//!   encoding, the hover throttle's source), behind one enum;
 //! - [`session`]: one vehicle over MAVLink — heartbeat, landed state, parameters (read, write
 //!   and check), telemetry, and commands with ACK, timeout and retry (MAVSDK's 0.5 s × 4);
 //! - [`track`]: one vehicle's state assembled from its telemetry, with the age of each part and
