@@ -57,7 +57,8 @@ impl CommandResult {
 /// The vehicle's last heartbeat.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct HeartbeatInfo {
-    /// PX4 custom mode (`main << 16 | sub << 24`).
+    /// Custom mode, in its autopilot's numbering (PX4: `main << 16 | sub << 24`; ArduCopter: the
+    /// mode number).
     pub custom_mode: u32,
     /// MAV_MODE_FLAG bits.
     pub base_mode: MavModeFlag,
@@ -188,6 +189,8 @@ pub struct VehicleSession {
     params: BTreeMap<String, Param>,
     writes: Vec<ParamWrite>,
     param_count: Option<u16>,
+    /// A PARAM_REQUEST_LIST is due at the next poll.
+    list_due: bool,
     reads: Vec<String>,
     pending: Option<Pending>,
     queue: std::collections::VecDeque<(MavCmd, [f32; 7])>,
@@ -215,6 +218,7 @@ impl VehicleSession {
             writes: Vec::new(),
             reads: Vec::new(),
             param_count: None,
+            list_due: false,
             pending: None,
             queue: std::collections::VecDeque::new(),
             housekeeping: false,
@@ -396,6 +400,9 @@ impl VehicleSession {
     /// Push what is due at `now_s` (a command's first send or a resend, a parameter write) into `out`.
     pub fn poll(&mut self, now_s: f64, out: &mut Vec<MavMessage>) {
         let encoding = self.encoding();
+        if std::mem::take(&mut self.list_due) {
+            out.push(self.request_parameters());
+        }
         for name in self.reads.drain(..) {
             out.push(MavMessage::PARAM_REQUEST_READ(PARAM_REQUEST_READ_DATA {
                 param_index: -1,
@@ -471,6 +478,17 @@ impl VehicleSession {
     /// `PARAM_REQUEST_LIST` for this vehicle.
     pub fn request_parameters(&self) -> MavMessage {
         MavMessage::PARAM_REQUEST_LIST(PARAM_REQUEST_LIST_DATA { target_system: self.system_id, target_component: 1 })
+    }
+
+    /// Ask for every parameter (PARAM_REQUEST_LIST) at the next [`poll`](Self::poll): for a
+    /// vehicle with a small table, the one way to know a parameter is absent.
+    pub fn queue_list(&mut self) {
+        self.list_due = true;
+    }
+
+    /// How many parameters the vehicle says it has (any PARAM_VALUE's `param_count`).
+    pub fn parameter_count(&self) -> Option<u16> {
+        self.param_count
     }
 
     /// A parameter's value, once it has arrived (decoded: [`ParamEncoding`]).

@@ -6,10 +6,16 @@
 //! What is asked comes from the vehicle's [`Dialect`] ([`Dialect::parameters`]): only what that
 //! autopilot has. quadform's own `QF_ATT_K3`/`QF_ATT_K4` are asked of PX4-speaking vehicles (the
 //! simulator's speak PX4) and done without once the vehicle has shown it does not have them:
-//! a vehicle that answers the other reads of a round (the hover throttle is re-read each round
-//! as the probe) but not these, [`ABSENT_AFTER_ROUNDS`] rounds running, has none. (Before, every
-//! absent parameter was asked [`COMMAND_ATTEMPTS`] times: 4.1 s on PX4 SITL for two parameters
-//! it never had.) A parameter is written only once read, so its type — and with it its
+//! a vehicle whose table is small (quadform's simulator lists 17; PX4 about a thousand) is asked
+//! for the whole list once the first PARAM_VALUE says so, and what the complete list does not
+//! hold, it has not. Of a larger table, a parameter not answered in rounds in which the vehicle
+//! answered the others (what it has shown it has is re-read each round as the probe) is taken to
+//! be absent after enough such rounds. Enough is
+//! [`ABSENT_AFTER_ROUNDS`] on a link that answers every read, more on one that loses some
+//! ([`rounds_to_absent`]: until a present parameter would have gone unanswered that often with
+//! a chance below [`FALSE_ABSENT`]), at most [`COMMAND_ATTEMPTS`]. (Before, every absent parameter
+//! was asked [`COMMAND_ATTEMPTS`] times: 4.1 s on PX4 SITL for two parameters it never had; with
+//! two rounds on every link, a lossy one had a present parameter taken for absent.) A parameter is written only once read, so its type — and with it its
 //! encoding — is the vehicle's own.
 
 use mavlink::dialects::common::MavCmd;
@@ -24,8 +30,30 @@ use crate::commander::wire::ThrustScale;
 pub const ROUND_S: f64 = 0.5;
 
 /// A parameter not answered in this many rounds in which the vehicle answered another read is
-/// taken to be absent.
+/// taken to be absent, on a link that answers every read (more on a lossy one).
 pub const ABSENT_AFTER_ROUNDS: u8 = 2;
+
+/// A vehicle with at most this many parameters is asked for its whole list.
+pub const SMALL_TABLE: u16 = 100;
+
+/// The chance, at most, that a parameter the vehicle has is taken to be absent.
+pub const FALSE_ABSENT: f64 = 1e-3;
+
+/// How many answered rounds without a parameter make it absent, when a present parameter's read
+/// is answered with probability `answered` (measured on the reads of parameters that came).
+pub fn rounds_to_absent(answered: f64) -> u8 {
+    let lost = 1.0 - answered;
+    if lost <= 0.0 {
+        return ABSENT_AFTER_ROUNDS;
+    }
+    let k = (FALSE_ABSENT.ln() / lost.ln()).ceil();
+    if k.is_finite() && lost < 1.0 {
+        k.clamp(f64::from(ABSENT_AFTER_ROUNDS), f64::from(COMMAND_ATTEMPTS)) as u8
+    } else {
+        // Nothing answered, or no measure at all: as many rounds as there are attempts.
+        COMMAND_ATTEMPTS
+    }
+}
 
 /// Where one parameter of the exchange is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -49,6 +77,11 @@ pub struct Exchange {
     misses: Vec<u8>,
     /// Which needs the last round asked.
     asked: Vec<usize>,
+    /// Rounds each need was asked in, and was answered in.
+    asks: Vec<u8>,
+    answers: Vec<u8>,
+    /// The last round was judged.
+    judged: bool,
     /// Read rounds sent, and when the last was, s.
     rounds: u8,
     round_s: f64,
@@ -68,7 +101,14 @@ impl Exchange {
             }
         }
         let n = needs.len();
-        Self { needs, states: vec![State::Unread; n], misses: vec![0; n], ..Self::default() }
+        Self {
+            needs,
+            states: vec![State::Unread; n],
+            misses: vec![0; n],
+            asks: vec![0; n],
+            answers: vec![0; n],
+            ..Self::default()
+        }
     }
 
     /// Nothing left to read or write (informational reads do not hold the flight up).
@@ -76,10 +116,33 @@ impl Exchange {
         self.needs.iter().zip(&self.states).all(|(n, s)| !blocks(n) || matches!(s, State::Done | State::Absent))
     }
 
+    /// The parameters the flight waits for that have not come.
+    pub fn unanswered(&self) -> Vec<&'static str> {
+        self.needs
+            .iter()
+            .zip(&self.states)
+            .filter(|(n, s)| blocks(n) && **s == State::Unread)
+            .map(|(n, _)| n.name)
+            .collect()
+    }
+
     /// The parameter `name` is absent on the vehicle.
     pub fn absent(&self, name: &str) -> bool {
         self.needs.iter().zip(&self.states).any(|(n, s)| n.name == name && *s == State::Absent)
     }
+}
+
+#[cfg(test)]
+#[test]
+fn absence_takes_more_rounds_on_a_lossier_link() {
+    assert_eq!(rounds_to_absent(1.0), 2);
+    assert_eq!(rounds_to_absent(0.999), 2);
+    // 0.9 answered: 3 rounds (0.1³ = 1e-3).
+    assert_eq!(rounds_to_absent(0.9), 3);
+    // 20 % lost each way (0.64 answered): 7 rounds.
+    assert_eq!(rounds_to_absent(0.64), 7);
+    assert_eq!(rounds_to_absent(0.0), COMMAND_ATTEMPTS);
+    assert_eq!(rounds_to_absent(f64::NAN), COMMAND_ATTEMPTS);
 }
 
 /// Whether `need` holds the flight up until it is settled: everything but an optional read.
@@ -199,15 +262,25 @@ impl StageTask for Parameters {
         if elapsed_s > c.config.parameters_timeout_s {
             let slow: Vec<String> =
                 c.slots.iter().filter(|s| s.scale.is_none()).map(|s| s.session.system_id.to_string()).collect();
-            let why = if slow.is_empty() {
-                format!("the vehicles did not finish the parameter exchange within {} s", c.config.parameters_timeout_s)
-            } else {
+            let unanswered: Vec<String> = c
+                .slots
+                .iter()
+                .filter(|s| s.ours && !s.exchange.unanswered().is_empty())
+                .map(|s| {
+                    format!("vehicle {} did not report {}", s.session.system_id, s.exchange.unanswered().join(", "))
+                })
+                .collect();
+            let why = if !slow.is_empty() {
                 format!(
                     "vehicle(s) {} did not report {} within {} s",
                     slow.join(", "),
                     c.dialect.hover_param(),
                     c.config.parameters_timeout_s
                 )
+            } else if !unanswered.is_empty() {
+                format!("{} within {} s", unanswered.join("; "), c.config.parameters_timeout_s)
+            } else {
+                format!("the vehicles did not finish the parameter exchange within {} s", c.config.parameters_timeout_s)
             };
             return Next::Refuse(why);
         }
@@ -220,15 +293,44 @@ impl StageTask for Parameters {
 fn exchange(x: &mut Exchange, session: &mut VehicleSession, now_s: f64, problems: &mut Vec<String>) {
     let id = session.system_id;
     let round_due = x.rounds == 0 || now_s - x.round_s >= ROUND_S;
-    if round_due && x.rounds > 0 {
+    let small = session.parameter_count().is_some_and(|n| n <= SMALL_TABLE);
+    if small && session.parameters_complete() {
+        // The whole list is in: what it does not hold, the vehicle has not.
+        for k in 0..x.needs.len() {
+            if x.states[k] == State::Unread && session.parameter(x.needs[k].name).is_none() {
+                x.states[k] = State::Absent;
+            }
+        }
+    }
+    if round_due && x.rounds > 0 && !x.judged {
         // The last round: did the vehicle answer any of it? Then what it did not answer, it
-        // may well not have.
+        // may well not have — the more surely the more reliably it answers what it has.
+        x.judged = true;
         let heard = |name: &str| session.parameter_received_s(name).is_some_and(|t| t >= x.round_s);
-        let answered = x.asked.iter().any(|&k| heard(x.needs[k].name));
+        let mut answered = false;
         for &k in &x.asked {
-            if answered && x.states[k] == State::Unread && session.parameter(x.needs[k].name).is_none() {
+            if heard(x.needs[k].name) {
+                x.answers[k] = x.answers[k].saturating_add(1);
+                answered = true;
+            }
+        }
+        let (asks, answers) = (0..x.needs.len())
+            .filter(|&k| x.answers[k] > 0)
+            .fold((0u32, 0u32), |(a, b), k| (a + u32::from(x.asks[k]), b + u32::from(x.answers[k])));
+        // One unanswered read assumed beyond those seen: a couple of rounds prove little.
+        let enough = rounds_to_absent(f64::from(answers) / f64::from(asks + 1));
+        for &k in &x.asked {
+            // A required parameter is never guessed absent: it is waited for, and named if it
+            // does not come (a wrong guess would refuse a flight for a lost packet).
+            let optional = !x.needs[k].required;
+            if answered
+                && optional
+                && !small
+                && x.states[k] == State::Unread
+                && session.parameter(x.needs[k].name).is_none()
+            {
                 x.misses[k] += 1;
-                if x.misses[k] >= ABSENT_AFTER_ROUNDS {
+                if x.misses[k] >= enough {
                     x.states[k] = State::Absent;
                 }
             }
@@ -296,15 +398,20 @@ fn exchange(x: &mut Exchange, session: &mut VehicleSession, now_s: f64, problems
         if x.asked.is_empty() {
             return;
         }
-        // The probe: a parameter the vehicle has shown it has, re-read so that its answer says
-        // the round got through (the hover throttle, the first of the list).
-        if let Some(probe) = (0..x.needs.len()).find(|&k| x.states[k] == State::Done && !x.asked.contains(&k)) {
-            x.asked.push(probe);
+        if small && !session.parameters_complete() {
+            session.queue_list();
+        }
+        // The probes: what the vehicle has shown it has, re-read so that their answers say how
+        // reliably the link answers (and that this round got through).
+        if !small {
+            x.asked.extend((0..x.needs.len()).filter(|&k| x.states[k] == State::Done && x.answers[k] > 0));
         }
         for &k in &x.asked {
             session.queue_read(x.needs[k].name);
+            x.asks[k] = x.asks[k].saturating_add(1);
         }
         x.rounds += 1;
         x.round_s = now_s;
+        x.judged = false;
     }
 }

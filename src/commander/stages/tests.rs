@@ -77,6 +77,8 @@ struct Fake {
     origin: [i32; 3],
     /// Its parameters as they travel: name, the float on the wire, its type.
     params: Vec<(&'static str, f32, MavParamType)>,
+    /// How many it says it has (a real autopilot: far more than it answers here).
+    param_count: u16,
     climb_to: Option<f64>,
     landing: bool,
     /// Everything it was sent, with when.
@@ -105,6 +107,7 @@ impl Fake {
                 ("FS_GCS_TIMEOUT", 5.0, MavParamType::MAV_PARAM_TYPE_REAL32),
                 ("FS_GCS_ENABLE", 5.0, MavParamType::MAV_PARAM_TYPE_INT8),
             ],
+            param_count: 900,
             climb_to: None,
             landing: false,
             got: Vec::new(),
@@ -138,7 +141,7 @@ impl Fake {
         let (name, value, ty) = self.params[k];
         MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
             param_value: value,
-            param_count: self.params.len() as u16,
+            param_count: self.param_count,
             param_index: k as u16,
             param_id: name.into(),
             param_type: ty,
@@ -418,8 +421,9 @@ fn a_px4_vehicle_is_asked_only_for_px4s_parameters_and_its_lack_of_gains_is_sett
     assert_eq!(failure, None, "{:?}", flight.events);
     assert_eq!(phase_names(&flight), ["preflight", "parameters", "stream", "offboard", "arm", "formation", "land"]);
     let p = flight.phases.iter().find(|p| p.name == "parameters").map(|p| p.end_s - p.start_s);
-    // Two answered rounds without QF_ATT_*: 1 s, not 8 attempts and 4 s.
-    assert!(p.is_some_and(|p| p <= 1.1), "parameters took {p:?} s");
+    // Three answered rounds without QF_ATT_* on a link that answers every read: 1.5 s, not 8
+    // attempts and 4 s.
+    assert!(p.is_some_and(|p| p <= 1.6), "parameters took {p:?} s");
     assert!(flight.events.iter().any(|e| e.text.contains("has no QF_ATT_K3/QF_ATT_K4")), "{:?}", flight.events);
     for f in &fakes {
         let reads: Vec<String> = f
@@ -433,7 +437,7 @@ fn a_px4_vehicle_is_asked_only_for_px4s_parameters_and_its_lack_of_gains_is_sett
             })
             .collect();
         let qf = reads.iter().filter(|n| n.starts_with("QF_")).count();
-        assert_eq!(qf, 4, "QF_ATT_K3/K4 asked twice each: {reads:?}");
+        assert_eq!(qf, 6, "QF_ATT_K3/K4 asked three times each: {reads:?}");
         assert!(reads
             .iter()
             .all(|n| ["MPC_THR_HOVER", "COM_OF_LOSS_T", "COM_OBL_RC_ACT", "QF_ATT_K3", "QF_ATT_K4"]
