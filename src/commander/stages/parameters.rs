@@ -5,18 +5,22 @@
 //!
 //! What is asked comes from the vehicle's [`Dialect`] ([`Dialect::parameters`]): only what that
 //! autopilot has. quadform's own `QF_ATT_K3`/`QF_ATT_K4` are asked of PX4-speaking vehicles (the
-//! simulator's speak PX4) and done without once the vehicle has shown it does not have them:
-//! a vehicle whose table is small (quadform's simulator lists 17; PX4 about a thousand) is asked
-//! for the whole list once the first PARAM_VALUE says so, and what the complete list does not
-//! hold, it has not. Of a larger table, a parameter not answered in rounds in which the vehicle
-//! answered the others (what it has shown it has is re-read each round as the probe) is taken to
-//! be absent after enough such rounds. Enough is
-//! [`ABSENT_AFTER_ROUNDS`] on a link that answers every read, more on one that loses some
-//! ([`rounds_to_absent`]: until a present parameter would have gone unanswered that often with
-//! a chance below [`FALSE_ABSENT`]), at most [`COMMAND_ATTEMPTS`]. (Before, every absent parameter
-//! was asked [`COMMAND_ATTEMPTS`] times: 4.1 s on PX4 SITL for two parameters it never had; with
-//! two rounds on every link, a lossy one had a present parameter taken for absent.) A parameter is written only once read, so its type — and with it its
-//! encoding — is the vehicle's own.
+//! simulator's speak PX4) and done without once the vehicle has shown it does not have them.
+//! Absence is proven, not guessed:
+//!
+//! - a vehicle whose table is small (at most [`SMALL_TABLE`]: quadform's simulator lists 17, PX4
+//!   about a thousand) is asked for the whole list, and what the complete list lacks it has not;
+//! - of a larger table, an optional parameter is absent after enough read rounds in which the
+//!   vehicle answered the reads of what it has (re-read each round as probes) but not this one:
+//!   enough for the measured answer rate to make a wrong guess less likely than
+//!   [`FALSE_ABSENT`] ([`rounds_to_absent`]; 3 rounds on a link that answers everything, at
+//!   most [`COMMAND_ATTEMPTS`]);
+//! - a required parameter is never guessed absent: it is waited for, and the timeout names it.
+//!
+//! (Before, every absent parameter was asked [`COMMAND_ATTEMPTS`] times: 4.1 s on PX4 SITL for
+//! two parameters it never had; two rounds on every link had a lossy one's MPC_THR_HOVER taken
+//! for absent.) A parameter is written only once read, so its type — and with it its encoding —
+//! is the vehicle's own.
 
 use mavlink::dialects::common::MavCmd;
 
