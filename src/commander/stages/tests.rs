@@ -81,6 +81,8 @@ struct Fake {
     param_count: u16,
     climb_to: Option<f64>,
     landing: bool,
+    /// Its link is cut: it hears nothing and says nothing.
+    silent: bool,
     /// Everything it was sent, with when.
     got: Vec<(f64, MavMessage)>,
 }
@@ -110,6 +112,7 @@ impl Fake {
             param_count: 900,
             climb_to: None,
             landing: false,
+            silent: false,
             got: Vec::new(),
         }
     }
@@ -154,6 +157,9 @@ impl Fake {
 
     /// What it answers to `m`.
     fn answer(&mut self, now_s: f64, m: &MavMessage, out: &mut Vec<MavMessage>) {
+        if self.silent {
+            return;
+        }
         self.got.push((now_s, m.clone()));
         let ardupilot = self.autopilot == MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA;
         match m {
@@ -213,6 +219,9 @@ impl Fake {
 
     /// Its telemetry at `now_s` (the heartbeat once a second), after moving `dt_s`.
     fn telemetry(&mut self, now_s: f64, dt_s: f64, out: &mut Vec<MavMessage>) {
+        if self.silent {
+            return;
+        }
         if let Some(h) = self.climb_to {
             // Climbs at 1 m/s to h above the ground (z = 0).
             self.in_air = true;
@@ -555,4 +564,44 @@ fn resume_takes_over_a_failsafes_hold_but_not_a_pilots_vehicle() {
     let (_, failure) = fly(&m, config, &mut fakes, 8.0, |_, _, _| {});
     let why = failure.unwrap_or_else(|| panic!("took a pilot's vehicle"));
     assert!(why.contains("vehicle 2 flies STABILIZE, a pilot's mode"), "{why}");
+}
+
+/// A follower whose link is cut for 5 s in the formation (longer than the commander's eight
+/// attempts to send it to Hold), and which its failsafe puts in `fallback` meanwhile (as PX4's
+/// COM_OBL_RC_ACT or a pilot would): the events about it, and whether it was asked back into
+/// OFFBOARD after its link returned.
+fn cut_and_fall_back_to(fallback: u32) -> (Vec<String>, bool) {
+    let m = Mission::parse(&MISSION.replace("duration_s = 3.0", "duration_s = 16.0"), "rejoin.toml")
+        .unwrap_or_else(|e| panic!("{e}"));
+    let mut fakes = [Fake::px4(1, Vector3::zeros()), Fake::px4(2, Vector3::new(2.0, 0.0, 0.0))];
+    let mut cut_at = None;
+    let (flight, _) = fly(&m, CommanderConfig::default(), &mut fakes, 30.0, |now_s, c, fakes| {
+        if c.stage() == Stage::Formation && cut_at.is_none() && now_s > 4.0 {
+            cut_at = Some(now_s);
+            fakes[1].silent = true;
+        }
+        if cut_at.is_some_and(|t| now_s >= t + 5.0) && fakes[1].silent {
+            fakes[1].silent = false;
+            fakes[1].custom_mode = fallback;
+            fakes[1].got.clear();
+        }
+    });
+    let said = flight.events.iter().filter(|e| e.vehicle == Some(2)).map(|e| e.text.clone()).collect();
+    let asked_back = fakes[1].got.iter().any(|(_, m)| {
+        matches!(m, MavMessage::COMMAND_LONG(c) if c.command == MavCmd::MAV_CMD_DO_SET_MODE && c.param2 == 6.0)
+    });
+    (said, asked_back)
+}
+
+#[test]
+fn a_follower_in_a_failsafes_position_mode_is_taken_back_but_not_one_a_pilot_flies() {
+    // PX4's default offboard-loss fallback: POSCTL. A failsafe holding, not a pilot.
+    let (said, back) = cut_and_fall_back_to(px4::custom_mode(px4::MAIN_POSCTL, 0));
+    assert!(said.iter().any(|t| t.contains("left the formation, sent to Hold")), "{said:?}");
+    assert!(said.iter().any(|t| t.contains("POSCTL: taking it back into the formation")), "{said:?}");
+    assert!(back, "not asked back into OFFBOARD: {said:?}");
+    // STABILIZED: a pilot has it. Left alone.
+    let (said, back) = cut_and_fall_back_to(px4::custom_mode(px4::MAIN_STABILIZED, 0));
+    assert!(said.iter().any(|t| t.contains("left the formation")), "{said:?}");
+    assert!(!said.iter().any(|t| t.contains("taking it back")) && !back, "{said:?}");
 }
