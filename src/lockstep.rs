@@ -17,7 +17,13 @@
 use nalgebra::Vector3;
 use quadform_sim::{RigidBodyState, Sensors, Vehicle, Wind};
 
-use crate::control::FormationController;
+use crate::commander::wire::{shaped_attitude_target, ThrustScale};
+use crate::control::adapter::{HoverSource, VehicleAdapter};
+use crate::control::hover_thrust::HoverThrustEstimator;
+use crate::control::{FormationController, VehicleCommand};
+use quadform_sim::link::node::attitude_target_of;
+use quadform_sim::stack::TargetEffect;
+use quadform_sim::FlightStack;
 use crate::control::Offset;
 use crate::metrics::{formation_errors, max_nan};
 use crate::mission::timeline::{PhaseEvent, TimelineRunner};
@@ -136,26 +142,70 @@ pub fn vehicles_for(mission: &Mission) -> Vec<Vehicle> {
         .collect()
 }
 
-/// Set a lockstep vehicle up as a commander flying it over MAVLink would: an ArduPilot vehicle
-/// reads `SET_ATTITUDE_TARGET.thrust` as thrust (`GUID_OPTIONS` bit 3; ArduCopter's default
-/// reads it as a climb rate). The setpoints then reach it through its stack's rules
-/// (`Vehicle::command_over_wire`), normalised with its exact hover throttle — a commander
-/// whose `MPC_THR_HOVER`/`MOT_THST_HOVER` matches the vehicle. The quadform stack is untouched.
-fn lockstep_commanded(v: &mut Vehicle) {
-    if let quadform_sim::stack::InnerLoop::ArduPilot(l) = &mut v.inner {
-        l.gains.guid_options |= quadform_sim::stack::ardupilot::GUID_OPTIONS_THRUST_AS_THRUST;
-    }
-}
-
-/// The control core of a mission.
+/// The control core of a mission: its position law's gains kept inside the stability margin of
+/// the autopilot it flies ([`InnerLoopModel::position_gains`]), the reference's own body rates
+/// carried for a real autopilot's lead, and the mission's integral action. For quadform's own
+/// vehicle this is the mission's law exactly.
 pub fn controller_for(mission: &Mission) -> FormationController {
-    FormationController::new(
+    let model = mission.inner_loop_model();
+    let control_dt = 1.0 / mission.control_rate_hz;
+    let controller = FormationController::new(
         mission.formation_spec(),
-        mission.position_gains,
+        model.position_gains(mission.position_gains, control_dt, 0.0),
         mission.vehicle_models(),
         mission.airframe.gravity_mps2,
     )
-    .with_integral(mission.integral_gain, 1.0 / mission.control_rate_hz)
+    .with_integral(mission.integral_gain, control_dt);
+    if mission.autopilot == FlightStack::Quadform {
+        controller
+    } else {
+        controller.with_reference_rates()
+    }
+}
+
+/// One [`VehicleAdapter`] per vehicle, as `quadform fly` builds them for this mission's
+/// autopilot: PX4's hover throttle measured in flight from its `MPC_THR_HOVER` default (0.5, a
+/// tuning value), ArduPilot's `MOT_THST_HOVER` (which ArduCopter learns: the vehicle's own).
+pub fn adapters_for(mission: &Mission, vehicles: &[Vehicle]) -> Vec<VehicleAdapter> {
+    let model = mission.inner_loop_model();
+    let weight = mission.airframe.weight_n();
+    vehicles
+        .iter()
+        .map(|v| {
+            let hover = match mission.autopilot {
+                FlightStack::Px4 => HoverSource::Measured(HoverThrustEstimator::new(PX4_MPC_THR_HOVER_DEFAULT)),
+                _ => HoverSource::Parameter(v.hover_throttle().unwrap_or(PX4_MPC_THR_HOVER_DEFAULT)),
+            };
+            VehicleAdapter::new(model, mission.setpoint_mode, weight, hover)
+        })
+        .collect()
+}
+
+/// PX4's default `MPC_THR_HOVER`.
+pub const PX4_MPC_THR_HOVER_DEFAULT: f64 = 0.5;
+
+/// Hand a PX4 or ArduPilot vehicle the tick's command the way `quadform fly` would: shaped by
+/// its adapter, as the very `SET_ATTITUDE_TARGET` the commander would send (f32 fields,
+/// type_mask), through the vehicle's own rules for that message. An ArduPilot vehicle reads
+/// thrust as thrust (`GUID_OPTIONS` bit 3, which `fly` writes).
+fn command_as_over_mavlink(v: &mut Vehicle, adapter: &mut VehicleAdapter, t_s: f64, c: &VehicleCommand) {
+    if let quadform_sim::stack::InnerLoop::ArduPilot(l) = &mut v.inner {
+        l.gains.guid_options |= quadform_sim::stack::ardupilot::GUID_OPTIONS_THRUST_AS_THRUST;
+    }
+    let reported = v.reported_state();
+    adapter.observe(t_s, &reported, !v.on_ground);
+    let Some(adapted) = adapter.command(t_s, &c.setpoint, &c.reference_body_rate_radps, &reported.attitude) else {
+        return;
+    };
+    let scale = ThrustScale { weight_n: adapter.weight_n, hover_throttle: adapter.hover.hover_throttle() };
+    let Some(message) = shaped_attitude_target(&adapted.shaped, &scale, 1, 0) else { return };
+    let target = attitude_target_of(&message);
+    if target.validate().is_err() {
+        return;
+    }
+    if let TargetEffect::Track(command) = v.command_from_target(&target, scale.hover_throttle) {
+        v.command_inner(command);
+    }
 }
 
 /// Fly `mission` in lockstep. `progress` is called with the fraction done, about a hundred
@@ -175,10 +225,9 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
     let mut flown = vec![Offset::default(); n];
 
     let mut vehicles = vehicles_for(mission);
-    for v in &mut vehicles {
-        lockstep_commanded(v);
-    }
     let mut controller = controller_for(mission);
+    let quadform_stack = mission.autopilot == FlightStack::Quadform;
+    let mut adapters = adapters_for(mission, &vehicles);
     let mut states: Vec<RigidBodyState> = vehicles.iter().map(|v| v.state).collect();
     let mut positions: Vec<Vector3<f64>> = states.iter().map(|s| s.position_m).collect();
     let mut references: Vec<Vector3<f64>> = positions.clone();
@@ -222,14 +271,11 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
             }
         }
         let commands = controller.tick(&states, &leader_ref, mission.yaw_rad);
-        for ((v, c), r) in vehicles.iter_mut().zip(commands).zip(references.iter_mut()) {
-            match v.hover_throttle() {
-                None => {
-                    v.command(c.setpoint);
-                }
-                Some(hover) => {
-                    v.command_over_wire(&c.setpoint, hover);
-                }
+        for (((v, c), r), a) in vehicles.iter_mut().zip(commands).zip(references.iter_mut()).zip(adapters.iter_mut()) {
+            if quadform_stack {
+                v.command(c.setpoint);
+            } else {
+                command_as_over_mavlink(v, a, t, c);
             }
             *r = c.reference_position_m;
         }

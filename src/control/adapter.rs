@@ -43,6 +43,10 @@ impl HoverSource {
     }
 }
 
+/// The smallest cosine the angle boost is undone with (ArduCopter limits its boost the same way,
+/// near 60° of tilt).
+pub const ANGLE_BOOST_COS_MIN: f64 = 0.5;
+
 /// A setpoint ready for the wire: shaped, with its normalised thrust.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AdaptedSetpoint {
@@ -99,7 +103,14 @@ impl VehicleAdapter {
         reference_rate_radps: &Vector3<f64>,
         attitude: &UnitQuaternion<f64>,
     ) -> Option<AdaptedSetpoint> {
-        let shaped = shape(&self.model, self.mode, setpoint, reference_rate_radps, attitude);
+        let mut shaped = shape(&self.model, self.mode, setpoint, reference_rate_radps, attitude);
+        if self.model.angle_boost {
+            // The autopilot divides by its own cos(tilt): send the collective times it.
+            let cos_tilt = quadform_sim::frame::body_z_in_world(attitude).z;
+            if cos_tilt.is_finite() {
+                shaped.setpoint.thrust_n *= cos_tilt.clamp(ANGLE_BOOST_COS_MIN, 1.0);
+            }
+        }
         let thrust_norm = self.normalise(shaped.setpoint.thrust_n)?;
         if let HoverSource::Measured(e) = &mut self.hover {
             e.sent(t_s, thrust_norm);

@@ -69,8 +69,13 @@ pub enum RateFeedforward {
     /// All three, in the desired body frame (quadform's own law).
     All,
     /// None with an attitude given, or only the yaw rate, which the autopilot reads as a
-    /// world-frame heading rate (PX4): the commander sends none (ignore bits set).
+    /// world-frame heading rate (PX4): the commander sends none (ignore bits set), and leads
+    /// the attitude instead.
     None,
+    /// The three body rates as the feed-forward of its own input shaping (ArduCopter's
+    /// `input_quaternion(q, ang_vel)`): the commander sends the reference's own rates, and no
+    /// lead (the shaping tracks a target that moves at its feed-forward without lag).
+    Reference,
 }
 
 /// The commander's model of one vehicle's attitude response.
@@ -89,6 +94,10 @@ pub struct InnerLoopModel {
     pub rate_feedforward: RateFeedforward,
     /// Body-rate mode: the commander's attitude gain per body axis, 1/s (rate = gain × angle).
     pub attitude_gain_per_s: Vector3<f64>,
+    /// The autopilot divides the thrust it is given by the cosine of its tilt (ArduCopter's
+    /// angle boost in `set_throttle_out(.., true, ..)`): the commander sends the collective
+    /// times its measured cosine, so that what is flown is the collective asked for.
+    pub angle_boost: bool,
 }
 
 impl InnerLoopModel {
@@ -100,11 +109,14 @@ impl InnerLoopModel {
             residual_lag_s: 0.0,
             rate_feedforward: RateFeedforward::All,
             attitude_gain_per_s: Vector3::new(20.0, 20.0, 10.0),
+            angle_boost: false,
         }
     }
 
     /// PX4's attitude P loop (`MC_ROLL_P`, `MC_PITCH_P`, `MC_YAW_P` × `MC_YAW_WEIGHT`, 1/s) over
-    /// its rate loop, whose closed-loop lag with the motors is `rate_lag_s`.
+    /// its rate loop, whose closed-loop lag with the motors is `rate_lag_s`. The lead takes the
+    /// reference's feed-forward past the P loop's lag, but the feedback still sees all of it:
+    /// the residual lag is the attitude time constant plus the rate loop's.
     pub fn px4(roll_p: f64, pitch_p: f64, yaw_p: f64, yaw_weight: f64, rate_lag_s: f64) -> Self {
         let tau = |p: f64| if p.is_finite() && p > 0.0 { 1.0 / p } else { 0.0 };
         Self {
@@ -113,9 +125,10 @@ impl InnerLoopModel {
             // and leading along it would turn the heading, not the thrust (whose direction only
             // roll and pitch move). PX4's yaw loop holds the heading the quaternion carries.
             attitude_time_constant_s: Vector3::new(tau(roll_p), tau(pitch_p), 0.0),
-            residual_lag_s: finite_or_zero(rate_lag_s),
+            residual_lag_s: tau(roll_p).max(tau(pitch_p)) + finite_or_zero(rate_lag_s).max(0.0),
             rate_feedforward: RateFeedforward::None,
             attitude_gain_per_s: Vector3::new(roll_p, pitch_p, yaw_p * yaw_weight).map(finite_or_zero),
+            angle_boost: false,
         }
     }
 
@@ -125,19 +138,20 @@ impl InnerLoopModel {
         Self::px4(6.5, 6.5, 2.8, 0.4, PX4_DEFAULT_RATE_LAG_S)
     }
 
-    /// ArduCopter's attitude loop: its input shaping (`ATC_INPUT_TC`, s) feeds the shaped
-    /// target's rates forward, so the response to an attitude target is the shaping's lag;
-    /// `rate_lag_s` is the angle P and rate loop behind it.
+    /// ArduCopter's attitude loop: its input shaping (`ATC_INPUT_TC`, s) takes the body rates
+    /// given with the attitude as feed-forward, so the reference's own rates are sent and
+    /// nothing is led; the feedback sees the shaping's lag and `rate_lag_s` behind it. Its
+    /// thrust is angle-boosted on board.
     pub fn ardupilot(input_tc_s: f64, rate_lag_s: f64) -> Self {
         let tc = finite_or_zero(input_tc_s).max(0.0);
         let gain = if tc > 0.0 { 1.0 / tc } else { 20.0 };
         Self {
             stack: FlightStack::ArduPilot,
-            // Yaw is not led (see [`Self::px4`]).
-            attitude_time_constant_s: Vector3::new(tc, tc, 0.0),
-            residual_lag_s: finite_or_zero(rate_lag_s),
-            rate_feedforward: RateFeedforward::None,
+            attitude_time_constant_s: Vector3::zeros(),
+            residual_lag_s: tc + finite_or_zero(rate_lag_s).max(0.0),
+            rate_feedforward: RateFeedforward::Reference,
             attitude_gain_per_s: Vector3::new(gain, gain, gain),
+            angle_boost: true,
         }
     }
 
@@ -209,6 +223,7 @@ impl InnerLoopModel {
         let body_rate_radps = match self.rate_feedforward {
             RateFeedforward::All => setpoint.body_rate_radps,
             RateFeedforward::None => Vector3::zeros(),
+            RateFeedforward::Reference => *reference_rate_radps,
         };
         AttitudeSetpoint { attitude, body_rate_radps, thrust_n: setpoint.thrust_n }
     }
@@ -251,6 +266,11 @@ pub fn shape(
             ignore_body_rates: true,
             ignore_attitude: false,
         },
+        (SetpointMode::Attitude, RateFeedforward::Reference) => ShapedSetpoint {
+            setpoint: model.lead(setpoint, reference_rate_radps),
+            ignore_body_rates: false,
+            ignore_attitude: false,
+        },
         (SetpointMode::BodyRate, _) => ShapedSetpoint {
             setpoint: AttitudeSetpoint {
                 attitude: UnitQuaternion::identity(),
@@ -287,13 +307,15 @@ pub fn body_rate_command(
     }
 }
 
-/// PX4's default rate loop (MC_ROLLRATE_P 0.15, D 0.003, K 1) on the paper's airframe with the
-/// realistic profile (τ_max/J = 150 rad/s²): a closed-loop bandwidth near 22 rad/s, with the
-/// 15 ms motors, ≈ 0.06 s.
-pub const PX4_DEFAULT_RATE_LAG_S: f64 = 0.06;
+/// What PX4's default rate loop adds to its attitude P loop's lag, s. Measured on the simulated
+/// PX4 stack (paper airframe, realistic profile): the attitude response to a roll sine behaves
+/// as a lag of 0.152–0.156 s from 2 to 12 rad/s, against 1/MC_ROLL_P = 0.154 s, so the rate
+/// loop adds almost nothing; 5 ms covers the gyro filters.
+pub const PX4_DEFAULT_RATE_LAG_S: f64 = 0.005;
 
-/// ArduCopter's default angle P (4.5) and rate loop behind its input shaping, ≈ 0.06 s.
-pub const ARDUPILOT_DEFAULT_RATE_LAG_S: f64 = 0.06;
+/// What ArduCopter's angle P and rate loop add behind its input shaping, s (measured as for
+/// PX4: 0.147–0.161 s against ATC_INPUT_TC = 0.15 s).
+pub const ARDUPILOT_DEFAULT_RATE_LAG_S: f64 = 0.005;
 
 fn finite_or_zero(v: f64) -> f64 {
     if v.is_finite() {

@@ -156,6 +156,12 @@ impl Mission {
         (1.0 / (self.control_rate_hz * self.physics_dt_s)).round() as usize
     }
 
+    /// The commander's model of this mission's autopilot's attitude loop (its default
+    /// parameters; `fly` reads the vehicles' own).
+    pub fn inner_loop_model(&self) -> crate::control::InnerLoopModel {
+        crate::control::InnerLoopModel::for_stack(self.autopilot)
+    }
+
     /// The formation (leader, offsets, topology) the control core flies.
     pub fn formation_spec(&self) -> FormationSpec {
         FormationSpec {

@@ -426,12 +426,7 @@ impl VehicleNode {
                 self.on_command(now_s, link, from, c.command, p, out);
             }
             M::SET_ATTITUDE_TARGET(s) => {
-                let t = AttitudeTarget {
-                    q_wxyz: s.q,
-                    body_rate_radps: [s.body_roll_rate, s.body_pitch_rate, s.body_yaw_rate],
-                    thrust_norm: s.thrust,
-                    type_mask: s.type_mask.bits(),
-                };
+                let t = attitude_target_of(s);
                 match self.autopilot.offboard_setpoint(now_s, &t) {
                     Ok(()) => self.last_target = Some(t),
                     Err(e) => tracing::debug!(system = self.system_id, ?e, "setpoint rejected"),
@@ -850,6 +845,18 @@ fn severity_of(s: Severity) -> MavSeverity {
         Severity::Notice => MavSeverity::MAV_SEVERITY_NOTICE,
         Severity::Info => MavSeverity::MAV_SEVERITY_INFO,
         Severity::Debug => MavSeverity::MAV_SEVERITY_DEBUG,
+    }
+}
+
+/// The in-crate form of a `SET_ATTITUDE_TARGET`, its fields as they came (validated later,
+/// by the autopilot). Lockstep hands its vehicles the same conversion of the message a
+/// commander would have sent, so that it is the digital twin of a flight over MAVLink.
+pub fn attitude_target_of(s: &SET_ATTITUDE_TARGET_DATA) -> AttitudeTarget {
+    AttitudeTarget {
+        q_wxyz: s.q,
+        body_rate_radps: [s.body_roll_rate, s.body_pitch_rate, s.body_yaw_rate],
+        thrust_norm: s.thrust,
+        type_mask: s.type_mask.bits(),
     }
 }
 
