@@ -62,10 +62,13 @@
 //! Nothing here panics, whatever the inputs: times may be NaN or go backwards (the clock
 //! only moves forward), setpoints and parameters are validated before use.
 
+pub mod ardupilot;
 pub mod modes;
 pub mod offboard;
 pub mod params;
 pub mod position_hold;
+pub mod px4;
+pub mod table;
 
 #[cfg(test)]
 mod tests;
@@ -79,9 +82,14 @@ pub use offboard::{AttitudeTarget, SetpointError};
 pub use params::{OffboardLossAction, ParamError, ParamValue, Params, PARAM_COUNT};
 pub use position_hold::{PositionController, PositionTarget};
 
+pub use ardupilot::{ArduPilotGains, GcsFailsafe};
+pub use px4::{OffboardFallback, Px4Gains};
+
 use crate::attitude::AttitudeGains;
+use crate::frame::STANDARD_GRAVITY_MPS2;
 use crate::profile::{Airframe, Profile};
 use crate::setpoint::AttitudeSetpoint;
+use crate::stack::FlightStack;
 use crate::vehicle::Vehicle;
 
 /// The longest STATUSTEXT this autopilot emits, in bytes (MAVLink 1 `text` is `char[50]`).
@@ -113,10 +121,36 @@ pub fn is_force_arm(param2: f32) -> bool {
 /// Where a failsafe is.
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum FailsafePhase {
-    /// Holding, waiting `COM_FAIL_ACT_T` before the action.
-    Hold,
-    /// Landing.
-    Land,
+    /// Holding, waiting `COM_FAIL_ACT_T` before entering this mode.
+    Hold(FlightMode),
+    /// Acting: the failsafe's mode is flown.
+    Acting,
+}
+
+/// Where a return is.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum ReturnPhase {
+    /// Climbing to the return altitude over where it started.
+    Climb,
+    /// Flying home at the return altitude.
+    Cruise,
+    /// Over home, since then (s), before the descent.
+    Loiter(f64),
+    /// Descending over home, landing.
+    Descend,
+}
+
+/// A return is over home within this horizontal distance, m.
+pub const RETURN_ACCEPTANCE_M: f64 = 0.5;
+
+/// ArduCopter GUIDED's state.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct GuidedState {
+    /// Climbing after NAV_TAKEOFF.
+    takeoff: bool,
+    /// An attitude target was accepted since GUIDED was entered (after `GUID_TIMEOUT`
+    /// without one the vehicle hovers level instead of holding position).
+    attitude: bool,
 }
 
 /// An active failsafe.
@@ -145,6 +179,7 @@ struct OffboardState {
 /// The onboard autopilot of one simulated vehicle. See the [module docs](self).
 #[derive(Clone, Debug)]
 pub struct Autopilot {
+    stack: FlightStack,
     params: Params,
     controller: PositionController,
     weight_n: f64,
@@ -176,6 +211,16 @@ pub struct Autopilot {
     texts: VecDeque<(Severity, String)>,
     /// An injected preflight-check failure: why arming is denied, until cleared.
     preflight_failure: Option<String>,
+    /// Home, NED m (where the vehicle was at its first update, then at each arming).
+    home_m: Option<Vector3<f64>>,
+    return_phase: ReturnPhase,
+    guided: GuidedState,
+    /// `ardupilot`: when the ground station (`SYSID_MYGCS`) was last heard, s.
+    gcs_seen_s: Option<f64>,
+    /// `ardupilot`: the GCS failsafe has fired and the GCS is still silent.
+    gcs_lost: bool,
+    /// Valid setpoints the stack ignored (ArduPilot outside GUIDED).
+    ignored_setpoints: u64,
 }
 
 impl Autopilot {
@@ -183,18 +228,26 @@ impl Autopilot {
     /// in Position mode, parameters at their defaults (see [`params`]). It owns the vehicle's
     /// attitude gains: the first [`Autopilot::update`] gives these to the vehicle's law.
     pub fn new(airframe: &Airframe, profile: &Profile, gains: AttitudeGains) -> Self {
-        let params = Params::new(airframe, profile, gains);
+        Self::for_stack(FlightStack::Quadform, airframe, profile, gains)
+    }
+
+    /// The autopilot of `stack` ([`Autopilot::new`] is the `quadform` stack): its dialect
+    /// (HEARTBEAT, modes, parameters, failsafes) is the stack's. Boots disarmed, in Position
+    /// (PX4 dialects) or STABILIZE (ArduPilot).
+    pub fn for_stack(stack: FlightStack, airframe: &Airframe, profile: &Profile, gains: AttitudeGains) -> Self {
+        let params = Params::for_stack(stack, airframe, profile, gains);
         let thrust_max_n = if profile.thrust_max_n > 0.0 { profile.thrust_max_n } else { f64::INFINITY };
         let body_rate_max_radps =
             profile.body_rate_max_radps.map(|r| if r.is_finite() && r > 0.0 { r } else { OFFBOARD_RATE_MAX_RADPS });
         Self {
+            stack,
             takeoff_height_m: params.takeoff_alt_m,
             params,
             controller: PositionController::new(airframe, profile),
             weight_n: airframe.weight_n(),
             thrust_max_n,
             body_rate_max_radps,
-            mode: FlightMode::Position,
+            mode: if stack == FlightStack::ArduPilot { FlightMode::Manual } else { FlightMode::Position },
             armed: false,
             failsafe: None,
             now_s: f64::NEG_INFINITY,
@@ -215,7 +268,18 @@ impl Autopilot {
             gains_dirty: true,
             texts: VecDeque::new(),
             preflight_failure: None,
+            home_m: None,
+            return_phase: ReturnPhase::Climb,
+            guided: GuidedState::default(),
+            gcs_seen_s: None,
+            gcs_lost: false,
+            ignored_setpoints: 0,
         }
+    }
+
+    /// The flight stack whose dialect this autopilot speaks.
+    pub fn stack(&self) -> FlightStack {
+        self.stack
     }
 
     // ----- state -----
@@ -223,7 +287,7 @@ impl Autopilot {
     /// HEARTBEAT `base_mode`, `custom_mode` and `system_status` now (PX4 encoding, see
     /// [`modes`]); a mode change shows at once.
     pub fn heartbeat(&self) -> Heartbeat {
-        Heartbeat::of(self.mode, self.armed, self.failsafe.is_some())
+        Heartbeat::of_stack(self.stack, self.mode, self.armed, self.failsafe.is_some())
     }
 
     /// The current flight mode.
@@ -250,9 +314,12 @@ impl Autopilot {
     pub fn landed_state(&self, vehicle: &Vehicle) -> LandedState {
         if vehicle.on_ground {
             LandedState::OnGround
-        } else if self.armed && self.mode == FlightMode::Takeoff {
+        } else if self.armed && (self.mode == FlightMode::Takeoff || self.guided_takeoff()) {
             LandedState::Takeoff
-        } else if self.armed && self.mode == FlightMode::Land {
+        } else if self.armed
+            && (self.mode == FlightMode::Land
+                || (self.mode == FlightMode::Return && self.return_phase == ReturnPhase::Descend))
+        {
             LandedState::Landing
         } else {
             LandedState::InAir
@@ -312,23 +379,29 @@ impl Autopilot {
             if self.armed {
                 return CommandOutcome::Accepted;
             }
-            if let Some(reason) = self.preflight_failure.clone() {
-                self.text(Severity::Critical, format!("Arming denied: {reason}"));
-                return CommandOutcome::TemporarilyRejected;
-            }
-            if let Some(reason) = self.arming_refusal(now, force, vehicle) {
-                self.text(Severity::Critical, format!("Arming denied: {reason}"));
-                return CommandOutcome::TemporarilyRejected;
+            let refusal = match self.preflight_failure.clone() {
+                Some(reason) => Some(reason),
+                None => self.arming_refusal(now, force, vehicle).map(str::to_string),
+            };
+            if let Some(reason) = refusal {
+                return self.refuse_arming(&reason);
             }
             self.arm(now, vehicle);
-            self.text(Severity::Info, "Armed by external command");
+            if self.stack != FlightStack::ArduPilot {
+                self.text(Severity::Info, "Armed by external command");
+            }
         } else {
             if !self.armed {
                 return CommandOutcome::Accepted;
             }
             if !force && !vehicle.on_ground {
-                self.text(Severity::Critical, "Disarming denied: not landed");
-                return CommandOutcome::TemporarilyRejected;
+                return if self.stack == FlightStack::ArduPilot {
+                    self.text(Severity::Critical, "Disarm: vehicle is flying");
+                    CommandOutcome::Failed
+                } else {
+                    self.text(Severity::Critical, "Disarming denied: not landed");
+                    CommandOutcome::TemporarilyRejected
+                };
             }
             self.disarm("external command");
         }
@@ -345,7 +418,16 @@ impl Autopilot {
         vehicle: &Vehicle,
     ) -> CommandOutcome {
         let now = self.clock(now_s);
-        match FlightMode::from_px4(base_mode, custom_main, custom_sub) {
+        if self.stack == FlightStack::ArduPilot {
+            // ArduPilot reads param2 as its mode number; param3 is not used.
+            return self.command_set_custom_mode(now, base_mode, u32::from(custom_main), vehicle);
+        }
+        let decoded = if self.stack == FlightStack::Px4 {
+            px4::mode_from(base_mode, custom_main, custom_sub)
+        } else {
+            FlightMode::from_px4(base_mode, custom_main, custom_sub)
+        };
+        match decoded {
             None => {
                 self.text(Severity::Critical, format!("Unsupported mode {custom_main}/{custom_sub}"));
                 CommandOutcome::Unsupported
@@ -355,10 +437,82 @@ impl Autopilot {
         }
     }
 
+    /// A mode change by `custom_mode` as the stack encodes it in its HEARTBEAT: the
+    /// SET_MODE message (PX4 and ArduPilot), and DO_SET_MODE on ArduPilot (param2 is the
+    /// mode number). ArduPilot (GCS_Common.cpp `_set_mode_common`): Unsupported without
+    /// CUSTOM_MODE_ENABLED, Failed for a number it does not fly or a mode it cannot enter now.
+    pub fn command_set_custom_mode(
+        &mut self,
+        now_s: f64,
+        base_mode: u8,
+        custom_mode: u32,
+        vehicle: &Vehicle,
+    ) -> CommandOutcome {
+        let now = self.clock(now_s);
+        if self.stack != FlightStack::ArduPilot {
+            let (main, sub) = px4::split_custom_mode(custom_mode);
+            return self.command_set_mode(now, base_mode, main, sub, vehicle);
+        }
+        if base_mode & modes::mode_flag::CUSTOM_MODE_ENABLED == 0 {
+            return CommandOutcome::Unsupported;
+        }
+        let Some(mode) = ardupilot::mode_from_number(custom_mode) else {
+            let text =
+                if custom_mode <= 255 { format!("No such mode {custom_mode}") } else { "No such mode".to_string() };
+            self.text(Severity::Warning, text);
+            return CommandOutcome::Failed;
+        };
+        match self.request_mode(now, mode, vehicle) {
+            CommandOutcome::Accepted => CommandOutcome::Accepted,
+            _ => CommandOutcome::Failed,
+        }
+    }
+
+    /// MAV_CMD_NAV_RETURN_TO_LAUNCH: Return (`px4` and `ardupilot`; the `quadform` stack
+    /// answers Unsupported, as before).
+    pub fn command_return(&mut self, now_s: f64, vehicle: &Vehicle) -> CommandOutcome {
+        let now = self.clock(now_s);
+        match self.stack {
+            FlightStack::Quadform => CommandOutcome::Unsupported,
+            FlightStack::Px4 => self.request_mode(now, FlightMode::Return, vehicle),
+            FlightStack::ArduPilot => match self.request_mode(now, FlightMode::Return, vehicle) {
+                CommandOutcome::Accepted => CommandOutcome::Accepted,
+                _ => CommandOutcome::Failed,
+            },
+        }
+    }
+
+    /// A HEARTBEAT from system `sysid`: the ground station's (`SYSID_MYGCS`) keeps the
+    /// `ardupilot` stack's GCS failsafe away, and ends it ("GCS Failsafe Cleared"; the mode
+    /// the failsafe chose stays, as in ArduCopter). Other stacks ignore it.
+    pub fn gcs_heartbeat(&mut self, now_s: f64, sysid: u8) {
+        let now = self.clock(now_s);
+        if self.stack != FlightStack::ArduPilot || sysid != self.params.gcs_sysid {
+            return;
+        }
+        self.gcs_seen_s = Some(now);
+        if self.gcs_lost {
+            self.gcs_lost = false;
+            self.failsafe = None;
+            self.text(Severity::Critical, "GCS Failsafe Cleared");
+        }
+    }
+
+    /// Valid setpoints the stack ignored (ArduPilot: SET_ATTITUDE_TARGET outside GUIDED).
+    pub fn ignored_setpoints(&self) -> u64 {
+        self.ignored_setpoints
+    }
+
     /// MAV_CMD_NAV_TAKEOFF: climb `altitude_m` (default `MIS_TAKEOFF_ALT`) above where the
     /// climb starts, then Hold. Denied for a height ≤ 0 or above [`TAKEOFF_HEIGHT_MAX_M`].
+    /// `ardupilot` (GCS_Mavlink.cpp, `Mode::do_user_takeoff`): only in GUIDED, armed and
+    /// landed, to `altitude_m` above home (param7, relative); the mode stays GUIDED; Failed
+    /// otherwise.
     pub fn command_takeoff(&mut self, now_s: f64, altitude_m: Option<f64>, vehicle: &Vehicle) -> CommandOutcome {
         let now = self.clock(now_s);
+        if self.stack == FlightStack::ArduPilot {
+            return self.guided_takeoff_command(altitude_m, vehicle);
+        }
         let height = match altitude_m {
             Some(h) if h.is_finite() => h,
             _ => self.params.takeoff_alt_m,
@@ -388,11 +542,22 @@ impl Autopilot {
     /// SET_ATTITUDE_TARGET. Every valid setpoint is proof of life for the offboard stream in
     /// any mode, and becomes the setpoint Offboard applies; an invalid one is rejected whole,
     /// counted, and never applied (it does not count as proof of life either).
+    ///
+    /// `ardupilot`: accepted only in GUIDED (ArduCopter ignores it elsewhere: counted in
+    /// [`Autopilot::ignored_setpoints`], nothing changes); in GUIDED it ends a takeoff, and
+    /// `GUID_TIMEOUT` runs from it.
     pub fn offboard_setpoint(&mut self, now_s: f64, target: &AttitudeTarget) -> Result<(), SetpointError> {
         let now = self.clock(now_s);
         if let Err(e) = target.validate() {
             self.rejected_setpoints = self.rejected_setpoints.saturating_add(1);
             return Err(e);
+        }
+        if self.stack == FlightStack::ArduPilot {
+            if self.mode != FlightMode::Guided {
+                self.ignored_setpoints = self.ignored_setpoints.saturating_add(1);
+                return Ok(());
+            }
+            self.guided = GuidedState { takeoff: false, attitude: true };
         }
         let o = &mut self.offboard;
         o.received_s = Some(now);
@@ -424,6 +589,9 @@ impl Autopilot {
         let now = self.clock(now_s);
         let dt = self.last_update_s.map_or(0.0, |t| age(now, t).min(0.1));
         self.last_update_s = Some(now);
+        if self.home_m.is_none() {
+            self.home_m = Some(finite_or_zero(&vehicle.state.position_m));
+        }
         if self.gains_dirty {
             vehicle.law.gains = self.params.attitude_gains;
             self.gains_dirty = false;
@@ -444,6 +612,12 @@ impl Autopilot {
             motors_off(vehicle)
         } else if self.mode == FlightMode::Offboard {
             self.offboard_command(dt, vehicle)
+        } else if self.mode == FlightMode::Guided && self.guided.attitude && !vehicle.on_ground {
+            if self.stream_alive_for(now, self.params.guided_timeout_s) {
+                self.offboard_command(dt, vehicle)
+            } else {
+                self.level_hover(vehicle)
+            }
         } else {
             self.position_command(vehicle)
         };
@@ -459,18 +633,33 @@ impl Autopilot {
 
     /// PARAM_VALUE `param_count`.
     pub fn param_count(&self) -> usize {
-        PARAM_COUNT
+        self.params.count()
     }
 
     /// Name and value of the parameter at `index` (stable order, see [`params`]).
     pub fn param_by_index(&self, index: usize) -> Option<(&str, ParamValue)> {
-        self.params.get(index)
+        self.params.value(index)
     }
 
     /// Index and value of the parameter called `name` (trailing NULs are ignored).
     pub fn param_by_name(&self, name: &str) -> Option<(usize, ParamValue)> {
-        let i = Params::index_of(name)?;
-        self.params.get(i).map(|(_, v)| (i, v))
+        let i = self.params.find(name)?;
+        self.params.value(i).map(|(_, v)| (i, v))
+    }
+
+    /// PX4's attitude and rate gains as the parameters say now (`px4` stack only).
+    pub fn px4_gains(&self) -> Option<Px4Gains> {
+        self.params.px4_gains()
+    }
+
+    /// ArduCopter's attitude controller and motor parameters now (`ardupilot` stack only).
+    pub fn ardupilot_gains(&self) -> Option<ArduPilotGains> {
+        self.params.ardupilot_gains()
+    }
+
+    /// `ardupilot`: report `system_id` as `SYSID_THISMAV` (the node calls it at boot).
+    pub fn set_system_id(&mut self, system_id: u8) {
+        self.params.set_system_id(system_id);
     }
 
     /// PARAM_SET: set `name` to the number `value` (for an integer parameter, an integral
@@ -479,12 +668,12 @@ impl Autopilot {
     /// PARAM_VALUE answer. Setting `QF_ATT_K3`/`QF_ATT_K4` retunes the vehicle's attitude law
     /// at the next [`Autopilot::update`].
     pub fn param_set(&mut self, name: &str, value: f32) -> Result<(usize, ParamValue), ParamError> {
-        let i = Params::index_of(name).ok_or(ParamError::Unknown)?;
-        self.params.set(i, value)?;
-        if params::is_attitude_gain(i) {
+        let i = self.params.find(name).ok_or(ParamError::Unknown)?;
+        self.params.assign(i, value)?;
+        if self.stack == FlightStack::Quadform && params::is_attitude_gain(i) {
             self.gains_dirty = true;
         }
-        self.params.get(i).map(|(_, v)| (i, v)).ok_or(ParamError::Unknown)
+        self.params.value(i).map(|(_, v)| (i, v)).ok_or(ParamError::Unknown)
     }
 
     // ----- internals -----
@@ -498,11 +687,57 @@ impl Autopilot {
     }
 
     fn stream_alive(&self, now: f64) -> bool {
-        self.offboard.received_s.is_some_and(|t| age(now, t) < self.params.offboard_loss_timeout_s)
+        self.stream_alive_for(now, self.params.offboard_loss_timeout_s)
+    }
+
+    fn stream_alive_for(&self, now: f64, timeout_s: f64) -> bool {
+        self.offboard.received_s.is_some_and(|t| age(now, t) < timeout_s)
+    }
+
+    /// GUIDED is climbing after NAV_TAKEOFF.
+    fn guided_takeoff(&self) -> bool {
+        self.mode == FlightMode::Guided && self.guided.takeoff
+    }
+
+    /// Refuse an arm request, in the stack's words.
+    fn refuse_arming(&mut self, reason: &str) -> CommandOutcome {
+        if self.stack == FlightStack::ArduPilot {
+            self.text(Severity::Critical, format!("Arm: {reason}"));
+            CommandOutcome::Failed
+        } else {
+            self.text(Severity::Critical, format!("Arming denied: {reason}"));
+            CommandOutcome::TemporarilyRejected
+        }
+    }
+
+    /// ArduCopter's NAV_TAKEOFF (`Mode::do_user_takeoff`).
+    fn guided_takeoff_command(&mut self, altitude_m: Option<f64>, vehicle: &Vehicle) -> CommandOutcome {
+        let Some(height) = altitude_m.filter(|h| h.is_finite() && *h > 0.0 && *h <= TAKEOFF_HEIGHT_MAX_M) else {
+            self.text(Severity::Warning, "Takeoff: altitude out of range");
+            return CommandOutcome::Failed;
+        };
+        if self.mode != FlightMode::Guided || !self.armed || !vehicle.on_ground {
+            return CommandOutcome::Failed;
+        }
+        let p = finite_or_zero(&vehicle.state.position_m);
+        let home_z = self.home_m.map_or(p.z, |h| h.z);
+        self.takeoff_height_m = height;
+        self.hold_point_m = Vector3::new(p.x, p.y, home_z - height);
+        self.guided = GuidedState { takeoff: true, attitude: false };
+        CommandOutcome::Accepted
     }
 
     /// Why arming is refused now, if it is (≤ 35 characters, after "Arming denied: ").
     fn arming_refusal(&self, now: f64, force: bool, vehicle: &Vehicle) -> Option<&'static str> {
+        if self.stack == FlightStack::ArduPilot {
+            if !ardupilot::allows_arming(self.mode) {
+                return Some("Mode not armable");
+            }
+            if !force && !vehicle.on_ground {
+                return Some("Vehicle is not landed");
+            }
+            return None;
+        }
         match self.mode {
             FlightMode::Manual => return Some("manual control lost"),
             FlightMode::Land => return Some("not possible in Land mode"),
@@ -516,6 +751,8 @@ impl Autopilot {
     }
 
     fn arm(&mut self, now: f64, vehicle: &Vehicle) {
+        // PX4 and ArduCopter set home where they arm.
+        self.home_m = Some(finite_or_zero(&vehicle.state.position_m));
         self.armed = true;
         self.armed_at_s = now;
         self.failsafe = None;
@@ -529,7 +766,10 @@ impl Autopilot {
         self.armed = false;
         self.failsafe = None;
         self.landed_since_s = None;
-        self.text(Severity::Info, format!("Disarmed by {reason}"));
+        self.guided = GuidedState::default();
+        if self.stack != FlightStack::ArduPilot {
+            self.text(Severity::Info, format!("Disarmed by {reason}"));
+        }
     }
 
     /// A mode change asked for by the user (a command): checks, ends any failsafe, enters.
@@ -540,7 +780,12 @@ impl Autopilot {
             _ => false,
         };
         if refused {
-            self.text(Severity::Critical, format!("Switching to {mode} is currently not available"));
+            if self.stack == FlightStack::ArduPilot {
+                let name = ardupilot::mode_name(ardupilot::mode_number(mode));
+                self.text(Severity::Warning, format!("Mode change to {name} failed: needs sticks"));
+            } else {
+                self.text(Severity::Critical, format!("Switching to {mode} is currently not available"));
+            }
             return CommandOutcome::TemporarilyRejected;
         }
         if mode == self.mode && self.failsafe.is_none() && mode != FlightMode::Takeoff {
@@ -564,29 +809,102 @@ impl Autopilot {
             FlightMode::Takeoff => p - Vector3::new(0.0, 0.0, self.takeoff_height_m),
             _ => self.controller.braking_point(&p, &s.velocity_mps),
         };
+        match mode {
+            FlightMode::Return => self.return_phase = ReturnPhase::Climb,
+            FlightMode::Guided => {
+                // Old attitude targets do not carry into a new GUIDED.
+                self.guided = GuidedState::default();
+                self.offboard.received_s = None;
+            }
+            _ => {}
+        }
+    }
+
+    /// The height a return flies at: the return altitude above home, or higher if the vehicle
+    /// is higher already (NED z, m).
+    fn return_z(&self) -> f64 {
+        let home_z = self.home_m.map_or(0.0, |h| h.z);
+        (home_z - self.params.return_alt_m).min(self.hold_point_m.z)
+    }
+
+    /// Climb, cruise, loiter, descend: a return's progress.
+    fn supervise_return(&mut self, now: f64, vehicle: &Vehicle) {
+        let home = self.home_m.unwrap_or_else(Vector3::zeros);
+        let p = finite_or_zero(&vehicle.state.position_m);
+        let v = vehicle.state.velocity_mps;
+        match self.return_phase {
+            ReturnPhase::Climb => {
+                let z = self.return_z();
+                if p.z <= z + 0.3 {
+                    self.hold_point_m.z = z;
+                    self.return_phase = ReturnPhase::Cruise;
+                }
+            }
+            ReturnPhase::Cruise => {
+                let off = Vector3::new(p.x - home.x, p.y - home.y, 0.0);
+                if off.norm() < RETURN_ACCEPTANCE_M && v.xy().norm() < 0.5 {
+                    self.return_phase = ReturnPhase::Loiter(now);
+                }
+            }
+            ReturnPhase::Loiter(since) => {
+                if age(now, since) >= self.params.return_loiter_s {
+                    self.hold_point_m = Vector3::new(home.x, home.y, self.hold_point_m.z);
+                    self.return_phase = ReturnPhase::Descend;
+                }
+            }
+            ReturnPhase::Descend => {}
+        }
+    }
+
+    /// GUID_TIMEOUT passed without a new attitude target: level at the attitude target's
+    /// heading, climb rate 0 (ArduCopter's `ModeGuided::angle_control_run`).
+    fn level_hover(&self, vehicle: &Vehicle) -> AttitudeSetpoint {
+        let (_, _, yaw) = vehicle.setpoint.attitude.euler_angles();
+        let yaw = if yaw.is_finite() { yaw } else { self.hold_yaw_rad };
+        let c = &self.controller;
+        let vz = vehicle.state.velocity_mps.z;
+        let vz = if vz.is_finite() { vz } else { 0.0 };
+        let thrust = c.mass_kg * (STANDARD_GRAVITY_MPS2 + c.gains.vel_z_p_per_s * vz);
+        let mut sp = c.hover(yaw);
+        sp.thrust_n = thrust.max(0.0).min(c.thrust_max_n);
+        sp
     }
 
     /// Offboard loss, failsafe progression, takeoff completion, auto-disarm (armed only).
     fn supervise(&mut self, now: f64, vehicle: &Vehicle) {
         if self.mode == FlightMode::Offboard && !self.stream_alive(now) {
-            match self.params.offboard_loss_action {
-                OffboardLossAction::HoldThenLand => {
-                    self.failsafe = Some(Failsafe { since_s: now, phase: FailsafePhase::Hold });
-                    self.enter(FlightMode::Hold, vehicle);
-                    self.text(Severity::Critical, "Failsafe: offboard lost, holding");
-                }
-                OffboardLossAction::Land => {
-                    self.failsafe = Some(Failsafe { since_s: now, phase: FailsafePhase::Land });
-                    self.enter(FlightMode::Land, vehicle);
-                    self.text(Severity::Critical, "Failsafe: offboard lost, landing");
-                }
+            match self.stack {
+                FlightStack::Px4 => self.px4_offboard_loss(now, vehicle),
+                _ => match self.params.offboard_loss_action {
+                    OffboardLossAction::HoldThenLand => {
+                        self.failsafe = Some(Failsafe { since_s: now, phase: FailsafePhase::Hold(FlightMode::Land) });
+                        self.enter(FlightMode::Hold, vehicle);
+                        self.text(Severity::Critical, "Failsafe: offboard lost, holding");
+                    }
+                    OffboardLossAction::Land => {
+                        self.failsafe = Some(Failsafe { since_s: now, phase: FailsafePhase::Acting });
+                        self.enter(FlightMode::Land, vehicle);
+                        self.text(Severity::Critical, "Failsafe: offboard lost, landing");
+                    }
+                },
+            }
+            if !self.armed {
+                return;
+            }
+        }
+        if self.stack == FlightStack::ArduPilot {
+            self.gcs_failsafe_check(now, vehicle);
+            if !self.armed {
+                return;
             }
         }
         if let Some(fs) = self.failsafe {
-            if fs.phase == FailsafePhase::Hold && age(now, fs.since_s) >= self.params.failsafe_hold_s {
-                self.failsafe = Some(Failsafe { since_s: now, phase: FailsafePhase::Land });
-                self.enter(FlightMode::Land, vehicle);
-                self.text(Severity::Critical, "Failsafe: landing");
+            if let FailsafePhase::Hold(next) = fs.phase {
+                if age(now, fs.since_s) >= self.params.failsafe_hold_s {
+                    self.failsafe = Some(Failsafe { since_s: now, phase: FailsafePhase::Acting });
+                    self.enter(next, vehicle);
+                    self.text(Severity::Critical, format!("Failsafe: {}", failsafe_words(next)));
+                }
             }
         }
         if self.mode == FlightMode::Takeoff
@@ -596,9 +914,24 @@ impl Autopilot {
             // Hold at the takeoff goal itself, not where the vehicle happens to be.
             self.mode = FlightMode::Hold;
         }
+        if self.guided_takeoff()
+            && self.has_flown
+            && (vehicle.state.position_m.z - self.hold_point_m.z).abs() < TAKEOFF_ACCEPTANCE_M
+        {
+            // GUIDED holds at the takeoff goal, still GUIDED.
+            self.guided.takeoff = false;
+        }
+        if self.mode == FlightMode::Return {
+            self.supervise_return(now, vehicle);
+        }
         if let Some(since) = self.landed_since_s {
+            let landing_mode = matches!(self.mode, FlightMode::Land | FlightMode::Return);
             let (delay, reason) = if self.has_flown {
-                (self.params.disarm_land_s, "landing")
+                if self.stack == FlightStack::ArduPilot && landing_mode {
+                    (ardupilot::LAND_MODE_DISARM_S, "landing")
+                } else {
+                    (self.params.disarm_land_s, "landing")
+                }
             } else {
                 (self.params.disarm_preflight_s, "auto preflight disarming")
             };
@@ -620,36 +953,117 @@ impl Autopilot {
     }
 
     fn position_command(&self, vehicle: &Vehicle) -> AttitudeSetpoint {
-        let idle_on_ground = vehicle.on_ground && self.mode != FlightMode::Takeoff;
+        let climbing = self.mode == FlightMode::Takeoff || self.guided_takeoff();
+        let idle_on_ground = vehicle.on_ground && !climbing;
         if idle_on_ground {
             return idle(self.hold_yaw_rad);
         }
+        let home = self.home_m.unwrap_or_else(Vector3::zeros);
         let target = match self.mode {
             FlightMode::Land => {
                 PositionTarget::descend(self.hold_point_m, self.params.land_speed_mps, self.hold_yaw_rad)
             }
-            FlightMode::Takeoff => PositionTarget {
+            FlightMode::Takeoff | FlightMode::Guided if climbing => PositionTarget {
                 climb_speed_max_mps: self.params.takeoff_speed_mps,
                 ..PositionTarget::hold(self.hold_point_m, self.hold_yaw_rad)
+            },
+            FlightMode::Return => match self.return_phase {
+                ReturnPhase::Climb => PositionTarget::hold(
+                    Vector3::new(self.hold_point_m.x, self.hold_point_m.y, self.return_z()),
+                    self.hold_yaw_rad,
+                ),
+                ReturnPhase::Cruise | ReturnPhase::Loiter(_) => {
+                    PositionTarget::hold(Vector3::new(home.x, home.y, self.hold_point_m.z), self.hold_yaw_rad)
+                }
+                ReturnPhase::Descend => {
+                    PositionTarget::descend(self.hold_point_m, self.params.land_speed_mps, self.hold_yaw_rad)
+                }
             },
             _ => PositionTarget::hold(self.hold_point_m, self.hold_yaw_rad),
         };
         self.controller.setpoint(&vehicle.state, &target)
     }
 
-    fn text(&mut self, severity: Severity, text: impl Into<String>) {
-        let mut text = text.into();
-        if text.len() > STATUS_TEXT_MAX_LEN {
-            let mut end = STATUS_TEXT_MAX_LEN;
-            while !text.is_char_boundary(end) {
-                end -= 1;
+    /// PX4's offboard loss (commander failsafe, `COM_OBL_RC_ACT`): the fallback, after
+    /// `COM_FAIL_ACT_T` in Hold for Return, Land and Hold; at once for Position and Altitude;
+    /// Terminate and Disarm stop the motors.
+    fn px4_offboard_loss(&mut self, now: f64, vehicle: &Vehicle) {
+        let action = self.params.offboard_fallback;
+        match action.mode() {
+            None => {
+                self.text(Severity::Critical, "Failsafe: offboard lost, motors off");
+                self.disarm(if action == OffboardFallback::Terminate { "flight termination" } else { "failsafe" });
             }
-            text.truncate(end);
+            Some(mode) if action.delayed() && self.params.failsafe_hold_s > 0.0 => {
+                self.failsafe = Some(Failsafe { since_s: now, phase: FailsafePhase::Hold(mode) });
+                self.enter(FlightMode::Hold, vehicle);
+                self.text(Severity::Critical, "Failsafe: offboard lost, holding");
+            }
+            Some(mode) => {
+                self.failsafe = Some(Failsafe { since_s: now, phase: FailsafePhase::Acting });
+                self.enter(mode, vehicle);
+                self.text(Severity::Critical, format!("Failsafe: offboard lost, {}", failsafe_words(mode)));
+            }
         }
+    }
+
+    /// ArduCopter's GCS failsafe (`failsafe_gcs_check`): only once a GCS has been heard, only
+    /// armed; on the ground it disarms, in the air it switches to `FS_GCS_ENABLE`'s mode.
+    fn gcs_failsafe_check(&mut self, now: f64, vehicle: &Vehicle) {
+        let Some(mode) = self.params.gcs_failsafe.mode() else { return };
+        let Some(seen) = self.gcs_seen_s else { return };
+        if self.gcs_lost || age(now, seen) < self.params.gcs_failsafe_timeout_s {
+            return;
+        }
+        self.gcs_lost = true;
+        self.text(Severity::Critical, "GCS Failsafe");
+        if vehicle.on_ground {
+            self.disarm("GCS failsafe");
+            return;
+        }
+        self.failsafe = Some(Failsafe { since_s: now, phase: FailsafePhase::Acting });
+        if self.mode != mode {
+            self.enter(mode, vehicle);
+        }
+    }
+
+    fn text(&mut self, severity: Severity, text: impl Into<String>) {
+        let text = truncate_text(text.into());
         if self.texts.len() >= STATUS_TEXT_QUEUE_MAX {
             self.texts.pop_front();
         }
         self.texts.push_back((severity, text));
+    }
+}
+
+/// `text` cut to [`STATUS_TEXT_MAX_LEN`] bytes, on a character boundary.
+pub(crate) fn truncate_text(mut text: String) -> String {
+    if text.len() > STATUS_TEXT_MAX_LEN {
+        let mut end = STATUS_TEXT_MAX_LEN;
+        while !text.is_char_boundary(end) {
+            end -= 1;
+        }
+        text.truncate(end);
+    }
+    text
+}
+
+/// What a failsafe does in `mode`, for its STATUSTEXT.
+fn failsafe_words(mode: FlightMode) -> &'static str {
+    match mode {
+        FlightMode::Land => "landing",
+        FlightMode::Return => "returning",
+        FlightMode::Hold | FlightMode::Brake => "holding",
+        _ => "position mode",
+    }
+}
+
+/// `p` if every component is finite, else the origin.
+fn finite_or_zero(p: &Vector3<f64>) -> Vector3<f64> {
+    if p.iter().all(|v| v.is_finite()) {
+        *p
+    } else {
+        Vector3::zeros()
     }
 }
 

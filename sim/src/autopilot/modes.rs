@@ -89,6 +89,14 @@ pub enum FlightMode {
     Takeoff,
     /// PX4 AUTO.LAND: descends at `MPC_LAND_SPEED` where it is, then auto-disarms.
     Land,
+    /// PX4 AUTO.RTL, ArduCopter RTL: climbs to the return altitude, flies home, waits, lands.
+    /// Not offered by the `quadform` stack (its DO_SET_MODE answers AUTO.RTL Unsupported).
+    Return,
+    /// ArduCopter GUIDED: holds position; takes off on NAV_TAKEOFF; flies SET_ATTITUDE_TARGET
+    /// while targets come, level hover after `GUID_TIMEOUT`. Only the `ardupilot` stack has it.
+    Guided,
+    /// ArduCopter BRAKE: stops and holds. Only the `ardupilot` stack has it.
+    Brake,
 }
 
 impl FlightMode {
@@ -102,7 +110,21 @@ impl FlightMode {
         FlightMode::Land,
     ];
 
-    /// PX4's `(main, sub)` custom mode numbers for this mode.
+    /// Every mode any stack flies, in a fixed order.
+    pub const EVERY: [FlightMode; 9] = [
+        FlightMode::Manual,
+        FlightMode::Position,
+        FlightMode::Hold,
+        FlightMode::Offboard,
+        FlightMode::Takeoff,
+        FlightMode::Land,
+        FlightMode::Return,
+        FlightMode::Guided,
+        FlightMode::Brake,
+    ];
+
+    /// PX4's `(main, sub)` custom mode numbers for this mode (Guided and Brake are not PX4's and
+    /// never entered on a PX4-dialect stack; they encode as Hold).
     pub const fn px4_main_sub(self) -> (u8, u8) {
         match self {
             FlightMode::Manual => (px4::MAIN_MANUAL, 0),
@@ -111,6 +133,8 @@ impl FlightMode {
             FlightMode::Offboard => (px4::MAIN_OFFBOARD, 0),
             FlightMode::Takeoff => (px4::MAIN_AUTO, px4::SUB_AUTO_TAKEOFF),
             FlightMode::Land => (px4::MAIN_AUTO, px4::SUB_AUTO_LAND),
+            FlightMode::Return => (px4::MAIN_AUTO, px4::SUB_AUTO_RTL),
+            FlightMode::Guided | FlightMode::Brake => (px4::MAIN_AUTO, px4::SUB_AUTO_LOITER),
         }
     }
 
@@ -127,7 +151,13 @@ impl FlightMode {
             | match self {
                 FlightMode::Manual => MANUAL_INPUT_ENABLED | STABILIZE_ENABLED,
                 FlightMode::Position => MANUAL_INPUT_ENABLED | STABILIZE_ENABLED | GUIDED_ENABLED,
-                FlightMode::Hold | FlightMode::Offboard | FlightMode::Takeoff | FlightMode::Land => AUTO_MODE_FLAGS,
+                FlightMode::Hold
+                | FlightMode::Offboard
+                | FlightMode::Takeoff
+                | FlightMode::Land
+                | FlightMode::Return
+                | FlightMode::Guided
+                | FlightMode::Brake => AUTO_MODE_FLAGS,
             }
     }
 
@@ -174,6 +204,9 @@ impl FlightMode {
             FlightMode::Offboard => "Offboard",
             FlightMode::Takeoff => "Takeoff",
             FlightMode::Land => "Land",
+            FlightMode::Return => "Return",
+            FlightMode::Guided => "Guided",
+            FlightMode::Brake => "Brake",
         }
     }
 
@@ -306,15 +339,35 @@ pub struct Heartbeat {
 }
 
 impl Heartbeat {
-    /// The heartbeat of a vehicle in `mode`, armed or not, in failsafe or not.
+    /// The heartbeat of a vehicle in `mode`, armed or not, in failsafe or not (PX4 encoding).
     pub const fn of(mode: FlightMode, armed: bool, failsafe: bool) -> Self {
         let base_mode = mode.base_mode_flags() | if armed { mode_flag::SAFETY_ARMED } else { 0 };
-        let system_status = match (armed, failsafe) {
+        Self { base_mode, custom_mode: mode.px4_custom_mode(), system_status: Self::status(armed, failsafe) }
+    }
+
+    /// The heartbeat in the dialect of `stack`: PX4's for `quadform` and `px4`, ArduCopter's
+    /// (mode number, [`super::ardupilot::base_mode_flags`]) for `ardupilot`.
+    pub const fn of_stack(stack: crate::stack::FlightStack, mode: FlightMode, armed: bool, failsafe: bool) -> Self {
+        match stack {
+            crate::stack::FlightStack::ArduPilot => {
+                let base_mode =
+                    super::ardupilot::base_mode_flags(mode, armed) | if armed { mode_flag::SAFETY_ARMED } else { 0 };
+                Self {
+                    base_mode,
+                    custom_mode: super::ardupilot::mode_number(mode),
+                    system_status: Self::status(armed, failsafe),
+                }
+            }
+            _ => Self::of(mode, armed, failsafe),
+        }
+    }
+
+    const fn status(armed: bool, failsafe: bool) -> SystemStatus {
+        match (armed, failsafe) {
             (false, _) => SystemStatus::Standby,
             (true, false) => SystemStatus::Active,
             (true, true) => SystemStatus::Critical,
-        };
-        Self { base_mode, custom_mode: mode.px4_custom_mode(), system_status }
+        }
     }
 }
 

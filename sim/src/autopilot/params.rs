@@ -28,13 +28,21 @@
 
 use std::fmt;
 
+use super::ardupilot::{self, ArduPilotGains, GcsFailsafe};
+use super::px4::{self, OffboardFallback, Px4Gains};
+use super::table::{self, Bind, ParamKind, ParamSpec};
 use crate::attitude::AttitudeGains;
 use crate::profile::{Airframe, Profile};
+use crate::stack::FlightStack;
 use crate::vehicle::ATTITUDE_LAW_RATE_HZ;
 
 /// The longest parameter name MAVLink carries (`param_id` is `char[16]`).
 pub const PARAM_NAME_MAX_LEN: usize = 16;
 
+/// `MAV_PARAM_TYPE_INT8`.
+pub const MAV_PARAM_TYPE_INT8: u8 = 2;
+/// `MAV_PARAM_TYPE_INT16`.
+pub const MAV_PARAM_TYPE_INT16: u8 = 4;
 /// `MAV_PARAM_TYPE_INT32`.
 pub const MAV_PARAM_TYPE_INT32: u8 = 6;
 /// `MAV_PARAM_TYPE_REAL32`.
@@ -43,6 +51,10 @@ pub const MAV_PARAM_TYPE_REAL32: u8 = 9;
 /// A parameter value with its type, as PARAM_VALUE carries it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum ParamValue {
+    /// An 8-bit integer parameter (`MAV_PARAM_TYPE_INT8`, ArduPilot's `AP_Int8`).
+    Int8(i8),
+    /// A 16-bit integer parameter (`MAV_PARAM_TYPE_INT16`, ArduPilot's `AP_Int16`).
+    Int16(i16),
     /// An integer parameter (`MAV_PARAM_TYPE_INT32`).
     Int32(i32),
     /// A float parameter (`MAV_PARAM_TYPE_REAL32`).
@@ -53,6 +65,8 @@ impl ParamValue {
     /// The value as a number (an integer converted, as a C cast would).
     pub fn as_f32(self) -> f32 {
         match self {
+            ParamValue::Int8(i) => f32::from(i),
+            ParamValue::Int16(i) => f32::from(i),
             ParamValue::Int32(i) => i as f32,
             ParamValue::Real32(f) => f,
         }
@@ -61,6 +75,8 @@ impl ParamValue {
     /// The `MAV_PARAM_TYPE` of the value.
     pub fn mav_param_type(self) -> u8 {
         match self {
+            ParamValue::Int8(_) => MAV_PARAM_TYPE_INT8,
+            ParamValue::Int16(_) => MAV_PARAM_TYPE_INT16,
             ParamValue::Int32(_) => MAV_PARAM_TYPE_INT32,
             ParamValue::Real32(_) => MAV_PARAM_TYPE_REAL32,
         }
@@ -71,6 +87,11 @@ impl ParamValue {
     /// from PX4); a float as itself.
     pub fn to_bytewise_f32(self) -> f32 {
         match self {
+            // The MAVLink parameter protocol's byte-wise union: the integer in the low bytes,
+            // sign-extended as the C union of an int8/int16 with an int32 would not be, so
+            // zero-extended (what QGroundControl writes and reads).
+            ParamValue::Int8(i) => f32::from_bits(u32::from(i as u8)),
+            ParamValue::Int16(i) => f32::from_bits(u32::from(i as u16)),
             ParamValue::Int32(i) => f32::from_bits(i as u32),
             ParamValue::Real32(f) => f,
         }
@@ -80,6 +101,8 @@ impl ParamValue {
     /// vehicle has no parameters of).
     pub fn from_bytewise_f32(raw: f32, mav_param_type: u8) -> Option<ParamValue> {
         match mav_param_type {
+            MAV_PARAM_TYPE_INT8 => Some(ParamValue::Int8(raw.to_bits() as u8 as i8)),
+            MAV_PARAM_TYPE_INT16 => Some(ParamValue::Int16(raw.to_bits() as u16 as i16)),
             MAV_PARAM_TYPE_INT32 => Some(ParamValue::Int32(raw.to_bits() as i32)),
             MAV_PARAM_TYPE_REAL32 => Some(ParamValue::Real32(raw)),
             _ => None,
@@ -96,6 +119,26 @@ pub enum ParamError {
     ReadOnly,
     /// The value is not acceptable; the message says why (≤ 50 characters, STATUSTEXT-ready).
     OutOfRange(String),
+    /// PARAM_SET's `param_type` is not the parameter's (PX4: "param types mismatch").
+    TypeMismatch,
+}
+
+impl ParamError {
+    /// A sentence for the STATUSTEXT that answers a refused PARAM_SET of `name`, in the words
+    /// of `stack`, at most [`super::STATUS_TEXT_MAX_LEN`] bytes (the name is cut, never the
+    /// reason).
+    pub fn status_text(&self, stack: FlightStack, name: &str) -> String {
+        let name: String = name.chars().filter(|c| c.is_ascii_graphic()).take(PARAM_NAME_MAX_LEN).collect();
+        let text = match (self, stack) {
+            (ParamError::OutOfRange(why), _) => why.clone(),
+            (ParamError::Unknown, FlightStack::ArduPilot) => format!("Unknown parameter {name}"),
+            (ParamError::Unknown, _) => format!("[pm] unknown param: {name}"),
+            (ParamError::ReadOnly, FlightStack::ArduPilot) => format!("Param write denied ({name})"),
+            (ParamError::ReadOnly, _) => format!("[pm] {name} is read-only"),
+            (ParamError::TypeMismatch, _) => format!("[pm] param types mismatch param: {name}"),
+        };
+        super::truncate_text(text)
+    }
 }
 
 impl fmt::Display for ParamError {
@@ -104,6 +147,7 @@ impl fmt::Display for ParamError {
             ParamError::Unknown => f.write_str("unknown parameter"),
             ParamError::ReadOnly => f.write_str("parameter is read-only"),
             ParamError::OutOfRange(why) => write!(f, "value out of range: {why}"),
+            ParamError::TypeMismatch => f.write_str("parameter type mismatch"),
         }
     }
 }
@@ -168,6 +212,26 @@ pub struct Params {
     pub attitude_gains: AttitudeGains,
     /// `SYS_FAILURE_EN`: failure injection (MAV_CMD_INJECT_FAILURE) allowed.
     pub failure_injection: bool,
+    /// `px4`: `COM_OBL_RC_ACT`, the offboard-loss fallback.
+    pub offboard_fallback: OffboardFallback,
+    /// Return altitude above home (`RTL_RETURN_ALT`, `RTL_ALT`), m.
+    pub return_alt_m: f64,
+    /// Time over home before a return descends (`RTL_LAND_DELAY`, `RTL_LOIT_TIME`), s.
+    pub return_loiter_s: f64,
+    /// `ardupilot`: `GUID_TIMEOUT`, s.
+    pub guided_timeout_s: f64,
+    /// `ardupilot`: `GUID_OPTIONS`.
+    pub guided_options: u32,
+    /// `ardupilot`: `FS_GCS_ENABLE`.
+    pub gcs_failsafe: GcsFailsafe,
+    /// `ardupilot`: `FS_GCS_TIMEOUT`, s.
+    pub gcs_failsafe_timeout_s: f64,
+    /// `ardupilot`: `SYSID_MYGCS`, the ground station whose heartbeat counts.
+    pub gcs_sysid: u8,
+    stack: FlightStack,
+    /// `px4`/`ardupilot`: the value of every row of the stack's table, in its wire unit.
+    values: Vec<f64>,
+    revision: u64,
     mass_kg: f64,
     inertia_kgm2: [f64; 3],
     thrust_to_weight: f64,
@@ -195,9 +259,185 @@ impl Params {
             disarm_preflight_s: 10.0,
             attitude_gains: gains,
             failure_injection: false,
+            offboard_fallback: OffboardFallback::Position,
+            return_alt_m: 60.0,
+            return_loiter_s: 0.0,
+            guided_timeout_s: 3.0,
+            guided_options: 0,
+            gcs_failsafe: GcsFailsafe::Disabled,
+            gcs_failsafe_timeout_s: 5.0,
+            gcs_sysid: 255,
+            stack: FlightStack::Quadform,
+            values: Vec::new(),
+            revision: 0,
             mass_kg: airframe.mass_kg,
             inertia_kgm2: [airframe.inertia_kgm2.x, airframe.inertia_kgm2.y, airframe.inertia_kgm2.z],
             thrust_to_weight,
+        }
+    }
+
+    /// The defaults of `stack` for this vehicle (the `quadform` stack: [`Params::new`]).
+    pub fn for_stack(stack: FlightStack, airframe: &Airframe, profile: &Profile, gains: AttitudeGains) -> Self {
+        let mut p = Self::new(airframe, profile, gains);
+        p.stack = stack;
+        let learned = p.hover_throttle;
+        let limited = p.thrust_to_weight > 0.0;
+        let rows = stack_table(stack);
+        p.values = rows
+            .iter()
+            .map(|r| match r.default {
+                table::Default::Value(v) => v,
+                table::Default::HoverThrottle(d) => {
+                    if limited {
+                        learned.clamp(r.min, r.max)
+                    } else {
+                        d
+                    }
+                }
+            })
+            .collect();
+        for i in 0..rows.len() {
+            p.apply(i);
+        }
+        p.revision = 0;
+        p
+    }
+
+    /// The stack whose parameters these are.
+    pub fn stack(&self) -> FlightStack {
+        self.stack
+    }
+
+    /// Counts successful sets: a reader of the getters reads again when it changes.
+    pub fn revision(&self) -> u64 {
+        self.revision
+    }
+
+    /// How many parameters the stack lists.
+    pub fn count(&self) -> usize {
+        match self.stack {
+            FlightStack::Quadform => PARAM_COUNT,
+            s => stack_table(s).len(),
+        }
+    }
+
+    /// The stack's table (empty for `quadform`, whose table is [`PARAM_NAMES`]).
+    pub fn table(&self) -> &'static [ParamSpec] {
+        stack_table(self.stack)
+    }
+
+    /// The index of `name` in this stack's list.
+    pub fn find(&self, name: &str) -> Option<usize> {
+        match self.stack {
+            FlightStack::Quadform => Self::index_of(name),
+            s => table::index_in(stack_table(s), name),
+        }
+    }
+
+    /// Name and value of parameter `i` in this stack's list.
+    pub fn value(&self, i: usize) -> Option<(&'static str, ParamValue)> {
+        if self.stack == FlightStack::Quadform {
+            return self.get(i);
+        }
+        let row = self.table().get(i)?;
+        let v = *self.values.get(i)?;
+        Some((row.name, typed(row.kind, v)))
+    }
+
+    /// Set parameter `i` of this stack's list to the number `value`. `quadform`: as
+    /// [`Params::set`]. `px4`: an integer parameter needs an integral value. `ardupilot`: an
+    /// integer parameter is rounded, as `AP_Param::set_float` rounds. Refused outside the
+    /// row's range, with a sentence that says the range.
+    pub fn assign(&mut self, i: usize, value: f32) -> Result<(), ParamError> {
+        if self.stack == FlightStack::Quadform {
+            self.set(i, value)?;
+            self.revision += 1;
+            return Ok(());
+        }
+        let row = *self.table().get(i).ok_or(ParamError::Unknown)?;
+        if !row.settable {
+            return Err(ParamError::ReadOnly);
+        }
+        let name = row.name;
+        if !value.is_finite() {
+            return Err(ParamError::OutOfRange(format!("{name}: not a number")));
+        }
+        let mut v = f64::from(value);
+        if row.kind.is_int() {
+            if self.stack == FlightStack::ArduPilot {
+                v = v.round();
+            } else if v.fract() != 0.0 {
+                return Err(ParamError::OutOfRange(format!("{name} takes whole numbers")));
+            }
+        }
+        if !(row.min..=row.max).contains(&v) {
+            return Err(ParamError::OutOfRange(format!("{name} must be {} to {}", num(row.min), num(row.max))));
+        }
+        if row.bind == Bind::OffboardFallback && OffboardFallback::from_param(v as i64).is_none() {
+            return Err(ParamError::OutOfRange(format!("{name} 2 (Stabilized) needs sticks")));
+        }
+        if let Some(slot) = self.values.get_mut(i) {
+            *slot = v;
+        }
+        self.apply(i);
+        self.revision += 1;
+        Ok(())
+    }
+
+    /// PX4's attitude and rate gains (`None` unless this is the `px4` stack).
+    pub fn px4_gains(&self) -> Option<Px4Gains> {
+        (self.stack == FlightStack::Px4).then(|| Px4Gains::from_values(&self.values))
+    }
+
+    /// ArduCopter's attitude controller and motor parameters (`None` unless `ardupilot`).
+    pub fn ardupilot_gains(&self) -> Option<ArduPilotGains> {
+        (self.stack == FlightStack::ArduPilot).then(|| ArduPilotGains::from_values(&self.values))
+    }
+
+    /// `ardupilot`: make `SYSID_THISMAV` say `system_id` (the node's, fixed at boot).
+    pub fn set_system_id(&mut self, system_id: u8) {
+        if let Some(i) = table::index_in(self.table(), "SYSID_THISMAV") {
+            if let Some(slot) = self.values.get_mut(i) {
+                *slot = f64::from(system_id);
+            }
+        }
+    }
+
+    /// Copy row `i`'s value into the shared setting it drives.
+    fn apply(&mut self, i: usize) {
+        let (Some(row), Some(&v)) = (self.table().get(i), self.values.get(i)) else { return };
+        let si = v * row.scale;
+        match row.bind {
+            Bind::None => {}
+            Bind::HoverThrottle => self.hover_throttle = si,
+            Bind::OffboardLossTimeout => self.offboard_loss_timeout_s = si,
+            Bind::OffboardFallback => {
+                if let Some(a) = OffboardFallback::from_param(v as i64) {
+                    self.offboard_fallback = a;
+                }
+            }
+            Bind::FailsafeDelay => self.failsafe_hold_s = si,
+            Bind::TakeoffAlt => self.takeoff_alt_m = si,
+            Bind::TakeoffSpeed => self.takeoff_speed_mps = si,
+            Bind::LandSpeed => self.land_speed_mps = si,
+            Bind::DisarmLand => self.disarm_land_s = si,
+            Bind::DisarmPreflight => self.disarm_preflight_s = si,
+            Bind::DisarmDelay => {
+                self.disarm_land_s = si;
+                self.disarm_preflight_s = si;
+            }
+            Bind::FailureInjection => self.failure_injection = v != 0.0,
+            Bind::ReturnAlt => self.return_alt_m = si,
+            Bind::ReturnLoiter => self.return_loiter_s = si,
+            Bind::GuidedTimeout => self.guided_timeout_s = si,
+            Bind::GuidedOptions => self.guided_options = v as u32,
+            Bind::GcsFailsafe => {
+                if let Some(a) = GcsFailsafe::from_param(v as i64) {
+                    self.gcs_failsafe = a;
+                }
+            }
+            Bind::GcsFailsafeTimeout => self.gcs_failsafe_timeout_s = si,
+            Bind::GcsSysid => self.gcs_sysid = v.clamp(0.0, 255.0) as u8,
         }
     }
 
@@ -306,6 +546,31 @@ impl Params {
             0.0
         }
     }
+}
+
+/// The table of a stack (empty for `quadform`).
+fn stack_table(stack: FlightStack) -> &'static [ParamSpec] {
+    match stack {
+        FlightStack::Quadform => &[],
+        FlightStack::Px4 => px4::TABLE,
+        FlightStack::ArduPilot => ardupilot::TABLE,
+    }
+}
+
+/// A row's value with its type.
+fn typed(kind: ParamKind, v: f64) -> ParamValue {
+    match kind {
+        ParamKind::Int8 => ParamValue::Int8(v as i8),
+        ParamKind::Int16 => ParamValue::Int16(v as i16),
+        ParamKind::Int32 => ParamValue::Int32(v as i32),
+        ParamKind::Real32 => ParamValue::Real32(v as f32),
+    }
+}
+
+/// A bound as a person writes it (no trailing zeros).
+fn num(v: f64) -> String {
+    let s = format!("{v:.4}");
+    s.trim_end_matches('0').trim_end_matches('.').to_string()
 }
 
 /// True for the indices of `QF_ATT_K3` and `QF_ATT_K4`, the parameters that retune the

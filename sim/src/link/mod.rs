@@ -3,6 +3,7 @@
 //! The sockets and the clock are in [`crate::fleet`].
 
 pub mod codec;
+pub mod ftp;
 pub mod impair;
 pub mod node;
 pub mod port_plan;

@@ -33,10 +33,16 @@ use std::net::SocketAddr;
 use mavlink::dialects::common::*;
 use mavlink::{MavHeader, Message};
 
+use nalgebra::Vector3;
+
 use super::codec::{decode_admitted, encode, encode_command_ack_raw, Inbound};
+use super::ftp;
 use super::signing::{RefusalLog, Refusals, SecretKey, Signing, Verdict, UNITS_PER_S};
 use super::telemetry::{ids, IntervalError, LinkKind, Telemetry};
-use crate::autopilot::{AttitudeTarget, Autopilot, CommandOutcome, LandedState, ParamValue, Severity, SystemStatus};
+use crate::autopilot::{
+    AttitudeTarget, Autopilot, CommandOutcome, LandedState, ParamError, ParamValue, Severity, SystemStatus,
+};
+use crate::stack::FlightStack;
 use crate::vehicle::Vehicle;
 
 /// What MAV_CMD_INJECT_FAILURE with `p` does, with failure injection `enabled`
@@ -143,10 +149,17 @@ pub struct VehicleNode {
     clock_s: f64,
     /// The offboard link is dark (failure injection: MAVLink signal off).
     offboard_dark: bool,
+    /// LOCAL_POSITION_NED is relative to where the vehicle stood at boot (its own origin, as
+    /// each PX4 or ArduPilot SITL instance has), not to `home`.
+    own_origin: bool,
+    /// Where the vehicle stood at boot, in the shared frame, m.
+    boot_position_m: Vector3<f64>,
 }
 
 /// Our component id (MAV_COMP_ID_AUTOPILOT1).
 const COMPONENT: u8 = 1;
+/// The message id of SET_MODE, which ArduPilot's COMMAND_ACK for it names as the command.
+const SET_MODE_MESSAGE_ID: u16 = 11;
 const EARTH_RADIUS_M: f64 = 6_371_000.0;
 
 fn link_index(kind: LinkKind) -> usize {
@@ -157,8 +170,16 @@ fn link_index(kind: LinkKind) -> usize {
 }
 
 impl VehicleNode {
-    /// A vehicle with system id `system_id` whose local origin is `home`, at time `now_s`.
-    pub fn new(system_id: u8, vehicle: Vehicle, autopilot: Autopilot, home: GeoPoint, now_s: f64) -> Self {
+    /// A vehicle with system id `system_id` in the fleet frame whose origin is `home`, at time
+    /// `now_s`, speaking the dialect of its autopilot's stack ([`Autopilot::for_stack`]).
+    /// `quadform` vehicles report LOCAL_POSITION_NED in that shared frame; `px4` and
+    /// `ardupilot` vehicles, as their SITL, relative to where they stand now (their own
+    /// origin; [`VehicleNode::with_own_origin`] changes it).
+    pub fn new(system_id: u8, vehicle: Vehicle, mut autopilot: Autopilot, home: GeoPoint, now_s: f64) -> Self {
+        autopilot.set_system_id(system_id);
+        let own_origin = autopilot.stack() != FlightStack::Quadform;
+        let p = vehicle.state.position_m;
+        let boot_position_m = if p.iter().all(|v| v.is_finite()) { p } else { Vector3::zeros() };
         // Each vehicle streams at its own phase (golden-ratio spread), so a fleet's telemetry is
         // spread over the milliseconds instead of bursting in one.
         let phase = (f64::from(system_id) * 0.618_033_988_75).fract();
@@ -177,6 +198,38 @@ impl VehicleNode {
             signing: None,
             clock_s: now_s,
             offboard_dark: false,
+            own_origin,
+            boot_position_m,
+        }
+    }
+
+    /// Report LOCAL_POSITION_NED relative to where the vehicle stood at boot, with that point
+    /// in GPS_GLOBAL_ORIGIN and HOME_POSITION (`true`, multi-vehicle SITL), or in the fleet's
+    /// shared frame whose origin is `home` (`false`). GLOBAL_POSITION_INT is the same either
+    /// way: the vehicle's place on the Earth.
+    pub fn with_own_origin(mut self, own: bool) -> Self {
+        self.own_origin = own;
+        self
+    }
+
+    /// Whether LOCAL_POSITION_NED is relative to the vehicle's own boot position.
+    pub fn own_origin(&self) -> bool {
+        self.own_origin
+    }
+
+    /// The flight stack whose dialect this vehicle speaks.
+    pub fn stack(&self) -> FlightStack {
+        self.autopilot.stack()
+    }
+
+    /// The local frame's origin on the Earth (GPS_GLOBAL_ORIGIN).
+    pub fn origin(&self) -> GeoPoint {
+        if self.own_origin {
+            let b = self.boot_position_m;
+            let (lat_deg, lon_deg) = self.geodetic(b.x, b.y);
+            GeoPoint { lat_deg, lon_deg, alt_m: self.home.alt_m - b.z }
+        } else {
+            self.home
         }
     }
 
@@ -360,6 +413,37 @@ impl VehicleNode {
                 let p = [c.param1, c.param2, c.param3, c.param4, c.x as f32, c.y as f32, c.z];
                 self.on_command(now_s, link, from, c.command, p, out);
             }
+            M::HEARTBEAT(_) => {
+                if let Ok(sysid) = u8::try_from(h.system_id) {
+                    self.autopilot.gcs_heartbeat(now_s, sysid);
+                }
+            }
+            // SET_MODE (deprecated, still sent by MAVProxy and MAVROS): PX4 turns it into
+            // DO_SET_MODE and acks that; ArduPilot acks it with the message's own id (11).
+            #[allow(deprecated)]
+            M::SET_MODE(m) if self.stack() != FlightStack::Quadform => {
+                let outcome =
+                    self.autopilot.command_set_custom_mode(now_s, m.base_mode.bits(), m.custom_mode, &self.vehicle);
+                let result = map_outcome(outcome);
+                if self.stack() == FlightStack::ArduPilot {
+                    let hd = self.header(link);
+                    let mut bytes = Vec::with_capacity(32);
+                    encode_command_ack_raw(hd, SET_MODE_MESSAGE_ID, result as u8, &mut bytes);
+                    self.sign(now_s, link, &mut bytes);
+                    self.emit(Outgoing { link, to: Some(from), bytes }, out);
+                } else {
+                    self.ack(link, from, MavCmd::MAV_CMD_DO_SET_MODE, result, out);
+                }
+            }
+            M::FILE_TRANSFER_PROTOCOL(f) => {
+                let reply = MavMessage::FILE_TRANSFER_PROTOCOL(FILE_TRANSFER_PROTOCOL_DATA {
+                    target_network: 0,
+                    target_system: u8::try_from(h.system_id).unwrap_or(0),
+                    target_component: h.component_id,
+                    payload: ftp::answer(&f.payload),
+                });
+                self.send(link, Some(from), &reply, out);
+            }
             M::SET_ATTITUDE_TARGET(s) => {
                 let t = AttitudeTarget {
                     q_wxyz: s.q,
@@ -396,7 +480,7 @@ impl VehicleNode {
             }
             M::PARAM_SET(p) => {
                 let name = p.param_id.to_str().unwrap_or("").trim_end_matches('\0').to_string();
-                match self.autopilot.param_set(&name, p.param_value) {
+                match self.decode_param_set(&name, p.param_value, p.param_type as u8) {
                     Ok((i, _)) => {
                         if let Some(pv) = self.param_value(i) {
                             // PX4 broadcasts the new value on every link.
@@ -406,10 +490,10 @@ impl VehicleNode {
                         }
                     }
                     Err(e) => {
-                        let text = format!("param {name}: {e:?}");
+                        let text = e.status_text(self.stack(), &name);
                         let st = MavMessage::STATUSTEXT(STATUSTEXT_DATA {
                             severity: MavSeverity::MAV_SEVERITY_WARNING,
-                            text: text.chars().take(50).collect::<String>().as_str().into(),
+                            text: text.as_str().into(),
                         });
                         self.send(link, Some(from), &st, out);
                         // Answer with the value it still has, so a client does not wait forever.
@@ -469,17 +553,31 @@ impl VehicleNode {
                 let force = (p[1] - 21196.0).abs() < 0.5;
                 map_outcome(self.autopilot.command_arm(now_s, p[0] > 0.5, force, &self.vehicle))
             }
+            C::MAV_CMD_DO_SET_MODE if self.stack() == FlightStack::ArduPilot => {
+                // param2 is ArduCopter's mode number (a float, as every COMMAND_LONG param).
+                let base = p[0].clamp(0.0, 255.0) as u8;
+                let number = if p[1].is_finite() && p[1] >= 0.0 { p[1].min(u32::MAX as f32) as u32 } else { u32::MAX };
+                map_outcome(self.autopilot.command_set_custom_mode(now_s, base, number, &self.vehicle))
+            }
             C::MAV_CMD_DO_SET_MODE => {
                 let (base, main, sub) =
                     (p[0].clamp(0.0, 255.0) as u8, p[1].clamp(0.0, 255.0) as u8, p[2].clamp(0.0, 255.0) as u8);
                 map_outcome(self.autopilot.command_set_mode(now_s, base, main, sub, &self.vehicle))
             }
             C::MAV_CMD_NAV_TAKEOFF => {
-                // param7 is the altitude above mean sea level (PX4); NaN: the default height.
-                let alt = if p[6].is_finite() { Some(f64::from(p[6]) - self.home.alt_m) } else { None };
+                // param7: PX4 the altitude above mean sea level of the local origin's datum,
+                // ArduPilot the height above home (GCS_Mavlink.cpp); NaN: the default height.
+                let alt = if !p[6].is_finite() {
+                    None
+                } else if self.stack() == FlightStack::ArduPilot {
+                    Some(f64::from(p[6]))
+                } else {
+                    Some(f64::from(p[6]) - self.origin().alt_m)
+                };
                 map_outcome(self.autopilot.command_takeoff(now_s, alt, &self.vehicle))
             }
             C::MAV_CMD_NAV_LAND => map_outcome(self.autopilot.command_land(now_s, &self.vehicle)),
+            C::MAV_CMD_NAV_RETURN_TO_LAUNCH => map_outcome(self.autopilot.command_return(now_s, &self.vehicle)),
             C::MAV_CMD_SET_MESSAGE_INTERVAL => {
                 let id = p[0];
                 if !(0.0..=1e6).contains(&id) {
@@ -548,12 +646,37 @@ impl VehicleNode {
         self.send(link, Some(to), &m, out);
     }
 
+    /// PARAM_SET's `param_value` as the stack reads it: `px4` byte-wise by the parameter's
+    /// own type, refused when `param_type` is not that type (mavlink_parameters.cpp); `quadform`
+    /// and `ardupilot` as the number it is (C cast; ArduPilot rounds integers).
+    fn decode_param_set(&mut self, name: &str, raw: f32, param_type: u8) -> Result<(usize, ParamValue), ParamError> {
+        if self.stack() == FlightStack::Px4 {
+            let (_, current) = self.autopilot.param_by_name(name).ok_or(ParamError::Unknown)?;
+            if current.mav_param_type() != param_type {
+                return Err(ParamError::TypeMismatch);
+            }
+            let v = ParamValue::from_bytewise_f32(raw, param_type).ok_or(ParamError::TypeMismatch)?;
+            let number = match v {
+                ParamValue::Real32(f) => f,
+                ParamValue::Int8(i) => f32::from(i),
+                ParamValue::Int16(i) => f32::from(i),
+                // Exact for every value a PX4 INT32 parameter here can take (|v| ≤ 2^24).
+                ParamValue::Int32(i) => i as f32,
+            };
+            return self.autopilot.param_set(name, number);
+        }
+        self.autopilot.param_set(name, raw)
+    }
+
     fn param_value(&self, index: usize) -> Option<MavMessage> {
         let (name, value) = self.autopilot.param_by_index(index)?;
-        let (param_value, param_type) = match value {
-            ParamValue::Int32(v) => (v as f32, MavParamType::MAV_PARAM_TYPE_INT32),
-            ParamValue::Real32(v) => (v, MavParamType::MAV_PARAM_TYPE_REAL32),
+        let param_type = match value {
+            ParamValue::Int8(_) => MavParamType::MAV_PARAM_TYPE_INT8,
+            ParamValue::Int16(_) => MavParamType::MAV_PARAM_TYPE_INT16,
+            ParamValue::Int32(_) => MavParamType::MAV_PARAM_TYPE_INT32,
+            ParamValue::Real32(_) => MavParamType::MAV_PARAM_TYPE_REAL32,
         };
+        let param_value = if self.stack() == FlightStack::Px4 { value.to_bytewise_f32() } else { value.as_f32() };
         Some(MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
             param_value,
             param_count: self.autopilot.param_count() as u16,
@@ -579,7 +702,11 @@ impl VehicleNode {
                 MavMessage::HEARTBEAT(HEARTBEAT_DATA {
                     custom_mode: hb.custom_mode,
                     mavtype: MavType::MAV_TYPE_QUADROTOR,
-                    autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
+                    autopilot: if self.stack() == FlightStack::ArduPilot {
+                        MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA
+                    } else {
+                        MavAutopilot::MAV_AUTOPILOT_PX4
+                    },
                     base_mode: MavModeFlag::from_bits_truncate(hb.base_mode),
                     system_status: match hb.system_status {
                         SystemStatus::Standby => MavState::MAV_STATE_STANDBY,
@@ -659,9 +786,9 @@ impl VehicleNode {
             }
             ids::LOCAL_POSITION_NED => MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
                 time_boot_ms: t_ms,
-                x: s.position_m.x as f32,
-                y: s.position_m.y as f32,
-                z: s.position_m.z as f32,
+                x: (s.position_m.x - self.local_offset().x) as f32,
+                y: (s.position_m.y - self.local_offset().y) as f32,
+                z: (s.position_m.z - self.local_offset().z) as f32,
                 vx: s.velocity_mps.x as f32,
                 vy: s.velocity_mps.y as f32,
                 vz: s.velocity_mps.z as f32,
@@ -675,7 +802,7 @@ impl VehicleNode {
                     lat: (lat * 1e7) as i32,
                     lon: (lon * 1e7) as i32,
                     alt: ((self.home.alt_m - s.position_m.z) * 1000.0) as i32,
-                    relative_alt: (-s.position_m.z * 1000.0) as i32,
+                    relative_alt: ((self.local_offset().z - s.position_m.z) * 1000.0) as i32,
                     vx: (v.x * 100.0).clamp(-32767.0, 32767.0) as i16,
                     vy: (v.y * 100.0).clamp(-32767.0, 32767.0) as i16,
                     vz: (v.z * 100.0).clamp(-32767.0, 32767.0) as i16,
@@ -698,16 +825,19 @@ impl VehicleNode {
                 })
             }
             ids::TIMESYNC => MavMessage::TIMESYNC(TIMESYNC_DATA { tc1: 0, ts1: nanos(now_s) }),
-            // The local frame's origin: every simulated vehicle shares `home` as its origin.
-            ids::GPS_GLOBAL_ORIGIN => MavMessage::GPS_GLOBAL_ORIGIN(GPS_GLOBAL_ORIGIN_DATA {
-                latitude: (self.home.lat_deg * 1e7) as i32,
-                longitude: (self.home.lon_deg * 1e7) as i32,
-                altitude: (self.home.alt_m * 1000.0) as i32,
-            }),
+            // The local frame's origin: `home` shared by the fleet, or the vehicle's own.
+            ids::GPS_GLOBAL_ORIGIN => {
+                let o = self.origin();
+                MavMessage::GPS_GLOBAL_ORIGIN(GPS_GLOBAL_ORIGIN_DATA {
+                    latitude: (o.lat_deg * 1e7) as i32,
+                    longitude: (o.lon_deg * 1e7) as i32,
+                    altitude: (o.alt_m * 1000.0) as i32,
+                })
+            }
             ids::HOME_POSITION => MavMessage::HOME_POSITION(HOME_POSITION_DATA {
-                latitude: (self.home.lat_deg * 1e7) as i32,
-                longitude: (self.home.lon_deg * 1e7) as i32,
-                altitude: (self.home.alt_m * 1000.0) as i32,
+                latitude: (self.origin().lat_deg * 1e7) as i32,
+                longitude: (self.origin().lon_deg * 1e7) as i32,
+                altitude: (self.origin().alt_m * 1000.0) as i32,
                 x: 0.0,
                 y: 0.0,
                 z: 0.0,
@@ -718,15 +848,29 @@ impl VehicleNode {
             }),
             ids::AUTOPILOT_VERSION => {
                 use MavProtocolCapability as P;
+                let common = P::MAV_PROTOCOL_CAPABILITY_MAVLINK2
+                    | P::MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+                    | P::MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                    | P::MAV_PROTOCOL_CAPABILITY_MISSION_INT;
+                // PX4 sends INT32 parameters byte-wise and says so; ArduPilot casts. Both
+                // speak FTP (answered with PX4's NAKs, link/ftp.rs).
+                let (capabilities, flight_sw_version) = match self.stack() {
+                    FlightStack::Quadform => (common | P::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST, 0x0001_00FF),
+                    // 1.15.0 release, PX4's encoding (major << 24 | minor << 16 | patch << 8 | type).
+                    FlightStack::Px4 => (
+                        common | P::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE | P::MAV_PROTOCOL_CAPABILITY_FTP,
+                        0x010F_00FF,
+                    ),
+                    // 4.5.0 official, ArduPilot's encoding (the same layout).
+                    FlightStack::ArduPilot => (
+                        common | P::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST | P::MAV_PROTOCOL_CAPABILITY_FTP,
+                        0x0405_00FF,
+                    ),
+                };
                 MavMessage::AUTOPILOT_VERSION(AUTOPILOT_VERSION_DATA {
-                    capabilities: P::MAV_PROTOCOL_CAPABILITY_MAVLINK2
-                        | P::MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
-                        | P::MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                        | P::MAV_PROTOCOL_CAPABILITY_MISSION_INT
-                        | P::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST,
+                    capabilities,
                     uid: 0x5146_0000_0000_0000 | u64::from(self.system_id),
-                    // 0.1.0, release (type 0xFF), in PX4's encoding.
-                    flight_sw_version: 0x0001_00FF,
+                    flight_sw_version,
                     middleware_sw_version: 0,
                     os_sw_version: 0,
                     board_version: 0,
@@ -748,7 +892,16 @@ impl VehicleNode {
         })
     }
 
-    /// Latitude and longitude (degrees) of the local NED point (x north, y east).
+    /// What LOCAL_POSITION_NED subtracts from the shared-frame position, m.
+    fn local_offset(&self) -> Vector3<f64> {
+        if self.own_origin {
+            self.boot_position_m
+        } else {
+            Vector3::zeros()
+        }
+    }
+
+    /// Latitude and longitude (degrees) of the shared-frame NED point (x north, y east).
     fn geodetic(&self, north_m: f64, east_m: f64) -> (f64, f64) {
         let lat = self.home.lat_deg + (north_m / EARTH_RADIUS_M).to_degrees();
         let lon = self.home.lon_deg + (east_m / (EARTH_RADIUS_M * self.home.lat_deg.to_radians().cos())).to_degrees();
