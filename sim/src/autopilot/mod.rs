@@ -71,6 +71,8 @@ pub mod px4;
 pub mod table;
 
 #[cfg(test)]
+mod stack_tests;
+#[cfg(test)]
 mod tests;
 
 use std::collections::VecDeque;
@@ -835,7 +837,7 @@ impl Autopilot {
         match self.return_phase {
             ReturnPhase::Climb => {
                 let z = self.return_z();
-                if p.z <= z + 0.3 {
+                if p.z <= z + 0.1 {
                     self.hold_point_m.z = z;
                     self.return_phase = ReturnPhase::Cruise;
                 }

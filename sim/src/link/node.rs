@@ -1246,6 +1246,257 @@ mod tests {
         assert_eq!(two.stats.not_for_us, 0, "it is for vehicle 2: a response, not answered");
     }
 
+    fn stack_node(stack: FlightStack, at: Vector3<f64>) -> VehicleNode {
+        let a = Airframe::paper();
+        let p = Profile::realistic(&a, 2.5);
+        let v = Vehicle::new(a, p, AttitudeGains::default(), RigidBodyState::at_rest(at), Some(Ground { z_m: 0.0 }));
+        VehicleNode::new(3, v, Autopilot::for_stack(stack, &a, &p, AttitudeGains::default()), GeoPoint::default(), 0.0)
+    }
+
+    fn to_node(n: &mut VehicleNode, m: &MavMessage) -> Vec<MavMessage> {
+        let mut out = Vec::new();
+        let mut b = Vec::new();
+        encode(MavHeader { system_id: 255, component_id: 190, sequence: 0 }, m, &mut b);
+        n.on_datagram(0.5, LinkKind::Gcs, gcs(), &b, &mut out);
+        let mut decoded = Vec::new();
+        for o in &out {
+            decode_datagram(&o.bytes, &mut decoded);
+        }
+        decoded
+            .into_iter()
+            .filter_map(|d| match d {
+                Inbound::Message { message, .. } => Some(*message),
+                Inbound::UnknownCommand { .. } => None,
+            })
+            .collect()
+    }
+
+    fn param_set(name: &str, value: f32, param_type: MavParamType) -> MavMessage {
+        MavMessage::PARAM_SET(PARAM_SET_DATA {
+            param_value: value,
+            target_system: 3,
+            target_component: 1,
+            param_id: name.into(),
+            param_type,
+        })
+    }
+
+    fn read(name: &str) -> MavMessage {
+        MavMessage::PARAM_REQUEST_READ(PARAM_REQUEST_READ_DATA {
+            param_index: -1,
+            target_system: 3,
+            target_component: 1,
+            param_id: name.into(),
+        })
+    }
+
+    fn values(replies: &[MavMessage]) -> Vec<(f32, MavParamType)> {
+        replies
+            .iter()
+            .filter_map(|m| match m {
+                MavMessage::PARAM_VALUE(p) => Some((p.param_value, p.param_type)),
+                _ => None,
+            })
+            .collect()
+    }
+
+    fn texts(replies: &[MavMessage]) -> Vec<String> {
+        replies
+            .iter()
+            .filter_map(|m| match m {
+                MavMessage::STATUSTEXT(t) => t.text.to_str().ok().map(|s| s.trim_end_matches('\0').to_string()),
+                _ => None,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn px4_int32_params_travel_bytewise_both_ways() {
+        let mut n = stack_node(FlightStack::Px4, Vector3::zeros());
+        let int32 = MavParamType::MAV_PARAM_TYPE_INT32;
+        // COM_OBL_RC_ACT 0 and SYS_FAILURE_EN 0 read back as the bits of 0; set 1 byte-wise.
+        let bits_of = |i: i32| f32::from_bits(i as u32);
+        let r = to_node(&mut n, &param_set("SYS_FAILURE_EN", bits_of(1), int32));
+        assert!(values(&r).iter().all(|(v, t)| v.to_bits() == 1 && *t == int32), "{r:?}");
+        assert!(n.autopilot.params().failure_injection);
+        let r = to_node(&mut n, &param_set("COM_OBL_RC_ACT", bits_of(4), int32));
+        assert_eq!(values(&r)[0].0.to_bits(), 4);
+        // A C-cast 1.0 is 1065353216 byte-wise: refused, in a sentence, and the value answered.
+        let r = to_node(&mut n, &param_set("SYS_FAILURE_EN", 0.0_f32 + 1.0, int32));
+        assert_eq!(texts(&r), ["SYS_FAILURE_EN must be 0 to 1"]);
+        assert_eq!(values(&r)[0].0.to_bits(), 1, "unchanged");
+        // The wrong type is PX4's "param types mismatch".
+        let r = to_node(&mut n, &param_set("SYS_FAILURE_EN", 0.0, MavParamType::MAV_PARAM_TYPE_REAL32));
+        assert_eq!(texts(&r), ["[pm] param types mismatch param: SYS_FAILURE_EN"]);
+        // Floats are floats.
+        let r = to_node(&mut n, &param_set("MC_ROLL_P", 5.0, MavParamType::MAV_PARAM_TYPE_REAL32));
+        assert_eq!(values(&r)[0], (5.0, MavParamType::MAV_PARAM_TYPE_REAL32));
+        assert_eq!(n.autopilot.px4_gains().map(|g| g.attitude_p[0]), Some(5.0));
+        // AUTOPILOT_VERSION says so.
+        let version = n.build(ids::AUTOPILOT_VERSION, 0.0);
+        let Some(MavMessage::AUTOPILOT_VERSION(v)) = version else { panic!("{version:?}") };
+        assert!(v.capabilities.contains(MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE));
+        assert!(!v.capabilities.contains(MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST));
+    }
+
+    #[test]
+    fn ardupilot_params_travel_as_cast_values_with_their_types() {
+        let mut n = stack_node(FlightStack::ArduPilot, Vector3::zeros());
+        let r = to_node(&mut n, &read("SYSID_THISMAV"));
+        assert_eq!(values(&r), [(3.0, MavParamType::MAV_PARAM_TYPE_INT16)], "the node's system id");
+        let r = to_node(&mut n, &param_set("FS_GCS_ENABLE", 1.0, MavParamType::MAV_PARAM_TYPE_INT8));
+        assert_eq!(values(&r)[0], (1.0, MavParamType::MAV_PARAM_TYPE_INT8));
+        let r = to_node(&mut n, &param_set("SYSID_THISMAV", 9.0, MavParamType::MAV_PARAM_TYPE_INT16));
+        assert_eq!(texts(&r), ["Param write denied (SYSID_THISMAV)"]);
+        let r = to_node(&mut n, &param_set("NO_SUCH", 1.0, MavParamType::MAV_PARAM_TYPE_REAL32));
+        assert_eq!(texts(&r), ["Unknown parameter NO_SUCH"]);
+    }
+
+    #[test]
+    fn the_quadform_stack_still_casts_and_now_refuses_in_words() {
+        let mut n = node();
+        let r = answers(
+            &mut n,
+            &frame(&MavMessage::PARAM_SET(PARAM_SET_DATA {
+                param_value: 7.0,
+                target_system: 1,
+                target_component: 1,
+                param_id: "COM_OBL_ACT".into(),
+                param_type: MavParamType::MAV_PARAM_TYPE_INT32,
+            })),
+        );
+        assert_eq!(texts(&r), ["COM_OBL_ACT must be 0 or 1"]);
+        assert_eq!(values(&r), [(1.0, MavParamType::MAV_PARAM_TYPE_INT32)]);
+    }
+
+    #[test]
+    fn heartbeats_name_their_autopilot() {
+        for (stack, autopilot, custom_mode, base_mode) in [
+            (FlightStack::Quadform, MavAutopilot::MAV_AUTOPILOT_PX4, 0x0003_0000, 0x59),
+            (FlightStack::Px4, MavAutopilot::MAV_AUTOPILOT_PX4, 0x0003_0000, 0x59),
+            (FlightStack::ArduPilot, MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0x51),
+        ] {
+            let n = stack_node(stack, Vector3::zeros());
+            let Some(MavMessage::HEARTBEAT(h)) = n.build(ids::HEARTBEAT, 0.0) else { panic!() };
+            assert_eq!(
+                (h.autopilot, h.mavtype, h.custom_mode, h.base_mode.bits()),
+                (autopilot, MavType::MAV_TYPE_QUADROTOR, custom_mode, base_mode),
+                "{stack}"
+            );
+        }
+    }
+
+    #[test]
+    #[allow(deprecated)]
+    fn ardupilot_takes_set_mode_and_do_set_mode_then_arms_and_takes_off() {
+        let mut n = stack_node(FlightStack::ArduPilot, Vector3::zeros());
+        // MAVProxy's `mode guided`: SET_MODE, acked as command 11.
+        let mut out = Vec::new();
+        let set_mode = MavMessage::SET_MODE(SET_MODE_DATA {
+            custom_mode: 4,
+            target_system: 3,
+            base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+        });
+        n.on_datagram(0.1, LinkKind::Gcs, gcs(), &frame(&set_mode), &mut out);
+        assert_eq!(out.len(), 1);
+        let b = &out[0].bytes;
+        assert_eq!((b[7], b[8], b[9]), (77, 0, 0), "COMMAND_ACK");
+        assert_eq!((b[10], b[11], b[12]), (11, 0, 0), "for SET_MODE (11), ACCEPTED");
+        assert_eq!(n.autopilot.mode(), crate::autopilot::FlightMode::Guided);
+        let ack = |r: &[MavMessage], c: MavCmd| {
+            r.iter().find_map(|m| match m {
+                MavMessage::COMMAND_ACK(a) if a.command == c => Some(a.result),
+                _ => None,
+            })
+        };
+        let cmd = |command: MavCmd, p1: f32, p2: f32, p7: f32| {
+            MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+                target_system: 3,
+                target_component: 1,
+                command,
+                param1: p1,
+                param2: p2,
+                param7: p7,
+                ..COMMAND_LONG_DATA::default()
+            })
+        };
+        let r = to_node(&mut n, &cmd(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 5.0, 0.0));
+        assert_eq!(ack(&r, MavCmd::MAV_CMD_DO_SET_MODE), Some(MavResult::MAV_RESULT_ACCEPTED));
+        assert_eq!(n.autopilot.heartbeat().custom_mode, 5, "LOITER");
+        let r = to_node(&mut n, &cmd(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 4.0, 0.0));
+        assert_eq!(ack(&r, MavCmd::MAV_CMD_DO_SET_MODE), Some(MavResult::MAV_RESULT_ACCEPTED));
+        let r = to_node(&mut n, &cmd(MavCmd::MAV_CMD_NAV_TAKEOFF, 0.0, 0.0, 4.0));
+        assert_eq!(ack(&r, MavCmd::MAV_CMD_NAV_TAKEOFF), Some(MavResult::MAV_RESULT_FAILED), "disarmed");
+        let r = to_node(&mut n, &cmd(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0, 0.0));
+        assert_eq!(ack(&r, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM), Some(MavResult::MAV_RESULT_ACCEPTED));
+        let r = to_node(&mut n, &cmd(MavCmd::MAV_CMD_NAV_TAKEOFF, 0.0, 0.0, 4.0));
+        assert_eq!(ack(&r, MavCmd::MAV_CMD_NAV_TAKEOFF), Some(MavResult::MAV_RESULT_ACCEPTED));
+        for k in 0..8000 {
+            n.step(0.5 + f64::from(k) * 1e-3, 1e-3);
+        }
+        assert!((n.vehicle.state.position_m.z + 4.0).abs() < 0.1, "4 m above home: {:?}", n.vehicle.state.position_m);
+        // The ground station's heartbeat is heard (FS_GCS).
+        let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: 0,
+            mavtype: MavType::MAV_TYPE_GCS,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+            base_mode: MavModeFlag::empty(),
+            system_status: MavState::MAV_STATE_ACTIVE,
+            mavlink_version: 3,
+        });
+        assert!(to_node(&mut n, &hb).is_empty());
+    }
+
+    #[test]
+    fn ftp_requests_are_nakked_at_once() {
+        for stack in FlightStack::ALL {
+            let mut n = stack_node(stack, Vector3::zeros());
+            let mut payload = [0u8; 251];
+            payload[0] = 41;
+            payload[3] = ftp::op::OPEN_FILE_RO;
+            let path = b"@PARAM/param.pck";
+            payload[4] = path.len() as u8;
+            payload[12..12 + path.len()].copy_from_slice(path);
+            let req = MavMessage::FILE_TRANSFER_PROTOCOL(FILE_TRANSFER_PROTOCOL_DATA {
+                target_network: 0,
+                target_system: 3,
+                target_component: 1,
+                payload,
+            });
+            let r = to_node(&mut n, &req);
+            let [MavMessage::FILE_TRANSFER_PROTOCOL(f)] = r.as_slice() else { panic!("{stack}: {r:?}") };
+            assert_eq!((f.target_system, f.target_component), (255, 190));
+            assert_eq!((f.payload[0], f.payload[3], f.payload[5], f.payload[12]), (42, 129, 4, 10), "{stack}");
+        }
+    }
+
+    #[test]
+    fn own_origin_is_where_the_vehicle_booted() {
+        let at = Vector3::new(10.0, -4.0, 0.0);
+        for (stack, own) in [(FlightStack::Quadform, false), (FlightStack::Px4, true), (FlightStack::ArduPilot, true)] {
+            let n = stack_node(stack, at);
+            assert_eq!(n.own_origin(), own, "{stack}");
+            let Some(MavMessage::LOCAL_POSITION_NED(l)) = n.build(ids::LOCAL_POSITION_NED, 0.0) else { panic!() };
+            let Some(MavMessage::GPS_GLOBAL_ORIGIN(o)) = n.build(ids::GPS_GLOBAL_ORIGIN, 0.0) else { panic!() };
+            let Some(MavMessage::GLOBAL_POSITION_INT(g)) = n.build(ids::GLOBAL_POSITION_INT, 0.0) else { panic!() };
+            let home = GeoPoint::default();
+            if own {
+                assert_eq!((l.x, l.y, l.z), (0.0, 0.0, 0.0), "{stack}");
+                // The origin is where it stands: the same place GLOBAL_POSITION_INT reports.
+                assert_eq!((o.latitude, o.longitude), (g.lat, g.lon), "{stack}");
+                assert!(o.latitude > (home.lat_deg * 1e7) as i32, "10 m north of the fleet's home");
+            } else {
+                assert_eq!((l.x, l.y), (10.0, -4.0));
+                assert_eq!(o.latitude, (home.lat_deg * 1e7) as i32);
+            }
+            assert_eq!(g.relative_alt, 0);
+            // Off, the shared frame comes back.
+            let shared = stack_node(stack, at).with_own_origin(false);
+            let Some(MavMessage::LOCAL_POSITION_NED(l)) = shared.build(ids::LOCAL_POSITION_NED, 0.0) else { panic!() };
+            assert_eq!((l.x, l.y), (10.0, -4.0));
+        }
+    }
+
     #[test]
     fn a_signing_vehicle_refuses_unsigned_frames_without_making_their_sender_a_peer() {
         let key = SecretKey::new([3; 32]);
