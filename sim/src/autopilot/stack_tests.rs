@@ -67,7 +67,7 @@ impl Sim {
     fn stream(&mut self, seconds: f64) {
         let target = self.hover_target();
         self.run(seconds, |s| {
-            if (s.t * 1000.0).round() as u64 % 20 == 0 {
+            if ((s.t * 1000.0).round() as u64).is_multiple_of(20) {
                 let t = s.t;
                 s.ap.offboard_setpoint(t, &target).unwrap_or_else(|e| panic!("{e}"));
             }
@@ -343,7 +343,7 @@ fn ardupilot_guid_timeout_levels_the_vehicle_and_holds_the_climb_rate() {
         type_mask: 0,
     };
     s.run(2.0, |s| {
-        if (s.t * 1000.0).round() as u64 % 20 == 0 {
+        if ((s.t * 1000.0).round() as u64).is_multiple_of(20) {
             let t = s.t;
             s.ap.offboard_setpoint(t, &tilted).unwrap_or_else(|e| panic!("{e}"));
         }
@@ -369,7 +369,7 @@ fn ardupilot_gcs_failsafe_rtl_when_the_gcs_heartbeat_stops() {
     assert!(s.ap.param_set("RTL_ALT", 600.0).is_ok());
     assert_eq!(s.ap.params().return_alt_m, 6.0);
     let beat = |s: &mut Sim| {
-        if (s.t * 1000.0).round() as u64 % 1000 == 0 {
+        if ((s.t * 1000.0).round() as u64).is_multiple_of(1000) {
             let t = s.t;
             s.ap.gcs_heartbeat(t, 255);
             s.ap.gcs_heartbeat(t, 42); // another system: does not count
