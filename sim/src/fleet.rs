@@ -1,7 +1,8 @@
 //! `quadform sim`: many simulated vehicles, each its own MAVLink endpoint, in real time.
 //!
 //! The shell around [`VehicleNode`]s. It binds two UDP sockets per vehicle (the port plan of
-//! [`PortPlan`]), receives on a small tokio runtime in a second thread (one task per socket, so
+//! [`PortPlan`], ArduPilot SITL's for a vehicle whose autopilot is `ardupilot`:
+//! [`PortPlan::vehicle_for`]), receives on a small tokio runtime in a second thread (one task per socket, so
 //! an idle socket costs nothing), sends from a third (the send syscalls are most of the work,
 //! and on a 2-core machine they belong on the other core), and runs the physics on this thread
 //! at a fixed 1 kHz paced against the wall clock (scaled by the speed factor): each tick drains
@@ -30,6 +31,7 @@ use std::time::{Duration, Instant};
 
 use crate::link::impair::{Direction, Impairment, LinkImpairment, LinkStats};
 use crate::link::{LinkKind, Outgoing, PortPlan, VehicleNode};
+use crate::stack::FlightStack;
 
 /// How far the physics may run ahead of the wall clock. An inbound message is applied at most
 /// one tick plus this much later than it would be with exact pacing.
@@ -122,11 +124,12 @@ struct Sockets {
     gcs_remote: SocketAddr,
 }
 
-/// Bind every vehicle's sockets; a port that is taken is reported with the vehicle and the port.
-fn bind(ports: &PortPlan, n: usize) -> Result<Vec<(Sockets, UdpSocket, UdpSocket)>, String> {
-    let mut out = Vec::with_capacity(n);
-    for i in 0..n {
-        let p = ports.vehicle(i);
+/// Bind every vehicle's sockets (vehicle `i` by the port plan of `stacks[i]`); a port that is
+/// taken is reported with the vehicle and the port.
+fn bind(ports: &PortPlan, stacks: &[FlightStack]) -> Result<Vec<(Sockets, UdpSocket, UdpSocket)>, String> {
+    let mut out = Vec::with_capacity(stacks.len());
+    for (i, &stack) in stacks.iter().enumerate() {
+        let p = ports.vehicle_for(i, stack);
         let open = |addr: SocketAddr, what: &str| {
             UdpSocket::bind(addr).map_err(|e| {
                 format!("vehicle {} cannot bind its {what} port {addr}: {e} (is another simulator or PX4 running? move the ports with --offboard-bind-base / --gcs-bind-base)", i + 1)
@@ -148,11 +151,13 @@ fn bind(ports: &PortPlan, n: usize) -> Result<Vec<(Sockets, UdpSocket, UdpSocket
 /// Run `nodes` until `stop` is set or the duration has passed.
 pub fn run(mut nodes: Vec<VehicleNode>, options: FleetOptions, stop: Arc<AtomicBool>) -> Result<FleetReport, String> {
     let n = nodes.len();
-    options.ports.check(n)?;
+    // Each vehicle binds by its own stack's plan (ArduPilot SITL's for `ardupilot`).
+    let stacks: Vec<FlightStack> = nodes.iter().map(VehicleNode::stack).collect();
+    options.ports.check_stacks(&stacks)?;
     if !(options.speed_factor.is_finite() && options.speed_factor > 0.0) {
         return Err(format!("--speed-factor must be a positive number, got {}", options.speed_factor));
     }
-    let bound = bind(&options.ports, n)?;
+    let bound = bind(&options.ports, &stacks)?;
     let (tx, rx) = mpsc::channel::<Arrival>();
     let mut sockets = Vec::with_capacity(n);
     let mut receivers = Vec::with_capacity(2 * n);

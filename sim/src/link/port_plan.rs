@@ -10,8 +10,34 @@
 //! The plan is checked before anything binds: no two vehicles bind one port, no vehicle binds a
 //! port that another vehicle sends to, and every port exists. A plan that fails says what to
 //! change. Pure: no socket is opened here.
+//!
+//! An `ardupilot` vehicle follows ArduPilot SITL's plan instead, where instance `N` (the
+//! vehicle's index) adds `10·N` to every port (Tools/autotest/sim_vehicle.py, AP_HAL_SITL):
+//! SITL's serial0 is TCP `5760 + 10N` and the MAVProxy that sim_vehicle.py starts forwards to
+//! UDP `14550 + 10N` (ground station) and `14551 + 10N` (an API or companion). The simulator
+//! speaks UDP only, so an `ardupilot` vehicle is what that SITL + MAVProxy pair looks like from
+//! outside: its ground-station link binds UDP `5760 + 10N` and sends to `14550 + 10N`; its
+//! offboard link binds UDP `5762 + 10N` (serial1's number) and sends to `14551 + 10N`. A
+//! client that would connect to SITL's `tcp:5760` uses `udpout:127.0.0.1:5760` (or simply
+//! listens on `udpin:0.0.0.0:14550`). [`PortPlan::check_stacks`] checks a fleet that mixes the
+//! two plans the same way.
 
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
+
+use crate::stack::FlightStack;
+
+/// ArduPilot SITL: every port of instance `N` is its base plus `10·N`.
+pub const ARDUPILOT_INSTANCE_STRIDE: usize = 10;
+/// ArduPilot: the ground-station link of instance `N` binds `5760 + 10N` (SITL serial0).
+pub const ARDUPILOT_GCS_BIND_BASE: u16 = 5760;
+/// ArduPilot: the offboard link of instance `N` binds `5762 + 10N` (SITL serial1).
+pub const ARDUPILOT_OFFBOARD_BIND_BASE: u16 = 5762;
+/// ArduPilot: the ground-station link of instance `N` sends to `14550 + 10N` (MAVProxy's first
+/// `--out`).
+pub const ARDUPILOT_GCS_REMOTE_BASE: u16 = 14550;
+/// ArduPilot: the offboard link of instance `N` sends to `14551 + 10N` (MAVProxy's second
+/// `--out`).
+pub const ARDUPILOT_OFFBOARD_REMOTE_BASE: u16 = 14551;
 
 /// The port plan of a fleet.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -66,6 +92,88 @@ impl PortPlan {
             gcs_bind: add(self.gcs_bind_base, index),
             gcs_remote: SocketAddr::new(self.host, self.gcs_remote_port),
         }
+    }
+
+    /// The addresses of vehicle `index` running `stack`: [`PortPlan::vehicle`] for `quadform`
+    /// and `px4`, ArduPilot SITL's instance plan for `ardupilot` (module docs). Call
+    /// [`PortPlan::check_stacks`] first.
+    pub fn vehicle_for(&self, index: usize, stack: FlightStack) -> VehiclePorts {
+        if stack != FlightStack::ArduPilot {
+            return self.vehicle(index);
+        }
+        let add = |base: u16| SocketAddr::new(self.host, ardupilot_port(base, index).min(65535) as u16);
+        VehiclePorts {
+            offboard_bind: add(ARDUPILOT_OFFBOARD_BIND_BASE),
+            offboard_remote: add(ARDUPILOT_OFFBOARD_REMOTE_BASE),
+            gcs_bind: add(ARDUPILOT_GCS_BIND_BASE),
+            gcs_remote: add(ARDUPILOT_GCS_REMOTE_BASE),
+        }
+    }
+
+    /// Check the plan for a fleet whose vehicle `i` runs `stacks[i]`: [`PortPlan::check`] when
+    /// none is `ardupilot`; otherwise every port must exist, no two vehicles may bind one port
+    /// and no vehicle may bind a port another sends to (an ArduPilot instance `N ≥ 3` sends to
+    /// `14550 + 10N`, inside PX4's default offboard bind range from 14580).
+    pub fn check_stacks(&self, stacks: &[FlightStack]) -> Result<(), String> {
+        let n = stacks.len();
+        if !stacks.contains(&FlightStack::ArduPilot) {
+            return self.check(n);
+        }
+        if n == 0 || n > 255 {
+            return Err(format!(
+                "{n} vehicles: between 1 and 255 vehicles can share a network (MAVLink system ids are 8-bit)"
+            ));
+        }
+        let mut binds: Vec<(usize, usize, &str)> = Vec::with_capacity(2 * n);
+        let mut remotes: Vec<(usize, usize, &str)> = Vec::with_capacity(2 * n);
+        for (i, &stack) in stacks.iter().enumerate() {
+            let ports: [(usize, &str, bool); 4] = if stack == FlightStack::ArduPilot {
+                [
+                    (ardupilot_port(ARDUPILOT_OFFBOARD_BIND_BASE, i), "offboard bind", true),
+                    (ardupilot_port(ARDUPILOT_GCS_BIND_BASE, i), "ground-station bind", true),
+                    (ardupilot_port(ARDUPILOT_OFFBOARD_REMOTE_BASE, i), "offboard remote", false),
+                    (ardupilot_port(ARDUPILOT_GCS_REMOTE_BASE, i), "ground-station remote", false),
+                ]
+            } else {
+                [
+                    (self.offboard_bind_base as usize + i, "offboard bind (--offboard-bind-base)", true),
+                    (self.gcs_bind_base as usize + i, "ground-station bind (--gcs-bind-base)", true),
+                    (
+                        self.offboard_remote_base as usize + i.min(OFFBOARD_REMOTE_SLOTS - 1),
+                        "offboard remote (--offboard-remote-base)",
+                        false,
+                    ),
+                    (self.gcs_remote_port as usize, "ground-station remote (--gcs-remote-port)", false),
+                ]
+            };
+            for (port, what, bind) in ports {
+                if port == 0 || port > u16::MAX as usize {
+                    return Err(format!("vehicle {} ({stack}): its {what} port {port} does not exist", i + 1));
+                }
+                if bind {
+                    binds.push((port, i, what));
+                } else {
+                    remotes.push((port, i, what));
+                }
+            }
+        }
+        for (a, &(port, i, what)) in binds.iter().enumerate() {
+            if let Some(&(_, j, other)) = binds[a + 1..].iter().find(|b| b.0 == port) {
+                return Err(format!(
+                    "vehicles {} and {} would both bind port {port} (its {what}, the other's {other}); move the PX4 ports (e.g. --offboard-bind-base, --gcs-bind-base) or use fewer vehicles",
+                    i + 1,
+                    j + 1
+                ));
+            }
+            if let Some(&(_, j, other)) = remotes.iter().find(|r| r.0 == port) {
+                return Err(format!(
+                    "vehicle {} would bind port {port} (its {what}), where vehicle {} sends (its {other}); move the PX4 ports (e.g. --offboard-bind-base 15600) or use fewer vehicles",
+                    i + 1,
+                    j + 1
+                ));
+            }
+        }
+        Ok(())
     }
 
     /// Check the plan for `vehicles` vehicles; the error says what collides and what to change.
@@ -126,9 +234,43 @@ impl PortPlan {
     }
 }
 
+/// ArduPilot SITL's port `base + 10·instance` (may exceed 65535: checked by the caller).
+fn ardupilot_port(base: u16, instance: usize) -> usize {
+    base as usize + ARDUPILOT_INSTANCE_STRIDE * instance
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn ardupilot_instances_add_ten_per_instance() {
+        let p = PortPlan::default();
+        let v = p.vehicle_for(0, FlightStack::ArduPilot);
+        assert_eq!(
+            (v.gcs_bind.port(), v.gcs_remote.port(), v.offboard_bind.port(), v.offboard_remote.port()),
+            (5760, 14550, 5762, 14551)
+        );
+        let v = p.vehicle_for(2, FlightStack::ArduPilot);
+        assert_eq!((v.gcs_bind.port(), v.gcs_remote.port(), v.offboard_remote.port()), (5780, 14570, 14571));
+        assert_eq!(p.vehicle_for(2, FlightStack::Px4), p.vehicle(2));
+        for n in 1..=255 {
+            assert_eq!(p.check_stacks(&vec![FlightStack::ArduPilot; n]), Ok(()), "{n} ArduPilot vehicles");
+        }
+        assert_eq!(p.check_stacks(&[FlightStack::Px4; 5]), p.check(5));
+    }
+
+    #[test]
+    fn a_mixed_fleet_that_would_collide_is_refused() {
+        let p = PortPlan::default();
+        // Vehicle 4 (ArduPilot instance 3) sends to 14580, vehicle 1's PX4 offboard bind port.
+        let mixed = [FlightStack::Px4, FlightStack::Quadform, FlightStack::Px4, FlightStack::ArduPilot];
+        let e = p.check_stacks(&mixed).err().unwrap_or_default();
+        assert!(e.contains("14580") && e.contains("--offboard-bind-base"), "{e}");
+        let moved = PortPlan { offboard_bind_base: 15600, ..PortPlan::default() };
+        assert_eq!(moved.check_stacks(&mixed), Ok(()));
+        assert_eq!(p.check_stacks(&[FlightStack::ArduPilot, FlightStack::Px4, FlightStack::ArduPilot]), Ok(()));
+    }
 
     #[test]
     fn px4_sitl_ports_for_the_first_vehicles() {
