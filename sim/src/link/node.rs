@@ -203,6 +203,25 @@ impl VehicleNode {
         }
     }
 
+    /// The same vehicle running `stack`'s autopilot instead (its defaults, a preflight-check
+    /// failure carried over), with that stack's default origin (own for `px4`/`ardupilot`).
+    /// For the shell: `VehicleNode::new(id, vehicle, Autopilot::new(..), home, 0.0).with_stack(stack)`.
+    pub fn with_stack(mut self, stack: FlightStack) -> Self {
+        if stack == self.stack() {
+            return self;
+        }
+        let v = &self.vehicle;
+        let mut ap = Autopilot::for_stack(stack, &v.airframe, &v.profile, v.law.gains);
+        if let Some(reason) = self.autopilot.preflight_failure() {
+            ap.fail_preflight_check(reason.to_string());
+        }
+        ap.set_system_id(self.system_id);
+        self.autopilot = ap;
+        self.own_origin = stack != FlightStack::Quadform;
+        self.last_heartbeat = None;
+        self
+    }
+
     /// Report LOCAL_POSITION_NED relative to where the vehicle stood at boot, with that point
     /// in GPS_GLOBAL_ORIGIN and HOME_POSITION (`true`, multi-vehicle SITL), or in the fleet's
     /// shared frame whose origin is `home` (`false`). GLOBAL_POSITION_INT is the same either
@@ -1475,6 +1494,7 @@ mod tests {
         let at = Vector3::new(10.0, -4.0, 0.0);
         for (stack, own) in [(FlightStack::Quadform, false), (FlightStack::Px4, true), (FlightStack::ArduPilot, true)] {
             let n = stack_node(stack, at);
+            assert_eq!(stack_node(FlightStack::Quadform, at).with_stack(stack).own_origin(), own);
             assert_eq!(n.own_origin(), own, "{stack}");
             let Some(MavMessage::LOCAL_POSITION_NED(l)) = n.build(ids::LOCAL_POSITION_NED, 0.0) else { panic!() };
             let Some(MavMessage::GPS_GLOBAL_ORIGIN(o)) = n.build(ids::GPS_GLOBAL_ORIGIN, 0.0) else { panic!() };
