@@ -59,6 +59,16 @@
 //!   lands; with 0 it lands at once. The failsafe latches, as PX4's does: a resumed stream
 //!   does not return the vehicle to Offboard; the commander must ask for it again.
 //!
+//! **Stacks.** The behaviour above is the `quadform` stack's. [`Autopilot::for_stack`] builds
+//! the autopilot of the `px4` or `ardupilot` stack instead: the same mode logic with that
+//! stack's dialect — PX4's parameters and `COM_OBL_RC_ACT` fallbacks ([`px4`]), or ArduCopter's
+//! mode numbers, GUIDED (takeoff, attitude targets accepted only there, level hover after
+//! `GUID_TIMEOUT`), `FS_GCS_*` failsafe and parameters ([`ardupilot`]); both also fly Return
+//! (climb to the return altitude, home, wait, land). Each stack's differences are in its own
+//! file behind a few functions (mode numbers, HEARTBEAT flags, parameter table, failsafe
+//! enums), so the shared logic here branches on the stack only where the autopilots behave
+//! differently (docs/autopilots.md).
+//!
 //! Nothing here panics, whatever the inputs: times may be NaN or go backwards (the clock
 //! only moves forward), setpoints and parameters are validated before use.
 
@@ -535,7 +545,7 @@ impl Autopilot {
     pub fn command_land(&mut self, now_s: f64, vehicle: &Vehicle) -> CommandOutcome {
         let now = self.clock(now_s);
         let outcome = self.request_mode(now, FlightMode::Land, vehicle);
-        if outcome == CommandOutcome::Accepted {
+        if outcome == CommandOutcome::Accepted && self.stack != FlightStack::ArduPilot {
             self.text(Severity::Info, "Landing at current position");
         }
         outcome
@@ -614,9 +624,13 @@ impl Autopilot {
             motors_off(vehicle)
         } else if self.mode == FlightMode::Offboard {
             self.offboard_command(dt, vehicle)
-        } else if self.mode == FlightMode::Guided && self.guided.attitude && !vehicle.on_ground {
+        } else if self.mode == FlightMode::Guided && self.guided.attitude {
+            // GUIDED flies the attitude target, even from the ground (ArduCopter lifts off on
+            // a target that climbs); timed out, it hovers level, or idles on the ground.
             if self.stream_alive_for(now, self.params.guided_timeout_s) {
                 self.offboard_command(dt, vehicle)
+            } else if vehicle.on_ground {
+                self.position_command(vehicle)
             } else {
                 self.level_hover(vehicle)
             }

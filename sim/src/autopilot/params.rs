@@ -8,6 +8,12 @@
 //! `f32` (see [`ParamValue`]). Every set is validated, so the rest of the autopilot can rely on
 //! the values being in range.
 //!
+//! This table is the `quadform` stack's. The `px4` and `ardupilot` stacks list their own
+//! parameters ([`super::px4::TABLE`], [`super::ardupilot::TABLE`], rows as data in
+//! [`super::table`]); [`Params::for_stack`] builds them, [`Params::value`]/[`Params::assign`]
+//! address whichever table the stack has, and the rows that drive shared behaviour are copied
+//! into the typed fields below on every set.
+//!
 //! | index | name | default | unit | settable |
 //! |---|---|---|---|---|
 //! | 0 | `MPC_THR_HOVER` | weight / thrust max (ideal: 0.5) | norm | yes, [0.01, 1] |

@@ -647,6 +647,9 @@ enum Op {
     Land,
     Setpoint([f32; 4], [f32; 3], f32, u8),
     Param(usize, f32),
+    CustomMode(u8, u32),
+    GcsHeartbeat(u8),
+    Return,
 }
 
 fn any_f32() -> impl Strategy<Value = f32> {
@@ -670,7 +673,11 @@ fn op() -> impl Strategy<Value = Op> {
         Just(Op::Land),
         ([any_f32(), any_f32(), any_f32(), any_f32()], [any_f32(), any_f32(), any_f32()], any_f32(), any::<u8>())
             .prop_map(|(q, r, t, m)| Op::Setpoint(q, r, t, m)),
-        (0usize..20, any_f32()).prop_map(|(i, v)| Op::Param(i, v)),
+        (0usize..60, any_f32()).prop_map(|(i, v)| Op::Param(i, v)),
+        (any::<u8>(), prop_oneof![0u32..30, Just(0x0006_0000), Just(0x0504_0000), any::<u32>()])
+            .prop_map(|(b, c)| Op::CustomMode(b, c)),
+        prop_oneof![Just(255u8), any::<u8>()].prop_map(Op::GcsHeartbeat),
+        Just(Op::Return),
     ]
 }
 
@@ -680,8 +687,14 @@ proptest! {
     /// Any sequence of commands, setpoints and parameter sets: no panic, the vehicle's
     /// setpoint stays valid, the state finite, the vehicle above the ground.
     #[test]
-    fn no_input_sequence_panics_or_breaks_the_vehicle(ops in proptest::collection::vec(op(), 1..40), ideal in any::<bool>()) {
-        let mut s = Sim::new(if ideal { Profile::ideal() } else { realistic() }, 0.0);
+    fn no_input_sequence_panics_or_breaks_the_vehicle(
+        ops in proptest::collection::vec(op(), 1..40),
+        ideal in any::<bool>(),
+        stack in 0usize..3,
+    ) {
+        let profile = if ideal { Profile::ideal() } else { realistic() };
+        let mut s = Sim::new(profile, 0.0);
+        s.ap = Autopilot::for_stack(FlightStack::ALL[stack], &Airframe::paper(), &profile, AttitudeGains::default());
         for op in ops {
             match op {
                 Op::Step(n) => {
@@ -708,6 +721,13 @@ proptest! {
                 Op::Param(i, v) => {
                     let name = s.ap.param_by_index(i).map_or("BOGUS", |(n, _)| n).to_string();
                     let _ = s.ap.param_set(&name, v);
+                }
+                Op::CustomMode(b, c) => {
+                    s.ap.command_set_custom_mode(s.t, b, c, &s.v);
+                }
+                Op::GcsHeartbeat(id) => s.ap.gcs_heartbeat(s.t, id),
+                Op::Return => {
+                    s.ap.command_return(s.t, &s.v);
                 }
             }
             s.drain();
