@@ -39,11 +39,17 @@ use std::net::SocketAddr;
 use mavlink::dialects::common::*;
 use mavlink::{MavHeader, Message};
 
+use nalgebra::Vector3;
+
 use super::codec::{decode_admitted, encode, encode_command_ack_raw, Inbound};
+use super::ftp;
 use super::lenient::{HeardHeartbeat, UnknownValue};
 use super::signing::{RefusalLog, Refusals, SecretKey, Signing, Verdict, UNITS_PER_S};
 use super::telemetry::{ids, IntervalError, LinkKind, Telemetry};
-use crate::autopilot::{AttitudeTarget, Autopilot, CommandOutcome, LandedState, ParamValue, Severity, SystemStatus};
+use crate::autopilot::{
+    AttitudeTarget, Autopilot, CommandOutcome, LandedState, ParamError, ParamValue, Severity, SystemStatus,
+};
+use crate::stack::FlightStack;
 use crate::vehicle::Vehicle;
 
 /// What MAV_CMD_INJECT_FAILURE with `p` does, with failure injection `enabled`
@@ -171,10 +177,17 @@ pub struct VehicleNode {
     clock_s: f64,
     /// The offboard link is dark (failure injection: MAVLink signal off).
     offboard_dark: bool,
+    /// LOCAL_POSITION_NED is relative to where the vehicle stood at boot (its own origin, as
+    /// each PX4 or ArduPilot SITL instance has), not to `home`.
+    own_origin: bool,
+    /// Where the vehicle stood at boot, in the shared frame, m.
+    boot_position_m: Vector3<f64>,
 }
 
 /// Our component id (MAV_COMP_ID_AUTOPILOT1).
 const COMPONENT: u8 = 1;
+/// The message id of SET_MODE, which ArduPilot's COMMAND_ACK for it names as the command.
+const SET_MODE_MESSAGE_ID: u16 = 11;
 const EARTH_RADIUS_M: f64 = 6_371_000.0;
 
 fn link_index(kind: LinkKind) -> usize {
@@ -185,8 +198,16 @@ fn link_index(kind: LinkKind) -> usize {
 }
 
 impl VehicleNode {
-    /// A vehicle with system id `system_id` whose local origin is `home`, at time `now_s`.
-    pub fn new(system_id: u8, vehicle: Vehicle, autopilot: Autopilot, home: GeoPoint, now_s: f64) -> Self {
+    /// A vehicle with system id `system_id` in the fleet frame whose origin is `home`, at time
+    /// `now_s`, speaking the dialect of its autopilot's stack ([`Autopilot::for_stack`]).
+    /// `quadform` vehicles report LOCAL_POSITION_NED in that shared frame; `px4` and
+    /// `ardupilot` vehicles, as their SITL, relative to where they stand now (their own
+    /// origin; [`VehicleNode::with_own_origin`] changes it).
+    pub fn new(system_id: u8, vehicle: Vehicle, mut autopilot: Autopilot, home: GeoPoint, now_s: f64) -> Self {
+        autopilot.set_system_id(system_id);
+        let own_origin = autopilot.stack() != FlightStack::Quadform;
+        let p = vehicle.state.position_m;
+        let boot_position_m = if p.iter().all(|v| v.is_finite()) { p } else { Vector3::zeros() };
         // Each vehicle streams at its own phase (golden-ratio spread), so a fleet's telemetry is
         // spread over the milliseconds instead of bursting in one.
         let phase = (f64::from(system_id) * 0.618_033_988_75).fract();
@@ -206,6 +227,57 @@ impl VehicleNode {
             signing: None,
             clock_s: now_s,
             offboard_dark: false,
+            own_origin,
+            boot_position_m,
+        }
+    }
+
+    /// The same vehicle running `stack`'s autopilot instead (its defaults, a preflight-check
+    /// failure carried over), with that stack's default origin (own for `px4`/`ardupilot`).
+    /// For the shell: `VehicleNode::new(id, vehicle, Autopilot::new(..), home, 0.0).with_stack(stack)`.
+    pub fn with_stack(mut self, stack: FlightStack) -> Self {
+        if stack == self.stack() {
+            return self;
+        }
+        let v = &self.vehicle;
+        let mut ap = Autopilot::for_stack(stack, &v.airframe, &v.profile, v.law.gains);
+        if let Some(reason) = self.autopilot.preflight_failure() {
+            ap.fail_preflight_check(reason.to_string());
+        }
+        ap.set_system_id(self.system_id);
+        self.autopilot = ap;
+        self.own_origin = stack != FlightStack::Quadform;
+        self.last_heartbeat = None;
+        self
+    }
+
+    /// Report LOCAL_POSITION_NED relative to where the vehicle stood at boot, with that point
+    /// in GPS_GLOBAL_ORIGIN and HOME_POSITION (`true`, multi-vehicle SITL), or in the fleet's
+    /// shared frame whose origin is `home` (`false`). GLOBAL_POSITION_INT is the same either
+    /// way: the vehicle's place on the Earth.
+    pub fn with_own_origin(mut self, own: bool) -> Self {
+        self.own_origin = own;
+        self
+    }
+
+    /// Whether LOCAL_POSITION_NED is relative to the vehicle's own boot position.
+    pub fn own_origin(&self) -> bool {
+        self.own_origin
+    }
+
+    /// The flight stack whose dialect this vehicle speaks.
+    pub fn stack(&self) -> FlightStack {
+        self.autopilot.stack()
+    }
+
+    /// The local frame's origin on the Earth (GPS_GLOBAL_ORIGIN).
+    pub fn origin(&self) -> GeoPoint {
+        if self.own_origin {
+            let b = self.boot_position_m;
+            let (lat_deg, lon_deg) = self.geodetic(b.x, b.y);
+            GeoPoint { lat_deg, lon_deg, alt_m: self.home.alt_m - b.z }
+        } else {
+            self.home
         }
     }
 
@@ -425,6 +497,37 @@ impl VehicleNode {
                 let p = [c.param1, c.param2, c.param3, c.param4, c.x as f32, c.y as f32, c.z];
                 self.on_command(now_s, link, from, c.command, p, out);
             }
+            M::HEARTBEAT(_) => {
+                if let Ok(sysid) = u8::try_from(h.system_id) {
+                    self.autopilot.gcs_heartbeat(now_s, sysid);
+                }
+            }
+            // SET_MODE (deprecated, still sent by MAVProxy and MAVROS): PX4 turns it into
+            // DO_SET_MODE and acks that; ArduPilot acks it with the message's own id (11).
+            #[allow(deprecated)]
+            M::SET_MODE(m) if self.stack() != FlightStack::Quadform => {
+                let outcome =
+                    self.autopilot.command_set_custom_mode(now_s, m.base_mode.bits(), m.custom_mode, &self.vehicle);
+                let result = map_outcome(outcome);
+                if self.stack() == FlightStack::ArduPilot {
+                    let hd = self.header(link);
+                    let mut bytes = Vec::with_capacity(32);
+                    encode_command_ack_raw(hd, SET_MODE_MESSAGE_ID, result as u8, &mut bytes);
+                    self.sign(now_s, link, &mut bytes);
+                    self.emit(Outgoing { link, to: Some(from), bytes }, out);
+                } else {
+                    self.ack(link, from, MavCmd::MAV_CMD_DO_SET_MODE, result, out);
+                }
+            }
+            M::FILE_TRANSFER_PROTOCOL(f) => {
+                let reply = MavMessage::FILE_TRANSFER_PROTOCOL(FILE_TRANSFER_PROTOCOL_DATA {
+                    target_network: 0,
+                    target_system: u8::try_from(h.system_id).unwrap_or(0),
+                    target_component: h.component_id,
+                    payload: ftp::answer(&f.payload),
+                });
+                self.send(link, Some(from), &reply, out);
+            }
             M::SET_ATTITUDE_TARGET(s) => {
                 let t = attitude_target_of(s);
                 match self.autopilot.offboard_setpoint(now_s, &t) {
@@ -456,7 +559,7 @@ impl VehicleNode {
             }
             M::PARAM_SET(p) => {
                 let name = p.param_id.to_str().unwrap_or("").trim_end_matches('\0').to_string();
-                match self.autopilot.param_set(&name, p.param_value) {
+                match self.decode_param_set(&name, p.param_value, p.param_type as u8) {
                     Ok((i, _)) => {
                         if let Some(pv) = self.param_value(i) {
                             // PX4 broadcasts the new value on every link.
@@ -466,10 +569,10 @@ impl VehicleNode {
                         }
                     }
                     Err(e) => {
-                        let text = format!("param {name}: {e:?}");
+                        let text = e.status_text(self.stack(), &name);
                         let st = MavMessage::STATUSTEXT(STATUSTEXT_DATA {
                             severity: MavSeverity::MAV_SEVERITY_WARNING,
-                            text: text.chars().take(50).collect::<String>().as_str().into(),
+                            text: text.as_str().into(),
                         });
                         self.send(link, Some(from), &st, out);
                         // Answer with the value it still has, so a client does not wait forever.
@@ -529,17 +632,31 @@ impl VehicleNode {
                 let force = (p[1] - 21196.0).abs() < 0.5;
                 map_outcome(self.autopilot.command_arm(now_s, p[0] > 0.5, force, &self.vehicle))
             }
+            C::MAV_CMD_DO_SET_MODE if self.stack() == FlightStack::ArduPilot => {
+                // param2 is ArduCopter's mode number (a float, as every COMMAND_LONG param).
+                let base = p[0].clamp(0.0, 255.0) as u8;
+                let number = if p[1].is_finite() && p[1] >= 0.0 { p[1].min(u32::MAX as f32) as u32 } else { u32::MAX };
+                map_outcome(self.autopilot.command_set_custom_mode(now_s, base, number, &self.vehicle))
+            }
             C::MAV_CMD_DO_SET_MODE => {
                 let (base, main, sub) =
                     (p[0].clamp(0.0, 255.0) as u8, p[1].clamp(0.0, 255.0) as u8, p[2].clamp(0.0, 255.0) as u8);
                 map_outcome(self.autopilot.command_set_mode(now_s, base, main, sub, &self.vehicle))
             }
             C::MAV_CMD_NAV_TAKEOFF => {
-                // param7 is the altitude above mean sea level (PX4); NaN: the default height.
-                let alt = if p[6].is_finite() { Some(f64::from(p[6]) - self.home.alt_m) } else { None };
+                // param7: PX4 the altitude above mean sea level of the local origin's datum,
+                // ArduPilot the height above home (GCS_Mavlink.cpp); NaN: the default height.
+                let alt = if !p[6].is_finite() {
+                    None
+                } else if self.stack() == FlightStack::ArduPilot {
+                    Some(f64::from(p[6]))
+                } else {
+                    Some(f64::from(p[6]) - self.origin().alt_m)
+                };
                 map_outcome(self.autopilot.command_takeoff(now_s, alt, &self.vehicle))
             }
             C::MAV_CMD_NAV_LAND => map_outcome(self.autopilot.command_land(now_s, &self.vehicle)),
+            C::MAV_CMD_NAV_RETURN_TO_LAUNCH => map_outcome(self.autopilot.command_return(now_s, &self.vehicle)),
             C::MAV_CMD_SET_MESSAGE_INTERVAL => {
                 let id = p[0];
                 if !(0.0..=1e6).contains(&id) {
@@ -608,12 +725,37 @@ impl VehicleNode {
         self.send(link, Some(to), &m, out);
     }
 
+    /// PARAM_SET's `param_value` as the stack reads it: `px4` byte-wise by the parameter's
+    /// own type, refused when `param_type` is not that type (mavlink_parameters.cpp); `quadform`
+    /// and `ardupilot` as the number it is (C cast; ArduPilot rounds integers).
+    fn decode_param_set(&mut self, name: &str, raw: f32, param_type: u8) -> Result<(usize, ParamValue), ParamError> {
+        if self.stack() == FlightStack::Px4 {
+            let (_, current) = self.autopilot.param_by_name(name).ok_or(ParamError::Unknown)?;
+            if current.mav_param_type() != param_type {
+                return Err(ParamError::TypeMismatch);
+            }
+            let v = ParamValue::from_bytewise_f32(raw, param_type).ok_or(ParamError::TypeMismatch)?;
+            let number = match v {
+                ParamValue::Real32(f) => f,
+                ParamValue::Int8(i) => f32::from(i),
+                ParamValue::Int16(i) => f32::from(i),
+                // Exact for every value a PX4 INT32 parameter here can take (|v| ≤ 2^24).
+                ParamValue::Int32(i) => i as f32,
+            };
+            return self.autopilot.param_set(name, number);
+        }
+        self.autopilot.param_set(name, raw)
+    }
+
     fn param_value(&self, index: usize) -> Option<MavMessage> {
         let (name, value) = self.autopilot.param_by_index(index)?;
-        let (param_value, param_type) = match value {
-            ParamValue::Int32(v) => (v as f32, MavParamType::MAV_PARAM_TYPE_INT32),
-            ParamValue::Real32(v) => (v, MavParamType::MAV_PARAM_TYPE_REAL32),
+        let param_type = match value {
+            ParamValue::Int8(_) => MavParamType::MAV_PARAM_TYPE_INT8,
+            ParamValue::Int16(_) => MavParamType::MAV_PARAM_TYPE_INT16,
+            ParamValue::Int32(_) => MavParamType::MAV_PARAM_TYPE_INT32,
+            ParamValue::Real32(_) => MavParamType::MAV_PARAM_TYPE_REAL32,
         };
+        let param_value = if self.stack() == FlightStack::Px4 { value.to_bytewise_f32() } else { value.as_f32() };
         Some(MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
             param_value,
             param_count: self.autopilot.param_count() as u16,
@@ -639,7 +781,11 @@ impl VehicleNode {
                 MavMessage::HEARTBEAT(HEARTBEAT_DATA {
                     custom_mode: hb.custom_mode,
                     mavtype: MavType::MAV_TYPE_QUADROTOR,
-                    autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
+                    autopilot: if self.stack() == FlightStack::ArduPilot {
+                        MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA
+                    } else {
+                        MavAutopilot::MAV_AUTOPILOT_PX4
+                    },
                     base_mode: MavModeFlag::from_bits_truncate(hb.base_mode),
                     system_status: match hb.system_status {
                         SystemStatus::Standby => MavState::MAV_STATE_STANDBY,
@@ -719,9 +865,9 @@ impl VehicleNode {
             }
             ids::LOCAL_POSITION_NED => MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
                 time_boot_ms: t_ms,
-                x: s.position_m.x as f32,
-                y: s.position_m.y as f32,
-                z: s.position_m.z as f32,
+                x: (s.position_m.x - self.local_offset().x) as f32,
+                y: (s.position_m.y - self.local_offset().y) as f32,
+                z: (s.position_m.z - self.local_offset().z) as f32,
                 vx: s.velocity_mps.x as f32,
                 vy: s.velocity_mps.y as f32,
                 vz: s.velocity_mps.z as f32,
@@ -735,7 +881,7 @@ impl VehicleNode {
                     lat: (lat * 1e7) as i32,
                     lon: (lon * 1e7) as i32,
                     alt: ((self.home.alt_m - s.position_m.z) * 1000.0) as i32,
-                    relative_alt: (-s.position_m.z * 1000.0) as i32,
+                    relative_alt: ((self.local_offset().z - s.position_m.z) * 1000.0) as i32,
                     vx: (v.x * 100.0).clamp(-32767.0, 32767.0) as i16,
                     vy: (v.y * 100.0).clamp(-32767.0, 32767.0) as i16,
                     vz: (v.z * 100.0).clamp(-32767.0, 32767.0) as i16,
@@ -758,16 +904,19 @@ impl VehicleNode {
                 })
             }
             ids::TIMESYNC => MavMessage::TIMESYNC(TIMESYNC_DATA { tc1: 0, ts1: nanos(now_s) }),
-            // The local frame's origin: every simulated vehicle shares `home` as its origin.
-            ids::GPS_GLOBAL_ORIGIN => MavMessage::GPS_GLOBAL_ORIGIN(GPS_GLOBAL_ORIGIN_DATA {
-                latitude: (self.home.lat_deg * 1e7) as i32,
-                longitude: (self.home.lon_deg * 1e7) as i32,
-                altitude: (self.home.alt_m * 1000.0) as i32,
-            }),
+            // The local frame's origin: `home` shared by the fleet, or the vehicle's own.
+            ids::GPS_GLOBAL_ORIGIN => {
+                let o = self.origin();
+                MavMessage::GPS_GLOBAL_ORIGIN(GPS_GLOBAL_ORIGIN_DATA {
+                    latitude: (o.lat_deg * 1e7) as i32,
+                    longitude: (o.lon_deg * 1e7) as i32,
+                    altitude: (o.alt_m * 1000.0) as i32,
+                })
+            }
             ids::HOME_POSITION => MavMessage::HOME_POSITION(HOME_POSITION_DATA {
-                latitude: (self.home.lat_deg * 1e7) as i32,
-                longitude: (self.home.lon_deg * 1e7) as i32,
-                altitude: (self.home.alt_m * 1000.0) as i32,
+                latitude: (self.origin().lat_deg * 1e7) as i32,
+                longitude: (self.origin().lon_deg * 1e7) as i32,
+                altitude: (self.origin().alt_m * 1000.0) as i32,
                 x: 0.0,
                 y: 0.0,
                 z: 0.0,
@@ -778,15 +927,29 @@ impl VehicleNode {
             }),
             ids::AUTOPILOT_VERSION => {
                 use MavProtocolCapability as P;
+                let common = P::MAV_PROTOCOL_CAPABILITY_MAVLINK2
+                    | P::MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+                    | P::MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                    | P::MAV_PROTOCOL_CAPABILITY_MISSION_INT;
+                // PX4 sends INT32 parameters byte-wise and says so; ArduPilot casts. Both
+                // speak FTP (answered with PX4's NAKs, link/ftp.rs).
+                let (capabilities, flight_sw_version) = match self.stack() {
+                    FlightStack::Quadform => (common | P::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST, 0x0001_00FF),
+                    // 1.15.0 release, PX4's encoding (major << 24 | minor << 16 | patch << 8 | type).
+                    FlightStack::Px4 => (
+                        common | P::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE | P::MAV_PROTOCOL_CAPABILITY_FTP,
+                        0x010F_00FF,
+                    ),
+                    // 4.5.0 official, ArduPilot's encoding (the same layout).
+                    FlightStack::ArduPilot => (
+                        common | P::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST | P::MAV_PROTOCOL_CAPABILITY_FTP,
+                        0x0405_00FF,
+                    ),
+                };
                 MavMessage::AUTOPILOT_VERSION(AUTOPILOT_VERSION_DATA {
-                    capabilities: P::MAV_PROTOCOL_CAPABILITY_MAVLINK2
-                        | P::MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
-                        | P::MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                        | P::MAV_PROTOCOL_CAPABILITY_MISSION_INT
-                        | P::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST,
+                    capabilities,
                     uid: 0x5146_0000_0000_0000 | u64::from(self.system_id),
-                    // 0.1.0, release (type 0xFF), in PX4's encoding.
-                    flight_sw_version: 0x0001_00FF,
+                    flight_sw_version,
                     middleware_sw_version: 0,
                     os_sw_version: 0,
                     board_version: 0,
@@ -808,7 +971,16 @@ impl VehicleNode {
         })
     }
 
-    /// Latitude and longitude (degrees) of the local NED point (x north, y east).
+    /// What LOCAL_POSITION_NED subtracts from the shared-frame position, m.
+    fn local_offset(&self) -> Vector3<f64> {
+        if self.own_origin {
+            self.boot_position_m
+        } else {
+            Vector3::zeros()
+        }
+    }
+
+    /// Latitude and longitude (degrees) of the shared-frame NED point (x north, y east).
     fn geodetic(&self, north_m: f64, east_m: f64) -> (f64, f64) {
         let lat = self.home.lat_deg + (north_m / EARTH_RADIUS_M).to_degrees();
         let lon = self.home.lon_deg + (east_m / (EARTH_RADIUS_M * self.home.lat_deg.to_radians().cos())).to_degrees();
@@ -1163,6 +1335,258 @@ mod tests {
         encode(MavHeader { system_id: 1, component_id: COMPONENT, sequence: 0 }, &reply[0], &mut b);
         assert_eq!(answers(&mut two, &b), []);
         assert_eq!(two.stats.not_for_us, 0, "it is for vehicle 2: a response, not answered");
+    }
+
+    fn stack_node(stack: FlightStack, at: Vector3<f64>) -> VehicleNode {
+        let a = Airframe::paper();
+        let p = Profile::realistic(&a, 2.5);
+        let v = Vehicle::new(a, p, AttitudeGains::default(), RigidBodyState::at_rest(at), Some(Ground { z_m: 0.0 }));
+        VehicleNode::new(3, v, Autopilot::for_stack(stack, &a, &p, AttitudeGains::default()), GeoPoint::default(), 0.0)
+    }
+
+    fn to_node(n: &mut VehicleNode, m: &MavMessage) -> Vec<MavMessage> {
+        let mut out = Vec::new();
+        let mut b = Vec::new();
+        encode(MavHeader { system_id: 255, component_id: 190, sequence: 0 }, m, &mut b);
+        n.on_datagram(0.5, LinkKind::Gcs, gcs(), &b, &mut out);
+        let mut decoded = Vec::new();
+        for o in &out {
+            decode_datagram(&o.bytes, &mut decoded);
+        }
+        decoded
+            .into_iter()
+            .filter_map(|d| match d {
+                Inbound::Message { message, .. } => Some(*message),
+                Inbound::UnknownCommand { .. } => None,
+            })
+            .collect()
+    }
+
+    fn param_set(name: &str, value: f32, param_type: MavParamType) -> MavMessage {
+        MavMessage::PARAM_SET(PARAM_SET_DATA {
+            param_value: value,
+            target_system: 3,
+            target_component: 1,
+            param_id: name.into(),
+            param_type,
+        })
+    }
+
+    fn read(name: &str) -> MavMessage {
+        MavMessage::PARAM_REQUEST_READ(PARAM_REQUEST_READ_DATA {
+            param_index: -1,
+            target_system: 3,
+            target_component: 1,
+            param_id: name.into(),
+        })
+    }
+
+    fn values(replies: &[MavMessage]) -> Vec<(f32, MavParamType)> {
+        replies
+            .iter()
+            .filter_map(|m| match m {
+                MavMessage::PARAM_VALUE(p) => Some((p.param_value, p.param_type)),
+                _ => None,
+            })
+            .collect()
+    }
+
+    fn texts(replies: &[MavMessage]) -> Vec<String> {
+        replies
+            .iter()
+            .filter_map(|m| match m {
+                MavMessage::STATUSTEXT(t) => t.text.to_str().ok().map(|s| s.trim_end_matches('\0').to_string()),
+                _ => None,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn px4_int32_params_travel_bytewise_both_ways() {
+        let mut n = stack_node(FlightStack::Px4, Vector3::zeros());
+        let int32 = MavParamType::MAV_PARAM_TYPE_INT32;
+        // COM_OBL_RC_ACT 0 and SYS_FAILURE_EN 0 read back as the bits of 0; set 1 byte-wise.
+        let bits_of = |i: i32| f32::from_bits(i as u32);
+        let r = to_node(&mut n, &param_set("SYS_FAILURE_EN", bits_of(1), int32));
+        assert!(values(&r).iter().all(|(v, t)| v.to_bits() == 1 && *t == int32), "{r:?}");
+        assert!(n.autopilot.params().failure_injection);
+        let r = to_node(&mut n, &param_set("COM_OBL_RC_ACT", bits_of(4), int32));
+        assert_eq!(values(&r)[0].0.to_bits(), 4);
+        // A C-cast 1.0 is 1065353216 byte-wise: refused, in a sentence, and the value answered.
+        let r = to_node(&mut n, &param_set("SYS_FAILURE_EN", 0.0_f32 + 1.0, int32));
+        assert_eq!(texts(&r), ["SYS_FAILURE_EN must be 0 to 1"]);
+        assert_eq!(values(&r)[0].0.to_bits(), 1, "unchanged");
+        // The wrong type is PX4's "param types mismatch".
+        let r = to_node(&mut n, &param_set("SYS_FAILURE_EN", 0.0, MavParamType::MAV_PARAM_TYPE_REAL32));
+        assert_eq!(texts(&r), ["[pm] param types mismatch param: SYS_FAILURE_EN"]);
+        // Floats are floats.
+        let r = to_node(&mut n, &param_set("MC_ROLL_P", 5.0, MavParamType::MAV_PARAM_TYPE_REAL32));
+        assert_eq!(values(&r)[0], (5.0, MavParamType::MAV_PARAM_TYPE_REAL32));
+        assert_eq!(n.autopilot.px4_gains().map(|g| g.attitude_p[0]), Some(5.0));
+        // AUTOPILOT_VERSION says so.
+        let version = n.build(ids::AUTOPILOT_VERSION, 0.0);
+        let Some(MavMessage::AUTOPILOT_VERSION(v)) = version else { panic!("{version:?}") };
+        assert!(v.capabilities.contains(MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE));
+        assert!(!v.capabilities.contains(MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST));
+    }
+
+    #[test]
+    fn ardupilot_params_travel_as_cast_values_with_their_types() {
+        let mut n = stack_node(FlightStack::ArduPilot, Vector3::zeros());
+        let r = to_node(&mut n, &read("SYSID_THISMAV"));
+        assert_eq!(values(&r), [(3.0, MavParamType::MAV_PARAM_TYPE_INT16)], "the node's system id");
+        let r = to_node(&mut n, &param_set("FS_GCS_ENABLE", 1.0, MavParamType::MAV_PARAM_TYPE_INT8));
+        assert_eq!(values(&r)[0], (1.0, MavParamType::MAV_PARAM_TYPE_INT8));
+        let r = to_node(&mut n, &param_set("SYSID_THISMAV", 9.0, MavParamType::MAV_PARAM_TYPE_INT16));
+        assert_eq!(texts(&r), ["Param write denied (SYSID_THISMAV)"]);
+        let r = to_node(&mut n, &param_set("NO_SUCH", 1.0, MavParamType::MAV_PARAM_TYPE_REAL32));
+        assert_eq!(texts(&r), ["Unknown parameter NO_SUCH"]);
+    }
+
+    #[test]
+    fn the_quadform_stack_still_casts_and_now_refuses_in_words() {
+        let mut n = node();
+        let r = answers(
+            &mut n,
+            &frame(&MavMessage::PARAM_SET(PARAM_SET_DATA {
+                param_value: 7.0,
+                target_system: 1,
+                target_component: 1,
+                param_id: "COM_OBL_ACT".into(),
+                param_type: MavParamType::MAV_PARAM_TYPE_INT32,
+            })),
+        );
+        assert_eq!(texts(&r), ["COM_OBL_ACT must be 0 or 1"]);
+        assert_eq!(values(&r), [(1.0, MavParamType::MAV_PARAM_TYPE_INT32)]);
+    }
+
+    #[test]
+    fn heartbeats_name_their_autopilot() {
+        for (stack, autopilot, custom_mode, base_mode) in [
+            (FlightStack::Quadform, MavAutopilot::MAV_AUTOPILOT_PX4, 0x0003_0000, 0x59),
+            (FlightStack::Px4, MavAutopilot::MAV_AUTOPILOT_PX4, 0x0003_0000, 0x59),
+            (FlightStack::ArduPilot, MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0x51),
+        ] {
+            let n = stack_node(stack, Vector3::zeros());
+            let Some(MavMessage::HEARTBEAT(h)) = n.build(ids::HEARTBEAT, 0.0) else { panic!() };
+            assert_eq!(
+                (h.autopilot, h.mavtype, h.custom_mode, h.base_mode.bits()),
+                (autopilot, MavType::MAV_TYPE_QUADROTOR, custom_mode, base_mode),
+                "{stack}"
+            );
+        }
+    }
+
+    #[test]
+    #[allow(deprecated)]
+    fn ardupilot_takes_set_mode_and_do_set_mode_then_arms_and_takes_off() {
+        let mut n = stack_node(FlightStack::ArduPilot, Vector3::zeros());
+        // MAVProxy's `mode guided`: SET_MODE, acked as command 11.
+        let mut out = Vec::new();
+        let set_mode = MavMessage::SET_MODE(SET_MODE_DATA {
+            custom_mode: 4,
+            target_system: 3,
+            base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+        });
+        n.on_datagram(0.1, LinkKind::Gcs, gcs(), &frame(&set_mode), &mut out);
+        assert_eq!(out.len(), 1);
+        let b = &out[0].bytes;
+        assert_eq!((b[7], b[8], b[9]), (77, 0, 0), "COMMAND_ACK");
+        assert_eq!((b[10], b[11], b[12]), (11, 0, 0), "for SET_MODE (11), ACCEPTED");
+        assert_eq!(n.autopilot.mode(), crate::autopilot::FlightMode::Guided);
+        let ack = |r: &[MavMessage], c: MavCmd| {
+            r.iter().find_map(|m| match m {
+                MavMessage::COMMAND_ACK(a) if a.command == c => Some(a.result),
+                _ => None,
+            })
+        };
+        let cmd = |command: MavCmd, p1: f32, p2: f32, p7: f32| {
+            MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+                target_system: 3,
+                target_component: 1,
+                command,
+                param1: p1,
+                param2: p2,
+                param7: p7,
+                ..COMMAND_LONG_DATA::default()
+            })
+        };
+        let r = to_node(&mut n, &cmd(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 5.0, 0.0));
+        assert_eq!(ack(&r, MavCmd::MAV_CMD_DO_SET_MODE), Some(MavResult::MAV_RESULT_ACCEPTED));
+        assert_eq!(n.autopilot.heartbeat().custom_mode, 5, "LOITER");
+        let r = to_node(&mut n, &cmd(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 4.0, 0.0));
+        assert_eq!(ack(&r, MavCmd::MAV_CMD_DO_SET_MODE), Some(MavResult::MAV_RESULT_ACCEPTED));
+        let r = to_node(&mut n, &cmd(MavCmd::MAV_CMD_NAV_TAKEOFF, 0.0, 0.0, 4.0));
+        assert_eq!(ack(&r, MavCmd::MAV_CMD_NAV_TAKEOFF), Some(MavResult::MAV_RESULT_FAILED), "disarmed");
+        let r = to_node(&mut n, &cmd(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0, 0.0));
+        assert_eq!(ack(&r, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM), Some(MavResult::MAV_RESULT_ACCEPTED));
+        let r = to_node(&mut n, &cmd(MavCmd::MAV_CMD_NAV_TAKEOFF, 0.0, 0.0, 4.0));
+        assert_eq!(ack(&r, MavCmd::MAV_CMD_NAV_TAKEOFF), Some(MavResult::MAV_RESULT_ACCEPTED));
+        for k in 0..8000 {
+            n.step(0.5 + f64::from(k) * 1e-3, 1e-3);
+        }
+        assert!((n.vehicle.state.position_m.z + 4.0).abs() < 0.1, "4 m above home: {:?}", n.vehicle.state.position_m);
+        // The ground station's heartbeat is heard (FS_GCS).
+        let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: 0,
+            mavtype: MavType::MAV_TYPE_GCS,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+            base_mode: MavModeFlag::empty(),
+            system_status: MavState::MAV_STATE_ACTIVE,
+            mavlink_version: 3,
+        });
+        assert!(to_node(&mut n, &hb).is_empty());
+    }
+
+    #[test]
+    fn ftp_requests_are_nakked_at_once() {
+        for stack in FlightStack::ALL {
+            let mut n = stack_node(stack, Vector3::zeros());
+            let mut payload = [0u8; 251];
+            payload[0] = 41;
+            payload[3] = ftp::op::OPEN_FILE_RO;
+            let path = b"@PARAM/param.pck";
+            payload[4] = path.len() as u8;
+            payload[12..12 + path.len()].copy_from_slice(path);
+            let req = MavMessage::FILE_TRANSFER_PROTOCOL(FILE_TRANSFER_PROTOCOL_DATA {
+                target_network: 0,
+                target_system: 3,
+                target_component: 1,
+                payload,
+            });
+            let r = to_node(&mut n, &req);
+            let [MavMessage::FILE_TRANSFER_PROTOCOL(f)] = r.as_slice() else { panic!("{stack}: {r:?}") };
+            assert_eq!((f.target_system, f.target_component), (255, 190));
+            assert_eq!((f.payload[0], f.payload[3], f.payload[5], f.payload[12]), (42, 129, 4, 10), "{stack}");
+        }
+    }
+
+    #[test]
+    fn own_origin_is_where_the_vehicle_booted() {
+        let at = Vector3::new(10.0, -4.0, 0.0);
+        for (stack, own) in [(FlightStack::Quadform, false), (FlightStack::Px4, true), (FlightStack::ArduPilot, true)] {
+            let n = stack_node(stack, at);
+            assert_eq!(stack_node(FlightStack::Quadform, at).with_stack(stack).own_origin(), own);
+            assert_eq!(n.own_origin(), own, "{stack}");
+            let Some(MavMessage::LOCAL_POSITION_NED(l)) = n.build(ids::LOCAL_POSITION_NED, 0.0) else { panic!() };
+            let Some(MavMessage::GPS_GLOBAL_ORIGIN(o)) = n.build(ids::GPS_GLOBAL_ORIGIN, 0.0) else { panic!() };
+            let Some(MavMessage::GLOBAL_POSITION_INT(g)) = n.build(ids::GLOBAL_POSITION_INT, 0.0) else { panic!() };
+            let home = GeoPoint::default();
+            if own {
+                assert_eq!((l.x, l.y, l.z), (0.0, 0.0, 0.0), "{stack}");
+                // The origin is where it stands: the same place GLOBAL_POSITION_INT reports.
+                assert_eq!((o.latitude, o.longitude), (g.lat, g.lon), "{stack}");
+                assert!(o.latitude > (home.lat_deg * 1e7) as i32, "10 m north of the fleet's home");
+            } else {
+                assert_eq!((l.x, l.y), (10.0, -4.0));
+                assert_eq!(o.latitude, (home.lat_deg * 1e7) as i32);
+            }
+            assert_eq!(g.relative_alt, 0);
+            // Off, the shared frame comes back.
+            let shared = stack_node(stack, at).with_own_origin(false);
+            let Some(MavMessage::LOCAL_POSITION_NED(l)) = shared.build(ids::LOCAL_POSITION_NED, 0.0) else { panic!() };
+            assert_eq!((l.x, l.y), (10.0, -4.0));
+        }
     }
 
     #[test]
