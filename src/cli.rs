@@ -127,6 +127,11 @@ pub struct SimArgs {
 pub struct SimulateArgs {
     /// The mission file (TOML), e.g. mission/paper.toml.
     pub mission: PathBuf,
+    /// The autopilot the vehicles run, instead of the mission's `[vehicles] autopilot`:
+    /// quadform, px4 or ardupilot (docs/autopilots.md). It sets the embedded simulator's stack
+    /// and the commander's model of the vehicles' attitude loop.
+    #[arg(long, value_name = "STACK", value_parser = parse_autopilot)]
+    pub autopilot: Option<quadform_sim::FlightStack>,
     /// Output folder [default: a new folder under out/, printed at the end].
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
@@ -439,6 +444,11 @@ pub struct AgentArgs {
 pub struct FlyArgs {
     /// The mission file (TOML), e.g. mission/paper-udp.toml.
     pub mission: PathBuf,
+    /// The autopilot the vehicles run, instead of the mission's `[vehicles] autopilot`:
+    /// quadform, px4 or ardupilot (docs/autopilots.md). It sets the embedded simulator's stack
+    /// and the commander's model of the vehicles' attitude loop.
+    #[arg(long, value_name = "STACK", value_parser = parse_autopilot)]
+    pub autopilot: Option<quadform_sim::FlightStack>,
     /// Fly vehicles that are already running (PX4 SITL or `quadform sim`), listening where
     /// they send their offboard traffic (the port plan: 14540 + i), instead of starting them in
     /// the embedded simulator.

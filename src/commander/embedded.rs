@@ -15,7 +15,7 @@ pub fn mission_nodes(m: &Mission, home: GeoPoint) -> Vec<VehicleNode> {
         .into_iter()
         .zip(&m.vehicles)
         .map(|(vehicle, v)| {
-            let autopilot = Autopilot::new(&m.airframe, &m.profile, m.attitude_gains);
+            let autopilot = Autopilot::for_stack(vehicle.stack(), &m.airframe, &m.profile, m.attitude_gains);
             VehicleNode::new(v.id, vehicle, autopilot, home, 0.0)
         })
         .collect()

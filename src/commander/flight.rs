@@ -58,7 +58,8 @@ use super::dialect::{ModeClass, ModeRequest};
 use super::session::{CommandResult, VehicleSession};
 use super::timesync::TimeSync;
 use super::track::{Freshness, TrackLimits};
-use super::wire::{set_attitude_target, ThrustScale};
+use super::wire::{set_attitude_target, shaped_attitude_target, ThrustScale};
+use crate::control::adapter::VehicleAdapter;
 use crate::control::handover::{self, Approach, Handover, Rejoin};
 use crate::control::{FormationController, FormationFrame};
 use crate::lockstep::{Peaks, RunResult, Sample, TickMetrics};
@@ -325,6 +326,10 @@ pub(super) struct Slot<P> {
     pub(super) observed: bool,
     pub(super) peer: Option<P>,
     pub(super) scale: Option<ThrustScale>,
+    /// The tick's setpoints shaped and scaled for this vehicle's autopilot (set with `scale`).
+    pub(super) adapter: Option<VehicleAdapter>,
+    /// The vehicle time (ms) of the last position sample fed to the adapter.
+    pub(super) adapter_fed_ms: Option<u32>,
     /// The parameter exchange (the parameters stage).
     pub(super) exchange: super::stages::parameters::Exchange,
     /// Take-off (ArduPilot): the local `z` it climbs from and the height it climbs to, m.
@@ -449,6 +454,8 @@ impl<P: super::stages::Peer> Commander<P> {
                 },
                 peer: None,
                 scale: None,
+                adapter: None,
+                adapter_fed_ms: None,
                 exchange: Default::default(),
                 climb: None,
                 present: true,
@@ -990,7 +997,7 @@ impl<P: super::stages::Peer> Commander<P> {
         commands.clear();
         commands.extend_from_slice(self.controller.tick(&self.states, &leader_ref, self.mission.yaw_rad));
         let formation = self.stage == Stage::Formation;
-        for (s, c) in self.slots.iter_mut().zip(&commands) {
+        for (i, (s, c)) in self.slots.iter_mut().zip(&commands).enumerate() {
             let keep_from = s
                 .commanded
                 .iter()
@@ -1018,7 +1025,28 @@ impl<P: super::stages::Peer> Commander<P> {
             } else {
                 c.setpoint
             };
-            if let Some(m) = set_attitude_target(&setpoint, scale, s.session.system_id, stamp) {
+            let message = match s.adapter.as_mut() {
+                // quadform's own vehicle (and a mission flown before the adapter exists): the
+                // setpoint as the tick computed it, thrust through the hover throttle.
+                None => set_attitude_target(&setpoint, scale, s.session.system_id, stamp),
+                Some(a) => {
+                    // Its newest measurements first (a PX4 hover throttle is measured in flight).
+                    if let Some((t_ms, vz, cos_tilt)) = s.session.track.measured_vertical() {
+                        if s.adapter_fed_ms != Some(t_ms) {
+                            s.adapter_fed_ms = Some(t_ms);
+                            let airborne = s.session.landed_state == Some(MavLandedState::MAV_LANDED_STATE_IN_AIR);
+                            a.observe_vertical(f64::from(t_ms) * 1e-3, vz, cos_tilt, airborne);
+                        }
+                    }
+                    let attitude = self.states[i].attitude;
+                    let reference_rates = if idle { Vector3::zeros() } else { c.reference_body_rate_radps };
+                    a.command(f64::from(stamp) * 1e-3, &setpoint, &reference_rates, &attitude).and_then(|adapted| {
+                        let scale = ThrustScale { weight_n: a.weight_n, hover_throttle: a.hover.hover_throttle() };
+                        shaped_attitude_target(&adapted.shaped, &scale, s.session.system_id, stamp)
+                    })
+                }
+            };
+            if let Some(m) = message {
                 out.push((peer, MavMessage::SET_ATTITUDE_TARGET(m)));
                 if formation {
                     s.setpoints += 1;

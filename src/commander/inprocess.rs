@@ -95,7 +95,8 @@ pub fn nodes_for(m: &Mission, vehicles: usize, gains: AttitudeGains) -> Vec<Vehi
         .zip(&m.vehicles)
         .take(vehicles)
         .map(|(vehicle, v)| {
-            VehicleNode::new(v.id, vehicle, Autopilot::new(&m.airframe, &m.profile, gains), GeoPoint::default(), 0.0)
+            let autopilot = Autopilot::for_stack(vehicle.stack(), &m.airframe, &m.profile, gains);
+            VehicleNode::new(v.id, vehicle, autopilot, GeoPoint::default(), 0.0)
         })
         .collect()
 }

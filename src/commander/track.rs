@@ -85,6 +85,15 @@ impl VehicleTrack {
         self.attitude = Some((time_boot_ms, UnitQuaternion::new_normalize(q), w));
     }
 
+    /// The newest position sample as measured: its vehicle time (ms), vertical velocity (NED,
+    /// m/s), and the newest attitude's body z axis's world z component (`cos(tilt)`). What a
+    /// hover-throttle estimate is fed: measurements, never a prediction.
+    pub fn measured_vertical(&self) -> Option<(u32, f64, f64)> {
+        let (t, _, v) = self.position?;
+        let (_, q, _) = self.attitude?;
+        Some((t, v.z, quadform_sim::frame::body_z_in_world(&q).z))
+    }
+
     /// The newest position as measured (in the vehicle's own local frame), m.
     pub fn measured_position(&self) -> Option<Vector3<f64>> {
         self.position.map(|(_, p, _)| p)

@@ -27,6 +27,7 @@ pub fn run(args: &AgentArgs) -> Result<(), Failure> {
     }
     let fly = FlyArgs {
         mission: args.mission.clone(),
+        autopilot: None,
         external: false,
         connect: vec![args.vehicle.clone()],
         gcs_system_id: args.gcs_system_id,

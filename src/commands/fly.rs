@@ -16,7 +16,10 @@ use crate::record::{csv, plot};
 pub const MAX_RATE_HZ: f64 = 250.0;
 
 pub fn run(args: &FlyArgs) -> Result<(), Failure> {
-    let mission = Mission::load(&args.mission).map_err(|e| Failure::input(e.to_string()))?;
+    let mut mission = Mission::load(&args.mission).map_err(|e| Failure::input(e.to_string()))?;
+    if let Some(stack) = args.autopilot {
+        mission.autopilot = stack;
+    }
     if mission.control_rate_hz > MAX_RATE_HZ {
         return Err(Failure::input(format!(
             "{}: control_rate_hz = {} is more than quadform fly streams (at most {MAX_RATE_HZ} Hz of setpoints per vehicle); \

@@ -87,7 +87,7 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
     let nodes: Vec<VehicleNode> = vehicles
         .into_iter()
         .map(|(id, v)| {
-            let mut ap = Autopilot::new(&v.airframe, &v.profile, v.law.gains);
+            let mut ap = Autopilot::for_stack(v.stack(), &v.airframe, &v.profile, v.law.gains);
             if args.fail_preflight.contains(&id) {
                 ap.fail_preflight_check(PREFLIGHT_FAULT);
             }
@@ -99,10 +99,11 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
         })
         .collect();
     let n = nodes.len();
-    ports.check(n).map_err(Failure::input)?;
+    let stacks: Vec<quadform_sim::FlightStack> = nodes.iter().map(|node| node.stack()).collect();
+    ports.check(n).and_then(|()| ports.check_stacks(&stacks)).map_err(Failure::input)?;
     if !args.quiet {
-        let first = ports.vehicle(0);
-        let last = ports.vehicle(n - 1);
+        let first = ports.vehicle_for(0, stack);
+        let last = ports.vehicle_for(n - 1, stack);
         crate::say!(
             "quadform sim: {n} vehicle{} (system ids 1–{n}), {stack} inner loop, {}× real time",
             if n == 1 { "" } else { "s" },
@@ -115,12 +116,22 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
             first.offboard_remote.port(),
             last.offboard_remote.port()
         );
-        crate::say!(
-            "  ground-station links: bind {}–{}, send to {}",
-            first.gcs_bind.port(),
-            last.gcs_bind.port(),
-            first.gcs_remote
-        );
+        if first.gcs_remote == last.gcs_remote {
+            crate::say!(
+                "  ground-station links: bind {}–{}, send to {}",
+                first.gcs_bind.port(),
+                last.gcs_bind.port(),
+                first.gcs_remote
+            );
+        } else {
+            crate::say!(
+                "  ground-station links: bind {}–{}, send to {}–{} (ArduPilot SITL's plan: instance N adds 10·N)",
+                first.gcs_bind.port(),
+                last.gcs_bind.port(),
+                first.gcs_remote.port(),
+                last.gcs_remote.port()
+            );
+        }
         if let Some(path) = &args.signing_key {
             crate::say!(
                 "  MAVLink 2 signing with the key in {}: unsigned and wrongly signed frames are refused",

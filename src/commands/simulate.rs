@@ -20,7 +20,10 @@ use crate::record::{csv, plot, summary::Summary};
 const PROGRESS_AFTER: Duration = Duration::from_millis(800);
 
 pub fn run(args: &SimulateArgs) -> Result<(), Failure> {
-    let mission = Mission::load(&args.mission).map_err(|e| Failure::input(e.to_string()))?;
+    let mut mission = Mission::load(&args.mission).map_err(|e| Failure::input(e.to_string()))?;
+    if let Some(stack) = args.autopilot {
+        mission.autopilot = stack;
+    }
     if mission.trajectory.is_external() {
         // Nobody flies an external leader in lockstep: it holds where it starts.
         eprintln!(

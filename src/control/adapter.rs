@@ -84,6 +84,14 @@ impl VehicleAdapter {
         }
     }
 
+    /// A telemetry sample given as its parts (vehicle time, vertical velocity NED, `cos(tilt)`),
+    /// for a shell that has them apart; see [`Self::observe`].
+    pub fn observe_vertical(&mut self, t_s: f64, velocity_z_mps: f64, body_z_down: f64, airborne: bool) {
+        if let HoverSource::Measured(e) = &mut self.hover {
+            e.observe(t_s, velocity_z_mps, body_z_down, airborne);
+        }
+    }
+
     /// `thrust_n` normalised with the hover throttle: `T/W · h`, in [0, 1]; None when it is not
     /// usable (the weight or the thrust not finite).
     pub fn normalise(&self, thrust_n: f64) -> Option<f64> {

@@ -24,6 +24,7 @@
 
 use mavlink::dialects::common::MavCmd;
 
+use crate::control::adapter::VehicleAdapter;
 use super::{Next, Peer, Stage, StageTask};
 use crate::commander::dialect::{Dialect, ParamNeed, Want};
 use crate::commander::flight::{Commander, GAIN_PARAMS, ORIGIN_REQUEST, ORIGIN_REQUESTS, ORIGIN_RETRY_S};
@@ -159,6 +160,21 @@ fn same(a: f32, b: f32) -> bool {
     (a - b).abs() <= 1e-4 * a.abs().max(b.abs()).max(1e-3)
 }
 
+/// The adapter that shapes and scales this mission's setpoints for a vehicle whose hover
+/// parameter reads `hover`: none for quadform's own vehicle (its setpoints go out as the tick
+/// computed them, as they always did); PX4's hover throttle measured in flight from its
+/// `MPC_THR_HOVER` (a tuning value); ArduPilot's `MOT_THST_HOVER` as it is (ArduCopter learns it).
+fn adapter_for(mission: &crate::mission::Mission, hover: f64, weight_n: f64) -> Option<VehicleAdapter> {
+    use crate::control::adapter::HoverSource as Source;
+    use crate::control::hover_thrust::HoverThrustEstimator;
+    let source = match mission.autopilot {
+        quadform_sim::FlightStack::Quadform => return None,
+        quadform_sim::FlightStack::Px4 => Source::Measured(HoverThrustEstimator::new(hover)),
+        quadform_sim::FlightStack::ArduPilot => Source::Parameter(hover),
+    };
+    Some(VehicleAdapter::new(mission.inner_loop_model(), mission.setpoint_mode, weight_n, source))
+}
+
 /// The parameters stage.
 pub struct Parameters;
 
@@ -216,6 +232,7 @@ impl StageTask for Parameters {
                         if dialect.hover_throttle_is_measured() { HoverSource::Measured } else { HoverSource::Tuning };
                     s.session.hover = Some(HoverThrottle { value: f64::from(h), source });
                     s.scale = Some(scale);
+                    s.adapter = adapter_for(&c.mission, f64::from(h), weight_n);
                 }
             }
             let x = &mut s.exchange;
