@@ -20,14 +20,14 @@ use quadform_sim::{RigidBodyState, Sensors, Vehicle, Wind};
 use crate::commander::wire::{shaped_attitude_target, ThrustScale};
 use crate::control::adapter::{HoverSource, VehicleAdapter};
 use crate::control::hover_thrust::HoverThrustEstimator;
-use crate::control::{FormationController, VehicleCommand};
-use quadform_sim::link::node::attitude_target_of;
-use quadform_sim::stack::TargetEffect;
-use quadform_sim::FlightStack;
 use crate::control::Offset;
+use crate::control::{FormationController, VehicleCommand};
 use crate::metrics::{formation_errors, max_nan};
 use crate::mission::timeline::{PhaseEvent, TimelineRunner};
 use crate::mission::Mission;
+use quadform_sim::link::node::attitude_target_of;
+use quadform_sim::stack::TargetEffect;
+use quadform_sim::FlightStack;
 
 /// One row of trajectory.csv.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -134,6 +134,7 @@ pub struct Outcome {
 pub fn fly(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> Result<Outcome, String> {
     let n = mission.vehicle_count();
     options.ports.check(n)?;
+    options.ports.check_stacks(&vec![mission.autopilot; n])?;
     let fleet_stop = Arc::new(AtomicBool::new(false));
     let fleet = if options.embedded {
         let mut nodes = mission_nodes(mission, GeoPoint::default());
@@ -231,17 +232,19 @@ fn forward_to_swarm(
 }
 
 /// The links to open: `--connect`, or where PX4 SITL (and the embedded simulator) send their
-/// offboard traffic, 14540 + i capped at 14549 on the port plan's host.
-pub fn endpoints(options: &FlyOptions, vehicles: usize) -> Vec<Endpoint> {
+/// offboard traffic, 14540 + i capped at 14549 on the port plan's host (ArduPilot SITL's
+/// 14551 + 10·N for `ardupilot` vehicles).
+pub fn endpoints(options: &FlyOptions, vehicles: usize, stack: quadform_sim::FlightStack) -> Vec<Endpoint> {
     if !options.connect.is_empty() {
         return options.connect.clone();
     }
-    let ports: BTreeSet<SocketAddr> = (0..vehicles).map(|i| options.ports.vehicle(i).offboard_remote).collect();
+    let ports: BTreeSet<SocketAddr> =
+        (0..vehicles).map(|i| options.ports.vehicle_for(i, stack).offboard_remote).collect();
     ports.into_iter().map(Endpoint::UdpIn).collect()
 }
 
 async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> Result<Outcome, String> {
-    let mut endpoints = endpoints(options, mission.vehicle_count());
+    let mut endpoints = endpoints(options, mission.vehicle_count(), mission.autopilot);
     // Links [0, vehicle_links) reach vehicles; the rest are an agent's swarm network.
     let vehicle_links = endpoints.len();
     endpoints.extend(options.swarm.iter().cloned());

@@ -100,10 +100,11 @@ pub fn run(args: &FlyArgs) -> Result<(), Failure> {
         );
     }
     if !args.quiet {
-        let links: Vec<String> = crate::commander::shell::endpoints(&options, mission.vehicle_count())
-            .iter()
-            .map(ToString::to_string)
-            .collect();
+        let links: Vec<String> =
+            crate::commander::shell::endpoints(&options, mission.vehicle_count(), mission.autopilot)
+                .iter()
+                .map(ToString::to_string)
+                .collect();
         let where_ = if options.embedded {
             "the embedded simulator".to_string()
         } else {

@@ -20,7 +20,9 @@
 //! offboard link binds UDP `5762 + 10N` (serial1's number) and sends to `14551 + 10N`. A
 //! client that would connect to SITL's `tcp:5760` uses `udpout:127.0.0.1:5760` (or simply
 //! listens on `udpin:0.0.0.0:14550`). [`PortPlan::check_stacks`] checks a fleet that mixes the
-//! two plans the same way.
+//! two plans the same way. A plan whose bases were moved from PX4's defaults (as tests move them,
+//! to keep parallel runs apart) moves the ArduPilot ports with it: each of its four bases, plus
+//! `10·N`.
 
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
 
@@ -38,6 +40,15 @@ pub const ARDUPILOT_GCS_REMOTE_BASE: u16 = 14550;
 /// ArduPilot: the offboard link of instance `N` sends to `14551 + 10N` (MAVProxy's second
 /// `--out`).
 pub const ARDUPILOT_OFFBOARD_REMOTE_BASE: u16 = 14551;
+
+/// Where an `ardupilot` vehicle's four ports count from.
+#[derive(Clone, Copy, Debug)]
+struct ArduPilotBases {
+    gcs_bind: u16,
+    offboard_bind: u16,
+    gcs_remote: u16,
+    offboard_remote: u16,
+}
 
 /// The port plan of a fleet.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -102,11 +113,35 @@ impl PortPlan {
             return self.vehicle(index);
         }
         let add = |base: u16| SocketAddr::new(self.host, ardupilot_port(base, index).min(65535) as u16);
+        let b = self.ardupilot_bases();
         VehiclePorts {
-            offboard_bind: add(ARDUPILOT_OFFBOARD_BIND_BASE),
-            offboard_remote: add(ARDUPILOT_OFFBOARD_REMOTE_BASE),
-            gcs_bind: add(ARDUPILOT_GCS_BIND_BASE),
-            gcs_remote: add(ARDUPILOT_GCS_REMOTE_BASE),
+            offboard_bind: add(b.offboard_bind),
+            offboard_remote: add(b.offboard_remote),
+            gcs_bind: add(b.gcs_bind),
+            gcs_remote: add(b.gcs_remote),
+        }
+    }
+
+    /// The bases an `ardupilot` vehicle's ports count from, `10·N` apart: ArduPilot SITL's
+    /// (5760, 5762, 14550, 14551) with the default plan; a plan whose bases were moved
+    /// (`--offboard-bind-base` and the like, as tests do to keep parallel runs apart) moves them
+    /// too: its own four bases, each instance 10 ports further.
+    fn ardupilot_bases(&self) -> ArduPilotBases {
+        let moved = PortPlan { host: self.host, ..PortPlan::default() } != *self;
+        if moved {
+            ArduPilotBases {
+                gcs_bind: self.gcs_bind_base,
+                offboard_bind: self.offboard_bind_base,
+                gcs_remote: self.gcs_remote_port,
+                offboard_remote: self.offboard_remote_base,
+            }
+        } else {
+            ArduPilotBases {
+                gcs_bind: ARDUPILOT_GCS_BIND_BASE,
+                offboard_bind: ARDUPILOT_OFFBOARD_BIND_BASE,
+                gcs_remote: ARDUPILOT_GCS_REMOTE_BASE,
+                offboard_remote: ARDUPILOT_OFFBOARD_REMOTE_BASE,
+            }
         }
     }
 
@@ -126,13 +161,14 @@ impl PortPlan {
         }
         let mut binds: Vec<(usize, usize, &str)> = Vec::with_capacity(2 * n);
         let mut remotes: Vec<(usize, usize, &str)> = Vec::with_capacity(2 * n);
+        let b = self.ardupilot_bases();
         for (i, &stack) in stacks.iter().enumerate() {
             let ports: [(usize, &str, bool); 4] = if stack == FlightStack::ArduPilot {
                 [
-                    (ardupilot_port(ARDUPILOT_OFFBOARD_BIND_BASE, i), "offboard bind", true),
-                    (ardupilot_port(ARDUPILOT_GCS_BIND_BASE, i), "ground-station bind", true),
-                    (ardupilot_port(ARDUPILOT_OFFBOARD_REMOTE_BASE, i), "offboard remote", false),
-                    (ardupilot_port(ARDUPILOT_GCS_REMOTE_BASE, i), "ground-station remote", false),
+                    (ardupilot_port(b.offboard_bind, i), "offboard bind", true),
+                    (ardupilot_port(b.gcs_bind, i), "ground-station bind", true),
+                    (ardupilot_port(b.offboard_remote, i), "offboard remote", false),
+                    (ardupilot_port(b.gcs_remote, i), "ground-station remote", false),
                 ]
             } else {
                 [

@@ -24,12 +24,12 @@
 
 use mavlink::dialects::common::MavCmd;
 
-use crate::control::adapter::VehicleAdapter;
 use super::{Next, Peer, Stage, StageTask};
 use crate::commander::dialect::{Dialect, ParamNeed, Want};
 use crate::commander::flight::{Commander, GAIN_PARAMS, ORIGIN_REQUEST, ORIGIN_REQUESTS, ORIGIN_RETRY_S};
 use crate::commander::session::{HoverSource, HoverThrottle, ParamWriteResult, VehicleSession, COMMAND_ATTEMPTS};
 use crate::commander::wire::ThrustScale;
+use crate::control::adapter::VehicleAdapter;
 
 /// Reads go out in rounds this far apart, s.
 pub const ROUND_S: f64 = 0.5;
