@@ -28,6 +28,9 @@ const SETTLE_WITHIN_S: f64 = 4.0;
 const CIRCLE_P95_MAX_M: f64 = 0.05;
 /// The CSV's and the .tlog's p95 on the circle agree within this.
 const P95_AGREE_M: f64 = 0.01;
+/// On PX4 and ArduPilot vehicles (softer gains for their attitude loops, ArduPilot's take-off
+/// first) settling within this of the formation phase's start.
+const SETTLE_WITHIN_S_AUTOPILOT: f64 = 6.0;
 /// Lockstep and UDP formation errors differ by at most this, RMS.
 const LOCKSTEP_RMS_MAX_M: f64 = 0.02;
 
@@ -71,6 +74,29 @@ fn largest(values: impl Iterator<Item = f64>) -> f64 {
 
 #[test]
 fn paper_udp_forms_up_holds_the_circle_and_agrees_with_lockstep() {
+    fly_and_compare(None);
+}
+
+/// The same mission on vehicles running PX4's stack (PX4's attitude and rate loops with their
+/// default gains, PX4's thrust model, MPC_THR_HOVER a tuning value of 0.5 against a true 0.4,
+/// each vehicle in its own local frame): the commander flies them as well (docs/autopilots.md).
+#[test]
+fn paper_udp_on_px4_vehicles_holds_the_circle_and_agrees_with_lockstep() {
+    fly_and_compare(Some("px4"));
+}
+
+/// The same on ArduCopter vehicles, through ArduCopter's own sequence (GUIDED, arm, NAV_TAKEOFF,
+/// then attitude targets with GUID_OPTIONS bit 3).
+#[test]
+fn paper_udp_on_ardupilot_vehicles_holds_the_circle_and_agrees_with_lockstep() {
+    fly_and_compare(Some("ardupilot"));
+}
+
+/// Fly paper-udp over UDP on `autopilot`'s vehicles (None: the mission's, quadform) and check it
+/// against its figures and lockstep. On PX4 and ArduPilot vehicles each has its own local frame,
+/// which the .tlog does not align, so the .tlog's own check is quadform's only; the formation
+/// settles a little later there (gains lowered for their attitude loops).
+fn fly_and_compare(autopilot: Option<&str>) {
     let wall = Instant::now();
     let mission_path = common::repo().join("mission/paper-udp.toml");
     let mission = Mission::load(&mission_path).unwrap_or_else(|e| panic!("{e}"));
@@ -78,7 +104,11 @@ fn paper_udp_forms_up_holds_the_circle_and_agrees_with_lockstep() {
         Trajectory::Circle { start_s, ramp_s, .. } => start_s + ramp_s,
         _ => panic!("{}: the leader should fly a circle", mission_path.display()),
     };
-    let dir: PathBuf = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("fly-paper-udp-{}", std::process::id()));
+    let tag = autopilot.unwrap_or("quadform");
+    let dir: PathBuf =
+        Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("fly-paper-udp-{tag}-{}", std::process::id()));
+    let autopilot_args: Vec<&str> = autopilot.map(|a| vec!["--autopilot", a]).unwrap_or_default();
+    let settle_within_s = if autopilot.is_some() { SETTLE_WITHIN_S_AUTOPILOT } else { SETTLE_WITHIN_S };
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("create {}: {e}", dir.display()));
     let tlog = dir.join("flight.tlog");
@@ -100,6 +130,7 @@ fn paper_udp_forms_up_holds_the_circle_and_agrees_with_lockstep() {
             .arg("--out")
             .arg(dir.join("udp"))
             .arg("-q")
+            .args(&autopilot_args)
             .args(["--offboard-bind-base", &plan.offboard_bind_base.to_string()])
             .args(["--offboard-remote-base", &plan.offboard_remote_base.to_string()])
             .args(["--gcs-bind-base", &plan.gcs_bind_base.to_string()])
@@ -135,7 +166,7 @@ fn paper_udp_forms_up_holds_the_circle_and_agrees_with_lockstep() {
     let csv_p95 = percentile(&csv_circle, 95.0);
     let csv_max = largest(csv_circle.iter().copied());
     eprintln!(
-        "trajectory.csv: {} samples; settled to {:.0} cm at {}; on the circle (t >= {circle_from_s} s, {} samples) \
+        "{tag} trajectory.csv: {} samples; settled to {:.0} cm at {}; on the circle (t >= {circle_from_s} s, {} samples) \
          p95 {:.3} cm, max {:.3} cm",
         udp.len(),
         SETTLED_M * 100.0,
@@ -145,13 +176,86 @@ fn paper_udp_forms_up_holds_the_circle_and_agrees_with_lockstep() {
         csv_max * 100.0
     );
 
-    // 3. From the .tlog alone, with pymavlink.
+    // 3. From the .tlog alone, with pymavlink (quadform's vehicles: one shared frame).
+    let tlog_figures =
+        if autopilot.is_none() { Some(tlog_check(&python, &tlog, &mission_path, &mission, expected)) } else { None };
+
+    // 4. The same mission in lockstep, sampled at the same rate from the same t = 0.
+    run(
+        "quadform simulate",
+        Command::new(bin)
+            .arg("simulate")
+            .arg(&mission_path)
+            .args(&autopilot_args)
+            .arg("--out")
+            .arg(dir.join("lockstep"))
+            .arg("-q"),
+    );
+    let lockstep = common::csv_errors(&dir.join("lockstep/trajectory.csv"), &mission);
+    // Lockstep samples at exactly k / rate; the flight's at its ticks, a little after (and now
+    // and then one is skipped). Pair each flight sample with the lockstep sample nearest in t.
+    let rate = mission.sample_rate_hz;
+    let pairs: Vec<(f64, f64, f64)> = udp
+        .iter()
+        .filter_map(|&(t, e)| {
+            let k = (t * rate).round();
+            let (tl, el) = *lockstep.get(k as usize).filter(|_| k >= 0.0)?;
+            ((tl - t).abs() < 0.5 / rate).then_some((t, e, el))
+        })
+        .collect();
+    let rms = (pairs.iter().map(|&(_, a, b)| (a - b).powi(2)).sum::<f64>() / pairs.len().max(1) as f64).sqrt();
+    let rms_after = |from: f64| {
+        let late: Vec<f64> = pairs.iter().filter(|p| p.0 >= from).map(|&(_, a, b)| (a - b).powi(2)).collect();
+        (late.iter().sum::<f64>() / late.len().max(1) as f64).sqrt()
+    };
+    eprintln!(
+        "{tag} lockstep: {} samples, {} paired with the flight's; formation error RMS difference {:.3} cm \
+         ({:.3} cm from {settle_within_s} s, {:.3} cm on the circle); lockstep settled at {}",
+        lockstep.len(),
+        pairs.len(),
+        rms * 100.0,
+        rms_after(settle_within_s) * 100.0,
+        rms_after(circle_from_s) * 100.0,
+        settling_time(&lockstep, SETTLED_M).map_or("never".to_string(), |t| format!("{t:.2} s"))
+    );
+    eprintln!("wall time: {:.1} s", wall.elapsed().as_secs_f64());
+
+    // The properties.
+    let within = |s: Option<f64>| s.is_some_and(|t| t <= settle_within_s);
+    assert!(within(csv_settle), "trajectory.csv: settled to 5 cm at {csv_settle:?} s, want within {settle_within_s} s");
+    assert!(csv_p95 <= CIRCLE_P95_MAX_M, "trajectory.csv: p95 on the circle {csv_p95} m > {CIRCLE_P95_MAX_M} m");
+    if let Some((tlog_settle, tlog_p95)) = tlog_figures {
+        assert!(within(tlog_settle), ".tlog: settled to 5 cm at {tlog_settle:?} s, want within {settle_within_s} s");
+        assert!(tlog_p95 <= CIRCLE_P95_MAX_M, ".tlog: p95 on the circle {tlog_p95} m > {CIRCLE_P95_MAX_M} m");
+        assert!(
+            (csv_p95 - tlog_p95).abs() <= P95_AGREE_M,
+            "p95 on the circle: {csv_p95} m from trajectory.csv, {tlog_p95} m from the .tlog"
+        );
+    }
+    assert!(
+        pairs.len() * 10 >= udp.len() * 9,
+        "only {} of {} flight samples pair with lockstep's",
+        pairs.len(),
+        udp.len()
+    );
+    assert!(rms <= LOCKSTEP_RMS_MAX_M, "lockstep vs UDP: {rms} m RMS of formation error > {LOCKSTEP_RMS_MAX_M} m");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The .tlog's own figures, with pymavlink: (settling time, p95 on the circle).
+fn tlog_check(
+    python: &Path,
+    tlog: &Path,
+    mission_path: &Path,
+    mission: &Mission,
+    expected: usize,
+) -> (Option<f64>, f64) {
     let measured = run(
         "tlog_formation.py",
-        Command::new(&python)
+        Command::new(python)
             .arg(common::repo().join("tests/python/tlog_formation.py"))
-            .arg(&tlog)
-            .arg(&mission_path)
+            .arg(tlog)
+            .arg(mission_path)
             .arg("--json")
             .env("PYTHONDONTWRITEBYTECODE", "1"),
     );
@@ -181,56 +285,5 @@ fn paper_udp_forms_up_holds_the_circle_and_agrees_with_lockstep() {
         mission.duration_s
     );
 
-    // 4. The same mission in lockstep, sampled at the same rate from the same t = 0.
-    run(
-        "quadform simulate",
-        Command::new(bin).arg("simulate").arg(&mission_path).arg("--out").arg(dir.join("lockstep")).arg("-q"),
-    );
-    let lockstep = common::csv_errors(&dir.join("lockstep/trajectory.csv"), &mission);
-    // Lockstep samples at exactly k / rate; the flight's at its ticks, a little after (and now
-    // and then one is skipped). Pair each flight sample with the lockstep sample nearest in t.
-    let rate = mission.sample_rate_hz;
-    let pairs: Vec<(f64, f64, f64)> = udp
-        .iter()
-        .filter_map(|&(t, e)| {
-            let k = (t * rate).round();
-            let (tl, el) = *lockstep.get(k as usize).filter(|_| k >= 0.0)?;
-            ((tl - t).abs() < 0.5 / rate).then_some((t, e, el))
-        })
-        .collect();
-    let rms = (pairs.iter().map(|&(_, a, b)| (a - b).powi(2)).sum::<f64>() / pairs.len().max(1) as f64).sqrt();
-    let rms_after = |from: f64| {
-        let late: Vec<f64> = pairs.iter().filter(|p| p.0 >= from).map(|&(_, a, b)| (a - b).powi(2)).collect();
-        (late.iter().sum::<f64>() / late.len().max(1) as f64).sqrt()
-    };
-    eprintln!(
-        "lockstep: {} samples, {} paired with the flight's; formation error RMS difference {:.3} cm \
-         ({:.3} cm from {SETTLE_WITHIN_S} s, {:.3} cm on the circle); lockstep settled at {}",
-        lockstep.len(),
-        pairs.len(),
-        rms * 100.0,
-        rms_after(SETTLE_WITHIN_S) * 100.0,
-        rms_after(circle_from_s) * 100.0,
-        settling_time(&lockstep, SETTLED_M).map_or("never".to_string(), |t| format!("{t:.2} s"))
-    );
-    eprintln!("wall time: {:.1} s", wall.elapsed().as_secs_f64());
-
-    // The properties.
-    let within = |s: Option<f64>| s.is_some_and(|t| t <= SETTLE_WITHIN_S);
-    assert!(within(csv_settle), "trajectory.csv: settled to 5 cm at {csv_settle:?} s, want within {SETTLE_WITHIN_S} s");
-    assert!(csv_p95 <= CIRCLE_P95_MAX_M, "trajectory.csv: p95 on the circle {csv_p95} m > {CIRCLE_P95_MAX_M} m");
-    assert!(within(tlog_settle), ".tlog: settled to 5 cm at {tlog_settle:?} s, want within {SETTLE_WITHIN_S} s");
-    assert!(tlog_p95 <= CIRCLE_P95_MAX_M, ".tlog: p95 on the circle {tlog_p95} m > {CIRCLE_P95_MAX_M} m");
-    assert!(
-        (csv_p95 - tlog_p95).abs() <= P95_AGREE_M,
-        "p95 on the circle: {csv_p95} m from trajectory.csv, {tlog_p95} m from the .tlog"
-    );
-    assert!(
-        pairs.len() * 10 >= udp.len() * 9,
-        "only {} of {} flight samples pair with lockstep's",
-        pairs.len(),
-        udp.len()
-    );
-    assert!(rms <= LOCKSTEP_RMS_MAX_M, "lockstep vs UDP: {rms} m RMS of formation error > {LOCKSTEP_RMS_MAX_M} m");
-    let _ = std::fs::remove_dir_all(&dir);
+    (tlog_settle, tlog_p95)
 }
