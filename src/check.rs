@@ -181,16 +181,49 @@ pub struct AutopilotReport {
     pub parameters: Vec<String>,
     /// Whether the hover throttle the vehicle reports is measured (ArduCopter) or a tuning value.
     pub hover_throttle_measured: bool,
+    /// The position gains the control core flies on this autopilot, `[k1, k2]` (the mission's,
+    /// lowered into the attitude loop's stability margin; docs/autopilots.md).
+    pub position_gains_flown: [f64; 2],
+    /// The attitude loop's time constant the commander models, s (0: quadform's own, fast).
+    pub attitude_time_constant_s: f64,
+    /// What the trajectory asks of this autopilot's inner loop that it may not deliver.
+    pub warnings: Vec<String>,
 }
+
+/// Above this `ω τ` (the trajectory's turn rate times the attitude loop's time constant) the
+/// attitude loop lags the turn by more than ~39° before the lead, and the lead (a first-order
+/// correction) leaves a visible error.
+pub const TURN_RATE_LAG_MAX: f64 = 0.8;
 
 impl AutopilotReport {
     fn new(mission: &Mission) -> Self {
         use crate::commander::dialect::{Dialect, Takeoff};
-        // TODO(merge: mission autopilot): `mission.autopilot` once `Mission` has the
-        // `[vehicles] autopilot` key (another engineer's change); until then every mission is
-        // flown as quadform's simulator's.
-        let stack = quadform_sim::FlightStack::default();
+        let stack = mission.autopilot;
         let d = Dialect::for_stack(stack);
+        let model = mission.inner_loop_model();
+        let control_dt = 1.0 / mission.control_rate_hz;
+        let flown = model.position_gains(mission.position_gains, control_dt, 0.0);
+        let mut warnings = Vec::new();
+        if flown != mission.position_gains {
+            warnings.push(format!(
+                "k1 = {}, k2 = {} are faster than {stack}'s attitude loop allows (a lag of {:.3} s): the commander flies k1 = {:.2}, k2 = {:.2}",
+                mission.position_gains.k1,
+                mission.position_gains.k2,
+                model.loop_lag_s(control_dt, 0.0),
+                flown.k1,
+                flown.k2
+            ));
+        }
+        let tau = model.residual_lag_s;
+        if tau > 0.0 {
+            let turn = max_turn_rate_radps(mission);
+            if turn * tau > TURN_RATE_LAG_MAX {
+                warnings.push(format!(
+                    "the leader's trajectory turns at up to {turn:.2} rad/s; {stack}'s attitude loop (τ = {tau:.3} s) lags that by {:.0}°, more than the commander's lead corrects: expect a formation error of centimetres to decimetres, or slow the trajectory",
+                    (turn * tau).atan().to_degrees()
+                ));
+            }
+        }
         let mut parameters: Vec<String> =
             d.parameters(mission.limits.offboard_loss_timeout_s).iter().map(|n| n.name.to_string()).collect();
         if stack == quadform_sim::FlightStack::Quadform {
@@ -207,19 +240,44 @@ impl AutopilotReport {
             .to_string(),
             parameters,
             hover_throttle_measured: d.hover_throttle_is_measured(),
+            position_gains_flown: [flown.k1, flown.k2],
+            attitude_time_constant_s: model.attitude_time_constant_s.x.max(model.residual_lag_s),
+            warnings,
         }
     }
 
     fn text(&self) -> String {
-        format!(
-            "  autopilot   {} (flown in the {} dialect: {}, take-off {}, parameters {})\n",
+        let mut out = format!(
+            "  autopilot   {} (flown in the {} dialect: {}, take-off {}, parameters {}; position gains {:.2}, {:.2})\n",
             self.stack,
             self.dialect,
             self.offboard_mode,
             self.takeoff,
-            self.parameters.join(", ")
-        )
+            self.parameters.join(", "),
+            self.position_gains_flown[0],
+            self.position_gains_flown[1]
+        );
+        for w in &self.warnings {
+            out.push_str(&format!("  warning     {w}\n"));
+        }
+        out
     }
+}
+
+/// The fastest turn of the leader's trajectory, rad/s: the largest `‖jerk‖ / ‖accel‖` over its
+/// first `duration_s`, sampled at the control rate (a circle at ω: ω), where the acceleration is
+/// at least half its largest and 0.5 m/s² (a spin-up's first instants, all jerk and no
+/// acceleration, say nothing of a turn).
+fn max_turn_rate_radps(mission: &Mission) -> f64 {
+    let n = (mission.duration_s * mission.control_rate_hz).ceil().max(1.0) as usize;
+    let samples: Vec<_> = (0..=n).map(|k| mission.trajectory.sample(k as f64 / mission.control_rate_hz)).collect();
+    let peak = samples.iter().map(|s| s.accel_mps2.norm()).fold(0.0, f64::max);
+    samples
+        .iter()
+        .filter(|s| s.accel_mps2.norm() >= (0.5 * peak).max(0.5))
+        .map(|s| s.jerk_mps3.norm() / s.accel_mps2.norm())
+        .filter(|r| r.is_finite())
+        .fold(0.0, f64::max)
 }
 
 /// What the mission alone says.

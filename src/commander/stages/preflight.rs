@@ -112,10 +112,9 @@ fn health<P: Peer>(c: &Commander<P>) -> Option<String> {
 }
 
 /// The one autopilot the vehicles of ours run, by their heartbeats (PX4 when none says one the
-/// commander knows); an error naming who runs what when they differ.
-// TODO(merge: mission autopilot): once `Mission` has `autopilot: FlightStack` (another
-// engineer's change), refuse here a vehicle whose recognised dialect is not the mission's
-// (quadform and px4 → Dialect::Px4, ardupilot → Dialect::ArduPilot).
+/// commander knows); an error naming who runs what when they differ, or when they run another
+/// dialect than the mission's `[vehicles] autopilot` says (its model of their attitude loop and
+/// their take-off would be wrong).
 fn one_dialect<P: Peer>(c: &Commander<P>) -> Result<Dialect, String> {
     let mut found: Vec<(Dialect, Vec<String>)> = Vec::new();
     for s in c.slots.iter().filter(|s| s.ours) {
@@ -128,7 +127,21 @@ fn one_dialect<P: Peer>(c: &Commander<P>) -> Result<Dialect, String> {
     }
     match found.as_slice() {
         [] => Ok(Dialect::default()),
-        [(d, _)] => Ok(*d),
+        [(d, ids)] => {
+            let expected = Dialect::for_stack(c.mission.autopilot);
+            if *d != expected {
+                return Err(format!(
+                    "vehicle(s) {} run {}, but the mission assumes {} ([vehicles] autopilot = \"{}\"); set autopilot = \"{}\" in the mission or fly with --autopilot {}",
+                    ids.join(", "),
+                    d.name(),
+                    expected.name(),
+                    c.mission.autopilot,
+                    if *d == Dialect::ArduPilot { "ardupilot" } else { "px4" },
+                    if *d == Dialect::ArduPilot { "ardupilot" } else { "px4" }
+                ));
+            }
+            Ok(*d)
+        }
         _ => {
             let who: Vec<String> =
                 found.iter().map(|(d, ids)| format!("vehicle(s) {} run {}", ids.join(", "), d.name())).collect();
