@@ -214,6 +214,7 @@ impl AutopilotReport {
                 flown.k2
             ));
         }
+        warnings.extend(mission.stack_problem());
         let tau = model.residual_lag_s;
         if tau > 0.0 {
             let turn = max_turn_rate_radps(mission);

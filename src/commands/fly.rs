@@ -20,6 +20,9 @@ pub fn run(args: &FlyArgs) -> Result<(), Failure> {
     if let Some(stack) = args.autopilot {
         mission.autopilot = stack;
     }
+    if let Some(problem) = mission.stack_problem() {
+        return Err(Failure::input(format!("{}: {problem}", args.mission.display())));
+    }
     if mission.control_rate_hz > MAX_RATE_HZ {
         return Err(Failure::input(format!(
             "{}: control_rate_hz = {} is more than quadform fly streams (at most {MAX_RATE_HZ} Hz of setpoints per vehicle); \

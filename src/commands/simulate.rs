@@ -24,6 +24,9 @@ pub fn run(args: &SimulateArgs) -> Result<(), Failure> {
     if let Some(stack) = args.autopilot {
         mission.autopilot = stack;
     }
+    if let Some(problem) = mission.stack_problem() {
+        return Err(Failure::input(format!("{}: {problem}", args.mission.display())));
+    }
     if mission.trajectory.is_external() {
         // Nobody flies an external leader in lockstep: it holds where it starts.
         eprintln!(

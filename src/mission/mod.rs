@@ -156,6 +156,15 @@ impl Mission {
         (1.0 / (self.control_rate_hz * self.physics_dt_s)).round() as usize
     }
 
+    /// Why this mission cannot be flown on its autopilot as it stands, if it cannot: body-rate
+    /// setpoints on ArduCopter are not supported (the commander's attitude loop over
+    /// ArduCopter's rate input diverged in lockstep; docs/autopilots.md).
+    pub fn stack_problem(&self) -> Option<String> {
+        (self.autopilot == quadform_sim::FlightStack::ArduPilot && self.setpoint_mode == SetpointMode::BodyRate).then(|| {
+            "setpoint = \"body_rate\" is not supported on ardupilot vehicles (the commander's attitude loop over ArduCopter's rate input diverged in lockstep); use setpoint = \"attitude\", see docs/autopilots.md".to_string()
+        })
+    }
+
     /// The commander's model of this mission's autopilot's attitude loop (its default
     /// parameters; `fly` reads the vehicles' own).
     pub fn inner_loop_model(&self) -> crate::control::InnerLoopModel {
