@@ -9,11 +9,18 @@
 //! stacks, in [`super`]; GUIDED's attitude-target rules are there too, driven by
 //! `GUID_TIMEOUT` and `GUID_OPTIONS` from here.
 //!
+//! The ATC_/MOT_/INS_/WPNAV_/PSC_ rows and `GUID_OPTIONS` fill the inner loop's gains
+//! ([`gains_from_values`]; the one struct is [`crate::stack::ArduPilotGains`]), which the
+//! autopilot hands to the vehicle's inner loop whenever a PARAM_SET changes one.
+//!
 //! Parameters travel as their value cast to float (ArduPilot's `AP_Param::cast_to_float`,
 //! libraries/GCS_MAVLink/GCS_Param.cpp), with each row's own type (`AP_Int8` → INT8, …).
 
+use nalgebra::Vector3;
+
 use super::modes::{mode_flag, FlightMode};
 use super::table::{bound, plain, scaled, Bind, Default, ParamKind::*, ParamSpec};
+use crate::stack::ArduPilotGains;
 
 /// ArduCopter's mode numbers (ArduCopter/mode.h, `enum class Number`).
 pub mod number {
@@ -133,9 +140,6 @@ pub const fn allows_arming(mode: FlightMode) -> bool {
     !matches!(mode, FlightMode::Return | FlightMode::Land | FlightMode::Brake)
 }
 
-/// `GUID_OPTIONS` bit 3: SET_ATTITUDE_TARGET's thrust is thrust, not a climb rate.
-pub const GUID_OPTION_SET_ATTITUDE_TARGET_THRUST: u32 = 1 << 3;
-
 /// What `FS_GCS_ENABLE` does when the ground station's heartbeat stops (ArduCopter/events.cpp,
 /// `failsafe_gcs_on_event`; SmartRTL, which this vehicle does not fly, falls back as
 /// ArduCopter falls back without a SmartRTL path).
@@ -203,8 +207,12 @@ pub const TABLE: &[ParamSpec] = &[
     scaled("RTL_LOIT_TIME", Int32, 5000.0, 0.0, 60000.0, Bind::ReturnLoiter, 0.001, "ms"),
     scaled("LAND_SPEED", Int16, 50.0, 30.0, 200.0, Bind::LandSpeed, 0.01, "cm/s"),
     plain("ANGLE_MAX", Int16, 3000.0, 1000.0, 8000.0, "cdeg"),
-    // libraries/AC_WPNav/AC_WPNav.cpp (GUIDED's takeoff climbs at WPNAV_SPEED_UP)
+    // libraries/AC_WPNav/AC_WPNav.cpp (GUIDED's takeoff climbs at WPNAV_SPEED_UP; both are the
+    // climb and descent rates of an attitude target's thrust read as a climb rate)
     scaled("WPNAV_SPEED_UP", Real32, 250.0, 10.0, 1000.0, Bind::TakeoffSpeed, 0.01, "cm/s"),
+    plain("WPNAV_SPEED_DN", Real32, 150.0, 10.0, 500.0, "cm/s"),
+    // libraries/AC_AttitudeControl/AC_PosControl.cpp (the climb-rate loop)
+    plain("PSC_VELZ_P", Real32, 5.0, 1.0, 8.0, ""),
     // libraries/AP_Motors/AP_MotorsMulticopter.cpp (MOT_THST_HOVER learned: MOT_HOVER_LEARN 2)
     ParamSpec {
         name: "MOT_THST_HOVER",
@@ -253,83 +261,64 @@ pub const TABLE: &[ParamSpec] = &[
     plain("ATC_THR_MIX_MIN", Real32, 0.1, 0.1, 0.25, ""),
     plain("ATC_THR_MIX_MAX", Real32, 0.5, 0.5, 0.9, ""),
     plain("ATC_THR_MIX_MAN", Real32, 0.1, 0.1, 0.9, ""),
+    // libraries/AC_PID/AC_PID.cpp (defaults: AC_AttitudeControl_Multi.h)
+    plain("ATC_RAT_RLL_FLTT", Real32, 20.0, 0.0, 100.0, "Hz"),
+    plain("ATC_RAT_RLL_FLTE", Real32, 0.0, 0.0, 100.0, "Hz"),
+    plain("ATC_RAT_RLL_FLTD", Real32, 20.0, 0.0, 100.0, "Hz"),
+    plain("ATC_RAT_PIT_FLTT", Real32, 20.0, 0.0, 100.0, "Hz"),
+    plain("ATC_RAT_PIT_FLTE", Real32, 0.0, 0.0, 100.0, "Hz"),
+    plain("ATC_RAT_PIT_FLTD", Real32, 20.0, 0.0, 100.0, "Hz"),
+    plain("ATC_RAT_YAW_FLTT", Real32, 20.0, 0.0, 100.0, "Hz"),
+    plain("ATC_RAT_YAW_FLTE", Real32, 2.5, 0.0, 100.0, "Hz"),
+    plain("ATC_RAT_YAW_FLTD", Real32, 0.0, 0.0, 100.0, "Hz"),
+    // libraries/AP_InertialSensor/AP_InertialSensor.cpp
+    plain("INS_GYRO_FILTER", Int16, 20.0, 0.0, 256.0, "Hz"),
+    // libraries/AP_Scheduler/AP_Scheduler.cpp (reboot required: the loop keeps its boot rate)
+    plain("SCHED_LOOP_RATE", Int16, 400.0, 50.0, 400.0, "Hz"),
 ];
 
-/// ArduCopter's attitude controller and motor parameters, as they are now (PARAM_SET takes
-/// effect at once: read them again when [`super::Params::revision`] changes). Units as the
-/// parameters': angle P 1/s, rate PIDs on rad/s in and normalised out, accelerations cdeg/s².
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct ArduPilotGains {
-    /// `ATC_ANG_RLL_P`, `ATC_ANG_PIT_P`, `ATC_ANG_YAW_P`.
-    pub angle_p: [f64; 3],
-    /// `ATC_RAT_{RLL,PIT,YAW}_P`.
-    pub rate_p: [f64; 3],
-    /// `ATC_RAT_*_I`.
-    pub rate_i: [f64; 3],
-    /// `ATC_RAT_*_D`.
-    pub rate_d: [f64; 3],
-    /// `ATC_RAT_*_IMAX`.
-    pub rate_imax: [f64; 3],
-    /// `ATC_RAT_*_FF`.
-    pub rate_ff: [f64; 3],
-    /// `ATC_ACCEL_{R,P,Y}_MAX`, cdeg/s².
-    pub accel_max_cdegps2: [f64; 3],
-    /// `ATC_RATE_{R,P,Y}_MAX`, deg/s (0: no limit).
-    pub rate_max_degps: [f64; 3],
-    /// `ATC_RATE_FF_ENAB`.
-    pub rate_ff_enabled: bool,
-    /// `ATC_INPUT_TC`, s.
-    pub input_tc_s: f64,
-    /// `ATC_ANGLE_BOOST`.
-    pub angle_boost: bool,
-    /// `ATC_THR_MIX_MIN`, `ATC_THR_MIX_MAX`, `ATC_THR_MIX_MAN`.
-    pub thr_mix: [f64; 3],
-    /// `MOT_THST_HOVER`.
-    pub thrust_hover: f64,
-    /// `MOT_THST_EXPO`.
-    pub thrust_expo: f64,
-    /// `MOT_SPIN_ARM`, `MOT_SPIN_MIN`, `MOT_SPIN_MAX`.
-    pub spin: [f64; 3],
-    /// `ANGLE_MAX`, cdeg.
-    pub angle_max_cdeg: f64,
-    /// `GUID_OPTIONS` bit 3: SET_ATTITUDE_TARGET's thrust is thrust, not a climb rate.
-    pub attitude_target_thrust: bool,
-}
-
-impl ArduPilotGains {
-    /// Read from `values` (a row per [`TABLE`] entry).
-    pub fn from_values(values: &[f64]) -> Self {
-        let v = |name: &str, d: f64| super::table::value_of(TABLE, values, name, d);
-        let axes = |s: &str, d: [f64; 3]| {
-            [
-                v(&format!("ATC_RAT_RLL_{s}"), d[0]),
-                v(&format!("ATC_RAT_PIT_{s}"), d[1]),
-                v(&format!("ATC_RAT_YAW_{s}"), d[2]),
-            ]
-        };
-        Self {
-            angle_p: [v("ATC_ANG_RLL_P", 4.5), v("ATC_ANG_PIT_P", 4.5), v("ATC_ANG_YAW_P", 4.5)],
-            rate_p: axes("P", [0.135, 0.135, 0.18]),
-            rate_i: axes("I", [0.135, 0.135, 0.018]),
-            rate_d: axes("D", [0.0036, 0.0036, 0.0]),
-            rate_imax: axes("IMAX", [0.5; 3]),
-            rate_ff: axes("FF", [0.0; 3]),
-            accel_max_cdegps2: [
-                v("ATC_ACCEL_R_MAX", 110000.0),
-                v("ATC_ACCEL_P_MAX", 110000.0),
-                v("ATC_ACCEL_Y_MAX", 27000.0),
-            ],
-            rate_max_degps: [v("ATC_RATE_R_MAX", 0.0), v("ATC_RATE_P_MAX", 0.0), v("ATC_RATE_Y_MAX", 0.0)],
-            rate_ff_enabled: v("ATC_RATE_FF_ENAB", 1.0) != 0.0,
-            input_tc_s: v("ATC_INPUT_TC", 0.15),
-            angle_boost: v("ATC_ANGLE_BOOST", 1.0) != 0.0,
-            thr_mix: [v("ATC_THR_MIX_MIN", 0.1), v("ATC_THR_MIX_MAX", 0.5), v("ATC_THR_MIX_MAN", 0.1)],
-            thrust_hover: v("MOT_THST_HOVER", 0.35),
-            thrust_expo: v("MOT_THST_EXPO", 0.65),
-            spin: [v("MOT_SPIN_ARM", 0.1), v("MOT_SPIN_MIN", 0.15), v("MOT_SPIN_MAX", 0.95)],
-            angle_max_cdeg: v("ANGLE_MAX", 3000.0),
-            attitude_target_thrust: (v("GUID_OPTIONS", 0.0) as u32) & GUID_OPTION_SET_ATTITUDE_TARGET_THRUST != 0,
-        }
+/// The ArduCopter inner loop's gains as `values` (a row per [`TABLE`] entry, in its wire unit)
+/// say: every field of [`ArduPilotGains`] is a row of the table (a row that is missing keeps
+/// the default); cm/s rows become m/s. The rows are validated on every set, so every value is
+/// finite and in ArduPilot's range.
+pub fn gains_from_values(values: &[f64]) -> ArduPilotGains {
+    let d: ArduPilotGains = std::default::Default::default();
+    let v = |name: &str, d: f64| super::table::value_of(TABLE, values, name, d);
+    let rat = |s: &str, d: Vector3<f64>| {
+        Vector3::new(
+            v(&format!("ATC_RAT_RLL_{s}"), d.x),
+            v(&format!("ATC_RAT_PIT_{s}"), d.y),
+            v(&format!("ATC_RAT_YAW_{s}"), d.z),
+        )
+    };
+    let axes = |n: [&str; 3], d: Vector3<f64>| Vector3::new(v(n[0], d.x), v(n[1], d.y), v(n[2], d.z));
+    let guid_options = v("GUID_OPTIONS", f64::from(d.guid_options));
+    ArduPilotGains {
+        atc_ang_p: axes(["ATC_ANG_RLL_P", "ATC_ANG_PIT_P", "ATC_ANG_YAW_P"], d.atc_ang_p),
+        atc_accel_max_cdss: axes(["ATC_ACCEL_R_MAX", "ATC_ACCEL_P_MAX", "ATC_ACCEL_Y_MAX"], d.atc_accel_max_cdss),
+        atc_rate_max_dps: axes(["ATC_RATE_R_MAX", "ATC_RATE_P_MAX", "ATC_RATE_Y_MAX"], d.atc_rate_max_dps),
+        atc_rate_ff_enab: v("ATC_RATE_FF_ENAB", f64::from(u8::from(d.atc_rate_ff_enab))) != 0.0,
+        atc_input_tc_s: v("ATC_INPUT_TC", d.atc_input_tc_s),
+        atc_angle_boost: v("ATC_ANGLE_BOOST", f64::from(u8::from(d.atc_angle_boost))) != 0.0,
+        atc_rat_p: rat("P", d.atc_rat_p),
+        atc_rat_i: rat("I", d.atc_rat_i),
+        atc_rat_d: rat("D", d.atc_rat_d),
+        atc_rat_ff: rat("FF", d.atc_rat_ff),
+        atc_rat_imax: rat("IMAX", d.atc_rat_imax),
+        atc_rat_fltt_hz: rat("FLTT", d.atc_rat_fltt_hz),
+        atc_rat_flte_hz: rat("FLTE", d.atc_rat_flte_hz),
+        atc_rat_fltd_hz: rat("FLTD", d.atc_rat_fltd_hz),
+        ins_gyro_filter_hz: v("INS_GYRO_FILTER", d.ins_gyro_filter_hz),
+        sched_loop_rate_hz: v("SCHED_LOOP_RATE", d.sched_loop_rate_hz),
+        mot_thst_expo: v("MOT_THST_EXPO", d.mot_thst_expo),
+        mot_spin_min: v("MOT_SPIN_MIN", d.mot_spin_min),
+        mot_spin_max: v("MOT_SPIN_MAX", d.mot_spin_max),
+        mot_thst_hover: v("MOT_THST_HOVER", d.mot_thst_hover),
+        // An Int32 row in [0, 65535]: the cast is exact.
+        guid_options: if guid_options.is_finite() { guid_options.clamp(0.0, f64::from(u32::MAX)) as u32 } else { 0 },
+        wpnav_speed_up_mps: v("WPNAV_SPEED_UP", d.wpnav_speed_up_mps * 100.0) * 0.01,
+        wpnav_speed_dn_mps: v("WPNAV_SPEED_DN", d.wpnav_speed_dn_mps * 100.0) * 0.01,
+        psc_velz_p: v("PSC_VELZ_P", d.psc_velz_p),
     }
 }
 
@@ -368,6 +357,46 @@ mod tests {
         assert_eq!(base_mode_flags(FlightMode::Guided, false), 0x51);
         assert_eq!(base_mode_flags(FlightMode::Guided, true), 0x59);
         assert!(!allows_arming(FlightMode::Land) && allows_arming(FlightMode::Guided));
+    }
+
+    #[test]
+    fn the_tables_defaults_are_the_inner_loops() {
+        let defaults: Vec<f64> = TABLE
+            .iter()
+            .map(|s| match s.default {
+                Default::Value(v) => v,
+                Default::HoverThrottle(v) => v,
+            })
+            .collect();
+        assert_eq!(gains_from_values(&defaults), <ArduPilotGains as std::default::Default>::default());
+        // Every field has its row: change the row and the gains change.
+        let not_gains = ["SYSID_THISMAV", "MOT_HOVER_LEARN", "MOT_SPIN_ARM", "ANGLE_MAX", "ATC_THR_MIX_MIN"];
+        let not_gains = [&not_gains[..], &["ATC_THR_MIX_MAX", "ATC_THR_MIX_MAN"]].concat();
+        let gains_rows = ["MOT_THST_HOVER", "GUID_OPTIONS", "WPNAV_SPEED_UP"];
+        for (i, row) in TABLE.iter().enumerate() {
+            if not_gains.contains(&row.name) || (row.bind != Bind::None && !gains_rows.contains(&row.name)) {
+                continue;
+            }
+            let mut values = defaults.clone();
+            values[i] = if row.name == "GUID_OPTIONS" {
+                8.0
+            } else if values[i] < row.max {
+                row.max
+            } else {
+                row.min
+            };
+            assert_ne!(
+                gains_from_values(&values),
+                <ArduPilotGains as std::default::Default>::default(),
+                "{} reaches no gain",
+                row.name
+            );
+        }
+        let mut values = defaults;
+        if let Some(i) = super::super::table::index_in(TABLE, "GUID_OPTIONS") {
+            values[i] = 8.0;
+        }
+        assert!(gains_from_values(&values).thrust_is_thrust());
     }
 
     #[test]

@@ -94,14 +94,14 @@ pub use offboard::{AttitudeTarget, SetpointError};
 pub use params::{OffboardLossAction, ParamError, ParamValue, Params, PARAM_COUNT};
 pub use position_hold::{PositionController, PositionTarget};
 
-pub use ardupilot::{ArduPilotGains, GcsFailsafe};
-pub use px4::{OffboardFallback, Px4Gains};
+pub use ardupilot::GcsFailsafe;
+pub use px4::OffboardFallback;
 
 use crate::attitude::AttitudeGains;
 use crate::frame::STANDARD_GRAVITY_MPS2;
 use crate::profile::{Airframe, Profile};
 use crate::setpoint::AttitudeSetpoint;
-use crate::stack::{FlightStack, InnerCommand, TargetEffect};
+use crate::stack::{ArduPilotGains, FlightStack, InnerCommand, InnerLoop, Px4Gains, TargetEffect};
 use crate::vehicle::Vehicle;
 
 /// The longest STATUSTEXT this autopilot emits, in bytes (MAVLink 1 `text` is `char[50]`).
@@ -225,6 +225,9 @@ pub struct Autopilot {
     landed_since_s: Option<f64>,
     /// Attitude gains changed: give them to the vehicle at the next update.
     gains_dirty: bool,
+    /// The parameter revision whose stack gains the vehicle's inner loop flies (`None`: not
+    /// handed over yet; the first update does).
+    stack_gains_revision: Option<u64>,
     texts: VecDeque<(Severity, String)>,
     /// An injected preflight-check failure: why arming is denied, until cleared.
     preflight_failure: Option<String>,
@@ -285,6 +288,7 @@ impl Autopilot {
             has_flown: false,
             landed_since_s: None,
             gains_dirty: true,
+            stack_gains_revision: None,
             texts: VecDeque::new(),
             preflight_failure: None,
             home_m: None,
@@ -616,6 +620,10 @@ impl Autopilot {
             vehicle.law.gains = self.params.attitude_gains;
             self.gains_dirty = false;
         }
+        if self.stack_gains_revision != Some(self.params.revision()) {
+            self.apply_stack_gains(vehicle);
+            self.stack_gains_revision = Some(self.params.revision());
+        }
         if self.armed {
             if !vehicle.on_ground {
                 self.has_flown = true;
@@ -674,14 +682,36 @@ impl Autopilot {
         self.params.value(i).map(|(_, v)| (i, v))
     }
 
-    /// PX4's attitude and rate gains as the parameters say now (`px4` stack only).
+    /// The PX4 inner loop's gains as the parameters say now (`px4` stack only); the vehicle
+    /// flies them from the next [`Autopilot::update`] on.
     pub fn px4_gains(&self) -> Option<Px4Gains> {
         self.params.px4_gains()
     }
 
-    /// ArduCopter's attitude controller and motor parameters now (`ardupilot` stack only).
+    /// The ArduCopter inner loop's gains as the parameters say now (`ardupilot` stack only);
+    /// the vehicle flies them from the next [`Autopilot::update`] on.
     pub fn ardupilot_gains(&self) -> Option<ArduPilotGains> {
         self.params.ardupilot_gains()
+    }
+
+    /// Hand the parameters' gains to the vehicle's PX4 or ArduPilot inner loop (a PARAM_SET
+    /// takes effect at once, as on PX4 and ArduPilot; the loop keeps its integrators and filter
+    /// state). The loop rate (`IMU_GYRO_RATEMAX`, `SCHED_LOOP_RATE`) needs a reboot on both:
+    /// the loop keeps the rate it was built with. A vehicle of another stack is left alone.
+    fn apply_stack_gains(&self, vehicle: &mut Vehicle) {
+        match &mut vehicle.inner {
+            InnerLoop::Px4(l) => {
+                if let Some(g) = self.params.px4_gains() {
+                    l.set_gains(Px4Gains { imu_gyro_ratemax_hz: l.gains.imu_gyro_ratemax_hz, ..g });
+                }
+            }
+            InnerLoop::ArduPilot(l) => {
+                if let Some(g) = self.params.ardupilot_gains() {
+                    l.set_gains(ArduPilotGains { sched_loop_rate_hz: l.gains.sched_loop_rate_hz, ..g });
+                }
+            }
+            InnerLoop::Quadform => {}
+        }
     }
 
     /// `ardupilot`: report `system_id` as `SYSID_THISMAV` (the node calls it at boot).
@@ -693,7 +723,9 @@ impl Autopilot {
     /// value: decode PX4's byte-wise wire encoding first, see
     /// [`ParamValue::from_bytewise_f32`]). Returns the index and the new value for the
     /// PARAM_VALUE answer. Setting `QF_ATT_K3`/`QF_ATT_K4` retunes the vehicle's attitude law
-    /// at the next [`Autopilot::update`].
+    /// at the next [`Autopilot::update`]; on `px4` and `ardupilot` any gain of the inner loop
+    /// (`MC_*`, `IMU_*`, `THR_MDL_FAC`; `ATC_*`, `MOT_*`, `INS_GYRO_FILTER`, `GUID_OPTIONS`, …)
+    /// does the same ([`Params::px4_gains`], [`Params::ardupilot_gains`]).
     pub fn param_set(&mut self, name: &str, value: f32) -> Result<(usize, ParamValue), ParamError> {
         let i = self.params.find(name).ok_or(ParamError::Unknown)?;
         self.params.assign(i, value)?;

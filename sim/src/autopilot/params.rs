@@ -34,12 +34,12 @@
 
 use std::fmt;
 
-use super::ardupilot::{self, ArduPilotGains, GcsFailsafe};
-use super::px4::{self, OffboardFallback, Px4Gains};
+use super::ardupilot::{self, GcsFailsafe};
+use super::px4::{self, OffboardFallback};
 use super::table::{self, Bind, ParamKind, ParamSpec};
 use crate::attitude::AttitudeGains;
 use crate::profile::{Airframe, Profile};
-use crate::stack::FlightStack;
+use crate::stack::{ArduPilotGains, FlightStack, Px4Gains};
 use crate::vehicle::ATTITUDE_LAW_RATE_HZ;
 
 /// The longest parameter name MAVLink carries (`param_id` is `char[16]`).
@@ -288,18 +288,20 @@ impl Params {
         p.stack = stack;
         let learned = p.hover_throttle;
         let limited = p.thrust_to_weight > 0.0;
+        // What ArduCopter learns: the collective that holds this vehicle's weight on its stack
+        // (weight / maximum thrust; on a profile without a thrust limit the stack's thrust
+        // scale, 2 × weight, makes it 0.5).
+        let true_hover = crate::stack::hover_throttle(stack, airframe, profile).filter(|h| h.is_finite());
         let rows = stack_table(stack);
         p.values = rows
             .iter()
             .map(|r| match r.default {
                 table::Default::Value(v) => v,
-                table::Default::HoverThrottle(d) => {
-                    if limited {
-                        learned.clamp(r.min, r.max)
-                    } else {
-                        d
-                    }
-                }
+                table::Default::HoverThrottle(d) => match true_hover {
+                    Some(h) => h.clamp(r.min, r.max),
+                    None if limited => learned.clamp(r.min, r.max),
+                    None => d,
+                },
             })
             .collect();
         for i in 0..rows.len() {
@@ -390,14 +392,17 @@ impl Params {
         Ok(())
     }
 
-    /// PX4's attitude and rate gains (`None` unless this is the `px4` stack).
+    /// The PX4 inner loop's gains as the parameters say now (`None` unless this is the `px4`
+    /// stack): every field from its row ([`px4::gains_from_values`]). The autopilot hands them
+    /// to the vehicle's inner loop whenever [`Params::revision`] changes.
     pub fn px4_gains(&self) -> Option<Px4Gains> {
-        (self.stack == FlightStack::Px4).then(|| Px4Gains::from_values(&self.values))
+        (self.stack == FlightStack::Px4).then(|| px4::gains_from_values(&self.values))
     }
 
-    /// ArduCopter's attitude controller and motor parameters (`None` unless `ardupilot`).
+    /// The ArduCopter inner loop's gains as the parameters say now (`None` unless `ardupilot`):
+    /// every field from its row ([`ardupilot::gains_from_values`]), `GUID_OPTIONS` included.
     pub fn ardupilot_gains(&self) -> Option<ArduPilotGains> {
-        (self.stack == FlightStack::ArduPilot).then(|| ArduPilotGains::from_values(&self.values))
+        (self.stack == FlightStack::ArduPilot).then(|| ardupilot::gains_from_values(&self.values))
     }
 
     /// `ardupilot`: make `SYSID_THISMAV` say `system_id` (the node's, fixed at boot).

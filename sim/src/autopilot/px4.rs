@@ -3,7 +3,8 @@
 //! Everything here is PX4's (v1.14–1.16 sources; each row names its file): the parameter table
 //! with PX4's names, types and defaults; the offboard-loss fallback `COM_OBL_RC_ACT`; which
 //! DO_SET_MODE numbers a `px4` vehicle accepts (those of the `quadform` stack plus AUTO.RTL);
-//! and the gains the PX4 inner loop reads ([`Px4Gains`], through `Params::px4_gains`). The
+//! and how those rows fill the PX4 inner loop's gains ([`gains_from_values`], the one struct
+//! being [`crate::stack::Px4Gains`], read by `Params::px4_gains`). The
 //! HEARTBEAT encoding is PX4's for both the `quadform` and the `px4` stacks and stays in
 //! [`super::modes`]. The mode logic itself (hold, takeoff, land, return, failsafe delays) is
 //! shared, in [`super`].
@@ -15,8 +16,11 @@
 //! tools, QGroundControl and MAVSDK expect from `MAV_AUTOPILOT_PX4`; the `quadform` stack's
 //! C cast is why MAVProxy showed `COM_OBL_ACT` as 1065353216 (the bits of 1.0).
 
+use nalgebra::Vector3;
+
 use super::modes::{mode_flag, px4 as n, FlightMode};
 use super::table::{bound, plain, Bind, ParamKind::*, ParamSpec};
+use crate::stack::Px4Gains;
 
 /// What PX4 does when the offboard stream is lost (`COM_OBL_RC_ACT`,
 /// src/modules/commander/commander_params.yaml; default 0 = Position).
@@ -115,53 +119,46 @@ pub const TABLE: &[ParamSpec] = &[
     plain("MC_YAWRATE_D", Real32, 0.0, 0.0, 0.01, ""),
     plain("MC_YAWRATE_K", Real32, 1.0, 0.0, 5.0, ""),
     plain("MC_YR_INT_LIM", Real32, 0.3, 0.0, 1.0, ""),
+    // mc_rate_control_params.c (the feed-forwards have no upper bound in PX4; 10 here)
+    plain("MC_ROLLRATE_FF", Real32, 0.0, 0.0, 10.0, ""),
+    plain("MC_PITCHRATE_FF", Real32, 0.0, 0.0, 10.0, ""),
+    plain("MC_YAWRATE_FF", Real32, 0.0, 0.0, 10.0, ""),
+    plain("MC_YAW_TQ_CUTOFF", Real32, 2.0, 0.0, 10.0, "Hz"),
+    // src/modules/sensors/vehicle_angular_velocity/imu_gyro_parameters.{c,yaml}
+    // (IMU_GYRO_RATEMAX needs a reboot: the loop keeps the rate it booted with)
+    plain("IMU_GYRO_CUTOFF", Real32, 40.0, 0.0, 1000.0, "Hz"),
+    plain("IMU_DGYRO_CUTOFF", Real32, 30.0, 0.0, 1000.0, "Hz"),
+    plain("IMU_GYRO_RATEMAX", Int32, 400.0, 100.0, 2000.0, "Hz"),
     // src/lib/mixer_module/params.c (THR_MDL_FAC)
     plain("THR_MDL_FAC", Real32, 0.0, 0.0, 1.0, ""),
 ];
 
-/// PX4's attitude and rate controller gains, as the parameters say now (PARAM_SET takes effect
-/// at once: read them again when [`super::Params::revision`] changes).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Px4Gains {
-    /// `MC_ROLL_P`, `MC_PITCH_P`, `MC_YAW_P`, 1/s.
-    pub attitude_p: [f64; 3],
-    /// `MC_YAW_WEIGHT`.
-    pub yaw_weight: f64,
-    /// `MC_ROLLRATE_P`, `MC_PITCHRATE_P`, `MC_YAWRATE_P`.
-    pub rate_p: [f64; 3],
-    /// `MC_*RATE_I`.
-    pub rate_i: [f64; 3],
-    /// `MC_*RATE_D`.
-    pub rate_d: [f64; 3],
-    /// `MC_*RATE_K`.
-    pub rate_k: [f64; 3],
-    /// `MC_RR_INT_LIM`, `MC_PR_INT_LIM`, `MC_YR_INT_LIM`.
-    pub rate_int_lim: [f64; 3],
-    /// `MC_ROLLRATE_MAX`, `MC_PITCHRATE_MAX`, `MC_YAWRATE_MAX`, deg/s.
-    pub rate_max_degps: [f64; 3],
-    /// `THR_MDL_FAC`.
-    pub thrust_model_factor: f64,
-    /// `MPC_THR_HOVER`.
-    pub hover_thrust: f64,
-}
-
-impl Px4Gains {
-    /// Read from `values` (a row per [`TABLE`] entry).
-    pub fn from_values(values: &[f64]) -> Self {
-        let v = |name: &str, d: f64| super::table::value_of(TABLE, values, name, d);
-        let axes = |names: [&str; 3], d: [f64; 3]| [v(names[0], d[0]), v(names[1], d[1]), v(names[2], d[2])];
-        Self {
-            attitude_p: axes(["MC_ROLL_P", "MC_PITCH_P", "MC_YAW_P"], [6.5, 6.5, 2.8]),
-            yaw_weight: v("MC_YAW_WEIGHT", 0.4),
-            rate_p: axes(["MC_ROLLRATE_P", "MC_PITCHRATE_P", "MC_YAWRATE_P"], [0.15, 0.15, 0.2]),
-            rate_i: axes(["MC_ROLLRATE_I", "MC_PITCHRATE_I", "MC_YAWRATE_I"], [0.2, 0.2, 0.1]),
-            rate_d: axes(["MC_ROLLRATE_D", "MC_PITCHRATE_D", "MC_YAWRATE_D"], [0.003, 0.003, 0.0]),
-            rate_k: axes(["MC_ROLLRATE_K", "MC_PITCHRATE_K", "MC_YAWRATE_K"], [1.0; 3]),
-            rate_int_lim: axes(["MC_RR_INT_LIM", "MC_PR_INT_LIM", "MC_YR_INT_LIM"], [0.3; 3]),
-            rate_max_degps: axes(["MC_ROLLRATE_MAX", "MC_PITCHRATE_MAX", "MC_YAWRATE_MAX"], [220.0, 220.0, 200.0]),
-            thrust_model_factor: v("THR_MDL_FAC", 0.0),
-            hover_thrust: v("MPC_THR_HOVER", 0.5),
-        }
+/// The PX4 inner loop's gains as `values` (a row per [`TABLE`] entry, in its wire unit) say:
+/// every field of [`Px4Gains`] is a row of the table (a row that is missing keeps the default).
+/// The rows are validated on every set, so every value is finite and in PX4's range.
+pub fn gains_from_values(values: &[f64]) -> Px4Gains {
+    let d = Px4Gains::default();
+    let v = |name: &str, d: f64| super::table::value_of(TABLE, values, name, d);
+    let axes = |names: [&str; 3], d: Vector3<f64>| Vector3::new(v(names[0], d.x), v(names[1], d.y), v(names[2], d.z));
+    Px4Gains {
+        mc_roll_p: v("MC_ROLL_P", d.mc_roll_p),
+        mc_pitch_p: v("MC_PITCH_P", d.mc_pitch_p),
+        mc_yaw_p: v("MC_YAW_P", d.mc_yaw_p),
+        mc_yaw_weight: v("MC_YAW_WEIGHT", d.mc_yaw_weight),
+        mc_rollrate_max_dps: v("MC_ROLLRATE_MAX", d.mc_rollrate_max_dps),
+        mc_pitchrate_max_dps: v("MC_PITCHRATE_MAX", d.mc_pitchrate_max_dps),
+        mc_yawrate_max_dps: v("MC_YAWRATE_MAX", d.mc_yawrate_max_dps),
+        mc_rate_p: axes(["MC_ROLLRATE_P", "MC_PITCHRATE_P", "MC_YAWRATE_P"], d.mc_rate_p),
+        mc_rate_i: axes(["MC_ROLLRATE_I", "MC_PITCHRATE_I", "MC_YAWRATE_I"], d.mc_rate_i),
+        mc_rate_d: axes(["MC_ROLLRATE_D", "MC_PITCHRATE_D", "MC_YAWRATE_D"], d.mc_rate_d),
+        mc_rate_ff: axes(["MC_ROLLRATE_FF", "MC_PITCHRATE_FF", "MC_YAWRATE_FF"], d.mc_rate_ff),
+        mc_rate_k: axes(["MC_ROLLRATE_K", "MC_PITCHRATE_K", "MC_YAWRATE_K"], d.mc_rate_k),
+        mc_rate_int_lim: axes(["MC_RR_INT_LIM", "MC_PR_INT_LIM", "MC_YR_INT_LIM"], d.mc_rate_int_lim),
+        mc_yaw_tq_cutoff_hz: v("MC_YAW_TQ_CUTOFF", d.mc_yaw_tq_cutoff_hz),
+        imu_gyro_cutoff_hz: v("IMU_GYRO_CUTOFF", d.imu_gyro_cutoff_hz),
+        imu_dgyro_cutoff_hz: v("IMU_DGYRO_CUTOFF", d.imu_dgyro_cutoff_hz),
+        imu_gyro_ratemax_hz: v("IMU_GYRO_RATEMAX", d.imu_gyro_ratemax_hz),
+        thr_mdl_fac: v("THR_MDL_FAC", d.thr_mdl_fac),
     }
 }
 
@@ -190,20 +187,20 @@ mod tests {
             assert!(names.contains(&n), "{n}");
         }
         assert!(!names.iter().any(|n| n.starts_with("QF_") || *n == "COM_OBL_ACT"));
-        let g = Px4Gains::from_values(
-            &TABLE
-                .iter()
-                .map(|s| match s.default {
-                    super::super::table::Default::Value(v) | super::super::table::Default::HoverThrottle(v) => v,
-                })
-                .collect::<Vec<_>>(),
-        );
-        assert_eq!(g.attitude_p, [6.5, 6.5, 2.8]);
-        assert_eq!(g.rate_p, [0.15, 0.15, 0.2]);
-        assert_eq!(g.rate_i, [0.2, 0.2, 0.1]);
-        assert_eq!(g.rate_d, [0.003, 0.003, 0.0]);
-        assert_eq!(g.rate_max_degps, [220.0, 220.0, 200.0]);
-        assert_eq!((g.yaw_weight, g.thrust_model_factor, g.hover_thrust), (0.4, 0.0, 0.5));
+        let defaults: Vec<f64> = TABLE
+            .iter()
+            .map(|s| match s.default {
+                super::super::table::Default::Value(v) | super::super::table::Default::HoverThrottle(v) => v,
+            })
+            .collect();
+        // The table's defaults are the inner loop's: one source of truth.
+        assert_eq!(gains_from_values(&defaults), Px4Gains::default());
+        // Every field has its row: change each row and the gains change.
+        for (i, row) in TABLE.iter().enumerate().filter(|(_, r)| r.bind == Bind::None) {
+            let mut values = defaults.clone();
+            values[i] = if values[i] < row.max { row.max } else { row.min };
+            assert_ne!(gains_from_values(&values), Px4Gains::default(), "{} reaches no gain", row.name);
+        }
     }
 
     #[test]

@@ -107,7 +107,7 @@ fn px4_heartbeat_and_parameters_are_px4s() {
     }
     assert_eq!(s.ap.param_count(), px4::TABLE.len());
     let g = s.ap.px4_gains().unwrap_or_else(|| panic!("px4 gains"));
-    assert_eq!((g.attitude_p[0], g.rate_k[2], g.rate_int_lim[1]), (6.5, 1.0, 0.3));
+    assert_eq!((g.mc_roll_p, g.mc_rate_k.z, g.mc_rate_int_lim.y), (6.5, 1.0, 0.3));
     assert!(s.ap.ardupilot_gains().is_none());
 }
 
@@ -116,7 +116,7 @@ fn px4_param_set_takes_effect_at_once_in_the_getter() {
     let mut s = Sim::new(FlightStack::Px4);
     let before = s.ap.params().revision();
     assert_eq!(s.ap.param_set("MC_ROLLRATE_P", 0.2).map(|(_, v)| v), Ok(ParamValue::Real32(0.2)));
-    assert_eq!(s.ap.px4_gains().map(|g| g.rate_p[0]), Some(f64::from(0.2f32)));
+    assert_eq!(s.ap.px4_gains().map(|g| g.mc_rate_p.x), Some(f64::from(0.2f32)));
     assert!(s.ap.params().revision() > before);
     // Integers need whole numbers; Stabilized needs sticks; the range is said in words.
     for (name, v) in [("COM_OBL_RC_ACT", 0.5), ("COM_OBL_RC_ACT", 2.0), ("COM_OBL_RC_ACT", 9.0), ("MC_ROLL_P", 99.0)] {
@@ -424,7 +424,7 @@ fn ardupilot_params_are_typed_and_rounded() {
     assert!(matches!(s.ap.param_set("SYSID_THISMAV", 3.0), Err(ParamError::ReadOnly)));
     assert!(s.ap.param_set("GUID_OPTIONS", 8.0).is_ok());
     let g = s.ap.ardupilot_gains().unwrap_or_else(|| panic!("gains"));
-    assert!(g.attitude_target_thrust);
-    assert_eq!((g.angle_p, g.rate_p[2], g.rate_d[0]), ([4.5; 3], 0.18, 0.0036));
+    assert!(g.thrust_is_thrust());
+    assert_eq!((g.atc_ang_p.x, g.atc_rat_p.z, g.atc_rat_d.x), (4.5, 0.18, 0.0036));
     assert!(s.ap.param_by_name("MC_ROLL_P").is_none() && s.ap.param_by_name("QF_ATT_K3").is_none());
 }

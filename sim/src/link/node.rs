@@ -1422,7 +1422,7 @@ mod tests {
         // Floats are floats.
         let r = to_node(&mut n, &param_set("MC_ROLL_P", 5.0, MavParamType::MAV_PARAM_TYPE_REAL32));
         assert_eq!(values(&r)[0], (5.0, MavParamType::MAV_PARAM_TYPE_REAL32));
-        assert_eq!(n.autopilot.px4_gains().map(|g| g.attitude_p[0]), Some(5.0));
+        assert_eq!(n.autopilot.px4_gains().map(|g| g.mc_roll_p), Some(5.0));
         // AUTOPILOT_VERSION says so.
         let version = n.build(ids::AUTOPILOT_VERSION, 0.0);
         let Some(MavMessage::AUTOPILOT_VERSION(v)) = version else { panic!("{version:?}") };

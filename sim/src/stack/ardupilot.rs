@@ -434,6 +434,10 @@ pub struct ArduPilotInnerLoop {
     pids: [AcPid; 3],
     limit: [bool; 3],
     gyro_lpf: [LowPass2p; 3],
+    /// The weight the hover throttle holds, N.
+    weight_n: f64,
+    /// The last gyro sample, unfiltered, rad/s (a retuned filter starts from it).
+    gyro_raw_radps: Vector3<f64>,
     initialised: bool,
     phase_s: f64,
     since_run_s: f64,
@@ -460,12 +464,37 @@ impl ArduPilotInnerLoop {
             pids: [AcPid::new(); 3],
             limit: [false; 3],
             gyro_lpf: [LowPass2p::new(rate, gains.ins_gyro_filter_hz); 3],
+            weight_n: airframe.weight_n(),
+            gyro_raw_radps: Vector3::zeros(),
             initialised: false,
             phase_s: 1.0 / rate,
             since_run_s: 0.0,
         };
         l.hover_throttle = l.throttle_for(airframe.weight_n());
         l
+    }
+
+    /// Fly `gains` from now on, as ArduCopter does when a parameter changes: the targets, the
+    /// PIDs' integrators and filters and the held outputs stay; what depends on the gains is
+    /// rebuilt (the gyro filter's coefficients, retuned from its current level, and the hover
+    /// throttle the climb-rate loop uses, through the new `MOT_THST_EXPO`). The PID filters and
+    /// the rate and acceleration limits are read from the gains on every run. The loop rate is
+    /// `gains.sched_loop_rate_hz` too; the autopilot keeps the rate the loop booted with
+    /// (`SCHED_LOOP_RATE` needs a reboot).
+    pub fn set_gains(&mut self, gains: ArduPilotGains) {
+        if gains == self.gains {
+            return;
+        }
+        self.gains = gains;
+        let rate = self.rate_hz();
+        for i in 0..3 {
+            self.gyro_lpf[i].retune(rate, gains.ins_gyro_filter_hz, self.gyro_raw_radps[i]);
+        }
+        self.hover_throttle = self.throttle_for(self.weight_n);
+        let period = 1.0 / rate;
+        if !(self.phase_s.is_finite() && self.phase_s <= period) {
+            self.phase_s = period;
+        }
     }
 
     fn rate_hz_of(gains: &ArduPilotGains) -> f64 {
@@ -556,6 +585,7 @@ impl ArduPilotInnerLoop {
     fn run(&mut self, dt: f64, state: &RigidBodyState, landed: bool, command: &InnerCommand) {
         let raw =
             if state.body_rate_radps.iter().all(|v| v.is_finite()) { state.body_rate_radps } else { Vector3::zeros() };
+        self.gyro_raw_radps = raw;
         let gyro =
             Vector3::new(self.gyro_lpf[0].apply(raw.x), self.gyro_lpf[1].apply(raw.y), self.gyro_lpf[2].apply(raw.z));
         let body =

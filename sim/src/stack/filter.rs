@@ -67,6 +67,20 @@ impl LowPass2p {
         out
     }
 
+    /// The same filter for a new sample rate and cutoff, continuing from where this one is:
+    /// PX4 (`VehicleAngularVelocity::ParametersUpdate`) resets a retuned filter to the signal's
+    /// current value, which is this filter's steady level, or `fallback` when it was a
+    /// pass-through (it keeps no state). Unchanged coefficients keep the state as it is.
+    pub fn retune(&mut self, sample_hz: f64, cutoff_hz: f64, fallback: f64) {
+        let mut next = Self::new(sample_hz, cutoff_hz);
+        if (next.b, next.a, next.enabled) == (self.b, self.a, self.enabled) {
+            return;
+        }
+        let level = if self.enabled { self.delay[0] * (self.b[0] + self.b[1] + self.b[2]) } else { fallback };
+        next.reset(if level.is_finite() { level } else { 0.0 });
+        *self = next;
+    }
+
     /// Put the filter in the steady state of a constant input `sample`.
     pub fn reset(&mut self, sample: f64) {
         let gain = self.b[0] + self.b[1] + self.b[2];

@@ -324,6 +324,9 @@ pub struct Px4InnerLoop {
     saturated_positive: [bool; 3],
     saturated_negative: [bool; 3],
     yaw_torque_lpf: f64,
+    /// The profile's body-rate limit, rad/s (the attitude loop's limit is the lower of it and
+    /// `MC_*RATE_MAX`).
+    profile_rate_max_radps: Vector3<f64>,
     /// Phase of the loop timer, s (the loop runs when it reaches the period).
     phase_s: f64,
     /// Time since the loop last ran, s.
@@ -342,14 +345,8 @@ impl Px4InnerLoop {
             motor_curve_factor: 0.0,
             torque_max_nm: super::torque_max_nm(airframe, profile),
             thrust_max_n: super::thrust_max_n(airframe, profile),
-            rate_limit_radps: gains.rate_max_radps().zip_map(&profile.body_rate_max_radps, |a, b| {
-                let b = if b.is_finite() && b > 0.0 { b } else { f64::INFINITY };
-                if a.is_finite() && a > 0.0 {
-                    a.min(b)
-                } else {
-                    b
-                }
-            }),
+            rate_limit_radps: Self::rate_limit_of(&gains, &profile.body_rate_max_radps),
+            profile_rate_max_radps: profile.body_rate_max_radps,
             rate_setpoint_radps: Vector3::zeros(),
             rate_integral: Vector3::zeros(),
             torque_norm: Vector3::zeros(),
@@ -369,6 +366,48 @@ impl Px4InnerLoop {
     pub fn with_motor_curve(mut self, k: f64) -> Self {
         self.motor_curve_factor = if k.is_finite() { k.clamp(0.0, 1.0) } else { 0.0 };
         self
+    }
+
+    /// Fly `gains` from now on, as PX4 does when a parameter changes: the integrators, the
+    /// filters' state and the held outputs stay; what depends on the gains is rebuilt (the gyro
+    /// and D-term filters' coefficients, retuned from their current level as PX4 resets them,
+    /// and the attitude loop's rate limit). The loop rate is `gains.imu_gyro_ratemax_hz` too;
+    /// the autopilot keeps the rate the loop booted with (`IMU_GYRO_RATEMAX` needs a reboot).
+    pub fn set_gains(&mut self, gains: Px4Gains) {
+        if gains == self.gains {
+            return;
+        }
+        self.gains = gains;
+        let rate_hz = self.rate_hz();
+        let gyro = self.gyro_prev_radps.unwrap_or_else(Vector3::zeros);
+        for i in 0..3 {
+            self.gyro_lpf[i].retune(rate_hz, gains.imu_gyro_cutoff_hz, gyro[i]);
+            self.dgyro_lpf[i].retune(rate_hz, gains.imu_dgyro_cutoff_hz, 0.0);
+        }
+        self.rate_limit_radps = Self::rate_limit_of(&gains, &self.profile_rate_max_radps);
+        for i in 0..3 {
+            let lim = gains.mc_rate_int_lim[i];
+            if lim.is_finite() && lim >= 0.0 {
+                self.rate_integral[i] = self.rate_integral[i].max(-lim).min(lim);
+            }
+        }
+        let period = 1.0 / rate_hz;
+        if !(self.phase_s.is_finite() && self.phase_s <= period) {
+            self.phase_s = period;
+        }
+    }
+
+    /// The attitude loop's rate limit: `MC_*RATE_MAX` and the profile's, the lower (a limit that
+    /// is not finite and positive is none).
+    fn rate_limit_of(gains: &Px4Gains, profile_max: &Vector3<f64>) -> Vector3<f64> {
+        gains.rate_max_radps().zip_map(profile_max, |a, b| {
+            let b = if b.is_finite() && b > 0.0 { b } else { f64::INFINITY };
+            if a.is_finite() && a > 0.0 {
+                a.min(b)
+            } else {
+                b
+            }
+        })
     }
 
     fn rate_hz_of(gains: &Px4Gains) -> f64 {
