@@ -636,7 +636,16 @@ impl Autopilot {
             }
             self.supervise(now, vehicle);
         }
-        if self.armed && self.mode == FlightMode::Offboard && vehicle.stack() != FlightStack::Quadform {
+        // A PX4 or ArduPilot vehicle applies an attitude target by its own stack's rules (PX4's
+        // type_mask; ArduCopter GUIDED's, `GUID_OPTIONS` deciding whether the thrust is thrust
+        // or a climb rate): in Offboard, and in GUIDED while the targets are fresh.
+        let guided_target = self.mode == FlightMode::Guided
+            && self.guided.attitude
+            && self.stream_alive_for(now, self.params.guided_timeout_s);
+        if self.armed
+            && (self.mode == FlightMode::Offboard || guided_target)
+            && vehicle.stack() != FlightStack::Quadform
+        {
             return self.offboard_inner_command(vehicle);
         }
         let setpoint = if !self.armed {
@@ -874,6 +883,8 @@ impl Autopilot {
                 // Old attitude targets do not carry into a new GUIDED.
                 self.guided = GuidedState::default();
                 self.offboard.received_s = None;
+                self.offboard.target = None;
+                self.offboard.inner = None;
             }
             _ => {}
         }

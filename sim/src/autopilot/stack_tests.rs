@@ -428,3 +428,159 @@ fn ardupilot_params_are_typed_and_rounded() {
     assert_eq!((g.atc_ang_p.x, g.atc_rat_p.z, g.atc_rat_d.x), (4.5, 0.18, 0.0036));
     assert!(s.ap.param_by_name("MC_ROLL_P").is_none() && s.ap.param_by_name("QF_ATT_K3").is_none());
 }
+
+// ----- the parameters reach the inner loop -----
+
+/// A `stack` vehicle (its own inner loop, not quadform's law) under `stack`'s autopilot.
+fn flying_its_stack(stack: FlightStack) -> Sim {
+    let mut s = Sim::new(stack);
+    s.v = s.v.clone().with_stack(stack);
+    s
+}
+
+/// Send `target` at 50 Hz for `seconds`, calling `each` every step.
+fn stream_target(s: &mut Sim, target: &AttitudeTarget, seconds: f64, mut each: impl FnMut(&Sim)) {
+    s.run(seconds, |s| {
+        if ((s.t * 1000.0).round() as u64).is_multiple_of(20) {
+            let t = s.t;
+            s.ap.offboard_setpoint(t, target).unwrap_or_else(|e| panic!("{e}"));
+        }
+        each(s);
+    });
+}
+
+/// A PX4 vehicle flying PX4's inner loop, hovering in Offboard at 3 m.
+fn px4_stack_in_offboard() -> Sim {
+    let mut s = flying_its_stack(FlightStack::Px4);
+    let (t, v) = (s.t, s.v.clone());
+    assert_eq!(s.ap.command_takeoff(t, Some(3.0), &v), CommandOutcome::Accepted);
+    assert_eq!(s.ap.command_arm(t, true, false, &v), CommandOutcome::Accepted);
+    assert!(s.run_until(15.0, |s| s.ap.mode() == FlightMode::Hold), "took off");
+    let hover = AttitudeTarget::level(s.v.hover_throttle().unwrap_or(0.4) as f32);
+    stream_target(&mut s, &hover, 1.2, |_| {});
+    let (t, v) = (s.t, s.v.clone());
+    assert_eq!(s.ap.command_set_mode(t, 1, 6, 0, &v), CommandOutcome::Accepted);
+    stream_target(&mut s, &hover, 0.5, |_| {});
+    assert_eq!(s.ap.mode(), FlightMode::Offboard);
+    s
+}
+
+/// The time a 10° roll target takes to reach 63 % of the roll, s.
+fn roll_step_t63_s(s: &mut Sim) -> f64 {
+    let roll = 10f64.to_radians();
+    let q = UnitQuaternion::from_euler_angles(roll, 0.0, 0.0);
+    let hover = s.v.hover_throttle().unwrap_or(0.4);
+    let target = AttitudeTarget {
+        q_wxyz: [q.w as f32, q.i as f32, q.j as f32, q.k as f32],
+        body_rate_radps: [0.0; 3],
+        thrust_norm: (hover / roll.cos()) as f32,
+        type_mask: 0,
+    };
+    let t0 = s.t;
+    let mut t63 = f64::INFINITY;
+    stream_target(s, &target, 1.0, |s| {
+        let (r, _, _) = s.v.state.attitude.euler_angles();
+        if t63.is_infinite() && r >= 0.63 * roll {
+            t63 = s.t - t0;
+        }
+    });
+    t63
+}
+
+fn px4_loop(v: &Vehicle) -> &crate::stack::Px4InnerLoop {
+    match &v.inner {
+        InnerLoop::Px4(l) => l,
+        _ => panic!("not a PX4 vehicle"),
+    }
+}
+
+fn ardupilot_loop(v: &Vehicle) -> &crate::stack::ArduPilotInnerLoop {
+    match &v.inner {
+        InnerLoop::ArduPilot(l) => l,
+        _ => panic!("not an ArduPilot vehicle"),
+    }
+}
+
+#[test]
+fn px4_param_set_of_mc_roll_p_retunes_the_attitude_loop_in_flight() {
+    let mut slow = px4_stack_in_offboard();
+    let mut fast = px4_stack_in_offboard();
+    assert_eq!(px4_loop(&fast.v).gains, crate::stack::Px4Gains::default(), "the table's defaults");
+    assert_eq!(slow.ap.param_set("MC_ROLL_P", 4.0).map(|(_, v)| v), Ok(ParamValue::Real32(4.0)));
+    let integral = px4_loop(&fast.v).rate_integral;
+    assert_eq!(fast.ap.param_set("MC_ROLL_P", 8.0).map(|(_, v)| v), Ok(ParamValue::Real32(8.0)));
+    fast.step();
+    slow.step();
+    let l = px4_loop(&fast.v);
+    assert_eq!((l.gains.mc_roll_p, px4_loop(&slow.v).gains.mc_roll_p), (8.0, 4.0), "at the next update");
+    assert!((l.rate_integral - integral).norm() < 0.01, "the integrator is kept: {integral} → {}", l.rate_integral);
+    let (t_slow, t_fast) = (roll_step_t63_s(&mut slow), roll_step_t63_s(&mut fast));
+    println!("10° roll step t63: MC_ROLL_P 4 {t_slow:.3} s, 8 {t_fast:.3} s");
+    assert!(t_slow > 0.2 && t_slow < 0.35, "{t_slow}");
+    assert!(t_fast < 0.7 * t_slow, "P doubled: {t_fast} vs {t_slow}");
+    // Every gain reaches the loop, as PX4 reads it; the loop rate needs a reboot.
+    assert!(fast.ap.param_set("MC_ROLLRATE_P", 0.2).is_ok() && fast.ap.param_set("IMU_GYRO_CUTOFF", 60.0).is_ok());
+    assert!(fast.ap.param_set("IMU_GYRO_RATEMAX", 800.0).is_ok());
+    fast.step();
+    let l = px4_loop(&fast.v);
+    assert_eq!((l.gains.mc_rate_p.x, l.gains.imu_gyro_cutoff_hz), (f64::from(0.2f32), 60.0));
+    assert_eq!(l.gains.imu_gyro_ratemax_hz, 400.0, "IMU_GYRO_RATEMAX takes effect at reboot");
+    assert!(l.torque_norm.iter().chain([l.thrust_norm].iter()).all(|u| u.is_finite()));
+}
+
+/// An ArduPilot vehicle flying ArduCopter's inner loop, hovering in GUIDED at 5 m after a
+/// takeoff, `GUID_OPTIONS` set to `options` first.
+fn ardupilot_stack_hovering_in_guided(options: f32) -> Sim {
+    let mut s = flying_its_stack(FlightStack::ArduPilot);
+    assert_eq!(s.ap.param_set("GUID_OPTIONS", options).map(|(_, v)| v), Ok(ParamValue::Int32(options as i32)));
+    assert_eq!(set_mode(&mut s, 4), CommandOutcome::Accepted);
+    assert_eq!(arm(&mut s), CommandOutcome::Accepted);
+    assert_eq!(takeoff(&mut s, 5.0), CommandOutcome::Accepted);
+    assert!(s.run_until(20.0, |s| s.z() < -4.95 && s.v.state.velocity_mps.norm() < 0.01), "took off");
+    assert_eq!(ardupilot_loop(&s.v).gains.guid_options, options as u32, "GUID_OPTIONS reached the loop");
+    s
+}
+
+#[test]
+fn guid_options_bit_3_makes_guided_read_the_attitude_targets_thrust_as_thrust() {
+    // MOT_THST_HOVER is the vehicle's own hover throttle, as ArduCopter learns it.
+    let s = ardupilot_stack_hovering_in_guided(8.0);
+    assert_eq!(s.v.hover_throttle().map(|h| h as f32), Some(0.4));
+    assert_eq!(s.ap.param_by_name("MOT_THST_HOVER").map(|(_, v)| v), Some(ParamValue::Real32(0.4)));
+    // Thrust 0.4 with bit 3: thrust, the hover throttle: it hovers.
+    let target = AttitudeTarget::level(0.4);
+    let mut s = ardupilot_stack_hovering_in_guided(8.0);
+    let z0 = s.z();
+    stream_target(&mut s, &target, 3.0, |_| {});
+    assert!(s.v.state.velocity_mps.z.abs() < 0.05 && (s.z() - z0).abs() < 0.15, "hovers: {:?}", s.v.state);
+    // Without it (ArduCopter's default): a climb rate, 0.4 being 0.3 m/s down (WPNAV_SPEED_DN).
+    let mut s = ardupilot_stack_hovering_in_guided(0.0);
+    let z0 = s.z();
+    stream_target(&mut s, &target, 3.0, |_| {});
+    let vz = s.v.state.velocity_mps.z;
+    assert!((vz - 0.3).abs() < 0.05, "descends at 0.3 m/s: {vz}");
+    assert!(s.z() - z0 > 0.6, "descended: {} m", s.z() - z0);
+    // A PARAM_SET in flight takes effect at once: 0.45 is now thrust above the weight, and it
+    // climbs (as a climb rate it would be 0.15 m/s down).
+    assert!(s.ap.param_set("GUID_OPTIONS", 8.0).is_ok());
+    stream_target(&mut s, &AttitudeTarget::level(0.45), 2.0, |_| {});
+    assert!(s.v.state.velocity_mps.z < -1.0, "thrust: climbs {:?}", s.v.state.velocity_mps);
+}
+
+#[test]
+fn ardupilot_param_sets_of_the_attitude_controller_reach_the_loop() {
+    let mut s = ardupilot_stack_hovering_in_guided(8.0);
+    for (name, v) in
+        [("ATC_ANG_RLL_P", 9.0), ("ATC_INPUT_TC", 0.3), ("INS_GYRO_FILTER", 40.0), ("SCHED_LOOP_RATE", 200.0)]
+    {
+        assert!(s.ap.param_set(name, v).is_ok(), "{name}");
+    }
+    assert!(s.ap.param_set("ATC_RAT_RLL_FLTT", f32::NAN).is_err(), "NaN never reaches the loop");
+    s.step();
+    let g = ardupilot_loop(&s.v).gains;
+    assert_eq!((g.atc_ang_p.x, g.atc_input_tc_s, g.ins_gyro_filter_hz), (9.0, f64::from(0.3f32), 40.0));
+    assert_eq!(g.sched_loop_rate_hz, 400.0, "SCHED_LOOP_RATE takes effect at reboot");
+    assert_eq!(s.ap.ardupilot_gains().map(|g| g.sched_loop_rate_hz), Some(200.0), "the table says it");
+    s.run(2.0, |_| {});
+    assert!(s.v.state.velocity_mps.norm() < 0.1 && s.v.state.position_m.iter().all(|v| v.is_finite()), "still hovers");
+}

@@ -1431,6 +1431,49 @@ mod tests {
     }
 
     #[test]
+    fn a_param_set_frame_retunes_the_vehicles_inner_loop_at_once() {
+        let stack_vehicle_node = |stack: FlightStack| {
+            let a = Airframe::paper();
+            let p = Profile::realistic(&a, 2.5);
+            let at = RigidBodyState::at_rest(Vector3::zeros());
+            let v = Vehicle::new(a, p, AttitudeGains::default(), at, Some(Ground { z_m: 0.0 })).with_stack(stack);
+            let ap = Autopilot::for_stack(stack, &a, &p, AttitudeGains::default());
+            VehicleNode::new(3, v, ap, GeoPoint::default(), 0.0)
+        };
+        let real32 = MavParamType::MAV_PARAM_TYPE_REAL32;
+        // PX4: MC_ROLL_P, a float.
+        let mut n = stack_vehicle_node(FlightStack::Px4);
+        n.step(0.0, 1e-3);
+        let roll_p = |n: &VehicleNode| match &n.vehicle.inner {
+            crate::stack::InnerLoop::Px4(l) => l.gains.mc_roll_p,
+            _ => f64::NAN,
+        };
+        assert_eq!(roll_p(&n), 6.5);
+        let r = to_node(&mut n, &param_set("MC_ROLL_P", 8.0, real32));
+        assert!(!values(&r).is_empty() && values(&r).iter().all(|v| *v == (8.0, real32)), "{r:?}");
+        n.step(0.5, 1e-3);
+        assert_eq!(roll_p(&n), 8.0, "the loop flies the new gain");
+        // A refused value never reaches it.
+        let r = to_node(&mut n, &param_set("MC_ROLL_P", f32::INFINITY, real32));
+        assert!(!values(&r).is_empty() && values(&r).iter().all(|v| *v == (8.0, real32)), "{r:?}");
+        n.step(0.501, 1e-3);
+        assert_eq!(roll_p(&n), 8.0);
+        // ArduPilot: GUID_OPTIONS, an INT32 sent cast to float, as MAVProxy and the commander do.
+        let mut n = stack_vehicle_node(FlightStack::ArduPilot);
+        n.step(0.0, 1e-3);
+        let thrust_is_thrust = |n: &VehicleNode| match &n.vehicle.inner {
+            crate::stack::InnerLoop::ArduPilot(l) => Some(l.gains.thrust_is_thrust()),
+            _ => None,
+        };
+        assert_eq!(thrust_is_thrust(&n), Some(false), "ArduCopter's default: a climb rate");
+        let int32 = MavParamType::MAV_PARAM_TYPE_INT32;
+        let r = to_node(&mut n, &param_set("GUID_OPTIONS", 8.0, int32));
+        assert!(!values(&r).is_empty() && values(&r).iter().all(|v| *v == (8.0, int32)), "{r:?}");
+        n.step(0.5, 1e-3);
+        assert_eq!(thrust_is_thrust(&n), Some(true), "GUID_OPTIONS bit 3 reached the loop");
+    }
+
+    #[test]
     fn ardupilot_params_travel_as_cast_values_with_their_types() {
         let mut n = stack_node(FlightStack::ArduPilot, Vector3::zeros());
         let r = to_node(&mut n, &read("SYSID_THISMAV"));
