@@ -1,8 +1,14 @@
 #!/usr/bin/env bash
-# Creates the Python environment for the pymavlink interop test (tests/pymavlink_interop.rs):
-# a venv at $CARGO_TARGET_DIR/pyenv (default: <repo>/target/pyenv) with tests/python/requirements.txt
-# installed. Idempotent: a stamp file holds the sha256 of requirements.txt, and a second run with the
-# same requirements and a working venv does nothing. Messages go to stderr; stdout stays empty.
+# Creates a Python environment for the tests that run real MAVLink clients:
+#   setup_venv.sh            pymavlink (tests/pymavlink_interop.rs): requirements.txt -> <target>/pyenv
+#   setup_venv.sh mavsdk     MAVSDK-Python (tests/mavsdk_offboard.rs): requirements-mavsdk.txt -> <target>/pyenv-mavsdk
+#   setup_venv.sh mavproxy   MAVProxy (tests/mavproxy_interop.rs): requirements-mavproxy.txt -> <target>/pyenv-mavproxy
+# <target> is $CARGO_TARGET_DIR (default: <repo>/target). Each requirements file pins every package
+# the venv gets, dependencies included, and is installed with --no-deps: nothing unlisted comes in
+# (MAVProxy declares matplotlib, opencv, vtk and more for its GUI modules, 1 GB that a headless
+# run never imports). Idempotent: a stamp file holds the sha256 of the requirements file, and a
+# second run with the same requirements and a working venv does nothing. Messages go to stderr;
+# stdout stays empty.
 # Environment: CARGO_TARGET_DIR (relative paths are taken from the current directory, as cargo does),
 # PYTHON (the interpreter that creates the venv, default python3).
 set -euo pipefail
@@ -12,11 +18,17 @@ die() { echo "setup_venv: error: $*" >&2; exit 1; }
 
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 repo="$(cd "$here/../.." && pwd)"
-req="$here/requirements.txt"
+name="${1:-}"
+case "$name" in
+    "") req="$here/requirements.txt"; dir=pyenv; check='import pymavlink.mavutil' ;;
+    mavsdk) req="$here/requirements-mavsdk.txt"; dir=pyenv-mavsdk; check='import mavsdk, mavsdk.offboard' ;;
+    mavproxy) req="$here/requirements-mavproxy.txt"; dir=pyenv-mavproxy; check='import MAVProxy, pexpect, pymavlink.mavutil' ;;
+    *) echo "setup_venv: error: unknown environment '$name' (none, mavsdk or mavproxy)" >&2; exit 2 ;;
+esac
 
 target="${CARGO_TARGET_DIR:-$repo/target}"
 case "$target" in /*) ;; *) target="$PWD/$target" ;; esac
-venv="$target/pyenv"
+venv="$target/$dir"
 stamp="$venv/.requirements.sha256"
 py="$venv/bin/python"
 
@@ -26,7 +38,7 @@ want="$(sha256sum "$req" | cut -d' ' -f1)"
 # Up to date: the stamp matches and the venv's interpreter runs and imports pymavlink (a venv copied
 # from elsewhere works when it does; one with a dangling interpreter or lost packages is rebuilt).
 up_to_date() {
-    [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ] && [ -x "$py" ] && "$py" -c 'import pymavlink.mavutil' 2>/dev/null
+    [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ] && [ -x "$py" ] && "$py" -c "$check" 2>/dev/null
 }
 
 if up_to_date; then
@@ -37,7 +49,7 @@ fi
 mkdir -p "$target"
 # Serialise concurrent runs (two test processes sharing a target dir) where flock exists.
 if command -v flock >/dev/null 2>&1; then
-    exec 9>"$target/pyenv.lock"
+    exec 9>"$target/$dir.lock"
     flock 9
     if up_to_date; then
         say "up to date: $venv (made by a concurrent run)"
@@ -60,8 +72,8 @@ fi
 say "creating venv $venv with $("$base" --version 2>&1)"
 "$base" -m venv "$venv" >&2 || die "'$base -m venv $venv' failed (Debian: apt-get install python3-venv)"
 say "installing $(grep -Ev '^\s*(#|$)' "$req" | tr '\n' ' ')"
-"$py" -m pip install --disable-pip-version-check --no-input --quiet -r "$req" >&2 \
+"$py" -m pip install --disable-pip-version-check --no-input --quiet --no-deps -r "$req" >&2 \
     || die "pip install -r $req failed (PyPI reachable?)"
-"$py" -c 'import pymavlink.mavutil' >&2 || die "pymavlink does not import in $venv"
+"$py" -c "$check" >&2 || die "'$check' fails in $venv"
 echo "$want" >"$stamp"
 say "done: $venv"
