@@ -10,6 +10,8 @@ use quadform::metrics::formation_errors;
 use quadform::mission::Mission;
 use quadform_sim::link::PortPlan;
 
+pub mod clients;
+
 /// Ports per block of [`reserve_port_block`].
 pub const BLOCK_PORTS: u16 = 200;
 /// The blocks tile 20000..32600: below Linux's ephemeral range (32768..60999), so no socket
@@ -113,24 +115,35 @@ pub fn target_dir() -> PathBuf {
 }
 
 pub fn setup_venv() -> PathBuf {
+    venv(None)
+}
+
+/// The venv of one client's tests: `setup_venv.sh NAME` (`mavsdk`, `mavproxy`), at
+/// `<target>/pyenv-NAME`; its interpreter.
+pub fn setup_client_venv(name: &str) -> PathBuf {
+    venv(Some(name))
+}
+
+fn venv(name: Option<&str>) -> PathBuf {
     let target = target_dir();
-    let out = Command::new("bash")
-        .arg(repo().join("tests/python/setup_venv.sh"))
-        .env("CARGO_TARGET_DIR", &target)
-        .stdin(Stdio::null())
-        .output();
+    let mut cmd = Command::new("bash");
+    cmd.arg(repo().join("tests/python/setup_venv.sh"));
+    cmd.args(name);
+    let out = cmd.env("CARGO_TARGET_DIR", &target).stdin(Stdio::null()).output();
+    let what = format!("tests/python/setup_venv.sh {}", name.unwrap_or_default());
     match out {
         Ok(o) if o.status.success() => {}
         Ok(o) => panic!(
-            "tests/python/setup_venv.sh failed ({}):\n{}{}",
+            "{what} failed ({}):\n{}{}",
             o.status,
             String::from_utf8_lossy(&o.stdout),
             String::from_utf8_lossy(&o.stderr)
         ),
-        Err(e) => panic!("cannot run bash tests/python/setup_venv.sh: {e}"),
+        Err(e) => panic!("cannot run bash {what}: {e}"),
     }
-    let python = target.join("pyenv/bin/python");
-    assert!(python.exists(), "setup_venv.sh succeeded but {} is missing", python.display());
+    let dir = name.map_or_else(|| "pyenv".to_string(), |n| format!("pyenv-{n}"));
+    let python = target.join(dir).join("bin/python");
+    assert!(python.exists(), "{what} succeeded but {} is missing", python.display());
     python
 }
 
