@@ -810,11 +810,16 @@ impl VehicleNode {
                     | S::MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
                     | S::MAV_SYS_STATUS_PREARM_CHECK;
                 // PX4 sets the pre-arm check's health bit only while the vehicle could arm.
-                let health = if self.autopilot.preflight_failure().is_some() {
+                let mut health = if self.autopilot.preflight_failure().is_some() {
                     sensors - S::MAV_SYS_STATUS_PREARM_CHECK
                 } else {
                     sensors
                 };
+                // ArduPilot sets GEOFENCE healthy whenever its fence has not failed, present or not
+                // (GCS::update_sensor_status_flags); a clear bit is a breach to MAVProxy.
+                if self.stack() == FlightStack::ArduPilot {
+                    health |= S::MAV_SYS_STATUS_GEOFENCE;
+                }
                 MavMessage::SYS_STATUS(SYS_STATUS_DATA {
                     onboard_control_sensors_present: sensors,
                     onboard_control_sensors_enabled: sensors,
