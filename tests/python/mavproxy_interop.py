@@ -186,6 +186,11 @@ class Proxy:
             raise Fail(f"MAVProxy exited while waiting for {what}; last output: {self.tail()!r}") from None
         return self.child.match, time.monotonic()
 
+    def transcript_text(self):
+        self.transcript.flush()
+        with open(self.transcript.name) as f:
+            return f.read()
+
     def tail(self):
         before = self.child.before or ""
         return before[-600:]
@@ -327,6 +332,14 @@ def run_ardupilot(args, proxy, listener):
     log(f"mode land: DISARMED after {landed_s:.2f} s at {ground:.2f} m")
     if abs(ground) > 0.2:
         raise Fail(f"disarmed at {ground:.2f} m above home")
+    # ArduPilot reports the fence healthy while it has not failed, present or not; MAVProxy says
+    # "fence breach" when SYS_STATUS clears that bit (PX4 never sets it: there MAVProxy says it too).
+    said = proxy.transcript_text()
+    if "fence breach" in said:
+        raise Fail("MAVProxy said 'fence breach': SYS_STATUS health lacks MAV_SYS_STATUS_GEOFENCE")
+    for text in ("Arming checks disabled",):
+        if text in said:
+            log(f"MAVProxy said '{text}' (known difference: the vehicle has no ARMING_CHECK parameter)")
     return (f"ardupilot: {n} parameters in {download_s:.2f} s ({spawn_s:.2f} s from spawn); STABILIZE at boot; "
             f"takeoff 3: 2.9 m in {climb_s:.2f} s, held {held:.2f} m (MAVProxy {shown_alt:.2f} m, peak {peak:.2f}); "
             f"mode land: DISARMED {landed_s:.2f} s later at {ground:.2f} m")
