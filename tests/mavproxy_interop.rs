@@ -25,7 +25,7 @@ fn mavproxy(stack: &str) -> String {
     let plan = free_plan(1);
     let name = format!("mavproxy-{stack}");
     let workdir = scratch_dir(&name);
-    run(ClientRun {
+    let stdout = run(ClientRun {
         name: &name,
         sim_args: sim_args(&plan, 1, stack, 100),
         python: &python,
@@ -46,7 +46,10 @@ fn mavproxy(stack: &str) -> String {
         ],
         env: Vec::new(),
         limit: Duration::from_secs(90),
-    })
+    });
+    // Kept when the run fails (MAVProxy's transcript, mav.tlog); `run` panics before this.
+    let _ = std::fs::remove_dir_all(&workdir);
+    stdout
 }
 
 #[test]

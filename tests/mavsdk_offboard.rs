@@ -23,7 +23,8 @@ fn mavsdk_flies_a_px4_vehicle_in_offboard_attitude_control() {
     let plan = free_plan(1);
     // free_plan uses base .. base + 120 of its block; the gRPC port is the block's own too.
     let grpc_port = plan.offboard_bind_base + 190;
-    let server_log = common::clients::scratch_dir("mavsdk-offboard").join("mavsdk_server.log");
+    let scratch = common::clients::scratch_dir("mavsdk-offboard");
+    let server_log = scratch.join("mavsdk_server.log");
     let stdout = run(ClientRun {
         name: "mavsdk-offboard",
         sim_args: sim_args(&plan, 1, "px4", 100),
@@ -41,4 +42,6 @@ fn mavsdk_flies_a_px4_vehicle_in_offboard_attitude_control() {
         limit: Duration::from_secs(90),
     });
     assert!(stdout.contains("PASS: mavsdk 3.17.4"), "{stdout}");
+    // Kept when the run fails (mavsdk_server's log); `run` panics before this.
+    let _ = std::fs::remove_dir_all(&scratch);
 }

@@ -368,6 +368,9 @@ def main():
     try:
         proxy = Proxy(args)
         summary = (run_px4 if args.stack == "px4" else run_ardupilot)(args, proxy, listener)
+        failed = [line for line in proxy.transcript_text().splitlines() if "Failed to load module" in line]
+        if failed:
+            raise Fail(f"MAVProxy could not load a module of {MODULES}: {failed}")
         print(f"PASS: MAVProxy {version('MAVProxy')}, {summary}", flush=True)
     except Fail as e:
         print(f"FAIL: {e}", flush=True)

@@ -65,8 +65,9 @@ def start_server(url, grpc_port):
     if not os.access(exe, os.X_OK):
         raise Fail(f"the mavsdk wheel has no executable mavsdk_server at {exe}")
     args = [exe, "-p", str(grpc_port), url]
-    log(f"starting {' '.join(args)}")
-    logf = open(os.environ.get("MAVSDK_SERVER_LOG", os.devnull), "wb")
+    log_path = os.environ.get("MAVSDK_SERVER_LOG", os.devnull)
+    log(f"starting {' '.join(args)} (its log: {log_path})")
+    logf = open(log_path, "wb")
     proc = subprocess.Popen(args, stdin=subprocess.DEVNULL, stdout=logf, stderr=subprocess.STDOUT,
                             preexec_fn=die_with_parent)
     return proc
