@@ -350,7 +350,8 @@ fn sent(f: &Fake) -> Vec<String> {
 
 #[test]
 fn an_ardupilot_vehicle_is_flown_guided_armed_taken_off_then_by_attitude_targets() {
-    let m = mission();
+    let mut m = mission();
+    m.autopilot = quadform_sim::FlightStack::ArduPilot;
     let mut fakes = [Fake::ardupilot(1, Vector3::zeros()), Fake::ardupilot(2, Vector3::new(2.0, 0.0, 0.0))];
     let mut targets_while_low = 0;
     let (flight, failure) = fly(&m, CommanderConfig::default(), &mut fakes, 60.0, |_, c, fakes| {
@@ -470,6 +471,8 @@ fn the_session_decodes_px4s_bytewise_integers_and_ardupilots_cast_ones() {
         seen.0 = seen.0.or(c.sessions().next().and_then(|s| s.parameter("COM_OBL_RC_ACT")));
     });
     let mut fakes = [Fake::ardupilot(1, Vector3::zeros()), Fake::ardupilot(2, Vector3::new(2.0, 0.0, 0.0))];
+    let mut m = m;
+    m.autopilot = quadform_sim::FlightStack::ArduPilot;
     let _ = fly(&m, CommanderConfig::default(), &mut fakes, 3.0, |_, c, _| {
         seen.1 = seen.1.or(c.sessions().next().and_then(|s| s.parameter("FS_GCS_ENABLE")));
     });
@@ -484,6 +487,17 @@ fn vehicles_of_two_autopilots_are_refused_in_preflight() {
     let (flight, failure) = fly(&m, CommanderConfig::default(), &mut fakes, 10.0, |_, _, _| {});
     let why = failure.unwrap_or_else(|| panic!("flew: {:?}", flight.events));
     assert!(why.contains("vehicle(s) 1 run PX4, vehicle(s) 2 run ArduPilot"), "{why}");
+    assert_eq!(phase_names(&flight), ["preflight"]);
+}
+
+#[test]
+fn vehicles_of_another_autopilot_than_the_missions_are_refused_naming_the_key() {
+    let m = mission();
+    let mut fakes = [Fake::ardupilot(1, Vector3::zeros()), Fake::ardupilot(2, Vector3::new(2.0, 0.0, 0.0))];
+    let (flight, failure) = fly(&m, CommanderConfig::default(), &mut fakes, 10.0, |_, _, _| {});
+    let why = failure.unwrap_or_else(|| panic!("flew: {:?}", flight.events));
+    assert!(why.contains("run ArduPilot, but the mission assumes PX4"), "{why}");
+    assert!(why.contains("--autopilot ardupilot"), "{why}");
     assert_eq!(phase_names(&flight), ["preflight"]);
 }
 
