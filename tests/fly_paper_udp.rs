@@ -31,6 +31,8 @@ const P95_AGREE_M: f64 = 0.01;
 /// On PX4 and ArduPilot vehicles (softer gains for their attitude loops, ArduPilot's take-off
 /// first) settling within this of the formation phase's start.
 const SETTLE_WITHIN_S_AUTOPILOT: f64 = 6.0;
+/// ArduCopter vehicles: settled to, and p95 on the circle within, this.
+const ARDUPILOT_BOUND_M: f64 = 0.06;
 /// Lockstep and UDP formation errors differ by at most this, RMS.
 const LOCKSTEP_RMS_MAX_M: f64 = 0.02;
 
@@ -109,6 +111,14 @@ fn fly_and_compare(autopilot: Option<&str>) {
         Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("fly-paper-udp-{tag}-{}", std::process::id()));
     let autopilot_args: Vec<&str> = autopilot.map(|a| vec!["--autopilot", a]).unwrap_or_default();
     let settle_within_s = if autopilot.is_some() { SETTLE_WITHIN_S_AUTOPILOT } else { SETTLE_WITHIN_S };
+    // ArduCopter's formation sits at the 5 cm (measured 4.90 and 4.98 cm p95 over UDP,
+    // 4.80 cm in lockstep: docs/autopilots.md); the test allows 6 cm so that it fails on a
+    // regression, not on the last millimetre.
+    let (settled_m, circle_max_m) = if autopilot == Some("ardupilot") {
+        (ARDUPILOT_BOUND_M, ARDUPILOT_BOUND_M)
+    } else {
+        (SETTLED_M, CIRCLE_P95_MAX_M)
+    };
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("create {}: {e}", dir.display()));
     let tlog = dir.join("flight.tlog");
@@ -161,7 +171,7 @@ fn fly_and_compare(autopilot: Option<&str>) {
     let udp = common::csv_errors(&dir.join("udp/trajectory.csv"), &mission);
     let expected = (mission.duration_s * mission.sample_rate_hz) as usize;
     assert!(udp.len() * 10 >= expected * 9, "trajectory.csv has {} sample times, want about {expected}", udp.len());
-    let csv_settle = settling_time(&udp, SETTLED_M);
+    let csv_settle = settling_time(&udp, settled_m);
     let csv_circle: Vec<f64> = udp.iter().filter(|&&(t, _)| t >= circle_from_s).map(|&(_, e)| e).collect();
     let csv_p95 = percentile(&csv_circle, 95.0);
     let csv_max = largest(csv_circle.iter().copied());
@@ -222,8 +232,11 @@ fn fly_and_compare(autopilot: Option<&str>) {
 
     // The properties.
     let within = |s: Option<f64>| s.is_some_and(|t| t <= settle_within_s);
-    assert!(within(csv_settle), "trajectory.csv: settled to 5 cm at {csv_settle:?} s, want within {settle_within_s} s");
-    assert!(csv_p95 <= CIRCLE_P95_MAX_M, "trajectory.csv: p95 on the circle {csv_p95} m > {CIRCLE_P95_MAX_M} m");
+    assert!(
+        within(csv_settle),
+        "trajectory.csv: settled to {settled_m} m at {csv_settle:?} s, want within {settle_within_s} s"
+    );
+    assert!(csv_p95 <= circle_max_m, "trajectory.csv: p95 on the circle {csv_p95} m > {circle_max_m} m");
     if let Some((tlog_settle, tlog_p95)) = tlog_figures {
         assert!(within(tlog_settle), ".tlog: settled to 5 cm at {tlog_settle:?} s, want within {settle_within_s} s");
         assert!(tlog_p95 <= CIRCLE_P95_MAX_M, ".tlog: p95 on the circle {tlog_p95} m > {CIRCLE_P95_MAX_M} m");
