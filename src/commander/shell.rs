@@ -133,7 +133,7 @@ pub struct Outcome {
 /// Err only when the flight could not start at all (a socket, the runtime).
 pub fn fly(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> Result<Outcome, String> {
     let n = mission.vehicle_count();
-    options.ports.check(n)?;
+    // The stack's own plan (PX4's: `check`; ArduPilot's: its bases + 10·N).
     options.ports.check_stacks(&vec![mission.autopilot; n])?;
     let fleet_stop = Arc::new(AtomicBool::new(false));
     let fleet = if options.embedded {

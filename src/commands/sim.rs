@@ -100,7 +100,7 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
         .collect();
     let n = nodes.len();
     let stacks: Vec<quadform_sim::FlightStack> = nodes.iter().map(|node| node.stack()).collect();
-    ports.check(n).and_then(|()| ports.check_stacks(&stacks)).map_err(Failure::input)?;
+    ports.check_stacks(&stacks).map_err(Failure::input)?;
     if !args.quiet {
         let first = ports.vehicle_for(0, stack);
         let last = ports.vehicle_for(n - 1, stack);

@@ -94,6 +94,24 @@ pub fn free_plan(n: usize) -> PlanLease {
     PlanLease { plan, _block: block }
 }
 
+/// A port plan for `n` ≤ 19 `ardupilot` vehicles in a reserved block: ArduPilot's plan steps
+/// 10 ports per instance from each base (docs/autopilots.md), so the four bases sit 2 apart as
+/// SITL's 5760/5762 and 14550/14551 do, not 40 apart as [`free_plan`]'s.
+pub fn free_plan_ardupilot(n: usize) -> PlanLease {
+    assert!(n <= 19, "free_plan_ardupilot is for up to 19 vehicles, not {n}");
+    let block = reserve_port_block();
+    let base = block.base;
+    let plan = PortPlan {
+        host: std::net::IpAddr::from([127, 0, 0, 1]),
+        gcs_bind_base: base,
+        offboard_bind_base: base + 2,
+        gcs_remote_port: base + 4,
+        offboard_remote_base: base + 6,
+    };
+    plan.check_stacks(&vec![quadform_sim::FlightStack::ArduPilot; n]).unwrap_or_else(|e| panic!("{e}"));
+    PlanLease { plan, _block: block }
+}
+
 /// `n` UDP ports on 127.0.0.1 that the OS has just handed out (bound to port 0 together, then
 /// released): the OS never hands out a port that is bound, so unlike fixed offsets inside a
 /// probed block these cannot be another test's, short of a bind in the moment between.
