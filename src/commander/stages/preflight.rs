@@ -27,6 +27,19 @@ impl StageTask for Preflight {
                 "--resume needs a fixed formation frame (this mission's turns with the leader)".to_string(),
             );
         }
+        if heard && c.config.resume {
+            // A take-over needs to know each vehicle is in the air: its EXTENDED_SYS_STATE can
+            // come after its first heartbeat (5 Hz against 1 Hz, from wherever the link starts).
+            if let Some(id) = landed_state_unknown(c) {
+                if elapsed_s <= c.config.preflight_timeout_s {
+                    return Next::Stay;
+                }
+                return Next::Refuse(format!(
+                    "vehicle {id} sent no EXTENDED_SYS_STATE after {} s: --resume takes over vehicles it knows are in the air",
+                    c.config.preflight_timeout_s
+                ));
+            }
+        }
         if heard {
             if let Some(why) = health(c) {
                 return Next::Refuse(why);
@@ -43,6 +56,17 @@ impl StageTask for Preflight {
         let _ = now_s;
         Next::Stay
     }
+}
+
+/// The first vehicle of ours heard without a landed state yet (EXTENDED_SYS_STATE), if any.
+fn landed_state_unknown<P: Peer>(c: &Commander<P>) -> Option<u8> {
+    let external = c.external_leader();
+    c.slots
+        .iter()
+        .enumerate()
+        .filter(|(i, s)| s.ours && Some(*i) != external && s.session.heartbeat.is_some())
+        .find(|(_, s)| s.session.landed_state.is_none())
+        .map(|(_, s)| s.session.system_id)
 }
 
 /// Why a vehicle may not fly (not armed already, not in a critical state, landed as the

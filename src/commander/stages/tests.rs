@@ -83,6 +83,8 @@ struct Fake {
     landing: bool,
     /// Its link is cut: it hears nothing and says nothing.
     silent: bool,
+    /// It sends no EXTENDED_SYS_STATE before this time, s (its heartbeats come first).
+    landed_state_from_s: f64,
     /// Everything it was sent, with when.
     got: Vec<(f64, MavMessage)>,
 }
@@ -113,6 +115,7 @@ impl Fake {
             climb_to: None,
             landing: false,
             silent: false,
+            landed_state_from_s: 0.0,
             got: Vec::new(),
         }
     }
@@ -269,6 +272,8 @@ impl Fake {
                 system_status: if self.armed { MavState::MAV_STATE_ACTIVE } else { MavState::MAV_STATE_STANDBY },
                 mavlink_version: 3,
             }));
+        }
+        if ((now_s * 50.0).round() as u64).is_multiple_of(50) && now_s >= self.landed_state_from_s {
             out.push(MavMessage::EXTENDED_SYS_STATE(EXTENDED_SYS_STATE_DATA {
                 vtol_state: MavVtolState::MAV_VTOL_STATE_UNDEFINED,
                 landed_state: if self.in_air {
@@ -564,6 +569,40 @@ fn resume_takes_over_a_failsafes_hold_but_not_a_pilots_vehicle() {
     let (_, failure) = fly(&m, config, &mut fakes, 8.0, |_, _, _| {});
     let why = failure.unwrap_or_else(|| panic!("took a pilot's vehicle"));
     assert!(why.contains("vehicle 2 flies STABILIZE, a pilot's mode"), "{why}");
+}
+
+/// Over UDP a vehicle's first heartbeat can come before its first EXTENDED_SYS_STATE: a
+/// take-over waits for it rather than refusing a flying vehicle as "on the ground" (it did:
+/// tests/failsafes.rs, once in three runs).
+#[test]
+fn resume_waits_for_the_landed_state_of_a_vehicle_heard_first_by_its_heartbeat() {
+    let m = mission();
+    let config = CommanderConfig { resume: true, ..CommanderConfig::default() };
+    let flying = |first_landed_state_s: f64| {
+        let mut fakes = [Fake::px4(1, Vector3::zeros()), Fake::px4(2, Vector3::new(2.0, 0.0, 0.0))];
+        for f in &mut fakes {
+            f.armed = true;
+            f.in_air = true;
+            f.position.z = -2.0;
+            f.custom_mode = px4::custom_mode(px4::MAIN_POSCTL, 0);
+        }
+        fakes[0].landed_state_from_s = first_landed_state_s;
+        fakes
+    };
+    let mut fakes = flying(1.5);
+    let mut offboard = false;
+    let (flight, failure) = fly(&m, config.clone(), &mut fakes, 8.0, |_, c, fakes| {
+        let all = fakes.iter().all(|f| f.custom_mode == px4::custom_mode(px4::MAIN_OFFBOARD, 0));
+        offboard |= c.stage() == Stage::Formation && all;
+    });
+    assert!(offboard, "not taken over: {failure:?} {:?}", flight.phases);
+
+    // Never reported: refused after the preflight timeout, naming what is missing.
+    let mut fakes = flying(f64::INFINITY);
+    let config = CommanderConfig { preflight_timeout_s: 2.0, ..config };
+    let (_, failure) = fly(&m, config, &mut fakes, 8.0, |_, _, _| {});
+    let why = failure.unwrap_or_else(|| panic!("took over a vehicle of unknown landed state"));
+    assert!(why.contains("vehicle 1 sent no EXTENDED_SYS_STATE after 2 s"), "{why}");
 }
 
 /// A follower whose link is cut for 5 s in the formation (longer than the commander's eight
