@@ -62,7 +62,7 @@ struct Report {
 #[derive(Clone, Debug)]
 enum What {
     Heartbeat { base_mode: MavModeFlag, custom_mode: u32, status: MavState },
-    Position { p: [f64; 3], v: [f64; 3] },
+    Position { boot_s: f64, p: [f64; 3], v: [f64; 3] },
     Tilt(f64),
     Landed(MavLandedState),
     Text(String),
@@ -113,6 +113,7 @@ impl Listener {
                                     status: h.system_status,
                                 },
                                 MavMessage::LOCAL_POSITION_NED(l) => What::Position {
+                                    boot_s: f64::from(l.time_boot_ms) * 1e-3,
                                     p: [f64::from(l.x), f64::from(l.y), f64::from(l.z)],
                                     v: [f64::from(l.vx), f64::from(l.vy), f64::from(l.vz)],
                                 },
@@ -120,9 +121,9 @@ impl Listener {
                                     What::Tilt(f64::from(a.roll).hypot(f64::from(a.pitch)).to_degrees())
                                 }
                                 MavMessage::EXTENDED_SYS_STATE(e) => What::Landed(e.landed_state),
-                                MavMessage::STATUSTEXT(s) => What::Text(
-                                    s.text.to_str().unwrap_or("").trim_end_matches('\0').to_string(),
-                                ),
+                                MavMessage::STATUSTEXT(s) => {
+                                    What::Text(s.text.to_str().unwrap_or("").trim_end_matches('\0').to_string())
+                                }
                                 _ => continue,
                             };
                             if let Ok(mut v) = r.lock() {
@@ -253,21 +254,22 @@ impl Timeline {
         Some([p[0] + s[0], p[1] + s[1], p[2] + s[2]])
     }
 
-    /// The closest two vehicles in `[from, to]`, from each vehicle's latest position (reports
-    /// at 50 Hz each), m, and when.
+    /// The closest two vehicles in `[from, to]`, m, and when: at each position report (50 Hz
+    /// per vehicle), the others' latest carried to its time on their velocities (one simulator
+    /// process: one boot clock), so the 20 ms between reports does not count as distance.
     fn min_distance(&self, from: f64, to: f64) -> (f64, f64) {
-        let mut latest: BTreeMap<u8, [f64; 3]> = BTreeMap::new();
+        let mut latest: BTreeMap<u8, (f64, [f64; 3], [f64; 3])> = BTreeMap::new();
         let mut best = (f64::INFINITY, f64::NAN);
         for r in self.reports.iter().filter(|r| r.t <= to) {
-            let Some(p) = self.position(r) else { continue };
-            latest.insert(r.id, p);
+            let (Some(p), What::Position { boot_s, v, .. }) = (self.position(r), &r.what) else { continue };
+            latest.insert(r.id, (*boot_s, p, *v));
             if r.t < from || latest.len() < VEHICLES {
                 continue;
             }
-            let q = latest[&r.id];
-            for (id, o) in &latest {
+            for (id, (b, o, ov)) in &latest {
                 if *id != r.id {
-                    let d = ((q[0] - o[0]).powi(2) + (q[1] - o[1]).powi(2) + (q[2] - o[2]).powi(2)).sqrt();
+                    let dt = boot_s - b;
+                    let d = (0..3).map(|k| (p[k] - (o[k] + ov[k] * dt)).powi(2)).sum::<f64>().sqrt();
                     if d < best.0 {
                         best = (d, r.t);
                     }
@@ -305,6 +307,37 @@ impl Timeline {
     fn altitude_at(&self, id: u8, t: f64) -> Option<f64> {
         self.reports.iter().filter(|r| r.id == id && r.t <= t).rev().find_map(|r| self.position(r).map(|p| -p[2]))
     }
+}
+
+/// Every COMMAND_LONG a commander's .tlog holds (its own frames, component 190): command, param1.
+fn commands_sent(path: &Path) -> Vec<(MavCmd, f32)> {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
+    let mut out = Vec::new();
+    let mut frames = Vec::new();
+    let mut at = 0;
+    // Records: an 8-byte timestamp, then one frame, whose length its header gives.
+    while at + 8 + 2 <= bytes.len() {
+        let frame = &bytes[at + 8..];
+        let len = match frame[0] {
+            0xFD => 12 + usize::from(frame[1]) + if frame.get(2).is_some_and(|f| f & 1 == 1) { 13 } else { 0 },
+            0xFE => 8 + usize::from(frame[1]),
+            other => panic!("{}: not a record start at byte {at}: {other:#x}", path.display()),
+        };
+        if len > frame.len() {
+            break;
+        }
+        frames.clear();
+        decode_datagram(&frame[..len], &mut frames);
+        for f in frames.drain(..) {
+            if let Inbound::Message { header, message, .. } = f {
+                if let (190, MavMessage::COMMAND_LONG(c)) = (header.component_id, &*message) {
+                    out.push((c.command, c.param1));
+                }
+            }
+        }
+        at += 8 + len;
+    }
+    out
 }
 
 fn armed(m: MavModeFlag) -> bool {
@@ -394,7 +427,8 @@ fn kill_and_resume(stack: &str) {
 
     std::thread::sleep(Duration::from_secs_f64(GAP_S));
     let t_resume = listener.now();
-    let mut second = start_fly(stack, &plan, &dir, "second", &["--resume", "--out", &dir.join("out").display().to_string()]);
+    let mut second =
+        start_fly(stack, &plan, &dir, "second", &["--resume", "--out", &dir.join("out").display().to_string()]);
     let status = wait_for(&mut second.0, Duration::from_secs(90));
     let err = std::fs::read_to_string(dir.join("second.stderr")).unwrap_or_default();
     assert_eq!(status.and_then(|s| s.code()), Some(0), "the resumed flight failed: {err}");
@@ -469,6 +503,13 @@ fn kill_and_resume(stack: &str) {
         let alt = t.altitude_at(id, t_end).unwrap_or(f64::NAN);
         assert!(alt.abs() < 0.1, "vehicle {id} ends {alt:.2} m up");
     }
+    // Taken over, not started again: the new commander neither armed nor took off.
+    let again = commands_sent(&dir.join("second.tlog"));
+    assert!(!again.is_empty(), "the resumed commander's log has no command");
+    for (command, param1) in &again {
+        assert_ne!(*command, MavCmd::MAV_CMD_NAV_TAKEOFF, "the take-off ran again in the air");
+        assert!(!(*command == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM && *param1 > 0.5), "the resumed commander armed");
+    }
     // The formation flown after the take-over: the resumed commander's own figures.
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("out/summary.json")).unwrap_or_default())
@@ -482,9 +523,8 @@ fn kill_and_resume(stack: &str) {
     let (gap_min, gap_when) = t.min_distance(t_kill, t_resume + taken_last);
     let (flight_min, _) = t.min_distance(0.0, t_end);
     let drift = {
-        let at = |when: f64| {
-            t.reports.iter().filter(|r| r.id == leader && r.t <= when).rev().find_map(|r| t.position(r))
-        };
+        let at =
+            |when: f64| t.reports.iter().filter(|r| r.id == leader && r.t <= when).rev().find_map(|r| t.position(r));
         match (at(t_kill), at(t_resume)) {
             (Some(a), Some(b)) => ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt(),
             _ => f64::NAN,
