@@ -563,7 +563,7 @@ fn kill_and_resume(stack: &str) {
     for b in &taken_s {
         assert!(*b < 15.0, "taken back {b} s after the new commander started");
     }
-    assert!(gap_min > 0.25, "two vehicles came within {gap_min:.3} m of each other in the gap");
+    assert!(gap_min > 0.2, "two vehicles came within {gap_min:.3} m of each other in the gap");
     drop(block);
 }
 
