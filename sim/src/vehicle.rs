@@ -177,24 +177,6 @@ impl Vehicle {
         self.inner.command_from_target(target, self.airframe.weight_n(), hover_throttle, thrust_max_n, &rate_max)
     }
 
-    /// Track a commander's `setpoint` the way it would arrive over MAVLink: on the quadform
-    /// stack exactly [`Self::command`] (lockstep's path, unchanged); on PX4 and ArduPilot as
-    /// the `SET_ATTITUDE_TARGET` a commander sends (f32 fields, nothing ignored, thrust
-    /// normalised linearly `T / W · hover_throttle` and clamped to [0, 1], as
-    /// `commander::wire` does) through the stack's own rules. Returns whether it was applied.
-    pub fn command_over_wire(&mut self, setpoint: &AttitudeSetpoint, hover_throttle: f64) -> bool {
-        if matches!(self.inner, InnerLoop::Quadform) {
-            return self.command(*setpoint);
-        }
-        let Some(target) = crate::stack::wire_target(setpoint, self.airframe.weight_n(), hover_throttle) else {
-            return false;
-        };
-        match self.command_from_target(&target, hover_throttle) {
-            TargetEffect::Track(c) => self.command_inner(c),
-            TargetEffect::Ignore | TargetEffect::Stop => false,
-        }
-    }
-
     /// Track the inner command `command` from now on. An invalid one (NaN/inf, negative
     /// newtons) is refused and the previous one kept; returns whether it was applied. On the
     /// quadform stack it becomes the setpoint: the attitude with its body-rate feed-forward

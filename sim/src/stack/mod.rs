@@ -33,7 +33,6 @@ use nalgebra::{UnitQuaternion, Vector3};
 
 use crate::autopilot::offboard::AttitudeTarget;
 use crate::profile::{Airframe, Profile};
-use crate::setpoint::AttitudeSetpoint;
 use crate::state::RigidBodyState;
 
 pub use ardupilot::{ArduPilotGains, ArduPilotInnerLoop};
@@ -143,26 +142,6 @@ pub fn attitude_time_constant_s(stack: FlightStack, quadform: &crate::attitude::
         FlightStack::Px4 => Px4Gains::default().attitude_time_constant_s(),
         FlightStack::ArduPilot => ArduPilotGains::default().attitude_time_constant_s(),
     }
-}
-
-/// The `SET_ATTITUDE_TARGET` a commander sends for `setpoint` (as `commander::wire` builds it):
-/// f32 fields, nothing ignored, thrust normalised linearly `T / W · hover_throttle` and clamped
-/// to [0, 1]; `None` when anything is not finite, the hover throttle is not in (0, 1], or the
-/// result fails validation. Lockstep feeds it to a vehicle's `command_from_target`.
-pub fn wire_target(setpoint: &AttitudeSetpoint, weight_n: f64, hover_throttle: f64) -> Option<AttitudeTarget> {
-    if !(setpoint.is_valid() && hover_throttle > 0.0 && hover_throttle <= 1.0 && weight_n > 0.0 && weight_n.is_finite())
-    {
-        return None;
-    }
-    let q = setpoint.attitude;
-    let w = setpoint.body_rate_radps;
-    let target = AttitudeTarget {
-        q_wxyz: [q.w as f32, q.i as f32, q.j as f32, q.k as f32],
-        body_rate_radps: [w.x as f32, w.y as f32, w.z as f32],
-        thrust_norm: (setpoint.thrust_n / weight_n * hover_throttle).clamp(0.0, 1.0) as f32,
-        type_mask: 0,
-    };
-    target.validate().is_ok().then_some(target)
 }
 
 /// The collective thrust an inner command asks for, in the unit its stack reads it in.

@@ -202,7 +202,11 @@ fn px4_hovers_on_its_hover_throttle_and_on_a_setpoint_in_newtons() {
     }
     assert!((v.state.position_m.z - z0).abs() < 1e-6);
     // And a commander's setpoint over the wire (thrust through its hover throttle).
-    assert!(v.command_over_wire(&AttitudeSetpoint::level(w), 0.4));
+    let TargetEffect::Track(c) = v.command_from_target(&target(UnitQuaternion::identity(), [0.0; 3], 0.4, 0), 0.4)
+    else {
+        panic!("a level target at the hover throttle was not tracked")
+    };
+    assert!(v.command_inner(c));
     assert_eq!(v.inner_command.thrust(), Collective::Normalised(0.4f32 as f64));
 }
 
