@@ -39,10 +39,20 @@ pub fn max_nan(a: f64, b: f64) -> f64 {
 
 /// Smallest distance between any two vehicles, m (∞ with fewer than two).
 pub fn min_pairwise_distance(positions: &[Vector3<f64>]) -> f64 {
-    let mut best = f64::INFINITY;
-    for i in 0..positions.len() {
-        for j in (i + 1)..positions.len() {
-            best = best.min((positions[i] - positions[j]).norm());
+    closest_pair(positions.iter().copied()).map_or(f64::INFINITY, |p| p.2)
+}
+
+/// The two closest of `points`: their indices (`i < j`) and their distance, m; `None` with
+/// fewer than two. O(N²): for the formations quadform flies (≤ a few hundred vehicles).
+pub fn closest_pair(points: impl Iterator<Item = Vector3<f64>>) -> Option<(usize, usize, f64)> {
+    let p: Vec<_> = points.collect();
+    let mut best: Option<(usize, usize, f64)> = None;
+    for i in 0..p.len() {
+        for j in i + 1..p.len() {
+            let d = (p[i] - p[j]).norm();
+            if best.is_none_or(|b| d < b.2) {
+                best = Some((i, j, d));
+            }
         }
     }
     best
@@ -65,6 +75,7 @@ mod tests {
         assert!((err - 0.2).abs() < 1e-12, "{err}"); // 0.3 away, the centroid moved 0.1 towards it
         assert!((lead - 0.1).abs() < 1e-12);
         assert!((min_pairwise_distance(&pos) - 0.5).abs() < 1e-12);
+        assert_eq!(closest_pair(pos.iter().copied()).map(|(i, j, _)| (i, j)), Some((0, 2)));
     }
 
     #[test]

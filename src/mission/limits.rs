@@ -118,7 +118,9 @@ pub(super) fn limits(
     if let Some(v) = &s.min_separation_m {
         let d_min = positive(loc, v, "min_separation_m", "the smallest distance two vehicles may keep, m")?;
         // Slots: turning the formation keeps its distances, so the formation-frame slots say it.
-        if let Some((i, j, d)) = closest_pair(flight.vehicles.iter().map(|v| v.slot_m)).filter(|p| p.2 < d_min) {
+        if let Some((i, j, d)) =
+            crate::metrics::closest_pair(flight.vehicles.iter().map(|v| v.slot_m)).filter(|p| p.2 < d_min)
+        {
             return Err(loc.error(
                 v.span(),
                 format!(
@@ -133,7 +135,7 @@ pub(super) fn limits(
             ));
         }
         let starts = flight.vehicles.iter().map(|v| v.initial_state.position_m);
-        if let Some((i, j, d)) = closest_pair(starts).filter(|p| p.2 < d_min) {
+        if let Some((i, j, d)) = crate::metrics::closest_pair(starts).filter(|p| p.2 < d_min) {
             return Err(loc.error(
                 v.span(),
                 format!(
@@ -216,21 +218,6 @@ fn ticks(flight: &Flight) -> impl Iterator<Item = f64> {
     let (rate, duration) = (flight.control_rate_hz, flight.duration_s);
     let n = (duration * rate).floor() as usize;
     (0..=n).map(move |k| k as f64 / rate)
-}
-
-/// The two closest of `points` (indices and distance), if there are two.
-fn closest_pair(points: impl Iterator<Item = Vector3<f64>>) -> Option<(usize, usize, f64)> {
-    let p: Vec<_> = points.collect();
-    let mut best: Option<(usize, usize, f64)> = None;
-    for i in 0..p.len() {
-        for j in i + 1..p.len() {
-            let d = (p[i] - p[j]).norm();
-            if best.is_none_or(|b| d < b.2) {
-                best = Some((i, j, d));
-            }
-        }
-    }
-    best
 }
 
 fn fence(loc: &Locator, f: &S<FenceSection>) -> Result<Fence, MissionError> {
