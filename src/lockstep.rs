@@ -22,7 +22,7 @@ use crate::control::adapter::{HoverSource, VehicleAdapter};
 use crate::control::hover_thrust::HoverThrustEstimator;
 use crate::control::Offset;
 use crate::control::{FormationController, VehicleCommand};
-use crate::metrics::{formation_errors, max_nan};
+use crate::metrics::{formation_errors, max_nan, ClosestApproach};
 use crate::mission::timeline::{PhaseEvent, TimelineRunner};
 use crate::mission::Mission;
 use quadform_sim::link::node::attitude_target_of;
@@ -106,6 +106,9 @@ pub struct RunResult {
     pub diverged: Option<(usize, f64)>,
     /// The timeline's phases as they fired (empty without `[[phase]]`).
     pub timeline_events: Vec<PhaseEvent>,
+    /// The closest two vehicles came, on their true positions at the control ticks and at
+    /// the end (`None` for a single vehicle).
+    pub closest: Option<ClosestApproach>,
 }
 
 /// Run options that do not belong in the mission file.
@@ -254,6 +257,7 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
     let mut until_sample = steps_per_sample;
     let mut until_progress = progress_every;
     let mut diverged = None;
+    let mut closest = None;
     for tick in 0..ticks {
         let t = tick as f64 * control_dt;
         // The controller sees what the vehicles report; the error is measured on the truth.
@@ -287,6 +291,7 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
         }
         let (err, lead) = formation_errors(&positions, &offsets, mission.leader);
         tick_metrics.push(TickMetrics { t_s: t, formation_error_m: err, centroid_to_leader_m: lead });
+        closest = ClosestApproach::update(closest, t, &positions);
         if timed {
             timeline.observe(t, err, &leader_ref);
         }
@@ -337,6 +342,7 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
     }
     let (err, lead) = formation_errors(&positions, &offsets, mission.leader);
     tick_metrics.push(TickMetrics { t_s: step as f64 * dt, formation_error_m: err, centroid_to_leader_m: lead });
+    closest = ClosestApproach::update(closest, step as f64 * dt, &positions);
     progress(1.0);
     let timeline_events = timeline.events().to_vec();
     RunResult {
@@ -347,7 +353,30 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
         final_states,
         diverged,
         timeline_events,
+        closest,
     }
+}
+
+/// The closest approach over recorded samples (rows of one time together, in time order, as
+/// trajectory.csv holds them; a time may lack a vehicle): what a flight's record gives.
+pub fn closest_in_samples(samples: &[Sample]) -> Option<ClosestApproach> {
+    let mut best: Option<ClosestApproach> = None;
+    let mut positions = Vec::new();
+    let mut indices = Vec::new();
+    for rows in samples.chunk_by(|a, b| a.t_s == b.t_s) {
+        positions.clear();
+        indices.clear();
+        positions.extend(rows.iter().map(|s| s.state.position_m));
+        indices.extend(rows.iter().map(|s| s.index));
+        let at = ClosestApproach::update(None, rows[0].t_s, &positions)
+            .map(|c| ClosestApproach { pair: (indices[c.pair.0], indices[c.pair.1]), ..c });
+        best = match (best, at) {
+            (Some(b), Some(a)) if a.distance_m >= b.distance_m => Some(b),
+            (b, None) => b,
+            (_, a) => a,
+        };
+    }
+    best
 }
 
 impl RunResult {

@@ -58,6 +58,30 @@ pub fn closest_pair(points: impl Iterator<Item = Vector3<f64>>) -> Option<(usize
     best
 }
 
+/// The closest two vehicles came over a flight: which pair, how close, when.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ClosestApproach {
+    /// The two vehicles' indices, `i < j` (MAVLink ids are index + 1).
+    pub pair: (usize, usize),
+    /// Their distance, m.
+    pub distance_m: f64,
+    /// When, s.
+    pub t_s: f64,
+}
+
+impl ClosestApproach {
+    /// The closer of `best` and the closest pair of `positions` at `t_s` (the earlier one on
+    /// a tie); `best` unchanged with fewer than two vehicles.
+    pub fn update(best: Option<Self>, t_s: f64, positions: &[Vector3<f64>]) -> Option<Self> {
+        let now = closest_pair(positions.iter().copied()).map(|(i, j, d)| Self { pair: (i, j), distance_m: d, t_s });
+        match (best, now) {
+            (Some(b), Some(n)) if n.distance_m < b.distance_m => Some(n),
+            (None, n) => n,
+            (b, _) => b,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -76,6 +100,18 @@ mod tests {
         assert!((lead - 0.1).abs() < 1e-12);
         assert!((min_pairwise_distance(&pos) - 0.5).abs() < 1e-12);
         assert_eq!(closest_pair(pos.iter().copied()).map(|(i, j, _)| (i, j)), Some((0, 2)));
+    }
+
+    #[test]
+    fn the_closest_approach_keeps_the_closest_pair_and_its_time() {
+        let far = [Vector3::zeros(), Vector3::new(3.0, 0.0, 0.0), Vector3::new(0.0, 5.0, 0.0)];
+        let near = [Vector3::zeros(), Vector3::new(3.0, 0.0, 0.0), Vector3::new(2.5, 0.0, 0.0)];
+        let mut best = ClosestApproach::update(None, 0.0, &far);
+        assert_eq!(best.map(|c| (c.pair, c.distance_m)), Some(((0, 1), 3.0)));
+        best = ClosestApproach::update(best, 1.0, &near);
+        best = ClosestApproach::update(best, 2.0, &far);
+        assert_eq!(best, Some(ClosestApproach { pair: (1, 2), distance_m: 0.5, t_s: 1.0 }));
+        assert_eq!(ClosestApproach::update(None, 0.0, &far[..1]), None);
     }
 
     #[test]

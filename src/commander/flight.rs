@@ -1370,6 +1370,7 @@ impl<P: super::stages::Peer> Commander<P> {
             (Some(a), None) => now_s - a,
             _ => 0.0,
         };
+        let closest = crate::lockstep::closest_in_samples(&self.samples);
         let flight = Flight {
             result: RunResult {
                 samples: std::mem::take(&mut self.samples),
@@ -1379,6 +1380,7 @@ impl<P: super::stages::Peer> Commander<P> {
                 final_states: self.states.clone(),
                 diverged: None,
                 timeline_events: Vec::new(),
+                closest,
             },
             phases: std::mem::take(&mut self.phases),
             events: std::mem::take(&mut self.events),
