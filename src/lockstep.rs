@@ -28,6 +28,7 @@ use crate::mission::Mission;
 use quadform_sim::link::node::attitude_target_of;
 use quadform_sim::stack::TargetEffect;
 use quadform_sim::FlightStack;
+use quadform_sim::{autopilot, Autopilot};
 
 /// One row of trajectory.csv.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -211,6 +212,53 @@ fn command_as_over_mavlink(v: &mut Vehicle, adapter: &mut VehicleAdapter, t_s: f
     }
 }
 
+/// ArduCopter's take-off before the formation, as `quadform fly` flies it
+/// ([`crate::commander::stages::takeoff`]): each vehicle's own ArduCopter, in GUIDED, armed,
+/// climbs on MAV_CMD_NAV_TAKEOFF to its slot's height, and the formation starts (mission time
+/// 0) at the control tick on which every vehicle reports it has climbed. A PX4 or quadform
+/// vehicle takes off in the formation's own setpoints, so nothing happens for them; neither for
+/// vehicles that do not all start on the ground (ArduCopter takes off only from the ground).
+/// The climb is not recorded: trajectory.csv starts at the formation, as `fly`'s does.
+fn take_off_in_guided(mission: &Mission, vehicles: &mut [Vehicle], dt_s: f64, steps_per_tick: usize) {
+    use crate::commander::stages::takeoff::{climbed, takeoff_height_m, TAKEOFF_TIMEOUT_S};
+    use autopilot::{ardupilot::number::GUIDED, modes::mode_flag::CUSTOM_MODE_ENABLED, CommandOutcome};
+    if mission.autopilot != FlightStack::ArduPilot || vehicles.iter().any(|v| !v.on_ground) {
+        return;
+    }
+    let (a, p, g) = (&mission.airframe, &mission.profile, mission.attitude_gains);
+    let mut autopilots: Vec<Autopilot> =
+        vehicles.iter().map(|_| Autopilot::for_stack(FlightStack::ArduPilot, a, p, g)).collect();
+    let mut climbs = Vec::with_capacity(vehicles.len());
+    for (i, (ap, v)) in autopilots.iter_mut().zip(vehicles.iter_mut()).enumerate() {
+        ap.update(0.0, v);
+        let height_m = takeoff_height_m(mission, i);
+        let accepted = [
+            ap.command_set_custom_mode(0.0, CUSTOM_MODE_ENABLED, GUIDED, v),
+            ap.command_arm(0.0, true, false, v),
+            ap.command_takeoff(0.0, Some(height_m), v),
+        ];
+        if accepted.iter().any(|r| *r != CommandOutcome::Accepted) {
+            return;
+        }
+        climbs.push((v.reported_state().position_m.z, height_m));
+    }
+    let mut t_s = 0.0;
+    while t_s < TAKEOFF_TIMEOUT_S {
+        let up =
+            vehicles.iter().zip(&climbs).all(|(v, &(from_z, h))| climbed(from_z, v.reported_state().position_m.z, h));
+        if up {
+            return;
+        }
+        for _ in 0..steps_per_tick {
+            for (ap, v) in autopilots.iter_mut().zip(vehicles.iter_mut()) {
+                ap.update(t_s, v);
+                v.step(dt_s);
+            }
+            t_s += dt_s;
+        }
+    }
+}
+
 /// Fly `mission` in lockstep. `progress` is called with the fraction done, about a hundred
 /// times over the run.
 pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)) -> RunResult {
@@ -228,6 +276,7 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
     let mut flown = vec![Offset::default(); n];
 
     let mut vehicles = vehicles_for(mission);
+    take_off_in_guided(mission, &mut vehicles, dt, steps_per_tick);
     let mut controller = controller_for(mission);
     let quadform_stack = mission.autopilot == FlightStack::Quadform;
     let mut adapters = adapters_for(mission, &vehicles);

@@ -262,13 +262,9 @@ fn fly_and_compare(autopilot: Option<&str>) {
         pairs.len(),
         udp.len()
     );
-    // ArduCopter takes off by NAV_TAKEOFF before the formation starts, lockstep from the ground
-    // in the formation's own setpoints: the two are compared once formed.
-    let twin_rms = if autopilot == Some("ardupilot") { rms_after(settle_within_s) } else { rms };
-    assert!(
-        twin_rms <= LOCKSTEP_RMS_MAX_M,
-        "lockstep vs UDP: {twin_rms} m RMS of formation error > {LOCKSTEP_RMS_MAX_M} m"
-    );
+    // Over the whole flight on every stack: on ArduCopter both take off by NAV_TAKEOFF first
+    // (lockstep flies the vehicles' own ArduCopter take-off) and start the formation aloft.
+    assert!(rms <= LOCKSTEP_RMS_MAX_M, "lockstep vs UDP: {rms} m RMS of formation error > {LOCKSTEP_RMS_MAX_M} m");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -11,6 +11,7 @@ use mavlink::dialects::common::MavCmd;
 use super::{refusal, Next, Peer, Stage, StageTask};
 use crate::commander::flight::Commander;
 use crate::commander::session::CommandResult;
+use crate::mission::Mission;
 
 /// The lowest take-off height, m: clear of the ground effect.
 pub const TAKEOFF_MIN_M: f64 = 1.0;
@@ -21,6 +22,22 @@ pub const CLIMBED: f64 = 0.9;
 /// The climb must be done within this long, s.
 pub const TAKEOFF_TIMEOUT_S: f64 = 30.0;
 
+/// How high vehicle `i` of `mission` takes off: to its own slot's height at mission time 0,
+/// above where it stands, within [`TAKEOFF_MIN_M`]–[`TAKEOFF_MAX_M`], m. Lockstep's digital
+/// twin of an ArduCopter flight takes off to the same height ([`crate::lockstep`]).
+pub fn takeoff_height_m(mission: &Mission, i: usize) -> f64 {
+    let centre = mission.trajectory.sample(0.0).position_m - mission.vehicles[mission.leader].offset_m;
+    let v = &mission.vehicles[i];
+    let slot_z = centre.z + v.offset_m.z;
+    (v.initial_state.position_m.z - slot_z).clamp(TAKEOFF_MIN_M, TAKEOFF_MAX_M)
+}
+
+/// Whether a vehicle that started its climb at `from_z_m` (NED) and now reports `z_m` has
+/// climbed enough of `height_m` for the formation to start.
+pub fn climbed(from_z_m: f64, z_m: f64, height_m: f64) -> bool {
+    from_z_m - z_m >= CLIMBED * height_m
+}
+
 /// The take-off stage.
 pub struct TakeOff;
 
@@ -28,10 +45,8 @@ impl StageTask for TakeOff {
     const STAGE: Stage = Stage::Takeoff;
 
     fn activate<P: Peer>(c: &mut Commander<P>, now_s: f64) {
-        let centre = c.mission.trajectory.sample(0.0).position_m - c.mission.vehicles[c.mission.leader].offset_m;
-        for (s, v) in c.slots.iter_mut().zip(&c.mission.vehicles).filter(|(s, _)| s.ours) {
-            let slot_z = centre.z + v.offset_m.z;
-            let height_m = (v.initial_state.position_m.z - slot_z).clamp(TAKEOFF_MIN_M, TAKEOFF_MAX_M);
+        for (i, (s, v)) in c.slots.iter_mut().zip(&c.mission.vehicles).enumerate().filter(|(_, (s, _))| s.ours) {
+            let height_m = takeoff_height_m(&c.mission, i);
             let from_z = s.session.track.measured_position().map_or(v.initial_state.position_m.z, |p| p.z);
             s.climb = Some((from_z, height_m));
             let params = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, height_m as f32];
@@ -49,7 +64,7 @@ impl StageTask for TakeOff {
                 Some((_, r)) => return Next::Abort(refusal(&s.session, "the take-off", &r)),
             }
             let Some((from_z, height_m)) = s.climb else { continue };
-            let climbed = s.session.track.measured_position().is_some_and(|p| from_z - p.z >= CLIMBED * height_m);
+            let climbed = s.session.track.measured_position().is_some_and(|p| climbed(from_z, p.z, height_m));
             if !climbed || s.session.busy() {
                 low.push((s.session.system_id, height_m));
             }
