@@ -576,6 +576,20 @@ impl FormationController {
             }
         }
 
+        // 3b. The feedback's predicted jerk assumes the vehicle flies the acceleration it is
+        //     commanded (ë = f). A vehicle whose thrust points far from its demand does not,
+        //     and the prediction then asks for body rates away from the demand: faded out
+        //     between THRUST_ERROR_FADE_START_RAD and _END_RAD (docs/saturation.md). Not for
+        //     the paper's ideal vehicle (no limits), whose law is the paper's exactly.
+        for i in 0..n {
+            if here(i) && !self.vehicles[i].limits.is_unlimited() {
+                let fade = thrust_error_fade(&states[i].attitude, &self.thrust[i]);
+                if fade < 1.0 {
+                    self.feedback_jerk[i] *= fade;
+                }
+            }
+        }
+
         // 4. The same loop one derivative up, for the feed-forward body rates. A limited
         //    vehicle's command is taken as momentarily constant.
         if self.spec.centre_feedforward == CentreFeedforward::Leader {
@@ -686,6 +700,28 @@ impl FormationController {
     }
 }
 
+/// Below this angle between a vehicle's thrust axis (from its reported attitude) and the thrust
+/// direction it is commanded, the position law's predicted jerk enters its feed-forward body
+/// rates in full, rad.
+pub const THRUST_ERROR_FADE_START_RAD: f64 = 15.0 * std::f64::consts::PI / 180.0;
+
+/// From this thrust error on, the predicted jerk is dropped from the feed-forward, rad
+/// (linear in between; ArduCopter fades its rate feed-forward the same way, 30°–60°).
+pub const THRUST_ERROR_FADE_END_RAD: f64 = 45.0 * std::f64::consts::PI / 180.0;
+
+/// How much of the feedback's predicted jerk to keep for a vehicle at `attitude` commanded the
+/// specific thrust `u` (NED, along the desired body z axis): 1 within
+/// [`THRUST_ERROR_FADE_START_RAD`], 0 beyond [`THRUST_ERROR_FADE_END_RAD`].
+pub fn thrust_error_fade(attitude: &nalgebra::UnitQuaternion<f64>, u: &Vector3<f64>) -> f64 {
+    let norm = u.norm();
+    let axis = quadform_sim::frame::body_z_in_world(attitude);
+    if !norm.is_finite() || norm <= 1e-9 || !axis.iter().all(|v| v.is_finite()) {
+        return 1.0;
+    }
+    let angle = (axis.dot(u) / norm).clamp(-1.0, 1.0).acos();
+    ((THRUST_ERROR_FADE_END_RAD - angle) / (THRUST_ERROR_FADE_END_RAD - THRUST_ERROR_FADE_START_RAD)).clamp(0.0, 1.0)
+}
+
 /// The most an integral may ask, m/s²: enough for a 5 m/s wind on a draggy airframe or a
 /// thrust scale 20 % off, small beside the 1 g a formation manoeuvre takes.
 pub const INTEGRAL_ACCEL_MAX_MPS2: f64 = 2.0;
@@ -723,6 +759,23 @@ fn sanitize(values: &mut [Vector3<f64>]) {
 mod tests {
     use super::*;
     use quadform_sim::frame::STANDARD_GRAVITY_MPS2 as G;
+
+    /// The predicted jerk is kept whole while the thrust points within 15° of its demand, half
+    /// of it at 30°, none from 45°; a non-finite or zero demand keeps it (nothing to judge by).
+    #[test]
+    fn the_predicted_jerk_fades_with_the_thrust_error() {
+        use nalgebra::UnitQuaternion;
+        let level = UnitQuaternion::identity();
+        let tilted = |deg: f64| Vector3::new(deg.to_radians().sin(), 0.0, deg.to_radians().cos()) * G;
+        assert_eq!(thrust_error_fade(&level, &Vector3::new(0.0, 0.0, G)), 1.0);
+        assert_eq!(thrust_error_fade(&level, &tilted(14.0)), 1.0);
+        assert!((thrust_error_fade(&level, &tilted(30.0)) - 0.5).abs() < 1e-12);
+        assert_eq!(thrust_error_fade(&level, &tilted(50.0)), 0.0);
+        let pitched = UnitQuaternion::from_euler_angles(0.0, 50f64.to_radians(), 0.0);
+        assert!((thrust_error_fade(&pitched, &tilted(50.0)) - 1.0).abs() < 1e-12, "aligned again");
+        assert_eq!(thrust_error_fade(&level, &Vector3::zeros()), 1.0);
+        assert_eq!(thrust_error_fade(&level, &Vector3::new(f64::NAN, 0.0, G)), 1.0);
+    }
 
     fn hover_sample(p: Vector3<f64>) -> TrajectorySample {
         TrajectorySample {
