@@ -11,6 +11,7 @@ pub mod adapter;
 pub mod assignment;
 pub mod attitude_reference;
 pub mod consensus;
+pub mod estimator;
 pub mod fence;
 pub mod frame;
 pub mod handover;
