@@ -29,6 +29,16 @@
 //! (as a limited one does). [`FormationController::fenced`] and
 //! [`FormationController::outside_fence`] tell the shell who was clamped and who is out. Without
 //! a fence, or inside it, a tick is bit for bit what it was.
+//!
+//! **Separation.** With [`FormationController::with_separation`] every vehicle's commanded
+//! acceleration, after its limits, goes through the separation filter ([`super::separation`]):
+//! a pairwise barrier on distance that counts the braking distance the limits allow, each
+//! vehicle taking half of each pair's correction, turned a little to the right so that
+//! symmetric swaps resolve. A filtered vehicle counts as limited (no integration, its command
+//! momentarily constant in the feed-forward rates). [`FormationController::separating`] and
+//! [`FormationController::separating_ticks`] tell the shell who is being kept apart and for
+//! how long (a vehicle held off its slot for long is blocked). With no pair near, a tick is bit
+//! for bit what it was.
 
 // Vehicles are indexed across several parallel arrays; index loops say so most plainly.
 #![allow(clippy::needless_range_loop)]
@@ -42,6 +52,7 @@ use super::fence::{Clamp, Fence};
 use super::frame::{rotate, velocity_heading, FormationFrame, Heading};
 use super::position::{feedback, specific_thrust, PositionGains};
 use super::saturation::ThrustLimits;
+use super::separation::{braking_accel_mps2, Filter, SeparationConfig};
 use crate::trajectory::TrajectorySample;
 
 /// A vehicle's slot in the formation: its offset from the centre and the offset's rates.
@@ -179,6 +190,15 @@ pub struct FormationController {
     position_error: Vec<Vector3<f64>>,
     // Whether commands carry the reference's own body rates (`with_reference_rates`).
     reference_rates: bool,
+    // The separation filter (off unless `with_separation`) and its per-vehicle state: the
+    // braking acceleration it counts on, whose state it may read (`set_separation_known`),
+    // who it changed this tick, for how many ticks in a row, and the filtered accelerations.
+    separation: Option<Filter>,
+    brake_mps2: Vec<f64>,
+    separation_known: Vec<bool>,
+    separating: Vec<bool>,
+    separating_ticks: Vec<u32>,
+    separated: Vec<Vector3<f64>>,
 }
 
 impl FormationController {
@@ -242,7 +262,52 @@ impl FormationController {
             integral: vec![Vector3::zeros(); n],
             position_error: vec![Vector3::zeros(); n],
             reference_rates: false,
+            separation: None,
+            brake_mps2: Vec::new(),
+            separation_known: vec![true; n],
+            separating: vec![false; n],
+            separating_ticks: vec![0; n],
+            separated: vec![Vector3::zeros(); n],
         }
+    }
+
+    /// The same controller with the separation filter ([`super::separation`]) on every
+    /// vehicle's commanded acceleration. Without it (the default) nothing changes; with it,
+    /// a tick in which no pair is near is bit for bit what it was. A non-positive or
+    /// non-finite separation leaves the filter off.
+    pub fn with_separation(mut self, config: SeparationConfig) -> Self {
+        let ok = config.min_separation_m.is_finite() && config.min_separation_m > 0.0;
+        self.separation = ok.then(|| Filter::new(config, self.vehicles.len()));
+        self.brake_mps2 = self.vehicles.iter().map(|v| braking_accel_mps2(&v.limits)).collect();
+        self
+    }
+
+    /// The separation filter's tuning, if it is on.
+    pub fn separation(&self) -> Option<&SeparationConfig> {
+        self.separation.as_ref().map(|f| &f.config)
+    }
+
+    /// Which vehicles' states the separation filter may read (all, by default): an agent
+    /// knows only its neighbours', and the others' stand-ins must not push it around. A
+    /// vehicle marked gone ([`FormationController::set_present`]) is never read either.
+    ///
+    /// # Panics
+    /// When `known` does not have one entry per vehicle (a programming error, as in `tick`).
+    pub fn set_separation_known(&mut self, known: &[bool]) {
+        assert_eq!(known.len(), self.separation_known.len(), "one flag per vehicle");
+        self.separation_known.copy_from_slice(known);
+    }
+
+    /// Which vehicles the separation filter changed at the last tick (all false without it).
+    pub fn separating(&self) -> &[bool] {
+        &self.separating
+    }
+
+    /// For how many ticks in a row each vehicle's command has been changed by the separation
+    /// filter (0: not at the last tick). A vehicle kept from its slot for long is blocked: the
+    /// shell, which knows its tick's period, reports it.
+    pub fn separating_ticks(&self) -> &[u32] {
+        &self.separating_ticks
     }
 
     /// The same controller, its commands carrying
@@ -561,6 +626,42 @@ impl FormationController {
             self.limited[j] = limited;
         }
 
+        // 3b. The separation filter on the commands after their limits (each vehicle from the
+        //     states alone: what a decentralised agent computes for itself).
+        if let Some(filter) = &mut self.separation {
+            let (known, brake) = (&self.separation_known, &self.brake_mps2);
+            let readable = |k: usize| here(k) && known[k];
+            for i in 0..n {
+                let u = self.thrust[i];
+                let changed = readable(i)
+                    && match filter.vehicle(
+                        i,
+                        |k| states[k].position_m,
+                        |k| states[k].velocity_mps,
+                        readable,
+                        |k| brake[k],
+                        n,
+                        &self.vehicles[i].limits,
+                        &Vector3::new(-u.x, -u.y, g - u.z),
+                    ) {
+                        Some(a) => {
+                            self.separated[i] = a;
+                            true
+                        }
+                        None => false,
+                    };
+                self.separating[i] = changed;
+                self.separating_ticks[i] = if changed { self.separating_ticks[i].saturating_add(1) } else { 0 };
+            }
+            for i in 0..n {
+                if self.separating[i] {
+                    self.demand[i] = specific_thrust(g, &self.separated[i]);
+                    self.thrust[i] = self.vehicles[i].limits.apply(&self.demand[i]).0;
+                    self.limited[i] = true;
+                }
+            }
+        }
+
         // The integrals step once the tick knows who is limited (conditional integration).
         if self.integral_gain > 0.0 {
             let bound = INTEGRAL_ACCEL_MAX_MPS2 / self.integral_gain;
@@ -635,7 +736,7 @@ impl FormationController {
             } else {
                 Vector3::zeros()
             };
-            let u_dot = if here {
+            let u_dot = if here && !self.separating[i] {
                 self.vehicles[i].limits.rate_of_change(&self.demand[i], &-(ref_jerk + self.feedback_jerk[i]))
             } else {
                 Vector3::zeros()

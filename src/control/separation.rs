@@ -1,0 +1,388 @@
+//! The separation filter: a pairwise control barrier function on every pair's distance,
+//! counting the braking distance the vehicles' acceleration limits allow, applied to each
+//! vehicle's commanded acceleration.
+//!
+//! For a pair `i, j` with `p = p_i − p_j`, `d = ‖p‖`, `n = p / d`, `v = v_i − v_j`,
+//! `ḋ = n·v`, closing speed `s = max(−ḋ, 0)`, separation `D` and relative braking
+//! acceleration `A` (each vehicle brakes at `A/2`):
+//! ```text
+//! h  = (d − D) − s² / (2A) − τ s                 (distance left after braking, and a lag τ)
+//! ḣ + γ h ≥ 0  ⟺  n·(a_i − a_j) ≥ (s − γ h) / (s/A + τ) − w,   w = (‖v‖² − ḋ²) / d ≥ 0
+//! ```
+//! (`d̈ = n·(a_i − a_j) + w`). `h ≥ 0` means the pair can still stop before `D` at `A`; the
+//! constraint keeps it so. Decentralised: each vehicle takes half, `n·a_i ≥ L/2` and
+//! `−n·a_j ≥ L/2`, so a vehicle needs only its neighbours' positions and velocities, never
+//! their commands, and the central commander, `fly` and every `agent` compute the same thing.
+//!
+//! Each vehicle's constraints are half-spaces on its own acceleration. The command is moved
+//! onto them by a few passes of sequential projections, each pass followed by the vehicle's
+//! saturation ([`ThrustLimits::apply`]); if that does not satisfy them (the nominal command
+//! wants more than the limits leave), the nominal part is halved until it does, down to the
+//! corrections alone, which fit in the limits by the choice of `A` ([`braking_accel_mps2`]).
+//!
+//! **Tie-break.** Each correction is not applied along `n` but along `n` turned by
+//! [`SeparationConfig::tie_break_rad`] about the world down axis (the same sense for every
+//! pair), scaled so that its component along `n` is what the constraint needs. Two vehicles
+//! meeting head-on then both sidestep to their right, and a ring of vehicles swapping across
+//! a circle turns into a roundabout instead of a standstill.
+//!
+//! **Inactive far apart.** A pair whose `h` exceeds [`SeparationConfig::activation_m`]
+//! (tested first without a square root) contributes nothing, and a constraint the command
+//! already satisfies changes nothing: with no pair active the command is returned untouched,
+//! bit for bit.
+//!
+//! Pure and allocation-free: the caller owns the scratch ([`Filter`]).
+
+use nalgebra::Vector3;
+
+use super::saturation::ThrustLimits;
+
+/// How the filter is tuned (see the module docs).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SeparationConfig {
+    /// `D`: no two vehicles closer, m (the mission's `[limits] min_separation_m`).
+    pub min_separation_m: f64,
+    /// `γ`, 1/s: how fast `h` may shrink towards 0.
+    pub gamma_per_s: f64,
+    /// `τ`, s: the latency between a command and the acceleration it produces (the tick, the
+    /// attitude loop's response), counted as distance travelled at the closing speed.
+    pub lag_s: f64,
+    /// A pair with `h` above this is not considered at all, m.
+    pub activation_m: f64,
+    /// The turn of each correction about the world down axis, rad (negative: to the right).
+    pub tie_break_rad: f64,
+    /// Projection passes per vehicle per tick.
+    pub passes: usize,
+}
+
+impl SeparationConfig {
+    /// The defaults for a separation of `min_separation_m`.
+    pub fn new(min_separation_m: f64) -> Self {
+        Self {
+            min_separation_m,
+            gamma_per_s: DEFAULT_GAMMA_PER_S,
+            lag_s: DEFAULT_LAG_S,
+            activation_m: DEFAULT_ACTIVATION_M.max(0.5 * min_separation_m),
+            tie_break_rad: -DEFAULT_TIE_BREAK_DEG.to_radians(),
+            passes: DEFAULT_PASSES,
+        }
+    }
+}
+
+/// `γ`, 1/s.
+pub const DEFAULT_GAMMA_PER_S: f64 = 3.0;
+/// `τ`, s.
+pub const DEFAULT_LAG_S: f64 = 0.15;
+/// Activation margin on `h`, m (at least half the separation).
+pub const DEFAULT_ACTIVATION_M: f64 = 0.5;
+/// The tie-break's turn, degrees (applied to the right).
+pub const DEFAULT_TIE_BREAK_DEG: f64 = 20.0;
+/// Projection passes.
+pub const DEFAULT_PASSES: usize = 4;
+/// The share of a vehicle's acceleration capability the filter counts on for braking.
+pub const BRAKE_FRACTION: f64 = 0.5;
+/// The braking acceleration counted on for a vehicle without limits (the ideal profile), m/s².
+pub const UNLIMITED_BRAKE_MPS2: f64 = 5.0;
+
+/// The acceleration a vehicle can surely brake at, in any direction, while hovering, m/s²:
+/// [`BRAKE_FRACTION`] of the least of its horizontal room (tilt and thrust), its climb and
+/// its descent acceleration.
+pub fn braking_accel_mps2(limits: &ThrustLimits) -> f64 {
+    if limits.is_unlimited() {
+        return UNLIMITED_BRAKE_MPS2;
+    }
+    let g = limits.gravity_mps2;
+    let u_max = limits.accel_max_mps2;
+    let horizontal = (g * limits.tan_tilt_max).min(((u_max - g).max(0.0) * (u_max + g)).sqrt());
+    let climb = u_max - g;
+    let descend = g - limits.vertical_min_mps2;
+    let cap = horizontal.min(climb).min(descend);
+    if cap.is_finite() && cap > 0.0 {
+        BRAKE_FRACTION * cap
+    } else {
+        // A vehicle that cannot hover with room to spare: brake at a token rate (and saturate).
+        0.1 * g
+    }
+}
+
+/// One constraint on a vehicle's acceleration: `normal · a ≥ bound_mps2`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HalfSpace {
+    /// Unit vector from the other vehicle towards this one.
+    pub normal: Vector3<f64>,
+    /// The least acceleration away from the other vehicle, m/s².
+    pub bound_mps2: f64,
+}
+
+/// The barrier `h` of a pair, m (see the module docs), from the relative position `p_m`
+/// (this vehicle minus the other) and relative velocity `v_mps`.
+pub fn barrier_m(config: &SeparationConfig, relative_accel_mps2: f64, p_m: &Vector3<f64>, v_mps: &Vector3<f64>) -> f64 {
+    let d = p_m.norm();
+    let closing = if d > 0.0 { (-p_m.dot(v_mps) / d).max(0.0) } else { v_mps.norm() };
+    d - config.min_separation_m - closing * closing / (2.0 * relative_accel_mps2) - config.lag_s * closing
+}
+
+/// This vehicle's half of the pair's constraint, or `None` when the pair is far enough apart
+/// not to be considered (`h` above the activation margin). `p_m = p_i − p_j`,
+/// `v_mps = v_i − v_j`; `relative_accel_mps2` is `A`, the same for both vehicles of the pair
+/// (so that each computes the same `L`: the sum of the two halves is the pair's constraint).
+pub fn half_constraint(
+    config: &SeparationConfig,
+    relative_accel_mps2: f64,
+    p_m: &Vector3<f64>,
+    v_mps: &Vector3<f64>,
+) -> Option<HalfSpace> {
+    let a = relative_accel_mps2;
+    let (tau, gamma) = (config.lag_s, config.gamma_per_s);
+    // Cheap reject first: h ≥ d − D − ‖v‖²/(2A) − τ‖v‖ ≥ d − D − ‖v‖²/A − τ²A/2 (AM–GM).
+    let d2 = p_m.norm_squared();
+    let v2 = v_mps.norm_squared();
+    let reach = config.min_separation_m + config.activation_m + v2 / a + 0.5 * tau * tau * a;
+    if !(d2.is_finite() && reach.is_finite()) || d2 > reach * reach {
+        return None; // far apart (or NaN: nothing to say about a vehicle with no state)
+    }
+    let d = d2.sqrt();
+    if d <= 1e-9 {
+        // Coincident: no direction to push along; pick north deterministically by the order of
+        // the caller (the other vehicle gets the opposite normal, −p).
+        return Some(HalfSpace { normal: Vector3::x(), bound_mps2: gamma * config.min_separation_m / tau.max(1e-3) });
+    }
+    let n = p_m / d;
+    let d_dot = n.dot(v_mps);
+    let s = (-d_dot).max(0.0);
+    let h = d - config.min_separation_m - s * s / (2.0 * a) - tau * s;
+    if h > config.activation_m {
+        return None;
+    }
+    let w = ((v2 - d_dot * d_dot) / d).max(0.0);
+    let bound = (s - gamma * h) / (s / a + tau).max(1e-6) - w;
+    if !bound.is_finite() {
+        return None;
+    }
+    Some(HalfSpace { normal: n, bound_mps2: 0.5 * bound })
+}
+
+/// `v` turned by `angle_rad` about the world down axis (NED z): positive turns north to east.
+#[inline]
+pub fn turn_about_down(v: &Vector3<f64>, angle_rad: f64) -> Vector3<f64> {
+    let (s, c) = angle_rad.sin_cos();
+    Vector3::new(c * v.x - s * v.y, s * v.x + c * v.y, v.z)
+}
+
+/// Move `a` onto the half-space along the tie-broken normal; true when it moved.
+#[inline]
+pub fn project(a: &mut Vector3<f64>, hs: &HalfSpace, tie_break_rad: f64) -> bool {
+    let gap = hs.bound_mps2 - hs.normal.dot(a);
+    if gap.is_nan() || gap <= 0.0 {
+        return false;
+    }
+    let m = turn_about_down(&hs.normal, tie_break_rad);
+    let along = hs.normal.dot(&m);
+    // ≥ cos(tie-break) for a horizontal normal, 1 for a vertical one.
+    *a += m * (gap / along.max(1e-3));
+    true
+}
+
+/// The specific thrust for acceleration `a`, saturated, and back to an acceleration.
+#[inline]
+fn saturate(limits: &ThrustLimits, a: &Vector3<f64>) -> Vector3<f64> {
+    let g = limits.gravity_mps2;
+    let (u, _) = limits.apply(&Vector3::new(-a.x, -a.y, g - a.z));
+    Vector3::new(-u.x, -u.y, g - u.z)
+}
+
+/// True when `a` satisfies every constraint to within 1 mm/s².
+fn satisfies(a: &Vector3<f64>, constraints: &[HalfSpace]) -> bool {
+    constraints.iter().all(|hs| hs.normal.dot(a) >= hs.bound_mps2 - 1e-3)
+}
+
+/// Filter one vehicle's (already saturated) acceleration `nominal` against `constraints`:
+/// the nominal itself when it satisfies them all (no arithmetic touches it), otherwise the
+/// projected and saturated command (see the module docs).
+pub fn filter(
+    config: &SeparationConfig,
+    limits: &ThrustLimits,
+    nominal: &Vector3<f64>,
+    constraints: &[HalfSpace],
+) -> Option<Vector3<f64>> {
+    if constraints.iter().all(|hs| hs.normal.dot(nominal) >= hs.bound_mps2) {
+        return None;
+    }
+    // The nominal's share: all of it first, then less while the limits leave no room.
+    let mut best = *nominal;
+    for share in [1.0, 0.5, 0.25, 0.0] {
+        // a = 0 is hover: scaling the acceleration scales what the law adds to hovering.
+        let mut a = nominal * share;
+        for _ in 0..config.passes.max(1) {
+            for hs in constraints {
+                project(&mut a, hs, config.tie_break_rad);
+            }
+            a = saturate(limits, &a);
+        }
+        best = a;
+        if satisfies(&a, constraints) {
+            break;
+        }
+    }
+    Some(best)
+}
+
+/// The filter for a formation, with its scratch (sized once: no allocation per tick).
+#[derive(Clone, Debug)]
+pub struct Filter {
+    /// Its tuning.
+    pub config: SeparationConfig,
+    constraints: Vec<HalfSpace>,
+}
+
+impl Filter {
+    /// A filter for `vehicles` vehicles.
+    pub fn new(config: SeparationConfig, vehicles: usize) -> Self {
+        Self { config, constraints: Vec::with_capacity(vehicles) }
+    }
+
+    /// Filter vehicle `i`'s acceleration `accel[i]` against every other vehicle `j` with
+    /// `known(j)`: `positions`, `velocities` and `brake` (each vehicle's
+    /// [`braking_accel_mps2`]) index by vehicle. `None` when nothing changed.
+    #[allow(clippy::too_many_arguments)]
+    pub fn vehicle(
+        &mut self,
+        i: usize,
+        positions: impl Fn(usize) -> Vector3<f64>,
+        velocities: impl Fn(usize) -> Vector3<f64>,
+        known: impl Fn(usize) -> bool,
+        brake: impl Fn(usize) -> f64,
+        n: usize,
+        limits: &ThrustLimits,
+        nominal: &Vector3<f64>,
+    ) -> Option<Vector3<f64>> {
+        self.constraints.clear();
+        let (p_i, v_i, b_i) = (positions(i), velocities(i), brake(i));
+        for j in 0..n {
+            if j == i || !known(j) {
+                continue;
+            }
+            let a = 2.0 * b_i.min(brake(j));
+            let p = p_i - positions(j);
+            let v = v_i - velocities(j);
+            if let Some(mut hs) = half_constraint(&self.config, a, &p, &v) {
+                if p == Vector3::zeros() && i > j {
+                    hs.normal = -hs.normal; // coincident: the pair pushes apart, not together
+                }
+                self.constraints.push(hs);
+            }
+        }
+        if self.constraints.is_empty() {
+            return None;
+        }
+        filter(&self.config, limits, nominal, &self.constraints)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const G: f64 = 9.81;
+
+    fn config() -> SeparationConfig {
+        SeparationConfig::new(0.5)
+    }
+
+    fn realistic() -> ThrustLimits {
+        ThrustLimits::new(2.5 * 0.6 * G, 0.6, 35f64.to_radians(), G)
+    }
+
+    #[test]
+    fn far_apart_the_command_is_untouched() {
+        let c = config();
+        let p = Vector3::new(3.0, 0.0, 0.0);
+        // Closing at 2 m/s from 3 m: h = 2.5 − 4/(2·2·2.5) − 0.3 = 1.8 > 0.5.
+        assert_eq!(half_constraint(&c, 5.0, &p, &Vector3::new(-2.0, 0.0, 0.0)), None);
+        let mut f = Filter::new(c, 2);
+        let pos = [Vector3::zeros(), p];
+        let vel = [Vector3::new(1.0, 0.0, 0.0), Vector3::new(-1.0, 0.0, 0.0)];
+        let nominal = Vector3::new(3.0, -1.0, 0.2);
+        let out = f.vehicle(0, |k| pos[k], |k| vel[k], |_| true, |_| 2.5, 2, &realistic(), &nominal);
+        assert_eq!(out, None);
+        // Near but satisfied (moving apart): no change either.
+        let near = [Vector3::zeros(), Vector3::new(0.8, 0.0, 0.0)];
+        let apart = [Vector3::new(-1.0, 0.0, 0.0), Vector3::new(1.0, 0.0, 0.0)];
+        let out = f.vehicle(0, |k| near[k], |k| apart[k], |_| true, |_| 2.5, 2, &realistic(), &Vector3::zeros());
+        assert_eq!(out, None);
+    }
+
+    #[test]
+    fn the_two_halves_add_up_to_the_pairs_constraint() {
+        let c = config();
+        let (a, p, v) = (5.0, Vector3::new(0.3, 0.6, -0.1), Vector3::new(-1.0, -0.5, 0.2));
+        let hi = half_constraint(&c, a, &p, &v).expect("close");
+        let hj = half_constraint(&c, a, &-p, &-v).expect("close");
+        assert!((hi.normal + hj.normal).norm() < 1e-15);
+        assert!((hi.bound_mps2 - hj.bound_mps2).abs() < 1e-12);
+        // The filtered accelerations of both satisfy ḣ + γ h ≥ 0, checked by a finite difference
+        // of h along the motion they command.
+        let unlimited = ThrustLimits::unlimited(G);
+        let a_i = filter(&c, &unlimited, &Vector3::new(-4.0, 0.0, 0.0), &[hi]).expect("active");
+        let a_j = filter(&c, &unlimited, &Vector3::new(4.0, 0.0, 0.0), &[hj]).expect("active");
+        let dt = 1e-6;
+        let h0 = barrier_m(&c, a, &p, &v);
+        let dv = (a_i - a_j) * dt;
+        let h1 = barrier_m(&c, a, &(p + v * dt + 0.5 * dv * dt), &(v + dv));
+        let h_dot = (h1 - h0) / dt;
+        assert!(h_dot + c.gamma_per_s * h0 >= -1e-4, "ḣ + γh = {}", h_dot + c.gamma_per_s * h0);
+    }
+
+    #[test]
+    fn a_head_on_pair_both_sidestep_to_their_right() {
+        let c = config();
+        // Vehicle 0 flies north at vehicle 1, which flies south: both are told to go on.
+        let pos = [Vector3::zeros(), Vector3::new(1.0, 0.0, 0.0)];
+        let vel = [Vector3::new(1.0, 0.0, 0.0), Vector3::new(-1.0, 0.0, 0.0)];
+        let nominal = [Vector3::new(2.0, 0.0, 0.0), Vector3::new(-2.0, 0.0, 0.0)];
+        let mut f = Filter::new(c, 2);
+        let out: Vec<_> = (0..2)
+            .map(|i| {
+                f.vehicle(i, |k| pos[k], |k| vel[k], |_| true, |_| 2.5, 2, &realistic(), &nominal[i]).expect("active")
+            })
+            .collect();
+        // Mirror images: a_1 = −a_0 (horizontally).
+        assert!((out[0].xy() + out[1].xy()).norm() < 1e-12, "{out:?}");
+        // 0 heads north: its right is east (+y); 1 heads south: its right is west (−y).
+        assert!(out[0].y > 0.1 && out[1].y < -0.1, "{out:?}");
+        // And both brake.
+        assert!(out[0].x < 0.0 && out[1].x > 0.0, "{out:?}");
+    }
+
+    #[test]
+    fn the_filtered_command_stays_within_the_limits() {
+        let c = config();
+        let limits = realistic();
+        let hs = half_constraint(
+            &c,
+            2.0 * braking_accel_mps2(&limits),
+            &Vector3::new(-0.55, 0.0, 0.0),
+            &Vector3::new(2.0, 0.0, 0.0),
+        )
+        .expect("close and closing");
+        // Asked to fly on hard at the other vehicle, sideways too.
+        let a = filter(&c, &limits, &Vector3::new(8.0, 6.0, 0.0), &[hs]).expect("active");
+        let (u, limited) = limits.apply(&Vector3::new(-a.x, -a.y, G - a.z));
+        assert!(!limited || (u - Vector3::new(-a.x, -a.y, G - a.z)).norm() < 1e-9, "{a:?}");
+        assert!(hs.normal.dot(&a) >= hs.bound_mps2 - 1e-3, "{a:?} {hs:?}");
+    }
+
+    #[test]
+    fn the_braking_acceleration_fits_in_the_tilt_cone() {
+        let l = realistic();
+        let b = braking_accel_mps2(&l);
+        assert!(b > 1.0 && b <= 0.5 * G * 35f64.to_radians().tan() + 1e-12, "{b}");
+        assert_eq!(braking_accel_mps2(&ThrustLimits::unlimited(G)), UNLIMITED_BRAKE_MPS2);
+    }
+
+    #[test]
+    fn a_vehicle_with_no_state_is_never_a_constraint() {
+        let c = config();
+        assert_eq!(half_constraint(&c, 5.0, &Vector3::new(f64::NAN, 0.0, 0.0), &Vector3::zeros()), None);
+    }
+}
