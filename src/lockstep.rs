@@ -109,6 +109,40 @@ pub struct RunResult {
     /// The closest two vehicles came, on their true positions at the control ticks and at
     /// the end (`None` for a single vehicle).
     pub closest: Option<ClosestApproach>,
+    /// What the separation filter did to each vehicle (empty when it is off).
+    pub separation: Vec<SeparationActivity>,
+}
+
+/// What the separation filter ([`crate::control::separation`]) did to one vehicle in a run.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SeparationActivity {
+    /// Time with its command changed by the filter, s.
+    pub active_s: f64,
+    /// The longest stretch of it, s.
+    pub longest_s: f64,
+    /// When the first stretch of at least [`BLOCKED_AFTER_S`] began: the vehicle was kept
+    /// from its slot that long (`None`: never).
+    pub blocked_since_s: Option<f64>,
+}
+
+/// A vehicle whose command the separation filter changes for this long without a break is
+/// reported as blocked (it cannot reach its slot), s.
+pub const BLOCKED_AFTER_S: f64 = 5.0;
+
+impl SeparationActivity {
+    /// After a tick of `dt_s` ending at `t_s` in which the vehicle had been filtered for
+    /// `ticks` ticks in a row (0: not filtered).
+    pub fn observe(&mut self, t_s: f64, dt_s: f64, ticks: u32) {
+        if ticks == 0 {
+            return;
+        }
+        let streak_s = f64::from(ticks) * dt_s;
+        self.active_s += dt_s;
+        self.longest_s = self.longest_s.max(streak_s);
+        if self.blocked_since_s.is_none() && streak_s >= BLOCKED_AFTER_S - 1e-9 {
+            self.blocked_since_s = Some(t_s - streak_s + dt_s);
+        }
+    }
 }
 
 /// Run options that do not belong in the mission file.
@@ -159,6 +193,10 @@ pub fn controller_for(mission: &Mission) -> FormationController {
         mission.airframe.gravity_mps2,
     )
     .with_integral(mission.integral_gain, control_dt);
+    let controller = match mission.limits.min_separation_m {
+        Some(d) => controller.with_separation(crate::control::SeparationConfig::new(d)),
+        None => controller,
+    };
     if mission.autopilot == FlightStack::Quadform {
         controller
     } else {
@@ -258,6 +296,7 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
     let mut until_progress = progress_every;
     let mut diverged = None;
     let mut closest = None;
+    let mut separation = vec![SeparationActivity::default(); if controller.separation().is_some() { n } else { 0 }];
     for tick in 0..ticks {
         let t = tick as f64 * control_dt;
         // The controller sees what the vehicles report; the error is measured on the truth.
@@ -274,7 +313,11 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
                 *o = f.position_m;
             }
         }
-        let commands = controller.tick(&states, &leader_ref, mission.yaw_rad);
+        controller.tick(&states, &leader_ref, mission.yaw_rad);
+        for (activity, &k) in separation.iter_mut().zip(controller.separating_ticks()) {
+            activity.observe(t, control_dt, k);
+        }
+        let commands = controller.commands();
         for (((v, c), r), a) in vehicles.iter_mut().zip(commands).zip(references.iter_mut()).zip(adapters.iter_mut()) {
             if quadform_stack {
                 v.command(c.setpoint);
@@ -354,6 +397,7 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
         diverged,
         timeline_events,
         closest,
+        separation,
     }
 }
 

@@ -1381,6 +1381,7 @@ impl<P: super::stages::Peer> Commander<P> {
                 diverged: None,
                 timeline_events: Vec::new(),
                 closest,
+                separation: Vec::new(),
             },
             phases: std::mem::take(&mut self.phases),
             events: std::mem::take(&mut self.events),

@@ -6,11 +6,14 @@
 //! `ḋ = n·v`, closing speed `s = max(−ḋ, 0)`, separation `D` and relative braking
 //! acceleration `A` (each vehicle brakes at `A/2`):
 //! ```text
-//! h  = (d − D) − s² / (2A) − τ s                 (distance left after braking, and a lag τ)
-//! ḣ + γ h ≥ 0  ⟺  n·(a_i − a_j) ≥ (s − γ h) / (s/A + τ) − w,   w = (‖v‖² − ḋ²) / d ≥ 0
+//! s' = s + a_c τ                                 (closing speed once the lag τ has passed)
+//! h  = (d − D) − s τ − a_c τ²/2 − s'² / (2A)      (distance left after the lag and braking)
+//! ḣ + γ h ≥ 0  ⟺  n·(a_i − a_j) ≥ (s − γ h) / (s'/A + τ) − w,   w = (‖v‖² − ḋ²) / d ≥ 0
 //! ```
-//! (`d̈ = n·(a_i − a_j) + w`). `h ≥ 0` means the pair can still stop before `D` at `A`; the
-//! constraint keeps it so. Decentralised: each vehicle takes half, `n·a_i ≥ L/2` and
+//! (`d̈ = n·(a_i − a_j) + w`; `a_c ≥ 0` is the closing part of the relative acceleration
+//! commanded at the previous tick, which runs on for the lag `τ` — the tick, the attitude
+//! loop's turn — before a new command takes effect, taken as constant in `ḣ`). `h ≥ 0` means
+//! the pair can still stop before `D` at `A`; the constraint keeps it so. Decentralised: each vehicle takes half, `n·a_i ≥ L/2` and
 //! `−n·a_j ≥ L/2`, so a vehicle needs only its neighbours' positions and velocities, never
 //! their commands, and the central commander, `fly` and every `agent` compute the same thing.
 //!
@@ -70,9 +73,9 @@ impl SeparationConfig {
 }
 
 /// `γ`, 1/s.
-pub const DEFAULT_GAMMA_PER_S: f64 = 3.0;
+pub const DEFAULT_GAMMA_PER_S: f64 = 6.0;
 /// `τ`, s.
-pub const DEFAULT_LAG_S: f64 = 0.15;
+pub const DEFAULT_LAG_S: f64 = 0.1;
 /// Activation margin on `h`, m (at least half the separation).
 pub const DEFAULT_ACTIVATION_M: f64 = 0.5;
 /// The tie-break's turn, degrees (applied to the right).
@@ -124,20 +127,25 @@ pub fn barrier_m(config: &SeparationConfig, relative_accel_mps2: f64, p_m: &Vect
 
 /// This vehicle's half of the pair's constraint, or `None` when the pair is far enough apart
 /// not to be considered (`h` above the activation margin). `p_m = p_i − p_j`,
-/// `v_mps = v_i − v_j`; `relative_accel_mps2` is `A`, the same for both vehicles of the pair
-/// (so that each computes the same `L`: the sum of the two halves is the pair's constraint).
+/// `v_mps = v_i − v_j`, `committed_mps2 = a_i − a_j` as commanded at the previous tick (what
+/// the lag `τ` lets run on before a new command takes effect); `relative_accel_mps2` is `A`,
+/// the same for both vehicles of the pair (so that each computes the same `L`: the sum of the
+/// two halves is the pair's constraint).
 pub fn half_constraint(
     config: &SeparationConfig,
     relative_accel_mps2: f64,
     p_m: &Vector3<f64>,
     v_mps: &Vector3<f64>,
+    committed_mps2: &Vector3<f64>,
 ) -> Option<HalfSpace> {
     let a = relative_accel_mps2;
     let (tau, gamma) = (config.lag_s, config.gamma_per_s);
-    // Cheap reject first: h ≥ d − D − ‖v‖²/(2A) − τ‖v‖ ≥ d − D − ‖v‖²/A − τ²A/2 (AM–GM).
+    // Cheap reject first: with S = ‖v‖ + τ‖a_c‖ (the closing speed the lag can reach),
+    // h ≥ d − D − τS − S²/(2A) ≥ d − D − S²/A − τ²A/2 (AM–GM), and S² ≤ 2‖v‖² + 2τ²‖a_c‖².
     let d2 = p_m.norm_squared();
     let v2 = v_mps.norm_squared();
-    let reach = config.min_separation_m + config.activation_m + v2 / a + 0.5 * tau * tau * a;
+    let s2 = 2.0 * v2 + 2.0 * tau * tau * committed_mps2.norm_squared();
+    let reach = config.min_separation_m + config.activation_m + s2 / a + 0.5 * tau * tau * a;
     if !(d2.is_finite() && reach.is_finite()) || d2 > reach * reach {
         return None; // far apart (or NaN: nothing to say about a vehicle with no state)
     }
@@ -150,12 +158,15 @@ pub fn half_constraint(
     let n = p_m / d;
     let d_dot = n.dot(v_mps);
     let s = (-d_dot).max(0.0);
-    let h = d - config.min_separation_m - s * s / (2.0 * a) - tau * s;
+    // The closing acceleration already commanded, which the lag lets run on.
+    let a_c = (-n.dot(committed_mps2)).max(0.0);
+    let s_lag = s + a_c * tau;
+    let h = d - config.min_separation_m - tau * s - 0.5 * a_c * tau * tau - s_lag * s_lag / (2.0 * a);
     if h > config.activation_m {
         return None;
     }
     let w = ((v2 - d_dot * d_dot) / d).max(0.0);
-    let bound = (s - gamma * h) / (s / a + tau).max(1e-6) - w;
+    let bound = (s - gamma * h) / (s_lag / a + tau).max(1e-6) - w;
     if !bound.is_finite() {
         return None;
     }
@@ -241,15 +252,17 @@ impl Filter {
         Self { config, constraints: Vec::with_capacity(vehicles) }
     }
 
-    /// Filter vehicle `i`'s acceleration `accel[i]` against every other vehicle `j` with
-    /// `known(j)`: `positions`, `velocities` and `brake` (each vehicle's
-    /// [`braking_accel_mps2`]) index by vehicle. `None` when nothing changed.
+    /// Filter vehicle `i`'s acceleration `nominal` against every other vehicle `j` with
+    /// `known(j)`: `positions`, `velocities`, `committed` (the acceleration each is flying
+    /// now, which the lag lets run on) and `brake` (each vehicle's [`braking_accel_mps2`])
+    /// index by vehicle. `None` when nothing changed.
     #[allow(clippy::too_many_arguments)]
     pub fn vehicle(
         &mut self,
         i: usize,
         positions: impl Fn(usize) -> Vector3<f64>,
         velocities: impl Fn(usize) -> Vector3<f64>,
+        committed: impl Fn(usize) -> Vector3<f64>,
         known: impl Fn(usize) -> bool,
         brake: impl Fn(usize) -> f64,
         n: usize,
@@ -257,7 +270,7 @@ impl Filter {
         nominal: &Vector3<f64>,
     ) -> Option<Vector3<f64>> {
         self.constraints.clear();
-        let (p_i, v_i, b_i) = (positions(i), velocities(i), brake(i));
+        let (p_i, v_i, a_i, b_i) = (positions(i), velocities(i), committed(i), brake(i));
         for j in 0..n {
             if j == i || !known(j) {
                 continue;
@@ -265,7 +278,7 @@ impl Filter {
             let a = 2.0 * b_i.min(brake(j));
             let p = p_i - positions(j);
             let v = v_i - velocities(j);
-            if let Some(mut hs) = half_constraint(&self.config, a, &p, &v) {
+            if let Some(mut hs) = half_constraint(&self.config, a, &p, &v, &(a_i - committed(j))) {
                 if p == Vector3::zeros() && i > j {
                     hs.normal = -hs.normal; // coincident: the pair pushes apart, not together
                 }
@@ -298,17 +311,28 @@ mod tests {
         let c = config();
         let p = Vector3::new(3.0, 0.0, 0.0);
         // Closing at 2 m/s from 3 m: h = 2.5 − 4/(2·2·2.5) − 0.3 = 1.8 > 0.5.
-        assert_eq!(half_constraint(&c, 5.0, &p, &Vector3::new(-2.0, 0.0, 0.0)), None);
+        assert_eq!(half_constraint(&c, 5.0, &p, &Vector3::new(-2.0, 0.0, 0.0), &Vector3::zeros()), None);
         let mut f = Filter::new(c, 2);
         let pos = [Vector3::zeros(), p];
         let vel = [Vector3::new(1.0, 0.0, 0.0), Vector3::new(-1.0, 0.0, 0.0)];
         let nominal = Vector3::new(3.0, -1.0, 0.2);
-        let out = f.vehicle(0, |k| pos[k], |k| vel[k], |_| true, |_| 2.5, 2, &realistic(), &nominal);
+        let out =
+            f.vehicle(0, |k| pos[k], |k| vel[k], |_| Vector3::zeros(), |_| true, |_| 2.5, 2, &realistic(), &nominal);
         assert_eq!(out, None);
         // Near but satisfied (moving apart): no change either.
         let near = [Vector3::zeros(), Vector3::new(0.8, 0.0, 0.0)];
         let apart = [Vector3::new(-1.0, 0.0, 0.0), Vector3::new(1.0, 0.0, 0.0)];
-        let out = f.vehicle(0, |k| near[k], |k| apart[k], |_| true, |_| 2.5, 2, &realistic(), &Vector3::zeros());
+        let out = f.vehicle(
+            0,
+            |k| near[k],
+            |k| apart[k],
+            |_| Vector3::zeros(),
+            |_| true,
+            |_| 2.5,
+            2,
+            &realistic(),
+            &Vector3::zeros(),
+        );
         assert_eq!(out, None);
     }
 
@@ -316,8 +340,8 @@ mod tests {
     fn the_two_halves_add_up_to_the_pairs_constraint() {
         let c = config();
         let (a, p, v) = (5.0, Vector3::new(0.3, 0.6, -0.1), Vector3::new(-1.0, -0.5, 0.2));
-        let hi = half_constraint(&c, a, &p, &v).expect("close");
-        let hj = half_constraint(&c, a, &-p, &-v).expect("close");
+        let hi = half_constraint(&c, a, &p, &v, &Vector3::zeros()).expect("close");
+        let hj = half_constraint(&c, a, &-p, &-v, &Vector3::zeros()).expect("close");
         assert!((hi.normal + hj.normal).norm() < 1e-15);
         assert!((hi.bound_mps2 - hj.bound_mps2).abs() < 1e-12);
         // The filtered accelerations of both satisfy ḣ + γ h ≥ 0, checked by a finite difference
@@ -343,7 +367,18 @@ mod tests {
         let mut f = Filter::new(c, 2);
         let out: Vec<_> = (0..2)
             .map(|i| {
-                f.vehicle(i, |k| pos[k], |k| vel[k], |_| true, |_| 2.5, 2, &realistic(), &nominal[i]).expect("active")
+                f.vehicle(
+                    i,
+                    |k| pos[k],
+                    |k| vel[k],
+                    |_| Vector3::zeros(),
+                    |_| true,
+                    |_| 2.5,
+                    2,
+                    &realistic(),
+                    &nominal[i],
+                )
+                .expect("active")
             })
             .collect();
         // Mirror images: a_1 = −a_0 (horizontally).
@@ -363,6 +398,7 @@ mod tests {
             2.0 * braking_accel_mps2(&limits),
             &Vector3::new(-0.55, 0.0, 0.0),
             &Vector3::new(2.0, 0.0, 0.0),
+            &Vector3::zeros(),
         )
         .expect("close and closing");
         // Asked to fly on hard at the other vehicle, sideways too.
@@ -383,6 +419,9 @@ mod tests {
     #[test]
     fn a_vehicle_with_no_state_is_never_a_constraint() {
         let c = config();
-        assert_eq!(half_constraint(&c, 5.0, &Vector3::new(f64::NAN, 0.0, 0.0), &Vector3::zeros()), None);
+        assert_eq!(
+            half_constraint(&c, 5.0, &Vector3::new(f64::NAN, 0.0, 0.0), &Vector3::zeros(), &Vector3::zeros()),
+            None
+        );
     }
 }

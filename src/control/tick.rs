@@ -298,6 +298,11 @@ impl FormationController {
         self.separation_known.copy_from_slice(known);
     }
 
+    /// The commands of the last tick (what [`FormationController::tick`] returned).
+    pub fn commands(&self) -> &[VehicleCommand] {
+        &self.commands
+    }
+
     /// Which vehicles the separation filter changed at the last tick (all false without it).
     pub fn separating(&self) -> &[bool] {
         &self.separating
@@ -629,7 +634,7 @@ impl FormationController {
         // 3b. The separation filter on the commands after their limits (each vehicle from the
         //     states alone: what a decentralised agent computes for itself).
         if let Some(filter) = &mut self.separation {
-            let (known, brake) = (&self.separation_known, &self.brake_mps2);
+            let (known, brake, previous) = (&self.separation_known, &self.brake_mps2, &self.commands);
             let readable = |k: usize| here(k) && known[k];
             for i in 0..n {
                 let u = self.thrust[i];
@@ -638,6 +643,13 @@ impl FormationController {
                         i,
                         |k| states[k].position_m,
                         |k| states[k].velocity_mps,
+                        // What the vehicle accelerates at now: the previous command's thrust
+                        // along the body axis it has actually turned to.
+                        |k| {
+                            let thrust = specific_thrust(g, &previous[k].accel_cmd_mps2).norm();
+                            let z = quadform_sim::frame::body_z_in_world(&states[k].attitude);
+                            Vector3::new(0.0, 0.0, g) - z * thrust
+                        },
                         readable,
                         |k| brake[k],
                         n,
@@ -850,6 +862,53 @@ mod tests {
             vec![VehicleModel { mass_kg: 0.6, limits: ThrustLimits::unlimited(G) }; n],
             G,
         )
+    }
+
+    /// With the separation filter on and every pair far apart, the commands are bit for bit
+    /// the unfiltered ones (limited or not, over ticks that warm-start each other); bring two
+    /// vehicles close and closing and the filter changes exactly those two.
+    #[test]
+    fn the_separation_filter_changes_nothing_far_apart() {
+        let offsets = vec![Vector3::zeros(), Vector3::new(10.0, 0.0, 0.0), Vector3::new(0.0, 10.0, 0.0)];
+        let limits = ThrustLimits::new(2.5 * 0.6 * G, 0.6, 0.6, G);
+        let mut states: Vec<_> = offsets
+            .iter()
+            .enumerate()
+            .map(|(i, o)| {
+                let mut s = RigidBodyState::at_rest(Vector3::new(0.3 * i as f64, -0.2, -5.0) + o);
+                s.velocity_mps = Vector3::new(0.5, -0.3 * i as f64, 0.1);
+                s
+            })
+            .collect();
+        for limited in [false, true] {
+            let mut plain = controller(Topology::Complete, offsets.clone());
+            if limited {
+                plain.vehicles.iter_mut().for_each(|v| v.limits = limits);
+            }
+            let mut filtered = plain.clone().with_separation(super::SeparationConfig::new(1.0));
+            for _ in 0..4 {
+                let a = plain.tick(&states, &moving_sample(), 0.3).to_vec();
+                let b = filtered.tick(&states, &moving_sample(), 0.3).to_vec();
+                assert_eq!(format!("{a:?}"), format!("{b:?}"), "limited {limited}");
+                assert!(filtered.separating().iter().all(|&s| !s));
+            }
+        }
+        // Vehicles 1 and 2 within 0.9 m of each other, closing at 2 m/s.
+        // Their slots pull them together: 1 towards y = 0, 2 towards y = 10.
+        states[1].position_m = Vector3::new(3.0, 3.9, -5.0);
+        states[2].position_m = Vector3::new(3.0, 3.0, -5.0);
+        states[1].velocity_mps = Vector3::new(0.0, -1.0, 0.0);
+        states[2].velocity_mps = Vector3::new(0.0, 1.0, 0.0);
+        let mut plain = controller(Topology::Complete, offsets.clone());
+        let mut filtered = plain.clone().with_separation(super::SeparationConfig::new(1.0));
+        let a = plain.tick(&states, &moving_sample(), 0.3).to_vec();
+        let b = filtered.tick(&states, &moving_sample(), 0.3).to_vec();
+        assert_eq!(filtered.separating(), &[false, true, true]);
+        assert_eq!(filtered.separating_ticks(), &[0, 1, 1]);
+        assert_eq!(format!("{:?}", a[0]), format!("{:?}", b[0]));
+        // Both pushed apart along y (1 towards +y, 2 towards −y), relative to what they had.
+        assert!(b[1].accel_cmd_mps2.y > a[1].accel_cmd_mps2.y && b[2].accel_cmd_mps2.y < a[2].accel_cmd_mps2.y);
+        assert!(b[1].limited && b[2].limited);
     }
 
     #[test]

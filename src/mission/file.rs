@@ -117,6 +117,7 @@ pub struct FormationSection {
     pub frame: Option<S<String>>,
     #[serde(default)]
     pub frame_min_speed_mps: Option<S<f64>>,
+    /// Moved to `[limits]`: read only to refuse it with a hint.
     #[serde(default)]
     pub min_separation_m: Option<S<f64>>,
 }

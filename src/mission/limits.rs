@@ -2,7 +2,7 @@
 //!
 //! ```toml
 //! [limits]
-//! min_separation_m = 1.0      # no two slots, and no two starting positions, closer
+//! min_separation_m = 1.0      # no two slots, starts or shape changes closer; the filter keeps it
 //! max_speed_mps = 4.0         # the leader's trajectory may not go faster
 //! max_tilt_deg = 35.0         # tightens the commander's tilt (realistic profile only)
 //! offboard_loss_timeout_s = 0.3   # COM_OF_LOSS_T, written to every vehicle before it arms
@@ -67,7 +67,9 @@ pub struct FenceSection {
 /// The validated limits (every one optional; the default is no limit at all).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Limits {
-    /// No two slots, and no two starting positions, closer than this, m.
+    /// No two slots, no two starting positions, and no two slots during a shape change closer
+    /// than this, m; in flight the separation filter ([`crate::control::separation`]) keeps
+    /// every pair this far apart (None: the filter is off).
     pub min_separation_m: Option<f64>,
     /// The leader's trajectory never faster than this, m/s.
     pub max_speed_mps: Option<f64>,

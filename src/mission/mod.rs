@@ -427,6 +427,7 @@ fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
         loc,
         &f.formation,
         &f.phases,
+        f.limits.as_ref().and_then(|l| l.get_ref().min_separation_m.as_ref()),
         &timeline::Context {
             leader,
             offsets: vehicles.iter().map(|v| v.offset_m).collect(),

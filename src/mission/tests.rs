@@ -758,12 +758,31 @@ fn malformed_phases_are_refused_with_place_and_hint() {
     // A transition through another slot, and a turning frame.
     let tight = RECONFIGURE.replace("min_separation_m = 0.8", "min_separation_m = 1.0");
     refused(&tight, last_line_of(&tight, "shape = \"ring\""), "on the way to \"ring\"");
-    let turning = RECONFIGURE
-        .replace("spacing_m = 2.0\nmin_separation_m", "spacing_m = 2.0\nframe = \"velocity\"\nmin_separation_m");
+    let turning = RECONFIGURE.replace(
+        "spacing_m = 2.0\n\n[leader_trajectory]",
+        "spacing_m = 2.0\nframe = \"velocity\"\n\n[leader_trajectory]",
+    );
+    assert_ne!(turning, RECONFIGURE);
     refused(&turning, last_line_of(&turning, "shape = \"wedge\""), "does not turn");
     let close = RECONFIGURE.replace("min_separation_m = 0.8", "min_separation_m = 2.5");
     let formation_spacing = close.lines().position(|l| l.starts_with("spacing_m = 2.0")).map_or(0, |i| i + 1);
     refused(&close, formation_spacing, "start");
+}
+
+/// The key's old home, `[formation] min_separation_m`, is refused where it stands, with the
+/// way to its new one.
+#[test]
+fn min_separation_m_in_formation_is_refused_with_where_it_moved() {
+    let old = RECONFIGURE.replace(
+        "spacing_m = 2.0\n\n[leader_trajectory]",
+        "spacing_m = 2.0\nmin_separation_m = 0.8\n\n[leader_trajectory]",
+    );
+    assert_ne!(old, RECONFIGURE);
+    let e = parse(&old).expect_err("refused");
+    let line = old.lines().position(|l| l == "min_separation_m = 0.8").map_or(0, |i| i + 1);
+    assert_eq!((e.line, e.column), (line, 20), "{e}");
+    assert!(e.message.contains("moved from [formation] to [limits]"), "{e}");
+    assert!(e.hint.as_deref().is_some_and(|h| h.contains("under [limits] as min_separation_m = 0.8")), "{e}");
 }
 
 // ── [limits] ────────────────────────────────────────────────────────────────────────────────

@@ -10,7 +10,7 @@
 //! Validation plans every shape change here: the optimal assignment of vehicles to the new
 //! slots ([`crate::control::assignment`]; the leader keeps slot 0), the quintic blend and its
 //! duration ([`crate::control::schedule`]), and the closest two slots come on the way, which
-//! must not be below `[formation] min_separation_m`. What is left for the flight is only *when*
+//! must not be below `[limits] min_separation_m`. What is left for the flight is only *when*
 //! each phase fires: [`TimelineRunner`] decides that from the time and the measured formation
 //! error, allocation-free, and gives the reference and the offsets to fly each tick.
 
@@ -26,7 +26,8 @@ use crate::control::schedule::{closest_approach, duration_for, Blend};
 use crate::control::Offset;
 use crate::trajectory::{Trajectory, TrajectorySample};
 
-/// The minimum separation when the mission does not say (`[formation] min_separation_m`), m.
+/// The minimum separation shape changes are planned for when the mission does not say
+/// (`[limits] min_separation_m`; without it the separation filter is off), m.
 pub const DEFAULT_MIN_SEPARATION_M: f64 = 0.5;
 /// The formation error under which it counts as formed (`formed_within_m`), m.
 pub const DEFAULT_FORMED_WITHIN_M: f64 = 0.05;
@@ -111,20 +112,32 @@ pub(super) fn timeline(
     loc: &Locator,
     fs: &FormationSection,
     phases: &[S<PhaseSection>],
+    separation: Option<&S<f64>>,
     cx: &Context,
 ) -> Result<Timeline, MissionError> {
-    let min_separation_m = match &fs.min_separation_m {
-        Some(v) => positive(loc, v, "min_separation_m", "the closest two vehicles' slots may come, m, e.g. 0.5")?,
+    if let Some(v) = &fs.min_separation_m {
+        return Err(loc.error(
+            v.span(),
+            "min_separation_m has moved from [formation] to [limits]",
+            Some(format!(
+                "write it under [limits] as min_separation_m = {}: one key for the slots, the starts, the shape changes and the separation filter (docs/separation.md)",
+                v.get_ref()
+            )),
+        ));
+    }
+    let min_separation_m = match separation {
+        Some(v) => positive(loc, v, "min_separation_m", "the smallest distance two vehicles may keep, m")?,
         None => DEFAULT_MIN_SEPARATION_M,
     };
-    if phases.is_empty() && fs.min_separation_m.is_none() {
+    if phases.is_empty() {
+        // The slots and the starts are [limits]' to check (crate::mission::limits).
         return Ok(Timeline { phases: Vec::new(), min_separation_m });
     }
     let n = cx.offsets.len();
     // The starting shape must respect it too.
     let (d, i, j, _) = closest_approach(&cx.offsets, &cx.offsets);
     if d < min_separation_m - 1e-9 {
-        let span = fs.spacing_m.as_ref().or(fs.min_separation_m.as_ref()).map_or(fs.leader.span(), |s| s.span());
+        let span = fs.spacing_m.as_ref().or(separation).map_or(fs.leader.span(), |s| s.span());
         return Err(loc.error(
             span,
             format!(
@@ -132,7 +145,7 @@ pub(super) fn timeline(
                 i + 1,
                 j + 1
             ),
-            Some("widen spacing_m (or the offsets), or lower [formation] min_separation_m".to_string()),
+            Some("widen spacing_m (or the offsets), or lower [limits] min_separation_m".to_string()),
         ));
     }
     let heading0 = match fs.frame.as_ref().map(|f| f.get_ref().as_str()) {
@@ -289,7 +302,7 @@ pub(super) fn timeline(
                             j + 1,
                             key.get_ref()
                         ),
-                        Some("widen spacing_m, or lower [formation] min_separation_m".to_string()),
+                        Some("widen spacing_m, or lower [limits] min_separation_m".to_string()),
                     ));
                 }
                 let (d, i, j, sigma) = closest_approach(&current, &to);
@@ -309,7 +322,7 @@ pub(super) fn timeline(
                             i + 1,
                             j + 1
                         ),
-                        Some("widen spacing_m, go through an intermediate shape, or lower [formation] min_separation_m".to_string()),
+                        Some("widen spacing_m, go through an intermediate shape, or lower [limits] min_separation_m".to_string()),
                     ));
                 }
                 let blend = Blend { from: current.clone(), to: to.clone(), duration_s };
