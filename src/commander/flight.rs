@@ -437,8 +437,8 @@ impl<P: super::stages::Peer> Commander<P> {
     /// before anything was heard from them (links with a fixed far end: udpout, tcp, serial).
     pub fn new(mission: &Mission, config: CommanderConfig, hello: Vec<P>) -> Self {
         let n = mission.vehicle_count();
-        let controller = crate::lockstep::controller_for(mission);
-        let slots = mission
+        let mut controller = crate::lockstep::controller_for(mission);
+        let slots: Vec<Slot<P>> = mission
             .vehicles
             .iter()
             .enumerate()
@@ -473,6 +473,10 @@ impl<P: super::stages::Peer> Commander<P> {
                 origin_asked_s: f64::NEG_INFINITY,
             })
             .collect();
+        // The separation filter reads only what this commander hears: an agent's stand-ins for
+        // the vehicles it does not hear must not push its own vehicle around.
+        let observed: Vec<bool> = slots.iter().map(|s| s.observed).collect();
+        controller.set_separation_known(&observed);
         let mut by_system_id = vec![None; 256];
         for (i, v) in mission.vehicles.iter().enumerate() {
             by_system_id[usize::from(v.id)] = Some(i);

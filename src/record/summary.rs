@@ -65,6 +65,16 @@ pub struct Summary {
     pub per_vehicle: BTreeMap<String, VehicleSummary>,
     pub within_limits: bool,
     pub min_pairwise_distance_m: f64,
+    /// The closest two vehicles came: ids, distance, time (null for a single vehicle).
+    pub closest_approach: Option<ClosestApproachSummary>,
+    /// The mission's `[limits] min_separation_m` (null: none, and no separation filter).
+    pub min_separation_m: Option<f64>,
+    /// True when two vehicles came closer than `min_separation_m`.
+    pub below_min_separation: bool,
+    /// Vehicles (by id) the separation filter held off their slots for at least
+    /// `lockstep::BLOCKED_AFTER_S`, with when that began, s.
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub blocked_since_s: BTreeMap<String, f64>,
     pub wall_time_s: f64,
     /// The flight's phases (`fly` only).
     #[serde(skip_serializing_if = "Vec::is_empty")]
@@ -72,6 +82,15 @@ pub struct Summary {
     /// The commander's own figures (`fly` only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub commander: Option<CommanderSummary>,
+}
+
+/// The closest approach of a flight, for summary.json.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ClosestApproachSummary {
+    /// The two vehicles' ids.
+    pub pair: [u8; 2],
+    pub distance_m: f64,
+    pub t_s: f64,
 }
 
 /// Percentiles of a duration, µs.
@@ -322,6 +341,22 @@ impl Summary {
             per_vehicle,
             within_limits: all_within,
             min_pairwise_distance_m: min_pair,
+            closest_approach: result.closest.map(|c| ClosestApproachSummary {
+                pair: [mission.vehicles[c.pair.0].id, mission.vehicles[c.pair.1].id],
+                distance_m: c.distance_m,
+                t_s: c.t_s,
+            }),
+            min_separation_m: mission.limits.min_separation_m,
+            below_min_separation: match (mission.limits.min_separation_m, result.closest) {
+                (Some(d), Some(c)) => c.distance_m < d,
+                _ => false,
+            },
+            blocked_since_s: result
+                .separation
+                .iter()
+                .enumerate()
+                .filter_map(|(i, s)| Some((mission.vehicles[i].id.to_string(), s.blocked_since_s?)))
+                .collect(),
             wall_time_s,
             phases: Vec::new(),
             commander: None,
