@@ -19,6 +19,7 @@ use quadform_sim::{RigidBodyState, Sensors, Vehicle, Wind};
 
 use crate::commander::wire::{shaped_attitude_target, ThrustScale};
 use crate::control::adapter::{HoverSource, VehicleAdapter};
+use crate::control::estimator::StateFilter;
 use crate::control::hover_thrust::HoverThrustEstimator;
 use crate::control::Offset;
 use crate::control::{FormationController, VehicleCommand};
@@ -223,6 +224,14 @@ pub fn adapters_for(mission: &Mission, vehicles: &[Vehicle]) -> Vec<VehicleAdapt
         .collect()
 }
 
+/// One telemetry filter per vehicle when the mission asks for it (`[control] telemetry_*`), as
+/// `quadform fly` and `agent` run them; `None` per vehicle otherwise (the reports flown as they
+/// come, the paper's law exactly).
+pub fn filters_for(mission: &Mission) -> Vec<Option<StateFilter>> {
+    let dt_s = 1.0 / mission.control_rate_hz;
+    mission.vehicles.iter().map(|_| mission.telemetry_filter.as_ref().and_then(|c| StateFilter::new(c, dt_s))).collect()
+}
+
 /// PX4's default `MPC_THR_HOVER`.
 pub const PX4_MPC_THR_HOVER_DEFAULT: f64 = 0.5;
 
@@ -340,6 +349,8 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
         }
     };
 
+    let mut filters = filters_for(mission);
+    let mut last_accel = vec![Vector3::zeros(); n];
     let mut step = 0usize;
     let mut until_sample = steps_per_sample;
     let mut until_progress = progress_every;
@@ -352,6 +363,11 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
         for ((s, p), v) in states.iter_mut().zip(positions.iter_mut()).zip(&vehicles) {
             *s = v.reported_state();
             *p = v.state.position_m;
+        }
+        for ((s, f), a) in states.iter_mut().zip(filters.iter_mut()).zip(&last_accel) {
+            if let Some(f) = f {
+                *s = f.update(s, a);
+            }
         }
 
         let leader_ref = if timed { timeline.reference(t, &mission.trajectory) } else { mission.trajectory.sample(t) };
@@ -367,6 +383,9 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
             activity.observe(t, control_dt, k);
         }
         let commands = controller.commands();
+        for (c, a) in commands.iter().zip(last_accel.iter_mut()) {
+            a.clone_from(&c.accel_cmd_mps2);
+        }
         for (((v, c), r), a) in vehicles.iter_mut().zip(commands).zip(references.iter_mut()).zip(adapters.iter_mut()) {
             if quadform_stack {
                 v.command(c.setpoint);
@@ -506,6 +525,27 @@ impl RunResult {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// paper-udp.toml's hover (50 Hz) through paper-windy's white sensor noise: the telemetry
+    /// filter (`[control] telemetry_*`) takes most of the noise out of the formation.
+    #[test]
+    fn the_telemetry_filter_steadies_a_noisy_formation() {
+        let text = include_str!("../mission/paper-udp.toml").replace("duration_s = 32.0", "duration_s = 8.0");
+        let noisy = format!("{text}\n[sensors]\nposition_noise_m = 0.02\nvelocity_noise_mps = 0.05\nattitude_noise_deg = 0.5\nseed = 7\n");
+        let filtered = noisy.replace(
+            "centre_feedforward = \"leader\"",
+            "centre_feedforward = \"leader\"\ntelemetry_position_noise_m = 0.02\ntelemetry_velocity_noise_mps = 0.05",
+        );
+        let hover_p95 = |text: &str| {
+            let m = Mission::parse(text, "m.toml").unwrap_or_else(|e| panic!("{e}"));
+            let r = run(&m, RunOptions { record_samples: false, ..RunOptions::default() }, &mut |_| {});
+            let mut e: Vec<f64> = r.ticks.iter().filter(|t| t.t_s >= 4.0).map(|t| t.formation_error_m).collect();
+            e.sort_by(f64::total_cmp);
+            e[(e.len() * 95 / 100).min(e.len() - 1)]
+        };
+        let (raw, smooth) = (hover_p95(&noisy), hover_p95(&filtered));
+        assert!(smooth < 0.5 * raw && smooth < 0.03, "hover p95 {raw} m raw, {smooth} m filtered");
+    }
 
     /// paper-realistic.toml hovering, with position gains soft enough for a real autopilot's
     /// attitude loop (k1 = k2 = 2; the paper's 10 assume quadform's), on each stack: the

@@ -338,6 +338,8 @@ pub(super) struct Slot<P> {
     /// The accelerations commanded, `(sent_s, accel)`, oldest first, over the last
     /// [`COMMAND_HISTORY_S`].
     pub(super) commanded: Vec<(f64, Vector3<f64>)>,
+    /// The telemetry filter (`[control] telemetry_*`), as lockstep runs it.
+    pub(super) filter: Option<crate::control::estimator::StateFilter>,
     pub(super) setpoints: u64,
     pub(super) error_m: Option<f64>,
     pub(super) timesync: TimeSync,
@@ -438,6 +440,7 @@ impl<P: super::stages::Peer> Commander<P> {
     pub fn new(mission: &Mission, config: CommanderConfig, hello: Vec<P>) -> Self {
         let n = mission.vehicle_count();
         let mut controller = crate::lockstep::controller_for(mission);
+        let mut filters = crate::lockstep::filters_for(mission);
         let slots: Vec<Slot<P>> = mission
             .vehicles
             .iter()
@@ -460,6 +463,7 @@ impl<P: super::stages::Peer> Commander<P> {
                 climb: None,
                 present: true,
                 commanded: Vec::new(),
+                filter: filters.get_mut(i).and_then(Option::take),
                 setpoints: 0,
                 error_m: None,
                 timesync: TimeSync::new(),
@@ -819,13 +823,28 @@ impl<P: super::stages::Peer> Commander<P> {
             }
             match self.predict(i, now_s) {
                 Some(state) => {
-                    self.states[i] = state;
+                    let s = &mut self.slots[i];
+                    let accel = s.commanded.last().map_or(Vector3::zeros(), |&(_, a)| a);
+                    // One on its way back starts its filter afresh when it rejoins.
+                    self.states[i] = match &mut s.filter {
+                        Some(f) if returning => {
+                            f.reset();
+                            state
+                        }
+                        Some(f) => f.update(&state, &accel),
+                        None => state,
+                    };
                     if returning {
                         self.slots[i].fresh_since_s.get_or_insert(now_s);
                     }
                 }
                 None if returning => self.slots[i].fresh_since_s = None,
-                None => lost.push(i),
+                None => {
+                    if let Some(f) = &mut self.slots[i].filter {
+                        f.reset();
+                    }
+                    lost.push(i)
+                }
             }
         }
         // (A vehicle's heartbeat comes once a second: 2.5 s in, every neighbour's shows how it

@@ -20,6 +20,10 @@
 use nalgebra::{Matrix2, Vector2, Vector3};
 use quadform_sim::RigidBodyState;
 
+/// What a mission that gives only the noises takes for the acceleration uncertainty, m/s²:
+/// measured best on paper-udp.toml at 50 Hz with paper-windy's sensors (docs/saturation.md).
+pub const DEFAULT_ACCEL_UNCERTAINTY_MPS2: f64 = 2.0;
+
 /// The filter's settings, per vehicle.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct FilterConfig {

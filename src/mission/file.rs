@@ -94,6 +94,12 @@ pub struct ControlSection {
     pub setpoint: Option<S<String>>,
     #[serde(default)]
     pub ki: Option<S<f64>>,
+    #[serde(default)]
+    pub telemetry_position_noise_m: Option<S<f64>>,
+    #[serde(default)]
+    pub telemetry_velocity_noise_mps: Option<S<f64>>,
+    #[serde(default)]
+    pub telemetry_accel_uncertainty_mps2: Option<S<f64>>,
 }
 
 #[derive(Debug, Deserialize)]

@@ -24,6 +24,7 @@ use file::{MissionFile, Vec3, S};
 pub use limits::Limits;
 pub use timeline::Timeline;
 
+use crate::control::estimator::{FilterConfig, DEFAULT_ACCEL_UNCERTAINTY_MPS2};
 use crate::control::saturation::TILT_MARGIN_RAD;
 use crate::control::tick::VehicleModel;
 use crate::control::{
@@ -88,6 +89,9 @@ pub struct Mission {
     pub setpoint_mode: SetpointMode,
     /// `[control] ki`: integral action on the position error, 1/s³ (0: none, the paper's law).
     pub integral_gain: f64,
+    /// `[control] telemetry_*`: the commander's telemetry filter (`control::estimator`), off
+    /// unless the noise of the vehicles' reports is given.
+    pub telemetry_filter: Option<FilterConfig>,
     /// The `[[phase]]` timeline (shape changes in flight, hold, land) and the minimum
     /// separation; empty for a mission that flies one shape.
     pub timeline: Timeline,
@@ -406,6 +410,8 @@ fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
         }
     };
 
+    let telemetry_filter = telemetry_filter(loc, c)?;
+
     // [ground]
     let ground = match &f.ground {
         Some(g) => Some(Ground { z_m: finite(loc, &g.z_m, "z_m")? }),
@@ -476,12 +482,55 @@ fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
         centre_feedforward,
         setpoint_mode,
         integral_gain,
+        telemetry_filter,
         timeline,
         limits,
         wind,
         sensor_noise,
         autopilot,
     })
+}
+
+/// The telemetry filter's keys: both noises, or none; the acceleration uncertainty defaults to
+/// [`DEFAULT_ACCEL_UNCERTAINTY_MPS2`].
+fn telemetry_filter(loc: &Locator, c: &file::ControlSection) -> Result<Option<FilterConfig>, MissionError> {
+    let hint = "the standard deviation of the vehicles' reports, e.g. telemetry_position_noise_m = 0.02 and \
+                telemetry_velocity_noise_mps = 0.05; see docs/saturation.md";
+    let (p, v) = match (&c.telemetry_position_noise_m, &c.telemetry_velocity_noise_mps) {
+        (None, None) => {
+            if let Some(a) = &c.telemetry_accel_uncertainty_mps2 {
+                return Err(loc.error(
+                    a.span(),
+                    "telemetry_accel_uncertainty_mps2 without the telemetry filter's noises".to_string(),
+                    Some(format!("add {hint}")),
+                ));
+            }
+            return Ok(None);
+        }
+        (Some(p), Some(v)) => (p, v),
+        (Some(one), None) | (None, Some(one)) => {
+            return Err(loc.error(
+                one.span(),
+                "the telemetry filter needs both telemetry_position_noise_m and telemetry_velocity_noise_mps"
+                    .to_string(),
+                Some(hint.to_string()),
+            ))
+        }
+    };
+    let config = FilterConfig {
+        position_noise_m: positive(loc, p, "telemetry_position_noise_m", hint)?,
+        velocity_noise_mps: positive(loc, v, "telemetry_velocity_noise_mps", hint)?,
+        accel_uncertainty_mps2: match &c.telemetry_accel_uncertainty_mps2 {
+            Some(a) => positive(
+                loc,
+                a,
+                "telemetry_accel_uncertainty_mps2",
+                "how far a vehicle's acceleration strays from the commanded one, m/s², e.g. 2",
+            )?,
+            None => DEFAULT_ACCEL_UNCERTAINTY_MPS2,
+        },
+    };
+    Ok(Some(config))
 }
 
 fn profile(loc: &Locator, p: &S<file::ProfileSection>, airframe: &Airframe) -> Result<Profile, MissionError> {

@@ -1016,3 +1016,22 @@ fn world_and_sensors_are_read_with_their_units_and_default_to_nothing() {
     let (text, _) = edit("zzz", "[sensors]\nposition_noise_m = 0.1");
     assert_eq!(parse(&text).map(|m| m.sensor_noise.position_m), Ok(0.1));
 }
+
+// ---- The telemetry filter ----
+
+#[test]
+fn the_telemetry_filter_takes_both_noises_or_none() {
+    assert!(ok(PAPER).telemetry_filter.is_none(), "off unless asked for");
+    let (t, _) =
+        edit_in(PAPER, "k4 = ", "k4 = 30.0\ntelemetry_position_noise_m = 0.02\ntelemetry_velocity_noise_mps = 0.05");
+    let f = ok(&t).telemetry_filter.unwrap_or_else(|| panic!("filter"));
+    assert_eq!((f.position_noise_m, f.velocity_noise_mps), (0.02, 0.05));
+    assert_eq!(f.accel_uncertainty_mps2, crate::control::estimator::DEFAULT_ACCEL_UNCERTAINTY_MPS2);
+    let (t, line) = edit_in(PAPER, "k4 = ", "k4 = 30.0\ntelemetry_position_noise_m = 0.02");
+    refused(&t, line + 1, "needs both telemetry_position_noise_m and telemetry_velocity_noise_mps");
+    let (t, line) =
+        edit_in(PAPER, "k4 = ", "k4 = 30.0\ntelemetry_position_noise_m = 0.02\ntelemetry_velocity_noise_mps = 0.0");
+    refused(&t, line + 2, "telemetry_velocity_noise_mps must be positive");
+    let (t, line) = edit_in(PAPER, "k4 = ", "k4 = 30.0\ntelemetry_accel_uncertainty_mps2 = 2.0");
+    refused(&t, line + 1, "without the telemetry filter's noises");
+}
