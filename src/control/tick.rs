@@ -841,8 +841,9 @@ pub const INTEGRAL_ACCEL_MAX_MPS2: f64 = 2.0;
 
 /// The integrals step only while the position error is within this, m ("integral
 /// separation"): a take-off from the ground or a form-up from far away is the proportional
-/// law's job, and must not wind the integral up on the way.
-pub const INTEGRAL_ZONE_M: f64 = 0.5;
+/// law's job, and must not wind the integral up on the way. 0.5 m wound it up in paper-udp's
+/// form-up and left 3.2 cm in the hover after it at ki = 4 (0.27 cm at 0.15 m).
+pub const INTEGRAL_ZONE_M: f64 = 0.15;
 
 /// True when every vehicle is present and joined to the leader: the consensus needs no mask.
 fn everyone_joined(present: &[bool], membership: &[Membership]) -> bool {
