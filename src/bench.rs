@@ -80,6 +80,8 @@ pub fn synthetic_mission(n: usize, realistic: bool, duration_s: f64) -> Mission 
         wind: quadform_sim::WindConfig::default(),
         sensor_noise: quadform_sim::SensorNoise::default(),
         autopilot: quadform_sim::FlightStack::Quadform,
+        assign: crate::mission::SlotAssign::Id,
+        sweep: crate::mission::sweep::SweepConfig::default(),
     }
 }
 

@@ -43,6 +43,161 @@ pub enum Command {
     /// past a limit or diverged; 2: a mission is invalid (each error on stderr as
     /// `error: FILE:LINE:COLUMN: problem` and a hint).
     Check(CheckArgs),
+    /// Monte Carlo: many lockstep runs of one mission, each from its own seed (random starts in a
+    /// box or head-on swaps, wind, gusts, sensor-noise seeds), on every core. Writes sweep.csv
+    /// (one row per run) and sweep-summary.json; any run is replayed by
+    /// `quadform simulate MISSION --sweep-seed S` with the same range options (docs/sweep.md).
+    ///
+    /// Exit 0: every run done (whatever its figures); 1: a run could not be set up or written;
+    /// 2: bad input.
+    Sweep(SweepArgs),
+}
+
+#[derive(Debug, clap::Args)]
+pub struct SweepArgs {
+    /// The mission file (TOML); its `[sweep]` table gives the ranges the options do not.
+    pub mission: PathBuf,
+    /// How many runs [default: `[sweep] runs`, else 100].
+    #[arg(long, value_name = "N")]
+    pub runs: Option<usize>,
+    /// The first run's seed; run k (from 0) has seed SEED + k [default: `[sweep] seed`, else 1].
+    #[arg(long, value_name = "SEED")]
+    pub seed: Option<u64>,
+    /// Run at most N runs at once [default: every core].
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=4096))]
+    pub jobs: Option<u32>,
+    /// Output folder [default: a new folder under out/, printed at the end].
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Also draw histograms of the formation error p95 and the closest approach (PNG).
+    #[arg(long)]
+    pub plot: bool,
+    #[command(flatten)]
+    pub ranges: SweepRangeArgs,
+    /// No progress bar, no report: errors only.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+/// What each run of a sweep draws from its seed, as options: shared by `sweep` and by
+/// `simulate --sweep-seed` (its replay), each overriding the mission's `[sweep]` key of the
+/// same name.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct SweepRangeArgs {
+    /// Where the vehicles start: box (uniform in a box, on the ground if there is one), swap
+    /// (head-on: each hovers at the slot opposite its own) or mission (the mission's starts).
+    #[arg(long, value_name = "MODE", help_heading = "Sweep ranges")]
+    pub start: Option<String>,
+    /// The start box's sides north, east, down, m, centred on the slots [default: the slots' box].
+    #[arg(long, value_delimiter = ',', value_name = "N,E,D", help_heading = "Sweep ranges")]
+    pub box_m: Option<Vec<f64>>,
+    /// No two box starts closer than this, m.
+    #[arg(long, value_name = "M", help_heading = "Sweep ranges")]
+    pub start_spacing_m: Option<f64>,
+    /// Each swap start is moved up to this per axis, m [default: 0.05].
+    #[arg(long, value_name = "M", help_heading = "Sweep ranges")]
+    pub swap_jitter_m: Option<f64>,
+    /// The steady wind's horizontal speed, uniform in LO..HI, m/s.
+    #[arg(long, value_delimiter = ',', value_name = "LO[,HI]", help_heading = "Sweep ranges")]
+    pub wind_speed_mps: Option<Vec<f64>>,
+    /// Where the wind blows towards, clockwise from north, uniform in LO..HI, degrees [default: 0,360].
+    #[arg(
+        long,
+        value_delimiter = ',',
+        value_name = "LO[,HI]",
+        allow_negative_numbers = true,
+        help_heading = "Sweep ranges"
+    )]
+    pub wind_direction_deg: Option<Vec<f64>>,
+    /// The gusts' standard deviation per axis, uniform in LO..HI, m/s.
+    #[arg(long, value_delimiter = ',', value_name = "LO[,HI]", help_heading = "Sweep ranges")]
+    pub gust_std_mps: Option<Vec<f64>>,
+    /// The gusts' correlation time, s [default: the mission's, else 2].
+    #[arg(long, value_name = "S", help_heading = "Sweep ranges")]
+    pub gust_time_s: Option<f64>,
+    /// The formation error figures are taken from this time to the end, s [default: half the mission].
+    #[arg(long, value_name = "S", help_heading = "Sweep ranges")]
+    pub error_from_s: Option<f64>,
+}
+
+impl SweepRangeArgs {
+    /// The settings these options give (what they do not say stays `None`), each checked as
+    /// the mission's `[sweep]` is; the error names the option.
+    pub fn config(&self) -> Result<crate::mission::sweep::SweepConfig, String> {
+        use crate::mission::sweep::check;
+        fn flag(name: &'static str) -> impl Fn((String, String)) -> String {
+            move |(message, hint)| format!("--{name}: {message} ({hint})")
+        }
+        let pair = |name: &str, v: &[f64]| match v {
+            [x] => Ok([*x, *x]),
+            [lo, hi] => Ok([*lo, *hi]),
+            other => Err(format!("--{name} takes LO or LO,HI, got {} numbers", other.len())),
+        };
+        let mut c = crate::mission::sweep::SweepConfig::default();
+        if let Some(s) = &self.start {
+            c.start = Some(s.parse().map_err(|e| format!("--start: {e}"))?);
+        }
+        if let Some(v) = &self.box_m {
+            let [n, e, d] = v[..] else {
+                return Err(format!("--box-m takes three numbers N,E,D, got {}", v.len()));
+            };
+            c.box_m = Some(check::box_m([n, e, d]).map_err(flag("box-m"))?);
+        }
+        if let Some(x) = self.start_spacing_m {
+            c.start_spacing_m = Some(
+                check::positive("start_spacing_m", x, "the closest two box starts may be, m")
+                    .map_err(flag("start-spacing-m"))?,
+            );
+        }
+        if let Some(x) = self.swap_jitter_m {
+            c.swap_jitter_m = Some(check::length("swap_jitter_m", x).map_err(flag("swap-jitter-m"))?);
+        }
+        if let Some(v) = &self.wind_speed_mps {
+            c.wind_speed_mps = Some(check::wind_speed(pair("wind-speed-mps", v)?).map_err(flag("wind-speed-mps"))?);
+        }
+        if let Some(v) = &self.wind_direction_deg {
+            c.wind_direction_deg =
+                Some(check::wind_direction(pair("wind-direction-deg", v)?).map_err(flag("wind-direction-deg"))?);
+        }
+        if let Some(v) = &self.gust_std_mps {
+            c.gust_std_mps = Some(check::gust_std(pair("gust-std-mps", v)?).map_err(flag("gust-std-mps"))?);
+        }
+        if let Some(x) = self.gust_time_s {
+            c.gust_time_s =
+                Some(check::positive("gust_time_s", x, "the gusts' correlation time, s").map_err(flag("gust-time-s"))?);
+        }
+        if let Some(x) = self.error_from_s {
+            c.error_from_s = Some(check::length("error_from_s", x).map_err(flag("error-from-s"))?);
+        }
+        Ok(c)
+    }
+
+    /// Whether any option is given.
+    pub fn any(&self) -> bool {
+        !self.flags().is_empty()
+    }
+
+    /// The options given, as they would be typed (for the replay command a sweep prints).
+    pub fn flags(&self) -> Vec<String> {
+        let list = |v: &[f64]| v.iter().map(|x| format!("{x}")).collect::<Vec<_>>().join(",");
+        let mut out = Vec::new();
+        let mut push = |name: &str, value: Option<String>| {
+            if let Some(v) = value {
+                out.push(format!("--{name}"));
+                out.push(v);
+            }
+        };
+        push("start", self.start.clone());
+        push("box-m", self.box_m.as_deref().map(list));
+        push("start-spacing-m", self.start_spacing_m.map(|x| format!("{x}")));
+        push("swap-jitter-m", self.swap_jitter_m.map(|x| format!("{x}")));
+        push("wind-speed-mps", self.wind_speed_mps.as_deref().map(list));
+        push("wind-direction-deg", self.wind_direction_deg.as_deref().map(list));
+        push("gust-std-mps", self.gust_std_mps.as_deref().map(list));
+        push("gust-time-s", self.gust_time_s.map(|x| format!("{x}")));
+        push("error-from-s", self.error_from_s.map(|x| format!("{x}")));
+        out
+    }
 }
 
 #[derive(Debug, clap::Args)]
@@ -149,6 +304,12 @@ pub struct SimulateArgs {
     /// link: deterministic for a seed.
     #[command(flatten)]
     pub link: LinkArgs,
+    /// Replay run SEED of `quadform sweep` (with the same range options): the mission with that
+    /// run's starts, wind and noise seeds; also writes its sweep.csv row as sweep-run.csv.
+    #[arg(long, value_name = "SEED")]
+    pub sweep_seed: Option<u64>,
+    #[command(flatten)]
+    pub sweep: SweepRangeArgs,
     /// Print nothing but errors.
     #[arg(long, short)]
     pub quiet: bool,
@@ -601,6 +762,7 @@ pub fn main() -> ExitCode {
         Command::Agent(args) => commands::agent::run(&args),
         Command::Bench(args) => commands::bench::run(&args),
         Command::Check(args) => commands::check::run(&args),
+        Command::Sweep(args) => commands::sweep::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

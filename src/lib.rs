@@ -26,6 +26,7 @@ pub mod lockstep;
 pub mod metrics;
 pub mod mission;
 pub mod record;
+pub mod sweep;
 pub mod trajectory;
 
 pub use quadform_sim as sim;

@@ -8,3 +8,4 @@ pub mod fly;
 pub mod key;
 pub mod sim;
 pub mod simulate;
+pub mod sweep;

@@ -27,6 +27,24 @@ pub fn run(args: &SimulateArgs) -> Result<(), Failure> {
     if let Some(problem) = mission.stack_problem() {
         return Err(Failure::input(format!("{}: {problem}", args.mission.display())));
     }
+    let replay = match args.sweep_seed {
+        None if args.sweep.any() => {
+            return Err(Failure::input("the sweep range options (--start, --box-m, --wind-speed-mps, …) need --sweep-seed"))
+        }
+        None => None,
+        Some(_) if args.link.any() => {
+            return Err(Failure::input(
+                "--sweep-seed replays a lockstep run of `quadform sweep`, and a sweep does not impair links: drop the --link-* options",
+            ))
+        }
+        Some(seed) => {
+            let config = super::sweep::replay_config(&mission, &args.sweep)
+                .map_err(|f| Failure::input(format!("{}: {}", args.mission.display(), f.message)))?;
+            mission = crate::sweep::derive(&mission, &config, seed)
+                .map_err(|e| Failure::input(format!("{}: {e}", args.mission.display())))?;
+            Some((seed, config))
+        }
+    };
     if mission.trajectory.is_external() {
         // Nobody flies an external leader in lockstep: it holds where it starts.
         eprintln!(
@@ -89,6 +107,15 @@ pub fn run(args: &SimulateArgs) -> Result<(), Failure> {
 
     let summary = Summary::new(&mission, &result, wall);
     write_outputs(&out_dir, &result, &summary)?;
+    if let Some((seed, config)) = &replay {
+        let line = sweep_row(&mission, config, *seed, &result);
+        let path = out_dir.join("sweep-run.csv");
+        fs::write(&path, format!("{}\n{line}\n", crate::sweep::CSV_HEADER))
+            .map_err(|e| Failure::run(format!("cannot write {}: {e}", path.display())))?;
+        if !quiet {
+            crate::say!("sweep run   {line}");
+        }
+    }
     if args.plot {
         let files = plot::draw(&out_dir, &mission, &result)
             .map_err(|e| Failure::run(format!("drawing the figures failed: {e:#}")))?;
@@ -110,6 +137,23 @@ pub fn run(args: &SimulateArgs) -> Result<(), Failure> {
     Ok(())
 }
 
+/// The sweep.csv row of run `seed` of the sweep `config`, flown as `result`: the run column is
+/// the seed's index from the sweep's first seed (empty when the seed is before it).
+fn sweep_row(
+    mission: &Mission,
+    config: &crate::mission::sweep::SweepConfig,
+    seed: u64,
+    result: &lockstep::RunResult,
+) -> String {
+    let figures = crate::sweep::RunFigures::of(mission, result, crate::sweep::error_from_s(mission, config));
+    let index = seed.checked_sub(config.run_seed(0)).and_then(|k| usize::try_from(k).ok());
+    let line = crate::sweep::RunRow { run: index.unwrap_or(0), seed, figures }.csv();
+    match index {
+        Some(_) => line,
+        None => line.split_once(',').map_or(line.clone(), |(_, rest)| format!(",{rest}")),
+    }
+}
+
 fn write_outputs(dir: &Path, result: &lockstep::RunResult, summary: &Summary) -> Result<(), Failure> {
     let io = |path: &Path, e: std::io::Error| Failure::run(format!("cannot write {}: {e}", path.display()));
     let csv_path = dir.join("trajectory.csv");
@@ -123,7 +167,7 @@ fn write_outputs(dir: &Path, result: &lockstep::RunResult, summary: &Summary) ->
 }
 
 /// A new folder `out/<name>-<n>` (the first n not taken).
-fn new_out_dir(name: &str) -> std::io::Result<PathBuf> {
+pub(crate) fn new_out_dir(name: &str) -> std::io::Result<PathBuf> {
     let base = Path::new("out");
     fs::create_dir_all(base)?;
     let safe: String =

@@ -39,6 +39,9 @@ pub struct MissionFile {
     /// Sensor noise (`disturbances.rs`).
     #[serde(default)]
     pub sensors: Option<S<super::disturbances::SensorsSection>>,
+    /// The ranges of `quadform sweep` (`sweep.rs`).
+    #[serde(default)]
+    pub sweep: Option<S<super::sweep::SweepSection>>,
 }
 
 #[derive(Debug, Deserialize)]

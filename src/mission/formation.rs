@@ -31,6 +31,34 @@ pub(super) struct Formation {
     pub vehicles: Vec<MissionVehicle>,
     pub topology: Topology,
     pub frame: FormationFrame,
+    pub assign: SlotAssign,
+}
+
+/// `[vehicles] assign`: which follower takes which follower slot.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum SlotAssign {
+    /// In id order (and every `[[vehicle]]` table's own offset).
+    #[default]
+    Id,
+    /// The assignment that minimises the squared distances from where the followers start.
+    Nearest,
+}
+
+/// For `[vehicles] assign = "nearest"`: the slot index each vehicle takes, the followers
+/// (every vehicle but `leader`, who keeps its own) given the follower slots that minimise the
+/// sum of squared distances from `positions` to `targets` (the slots where they are flown to).
+pub fn nearest_slots(positions: &[Vector3<f64>], targets: &[Vector3<f64>], leader: usize) -> Vec<usize> {
+    let n = positions.len();
+    let mut slot_of: Vec<usize> = (0..n).collect();
+    let followers: Vec<usize> = (0..n).filter(|&i| i != leader).collect();
+    let cost: Vec<Vec<f64>> = followers
+        .iter()
+        .map(|&i| followers.iter().map(|&k| (positions[i] - targets[k]).norm_squared()).collect())
+        .collect();
+    for (r, c) in crate::control::assignment::assign(&cost).into_iter().enumerate() {
+        slot_of[followers[r]] = followers[c];
+    }
+    slot_of
 }
 
 /// What the rest of the mission tells the formation.
@@ -184,8 +212,10 @@ pub(super) fn formation(f: &MissionFile, loc: &Locator, cx: &Context) -> Result<
     let (frame, heading0) = frame(loc, fs, cx)?;
     let offsets: Vec<Vector3<f64>> = slots.iter().map(|s| rotate_fixed(s, heading0)).collect();
 
-    let vehicles = match list {
-        List::Tables(tables) => vehicles_from_tables(loc, tables, leader, shape.is_some(), &slots, &offsets, cx)?,
+    let (vehicles, assign) = match list {
+        List::Tables(tables) => {
+            (vehicles_from_tables(loc, tables, leader, shape.is_some(), &slots, &offsets, cx)?, SlotAssign::Id)
+        }
         List::Compact(block) => vehicles_from_block(loc, block, first_id, n, leader, &shape, &slots, &offsets, cx)?,
     };
     for i in 0..n {
@@ -210,7 +240,7 @@ pub(super) fn formation(f: &MissionFile, loc: &Locator, cx: &Context) -> Result<
 
     let topology = topology(loc, fs, n, first_id, leader)?;
     check_reachable(loc, fs, &topology, leader, n, first_id)?;
-    Ok(Formation { leader, vehicles, topology, frame })
+    Ok(Formation { leader, vehicles, topology, frame, assign })
 }
 
 /// The shape keys of `[formation]` or of a `[[phase]]`.
@@ -480,7 +510,7 @@ fn vehicles_from_block(
     slots: &[Vector3<f64>],
     offsets: &[Vector3<f64>],
     cx: &Context,
-) -> Result<Vec<MissionVehicle>, MissionError> {
+) -> Result<(Vec<MissionVehicle>, SlotAssign), MissionError> {
     let b = block.get_ref();
     let Some(ground) = cx.ground else {
         return Err(loc.error(
@@ -526,19 +556,12 @@ fn vehicles_from_block(
     };
     // Which follower takes which follower slot: in id order, or the assignment that minimises
     // the squared distances from where they stand (the leader keeps its own).
-    let mut slot_of: Vec<usize> = (0..n).collect();
-    match b.assign.as_ref().map(|a| (a.get_ref().as_str(), a.span())) {
-        None | Some(("id", _)) => {}
+    let (slot_of, assign): (Vec<usize>, SlotAssign) = match b.assign.as_ref().map(|a| (a.get_ref().as_str(), a.span())) {
+        None | Some(("id", _)) => ((0..n).collect(), SlotAssign::Id),
         Some(("nearest", _)) => {
-            let followers: Vec<usize> = (0..n).filter(|&i| i != leader).collect();
-            let target = |k: usize| Vector3::new(origin.x + offsets[k].x, origin.y + offsets[k].y, ground.z_m);
-            let cost: Vec<Vec<f64>> = followers
-                .iter()
-                .map(|&i| followers.iter().map(|&k| (positions[i] - target(k)).norm_squared()).collect())
-                .collect();
-            for (r, c) in crate::control::assignment::assign(&cost).into_iter().enumerate() {
-                slot_of[followers[r]] = followers[c];
-            }
+            let targets: Vec<Vector3<f64>> =
+                offsets.iter().map(|o| Vector3::new(origin.x + o.x, origin.y + o.y, ground.z_m)).collect();
+            (nearest_slots(&positions, &targets, leader), SlotAssign::Nearest)
         }
         Some((other, span)) => {
             return Err(loc.error(
@@ -547,15 +570,16 @@ fn vehicles_from_block(
                 Some("use \"id\" (follower slots in id order) or \"nearest\" (each follower the slot that keeps the paths from the start shortest)".to_string()),
             ))
         }
-    }
-    Ok((0..n)
+    };
+    let vehicles = (0..n)
         .map(|i| MissionVehicle {
             id: (first_id + i) as u8,
             initial_state: at_rest(positions[i], Vector3::zeros(), cx.yaw_rad),
             offset_m: offsets[slot_of[i]],
             slot_m: slots[slot_of[i]],
         })
-        .collect())
+        .collect();
+    Ok((vehicles, assign))
 }
 
 fn at_rest(position_m: Vector3<f64>, velocity_mps: Vector3<f64>, yaw_rad: f64) -> RigidBodyState {

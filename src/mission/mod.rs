@@ -11,6 +11,7 @@ mod file;
 mod formation;
 pub mod limits;
 pub mod shapes;
+pub mod sweep;
 pub mod timeline;
 
 use std::path::Path;
@@ -21,6 +22,7 @@ use quadform_sim::{Airframe, AttitudeGains, FlightStack, Ground, Profile, RigidB
 
 pub use error::{Locator, MissionError};
 use file::{MissionFile, Vec3, S};
+pub use formation::{nearest_slots, SlotAssign};
 pub use limits::Limits;
 pub use timeline::Timeline;
 
@@ -99,6 +101,10 @@ pub struct Mission {
     pub sensor_noise: SensorNoise,
     /// `[vehicles] autopilot`: the flight stack every simulated vehicle runs (quadform by default).
     pub autopilot: FlightStack,
+    /// `[vehicles] assign`: how the followers were given their slots from where they start.
+    pub assign: SlotAssign,
+    /// `[sweep]`: the ranges `quadform sweep` draws its runs from (nothing said by default).
+    pub sweep: sweep::SweepConfig,
 }
 
 impl Mission {
@@ -417,7 +423,7 @@ fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
 
     // [[vehicle]] or [vehicles], and [formation]
     let context = formation::Context { trajectory: &trajectory, ground, yaw_rad, duration_s, control_rate_hz };
-    let formation::Formation { leader, vehicles, topology, frame: formation_frame } =
+    let formation::Formation { leader, vehicles, topology, frame: formation_frame, assign } =
         formation::formation(&f, loc, &context)?;
     if let Trajectory::External { position_m } = &mut trajectory {
         // Where the external leader starts: what lockstep holds, and the checks see.
@@ -453,6 +459,7 @@ fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
     let wind = disturbances::world(loc, f.world.as_ref(), &profile)?;
     let sensor_noise = disturbances::sensors(loc, f.sensors.as_ref())?;
     let autopilot = formation::autopilot(&f, loc)?;
+    let sweep = sweep::sweep(loc, f.sweep.as_ref(), duration_s, profile.drag_coefficient_nspm)?;
 
     Ok(Mission {
         name: f.mission.name.clone(),
@@ -480,6 +487,8 @@ fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
         wind,
         sensor_noise,
         autopilot,
+        assign,
+        sweep,
     })
 }
 

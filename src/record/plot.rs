@@ -88,6 +88,48 @@ pub fn draw(dir: &Path, mission: &Mission, result: &RunResult) -> anyhow::Result
     Ok(written)
 }
 
+/// `quadform sweep --plot`: histograms of the runs' formation error p95 and closest approach
+/// (cm), one panel each, in `path`. Non-finite values (diverged runs) are left out.
+pub fn sweep_histograms(path: &Path, title: &str, error_p95_m: &[f64], closest_m: &[f64]) -> anyhow::Result<()> {
+    ensure_font()?;
+    render(path, title, |area| {
+        let panels = area.split_evenly((2, 1));
+        histogram(&panels[0], "formation error p95 (cm)", error_p95_m, PALETTE[0])?;
+        histogram(&panels[1], "closest approach (cm)", closest_m, PALETTE[1])
+    })
+}
+
+/// Counts of `values_m` (shown in cm) in about √n equal bins (between 5 and 50).
+fn histogram(area: &Area<'_>, x_desc: &str, values_m: &[f64], colour: RGBColor) -> Plot {
+    let cm: Vec<f64> = values_m.iter().filter(|v| v.is_finite()).map(|v| v * 100.0).collect();
+    let range = padded(cm.iter().copied());
+    let bins = ((cm.len() as f64).sqrt().round() as usize).clamp(5, 50);
+    let bin_width = width(&range) / bins as f64;
+    let mut counts = vec![0usize; bins];
+    for v in &cm {
+        counts[(((v - range.start) / bin_width) as usize).min(bins - 1)] += 1;
+    }
+    let top = counts.iter().copied().max().unwrap_or(0).max(1) as f64 * 1.1;
+    let mut chart = ChartBuilder::on(area)
+        .margin(12)
+        .x_label_area_size(45)
+        .y_label_area_size(75)
+        .build_cartesian_2d(range.clone(), 0.0..top)?;
+    chart
+        .configure_mesh()
+        .x_desc(x_desc)
+        .y_desc("runs")
+        .label_style((FONT, 14))
+        .axis_desc_style((FONT, 16))
+        .light_line_style(BLACK.mix(0.04))
+        .draw()?;
+    chart.draw_series(counts.iter().enumerate().filter(|(_, &c)| c > 0).map(|(k, &c)| {
+        let x0 = range.start + k as f64 * bin_width;
+        Rectangle::new([(x0, 0.0), (x0 + bin_width, c as f64)], colour.mix(0.8).filled())
+    }))?;
+    Ok(())
+}
+
 /// Each vehicle's samples, by vehicle index.
 fn tracks<'a>(mission: &Mission, samples: &'a [Sample]) -> Vec<Vec<&'a Sample>> {
     let mut tracks = vec![Vec::new(); mission.vehicle_count()];
