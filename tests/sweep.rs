@@ -45,11 +45,15 @@ fn a_sweep_writes_the_same_rows_on_one_thread_and_on_two_and_a_run_replays_exact
     for (out, jobs) in [(&one, "1"), (&two, "2")] {
         let mut args = vec!["sweep", "-q", "--jobs", jobs, "--out", path(out), path(&m)];
         args.extend(extra);
+        if jobs == "2" {
+            args.push("--plot");
+        }
         let o = quadform(&args);
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     }
     let csv = text(&one.join("sweep.csv"));
     assert_eq!(csv, text(&two.join("sweep.csv")), "byte for byte, whatever --jobs");
+    assert!(std::fs::metadata(two.join("sweep-histograms.png")).is_ok_and(|m| m.len() > 1000));
     let rows: Vec<&str> = csv.lines().collect();
     assert_eq!(rows.len(), 6, "{csv}");
     assert!(rows[0].starts_with("run,seed,settling_time_5cm_s,formation_error_p95_m"));
