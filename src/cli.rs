@@ -118,6 +118,17 @@ pub struct SweepRangeArgs {
     /// The formation error figures are taken from this time to the end, s [default: half the mission].
     #[arg(long, value_name = "S", help_heading = "Sweep ranges")]
     pub error_from_s: Option<f64>,
+    /// With any --sweep-link-*: each run is flown by the commander and simulated MAVLink vehicles
+    /// in-process (as `simulate --link-*`), both ways losing datagrams with a probability
+    /// uniform in LO..HI.
+    #[arg(long, value_delimiter = ',', value_name = "LO[,HI]", help_heading = "Sweep ranges")]
+    pub sweep_link_loss: Option<Vec<f64>>,
+    /// … and delaying them by a delay uniform in LO..HI, ms.
+    #[arg(long, value_delimiter = ',', value_name = "LO[,HI]", help_heading = "Sweep ranges")]
+    pub sweep_link_delay_ms: Option<Vec<f64>>,
+    /// … with a jitter uniform in LO..HI (at most the delay), ms.
+    #[arg(long, value_delimiter = ',', value_name = "LO[,HI]", help_heading = "Sweep ranges")]
+    pub sweep_link_jitter_ms: Option<Vec<f64>>,
 }
 
 impl SweepRangeArgs {
@@ -169,6 +180,21 @@ impl SweepRangeArgs {
         if let Some(x) = self.error_from_s {
             c.error_from_s = Some(check::length("error_from_s", x).map_err(flag("error-from-s"))?);
         }
+        if let Some(v) = &self.sweep_link_loss {
+            c.link_loss = Some(check::link_loss(pair("sweep-link-loss", v)?).map_err(flag("sweep-link-loss"))?);
+        }
+        if let Some(v) = &self.sweep_link_delay_ms {
+            c.link_delay_ms = Some(
+                check::link_ms("link_delay_ms", pair("sweep-link-delay-ms", v)?)
+                    .map_err(flag("sweep-link-delay-ms"))?,
+            );
+        }
+        if let Some(v) = &self.sweep_link_jitter_ms {
+            c.link_jitter_ms = Some(
+                check::link_ms("link_jitter_ms", pair("sweep-link-jitter-ms", v)?)
+                    .map_err(flag("sweep-link-jitter-ms"))?,
+            );
+        }
         Ok(c)
     }
 
@@ -196,6 +222,9 @@ impl SweepRangeArgs {
         push("gust-std-mps", self.gust_std_mps.as_deref().map(list));
         push("gust-time-s", self.gust_time_s.map(|x| format!("{x}")));
         push("error-from-s", self.error_from_s.map(|x| format!("{x}")));
+        push("sweep-link-loss", self.sweep_link_loss.as_deref().map(list));
+        push("sweep-link-delay-ms", self.sweep_link_delay_ms.as_deref().map(list));
+        push("sweep-link-jitter-ms", self.sweep_link_jitter_ms.as_deref().map(list));
         out
     }
 }

@@ -2,8 +2,10 @@
 //!
 //! - [`derive`] turns (mission, sweep settings, run seed) into the mission that run flies: its
 //!   starting positions (a box, head-on swaps, or the mission's), its wind and gusts, and the
-//!   seeds of its wind and sensor noise. `quadform simulate --sweep-seed S` calls the same
-//!   function, so any run is replayed exactly.
+//!   seeds of its wind and sensor noise; [`link_of`] the impaired link it is flown through when
+//!   the sweep has a link range (then [`fly_linked`] flies it with the commander in-process, as
+//!   `simulate --link-*`). `quadform simulate --sweep-seed S` calls the same functions, so any
+//!   run is replayed exactly.
 //! - [`RunFigures::of`] gives one run's figures (a row of sweep.csv) from its [`RunResult`].
 //! - [`SweepSummary::of`] the percentiles, the worst runs and the counts (sweep-summary.json).
 //!
@@ -13,6 +15,8 @@
 use nalgebra::{UnitQuaternion, Vector3};
 use quadform_sim::rng::SplitMix64;
 use serde::Serialize;
+
+use quadform_sim::link::impair::{ImpairConfig, LinkImpairment};
 
 use crate::lockstep::{Peaks, RunResult};
 use crate::mission::sweep::{StartMode, SweepConfig, DEFAULT_GUST_TIME_S, DEFAULT_SWAP_JITTER_M};
@@ -24,6 +28,12 @@ const STREAM_STARTS: u64 = 0x5354_4152_5453_0001;
 const STREAM_WIND: u64 = 0x5749_4E44_0000_0002;
 const STREAM_WIND_SEED: u64 = 0x5749_4E44_5345_0003;
 const STREAM_NOISE_SEED: u64 = 0x4E4F_4953_4500_0004;
+const STREAM_LINK: u64 = 0x4C49_4E4B_0000_0005;
+const STREAM_LINK_SEED: u64 = 0x4C49_4E4B_5345_0006;
+
+/// How much simulated time past the mission an in-process flight may take (preflight,
+/// parameters and landing at their timeouts: 15 + 10 + 90 s, as `simulate --link-*`), s.
+pub const LINKED_SLACK_S: f64 = 200.0;
 
 /// How often a box start is redrawn to keep `start_spacing_m` before the run is refused.
 const PLACEMENT_TRIES: usize = 10_000;
@@ -89,6 +99,26 @@ pub fn derive(mission: &Mission, config: &SweepConfig, seed: u64) -> Result<Miss
     m.wind.seed = stream(seed, STREAM_WIND_SEED).next_u64();
     m.sensor_noise.seed = stream(seed, STREAM_NOISE_SEED).next_u64();
     Ok(m)
+}
+
+/// The link run `seed` of the sweep `config` is flown through, both ways alike (`None`: no link
+/// range, a lockstep run): loss, delay and jitter uniform in their ranges (0 when not given; the
+/// jitter at most the delay), and the impairment's own seed. Pure, as [`derive`].
+pub fn link_of(config: &SweepConfig, seed: u64) -> Option<LinkImpairment> {
+    if !config.draws_link() {
+        return None;
+    }
+    let mut rng = stream(seed, STREAM_LINK);
+    let (u_loss, u_delay, u_jitter) = (rng.next_f64(), rng.next_f64(), rng.next_f64());
+    let delay_s = config.link_delay_ms.map_or(0.0, |r| r.at(u_delay)) * 1e-3;
+    let way = ImpairConfig {
+        loss_probability: config.link_loss.map_or(0.0, |r| r.at(u_loss)),
+        delay_s,
+        jitter_s: (config.link_jitter_ms.map_or(0.0, |r| r.at(u_jitter)) * 1e-3).min(delay_s),
+        duplicate_probability: 0.0,
+        reorder_probability: 0.0,
+    };
+    Some(LinkImpairment { uplink: way, downlink: way, seed: stream(seed, STREAM_LINK_SEED).next_u64() })
 }
 
 fn at_rest(position_m: Vector3<f64>, yaw_rad: f64) -> quadform_sim::RigidBodyState {
@@ -195,6 +225,8 @@ pub struct RunFigures {
     pub limits_exceeded: Vec<String>,
     /// A vehicle's state stopped being finite.
     pub diverged: bool,
+    /// Why an in-process flight (a link range) failed, if it did (`fly`'s error).
+    pub failure: Option<String>,
 }
 
 /// The limits `peaks` went past on `profile`, by name (the tolerances of summary.json's
@@ -262,6 +294,7 @@ impl RunFigures {
             peak_tilt_deg: result.peaks.iter().map(|p| p.tilt_rad).fold(0.0, f64::max).to_degrees(),
             limits_exceeded,
             diverged,
+            failure: None,
         }
     }
 
@@ -272,13 +305,50 @@ impl RunFigures {
 }
 
 /// Run `index` of the sweep `config` of `mission`: its mission derived from its seed, flown in
-/// lockstep (no samples recorded), and its figures.
+/// lockstep (no samples recorded), or with a link range by the commander in-process through its
+/// link ([`fly_linked`]); and its figures.
 pub fn run_one(mission: &Mission, config: &SweepConfig, index: usize) -> Result<RunRow, String> {
     let seed = config.run_seed(index);
     let m = derive(mission, config, seed)?;
-    let options = crate::lockstep::RunOptions { record_samples: false, ..Default::default() };
-    let result = crate::lockstep::run(&m, options, &mut |_| {});
-    Ok(RunRow { run: index, seed, figures: RunFigures::of(&m, &result, error_from_s(&m, config)) })
+    let window_s = error_from_s(&m, config);
+    let figures = match link_of(config, seed) {
+        None => {
+            let options = crate::lockstep::RunOptions { record_samples: false, ..Default::default() };
+            RunFigures::of(&m, &crate::lockstep::run(&m, options, &mut |_| {}), window_s)
+        }
+        Some(link) => {
+            let (result, failure) = fly_linked(&m, &link);
+            RunFigures { failure, ..RunFigures::of(&m, &result, window_s) }
+        }
+    };
+    Ok(RunRow { run: index, seed, figures })
+}
+
+/// `mission` flown as `quadform simulate --link-*` flies it: the commander and simulated MAVLink
+/// vehicles in-process on simulated time, through `link`. The flight's record (built from
+/// telemetry, on commander time) and why it failed, if it did.
+pub fn fly_linked(mission: &Mission, link: &LinkImpairment) -> (RunResult, Option<String>) {
+    use crate::commander::flight::CommanderConfig;
+    use crate::commander::inprocess::{nodes_for, InProcess};
+    let nodes = nodes_for(mission, mission.vehicle_count(), mission.attitude_gains);
+    let swarm = InProcess::new(mission, nodes, CommanderConfig::for_mission(mission)).with_link_impairment(link);
+    let max_s = mission.duration_s + LINKED_SLACK_S;
+    match swarm.run(max_s, |_| false) {
+        Some((flight, failure, _)) => (flight.result, failure),
+        None => (
+            RunResult {
+                samples: Vec::new(),
+                ticks: Vec::new(),
+                peaks: Vec::new(),
+                vehicle_steps: 0,
+                final_states: Vec::new(),
+                diverged: None,
+                timeline_events: Vec::new(),
+                closest: None,
+            },
+            Some(format!("the flight did not end within {max_s:.0} s of simulated time")),
+        ),
+    }
 }
 
 /// One run of a sweep.
@@ -292,7 +362,7 @@ pub struct RunRow {
 }
 
 /// sweep.csv's header.
-pub const CSV_HEADER: &str = "run,seed,settling_time_5cm_s,formation_error_p95_m,formation_error_max_m,closest_m,closest_pair,closest_t_s,peak_tilt_deg,within_limits,limits_exceeded,diverged";
+pub const CSV_HEADER: &str = "run,seed,settling_time_5cm_s,formation_error_p95_m,formation_error_max_m,closest_m,closest_pair,closest_t_s,peak_tilt_deg,within_limits,limits_exceeded,diverged,failure";
 
 /// A number as sweep.csv writes it: exact (shortest round-trip), empty when absent.
 fn number(x: Option<f64>) -> String {
@@ -304,7 +374,7 @@ impl RunRow {
     pub fn csv(&self) -> String {
         let f = &self.figures;
         format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{}",
             self.run,
             self.seed,
             number(f.settling_time_5cm_s),
@@ -316,7 +386,8 @@ impl RunRow {
             f.peak_tilt_deg,
             f.within_limits(),
             f.limits_exceeded.join(" "),
-            f.diverged
+            f.diverged,
+            f.failure.as_deref().map_or(String::new(), |w| w.replace([',', '\n', '\r'], ";"))
         )
     }
 }
@@ -381,6 +452,8 @@ pub struct SweepSummary {
     pub not_settled: usize,
     pub limits_exceeded: usize,
     pub diverged: usize,
+    /// In-process flights (a link range) that failed.
+    pub failed: usize,
 }
 
 impl SweepSummary {
@@ -411,6 +484,7 @@ impl SweepSummary {
             not_settled: rows.iter().filter(|r| r.figures.settling_time_5cm_s.is_none()).count(),
             limits_exceeded: rows.iter().filter(|r| !r.figures.within_limits()).count(),
             diverged: rows.iter().filter(|r| r.figures.diverged).count(),
+            failed: rows.iter().filter(|r| r.figures.failure.is_some()).count(),
         }
     }
 }
@@ -506,6 +580,26 @@ mod tests {
             r.vehicles.iter().map(|v| v.offset_m).collect::<Vec<_>>(),
             m.vehicles.iter().map(|v| v.offset_m).collect::<Vec<_>>()
         );
+    }
+
+    #[test]
+    fn a_link_is_drawn_only_with_a_link_range_and_keeps_the_jitter_within_the_delay() {
+        assert_eq!(link_of(&SweepConfig::default(), 1), None);
+        let config = SweepConfig {
+            link_loss: Some(Range { lo: 0.1, hi: 0.2 }),
+            link_delay_ms: Some(Range { lo: 0.0, hi: 10.0 }),
+            link_jitter_ms: Some(Range { lo: 20.0, hi: 20.0 }),
+            ..SweepConfig::default()
+        };
+        for seed in 0..50 {
+            let link = link_of(&config, seed).unwrap_or_else(|| panic!("a link"));
+            assert_eq!(link, link_of(&config, seed).unwrap_or_else(|| panic!("a link")));
+            assert_eq!(link.uplink, link.downlink);
+            assert!((0.1..=0.2).contains(&link.uplink.loss_probability));
+            assert!(link.uplink.delay_s <= 0.010 && link.uplink.jitter_s == link.uplink.delay_s);
+            assert!(link.validate().is_ok());
+        }
+        assert_ne!(link_of(&config, 1).map(|l| l.seed), link_of(&config, 2).map(|l| l.seed));
     }
 
     #[test]

@@ -81,6 +81,41 @@ fn a_sweep_writes_the_same_rows_on_one_thread_and_on_two_and_a_run_replays_exact
 }
 
 #[test]
+fn a_sweep_with_a_link_range_flies_the_commander_in_process_and_replays_exactly() {
+    let dir = scratch("link");
+    let m = short_mission(&dir);
+    let link = [
+        "--start",
+        "mission",
+        "--sweep-link-loss",
+        "0,0.2",
+        "--sweep-link-delay-ms",
+        "0,50",
+        "--sweep-link-jitter-ms",
+        "20",
+    ];
+    let out = dir.join("sweep");
+    let mut args = vec!["sweep", "-q", "--runs", "2", "--out", path(&out), path(&m)];
+    args.extend(link);
+    let o = quadform(&args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let csv = text(&out.join("sweep.csv"));
+    let rows: Vec<&str> = csv.lines().collect();
+    assert_eq!(rows.len(), 3, "{csv}");
+    assert!(rows[1..].iter().all(|r| r.ends_with(",false,")), "no failure, no divergence: {csv}");
+
+    let replay = dir.join("replay");
+    let mut args = vec!["simulate", "-q", "--sweep-seed", "41", "--out", path(&replay), path(&m)];
+    args.extend(link);
+    let o = quadform(&args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(text(&replay.join("sweep-run.csv")).lines().nth(1), Some(rows[2]));
+    let summary: serde_json::Value =
+        serde_json::from_str(&text(&replay.join("summary.json"))).unwrap_or(serde_json::Value::Null);
+    assert!(summary["commander"]["link"]["uplink"]["lost"].as_u64().is_some(), "flown through the link: {summary}");
+}
+
+#[test]
 fn a_sweep_refuses_bad_ranges_at_their_place() {
     let dir = scratch("bad");
     let m = short_mission(&dir);

@@ -34,7 +34,7 @@ pub fn run(args: &SimulateArgs) -> Result<(), Failure> {
         None => None,
         Some(_) if args.link.any() => {
             return Err(Failure::input(
-                "--sweep-seed replays a lockstep run of `quadform sweep`, and a sweep does not impair links: drop the --link-* options",
+                "--sweep-seed takes its link from the sweep's --sweep-link-* ranges (or [sweep] link_*): drop the --link-* options",
             ))
         }
         Some(seed) => {
@@ -77,8 +77,13 @@ pub fn run(args: &SimulateArgs) -> Result<(), Failure> {
         }
     };
 
-    if args.link.any() {
-        return run_linked(args, mission, &out_dir);
+    let sweep_link = replay.as_ref().and_then(|(seed, config)| crate::sweep::link_of(config, *seed));
+    if args.link.any() || sweep_link.is_some() {
+        let link = match sweep_link {
+            Some(link) => link,
+            None => args.link.impairment().map_err(Failure::input)?,
+        };
+        return run_linked(args, mission, &out_dir, &link, replay.as_ref());
     }
     let options =
         RunOptions { physics_dt_s: args.physics_dt_s, sample_rate_hz: args.sample_rate_hz, record_samples: true };
@@ -108,13 +113,7 @@ pub fn run(args: &SimulateArgs) -> Result<(), Failure> {
     let summary = Summary::new(&mission, &result, wall);
     write_outputs(&out_dir, &result, &summary)?;
     if let Some((seed, config)) = &replay {
-        let line = sweep_row(&mission, config, *seed, &result);
-        let path = out_dir.join("sweep-run.csv");
-        fs::write(&path, format!("{}\n{line}\n", crate::sweep::CSV_HEADER))
-            .map_err(|e| Failure::run(format!("cannot write {}: {e}", path.display())))?;
-        if !quiet {
-            crate::say!("sweep run   {line}");
-        }
+        write_sweep_row(&out_dir, &mission, (*seed, config), &result, None, quiet)?;
     }
     if args.plot {
         let files = plot::draw(&out_dir, &mission, &result)
@@ -137,21 +136,32 @@ pub fn run(args: &SimulateArgs) -> Result<(), Failure> {
     Ok(())
 }
 
-/// The sweep.csv row of run `seed` of the sweep `config`, flown as `result`: the run column is
-/// the seed's index from the sweep's first seed (empty when the seed is before it).
-fn sweep_row(
+/// sweep-run.csv: the sweep.csv row of run `seed` of the sweep `config`, flown as `result`
+/// (`failure`: why an in-process flight failed). Its run column is the seed's index from the
+/// sweep's first seed (empty when the seed is before it).
+fn write_sweep_row(
+    dir: &Path,
     mission: &Mission,
-    config: &crate::mission::sweep::SweepConfig,
-    seed: u64,
+    (seed, config): (u64, &crate::mission::sweep::SweepConfig),
     result: &lockstep::RunResult,
-) -> String {
-    let figures = crate::sweep::RunFigures::of(mission, result, crate::sweep::error_from_s(mission, config));
+    failure: Option<String>,
+    quiet: bool,
+) -> Result<(), Failure> {
+    let window_s = crate::sweep::error_from_s(mission, config);
+    let figures = crate::sweep::RunFigures { failure, ..crate::sweep::RunFigures::of(mission, result, window_s) };
     let index = seed.checked_sub(config.run_seed(0)).and_then(|k| usize::try_from(k).ok());
-    let line = crate::sweep::RunRow { run: index.unwrap_or(0), seed, figures }.csv();
-    match index {
-        Some(_) => line,
-        None => line.split_once(',').map_or(line.clone(), |(_, rest)| format!(",{rest}")),
+    let row = crate::sweep::RunRow { run: index.unwrap_or(0), seed, figures }.csv();
+    let line = match index {
+        Some(_) => row,
+        None => row.split_once(',').map_or(row.clone(), |(_, rest)| format!(",{rest}")),
+    };
+    let path = dir.join("sweep-run.csv");
+    fs::write(&path, format!("{}\n{line}\n", crate::sweep::CSV_HEADER))
+        .map_err(|e| Failure::run(format!("cannot write {}: {e}", path.display())))?;
+    if !quiet {
+        crate::say!("sweep run   {line}");
     }
+    Ok(())
 }
 
 fn write_outputs(dir: &Path, result: &lockstep::RunResult, summary: &Summary) -> Result<(), Failure> {
@@ -211,13 +221,18 @@ fn print_report(s: &Summary, dir: &Path) {
 
 /// The mission flown by the commander and simulated MAVLink vehicles in-process, on simulated
 /// time, through the link `args.link` describes; the outputs are fly's.
-fn run_linked(args: &SimulateArgs, mut mission: Mission, out_dir: &Path) -> Result<(), Failure> {
+fn run_linked(
+    args: &SimulateArgs,
+    mut mission: Mission,
+    out_dir: &Path,
+    link: &quadform_sim::link::impair::LinkImpairment,
+    replay: Option<&(u64, crate::mission::sweep::SweepConfig)>,
+) -> Result<(), Failure> {
     use crate::commander::flight::{CommanderConfig, Stage, STOPPED};
     use crate::commander::inprocess::{nodes_for, InProcess};
     use crate::commander::shell::ShellStats;
     use crate::record::summary::CommanderSummary;
 
-    let link = args.link.impairment().map_err(Failure::input)?;
     if mission.control_rate_hz > crate::commands::fly::MAX_RATE_HZ {
         return Err(Failure::input(format!(
             "{}: control_rate_hz = {} is more than the commander streams (at most {} Hz); --link-* flies the mission as quadform fly does",
@@ -236,14 +251,14 @@ fn run_linked(args: &SimulateArgs, mut mission: Mission, out_dir: &Path) -> Resu
         crate::say!(
             "quadform simulate: {} flown by the commander over in-process MAVLink, link {}",
             mission.name,
-            crate::commands::sim::describe_link(&link)
+            crate::commands::sim::describe_link(link)
         );
     }
     let started = Instant::now();
     let nodes = nodes_for(&mission, mission.vehicle_count(), mission.attitude_gains);
-    let swarm = InProcess::new(&mission, nodes, CommanderConfig::for_mission(&mission)).with_link_impairment(&link);
+    let swarm = InProcess::new(&mission, nodes, CommanderConfig::for_mission(&mission)).with_link_impairment(link);
     // Preflight, parameters and landing take their timeouts at most (15 + 10 + 90 s).
-    let max_s = mission.duration_s + 200.0;
+    let max_s = mission.duration_s + crate::sweep::LINKED_SLACK_S;
     let (flight, failure, swarm) = swarm
         .run(max_s, |_| false)
         .ok_or_else(|| Failure::run(format!("the flight did not end within {max_s:.0} s of simulated time")))?;
@@ -255,9 +270,12 @@ fn run_linked(args: &SimulateArgs, mut mission: Mission, out_dir: &Path) -> Resu
     let mut summary = Summary::new(&mission, &flight.result, wall);
     summary.phases = flight.phases.clone();
     let mut commander = CommanderSummary::new(&flight, &stats, mission.control_rate_hz);
-    commander.link = swarm.link_stats().map(|l| crate::record::summary::LinkSummary::new(&link, &l));
+    commander.link = swarm.link_stats().map(|l| crate::record::summary::LinkSummary::new(link, &l));
     summary.commander = Some(commander);
     write_outputs(out_dir, &flight.result, &summary)?;
+    if let Some((seed, config)) = replay {
+        write_sweep_row(out_dir, &mission, (*seed, config), &flight.result, failure.clone(), args.quiet)?;
+    }
     if args.plot && !flight.result.samples.is_empty() {
         plot::draw(out_dir, &mission, &flight.result)
             .map_err(|e| Failure::run(format!("drawing the figures failed: {e:#}")))?;

@@ -45,6 +45,14 @@ pub fn run(args: &SweepArgs) -> Result<(), Failure> {
     if let Some(why) = config.refusal(mission.duration_s, mission.profile.drag_coefficient_nspm) {
         return Err(Failure::input(format!("{}: {why}", args.mission.display())));
     }
+    if config.draws_link() && mission.control_rate_hz > crate::commands::fly::MAX_RATE_HZ {
+        return Err(Failure::input(format!(
+            "{}: control_rate_hz = {} is more than the commander streams (at most {} Hz); a link range flies each run as quadform fly does",
+            args.mission.display(),
+            mission.control_rate_hz,
+            crate::commands::fly::MAX_RATE_HZ
+        )));
+    }
     // A sweep whose starts cannot be placed is refused before anything runs.
     derive(&mission, &config, config.run_seed(0))
         .map_err(|e| Failure::input(format!("{}: {e}", args.mission.display())))?;
@@ -175,10 +183,11 @@ fn report(s: &SweepSummary, file: &SummaryFile, dir: &Path) {
     line("closest approach", &s.closest_m, 100.0, "cm");
     line("peak tilt", &s.peak_tilt_deg, 1.0, "°");
     crate::say!(
-        "runs        not settled {}, past a vehicle limit {}, diverged {}",
+        "runs        not settled {}, past a vehicle limit {}, diverged {}, flights failed {}",
         s.not_settled,
         s.limits_exceeded,
-        s.diverged
+        s.diverged,
+        s.failed
     );
     if let (Some(w), Some(cmd)) = (&s.worst_closest, &file.replay_worst_closest) {
         let d = w.value.map_or("-".to_string(), |d| format!("{:.3} cm", d * 100.0));

@@ -13,6 +13,9 @@
 //! gust_std_mps = [0.0, 1.0]        # the gusts' standard deviation, uniform in the range
 //! gust_time_s = 2.0                # their correlation time [default: the mission's, else 2 s]
 //! error_from_s = 5.0               # formation error figures from this time on [default: half the mission]
+//! link_loss = [0.0, 0.2]           # with any link_*: each run flown by the commander in-process,
+//! link_delay_ms = [0.0, 50.0]      #   through a link impaired both ways by values in these
+//! link_jitter_ms = [0.0, 20.0]     #   ranges (the jitter at most the delay)
 //! ```
 //!
 //! Every key is optional, and `quadform sweep`'s flags of the same names override them one by
@@ -57,6 +60,12 @@ pub struct SweepSection {
     pub gust_time_s: Option<S<f64>>,
     #[serde(default)]
     pub error_from_s: Option<S<f64>>,
+    #[serde(default)]
+    pub link_loss: Option<S<Pair>>,
+    #[serde(default)]
+    pub link_delay_ms: Option<S<Pair>>,
+    #[serde(default)]
+    pub link_jitter_ms: Option<S<Pair>>,
 }
 
 /// Where each run's vehicles start.
@@ -134,6 +143,9 @@ pub struct SweepConfig {
     pub gust_std_mps: Option<Range>,
     pub gust_time_s: Option<f64>,
     pub error_from_s: Option<f64>,
+    pub link_loss: Option<Range>,
+    pub link_delay_ms: Option<Range>,
+    pub link_jitter_ms: Option<Range>,
 }
 
 /// The number of runs when nobody says.
@@ -162,7 +174,16 @@ impl SweepConfig {
             gust_std_mps: over.gust_std_mps.or(self.gust_std_mps),
             gust_time_s: over.gust_time_s.or(self.gust_time_s),
             error_from_s: over.error_from_s.or(self.error_from_s),
+            link_loss: over.link_loss.or(self.link_loss),
+            link_delay_ms: over.link_delay_ms.or(self.link_delay_ms),
+            link_jitter_ms: over.link_jitter_ms.or(self.link_jitter_ms),
         }
+    }
+
+    /// Whether any link range is given: then each run is flown by the commander and simulated
+    /// MAVLink vehicles in-process, through that run's impaired link, as `simulate --link-*`.
+    pub fn draws_link(&self) -> bool {
+        self.link_loss.is_some() || self.link_delay_ms.is_some() || self.link_jitter_ms.is_some()
     }
 
     /// How many runs.
@@ -291,6 +312,16 @@ pub mod check {
         Ok(r)
     }
 
+    /// `link_loss`: probabilities.
+    pub fn link_loss(x: [f64; 2]) -> Checked<Range> {
+        range("link_loss", x, 0.0, 1.0, "the probability that a datagram is lost, each way, e.g. [0.0, 0.2]")
+    }
+
+    /// `link_delay_ms` and `link_jitter_ms`.
+    pub fn link_ms(what: &str, x: [f64; 2]) -> Checked<Range> {
+        range(what, x, 0.0, 10_000.0, "milliseconds added to each datagram, each way, e.g. [0.0, 50.0]")
+    }
+
     /// `gust_std_mps`.
     pub fn gust_std(x: [f64; 2]) -> Checked<Range> {
         range("gust_std_mps", x, 0.0, 20.0, "the gusts' standard deviation per axis, m/s, e.g. [0.0, 1.0]")
@@ -354,6 +385,15 @@ pub(super) fn sweep(
             check::positive("gust_time_s", *v.get_ref(), "the gusts' correlation time, s, e.g. 2.0")
                 .map_err(at(v.span()))?,
         );
+    }
+    if let Some(v) = &s.link_loss {
+        c.link_loss = Some(check::link_loss(v.get_ref().0).map_err(at(v.span()))?);
+    }
+    if let Some(v) = &s.link_delay_ms {
+        c.link_delay_ms = Some(check::link_ms("link_delay_ms", v.get_ref().0).map_err(at(v.span()))?);
+    }
+    if let Some(v) = &s.link_jitter_ms {
+        c.link_jitter_ms = Some(check::link_ms("link_jitter_ms", v.get_ref().0).map_err(at(v.span()))?);
     }
     if let Some(v) = &s.error_from_s {
         let t = check::length("error_from_s", *v.get_ref()).map_err(at(v.span()))?;
