@@ -88,6 +88,10 @@ pub struct SweepRangeArgs {
     /// (head-on: each hovers at the slot opposite its own) or mission (the mission's starts).
     #[arg(long, value_name = "MODE", help_heading = "Sweep ranges")]
     pub start: Option<String>,
+    /// How the followers take their slots from box starts: id (in id order) or nearest (given
+    /// anew from each run's starts) [default: the mission's `[vehicles] assign`, else id].
+    #[arg(long, value_name = "HOW", help_heading = "Sweep ranges")]
+    pub assign: Option<String>,
     /// The start box's sides north, east, down, m, centred on the slots [default: the slots' box].
     #[arg(long, value_delimiter = ',', value_name = "N,E,D", help_heading = "Sweep ranges")]
     pub box_m: Option<Vec<f64>>,
@@ -147,6 +151,9 @@ impl SweepRangeArgs {
         let mut c = crate::mission::sweep::SweepConfig::default();
         if let Some(s) = &self.start {
             c.start = Some(s.parse().map_err(|e| format!("--start: {e}"))?);
+        }
+        if let Some(s) = &self.assign {
+            c.assign = Some(crate::mission::sweep::parse_assign(s).map_err(|e| format!("--assign: {e}"))?);
         }
         if let Some(v) = &self.box_m {
             let [n, e, d] = v[..] else {
@@ -214,6 +221,7 @@ impl SweepRangeArgs {
             }
         };
         push("start", self.start.clone());
+        push("assign", self.assign.clone());
         push("box-m", self.box_m.as_deref().map(list));
         push("start-spacing-m", self.start_spacing_m.map(|x| format!("{x}")));
         push("swap-jitter-m", self.swap_jitter_m.map(|x| format!("{x}")));

@@ -156,7 +156,7 @@ fn box_starts(m: &mut Mission, config: &SweepConfig, seed: u64) -> Result<(), St
         };
         starts.push(p);
     }
-    if m.assign == SlotAssign::Nearest {
+    if config.assign.unwrap_or(m.assign) == SlotAssign::Nearest {
         let targets: Vec<Vector3<f64>> = match m.ground {
             Some(g) => slots.iter().map(|s| Vector3::new(s.x, s.y, g.z_m)).collect(),
             None => slots.clone(),
@@ -550,6 +550,24 @@ mod tests {
         after.sort_by(key);
         assert_eq!(before, after, "the same slots, given anew");
         assert_eq!(r.vehicles[m.leader].offset_m, m.vehicles[m.leader].offset_m, "the leader keeps its own");
+        // The sweep's own assign overrides the mission's, both ways.
+        let by_id = derive(&m, &SweepConfig { assign: Some(SlotAssign::Id), ..SweepConfig::default() }, 3);
+        assert_eq!(
+            by_id.map(|r| r.vehicles.iter().map(|v| v.offset_m).collect::<Vec<_>>()),
+            Ok(m.vehicles.iter().map(|v| v.offset_m).collect())
+        );
+        let tables = mission("paper.toml");
+        let nearest = SweepConfig { assign: Some(SlotAssign::Nearest), ..SweepConfig::default() };
+        let r = derive(&tables, &nearest, 3).unwrap_or_else(|e| panic!("{e}"));
+        let starts: Vec<_> = r.vehicles.iter().map(|v| v.initial_state.position_m).collect();
+        let slots = slot_positions(&tables);
+        assert_eq!(
+            r.vehicles.iter().map(|v| v.offset_m).collect::<Vec<_>>(),
+            nearest_slots(&starts, &slots, tables.leader)
+                .iter()
+                .map(|&k| tables.vehicles[k].offset_m)
+                .collect::<Vec<_>>()
+        );
     }
 
     #[test]

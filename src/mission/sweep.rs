@@ -5,6 +5,7 @@
 //! runs = 200                       # how many runs (default 100)
 //! seed = 1                         # run k (0-based) has seed `seed + k` (default 1)
 //! start = "box"                    # "box" (default), "swap" (head-on swaps) or "mission"
+//! assign = "nearest"               # box starts: slots by "id" or "nearest" [default: the mission's]
 //! box_m = [4.0, 4.0, 0.0]          # the start box's sides, m, NED [default: the slots' box]
 //! start_spacing_m = 0.6            # no two box starts closer than this, m
 //! swap_jitter_m = 0.05             # each swap start moved up to this, per axis, m
@@ -29,7 +30,7 @@ use serde::Deserialize;
 
 use super::exact::Exact;
 use super::file::{Vec3, S};
-use super::{Locator, MissionError};
+use super::{Locator, MissionError, SlotAssign};
 
 /// `[lo, hi]` as written.
 pub type Pair = Exact<f64, 2>;
@@ -44,6 +45,8 @@ pub struct SweepSection {
     pub seed: Option<S<i64>>,
     #[serde(default)]
     pub start: Option<S<String>>,
+    #[serde(default)]
+    pub assign: Option<S<String>>,
     #[serde(default)]
     pub box_m: Option<S<Vec3>>,
     #[serde(default)]
@@ -135,6 +138,9 @@ pub struct SweepConfig {
     pub runs: Option<usize>,
     pub seed: Option<u64>,
     pub start: Option<StartMode>,
+    /// How the followers take their slots from box starts (the mission's `[vehicles] assign`
+    /// when not said).
+    pub assign: Option<SlotAssign>,
     pub box_m: Option<Vector3<f64>>,
     pub start_spacing_m: Option<f64>,
     pub swap_jitter_m: Option<f64>,
@@ -166,6 +172,7 @@ impl SweepConfig {
             runs: over.runs.or(self.runs),
             seed: over.seed.or(self.seed),
             start: over.start.or(self.start),
+            assign: over.assign.or(self.assign),
             box_m: over.box_m.or(self.box_m),
             start_spacing_m: over.start_spacing_m.or(self.start_spacing_m),
             swap_jitter_m: over.swap_jitter_m.or(self.swap_jitter_m),
@@ -216,6 +223,15 @@ impl SweepConfig {
         (windy && drag_coefficient_nspm == 0.0).then(|| {
             "a wind range would do nothing: the mission's vehicles have no drag (use a realistic [profile])".to_string()
         })
+    }
+}
+
+/// `assign`: `"id"` or `"nearest"`, as `[vehicles] assign`.
+pub fn parse_assign(s: &str) -> Result<SlotAssign, String> {
+    match s {
+        "id" => Ok(SlotAssign::Id),
+        "nearest" => Ok(SlotAssign::Nearest),
+        other => Err(format!("unknown assign \"{other}\"; use \"id\" or \"nearest\"")),
     }
 }
 
@@ -356,6 +372,15 @@ pub(super) fn sweep(
                 v.span(),
                 e,
                 Some("box: random starts in a box; swap: head-on swaps; mission: the mission's starts".to_string()),
+            )
+        })?);
+    }
+    if let Some(v) = &s.assign {
+        c.assign = Some(parse_assign(v.get_ref()).map_err(|e| {
+            loc.error(
+                v.span(),
+                e,
+                Some("id: follower slots in id order; nearest: given anew from each run's box starts".to_string()),
             )
         })?);
     }
