@@ -621,6 +621,43 @@ mod tests {
     }
 
     #[test]
+    fn a_sweep_table_is_read_into_the_settings() {
+        let text = std::fs::read_to_string(
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("mission").join("paper-realistic.toml"),
+        )
+        .unwrap_or_default()
+            + "\n[sweep]\nruns = 12\nseed = 5\nstart = \"swap\"\nassign = \"nearest\"\nbox_m = [2.0, 3.0, 0.5]\nstart_spacing_m = 0.4\nswap_jitter_m = 0.1\nwind_speed_mps = [1.0, 2.0]\nwind_direction_deg = [90.0, 180.0]\ngust_std_mps = [0.0, 0.5]\ngust_time_s = 3.0\nerror_from_s = 4.0\nlink_loss = [0.0, 0.1]\nlink_delay_ms = [10.0, 20.0]\nlink_jitter_ms = [0.0, 5.0]\n";
+        let m = Mission::parse(&text, "m.toml").unwrap_or_else(|e| panic!("{e}"));
+        let r = |lo, hi| Some(Range { lo, hi });
+        assert_eq!(
+            m.sweep,
+            SweepConfig {
+                runs: Some(12),
+                seed: Some(5),
+                start: Some(StartMode::Swap),
+                assign: Some(SlotAssign::Nearest),
+                box_m: Some(Vector3::new(2.0, 3.0, 0.5)),
+                start_spacing_m: Some(0.4),
+                swap_jitter_m: Some(0.1),
+                wind_speed_mps: r(1.0, 2.0),
+                wind_direction_deg: r(90.0, 180.0),
+                gust_std_mps: r(0.0, 0.5),
+                gust_time_s: Some(3.0),
+                error_from_s: Some(4.0),
+                link_loss: r(0.0, 0.1),
+                link_delay_ms: r(10.0, 20.0),
+                link_jitter_ms: r(0.0, 5.0),
+            }
+        );
+        assert_eq!(m.sweep.run_seed(3), 8);
+        // A flag overrides its key alone.
+        let over = m.sweep.overlay(&SweepConfig { runs: Some(3), ..SweepConfig::default() });
+        assert_eq!((over.runs, over.seed), (Some(3), Some(5)));
+        // Without the table nothing is said, and the file flies as before.
+        assert_eq!(mission("paper-realistic.toml").sweep, SweepConfig::default());
+    }
+
+    #[test]
     fn an_impossible_spacing_is_an_error_not_a_hang() {
         let m = mission("shape-ring.toml");
         let config = SweepConfig {
