@@ -4,6 +4,10 @@
 //! commander and simulated MAVLink vehicles, in one process on simulated time
 //! (`commander::inprocess`) — through the impaired link, so that a lossy, delayed flight is
 //! reproducible from its seed. Without them nothing here changes: lockstep, byte for byte.
+//!
+//! `--sweep-seed S` replays run S of `quadform sweep` (docs/sweep.md): the mission is first
+//! turned into that run's by [`crate::sweep::derive`] (and flown through its link when the
+//! sweep has a link range), and sweep-run.csv gets its row.
 
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -220,7 +224,8 @@ fn print_report(s: &Summary, dir: &Path) {
 }
 
 /// The mission flown by the commander and simulated MAVLink vehicles in-process, on simulated
-/// time, through the link `args.link` describes; the outputs are fly's.
+/// time, through `link` (the `--link-*` options', or a replayed sweep run's); the outputs are
+/// fly's (and, for a replay, sweep-run.csv).
 fn run_linked(
     args: &SimulateArgs,
     mut mission: Mission,
