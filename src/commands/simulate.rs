@@ -4,6 +4,10 @@
 //! commander and simulated MAVLink vehicles, in one process on simulated time
 //! (`commander::inprocess`) — through the impaired link, so that a lossy, delayed flight is
 //! reproducible from its seed. Without them nothing here changes: lockstep, byte for byte.
+//!
+//! `--sweep-seed S` replays run S of `quadform sweep` (docs/sweep.md): the mission is first
+//! turned into that run's by [`crate::sweep::derive`] (and flown through its link when the
+//! sweep has a link range), and sweep-run.csv gets its row.
 
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -27,6 +31,24 @@ pub fn run(args: &SimulateArgs) -> Result<(), Failure> {
     if let Some(problem) = mission.stack_problem() {
         return Err(Failure::input(format!("{}: {problem}", args.mission.display())));
     }
+    let replay = match args.sweep_seed {
+        None if args.sweep.any() => {
+            return Err(Failure::input("the sweep range options (--start, --box-m, --wind-speed-mps, …) need --sweep-seed"))
+        }
+        None => None,
+        Some(_) if args.link.any() => {
+            return Err(Failure::input(
+                "--sweep-seed takes its link from the sweep's --sweep-link-* ranges (or [sweep] link_*): drop the --link-* options",
+            ))
+        }
+        Some(seed) => {
+            let config = super::sweep::replay_config(&mission, &args.sweep)
+                .map_err(|f| Failure::input(format!("{}: {}", args.mission.display(), f.message)))?;
+            mission = crate::sweep::derive(&mission, &config, seed)
+                .map_err(|e| Failure::input(format!("{}: {e}", args.mission.display())))?;
+            Some((seed, config))
+        }
+    };
     if mission.trajectory.is_external() {
         // Nobody flies an external leader in lockstep: it holds where it starts.
         eprintln!(
@@ -59,8 +81,13 @@ pub fn run(args: &SimulateArgs) -> Result<(), Failure> {
         }
     };
 
-    if args.link.any() {
-        return run_linked(args, mission, &out_dir);
+    let sweep_link = replay.as_ref().and_then(|(seed, config)| crate::sweep::link_of(config, *seed));
+    if args.link.any() || sweep_link.is_some() {
+        let link = match sweep_link {
+            Some(link) => link,
+            None => args.link.impairment().map_err(Failure::input)?,
+        };
+        return run_linked(args, mission, &out_dir, &link, replay.as_ref());
     }
     let options =
         RunOptions { physics_dt_s: args.physics_dt_s, sample_rate_hz: args.sample_rate_hz, record_samples: true };
@@ -89,6 +116,9 @@ pub fn run(args: &SimulateArgs) -> Result<(), Failure> {
 
     let summary = Summary::new(&mission, &result, wall);
     write_outputs(&out_dir, &result, &summary)?;
+    if let Some((seed, config)) = &replay {
+        write_sweep_row(&out_dir, &mission, (*seed, config), &result, None, quiet)?;
+    }
     if args.plot {
         let files = plot::draw(&out_dir, &mission, &result)
             .map_err(|e| Failure::run(format!("drawing the figures failed: {e:#}")))?;
@@ -110,6 +140,34 @@ pub fn run(args: &SimulateArgs) -> Result<(), Failure> {
     Ok(())
 }
 
+/// sweep-run.csv: the sweep.csv row of run `seed` of the sweep `config`, flown as `result`
+/// (`failure`: why an in-process flight failed). Its run column is the seed's index from the
+/// sweep's first seed (empty when the seed is before it).
+fn write_sweep_row(
+    dir: &Path,
+    mission: &Mission,
+    (seed, config): (u64, &crate::mission::sweep::SweepConfig),
+    result: &lockstep::RunResult,
+    failure: Option<String>,
+    quiet: bool,
+) -> Result<(), Failure> {
+    let window_s = crate::sweep::error_from_s(mission, config);
+    let figures = crate::sweep::RunFigures { failure, ..crate::sweep::RunFigures::of(mission, result, window_s) };
+    let index = seed.checked_sub(config.run_seed(0)).and_then(|k| usize::try_from(k).ok());
+    let row = crate::sweep::RunRow { run: index.unwrap_or(0), seed, figures }.csv();
+    let line = match index {
+        Some(_) => row,
+        None => row.split_once(',').map_or(row.clone(), |(_, rest)| format!(",{rest}")),
+    };
+    let path = dir.join("sweep-run.csv");
+    fs::write(&path, format!("{}\n{line}\n", crate::sweep::CSV_HEADER))
+        .map_err(|e| Failure::run(format!("cannot write {}: {e}", path.display())))?;
+    if !quiet {
+        crate::say!("sweep run   {line}");
+    }
+    Ok(())
+}
+
 fn write_outputs(dir: &Path, result: &lockstep::RunResult, summary: &Summary) -> Result<(), Failure> {
     let io = |path: &Path, e: std::io::Error| Failure::run(format!("cannot write {}: {e}", path.display()));
     let csv_path = dir.join("trajectory.csv");
@@ -123,7 +181,7 @@ fn write_outputs(dir: &Path, result: &lockstep::RunResult, summary: &Summary) ->
 }
 
 /// A new folder `out/<name>-<n>` (the first n not taken).
-fn new_out_dir(name: &str) -> std::io::Result<PathBuf> {
+pub(crate) fn new_out_dir(name: &str) -> std::io::Result<PathBuf> {
     let base = Path::new("out");
     fs::create_dir_all(base)?;
     let safe: String =
@@ -166,14 +224,20 @@ fn print_report(s: &Summary, dir: &Path) {
 }
 
 /// The mission flown by the commander and simulated MAVLink vehicles in-process, on simulated
-/// time, through the link `args.link` describes; the outputs are fly's.
-fn run_linked(args: &SimulateArgs, mut mission: Mission, out_dir: &Path) -> Result<(), Failure> {
+/// time, through `link` (the `--link-*` options', or a replayed sweep run's); the outputs are
+/// fly's (and, for a replay, sweep-run.csv).
+fn run_linked(
+    args: &SimulateArgs,
+    mut mission: Mission,
+    out_dir: &Path,
+    link: &quadform_sim::link::impair::LinkImpairment,
+    replay: Option<&(u64, crate::mission::sweep::SweepConfig)>,
+) -> Result<(), Failure> {
     use crate::commander::flight::{CommanderConfig, Stage, STOPPED};
     use crate::commander::inprocess::{nodes_for, InProcess};
     use crate::commander::shell::ShellStats;
     use crate::record::summary::CommanderSummary;
 
-    let link = args.link.impairment().map_err(Failure::input)?;
     if mission.control_rate_hz > crate::commands::fly::MAX_RATE_HZ {
         return Err(Failure::input(format!(
             "{}: control_rate_hz = {} is more than the commander streams (at most {} Hz); --link-* flies the mission as quadform fly does",
@@ -192,14 +256,14 @@ fn run_linked(args: &SimulateArgs, mut mission: Mission, out_dir: &Path) -> Resu
         crate::say!(
             "quadform simulate: {} flown by the commander over in-process MAVLink, link {}",
             mission.name,
-            crate::commands::sim::describe_link(&link)
+            crate::commands::sim::describe_link(link)
         );
     }
     let started = Instant::now();
     let nodes = nodes_for(&mission, mission.vehicle_count(), mission.attitude_gains);
-    let swarm = InProcess::new(&mission, nodes, CommanderConfig::for_mission(&mission)).with_link_impairment(&link);
+    let swarm = InProcess::new(&mission, nodes, CommanderConfig::for_mission(&mission)).with_link_impairment(link);
     // Preflight, parameters and landing take their timeouts at most (15 + 10 + 90 s).
-    let max_s = mission.duration_s + 200.0;
+    let max_s = mission.duration_s + crate::sweep::LINKED_SLACK_S;
     let (flight, failure, swarm) = swarm
         .run(max_s, |_| false)
         .ok_or_else(|| Failure::run(format!("the flight did not end within {max_s:.0} s of simulated time")))?;
@@ -211,9 +275,12 @@ fn run_linked(args: &SimulateArgs, mut mission: Mission, out_dir: &Path) -> Resu
     let mut summary = Summary::new(&mission, &flight.result, wall);
     summary.phases = flight.phases.clone();
     let mut commander = CommanderSummary::new(&flight, &stats, mission.control_rate_hz);
-    commander.link = swarm.link_stats().map(|l| crate::record::summary::LinkSummary::new(&link, &l));
+    commander.link = swarm.link_stats().map(|l| crate::record::summary::LinkSummary::new(link, &l));
     summary.commander = Some(commander);
     write_outputs(out_dir, &flight.result, &summary)?;
+    if let Some((seed, config)) = replay {
+        write_sweep_row(out_dir, &mission, (*seed, config), &flight.result, failure.clone(), args.quiet)?;
+    }
     if args.plot && !flight.result.samples.is_empty() {
         plot::draw(out_dir, &mission, &flight.result)
             .map_err(|e| Failure::run(format!("drawing the figures failed: {e:#}")))?;
