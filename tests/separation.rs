@@ -43,14 +43,15 @@ fn fly(text: &str) -> RunResult {
 }
 
 /// Closest approach with and without the filter, and the run with it; with the filter the
-/// closest approach must be at least `keep` × `d_min`.
+/// closest approach must be at least `d_min` (the full limit), without it less. Failures are
+/// collected in `failures` (so that every trial of a test is measured and printed).
 fn both(
     starts: &[Vector3<f64>],
     slots: &[Vector3<f64>],
     d_min: f64,
-    keep: f64,
     duration_s: f64,
     what: &str,
+    failures: &mut Vec<String>,
 ) -> RunResult {
     let with = fly(&mission(starts, slots, Some(d_min), duration_s));
     let without = fly(&mission(starts, slots, None, duration_s));
@@ -58,17 +59,31 @@ fn both(
     let end = with.ticks.last().map_or(f64::NAN, |t| t.formation_error_m);
     eprintln!(
         "{what}: closest approach {:.3} m with the filter (vehicles {} and {} at {:.2} s), {:.3} m without; \
-         min_separation_m = {d_min}; formation error at the end {:.3} m; filter active {:.2} s at most per vehicle",
+         min_separation_m = {d_min}; formation error at the end {:.3} m, settled to 5 cm at {}; \
+         filter active {:.2} s at most per vehicle",
         c_with.distance_m,
         c_with.pair.0 + 1,
         c_with.pair.1 + 1,
         c_with.t_s,
         c_without.distance_m,
         end,
+        with.settling_time(0.05).map_or("never".to_string(), |t| format!("{t:.2} s")),
         with.separation.iter().map(|s| s.active_s).fold(0.0, f64::max),
     );
-    assert!(c_without.distance_m < d_min, "{what}: without the filter they should come closer: {c_without:?}");
-    assert!(c_with.distance_m >= keep * d_min, "{what}: {c_with:?}");
+    if c_without.distance_m >= d_min {
+        failures.push(format!("{what}: without the filter they should come closer: {c_without:?}"));
+    }
+    if c_with.distance_m < d_min || c_with.distance_m.is_nan() {
+        failures.push(format!("{what}: closer than {d_min} m with the filter: {c_with:?}"));
+    }
+    if end >= 0.05 || end.is_nan() {
+        failures.push(format!("{what}: formation error {end} m at the end"));
+    }
+    // (A vehicle the filter holds for 5 s is reported blocked in summary.json; one that then
+    // reaches its slot has formed up, which is what counts here.)
+    if with.settling_time(0.05).is_none() {
+        failures.push(format!("{what}: never settled to 5 cm"));
+    }
     with
 }
 
@@ -76,10 +91,9 @@ fn both(
 fn a_head_on_swap_of_two_resolves_apart() {
     let a = Vector3::new(-3.0, 0.0, -5.0);
     let b = Vector3::new(3.0, 0.0, -5.0);
-    let r = both(&[a, b], &[b, a], 0.8, 1.0, 14.0, "head-on swap of 2");
-    let end = r.ticks.last().map_or(f64::NAN, |t| t.formation_error_m);
-    assert!(end < 0.05, "the swap completes: formation error {end} m at the end");
-    assert!(r.separation.iter().all(|s| s.blocked_since_s.is_none()), "{:?}", r.separation);
+    let mut failures = Vec::new();
+    both(&[a, b], &[b, a], 0.8, 14.0, "head-on swap of 2", &mut failures);
+    assert!(failures.is_empty(), "{failures:#?}");
 }
 
 #[test]
@@ -91,35 +105,55 @@ fn a_swap_of_eight_across_a_circle_resolves_apart() {
     };
     let starts: Vec<_> = (0..8).map(at).collect();
     let slots: Vec<_> = (0..8).map(|k| at(k + 4)).collect();
-    // Not yet the full guarantee: 0.788 m measured for 0.8 m. Eight vehicles meeting in the
-    // middle squeeze some between two neighbours, whose two half-constraints then conflict
-    // (docs/separation.md, "Limits"); 2 % short, against 6 mm without the filter.
-    let r = both(&starts, &slots, 0.8, 0.98, 20.0, "swap of 8 across a circle");
-    let end = r.ticks.last().map_or(f64::NAN, |t| t.formation_error_m);
-    assert!(end < 0.05, "the swap completes: formation error {end} m at the end");
+    let mut failures = Vec::new();
+    both(&starts, &slots, 0.8, 20.0, "swap of 8 across a circle", &mut failures);
+    assert!(failures.is_empty(), "{failures:#?}");
 }
 
-#[test]
-fn crowded_random_starts_form_up_apart() {
-    // Seeded starts in a 3 m × 3 m box at least min_separation_m apart, to a line 1 m apart
-    // with the slots given by id (paths cross).
-    let d_min = 0.7;
-    let mut seed = 0x2545_f491_4f6c_dd1du64;
+/// Seeded starts in a `side` × `side` box (0.4 m deep) at least `d_min` + 5 cm apart.
+fn random_starts(seed: u64, count: usize, side: f64, d_min: f64) -> Vec<Vector3<f64>> {
+    let mut seed = seed.max(1);
     let mut next = || {
         seed ^= seed << 13;
         seed ^= seed >> 7;
         seed ^= seed << 17;
         (seed >> 11) as f64 / (1u64 << 53) as f64
     };
-    for trial in 0..3 {
-        let mut starts: Vec<Vector3<f64>> = Vec::new();
-        while starts.len() < 6 {
-            let p = Vector3::new(3.0 * next() - 1.5, 3.0 * next() - 1.5, -5.0 + 0.4 * next());
-            if starts.iter().all(|s| (s - p).norm() >= d_min + 0.05) {
-                starts.push(p);
-            }
+    let mut starts: Vec<Vector3<f64>> = Vec::new();
+    while starts.len() < count {
+        let p = Vector3::new(side * (next() - 0.5), side * (next() - 0.5), -5.0 + 0.4 * next());
+        if starts.iter().all(|s| (s - p).norm() >= d_min + 0.05) {
+            starts.push(p);
         }
-        let slots: Vec<_> = (0..6).map(|k| Vector3::new(0.0, k as f64 - 2.5, -5.0)).collect();
-        both(&starts, &slots, d_min, 1.0, 14.0, &format!("random starts, trial {trial}"));
     }
+    starts
+}
+
+#[test]
+fn crowded_random_starts_form_up_apart() {
+    // Six vehicles from a 3 m × 3 m box to a line 1 m apart with the slots given by id (paths
+    // cross).
+    let d_min = 0.7;
+    let slots: Vec<_> = (0..6).map(|k| Vector3::new(0.0, k as f64 - 2.5, -5.0)).collect();
+    let mut failures = Vec::new();
+    for trial in 0..3u64 {
+        let starts = random_starts(0x2545_f491_4f6c_dd1d + trial, 6, 3.0, d_min);
+        both(&starts, &slots, d_min, 14.0, &format!("6 random starts to a line, seed {trial}"), &mut failures);
+    }
+    assert!(failures.is_empty(), "{failures:#?}");
+}
+
+#[test]
+fn nine_random_starts_form_up_into_a_grid_apart() {
+    // Nine vehicles from a 2.5 m × 2.5 m box (tighter than the slots) to a 3 × 3 grid 1.2 m
+    // apart, slots by id.
+    let d_min = 0.7;
+    let slots: Vec<_> =
+        (0..9).map(|k| Vector3::new(1.2 * (k / 3) as f64 - 1.2, 1.2 * (k % 3) as f64 - 1.2, -5.0)).collect();
+    let mut failures = Vec::new();
+    for trial in 0..4u64 {
+        let starts = random_starts(0x9e37_79b9_7f4a_7c15 ^ (trial + 1), 9, 2.5, d_min);
+        both(&starts, &slots, d_min, 16.0, &format!("9 random starts to a grid, seed {trial}"), &mut failures);
+    }
+    assert!(failures.is_empty(), "{failures:#?}");
 }

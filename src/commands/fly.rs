@@ -152,6 +152,9 @@ pub fn run(args: &FlyArgs) -> Result<(), Failure> {
             crate::say!("            {l}");
         }
     }
+    if let Some(w) = summary.separation_warning() {
+        eprintln!("{w}");
+    }
     match outcome.failure {
         Some(why) if why == STOPPED => Err(Failure::interrupted(format!("{why}; every vehicle landed and disarmed"))),
         Some(why) => Err(Failure::run(why)),

@@ -101,6 +101,9 @@ pub fn run(args: &SimulateArgs) -> Result<(), Failure> {
     if !quiet {
         print_report(&summary, &out_dir);
     }
+    if let Some(w) = summary.separation_warning() {
+        eprintln!("{w}");
+    }
     if let Some((i, t)) = result.diverged {
         return Err(Failure::run(format!(
             "vehicle {} diverged at t = {t:.3} s (its state stopped being finite); the gains may be too high for the physics step, see docs/missions.md",
@@ -226,6 +229,9 @@ fn run_linked(args: &SimulateArgs, mut mission: Mission, out_dir: &Path) -> Resu
         if let Some(l) = swarm.link_stats() {
             crate::say!("link        {l}");
         }
+    }
+    if let Some(w) = summary.separation_warning() {
+        eprintln!("{w}");
     }
     match failure {
         Some(why) if why == STOPPED => Err(Failure::interrupted(why)),

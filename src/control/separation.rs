@@ -29,6 +29,15 @@
 //! meeting head-on then both sidestep to their right, and a ring of vehicles swapping across
 //! a circle turns into a roundabout instead of a standstill.
 //!
+//! **Margin.** `D` in `h` is the separation plus [`SeparationConfig::margin_m`] (ε): the
+//! continuous condition above does not see the command held for a tick or a squeeze.
+//!
+//! **Squeeze.** A vehicle takes all of a pair's constraint
+//! ([`SeparationConfig::squeeze_share`]) instead of half when the other vehicle is squeezed:
+//! pushed away from it and, within 60° ([`SQUEEZE_COS`]) of the opposite side, back towards
+//! it by a third vehicle. The squeezed vehicle cannot do its half of both; its free
+//! neighbours cover it. Computed from the states alone, like everything else here.
+//!
 //! **Inactive far apart.** A pair whose `h` exceeds [`SeparationConfig::activation_m`]
 //! (tested first without a square root) contributes nothing, and a constraint the command
 //! already satisfies changes nothing: with no pair active the command is returned untouched,
@@ -54,8 +63,16 @@ pub struct SeparationConfig {
     pub activation_m: f64,
     /// The turn of each correction about the world down axis, rad (negative: to the right).
     pub tie_break_rad: f64,
-    /// Projection passes per vehicle per tick.
+    /// Projection passes per vehicle per tick (at most: they stop once every constraint holds).
     pub passes: usize,
+    /// `ε`, m: the barrier plans for `D + ε`, a margin for what a continuous-time condition
+    /// does not see (the command held for a tick, the attitude loop's turn, a squeeze).
+    pub margin_m: f64,
+    /// `β`: the share of a pair's constraint each vehicle takes (½: exactly the pair's; more
+    /// makes each vehicle cover part of a neighbour that cannot do its half).
+    pub share: f64,
+    /// The share a vehicle takes of its pair with a squeezed neighbour (see [`Filter`]).
+    pub squeeze_share: f64,
 }
 
 impl SeparationConfig {
@@ -68,9 +85,22 @@ impl SeparationConfig {
             activation_m: DEFAULT_ACTIVATION_M.max(0.5 * min_separation_m),
             tie_break_rad: -DEFAULT_TIE_BREAK_DEG.to_radians(),
             passes: DEFAULT_PASSES,
+            margin_m: DEFAULT_MARGIN_M,
+            share: DEFAULT_SHARE,
+            squeeze_share: DEFAULT_SQUEEZE_SHARE,
         }
     }
 }
+
+/// `ε`, m.
+pub const DEFAULT_MARGIN_M: f64 = 0.05;
+/// `β`.
+pub const DEFAULT_SHARE: f64 = 0.5;
+/// The share of a pair with a squeezed neighbour.
+pub const DEFAULT_SQUEEZE_SHARE: f64 = 1.0;
+/// A neighbour `j` of `i` is squeezed when another vehicle pushes it back towards `i` within
+/// this cosine of `i`'s push (the normal of `(j, k)` against that of `(i, j)`: 60°).
+pub const SQUEEZE_COS: f64 = 0.5;
 
 /// `γ`, 1/s.
 pub const DEFAULT_GAMMA_PER_S: f64 = 6.0;
@@ -122,7 +152,10 @@ pub struct HalfSpace {
 pub fn barrier_m(config: &SeparationConfig, relative_accel_mps2: f64, p_m: &Vector3<f64>, v_mps: &Vector3<f64>) -> f64 {
     let d = p_m.norm();
     let closing = if d > 0.0 { (-p_m.dot(v_mps) / d).max(0.0) } else { v_mps.norm() };
-    d - config.min_separation_m - closing * closing / (2.0 * relative_accel_mps2) - config.lag_s * closing
+    d - config.min_separation_m
+        - config.margin_m
+        - closing * closing / (2.0 * relative_accel_mps2)
+        - config.lag_s * closing
 }
 
 /// This vehicle's half of the pair's constraint, or `None` when the pair is far enough apart
@@ -145,7 +178,7 @@ pub fn half_constraint(
     let d2 = p_m.norm_squared();
     let v2 = v_mps.norm_squared();
     let s2 = 2.0 * v2 + 2.0 * tau * tau * committed_mps2.norm_squared();
-    let reach = config.min_separation_m + config.activation_m + s2 / a + 0.5 * tau * tau * a;
+    let reach = config.min_separation_m + config.margin_m + config.activation_m + s2 / a + 0.5 * tau * tau * a;
     if !(d2.is_finite() && reach.is_finite()) || d2 > reach * reach {
         return None; // far apart (or NaN: nothing to say about a vehicle with no state)
     }
@@ -161,7 +194,7 @@ pub fn half_constraint(
     // The closing acceleration already commanded, which the lag lets run on.
     let a_c = (-n.dot(committed_mps2)).max(0.0);
     let s_lag = s + a_c * tau;
-    let h = d - config.min_separation_m - tau * s - 0.5 * a_c * tau * tau - s_lag * s_lag / (2.0 * a);
+    let h = d - config.min_separation_m - config.margin_m - tau * s - 0.5 * a_c * tau * tau - s_lag * s_lag / (2.0 * a);
     if h > config.activation_m {
         return None;
     }
@@ -170,7 +203,7 @@ pub fn half_constraint(
     if !bound.is_finite() {
         return None;
     }
-    Some(HalfSpace { normal: n, bound_mps2: 0.5 * bound })
+    Some(HalfSpace { normal: n, bound_mps2: config.share * bound })
 }
 
 /// `v` turned by `angle_rad` about the world down axis (NED z): positive turns north to east.
@@ -229,6 +262,9 @@ pub fn filter(
                 project(&mut a, hs, config.tie_break_rad);
             }
             a = saturate(limits, &a);
+            if satisfies(&a, constraints) {
+                break;
+            }
         }
         best = a;
         if satisfies(&a, constraints) {
@@ -270,20 +306,36 @@ impl Filter {
         nominal: &Vector3<f64>,
     ) -> Option<Vector3<f64>> {
         self.constraints.clear();
-        let (p_i, v_i, a_i, b_i) = (positions(i), velocities(i), committed(i), brake(i));
+        let config = &self.config;
+        // The pair (j, k)'s full constraint on j's acceleration (bound unshared), if near.
+        let pair = |j: usize, k: usize| {
+            let a = 2.0 * brake(j).min(brake(k));
+            let p = positions(j) - positions(k);
+            let v = velocities(j) - velocities(k);
+            let mut hs = half_constraint(config, a, &p, &v, &(committed(j) - committed(k)))?;
+            if p == Vector3::zeros() && j > k {
+                hs.normal = -hs.normal; // coincident: the pair pushes apart, not together
+            }
+            hs.bound_mps2 /= config.share.max(1e-9);
+            Some(hs)
+        };
         for j in 0..n {
             if j == i || !known(j) {
                 continue;
             }
-            let a = 2.0 * b_i.min(brake(j));
-            let p = p_i - positions(j);
-            let v = v_i - velocities(j);
-            if let Some(mut hs) = half_constraint(&self.config, a, &p, &v, &(a_i - committed(j))) {
-                if p == Vector3::zeros() && i > j {
-                    hs.normal = -hs.normal; // coincident: the pair pushes apart, not together
-                }
-                self.constraints.push(hs);
-            }
+            let Some(mut hs) = pair(i, j) else { continue };
+            // A squeeze: j is pushed away from i and, from roughly the other side, towards i
+            // by a third vehicle k. j cannot take its half of both, so i takes all of the
+            // pair's constraint (and k all of its own with j).
+            let squeezed = hs.bound_mps2 > 0.0
+                && (0..n).any(|k| {
+                    k != i
+                        && k != j
+                        && known(k)
+                        && pair(j, k).is_some_and(|jk| jk.bound_mps2 > 0.0 && jk.normal.dot(&hs.normal) > SQUEEZE_COS)
+                });
+            hs.bound_mps2 *= if squeezed { config.squeeze_share } else { config.share };
+            self.constraints.push(hs);
         }
         if self.constraints.is_empty() {
             return None;

@@ -364,6 +364,29 @@ impl Summary {
     }
 }
 
+impl Summary {
+    /// The terminal warning for a flight whose closest approach came below the mission's
+    /// `min_separation_m` (`below_min_separation`), or `None`: the pair by id, the distance,
+    /// the time. `simulate` and `fly` print it on stderr and still exit 0 (docs/separation.md).
+    pub fn separation_warning(&self) -> Option<String> {
+        separation_warning(self.min_separation_m, self.closest_approach.as_ref())
+    }
+}
+
+/// The warning for a closest approach `closest` below `min_separation_m` (see
+/// [`Summary::separation_warning`]).
+pub fn separation_warning(min_separation_m: Option<f64>, closest: Option<&ClosestApproachSummary>) -> Option<String> {
+    let (d_min, c) = (min_separation_m?, closest?);
+    // The same test as `below_min_separation`.
+    (c.distance_m < d_min).then(|| {
+        format!(
+            "warning: vehicles {} and {} came {:.3} m apart at t = {:.2} s, closer than min_separation_m = {d_min} m \
+         (summary.json: below_min_separation = true)",
+            c.pair[0], c.pair[1], c.distance_m, c.t_s
+        )
+    })
+}
+
 /// Smallest distance between two vehicles over the recorded samples, m.
 fn min_pairwise(result: &RunResult) -> f64 {
     let n = result.final_states.len();
@@ -377,4 +400,22 @@ fn min_pairwise(result: &RunResult) -> f64 {
         .chunks(n)
         .map(|c| crate::metrics::min_pairwise_distance(&c.iter().map(|s| s.state.position_m).collect::<Vec<_>>()))
         .fold(f64::INFINITY, f64::min)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_flight_closer_than_the_limit_is_a_warning_naming_the_pair() {
+        let c = ClosestApproachSummary { pair: [3, 5], distance_m: 0.712_4, t_s: 4.256 };
+        let w = separation_warning(Some(0.8), Some(&c)).expect("below");
+        assert!(w.starts_with("warning: vehicles 3 and 5 came 0.712 m apart at t = 4.26 s"), "{w}");
+        assert!(w.contains("min_separation_m = 0.8 m"), "{w}");
+        // At or above the limit, without a limit, or without a pair: nothing.
+        let at = ClosestApproachSummary { distance_m: 0.8, ..c.clone() };
+        assert_eq!(separation_warning(Some(0.8), Some(&at)), None);
+        assert_eq!(separation_warning(None, Some(&c)), None);
+        assert_eq!(separation_warning(Some(0.8), None), None);
+    }
 }
