@@ -275,6 +275,8 @@ pub struct Status {
     pub duration_s: f64,
     /// The largest follower formation error at the last tick, m.
     pub formation_error_m: Option<f64>,
+    /// The closest two vehicles have come so far: their ids, the distance (m), when (s).
+    pub closest: Option<([u8; 2], f64, f64)>,
     /// Every vehicle, in mission order.
     pub vehicles: Vec<VehicleStatus>,
 }
@@ -426,6 +428,8 @@ pub struct Commander<P> {
     pub(super) failure: Option<String>,
     pub(super) finished: bool,
     pub(super) samples: Vec<Sample>,
+    /// The closest approach over the samples so far (for the status line).
+    closest: Option<crate::metrics::ClosestApproach>,
     pub(super) ticks: Vec<TickMetrics>,
     pub(super) peaks: Vec<Peaks>,
     pub(super) next_sample_s: f64,
@@ -522,6 +526,7 @@ impl<P: super::stages::Peer> Commander<P> {
             failure: None,
             finished: false,
             samples: Vec::new(),
+            closest: None,
             ticks: Vec::new(),
             peaks: vec![Peaks::new(); n],
             next_sample_s: 0.0,
@@ -1118,6 +1123,7 @@ impl<P: super::stages::Peer> Commander<P> {
         }
         if t + 1e-9 >= self.next_sample_s {
             self.next_sample_s += 1.0 / self.mission.sample_rate_hz;
+            let first = self.samples.len();
             for (i, (st, c)) in self.states.iter().zip(&commands).enumerate() {
                 if !self.slots[i].observed {
                     continue;
@@ -1129,6 +1135,11 @@ impl<P: super::stages::Peer> Commander<P> {
                     thrust_n: c.setpoint.thrust_n,
                     reference_m: c.reference_position_m,
                 });
+            }
+            if let Some(now) = crate::lockstep::closest_in_samples(&self.samples[first..]) {
+                if self.closest.is_none_or(|c| now.distance_m < c.distance_m) {
+                    self.closest = Some(now);
+                }
             }
         }
         self.commands = commands;
@@ -1350,6 +1361,10 @@ impl<P: super::stages::Peer> Commander<P> {
             mission_t_s: self.mission_t0_s.map(|t0| now_s - t0),
             duration_s: self.mission.duration_s,
             formation_error_m: self.ticks.last().map(|t| t.formation_error_m),
+            closest: self.closest.map(|c| {
+                let id = |k: usize| self.slots[k].session.system_id;
+                ([id(c.pair.0), id(c.pair.1)], c.distance_m, c.t_s)
+            }),
             vehicles: self
                 .slots
                 .iter()

@@ -1,4 +1,4 @@
-//! The live terminal status of `quadform fly`: a progress bar for the mission timeline and a
+//! The live terminal status of `quadform fly`: a progress bar for the mission timeline (with the closest pair so far) and a
 //! line per vehicle (mode, link age, formation error), or plain lines when stdout is not a
 //! terminal.
 //!
@@ -119,8 +119,12 @@ pub fn timeline_text(status: &Status) -> String {
         Some(t) => format!("{:5.1} / {:.1} s", t.min(status.duration_s), status.duration_s),
         None => format!("{:5.1} / {:.1} s (mission clock not started)", 0.0, status.duration_s),
     };
-    match status.formation_error_m {
+    let t = match status.formation_error_m {
         Some(e) => format!("{t}  formation error {}", cm(Some(e))),
+        None => t,
+    };
+    match status.closest {
+        Some(([a, b], d, at)) => format!("{t}  closest {d:.2} m ({a}–{b} at {at:.1} s)"),
         None => t,
     }
 }
@@ -209,6 +213,7 @@ mod tests {
             mission_t_s: None,
             duration_s: 32.0,
             formation_error_m: None,
+            closest: None,
             vehicles: Vec::new(),
         };
         assert!(timeline_text(&s).contains("not started"));
@@ -216,5 +221,7 @@ mod tests {
         s.mission_t_s = Some(12.34);
         s.formation_error_m = Some(0.0123);
         assert_eq!(timeline_text(&s), " 12.3 / 32.0 s  formation error 1.2 cm");
+        s.closest = Some(([2, 4], 0.8123, 3.27));
+        assert_eq!(timeline_text(&s), " 12.3 / 32.0 s  formation error 1.2 cm  closest 0.81 m (2–4 at 3.3 s)");
     }
 }
