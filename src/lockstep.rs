@@ -92,7 +92,7 @@ impl Default for Peaks {
 }
 
 /// What a run produced.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, Default)]
 pub struct RunResult {
     /// trajectory.csv rows, in time order, vehicles in index order within a time.
     pub samples: Vec<Sample>,

@@ -335,19 +335,7 @@ pub fn fly_linked(mission: &Mission, link: &LinkImpairment) -> (RunResult, Optio
     let max_s = mission.duration_s + LINKED_SLACK_S;
     match swarm.run(max_s, |_| false) {
         Some((flight, failure, _)) => (flight.result, failure),
-        None => (
-            RunResult {
-                samples: Vec::new(),
-                ticks: Vec::new(),
-                peaks: Vec::new(),
-                vehicle_steps: 0,
-                final_states: Vec::new(),
-                diverged: None,
-                timeline_events: Vec::new(),
-                closest: None,
-            },
-            Some(format!("the flight did not end within {max_s:.0} s of simulated time")),
-        ),
+        None => (RunResult::default(), Some(format!("the flight did not end within {max_s:.0} s of simulated time"))),
     }
 }
 
