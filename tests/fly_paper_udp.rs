@@ -111,9 +111,9 @@ fn fly_and_compare(autopilot: Option<&str>) {
         Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("fly-paper-udp-{tag}-{}", std::process::id()));
     let autopilot_args: Vec<&str> = autopilot.map(|a| vec!["--autopilot", a]).unwrap_or_default();
     let settle_within_s = if autopilot.is_some() { SETTLE_WITHIN_S_AUTOPILOT } else { SETTLE_WITHIN_S };
-    // ArduCopter's formation sits at the 5 cm (measured 4.90 and 4.98 cm p95 over UDP,
-    // 4.80 cm in lockstep: docs/autopilots.md); the test allows 6 cm so that it fails on a
-    // regression, not on the last millimetre.
+    // ArduCopter's formation is the hardest (4.1–4.3 cm p95 over UDP, 3.96 cm in lockstep:
+    // docs/autopilots.md); the test allows 6 cm so that it fails on a regression, not on the
+    // last millimetre of a loaded machine.
     let (settled_m, circle_max_m) = if autopilot == Some("ardupilot") {
         (ARDUPILOT_BOUND_M, ARDUPILOT_BOUND_M)
     } else {
