@@ -311,31 +311,13 @@ impl Timeline {
 
 /// Every COMMAND_LONG a commander's .tlog holds (its own frames, component 190): command, param1.
 fn commands_sent(path: &Path) -> Vec<(MavCmd, f32)> {
-    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
     let mut out = Vec::new();
-    let mut frames = Vec::new();
-    let mut at = 0;
-    // Records: an 8-byte timestamp, then one frame, whose length its header gives.
-    while at + 8 + 2 <= bytes.len() {
-        let frame = &bytes[at + 8..];
-        let len = match frame[0] {
-            0xFD => 12 + usize::from(frame[1]) + if frame.get(2).is_some_and(|f| f & 1 == 1) { 13 } else { 0 },
-            0xFE => 8 + usize::from(frame[1]),
-            other => panic!("{}: not a record start at byte {at}: {other:#x}", path.display()),
-        };
-        if len > frame.len() {
-            break;
-        }
-        frames.clear();
-        decode_datagram(&frame[..len], &mut frames);
-        for f in frames.drain(..) {
-            if let Inbound::Message { header, message, .. } = f {
-                if let (190, MavMessage::COMMAND_LONG(c)) = (header.component_id, &*message) {
-                    out.push((c.command, c.param1));
-                }
+    for (_, f) in common::tlog_frames(path) {
+        if let Inbound::Message { header, message, .. } = f {
+            if let (190, MavMessage::COMMAND_LONG(c)) = (header.component_id, &*message) {
+                out.push((c.command, c.param1));
             }
         }
-        at += 8 + len;
     }
     out
 }

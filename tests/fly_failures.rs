@@ -94,23 +94,7 @@ struct Last {
 }
 
 fn read_tlog(path: &Path) -> BTreeMap<u32, Last> {
-    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
-    // Records: an 8-byte timestamp, then one frame, whose length its header gives.
-    let mut frames = Vec::new();
-    let mut at = 0;
-    while at + 8 + 2 <= bytes.len() {
-        let frame = &bytes[at + 8..];
-        let len = match frame[0] {
-            0xFD => 12 + usize::from(frame[1]) + if frame.get(2).is_some_and(|f| f & 1 == 1) { 13 } else { 0 },
-            0xFE => 8 + usize::from(frame[1]),
-            other => panic!("{}: not a record start at byte {at}: {other:#x}", path.display()),
-        };
-        if len > frame.len() {
-            break; // a torn last record
-        }
-        decode_datagram(&frame[..len], &mut frames);
-        at += 8 + len;
-    }
+    let frames = common::tlog_frames(path).into_iter().map(|(_, f)| f);
     let mut last: BTreeMap<u32, Last> = BTreeMap::new();
     for f in frames {
         let Inbound::Message { header, message, .. } = f else { continue };
@@ -451,31 +435,6 @@ fn start_fly_external(dir: &Path, mission: &Path, plan: &PortPlan, log: &str, ex
     }
 }
 
-/// Every frame of a .tlog with its record time (s since the epoch).
-fn tlog_frames(path: &Path) -> Vec<(f64, Inbound)> {
-    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
-    let mut out = Vec::new();
-    let mut at = 0;
-    let mut frames = Vec::new();
-    while at + 8 + 2 <= bytes.len() {
-        let t_us = u64::from_be_bytes(bytes[at..at + 8].try_into().unwrap_or([0; 8]));
-        let frame = &bytes[at + 8..];
-        let len = match frame[0] {
-            0xFD => 12 + usize::from(frame[1]) + if frame.get(2).is_some_and(|f| f & 1 == 1) { 13 } else { 0 },
-            0xFE => 8 + usize::from(frame[1]),
-            other => panic!("{}: not a record start at byte {at}: {other:#x}", path.display()),
-        };
-        if len > frame.len() {
-            break;
-        }
-        frames.clear();
-        decode_datagram(&frame[..len], &mut frames);
-        out.extend(frames.drain(..).map(|f| (t_us as f64 * 1e-6, f)));
-        at += 8 + len;
-    }
-    out
-}
-
 #[test]
 fn a_sigkilled_commanders_vehicles_fail_safe_and_a_restarted_one_takes_them_over_and_lands_them() {
     // Two processes as in the field: the vehicles (`quadform sim`) and the commander. The
@@ -556,7 +515,7 @@ fn a_sigkilled_commanders_vehicles_fail_safe_and_a_restarted_one_takes_them_over
     let log = dir.join("second.tlog");
     assert_all_down(&read_tlog(&log));
     // No jump: each vehicle's first setpoints ask for about the attitude it has.
-    let frames = tlog_frames(&log);
+    let frames = common::tlog_frames(&log);
     let mut worst_deg: f64 = 0.0;
     for id in 1..=3u8 {
         let mut attitude = None;

@@ -356,6 +356,11 @@ pub(super) struct Slot<P> {
     /// GPS_GLOBAL_ORIGIN requests sent, and when the last was, s.
     pub(super) origin_requests: u8,
     pub(super) origin_asked_s: f64,
+    /// In the land stage: it reports that it lands (or it went silent), and is streamed
+    /// nothing more; in the consensus it stands at its slot of the stopped formation.
+    pub(super) landing: bool,
+    /// When NAV_LAND was last asked of it, s.
+    pub(super) land_asked_s: Option<f64>,
 }
 
 /// A vehicle coming back into the formation ([`CommanderConfig::rejoin_after_s`]).
@@ -430,6 +435,10 @@ pub struct Commander<P> {
     pub(super) peaks: Vec<Peaks>,
     pub(super) next_sample_s: f64,
     pub(super) scratch: Vec<MavMessage>,
+    /// The leader's reference at the last tick before the land stage (the brake stops it).
+    pub(super) last_leader_ref: TrajectorySample,
+    /// Landing a formation that flew our setpoints: the stopped reference it holds.
+    pub(super) land_hold: Option<super::stages::land::LandHold>,
 }
 
 impl<P: super::stages::Peer> Commander<P> {
@@ -471,6 +480,8 @@ impl<P: super::stages::Peer> Commander<P> {
                 rejoin_refused: false,
                 origin_requests: 0,
                 origin_asked_s: f64::NEG_INFINITY,
+                landing: false,
+                land_asked_s: None,
             })
             .collect();
         let mut by_system_id = vec![None; 256];
@@ -522,6 +533,8 @@ impl<P: super::stages::Peer> Commander<P> {
             peaks: vec![Peaks::new(); n],
             next_sample_s: 0.0,
             scratch: Vec::new(),
+            last_leader_ref: mission.trajectory.sample(0.0),
+            land_hold: None,
         }
     }
 
@@ -810,7 +823,8 @@ impl<P: super::stages::Peer> Commander<P> {
             let s = &self.slots[i];
             // One that left may come back (`rejoin_after_s`): its telemetry is watched too.
             let returning = !s.present && self.may_rejoin(i);
-            if !s.observed || !(s.present || returning) {
+            // One that lands (the land stage) stands in at its stopped slot.
+            if !s.observed || !(s.present || returning) || s.landing {
                 continue;
             }
             match self.predict(i, now_s) {
@@ -851,6 +865,16 @@ impl<P: super::stages::Peer> Commander<P> {
                 self.slots[i].present = false;
                 let id = self.slots[i].session.system_id;
                 self.event(now_s, Some(id), format!("left the formation: {mode}"));
+            }
+        }
+        if !lost.is_empty() && self.stage == Stage::Land {
+            // Landing, a vehicle that falls silent is its failsafe's to land: nothing more is
+            // streamed to it, and the others hold their slots of the stopped formation.
+            for i in std::mem::take(&mut lost) {
+                let s = &mut self.slots[i];
+                s.landing = true;
+                let id = s.session.system_id;
+                self.event(now_s, Some(id), "no telemetry while landing: left to its failsafe".to_string());
             }
         }
         if !lost.is_empty() {
@@ -952,21 +976,25 @@ impl<P: super::stages::Peer> Commander<P> {
         let t = self.mission_t0_s.map_or(0.0, |t0| (now_s - t0).max(0.0));
         let timed = !self.mission.timeline.phases.is_empty();
         let external = self.external_leader();
-        let mut leader_ref = if timed {
+        // Landing a formation: its reference stopped, its slots frozen (stages/land.rs).
+        let hold = self.land_hold.filter(|_| self.stage == Stage::Land).map(|h| h.reference);
+        let mut leader_ref = if let Some(stopped) = hold {
+            stopped
+        } else if timed {
             self.timeline.offsets(t, &mut self.flown);
             self.controller.set_offsets(&self.flown);
             self.timeline.reference(t, &self.mission.trajectory)
         } else {
             self.mission.trajectory.sample(t)
         };
-        if self.config.resume {
+        if self.config.resume && hold.is_none() {
             leader_ref = self.fade(t, &leader_ref);
         }
 
         // An external leader's reference is where it is: its latest state (latency-compensated
         // above), with zero acceleration and jerk (no feedforward from a differentiated noisy
         // estimate).
-        let leader_ref = match external {
+        let leader_ref = match external.filter(|_| hold.is_none()) {
             Some(l) => TrajectorySample {
                 position_m: self.states[l].position_m,
                 velocity_mps: self.states[l].velocity_mps,
@@ -977,11 +1005,16 @@ impl<P: super::stages::Peer> Commander<P> {
         if self.stage == Stage::Formation {
             self.rejoins(now_s, t, &leader_ref);
         }
+        if hold.is_none() {
+            self.last_leader_ref = leader_ref;
+        }
         // What an agent does not hear is taken as where the formation puts it: its own command
         // reads only its neighbours' states (eq. 21–23), and these stand-ins share exactly the
         // formation's centre.
         for (i, s) in self.slots.iter().enumerate() {
-            if !s.observed {
+            // Landing: one that lands, and an external leader, stand in at their stopped slots.
+            let stand_in = hold.is_some() && (s.landing || external == Some(i));
+            if !s.observed || stand_in {
                 let o =
                     if i == self.mission.leader { Vector3::zeros() } else { self.controller.offsets()[i].position_m };
                 let ov =
@@ -991,8 +1024,11 @@ impl<P: super::stages::Peer> Commander<P> {
                 self.states[i] = nominal;
             }
         }
-        // Before the agreed start an agent's vehicle idles, armed, on the ground.
-        let idle = self.config.agent.is_some_and(|a| now_s < a.start_at_s);
+        // Before the agreed start an agent's vehicle idles, armed, on the ground; so does every
+        // vehicle until the formation starts (PX4 arms in OFFBOARD on these setpoints): none
+        // leaves the ground while another, whose arming was lost on the way, is still on it.
+        let waiting = !self.config.resume && matches!(self.stage, Stage::Stream | Stage::Offboard | Stage::Arm);
+        let idle = waiting || self.config.agent.is_some_and(|a| now_s < a.start_at_s);
         let mut commands = std::mem::take(&mut self.commands);
         commands.clear();
         commands.extend_from_slice(self.controller.tick(&self.states, &leader_ref, self.mission.yaw_rad));
@@ -1008,12 +1044,13 @@ impl<P: super::stages::Peer> Commander<P> {
             // An idle vehicle (before an agent's start) is commanded nothing, nor is one out of
             // the formation or not yet flying our setpoints on its way back (its own autopilot
             // flies it: its prediction carries its velocity).
-            let flies = s.present && c.present && s.rejoin.is_none_or(|r| r.flying);
+            let flies = s.present && c.present && !s.landing && s.rejoin.is_none_or(|r| r.flying);
             s.commanded.push((now_s, if idle || !flies { Vector3::zeros() } else { c.accel_cmd_mps2 }));
             if !s.ours {
                 continue;
             }
-            let (Some(scale), Some(peer), true) = (&s.scale, s.peer, s.present && c.present) else { continue };
+            let flown = s.present && c.present && !s.landing;
+            let (Some(scale), Some(peer), true) = (&s.scale, s.peer, flown) else { continue };
             let one_way_s = s.timesync.one_way_s().unwrap_or(0.0);
             let stamp = s.session.vehicle_now_ms(now_s, one_way_s).unwrap_or(0);
             let setpoint = if idle {

@@ -99,6 +99,11 @@ impl VehicleTrack {
         self.position.map(|(_, p, _)| p)
     }
 
+    /// The newest velocity as measured (NED), m/s.
+    pub fn measured_velocity(&self) -> Option<Vector3<f64>> {
+        self.position.map(|(_, _, v)| v)
+    }
+
     /// The newest attitude and body rates as measured (not predicted): what the vehicle
     /// reported, for the figures (a prediction over a long delay overshoots its peaks).
     pub fn measured_attitude(&self) -> Option<(UnitQuaternion<f64>, Vector3<f64>)> {

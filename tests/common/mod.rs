@@ -269,3 +269,28 @@ pub fn csv_errors(path: &Path, mission: &Mission) -> Vec<(f64, f64)> {
     }
     out
 }
+
+/// Every frame of a .tlog with its record time (s since the epoch).
+pub fn tlog_frames(path: &Path) -> Vec<(f64, quadform_sim::link::codec::Inbound)> {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
+    let mut out = Vec::new();
+    let mut at = 0;
+    let mut frames = Vec::new();
+    while at + 8 + 2 <= bytes.len() {
+        let t_us = u64::from_be_bytes(bytes[at..at + 8].try_into().unwrap_or([0; 8]));
+        let frame = &bytes[at + 8..];
+        let len = match frame[0] {
+            0xFD => 12 + usize::from(frame[1]) + if frame.get(2).is_some_and(|f| f & 1 == 1) { 13 } else { 0 },
+            0xFE => 8 + usize::from(frame[1]),
+            other => panic!("{}: not a record start at byte {at}: {other:#x}", path.display()),
+        };
+        if len > frame.len() {
+            break;
+        }
+        frames.clear();
+        quadform_sim::link::codec::decode_datagram(&frame[..len], &mut frames);
+        out.extend(frames.drain(..).map(|f| (t_us as f64 * 1e-6, f)));
+        at += 8 + len;
+    }
+    out
+}

@@ -1,26 +1,171 @@
-//! Land: NAV_LAND to every vehicle of ours (both autopilots take it; ArduCopter switches to
-//! LAND), then the flight waits for every vehicle still heard to be down and disarmed. Vehicles
-//! that went silent are their failsafe's to land.
+//! Land: every vehicle of ours kept commanded until it reports that it lands, then the flight
+//! waits for every vehicle still heard to be down and disarmed. Vehicles that went silent are
+//! their failsafe's to land.
+//!
+//! From the formation (vehicles flying our setpoints) landing is two steps. First the formation
+//! **brakes**: the leader's reference stops (at where a braking at [`LAND_BRAKE_MPS2`] from its
+//! velocity would stop it), the slots freeze, and the control core keeps streaming, so the
+//! vehicles stop together, in formation, on our setpoints. Once every vehicle flown is slower
+//! than [`STOPPED_MPS`] (after [`BRAKE_MIN_S`], at most [`BRAKE_MAX_S`]), NAV_LAND goes to every
+//! vehicle (both autopilots take it; ArduCopter switches to LAND), and each descends on the
+//! spot. A vehicle is streamed its hold setpoint — its slot of the stopped formation — until it
+//! **reports** that it lands: its NAV_LAND acknowledged, a landing mode in its heartbeat (PX4
+//! AUTO.LAND, ArduCopter LAND), `MAV_LANDED_STATE_LANDING` or on the ground, or disarmed. Until
+//! then a NAV_LAND lost on the way is resent by the session (0.5 s, eight attempts) and, should
+//! every attempt go unanswered or be refused, asked again every [`LAND_RETRY_S`]: a vehicle is
+//! never left flying its last formation setpoint. (Before, every setpoint stopped at NAV_LAND:
+//! a vehicle whose NAV_LAND was lost flew its last circle setpoint until its offboard-loss
+//! failsafe while the others braked, 0.135–0.274 m from them within a second.)
+//!
+//! Entered before the formation (an abort on the ground, a Ctrl-C), NAV_LAND goes out at once
+//! and nothing is streamed (ArduCopter's take-off must not see an attitude target).
+
+use mavlink::dialects::common::MavLandedState;
 
 use super::{Next, Peer, Stage, StageTask};
-use crate::commander::flight::Commander;
+use crate::commander::dialect::ModeClass;
+use crate::commander::flight::{Commander, Slot};
+use crate::commander::session::CommandResult;
+use crate::control::FormationFrame;
+use crate::trajectory::TrajectorySample;
+
+/// The formation's reference stops where a braking at this deceleration would stop it, m/s².
+pub const LAND_BRAKE_MPS2: f64 = 3.0;
+/// Every vehicle flown is stopped once slower than this, m/s (measured).
+pub const STOPPED_MPS: f64 = 0.25;
+/// The brake lasts at least this long, s.
+pub const BRAKE_MIN_S: f64 = 0.5;
+/// ... and at most this long: NAV_LAND then goes out whatever the speeds, s.
+pub const BRAKE_MAX_S: f64 = 6.0;
+/// A vehicle whose NAV_LAND went unanswered after every attempt, or was refused, is asked again
+/// this long after, s (and kept on its hold setpoint meanwhile).
+pub const LAND_RETRY_S: f64 = 1.0;
+
+/// The landing of a formation that flew our setpoints: the stopped reference its vehicles hold
+/// until each reports that it lands.
+#[derive(Clone, Copy, Debug)]
+pub struct LandHold {
+    /// The leader's reference, stopped.
+    pub reference: TrajectorySample,
+    /// When the brake began, s.
+    pub since_s: f64,
+    /// When NAV_LAND went to every vehicle (the brake is over), s.
+    pub asked_s: Option<f64>,
+}
+
+/// Where a reference at `r` stops when it brakes at `decel_mps2` along its velocity: at rest
+/// there, with no acceleration.
+pub fn stopped(r: &TrajectorySample, decel_mps2: f64) -> TrajectorySample {
+    let v = r.velocity_mps;
+    let ahead =
+        if v.iter().all(|x| x.is_finite()) && decel_mps2 > 0.0 { v * v.norm() / (2.0 * decel_mps2) } else { v * 0.0 };
+    TrajectorySample { position_m: r.position_m + ahead, ..TrajectorySample::default() }
+}
+
+/// Whether the vehicle says it lands (or is down): a landing mode in its heartbeat, its landed
+/// state, or disarmed. (An acknowledged NAV_LAND is the other report: [`Land::update`].)
+fn reports_landing<P>(s: &Slot<P>) -> bool {
+    let landing_mode = s.session.mode().is_some_and(|m| m.class == ModeClass::Landing);
+    let landed = matches!(
+        s.session.landed_state,
+        Some(MavLandedState::MAV_LANDED_STATE_LANDING | MavLandedState::MAV_LANDED_STATE_ON_GROUND)
+    );
+    landing_mode || landed || (s.session.heartbeat.is_some() && !s.session.armed())
+}
 
 /// The land stage.
 pub struct Land;
+
+impl Land {
+    /// NAV_LAND to every vehicle of ours that does not land yet and has no command in flight.
+    fn ask<P: Peer>(c: &mut Commander<P>, now_s: f64) {
+        let (command, params) = c.dialect.land_command();
+        for s in c.slots.iter_mut().filter(|s| s.ours && !s.landing) {
+            if s.session.send_command(now_s, command, params).is_ok() {
+                s.land_asked_s = Some(now_s);
+            } else if s.land_asked_s.is_none() {
+                // After the command in flight (a Hold, say): still asked.
+                s.session.queue_command(command, params);
+                s.land_asked_s = Some(now_s);
+            }
+        }
+    }
+}
 
 impl StageTask for Land {
     const STAGE: Stage = Stage::Land;
 
     fn activate<P: Peer>(c: &mut Commander<P>, now_s: f64) {
-        let (command, params) = c.dialect.land_command();
-        for s in c.slots.iter_mut().filter(|s| s.ours) {
-            if s.session.send_command(now_s, command, params).is_err() {
-                s.session.queue_command(command, params);
+        if c.land_hold.is_some() {
+            // In the land stage already (an abort while landing): NAV_LAND is or will be asked.
+            if c.land_hold.is_some_and(|h| h.asked_s.is_some()) {
+                Self::ask(c, now_s);
             }
+            return;
         }
+        // From the formation, the vehicles fly our setpoints: they brake together first.
+        if c.formation_end_s.is_some() && c.stage == Stage::Land {
+            c.land_hold = Some(LandHold {
+                reference: stopped(&c.last_leader_ref, LAND_BRAKE_MPS2),
+                since_s: now_s,
+                asked_s: None,
+            });
+            if c.controller.spec().frame == FormationFrame::Fixed {
+                // The slots as flown now, still: a shape change or a fade stops where it is.
+                let mut frozen = c.controller.offsets().to_vec();
+                for o in &mut frozen {
+                    *o = crate::control::Offset::fixed(o.position_m);
+                }
+                c.controller.set_offsets(&frozen);
+            }
+            return;
+        }
+        Self::ask(c, now_s);
     }
 
     fn update<P: Peer>(c: &mut Commander<P>, now_s: f64, elapsed_s: f64) -> Next {
+        if let Some(mut hold) = c.land_hold.filter(|h| h.asked_s.is_none()) {
+            let flown = c.slots.iter().filter(|s| s.ours && s.present && !s.landing);
+            let mut speeds = flown.map(|s| s.session.track.measured_velocity().map_or(f64::INFINITY, |v| v.norm()));
+            let stopped = speeds.all(|v| v <= STOPPED_MPS);
+            if (elapsed_s >= BRAKE_MIN_S && stopped) || elapsed_s >= BRAKE_MAX_S {
+                hold.asked_s = Some(now_s);
+                c.land_hold = Some(hold);
+                let how = if stopped { "stopped" } else { "still moving" };
+                c.event(now_s, None, format!("formation braked {elapsed_s:.2} s ({how}): NAV_LAND to every vehicle"));
+                Self::ask(c, now_s);
+            }
+        }
+        let asked = c.land_hold.is_none_or(|h| h.asked_s.is_some());
+        let mut events = Vec::new();
+        let (command, params) = c.dialect.land_command();
+        for s in c.slots.iter_mut().filter(|s| s.ours) {
+            let answer = s.session.take_result();
+            if s.landing {
+                continue;
+            }
+            let id = s.session.system_id;
+            match answer {
+                Some((cmd, CommandResult::Accepted)) if cmd == command => s.landing = true,
+                Some((cmd, r)) if cmd == command => {
+                    events.push((id, format!("NAV_LAND not taken ({}): held, asked again", r.describe())));
+                }
+                _ => {}
+            }
+            if !s.landing && asked && reports_landing(s) {
+                s.landing = true;
+            }
+            // Unanswered after every attempt, or refused: asked again (the vehicle holds).
+            let due = s.land_asked_s.is_none_or(|t| now_s - t >= LAND_RETRY_S);
+            let heard = s.session.last_message_s.is_some_and(|t| now_s - t < 3.0);
+            let ask = asked && !s.landing && !s.session.busy() && due && heard;
+            if ask && s.session.send_command(now_s, command, params).is_ok() {
+                s.land_asked_s = Some(now_s);
+            }
+        }
+        for (id, text) in events {
+            c.event(now_s, Some(id), text);
+        }
         // Vehicles that went silent are theirs to land (their failsafe); wait for the rest.
         let waiting = c.slots.iter().filter(|s| s.ours).any(|s| {
             let heard = s.session.last_message_s.is_some_and(|t| now_s - t < 3.0);

@@ -151,6 +151,8 @@ impl<P: Peer> Commander<P> {
         let early = self.dialect.takeoff() == Takeoff::InOffboard || self.config.resume;
         match self.stage {
             Stage::Formation => true,
+            // Landing a formation: every vehicle held until it reports that it lands.
+            Stage::Land => self.land_hold.is_some(),
             Stage::Stream | Stage::Offboard | Stage::Arm => early,
             _ => false,
         }

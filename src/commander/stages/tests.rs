@@ -87,6 +87,10 @@ struct Fake {
     landed_state_from_s: f64,
     /// Everything it was sent, with when.
     got: Vec<(f64, MavMessage)>,
+    /// Commands lost on the way to it: the next this many of each never arrive.
+    lose: Vec<(MavCmd, u32)>,
+    /// What was lost on the way to it, with when.
+    lost: Vec<(f64, MavMessage)>,
 }
 
 impl Fake {
@@ -117,6 +121,8 @@ impl Fake {
             silent: false,
             landed_state_from_s: 0.0,
             got: Vec::new(),
+            lose: Vec::new(),
+            lost: Vec::new(),
         }
     }
 
@@ -163,8 +169,16 @@ impl Fake {
         if self.silent {
             return;
         }
+        if let MavMessage::COMMAND_LONG(c) = m {
+            if let Some((_, n)) = self.lose.iter_mut().find(|(cmd, n)| *cmd == c.command && *n > 0) {
+                *n -= 1;
+                self.lost.push((now_s, m.clone()));
+                return;
+            }
+        }
         self.got.push((now_s, m.clone()));
         let ardupilot = self.autopilot == MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA;
+        let ours = if ardupilot { ardupilot::GUIDED } else { px4::custom_mode(px4::MAIN_OFFBOARD, 0) };
         match m {
             MavMessage::PARAM_REQUEST_READ(r) => {
                 let name = r.param_id.to_str().unwrap_or("").trim_end_matches('\0').to_string();
@@ -215,6 +229,12 @@ impl Fake {
                     _ => MavResult::MAV_RESULT_ACCEPTED,
                 };
                 out.push(Self::ack(c.command, result));
+            }
+            // Armed in OFFBOARD, a setpoint with thrust flies it off the ground (to 2 m here).
+            MavMessage::SET_ATTITUDE_TARGET(t)
+                if self.armed && self.custom_mode == ours && !self.landing && t.thrust > 0.05 =>
+            {
+                self.climb_to.get_or_insert(2.0);
             }
             _ => {}
         }
@@ -657,4 +677,187 @@ fn a_follower_in_a_failsafes_position_mode_is_taken_back_but_not_one_a_pilot_fli
     let (said, back) = cut_and_fall_back_to(px4::custom_mode(px4::MAIN_STABILIZED, 0));
     assert!(said.iter().any(|t| t.contains("left the formation")), "{said:?}");
     assert!(!said.iter().any(|t| t.contains("taking it back")) && !back, "{said:?}");
+}
+
+/// When `f` was first sent `command` (that arrived), s.
+fn first_got(f: &Fake, command: MavCmd) -> Option<f64> {
+    f.got.iter().find_map(|(t, m)| match m {
+        MavMessage::COMMAND_LONG(c) if c.command == command => Some(*t),
+        _ => None,
+    })
+}
+
+/// When the first of `fakes` and the last was armed (got its ARM), s.
+fn armed_between(fakes: &[Fake]) -> (f64, f64) {
+    let armed = fakes.iter().filter_map(|f| first_got(f, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM));
+    armed.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), t| (a.min(t), b.max(t)))
+}
+
+/// How many `command`s the commander sent `f` (arrived or lost).
+fn sends(f: &Fake, command: MavCmd) -> usize {
+    let is = |m: &MavMessage| matches!(m, MavMessage::COMMAND_LONG(c) if c.command == command);
+    f.got.iter().chain(&f.lost).filter(|(_, m)| is(m)).count()
+}
+
+/// The setpoints `f` got, `(t, thrust)`.
+fn setpoints(f: &Fake) -> Vec<(f64, f32)> {
+    f.got
+        .iter()
+        .filter_map(|(t, m)| match m {
+            MavMessage::SET_ATTITUDE_TARGET(a) => Some((*t, a.thrust)),
+            _ => None,
+        })
+        .collect()
+}
+
+/// Three vehicles side by side, the middle one's ARM lost on the way three times (1.5 s).
+fn three(px4: bool) -> (Mission, [Fake; 3]) {
+    let text = MISSION.replace(
+        "offset_m = [1.5, 0.0, 0.0]\n",
+        "offset_m = [1.5, 0.0, 0.0]\n\n[[vehicle]]\nid = 3\nposition_m = [-2.0, 0.0, 0.0]\noffset_m = [-1.5, 0.0, 0.0]\n",
+    );
+    let mut m = Mission::parse(&text, "three.toml").unwrap_or_else(|e| panic!("{e}"));
+    let at = |id, x| {
+        if px4 {
+            Fake::px4(id, Vector3::new(x, 0.0, 0.0))
+        } else {
+            Fake::ardupilot(id, Vector3::new(x, 0.0, 0.0))
+        }
+    };
+    if !px4 {
+        m.autopilot = quadform_sim::FlightStack::ArduPilot;
+    }
+    (m, [at(1, 0.0), at(2, 2.0), at(3, -2.0)])
+}
+
+#[test]
+fn no_px4_vehicle_leaves_the_ground_before_every_one_is_armed() {
+    let (m, mut fakes) = three(true);
+    fakes[1].lose.push((MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 3));
+    let mut airborne_while_one_disarmed = Vec::new();
+    let (flight, failure) = fly(&m, CommanderConfig::default(), &mut fakes, 60.0, |now_s, _, fakes| {
+        let landing = fakes.iter().any(|f| first_got(f, MavCmd::MAV_CMD_NAV_LAND).is_some());
+        if !landing && fakes.iter().any(|f| !f.armed) {
+            for f in fakes.iter().filter(|f| f.position.z < -0.01) {
+                airborne_while_one_disarmed.push((now_s, f.id, f.position.z));
+            }
+        }
+    });
+    assert_eq!(failure, None, "{:?}", flight.events);
+    assert_eq!(sends(&fakes[1], MavCmd::MAV_CMD_COMPONENT_ARM_DISARM), 4, "the lost ARM was resent");
+    let (first_armed_s, all_armed_s) = armed_between(&fakes);
+    assert!(all_armed_s - first_armed_s > 1.4, "vehicle 2 armed {:.2} s after the first", all_armed_s - first_armed_s);
+    // Until the last is armed, the armed ones are sent nothing but the on-ground idle (no thrust).
+    for f in &fakes {
+        let early: Vec<_> = setpoints(f).into_iter().filter(|(t, _)| *t <= all_armed_s).collect();
+        assert!(!early.is_empty(), "vehicle {} was streamed to before the arming", f.id);
+        let thrusting: Vec<_> = early.iter().filter(|(_, thrust)| *thrust > 0.0).collect();
+        assert!(
+            thrusting.is_empty(),
+            "vehicle {} got thrust before all were armed: {:?}",
+            f.id,
+            &thrusting[..thrusting.len().min(3)]
+        );
+        // Then the formation flies it.
+        assert!(
+            setpoints(f).iter().any(|(t, thrust)| *t > all_armed_s && *thrust > 0.2),
+            "vehicle {} never flew",
+            f.id
+        );
+    }
+    assert!(
+        airborne_while_one_disarmed.is_empty(),
+        "{:?}",
+        &airborne_while_one_disarmed[..airborne_while_one_disarmed.len().min(3)]
+    );
+    // The formation clock started once the last was armed.
+    let formation = flight.phases.iter().find(|p| p.name == "formation").map_or(f64::NAN, |p| p.start_s);
+    assert!(formation >= all_armed_s, "formation at {formation:.2} s, the last armed at {all_armed_s:.2} s");
+}
+
+#[test]
+fn no_ardupilot_vehicle_takes_off_before_every_one_is_armed_nor_forms_up_before_every_one_climbed() {
+    let (m, mut fakes) = three(false);
+    fakes[1].lose.push((MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 3));
+    fakes[2].lose.push((MavCmd::MAV_CMD_NAV_TAKEOFF, 2));
+    let mut early_targets = Vec::new();
+    let (flight, failure) = fly(&m, CommanderConfig::default(), &mut fakes, 60.0, |now_s, c, fakes| {
+        let low = fakes.iter().any(|f| f.position.z > -0.9 * 2.0);
+        if low && c.stage() != Stage::Land {
+            for f in fakes.iter().filter(|f| f.got.iter().any(|(_, m)| matches!(m, MavMessage::SET_ATTITUDE_TARGET(_))))
+            {
+                early_targets.push((now_s, f.id));
+            }
+        }
+    });
+    assert_eq!(failure, None, "{:?}", flight.events);
+    assert_eq!(sends(&fakes[1], MavCmd::MAV_CMD_COMPONENT_ARM_DISARM), 4);
+    assert_eq!(sends(&fakes[2], MavCmd::MAV_CMD_NAV_TAKEOFF), 3, "the lost NAV_TAKEOFF was resent");
+    let (_, all_armed_s) = armed_between(&fakes);
+    for f in &fakes {
+        let takeoff = first_got(f, MavCmd::MAV_CMD_NAV_TAKEOFF).unwrap_or(f64::NAN);
+        assert!(
+            takeoff >= all_armed_s,
+            "vehicle {} told to take off at {takeoff:.2} s, all armed at {all_armed_s:.2} s",
+            f.id
+        );
+    }
+    assert!(
+        early_targets.is_empty(),
+        "attitude targets while a vehicle was still low: {:?}",
+        &early_targets[..early_targets.len().min(3)]
+    );
+}
+
+/// A formation landed with vehicle 2's NAV_LAND lost `lost` times: every vehicle is streamed
+/// setpoints without a gap from the formation until it lands, and the NAV_LAND is resent.
+fn land_with_lost_nav_land(px4: bool, lost: u32) {
+    let (m, mut fakes) = three(px4);
+    fakes[1].lose.push((MavCmd::MAV_CMD_NAV_LAND, lost));
+    let (flight, failure) = fly(&m, CommanderConfig::default(), &mut fakes, 90.0, |_, _, _| {});
+    assert_eq!(failure, None, "{:?}", flight.events);
+    let formation_end = flight.phases.iter().find(|p| p.name == "formation").map_or(f64::NAN, |p| p.end_s);
+    assert!(sends(&fakes[1], MavCmd::MAV_CMD_NAV_LAND) > lost as usize, "the lost NAV_LAND was resent");
+    for f in &fakes {
+        let landing_s =
+            first_got(f, MavCmd::MAV_CMD_NAV_LAND).unwrap_or_else(|| panic!("vehicle {} never got NAV_LAND", f.id));
+        let held: Vec<f64> = setpoints(f).into_iter().map(|(t, _)| t).filter(|t| *t >= formation_end - 0.1).collect();
+        // Streamed from the formation until it took NAV_LAND (the ACK back a tick later)…
+        let mut last = formation_end - 0.02;
+        for &t in held.iter().filter(|t| **t <= landing_s) {
+            assert!(
+                t - last < 0.05,
+                "vehicle {}: no setpoint {last:.2}–{t:.2} s before it landed at {landing_s:.2} s",
+                f.id
+            );
+            last = t;
+        }
+        assert!(
+            landing_s - last < 0.05,
+            "vehicle {}: the last setpoint at {last:.2} s, it landed at {landing_s:.2} s",
+            f.id
+        );
+        // …and not after it said so.
+        assert!(held.iter().all(|t| *t <= landing_s + 0.05), "vehicle {} streamed to after it landed", f.id);
+        assert!(!f.armed && f.position.z >= 0.0, "vehicle {} down and disarmed", f.id);
+    }
+    let v2 = first_got(&fakes[1], MavCmd::MAV_CMD_NAV_LAND).unwrap_or(f64::NAN);
+    let v1 = first_got(&fakes[0], MavCmd::MAV_CMD_NAV_LAND).unwrap_or(f64::NAN);
+    assert!(v2 - v1 >= 0.5 * lost as f64 - 0.05, "vehicle 2 landed {:.2} s after vehicle 1", v2 - v1);
+}
+
+#[test]
+fn a_lost_nav_land_is_resent_and_its_vehicle_held_on_setpoints_until_it_lands_px4() {
+    land_with_lost_nav_land(true, 1);
+}
+
+#[test]
+fn a_lost_nav_land_is_resent_and_its_vehicle_held_on_setpoints_until_it_lands_ardupilot() {
+    land_with_lost_nav_land(false, 1);
+}
+
+#[test]
+fn a_vehicle_whose_every_nav_land_attempt_is_lost_is_held_and_asked_again() {
+    // Eight attempts lost (4 s): the session gives up, the stage asks again, it is held meanwhile.
+    land_with_lost_nav_land(true, 9);
 }

@@ -1,0 +1,209 @@
+//! The flight sequence over a lossy link, end to end: `quadform fly` (the real binary, the
+//! embedded simulator on real loopback UDP) flies `mission/paper-udp.toml` — shortened to a 6 s
+//! circle — through 20 % loss both ways and 50 ± 20 ms of delay each way, and no two vehicles
+//! may come within [`MIN_SEPARATION_M`] of each other **from take-off to touchdown**. The
+//! positions are the vehicles' own LOCAL_POSITION_NED at their own `time_boot_ms`, from the
+//! commander's .tlog (trajectory.csv covers the formation phase only; it gives the formation
+//! error up to landing, ≤ 15 cm p95).
+//!
+//! Before the sequence waited for every arming and kept every vehicle commanded until it
+//! landed, ten such flights came within 0.095–0.274 m: vehicles armed first left the ground on
+//! the form-up setpoints while another's lost ARM was resent, and a vehicle whose NAV_LAND was
+//! lost flew its last circle setpoint while the others braked (issue 13).
+//!
+//! The 20-seed measurement on the whole mission (docs/reliability.md):
+//! `cargo test --test lossy_sequence twenty_seeds -- --ignored --nocapture`.
+
+mod common;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+use mavlink::dialects::common::MavMessage;
+use quadform::mission::Mission;
+use quadform_sim::link::codec::Inbound;
+
+/// No two vehicles closer than this, m (the issue's bound for this test).
+const MIN_SEPARATION_M: f64 = 0.3;
+/// The formation error up to landing stays at or below this, p95, m.
+const P95_MAX_M: f64 = 0.15;
+/// The circle's steady state starts here (mission time, s): the 8 s hold and the 2 s spin-up.
+const CIRCLE_FROM_S: f64 = 10.0;
+/// A vehicle below this height (m) is on the ground.
+const AIRBORNE_M: f64 = 0.05;
+
+/// One flight's figures.
+#[derive(Debug)]
+struct Measured {
+    /// The closest two vehicles from take-off to touchdown: distance, m, the pair, and when (s
+    /// of vehicle time).
+    closest: (f64, u32, u32, f64),
+    /// Formation error p95 on the circle up to landing (trajectory.csv), m.
+    p95_m: f64,
+    /// The flight's exit status and stderr.
+    ok: bool,
+    stderr: String,
+}
+
+/// Every vehicle's LOCAL_POSITION_NED in a .tlog: `(time_boot_ms, [x, y, z])`, in arrival order.
+fn positions(path: &Path) -> BTreeMap<u32, Vec<(u32, [f64; 3])>> {
+    let mut out: BTreeMap<u32, Vec<(u32, [f64; 3])>> = BTreeMap::new();
+    for (_, f) in common::tlog_frames(path) {
+        let Inbound::Message { header, message, .. } = f else { continue };
+        if let (1, MavMessage::LOCAL_POSITION_NED(p)) = (header.component_id, *message) {
+            let v = out.entry(header.system_id).or_default();
+            v.push((p.time_boot_ms, [f64::from(p.x), f64::from(p.y), f64::from(p.z)]));
+        }
+    }
+    for v in out.values_mut() {
+        // Reordered and duplicated on the link: by the vehicle's own clock.
+        v.sort_by_key(|(t, _)| *t);
+        v.dedup_by_key(|(t, _)| *t);
+    }
+    out
+}
+
+/// Where a vehicle was at `t_ms` by its samples (linear between the two around it; None
+/// outside them or across a gap of more than 0.2 s).
+fn at(samples: &[(u32, [f64; 3])], t_ms: u32) -> Option<[f64; 3]> {
+    let k = samples.partition_point(|(t, _)| *t <= t_ms);
+    let (t0, p0) = samples.get(k.checked_sub(1)?)?;
+    if *t0 == t_ms {
+        return Some(*p0);
+    }
+    let (t1, p1) = samples.get(k)?;
+    if t1 - t0 > 200 {
+        return None;
+    }
+    let s = f64::from(t_ms - t0) / f64::from(t1 - t0);
+    Some([0, 1, 2].map(|i| p0[i] + s * (p1[i] - p0[i])))
+}
+
+/// The closest two vehicles, every 5 ms of vehicle time from the first take-off to the last
+/// touchdown: distance, the pair, the time (s).
+fn closest(log: &BTreeMap<u32, Vec<(u32, [f64; 3])>>) -> (f64, u32, u32, f64) {
+    let airborne = |(_, p): &&(u32, [f64; 3])| -p[2] > AIRBORNE_M;
+    let from = log.values().filter_map(|v| v.iter().find(airborne).map(|s| s.0)).min().unwrap_or(0);
+    let to = log.values().filter_map(|v| v.iter().rev().find(airborne).map(|s| s.0)).max().unwrap_or(0);
+    let ids: Vec<u32> = log.keys().copied().collect();
+    let mut best = (f64::INFINITY, 0, 0, 0.0);
+    for t in (from..=to).step_by(5) {
+        let here: Vec<(u32, [f64; 3])> = ids.iter().filter_map(|id| Some((*id, at(&log[id], t)?))).collect();
+        for (a, pa) in &here {
+            for (b, pb) in here.iter().filter(|(b, _)| b > a) {
+                let d = ((pa[0] - pb[0]).powi(2) + (pa[1] - pb[1]).powi(2) + (pa[2] - pb[2]).powi(2)).sqrt();
+                if d < best.0 {
+                    best = (d, *a, *b, f64::from(t) * 1e-3);
+                }
+            }
+        }
+    }
+    best
+}
+
+fn percentile(xs: &[f64], p: f64) -> f64 {
+    let mut v: Vec<f64> = xs.iter().copied().filter(|x| x.is_finite()).collect();
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    v[((v.len() - 1) as f64 * p).round() as usize]
+}
+
+/// `mission` (a path) flown by `quadform fly` over the lossy link with `seed`, into `dir`.
+fn fly(mission: &Path, dir: &Path, seed: u64) -> Measured {
+    let _ = std::fs::remove_dir_all(dir);
+    std::fs::create_dir_all(dir).unwrap_or_else(|e| panic!("create {}: {e}", dir.display()));
+    let m = Mission::load(mission).unwrap_or_else(|e| panic!("{e}"));
+    let plan = common::free_plan(m.vehicle_count());
+    let tlog = dir.join("flight.tlog");
+    let out = Command::new(env!("CARGO_BIN_EXE_quadform"))
+        .arg("fly")
+        .arg(mission)
+        .args(["--link-loss", "0.2", "--link-delay-ms", "50", "--link-jitter-ms", "20"])
+        .args(["--link-seed", &seed.to_string()])
+        .arg("--log")
+        .arg(&tlog)
+        .arg("--out")
+        .arg(dir.join("out"))
+        .arg("-q")
+        .args(["--offboard-bind-base", &plan.offboard_bind_base.to_string()])
+        .args(["--offboard-remote-base", &plan.offboard_remote_base.to_string()])
+        .args(["--gcs-bind-base", &plan.gcs_bind_base.to_string()])
+        .args(["--gcs-remote-port", &plan.gcs_remote_port.to_string()])
+        .stdin(Stdio::null())
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run quadform fly: {e}"));
+    let log = positions(&tlog);
+    assert_eq!(log.len(), m.vehicle_count(), "every vehicle's positions are in the .tlog");
+    // One frame for all (the embedded simulator's): each starts where the mission starts it.
+    for v in &m.vehicles {
+        let first = log[&u32::from(v.id)][0].1;
+        let p = v.initial_state.position_m;
+        let d = ((first[0] - p.x).powi(2) + (first[1] - p.y).powi(2)).sqrt();
+        assert!(d < 0.1, "vehicle {} starts {d:.2} m from its mission start: frames differ", v.id);
+    }
+    let errors = common::csv_errors(&dir.join("out/trajectory.csv"), &m);
+    // On the circle (from 10 s of mission time) up to the landing, as docs/reliability.md has it.
+    let e: Vec<f64> = errors.iter().filter(|(t, _)| *t >= CIRCLE_FROM_S).map(|(_, e)| *e).collect();
+    Measured {
+        closest: closest(&log),
+        p95_m: percentile(&e, 0.95),
+        ok: out.status.success(),
+        stderr: String::from_utf8_lossy(&out.stderr).into_owned(),
+    }
+}
+
+/// `mission/paper-udp.toml` with `duration_s` (the circle starts at 10 s), into `dir`.
+fn paper_udp(dir: &Path, duration_s: f64) -> PathBuf {
+    let text = std::fs::read_to_string(common::repo().join("mission/paper-udp.toml"))
+        .unwrap_or_else(|e| panic!("read mission/paper-udp.toml: {e}"));
+    assert!(text.contains("duration_s = 32.0"), "paper-udp.toml's duration changed");
+    let path = dir.join("paper-udp-short.toml");
+    std::fs::create_dir_all(dir).unwrap_or_else(|e| panic!("create {}: {e}", dir.display()));
+    std::fs::write(&path, text.replace("duration_s = 32.0", &format!("duration_s = {duration_s:.1}")))
+        .unwrap_or_else(|e| panic!("write {}: {e}", path.display()));
+    path
+}
+
+fn report(seed: u64, r: &Measured) -> String {
+    let (d, a, b, t) = r.closest;
+    format!(
+        "seed {seed}: closest {:.3} m (vehicles {a} and {b} at vehicle time {t:.2} s), formation p95 {:.2} cm, exit ok {}",
+        d,
+        100.0 * r.p95_m,
+        r.ok
+    )
+}
+
+#[test]
+fn no_two_vehicles_meet_from_take_off_to_touchdown_over_a_lossy_link() {
+    let base = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("lossy-sequence-{}", std::process::id()));
+    let mission = paper_udp(&base, 16.0);
+    for seed in [3, 4] {
+        let r = fly(&mission, &base.join(format!("seed-{seed}")), seed);
+        eprintln!("{}", report(seed, &r));
+        assert!(r.ok, "seed {seed}: the flight failed:\n{}", r.stderr);
+        assert!(r.closest.0 >= MIN_SEPARATION_M, "seed {seed}: {}", report(seed, &r));
+        assert!(r.p95_m <= P95_MAX_M, "seed {seed}: {}", report(seed, &r));
+    }
+    let _ = std::fs::remove_dir_all(&base);
+}
+
+/// The measurement for docs/reliability.md: the whole mission, 20 seeds, one after another.
+#[test]
+#[ignore]
+fn twenty_seeds() {
+    let base = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("lossy-sequence-20-{}", std::process::id()));
+    let mission = common::repo().join("mission/paper-udp.toml");
+    let seeds: u64 = std::env::var("QF_SEEDS").ok().and_then(|s| s.parse().ok()).unwrap_or(20);
+    let mut worst = f64::INFINITY;
+    for seed in 1..=seeds {
+        let r = fly(&mission, &base.join(format!("seed-{seed}")), seed);
+        eprintln!("{}", report(seed, &r));
+        worst = worst.min(r.closest.0);
+    }
+    eprintln!("closest over {seeds} seeds: {worst:.3} m");
+    let _ = std::fs::remove_dir_all(&base);
+}
