@@ -977,7 +977,9 @@ impl<P: super::stages::Peer> Commander<P> {
         let timed = !self.mission.timeline.phases.is_empty();
         let external = self.external_leader();
         // Landing a formation: its reference stopped, its slots frozen (stages/land.rs).
-        let hold = self.land_hold.filter(|_| self.stage == Stage::Land).map(|h| h.reference);
+        let (timeline, trajectory) = (&self.timeline, &self.mission.trajectory);
+        let at = |s: f64| if timed { timeline.reference(s, trajectory) } else { trajectory.sample(s) };
+        let hold = self.land_hold.filter(|_| self.stage == Stage::Land).map(|h| h.reference(now_s, at));
         let mut leader_ref = if let Some(stopped) = hold {
             stopped
         } else if timed {

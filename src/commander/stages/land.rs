@@ -3,10 +3,10 @@
 //! their failsafe's to land.
 //!
 //! From the formation (vehicles flying our setpoints) landing is two steps. First the formation
-//! **brakes**: the leader's reference stops (at where a braking at [`LAND_BRAKE_MPS2`] from its
-//! velocity would stop it), the slots freeze, and the control core keeps streaming, so the
-//! vehicles stop together, in formation, on our setpoints. Once every vehicle flown is slower
-//! than [`STOPPED_MPS`] (after [`BRAKE_MIN_S`], at most [`BRAKE_MAX_S`]), NAV_LAND goes to every
+//! **brakes**: the mission clock slows down to a stop ([`LandHold::warp`]), so the leader's
+//! reference comes to rest along its own path with no jump in its acceleration; the slots
+//! freeze, and the control core keeps streaming, so the vehicles stop together, in formation,
+//! on our setpoints. Once every vehicle flown is slower than [`STOPPED_MPS`] (after [`BRAKE_MIN_S`], at most [`BRAKE_MAX_S`]), NAV_LAND goes to every
 //! vehicle (both autopilots take it; ArduCopter switches to LAND), and each descends on the
 //! spot. A vehicle is streamed its hold setpoint — its slot of the stopped formation — until it
 //! **reports** that it lands: its NAV_LAND acknowledged, a landing mode in its heartbeat (PX4
@@ -29,8 +29,8 @@ use crate::commander::session::CommandResult;
 use crate::control::FormationFrame;
 use crate::trajectory::TrajectorySample;
 
-/// The formation's reference stops where a braking at this deceleration would stop it, m/s².
-pub const LAND_BRAKE_MPS2: f64 = 3.0;
+/// The formation's reference brakes at this deceleration along its velocity, m/s².
+pub const LAND_BRAKE_MPS2: f64 = 2.0;
 /// Every vehicle flown is stopped once slower than this, m/s (measured).
 pub const STOPPED_MPS: f64 = 0.25;
 /// The brake lasts at least this long, s.
@@ -41,25 +41,84 @@ pub const BRAKE_MAX_S: f64 = 6.0;
 /// this long after, s (and kept on its hold setpoint meanwhile).
 pub const LAND_RETRY_S: f64 = 1.0;
 
-/// The landing of a formation that flew our setpoints: the stopped reference its vehicles hold
-/// until each reports that it lands.
+/// The landing of a formation that flew our setpoints: the braking reference its vehicles fly,
+/// then hold, until each reports that it lands.
 #[derive(Clone, Copy, Debug)]
 pub struct LandHold {
-    /// The leader's reference, stopped.
-    pub reference: TrajectorySample,
+    /// The leader's reference when the brake began.
+    pub from: TrajectorySample,
+    /// The mission time when the brake began, s; None for a reference the commander cannot
+    /// slow down (an external leader's, a take-over's fade), which brakes on a straight line.
+    pub mission_t_s: Option<f64>,
+    /// How long the brake's time warp takes, s.
+    pub brake_s: f64,
     /// When the brake began, s.
     pub since_s: f64,
     /// When NAV_LAND went to every vehicle (the brake is over), s.
     pub asked_s: Option<f64>,
 }
 
-/// Where a reference at `r` stops when it brakes at `decel_mps2` along its velocity: at rest
-/// there, with no acceleration.
-pub fn stopped(r: &TrajectorySample, decel_mps2: f64) -> TrajectorySample {
-    let v = r.velocity_mps;
-    let ahead =
-        if v.iter().all(|x| x.is_finite()) && decel_mps2 > 0.0 { v * v.norm() / (2.0 * decel_mps2) } else { v * 0.0 };
-    TrajectorySample { position_m: r.position_m + ahead, ..TrajectorySample::default() }
+impl LandHold {
+    /// A brake from the leader's reference `from` at mission time `mission_t_s`, at `now_s`:
+    /// long enough that slowing the trajectory's clock down asks at most about
+    /// [`LAND_BRAKE_MPS2`] along the path.
+    pub fn new(from: TrajectorySample, mission_t_s: Option<f64>, now_s: f64) -> Self {
+        let speed = from.velocity_mps.norm();
+        let brake_s = if speed.is_finite() { (1.5 * speed / LAND_BRAKE_MPS2).max(1.0) } else { 1.0 };
+        Self { from, mission_t_s, brake_s, since_s: now_s, asked_s: None }
+    }
+
+    /// The brake as a time warp of the mission clock at `now_s`: the mission time `s` the
+    /// reference is at, and its first three derivatives. The clock's rate falls from 1 to 0
+    /// along a smoothstep over [`LandHold::brake_s`], so the reference's acceleration changes
+    /// without a jump. (A reference that jumped to rest left the leader to brake on its
+    /// feedback alone, and the followers, told nothing of it, overran it: to 3.3 cm over a lossy
+    /// link; one that braked on a straight line cut the circle's centripetal acceleration at
+    /// once, the vehicles slid out of it and two came within 0.17 m.)
+    pub fn warp(&self, now_s: f64) -> Option<[f64; 4]> {
+        let t0 = self.mission_t_s?;
+        let b = self.brake_s;
+        let u = ((now_s - self.since_s) / b).clamp(0.0, 1.0);
+        let s = t0 + b * (u - u.powi(3) + 0.5 * u.powi(4));
+        let rate = 1.0 - (3.0 * u * u - 2.0 * u.powi(3));
+        let (d2, d3) = if u < 1.0 { (-(6.0 * u - 6.0 * u * u) / b, -(6.0 - 12.0 * u) / (b * b)) } else { (0.0, 0.0) };
+        Some([s, rate, d2, d3])
+    }
+
+    /// The leader's reference at `now_s`, given the mission's reference `at(s)` at mission
+    /// time `s`: slowed down to rest along its own path ([`LandHold::warp`]); or, for one that
+    /// cannot be slowed down, straight on along its velocity, decelerating at
+    /// [`LAND_BRAKE_MPS2`] until at rest.
+    pub fn reference(&self, now_s: f64, at: impl Fn(f64) -> TrajectorySample) -> TrajectorySample {
+        if let Some([s, d1, d2, d3]) = self.warp(now_s) {
+            let r = at(s);
+            return TrajectorySample {
+                position_m: r.position_m,
+                velocity_mps: r.velocity_mps * d1,
+                accel_mps2: r.accel_mps2 * (d1 * d1) + r.velocity_mps * d2,
+                jerk_mps3: r.jerk_mps3 * d1.powi(3) + r.accel_mps2 * (3.0 * d1 * d2) + r.velocity_mps * d3,
+            };
+        }
+        let (p0, v0) = (self.from.position_m, self.from.velocity_mps);
+        let speed = v0.norm();
+        let rest = TrajectorySample { position_m: p0, ..TrajectorySample::default() };
+        if !(speed.is_finite() && speed > 1e-6) {
+            return rest;
+        }
+        let dir = v0 / speed;
+        let stop_s = speed / LAND_BRAKE_MPS2;
+        let tau = (now_s - self.since_s).clamp(0.0, stop_s);
+        let position_m = p0 + v0 * tau - 0.5 * LAND_BRAKE_MPS2 * tau * tau * dir;
+        if tau >= stop_s {
+            return TrajectorySample { position_m, ..rest };
+        }
+        TrajectorySample {
+            position_m,
+            velocity_mps: v0 - LAND_BRAKE_MPS2 * tau * dir,
+            accel_mps2: -LAND_BRAKE_MPS2 * dir,
+            ..rest
+        }
+    }
 }
 
 /// Whether the vehicle says it lands (or is down): a landing mode in its heartbeat, its landed
@@ -105,11 +164,11 @@ impl StageTask for Land {
         }
         // From the formation, the vehicles fly our setpoints: they brake together first.
         if c.formation_end_s.is_some() && c.stage == Stage::Land {
-            c.land_hold = Some(LandHold {
-                reference: stopped(&c.last_leader_ref, LAND_BRAKE_MPS2),
-                since_s: now_s,
-                asked_s: None,
-            });
+            // The mission's own reference slowed down to rest; an external leader's or a
+            // take-over's fade cannot be, and brakes on a straight line.
+            let warped = !c.mission.trajectory.is_external() && c.handover.is_none();
+            let mission_t_s = c.mission_t0_s.map(|t0| (now_s - t0).max(0.0)).filter(|_| warped);
+            c.land_hold = Some(LandHold::new(c.last_leader_ref, mission_t_s, now_s));
             if c.controller.spec().frame == FormationFrame::Fixed {
                 // The slots as flown now, still: a shape change or a fade stops where it is.
                 let mut frozen = c.controller.offsets().to_vec();
