@@ -190,8 +190,8 @@ impl StageTask for Land {
             if (elapsed_s >= BRAKE_MIN_S && stopped) || elapsed_s >= BRAKE_MAX_S {
                 hold.asked_s = Some(now_s);
                 c.land_hold = Some(hold);
-                let how = if stopped { "stopped" } else { "still moving" };
-                c.event(now_s, None, format!("formation braked {elapsed_s:.2} s ({how}): NAV_LAND to every vehicle"));
+                // In the log, not the events: the landing is what a flight always does.
+                tracing::info!(brake_s = elapsed_s, stopped, "formation braked: NAV_LAND to every vehicle");
                 Self::ask(c, now_s);
             }
         }
