@@ -21,10 +21,10 @@
 //! | parameters | [`parameters`] | message intervals, GPS_GLOBAL_ORIGIN | the exchange; frames aligned, start positions checked ([`placement`]) |
 //! | stream | [`stream`] | — | setpoints for `stream_lead_s` (PX4 wants a live stream) |
 //! | offboard | [`offboard`] | DO_SET_MODE OFFBOARD/GUIDED | the ACKs |
-//! | arm | [`arm`] | COMPONENT_ARM_DISARM | the ACKs |
+//! | arm | [`arm`] | COMPONENT_ARM_DISARM | the ACKs (the on-ground idle streamed until the last) |
 //! | takeoff | [`takeoff`] | NAV_TAKEOFF (ArduPilot) | the climb |
 //! | formation | [`formation`] | the mission clock | its end; a vehicle disarmed in flight |
-//! | land | [`land`] | NAV_LAND | every vehicle down and disarmed |
+//! | land | [`land`] | from the formation: the brake; else NAV_LAND | NAV_LAND once stopped; each held on its stopped slot until it reports landing, NAV_LAND resent; every vehicle down and disarmed |
 
 pub mod arm;
 pub mod formation;
@@ -64,7 +64,8 @@ pub enum Stage {
     Takeoff,
     /// The mission clock runs.
     Formation,
-    /// NAV_LAND sent, waiting for every vehicle to disarm.
+    /// Braking the formation (from it), then NAV_LAND, each vehicle held until it reports that
+    /// it lands; waiting for every vehicle to disarm.
     Land,
 }
 
