@@ -130,13 +130,20 @@ fn at_rest(position_m: Vector3<f64>, yaw_rad: f64) -> quadform_sim::RigidBodySta
     }
 }
 
+/// The closest two box starts may be, m: the sweep's `start_spacing_m`, else the mission's
+/// `[limits] min_separation_m` (a start closer than the limit cannot be guaranteed: the
+/// separation filter can only push such a pair apart as fast as the limits allow), else 0.
+pub fn start_spacing_m(mission: &Mission, config: &SweepConfig) -> f64 {
+    config.start_spacing_m.or(mission.limits.min_separation_m).unwrap_or(0.0)
+}
+
 /// Every vehicle uniform in the box (on the ground when there is one), `start_spacing_m` apart;
 /// with `assign = "nearest"` the followers take their slots anew from where they start.
 fn box_starts(m: &mut Mission, config: &SweepConfig, seed: u64) -> Result<(), String> {
     let slots = slot_positions(m);
     let centre = slots.iter().sum::<Vector3<f64>>() / slots.len().max(1) as f64;
     let side = config.box_m.unwrap_or_else(|| default_box_m(&slots));
-    let spacing = config.start_spacing_m.unwrap_or(0.0);
+    let spacing = start_spacing_m(m, config);
     let mut rng = stream(seed, STREAM_STARTS);
     let mut starts: Vec<Vector3<f64>> = Vec::with_capacity(slots.len());
     for v in &m.vehicles {
@@ -150,7 +157,7 @@ fn box_starts(m: &mut Mission, config: &SweepConfig, seed: u64) -> Result<(), St
         });
         let Some(p) = placed else {
             return Err(format!(
-                "cannot place vehicle {} at least {spacing} m from the others in a {:.3} × {:.3} × {:.3} m box (seed {seed}); widen box_m or lower start_spacing_m",
+                "cannot place vehicle {} at least {spacing} m from the others in a {:.3} × {:.3} × {:.3} m box (seed {seed}); widen box_m or lower start_spacing_m (by default the mission's [limits] min_separation_m)",
                 v.id, side.x, side.y, side.z
             ));
         };
@@ -643,6 +650,33 @@ mod tests {
         assert_eq!((over.runs, over.seed), (Some(3), Some(5)));
         // Without the table nothing is said, and the file flies as before.
         assert_eq!(mission("paper-realistic.toml").sweep, SweepConfig::default());
+    }
+
+    /// With `[limits] min_separation_m` and no `start_spacing_m`, box starts keep the limit
+    /// apart (a start closer than it cannot be guaranteed); a given spacing still wins.
+    #[test]
+    fn box_starts_keep_min_separation_apart_by_default() {
+        let m = mission("shape-grid.toml");
+        let d = m.limits.min_separation_m.unwrap_or_default();
+        assert!(d > 0.0, "shape-grid.toml has [limits] min_separation_m");
+        let spaced = |m: &Mission, config: &SweepConfig, seed| {
+            let r = derive(m, config, seed).unwrap_or_else(|e| panic!("{e}"));
+            let starts: Vec<_> = r.vehicles.iter().map(|v| v.initial_state.position_m).collect();
+            crate::metrics::min_pairwise_distance(&starts)
+        };
+        for assign in [SlotAssign::Id, SlotAssign::Nearest] {
+            let config = SweepConfig { assign: Some(assign), ..SweepConfig::default() };
+            assert_eq!(start_spacing_m(&m, &config), d);
+            let closest = (1..=200).map(|s| spaced(&m, &config, s)).fold(f64::INFINITY, f64::min);
+            assert!(closest >= d, "{assign:?}: starts {closest} m apart, below {d} m");
+        }
+        let given = SweepConfig { start_spacing_m: Some(0.1), ..SweepConfig::default() };
+        assert_eq!(start_spacing_m(&m, &given), 0.1);
+        let mut without = m.clone();
+        without.limits.min_separation_m = None;
+        assert_eq!(start_spacing_m(&without, &SweepConfig::default()), 0.0);
+        let closest = (1..=200).map(|s| spaced(&without, &SweepConfig::default(), s)).fold(f64::INFINITY, f64::min);
+        assert!(closest < d, "without the key the starts are not spaced: {closest} m");
     }
 
     #[test]
