@@ -296,9 +296,29 @@ fn fly_runs_the_missions_timeline_line_wedge_ring_then_lands() {
     assert!(phases[0].starts_with("phase 1 at mission time") && phases[0].ends_with("change shape over 2.5 s"));
     assert!(phases[2].ends_with("land"), "{phases:?}");
     assert!(flight.formation_s < m.duration_s - 5.0, "landed on the phase, at {} s", flight.formation_s);
-    // Judged against the slots being flown, the formation holds through both changes.
-    let worst = flight.result.ticks.iter().filter(|t| t.t_s > 5.0).map(|t| t.formation_error_m).fold(0.0, f64::max);
-    assert!(worst < 0.05, "formation error up to {worst} m after forming");
+    // Judged against the slots being flown, the formation holds through both changes, except
+    // while the separation filter (min_separation_m = 0.8 m) makes room in the ring move, after
+    // which it is back within 5 cm in 3 s of the blend's end, as lockstep's (tests/reconfigure.rs).
+    let changes: Vec<(f64, f64)> = phases
+        .iter()
+        .filter_map(|p| {
+            let at: f64 = p.split("mission time ").nth(1)?.split(' ').next()?.trim_end_matches('s').parse().ok()?;
+            let over: f64 = p.split("over ").nth(1)?.split(' ').next()?.parse().ok()?;
+            Some((at, at + over + 3.0))
+        })
+        .collect();
+    assert_eq!(changes.len(), 2, "{phases:?}");
+    let outside = |t: f64| !changes.iter().any(|&(a, b)| t >= a && t <= b);
+    let worst = flight
+        .result
+        .ticks
+        .iter()
+        .filter(|t| t.t_s > 5.0 && outside(t.t_s))
+        .map(|t| t.formation_error_m)
+        .fold(0.0, f64::max);
+    assert!(worst < 0.05, "formation error up to {worst} m after forming, outside the changes {changes:?}");
+    let during = flight.result.ticks.iter().filter(|t| t.t_s > 5.0).map(|t| t.formation_error_m).fold(0.0, f64::max);
+    assert!(during < 0.25, "formation error up to {during} m during a change");
     assert!(swarm.nodes.iter().all(|n| !n.autopilot.armed() && n.vehicle.on_ground));
 }
 
