@@ -194,7 +194,8 @@ pub fn controller_for(mission: &Mission) -> FormationController {
         mission.vehicle_models(),
         mission.airframe.gravity_mps2,
     )
-    .with_integral(mission.integral_gain, control_dt);
+    .with_integral(mission.integral_gain, control_dt)
+    .with_thrust_error_fade(control_dt);
     let controller = match mission.limits.min_separation_m {
         Some(d) => controller.with_separation(crate::control::SeparationConfig::new(d)),
         None => controller,

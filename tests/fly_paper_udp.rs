@@ -313,9 +313,12 @@ fn tlog_check(
     );
     assert!(tlog_samples as usize * 10 >= expected * 9, "the .tlog gave {tlog_samples} samples, want about {expected}");
     let formation_s = tl["formation_s"].as_f64().unwrap_or(f64::NAN);
+    // The formation phase is the mission, then the landing's brake on the formation's own
+    // setpoints (stages/land.rs: the mission clock slowed to a stop, at most BRAKE_MAX_S).
+    let brake_max_s = quadform::commander::stages::land::BRAKE_MAX_S;
     assert!(
-        (formation_s - mission.duration_s).abs() < 0.5,
-        "the .tlog's formation phase lasts {formation_s} s of vehicle time, the mission {} s",
+        formation_s > mission.duration_s - 0.5 && formation_s < mission.duration_s + brake_max_s + 0.5,
+        "the .tlog's formation phase lasts {formation_s} s of vehicle time, the mission {} s and a brake of at most {brake_max_s} s",
         mission.duration_s
     );
 

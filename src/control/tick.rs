@@ -190,6 +190,10 @@ pub struct FormationController {
     position_error: Vec<Vector3<f64>>,
     // Whether commands carry the reference's own body rates (`with_reference_rates`).
     reference_rates: bool,
+    // The thrust-error fade (`with_thrust_error_fade`): the tick's period, s (0: off), and per
+    // vehicle how long its thrust error has stood above THRUST_ERROR_FADE_START_RAD, s.
+    fade_dt_s: f64,
+    thrust_error_s: Vec<f64>,
     // The separation filter (off unless `with_separation`) and its per-vehicle state: the
     // braking acceleration it counts on, whose state it may read (`set_separation_known`),
     // who it changed this tick, for how many ticks in a row, and the filtered accelerations.
@@ -262,6 +266,8 @@ impl FormationController {
             integral: vec![Vector3::zeros(); n],
             position_error: vec![Vector3::zeros(); n],
             reference_rates: false,
+            fade_dt_s: 0.0,
+            thrust_error_s: vec![0.0; n],
             separation: None,
             brake_mps2: Vec::new(),
             separation_known: vec![true; n],
@@ -320,6 +326,14 @@ impl FormationController {
     /// vehicle per tick; off by default, and nothing else changes).
     pub fn with_reference_rates(mut self) -> Self {
         self.reference_rates = true;
+        self
+    }
+
+    /// The same controller with the position law's predicted jerk faded out on a thrust error
+    /// that has stood for [`THRUST_ERROR_PERSIST_S`] ([`thrust_error_fade`]), ticking every
+    /// `tick_dt_s`. Off by default; `lockstep::controller_for` turns it on for every mission.
+    pub fn with_thrust_error_fade(mut self, tick_dt_s: f64) -> Self {
+        self.fade_dt_s = if tick_dt_s.is_finite() && tick_dt_s > 0.0 { tick_dt_s } else { 0.0 };
         self
     }
 
@@ -690,14 +704,21 @@ impl FormationController {
         }
 
         // 3b. The feedback's predicted jerk assumes the vehicle flies the acceleration it is
-        //     commanded (ë = f). A vehicle whose thrust points far from its demand does not,
-        //     and the prediction then asks for body rates away from the demand: faded out
-        //     between THRUST_ERROR_FADE_START_RAD and _END_RAD (docs/saturation.md). Not for
-        //     the paper's ideal vehicle (no limits), whose law is the paper's exactly.
-        for i in 0..n {
-            if here(i) && !self.vehicles[i].limits.is_unlimited() {
+        //     commanded (ë = f). A vehicle whose thrust has pointed far from its demand for
+        //     THRUST_ERROR_PERSIST_S does not, and the prediction then asks for body rates away
+        //     from the demand: faded out between THRUST_ERROR_FADE_START_RAD and _END_RAD
+        //     (docs/saturation.md). A passing error (a take-off's turn, a late sample over a
+        //     lossy link) keeps it. Off unless `with_thrust_error_fade`, and never for the
+        //     paper's ideal vehicle (no limits), whose law is the paper's exactly.
+        if self.fade_dt_s > 0.0 {
+            for i in 0..n {
+                if !here(i) || self.vehicles[i].limits.is_unlimited() {
+                    self.thrust_error_s[i] = 0.0;
+                    continue;
+                }
                 let fade = thrust_error_fade(&states[i].attitude, &self.thrust[i]);
-                if fade < 1.0 {
+                self.thrust_error_s[i] = if fade < 1.0 { self.thrust_error_s[i] + self.fade_dt_s } else { 0.0 };
+                if fade < 1.0 && self.thrust_error_s[i] >= THRUST_ERROR_PERSIST_S {
                     self.feedback_jerk[i] *= fade;
                 }
             }
@@ -817,6 +838,13 @@ impl FormationController {
 /// direction it is commanded, the position law's predicted jerk enters its feed-forward body
 /// rates in full, rad.
 pub const THRUST_ERROR_FADE_START_RAD: f64 = 15.0 * std::f64::consts::PI / 180.0;
+
+/// A thrust error must stand this long before the predicted jerk fades, s (two ticks at 50 Hz):
+/// the trap it undoes (docs/saturation.md, section 4) held for 2.5 s; a late attitude sample
+/// over a lossy link passes sooner, and fading on every one took a vehicle past its tilt limit
+/// in the take-off (64° in `tests/link_impairment.rs`; 60.0° with this). Longer lets the trap
+/// begin: 0.06 s left 2.0 cm in the windy hover, 0.1 s 3.4 cm (0.83 cm with this).
+pub const THRUST_ERROR_PERSIST_S: f64 = 0.04;
 
 /// From this thrust error on, the predicted jerk is dropped from the feed-forward, rad
 /// (linear in between; ArduCopter fades its rate feed-forward the same way, 30°–60°).
