@@ -584,19 +584,7 @@ impl QuickRun {
 
 /// The two vehicles (indices) that came closest over the samples of `result`, and when, s.
 fn closest_pair(result: &RunResult) -> Option<(usize, usize, f64)> {
-    let n = result.final_states.len();
-    let mut best: Option<(f64, usize, usize, f64)> = None;
-    for c in result.samples.chunks(n).filter(|c| c.len() == n && n >= 2) {
-        for i in 0..n {
-            for j in (i + 1)..n {
-                let d = (c[i].state.position_m - c[j].state.position_m).norm();
-                if best.is_none_or(|b| d < b.0) {
-                    best = Some((d, c[i].index, c[j].index, c[i].t_s));
-                }
-            }
-        }
-    }
-    best.map(|(_, a, b, t)| (a, b, t))
+    crate::lockstep::closest_in_samples(&result.samples).map(|c| (c.pair.0, c.pair.1, c.t_s))
 }
 
 /// At most three decimals, no trailing zeros: `3.949`, `9.5`, `30`.

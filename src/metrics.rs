@@ -39,13 +39,17 @@ pub fn max_nan(a: f64, b: f64) -> f64 {
 
 /// Smallest distance between any two vehicles, m (∞ with fewer than two).
 pub fn min_pairwise_distance(positions: &[Vector3<f64>]) -> f64 {
-    closest_pair(positions.iter().copied()).map_or(f64::INFINITY, |p| p.2)
+    closest_pair_of(positions).map_or(f64::INFINITY, |p| p.2)
 }
 
 /// The two closest of `points`: their indices (`i < j`) and their distance, m; `None` with
 /// fewer than two. O(N²): for the formations quadform flies (≤ a few hundred vehicles).
 pub fn closest_pair(points: impl Iterator<Item = Vector3<f64>>) -> Option<(usize, usize, f64)> {
-    let p: Vec<_> = points.collect();
+    closest_pair_of(&points.collect::<Vec<_>>())
+}
+
+/// [`closest_pair`] of a slice, allocating nothing (what the per-tick figures use).
+pub fn closest_pair_of(p: &[Vector3<f64>]) -> Option<(usize, usize, f64)> {
     let mut best: Option<(usize, usize, f64)> = None;
     for i in 0..p.len() {
         for j in i + 1..p.len() {
@@ -73,7 +77,7 @@ impl ClosestApproach {
     /// The closer of `best` and the closest pair of `positions` at `t_s` (the earlier one on
     /// a tie); `best` unchanged with fewer than two vehicles.
     pub fn update(best: Option<Self>, t_s: f64, positions: &[Vector3<f64>]) -> Option<Self> {
-        let now = closest_pair(positions.iter().copied()).map(|(i, j, d)| Self { pair: (i, j), distance_m: d, t_s });
+        let now = closest_pair_of(positions).map(|(i, j, d)| Self { pair: (i, j), distance_m: d, t_s });
         match (best, now) {
             (Some(b), Some(n)) if n.distance_m < b.distance_m => Some(n),
             (None, n) => n,
