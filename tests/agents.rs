@@ -504,7 +504,7 @@ fn a_sigkilled_agent_process_leaves_its_vehicle_to_its_failsafe_and_the_others_f
     // QGroundControl would, to see vehicle 2 fail safe, land and disarm.
     use mavlink::dialects::common::{MavLandedState, MavMessage, MavModeFlag};
     use quadform_sim::link::codec::{decode_datagram, Inbound};
-    let plan = common::free_plan(3);
+    let (plan, gcs) = common::free_plan_keeping_gcs(3);
     let dir = test_dir("agents-kill");
     let mission = dir.join("mission.toml");
     // With the leader's feed-forward, as docs/agents.md advises for agents (the solved one
@@ -513,7 +513,6 @@ fn a_sigkilled_agent_process_leaves_its_vehicle_to_its_failsafe_and_the_others_f
         .replace("approach_accel_mps2 = 3.0", "approach_accel_mps2 = 3.0\ncentre_feedforward = \"leader\"");
     let _ = std::fs::write(&mission, text);
     let m = Mission::load(&mission).unwrap_or_else(|e| panic!("{e}"));
-    let gcs = std::net::UdpSocket::bind(("127.0.0.1", plan.gcs_remote_port)).unwrap_or_else(|e| panic!("bind: {e}"));
     let _ = gcs.set_nonblocking(true);
     let _sim = start_sim(&mission, &plan, 90);
     let vehicle = |i: usize| format!("udpin:127.0.0.1:{}", plan.vehicle(i).offboard_remote.port());

@@ -77,15 +77,11 @@ struct Listener {
 }
 
 impl Listener {
-    fn start(ports: &[u16]) -> Self {
-        let sockets: Vec<UdpSocket> = ports
-            .iter()
-            .map(|&p| {
-                let s = UdpSocket::bind(("127.0.0.1", p)).unwrap_or_else(|e| panic!("bind {p}: {e}"));
-                let _ = s.set_nonblocking(true);
-                s
-            })
-            .collect();
+    /// Listen on `sockets`, bound already (kept from the port block's probe).
+    fn start(sockets: Vec<UdpSocket>) -> Self {
+        for s in &sockets {
+            let _ = s.set_nonblocking(true);
+        }
         let start = Instant::now();
         let reports = Arc::new(Mutex::new(Vec::new()));
         let stop = Arc::new(AtomicBool::new(false));
@@ -344,14 +340,17 @@ fn kill_and_resume(stack: &str) {
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("failsafes-{stack}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("create {}: {e}", dir.display()));
-    let block = common::reserve_port_block();
-    let plan = plan_in(block.base);
     let stack_of = if stack == "px4" { quadform_sim::FlightStack::Px4 } else { quadform_sim::FlightStack::ArduPilot };
-    let ports: Vec<SocketAddr> = (0..VEHICLES).map(|i| plan.vehicle_for(i, stack_of).gcs_remote).collect();
-    let mut listen: Vec<u16> = ports.iter().map(SocketAddr::port).collect();
-    listen.dedup();
-    // The block's ports were probed free and let go: ours now, under the block's lock.
-    let listener = Listener::start(&listen);
+    let listen_ports = |base: u16| {
+        let plan = plan_in(base);
+        let mut listen: Vec<u16> = (0..VEHICLES).map(|i| plan.vehicle_for(i, stack_of).gcs_remote.port()).collect();
+        listen.dedup();
+        listen
+    };
+    // The ground station's ports stay bound from the block's probe on: nothing can take them.
+    let (block, sockets) = common::reserve_port_block_keeping(listen_ports);
+    let plan = plan_in(block.base);
+    let listener = Listener::start(sockets);
 
     let mission_path = common::repo().join("mission/paper-udp.toml");
     let sim = Command::new(env!("CARGO_BIN_EXE_quadform"))
@@ -431,7 +430,8 @@ fn kill_and_resume(stack: &str) {
         };
         assert!(armed(base) && ours(custom, base), "vehicle {id} at the kill: {}", name(custom, base));
         assert_eq!(status, MavState::MAV_STATE_ACTIVE, "vehicle {id} at the kill");
-        assert!(t.speed_at(id, t_kill).is_some_and(|s| s > 2.5), "vehicle {id} not on the circle at the kill");
+        let speed = t.speed_at(id, t_kill);
+        assert!(speed.is_some_and(|s| s > 2.5), "vehicle {id} not on the circle at the kill: speed {speed:?} m/s");
 
         // 2. The fallback.
         let (words, want) = if stack == "px4" { ("offboard lost", "POSCTL") } else { ("GCS Failsafe", "BRAKE") };

@@ -35,7 +35,16 @@ pub struct PortBlock {
 }
 
 pub fn reserve_port_block() -> PortBlock {
-    let dir = std::env::temp_dir().join("quadform-test-ports");
+    reserve_port_block_keeping(|_| Vec::new()).0
+}
+
+/// [`reserve_port_block`], handing over bound the sockets of the ports `keep(base)` names (each
+/// inside the block): they are never let go between the probe and their use, so a test's own
+/// listener (a ground station, a commander's stand-in) cannot lose its port to anything.
+pub fn reserve_port_block_keeping(keep: impl Fn(u16) -> Vec<u16>) -> (PortBlock, Vec<UdpSocket>) {
+    // One directory for every checkout and every CI run on the machine, whatever TMPDIR says.
+    let root = if Path::new("/tmp").is_dir() { PathBuf::from("/tmp") } else { std::env::temp_dir() };
+    let dir = root.join("quadform-test-ports");
     std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("create {}: {e}", dir.display()));
     // Start at a place of our own so that concurrent binaries rarely contend for one lock.
     let start = (std::process::id() % u32::from(BLOCKS)) as u16;
@@ -53,10 +62,19 @@ pub fn reserve_port_block() -> PortBlock {
                 continue;
             }
             let base = FIRST_BLOCK_PORT + index * BLOCK_PORTS;
-            let held: Vec<_> =
-                (base..base + BLOCK_PORTS).map_while(|p| UdpSocket::bind(("127.0.0.1", p)).ok()).collect();
+            let mut held: Vec<Option<UdpSocket>> =
+                (base..base + BLOCK_PORTS).map_while(|p| UdpSocket::bind(("127.0.0.1", p)).ok()).map(Some).collect();
             if held.len() == usize::from(BLOCK_PORTS) {
-                return PortBlock { base, _lock: file };
+                let kept = keep(base)
+                    .into_iter()
+                    .map(|p| {
+                        let i = usize::from(p.checked_sub(base).unwrap_or(BLOCK_PORTS));
+                        held.get_mut(i)
+                            .and_then(Option::take)
+                            .unwrap_or_else(|| panic!("port {p} is not in the block at {base}, or kept twice"))
+                    })
+                    .collect();
+                return (PortBlock { base, _lock: file }, kept);
             }
         }
         // Every block is held or busy: wait for a test to finish.
@@ -80,8 +98,14 @@ impl std::ops::Deref for PlanLease {
 
 /// A port plan for `n` ≤ 40 vehicles in a block reserved for the caller (see [`PortBlock`]).
 pub fn free_plan(n: usize) -> PlanLease {
+    free_plan_keeping_gcs(n).0
+}
+
+/// [`free_plan`] and the ground station's socket on its `gcs_remote_port`, bound since the
+/// block's probe (see [`reserve_port_block_keeping`]).
+pub fn free_plan_keeping_gcs(n: usize) -> (PlanLease, UdpSocket) {
     assert!(n <= 40, "free_plan is for up to 40 vehicles, not {n}");
-    let block = reserve_port_block();
+    let (block, mut kept) = reserve_port_block_keeping(|base| vec![base + 120]);
     let base = block.base;
     let plan = PortPlan {
         host: std::net::IpAddr::from([127, 0, 0, 1]),
@@ -91,7 +115,8 @@ pub fn free_plan(n: usize) -> PlanLease {
         gcs_remote_port: base + 120,
     };
     plan.check(n).unwrap_or_else(|e| panic!("{e}"));
-    PlanLease { plan, _block: block }
+    let gcs = kept.pop().unwrap_or_else(|| panic!("the block kept no ground-station socket"));
+    (PlanLease { plan, _block: block }, gcs)
 }
 
 /// A port plan for `n` ≤ 19 `ardupilot` vehicles in a reserved block: ArduPilot's plan steps
