@@ -105,13 +105,16 @@ pub const SQUEEZE_COS: f64 = 0.5;
 /// `γ`, 1/s.
 pub const DEFAULT_GAMMA_PER_S: f64 = 6.0;
 /// `τ`, s.
-pub const DEFAULT_LAG_S: f64 = 0.1;
+pub const DEFAULT_LAG_S: f64 = 0.15;
 /// Activation margin on `h`, m (at least half the separation).
 pub const DEFAULT_ACTIVATION_M: f64 = 0.5;
 /// The tie-break's turn, degrees (applied to the right).
 pub const DEFAULT_TIE_BREAK_DEG: f64 = 20.0;
 /// Projection passes.
 pub const DEFAULT_PASSES: usize = 4;
+/// How much lower than the vehicle's tilt limit a filtered command's tilt is capped, degrees
+/// ([`filter_limits`]).
+pub const FILTER_TILT_MARGIN_DEG: f64 = 15.0;
 /// The share of a vehicle's acceleration capability the filter counts on for braking.
 pub const BRAKE_FRACTION: f64 = 0.5;
 /// The braking acceleration counted on for a vehicle without limits (the ideal profile), m/s².
@@ -160,8 +163,10 @@ pub fn barrier_m(config: &SeparationConfig, relative_accel_mps2: f64, p_m: &Vect
 
 /// This vehicle's half of the pair's constraint, or `None` when the pair is far enough apart
 /// not to be considered (`h` above the activation margin). `p_m = p_i − p_j`,
-/// `v_mps = v_i − v_j`, `committed_mps2 = a_i − a_j` as commanded at the previous tick (what
-/// the lag `τ` lets run on before a new command takes effect); `relative_accel_mps2` is `A`,
+/// `v_mps = v_i − v_j`, `committed_mps2`: candidates for `a_i − a_j` over the lag `τ` (what
+/// runs on before a new command takes effect: the acceleration flown now, and the one
+/// commanded at the previous tick, which the attitude loop is turning to), of which the most
+/// closing is counted as `a_c`; `relative_accel_mps2` is `A`,
 /// the same for both vehicles of the pair (so that each computes the same `L`: the sum of the
 /// two halves is the pair's constraint).
 pub fn half_constraint(
@@ -169,7 +174,7 @@ pub fn half_constraint(
     relative_accel_mps2: f64,
     p_m: &Vector3<f64>,
     v_mps: &Vector3<f64>,
-    committed_mps2: &Vector3<f64>,
+    committed_mps2: &[Vector3<f64>],
 ) -> Option<HalfSpace> {
     let a = relative_accel_mps2;
     let (tau, gamma) = (config.lag_s, config.gamma_per_s);
@@ -177,7 +182,8 @@ pub fn half_constraint(
     // h ≥ d − D − τS − S²/(2A) ≥ d − D − S²/A − τ²A/2 (AM–GM), and S² ≤ 2‖v‖² + 2τ²‖a_c‖².
     let d2 = p_m.norm_squared();
     let v2 = v_mps.norm_squared();
-    let s2 = 2.0 * v2 + 2.0 * tau * tau * committed_mps2.norm_squared();
+    let c2 = committed_mps2.iter().map(Vector3::norm_squared).fold(0.0, f64::max);
+    let s2 = 2.0 * v2 + 2.0 * tau * tau * c2;
     let reach = config.min_separation_m + config.margin_m + config.activation_m + s2 / a + 0.5 * tau * tau * a;
     if !(d2.is_finite() && reach.is_finite()) || d2 > reach * reach {
         return None; // far apart (or NaN: nothing to say about a vehicle with no state)
@@ -191,8 +197,8 @@ pub fn half_constraint(
     let n = p_m / d;
     let d_dot = n.dot(v_mps);
     let s = (-d_dot).max(0.0);
-    // The closing acceleration already commanded, which the lag lets run on.
-    let a_c = (-n.dot(committed_mps2)).max(0.0);
+    // The closing acceleration already flown or commanded, which the lag lets run on.
+    let a_c = committed_mps2.iter().map(|c| -n.dot(c)).fold(0.0, f64::max);
     let s_lag = s + a_c * tau;
     let h = d - config.min_separation_m - config.margin_m - tau * s - 0.5 * a_c * tau * tau - s_lag * s_lag / (2.0 * a);
     if h > config.activation_m {
@@ -235,6 +241,21 @@ fn saturate(limits: &ThrustLimits, a: &Vector3<f64>) -> Vector3<f64> {
     Vector3::new(-u.x, -u.y, g - u.z)
 }
 
+/// The limits a filtered command is saturated to: the vehicle's, with its tilt
+/// [`FILTER_TILT_MARGIN_DEG`] lower (never below what braking at [`braking_accel_mps2`]
+/// needs). A filtered command is a step the nominal law did not plan (its feed-forward rates
+/// are dropped), and an attitude loop asked to swing across the tilt cone overshoots the
+/// setpoint's tilt: measured 10° past a 60° cap in form-up sweeps (docs/separation.md).
+pub fn filter_limits(limits: &ThrustLimits) -> ThrustLimits {
+    if limits.is_unlimited() || !limits.tan_tilt_max.is_finite() {
+        return *limits;
+    }
+    let tilt = limits.tan_tilt_max.atan();
+    let floor = (braking_accel_mps2(limits) / limits.gravity_mps2).atan();
+    let cap = (tilt - FILTER_TILT_MARGIN_DEG.to_radians()).max(floor).min(tilt);
+    ThrustLimits { tan_tilt_max: cap.tan(), ..*limits }
+}
+
 /// True when `a` satisfies every constraint to within 1 mm/s².
 fn satisfies(a: &Vector3<f64>, constraints: &[HalfSpace]) -> bool {
     constraints.iter().all(|hs| hs.normal.dot(a) >= hs.bound_mps2 - 1e-3)
@@ -252,23 +273,27 @@ pub fn filter(
     if constraints.iter().all(|hs| hs.normal.dot(nominal) >= hs.bound_mps2) {
         return None;
     }
-    // The nominal's share: all of it first, then less while the limits leave no room.
+    // Within the lowered tilt first; the vehicle's whole cone when that cannot satisfy them
+    // (an emergency: already inside the braking distance).
     let mut best = *nominal;
-    for share in [1.0, 0.5, 0.25, 0.0] {
-        // a = 0 is hover: scaling the acceleration scales what the law adds to hovering.
-        let mut a = nominal * share;
-        for _ in 0..config.passes.max(1) {
-            for hs in constraints {
-                project(&mut a, hs, config.tie_break_rad);
+    for limits in [&filter_limits(limits), limits] {
+        // The nominal's share: all of it first, then less while the limits leave no room.
+        for share in [1.0, 0.5, 0.25, 0.0] {
+            // a = 0 is hover: scaling the acceleration scales what the law adds to hovering.
+            let mut a = nominal * share;
+            for _ in 0..config.passes.max(1) {
+                for hs in constraints {
+                    project(&mut a, hs, config.tie_break_rad);
+                }
+                a = saturate(limits, &a);
+                if satisfies(&a, constraints) {
+                    break;
+                }
             }
-            a = saturate(limits, &a);
+            best = a;
             if satisfies(&a, constraints) {
-                break;
+                return Some(best);
             }
-        }
-        best = a;
-        if satisfies(&a, constraints) {
-            break;
         }
     }
     Some(best)
@@ -290,7 +315,8 @@ impl Filter {
 
     /// Filter vehicle `i`'s acceleration `nominal` against every other vehicle `j` with
     /// `known(j)`: `positions`, `velocities`, `committed` (the acceleration each is flying
-    /// now, which the lag lets run on) and `brake` (each vehicle's [`braking_accel_mps2`])
+    /// now and the one it was commanded at the previous tick, which the lag lets run on) and
+    /// `brake` (each vehicle's [`braking_accel_mps2`])
     /// index by vehicle. `None` when nothing changed.
     #[allow(clippy::too_many_arguments)]
     pub fn vehicle(
@@ -298,7 +324,7 @@ impl Filter {
         i: usize,
         positions: impl Fn(usize) -> Vector3<f64>,
         velocities: impl Fn(usize) -> Vector3<f64>,
-        committed: impl Fn(usize) -> Vector3<f64>,
+        committed: impl Fn(usize) -> [Vector3<f64>; 2],
         known: impl Fn(usize) -> bool,
         brake: impl Fn(usize) -> f64,
         n: usize,
@@ -312,7 +338,8 @@ impl Filter {
             let a = 2.0 * brake(j).min(brake(k));
             let p = positions(j) - positions(k);
             let v = velocities(j) - velocities(k);
-            let mut hs = half_constraint(config, a, &p, &v, &(committed(j) - committed(k)))?;
+            let (cj, ck) = (committed(j), committed(k));
+            let mut hs = half_constraint(config, a, &p, &v, &[cj[0] - ck[0], cj[1] - ck[1]])?;
             if p == Vector3::zeros() && j > k {
                 hs.normal = -hs.normal; // coincident: the pair pushes apart, not together
             }
@@ -358,42 +385,38 @@ mod tests {
         ThrustLimits::new(2.5 * 0.6 * G, 0.6, 35f64.to_radians(), G)
     }
 
+    /// Vehicle `i` of a pair of realistic vehicles, filtered (nothing flown or commanded yet).
+    fn filter_pair(
+        i: usize,
+        pos: &[Vector3<f64>; 2],
+        vel: &[Vector3<f64>; 2],
+        nominal: &Vector3<f64>,
+    ) -> Option<Vector3<f64>> {
+        let mut f = Filter::new(config(), 2);
+        f.vehicle(i, |k| pos[k], |k| vel[k], |_| [Vector3::zeros(); 2], |_| true, |_| 2.5, 2, &realistic(), nominal)
+    }
+
     #[test]
     fn far_apart_the_command_is_untouched() {
         let c = config();
         let p = Vector3::new(3.0, 0.0, 0.0);
         // Closing at 2 m/s from 3 m: h = 2.5 − 4/(2·2·2.5) − 0.3 = 1.8 > 0.5.
-        assert_eq!(half_constraint(&c, 5.0, &p, &Vector3::new(-2.0, 0.0, 0.0), &Vector3::zeros()), None);
-        let mut f = Filter::new(c, 2);
+        assert_eq!(half_constraint(&c, 5.0, &p, &Vector3::new(-2.0, 0.0, 0.0), &[]), None);
         let pos = [Vector3::zeros(), p];
         let vel = [Vector3::new(1.0, 0.0, 0.0), Vector3::new(-1.0, 0.0, 0.0)];
-        let nominal = Vector3::new(3.0, -1.0, 0.2);
-        let out =
-            f.vehicle(0, |k| pos[k], |k| vel[k], |_| Vector3::zeros(), |_| true, |_| 2.5, 2, &realistic(), &nominal);
-        assert_eq!(out, None);
+        assert_eq!(filter_pair(0, &pos, &vel, &Vector3::new(3.0, -1.0, 0.2)), None);
         // Near but satisfied (moving apart): no change either.
         let near = [Vector3::zeros(), Vector3::new(0.8, 0.0, 0.0)];
         let apart = [Vector3::new(-1.0, 0.0, 0.0), Vector3::new(1.0, 0.0, 0.0)];
-        let out = f.vehicle(
-            0,
-            |k| near[k],
-            |k| apart[k],
-            |_| Vector3::zeros(),
-            |_| true,
-            |_| 2.5,
-            2,
-            &realistic(),
-            &Vector3::zeros(),
-        );
-        assert_eq!(out, None);
+        assert_eq!(filter_pair(0, &near, &apart, &Vector3::zeros()), None);
     }
 
     #[test]
     fn the_two_halves_add_up_to_the_pairs_constraint() {
         let c = config();
         let (a, p, v) = (5.0, Vector3::new(0.3, 0.6, -0.1), Vector3::new(-1.0, -0.5, 0.2));
-        let hi = half_constraint(&c, a, &p, &v, &Vector3::zeros()).expect("close");
-        let hj = half_constraint(&c, a, &-p, &-v, &Vector3::zeros()).expect("close");
+        let hi = half_constraint(&c, a, &p, &v, &[]).expect("close");
+        let hj = half_constraint(&c, a, &-p, &-v, &[]).expect("close");
         assert!((hi.normal + hj.normal).norm() < 1e-15);
         assert!((hi.bound_mps2 - hj.bound_mps2).abs() < 1e-12);
         // The filtered accelerations of both satisfy ḣ + γ h ≥ 0, checked by a finite difference
@@ -411,28 +434,11 @@ mod tests {
 
     #[test]
     fn a_head_on_pair_both_sidestep_to_their_right() {
-        let c = config();
         // Vehicle 0 flies north at vehicle 1, which flies south: both are told to go on.
         let pos = [Vector3::zeros(), Vector3::new(1.0, 0.0, 0.0)];
         let vel = [Vector3::new(1.0, 0.0, 0.0), Vector3::new(-1.0, 0.0, 0.0)];
         let nominal = [Vector3::new(2.0, 0.0, 0.0), Vector3::new(-2.0, 0.0, 0.0)];
-        let mut f = Filter::new(c, 2);
-        let out: Vec<_> = (0..2)
-            .map(|i| {
-                f.vehicle(
-                    i,
-                    |k| pos[k],
-                    |k| vel[k],
-                    |_| Vector3::zeros(),
-                    |_| true,
-                    |_| 2.5,
-                    2,
-                    &realistic(),
-                    &nominal[i],
-                )
-                .expect("active")
-            })
-            .collect();
+        let out: Vec<_> = (0..2).map(|i| filter_pair(i, &pos, &vel, &nominal[i]).expect("active")).collect();
         // Mirror images: a_1 = −a_0 (horizontally).
         assert!((out[0].xy() + out[1].xy()).norm() < 1e-12, "{out:?}");
         // 0 heads north: its right is east (+y); 1 heads south: its right is west (−y).
@@ -441,23 +447,42 @@ mod tests {
         assert!(out[0].x < 0.0 && out[1].x > 0.0, "{out:?}");
     }
 
+    /// The realistic vehicle's constraint against one `gap_m` north of it, closing at
+    /// `closing_mps`.
+    fn north_of(gap_m: f64, closing_mps: f64) -> HalfSpace {
+        let limits = realistic();
+        let (p, v) = (Vector3::new(-gap_m, 0.0, 0.0), Vector3::new(closing_mps, 0.0, 0.0));
+        half_constraint(&config(), 2.0 * braking_accel_mps2(&limits), &p, &v, &[]).expect("near")
+    }
+
     #[test]
     fn the_filtered_command_stays_within_the_limits() {
         let c = config();
         let limits = realistic();
-        let hs = half_constraint(
-            &c,
-            2.0 * braking_accel_mps2(&limits),
-            &Vector3::new(-0.55, 0.0, 0.0),
-            &Vector3::new(2.0, 0.0, 0.0),
-            &Vector3::zeros(),
-        )
-        .expect("close and closing");
+        let hs = north_of(0.55, 2.0);
         // Asked to fly on hard at the other vehicle, sideways too.
         let a = filter(&c, &limits, &Vector3::new(8.0, 6.0, 0.0), &[hs]).expect("active");
         let (u, limited) = limits.apply(&Vector3::new(-a.x, -a.y, G - a.z));
         assert!(!limited || (u - Vector3::new(-a.x, -a.y, G - a.z)).norm() < 1e-9, "{a:?}");
         assert!(hs.normal.dot(&a) >= hs.bound_mps2 - 1e-3, "{a:?} {hs:?}");
+    }
+
+    #[test]
+    fn a_mild_correction_keeps_the_command_below_the_lowered_tilt() {
+        let c = config();
+        let limits = realistic();
+        // Closing slowly from well outside D: a small bound, which the lowered cone satisfies.
+        let hs = north_of(0.9, 0.5);
+        // The nominal asks for the whole cone (35°) towards the other vehicle's side.
+        let nominal = Vector3::new(G * 35f64.to_radians().tan(), 0.0, 0.0);
+        let a = filter(&c, &limits, &nominal, &[hs]).expect("active");
+        assert!(hs.normal.dot(&a) >= hs.bound_mps2 - 1e-3, "{a:?} {hs:?}");
+        let tilt_deg = (a.xy().norm() / (G - a.z)).atan().to_degrees();
+        assert!(tilt_deg <= 35.0 - FILTER_TILT_MARGIN_DEG + 1e-6, "{tilt_deg}° for {a:?}");
+        // The lowered cone never drops below what braking needs.
+        let low = filter_limits(&limits);
+        assert!(G * low.tan_tilt_max >= braking_accel_mps2(&limits) - 1e-12);
+        assert_eq!(filter_limits(&ThrustLimits::unlimited(G)), ThrustLimits::unlimited(G));
     }
 
     #[test]
@@ -471,9 +496,6 @@ mod tests {
     #[test]
     fn a_vehicle_with_no_state_is_never_a_constraint() {
         let c = config();
-        assert_eq!(
-            half_constraint(&c, 5.0, &Vector3::new(f64::NAN, 0.0, 0.0), &Vector3::zeros(), &Vector3::zeros()),
-            None
-        );
+        assert_eq!(half_constraint(&c, 5.0, &Vector3::new(f64::NAN, 0.0, 0.0), &Vector3::zeros(), &[]), None);
     }
 }

@@ -657,12 +657,15 @@ impl FormationController {
                         i,
                         |k| states[k].position_m,
                         |k| states[k].velocity_mps,
-                        // What the vehicle accelerates at now: the previous command's thrust
-                        // along the body axis it has actually turned to.
+                        // What the vehicle accelerates at now (the previous command's thrust
+                        // along the body axis it has actually turned to), and what it was
+                        // commanded, which its attitude loop is turning it to: a saturated
+                        // take-off command tilts it within the lag, before the flown one shows.
                         |k| {
-                            let thrust = specific_thrust(g, &previous[k].accel_cmd_mps2).norm();
+                            let commanded = previous[k].accel_cmd_mps2;
+                            let thrust = specific_thrust(g, &commanded).norm();
                             let z = quadform_sim::frame::body_z_in_world(&states[k].attitude);
-                            Vector3::new(0.0, 0.0, g) - z * thrust
+                            [Vector3::new(0.0, 0.0, g) - z * thrust, commanded]
                         },
                         readable,
                         |k| brake[k],
