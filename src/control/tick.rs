@@ -786,7 +786,12 @@ impl FormationController {
             } else {
                 Vector3::zeros()
             };
-            let u_dot = if here && !self.separating[i] {
+            // No feed-forward rates for a limited (or separated) command: the derivative of a
+            // saturated command sweeps along the tilt cone at rates a torque-limited vehicle
+            // cannot stop from where the sweep ends (form-up sweeps: 70-99 deg past a 55 deg
+            // cap; without it 62-63 deg, docs/saturation.md). The vehicle's own attitude law,
+            // which knows its torque, turns it from the attitude error alone.
+            let u_dot = if here && !self.separating[i] && !self.limited[i] {
                 self.vehicles[i].limits.rate_of_change(&self.demand[i], &-(ref_jerk + self.feedback_jerk[i]))
             } else {
                 Vector3::zeros()
