@@ -13,9 +13,11 @@
 //! (`d̈ = n·(a_i − a_j) + w`; `a_c ≥ 0` is the closing part of the relative acceleration
 //! commanded at the previous tick, which runs on for the lag `τ` — the tick, the attitude
 //! loop's turn — before a new command takes effect, taken as constant in `ḣ`). `h ≥ 0` means
-//! the pair can still stop before `D` at `A`; the constraint keeps it so. Decentralised: each vehicle takes half, `n·a_i ≥ L/2` and
-//! `−n·a_j ≥ L/2`, so a vehicle needs only its neighbours' positions and velocities, never
-//! their commands, and the central commander, `fly` and every `agent` compute the same thing.
+//! the pair can still stop before `D` at `A`; the constraint keeps it so. Decentralised: each vehicle takes half, `n·(a_i − a_0) ≥ L/2` and
+//! `−n·(a_j − a_0) ≥ L/2`, around a common acceleration `a_0` that every vehicle knows (the
+//! leader's reference: a formation accelerating as a whole, on a circle, has nothing to undo),
+//! so a vehicle needs only its neighbours' positions and velocities, never their commands, and
+//! the central commander, `fly` and every `agent` compute the same thing.
 //!
 //! Each vehicle's constraints are half-spaces on its own acceleration. The command is moved
 //! onto them by a few passes of sequential projections, each pass followed by the vehicle's
@@ -105,7 +107,7 @@ pub const SQUEEZE_COS: f64 = 0.5;
 /// `γ`, 1/s.
 pub const DEFAULT_GAMMA_PER_S: f64 = 6.0;
 /// `τ`, s.
-pub const DEFAULT_LAG_S: f64 = 0.15;
+pub const DEFAULT_LAG_S: f64 = 0.1;
 /// Activation margin on `h`, m (at least half the separation).
 pub const DEFAULT_ACTIVATION_M: f64 = 0.5;
 /// The tie-break's turn, degrees (applied to the right).
@@ -270,6 +272,18 @@ pub fn filter(
     nominal: &Vector3<f64>,
     constraints: &[HalfSpace],
 ) -> Option<Vector3<f64>> {
+    filter_around(config, limits, nominal, &Vector3::zeros(), constraints)
+}
+
+/// [`filter`], with the nominal's share cut back towards `frame_accel_mps2` (the formation's
+/// common acceleration, see [`Filter::vehicle`]) instead of towards hover.
+pub fn filter_around(
+    config: &SeparationConfig,
+    limits: &ThrustLimits,
+    nominal: &Vector3<f64>,
+    frame_accel_mps2: &Vector3<f64>,
+    constraints: &[HalfSpace],
+) -> Option<Vector3<f64>> {
     if constraints.iter().all(|hs| hs.normal.dot(nominal) >= hs.bound_mps2) {
         return None;
     }
@@ -279,8 +293,9 @@ pub fn filter(
     for limits in [&filter_limits(limits), limits] {
         // The nominal's share: all of it first, then less while the limits leave no room.
         for share in [1.0, 0.5, 0.25, 0.0] {
-            // a = 0 is hover: scaling the acceleration scales what the law adds to hovering.
-            let mut a = nominal * share;
+            // Scaling what the law adds to the formation's common acceleration (hover, for a
+            // formation at rest).
+            let mut a = frame_accel_mps2 + (nominal - frame_accel_mps2) * share;
             for _ in 0..config.passes.max(1) {
                 for hs in constraints {
                     project(&mut a, hs, config.tie_break_rad);
@@ -317,11 +332,16 @@ impl Filter {
     /// `known(j)`: `positions`, `velocities`, `committed` (the acceleration each is flying
     /// now and the one it was commanded at the previous tick, which the lag lets run on) and
     /// `brake` (each vehicle's [`braking_accel_mps2`])
-    /// index by vehicle. `None` when nothing changed.
+    /// index by vehicle. `frame_accel_mps2` is the acceleration the two halves of every pair
+    /// are split around (`a_0`): each vehicle keeps `n·(a_i − a_0) ≥ L/2`, so that a formation
+    /// accelerating as a whole (a circle's centripetal 10 m/s²) has nothing to undo; every
+    /// vehicle must use the same one (the leader's reference, which every agent knows).
+    /// `None` when nothing changed.
     #[allow(clippy::too_many_arguments)]
     pub fn vehicle(
         &mut self,
         i: usize,
+        frame_accel_mps2: &Vector3<f64>,
         positions: impl Fn(usize) -> Vector3<f64>,
         velocities: impl Fn(usize) -> Vector3<f64>,
         committed: impl Fn(usize) -> [Vector3<f64>; 2],
@@ -362,12 +382,13 @@ impl Filter {
                         && pair(j, k).is_some_and(|jk| jk.bound_mps2 > 0.0 && jk.normal.dot(&hs.normal) > SQUEEZE_COS)
                 });
             hs.bound_mps2 *= if squeezed { config.squeeze_share } else { config.share };
+            hs.bound_mps2 += hs.normal.dot(frame_accel_mps2);
             self.constraints.push(hs);
         }
         if self.constraints.is_empty() {
             return None;
         }
-        filter(&self.config, limits, nominal, &self.constraints)
+        filter_around(&self.config, limits, nominal, frame_accel_mps2, &self.constraints)
     }
 }
 
@@ -393,7 +414,18 @@ mod tests {
         nominal: &Vector3<f64>,
     ) -> Option<Vector3<f64>> {
         let mut f = Filter::new(config(), 2);
-        f.vehicle(i, |k| pos[k], |k| vel[k], |_| [Vector3::zeros(); 2], |_| true, |_| 2.5, 2, &realistic(), nominal)
+        f.vehicle(
+            i,
+            &Vector3::zeros(),
+            |k| pos[k],
+            |k| vel[k],
+            |_| [Vector3::zeros(); 2],
+            |_| true,
+            |_| 2.5,
+            2,
+            &realistic(),
+            nominal,
+        )
     }
 
     #[test]
@@ -430,6 +462,35 @@ mod tests {
         let h1 = barrier_m(&c, a, &(p + v * dt + 0.5 * dv * dt), &(v + dv));
         let h_dot = (h1 - h0) / dt;
         assert!(h_dot + c.gamma_per_s * h0 >= -1e-4, "ḣ + γh = {}", h_dot + c.gamma_per_s * h0);
+    }
+
+    #[test]
+    fn a_formation_accelerating_as_a_whole_is_left_alone() {
+        // Two vehicles 0.6 m apart (D = 0.5), still relative to each other, both accelerating
+        // north at 9 m/s² (a circle's centripetal): vehicle 0 is behind, vehicle 1 ahead.
+        let pos = [Vector3::zeros(), Vector3::new(0.6, 0.0, 0.0)];
+        let vel = [Vector3::new(3.0, 0.0, 0.0); 2];
+        let a0 = Vector3::new(9.0, 0.0, 0.0);
+        let mut f = Filter::new(config(), 2);
+        let mut run = |i: usize, frame: &Vector3<f64>| {
+            f.vehicle(
+                i,
+                frame,
+                |k| pos[k],
+                |k| vel[k],
+                |_| [a0; 2],
+                |_| true,
+                |_| 2.5,
+                2,
+                &ThrustLimits::unlimited(G),
+                &a0,
+            )
+        };
+        // Split around the common acceleration: nothing to undo.
+        assert_eq!(run(0, &a0), None);
+        assert_eq!(run(1, &a0), None);
+        // Split around hover, the vehicle behind would be told to brake: the bug this prevents.
+        assert!(run(0, &Vector3::zeros()).is_some());
     }
 
     #[test]

@@ -655,6 +655,7 @@ impl FormationController {
                 let changed = readable(i)
                     && match filter.vehicle(
                         i,
+                        &leader_ref.accel_mps2,
                         |k| states[k].position_m,
                         |k| states[k].velocity_mps,
                         // What the vehicle accelerates at now (the previous command's thrust
