@@ -51,6 +51,23 @@ pub enum Command {
     /// Exit 0: every run done (whatever its figures); 1: a run could not be set up or written;
     /// 2: bad input.
     Sweep(SweepArgs),
+    /// Replay a flight in the view's web page: a .tlog (`fly --log`) or an output folder
+    /// (`simulate`/`fly --out`: trajectory.csv + summary.json), with play, pause, speed and a
+    /// time slider, until Ctrl-C (docs/view.md).
+    ///
+    /// Exit 2: not a .tlog nor an output folder (said at once), or a .tlog cut short (said at
+    /// once, replayed up to where it ends, exit 2 when stopped).
+    View(ViewArgs),
+}
+
+#[derive(Debug, clap::Args)]
+pub struct ViewArgs {
+    /// FILE.tlog, or an output folder with trajectory.csv (and summary.json).
+    pub path: PathBuf,
+    /// Serve the page on ADDR:PORT (a bare PORT is on loopback). Anything but loopback prints a
+    /// warning.
+    #[arg(long = "addr", value_name = "ADDR:PORT", default_value = crate::view::server::DEFAULT_ADDR)]
+    pub view: String,
 }
 
 #[derive(Debug, clap::Args)]
@@ -628,6 +645,12 @@ pub struct AgentArgs {
     /// MAVLink 2 signing: the 32-byte secret key shared by the whole swarm (docs/connections.md).
     #[arg(long, value_name = "FILE")]
     pub signing_key: Option<PathBuf>,
+    /// Serve a live web view of the flight on ADDR:PORT (default 127.0.0.1:8090; a bare PORT is
+    /// on loopback): the vehicles in 3-D with their trails, slots and links, each vehicle's mode,
+    /// link, error, thrust and tilt, the phases, the closest pair and the events (docs/view.md).
+    /// Read-only. Anything but a loopback address must be given and prints a warning.
+    #[arg(long, value_name = "ADDR:PORT", num_args = 0..=1, default_missing_value = crate::view::server::DEFAULT_ADDR)]
+    pub view: Option<String>,
     /// Leave a neighbour out for good once it has left this agent's consensus. By default one
     /// heard again for 2 s, flying OFFBOARD for its own agent, is taken back (a healed
     /// partition merges; docs/agents.md).
@@ -691,6 +714,12 @@ pub struct FlyArgs {
     /// (docs/commander.md).
     #[arg(long)]
     pub no_rejoin: bool,
+    /// Serve a live web view of the flight on ADDR:PORT (default 127.0.0.1:8090; a bare PORT is
+    /// on loopback): the vehicles in 3-D with their trails, slots and links, each vehicle's mode,
+    /// link, error, thrust and tilt, the phases, the closest pair and the events (docs/view.md).
+    /// Read-only. Anything but a loopback address must be given and prints a warning.
+    #[arg(long, value_name = "ADDR:PORT", num_args = 0..=1, default_missing_value = crate::view::server::DEFAULT_ADDR)]
+    pub view: Option<String>,
     /// Set by `quadform agent`.
     #[arg(skip)]
     pub agent: Option<AgentSpec>,
@@ -800,6 +829,7 @@ pub fn main() -> ExitCode {
         Command::Bench(args) => commands::bench::run(&args),
         Command::Check(args) => commands::check::run(&args),
         Command::Sweep(args) => commands::sweep::run(&args),
+        Command::View(args) => commands::view::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -12,7 +12,8 @@
 //! - [`metrics`]: formation error and the other figures a run is judged by;
 //! - [`record`]: trajectory.csv, summary.json and figures;
 //! - [`bench`]: `quadform bench`, the speed figures of docs/performance.md;
-//! - [`check`]: `quadform check`, what a mission will do before it flies.
+//! - [`check`]: `quadform check`, what a mission will do before it flies;
+//! - [`view`]: the web view of a flight, live (`fly --view`) or replayed (`quadform view`).
 //!
 //! The vehicle model and the onboard attitude law live in the `quadform-sim` crate.
 
@@ -28,5 +29,6 @@ pub mod mission;
 pub mod record;
 pub mod sweep;
 pub mod trajectory;
+pub mod view;
 
 pub use quadform_sim as sim;

@@ -16,6 +16,7 @@
 //! - [`timesync`]: the link's delay and the vehicle's clock from MAVLink TIMESYNC;
 //! - [`link`]: connection strings (udpin:, udpout:, tcpout:, serial:) and the async links;
 //! - [`status`]: the live terminal status;
+//! - [`viewtap`]: the live view's frame, read from the sequence (`fly --view`);
 //! - [`shell`]: the tokio shell — links, the .tlog, Ctrl-C, the tick;
 //! - [`embedded`]: the mission's vehicles in the embedded simulator;
 //! - [`inprocess`]: the commander and simulated vehicles in one process, on simulated time
@@ -32,4 +33,5 @@ pub mod stages;
 pub mod status;
 pub mod timesync;
 pub mod track;
+pub mod viewtap;
 pub mod wire;

@@ -66,6 +66,8 @@ pub struct FlyOptions {
     pub signing_key: Option<SecretKey>,
     /// Impair the embedded simulator's links (both of each vehicle's, both ways).
     pub link: LinkImpairment,
+    /// Publish the live view's frames here (`--view`; the server is the caller's).
+    pub view: Option<crate::view::server::Tap>,
 }
 
 /// The commander's component id: MAV_COMP_ID_MISSIONPLANNER, as ground stations use.
@@ -293,6 +295,7 @@ async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> 
     interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let mut stats = ShellStats::default();
     let mut view = StatusView::new(options.quiet, mission);
+    let mut pacer = crate::view::model::Pacer::default();
     let mut frames = Vec::new();
     let mut out = Vec::new();
     let mut bytes = Vec::with_capacity(64);
@@ -357,7 +360,14 @@ async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> 
         if commander.stage() == super::flight::Stage::Formation {
             stats.tick_s.push(tick_start.elapsed().as_secs_f64());
         }
-        view.update(now, &commander.status(now), commander.events());
+        let status = commander.status(now);
+        view.update(now, &status, commander.events());
+        if let Some(tap) = &options.view {
+            // At most 25 Hz, and never waiting: the newest frame replaces the one not yet sent.
+            if pacer.due(now, commander.stage().name(), commander.events().len()) {
+                tap.publish(commander.view_frame(now, status));
+            }
+        }
         if step == Step::Finished {
             break;
         }

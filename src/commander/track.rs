@@ -99,6 +99,11 @@ impl VehicleTrack {
         self.position.map(|(_, p, _)| p)
     }
 
+    /// The vehicle time of the newest position sample (`time_boot_ms`), ms.
+    pub fn measured_position_ms(&self) -> Option<u32> {
+        self.position.map(|(t, _, _)| t)
+    }
+
     /// The newest velocity as measured (NED), m/s.
     pub fn measured_velocity(&self) -> Option<Vector3<f64>> {
         self.position.map(|(_, _, v)| v)

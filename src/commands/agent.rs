@@ -37,6 +37,7 @@ pub fn run(args: &AgentArgs) -> Result<(), Failure> {
         preflight_timeout_s: args.preflight_timeout_s,
         resume: false,
         no_rejoin: args.no_rejoin,
+        view: args.view.clone(),
         agent: Some(AgentSpec { id: args.id, swarm: args.swarm.clone(), start_at_unix_s: args.start_at }),
         ports: PortArgs {
             host: "127.0.0.1".to_string(),

@@ -82,6 +82,20 @@ pub fn run(args: &FlyArgs) -> Result<(), Failure> {
         rejoin_after_s: if args.no_rejoin { None } else { Some(crate::commander::flight::REJOIN_AFTER_S) },
         ..CommanderConfig::for_mission(&mission)
     };
+    let (view, server) = match &args.view {
+        Some(addr) => {
+            let addr = crate::view::server::parse_addr(addr).map_err(Failure::input)?;
+            let scene = crate::view::model::Scene::for_mission(&mission, "live", args.mission.display().to_string());
+            let (tap, server) = crate::view::server::serve_live(addr, &scene).map_err(Failure::input)?;
+            if let Some(w) = crate::view::server::exposure_warning(&server.addr) {
+                eprintln!("{w}");
+            }
+            // Printed even with --quiet: the user asked for the page.
+            crate::say!("view        {} (read-only; served while the flight runs)", server.url());
+            (Some(tap), Some(server))
+        }
+        None => (None, None),
+    };
     let options = FlyOptions {
         ports,
         embedded,
@@ -94,6 +108,7 @@ pub fn run(args: &FlyArgs) -> Result<(), Failure> {
         swarm: args.agent.as_ref().map_or_else(Vec::new, |a| a.swarm.clone()),
         start_at_unix_s: args.agent.as_ref().map(|a| a.start_at_unix_s),
         link,
+        view,
     };
     if mission.vehicles.iter().any(|v| v.id == args.gcs_system_id) && !args.quiet {
         crate::say!(
@@ -144,6 +159,9 @@ pub fn run(args: &FlyArgs) -> Result<(), Failure> {
     let started = Instant::now();
     let outcome = fly(&mission, &options, Arc::new(AtomicBool::new(false))).map_err(Failure::run)?;
     let wall = started.elapsed().as_secs_f64();
+    if let Some(s) = server {
+        s.stop();
+    }
     let summary = write_outputs(args, &mission, &outcome, wall)?;
     if !args.quiet {
         report(&summary);

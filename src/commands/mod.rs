@@ -9,3 +9,4 @@ pub mod key;
 pub mod sim;
 pub mod simulate;
 pub mod sweep;
+pub mod view;

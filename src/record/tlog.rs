@@ -101,6 +101,56 @@ impl<W: Write> TlogWriter<W> {
     }
 }
 
+/// A .tlog read back: its records, and where (if anywhere) it stops being one.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct TlogRecords<'a> {
+    /// Each complete record: its timestamp (µs since the Unix epoch) and its frame's bytes.
+    pub records: Vec<(u64, &'a [u8])>,
+    /// The byte at which the records stop, if they stop before the end, and why.
+    pub stop: Option<(usize, TlogStop)>,
+}
+
+/// Why a .tlog's records stop before its end.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TlogStop {
+    /// The last record is cut short (a writer that was killed, a copy that was cut).
+    Torn,
+    /// What follows is not a record: no MAVLink frame marker after a timestamp.
+    NotARecord,
+}
+
+/// Split a .tlog's bytes into records (see the module's format): every complete one up to the
+/// first torn or foreign one. Pure; the frames are not decoded.
+pub fn read_records(bytes: &[u8]) -> TlogRecords<'_> {
+    let mut out = TlogRecords::default();
+    let mut at = 0;
+    while at < bytes.len() {
+        let rest = &bytes[at..];
+        if rest.len() < 8 + 3 {
+            out.stop = Some((at, TlogStop::Torn));
+            break;
+        }
+        let mut stamp = [0u8; 8];
+        stamp.copy_from_slice(&rest[..8]);
+        let frame = &rest[8..];
+        let len = match frame[0] {
+            0xFD => 12 + usize::from(frame[1]) + if frame[2] & 1 == 1 { 13 } else { 0 },
+            0xFE => 8 + usize::from(frame[1]),
+            _ => {
+                out.stop = Some((at, TlogStop::NotARecord));
+                break;
+            }
+        };
+        if len > frame.len() {
+            out.stop = Some((at, TlogStop::Torn));
+            break;
+        }
+        out.records.push((u64::from_be_bytes(stamp), &frame[..len]));
+        at += 8 + len;
+    }
+    out
+}
+
 /// The longest frame: MAVLink 2, 10 header bytes, 255 payload, 2 CRC, 13 signature.
 const MAX_FRAME_LEN: usize = 10 + 255 + 2 + 13;
 
@@ -163,6 +213,26 @@ mod tests {
             log = &f[len..];
         }
         out
+    }
+
+    #[test]
+    fn records_read_back_up_to_a_torn_or_foreign_one() {
+        let mut w = TlogWriter::new(Vec::new());
+        for k in 0..3u64 {
+            w.record_frame(1_000 + k, &frame(1, &heartbeat())).unwrap_or_else(|e| panic!("{e}"));
+        }
+        let log = w.into_inner().unwrap_or_else(|e| panic!("{e}"));
+        let whole = read_records(&log);
+        assert_eq!(whole.records.len(), 3);
+        assert_eq!(whole.stop, None);
+        assert_eq!(whole.records[2].0, 1_002);
+        let cut = read_records(&log[..log.len() - 4]);
+        assert_eq!(cut.records.len(), 2);
+        assert_eq!(cut.stop, Some((2 * log.len() / 3, TlogStop::Torn)));
+        let mut foreign = log.clone();
+        foreign.extend_from_slice(b"plain text, not a record");
+        assert_eq!(read_records(&foreign).stop.map(|(_, why)| why), Some(TlogStop::NotARecord));
+        assert!(read_records(b"hello, this is not a log at all").records.is_empty());
     }
 
     #[test]
