@@ -10,6 +10,7 @@ use quadform::metrics::formation_errors;
 use quadform::mission::Mission;
 use quadform_sim::link::PortPlan;
 
+pub mod browser;
 pub mod clients;
 
 /// Ports per block of [`reserve_port_block`].

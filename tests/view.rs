@@ -1,0 +1,421 @@
+//! The view in a real browser: headless Chromium (Debian's chromium and chromium-driver,
+//! installed by the test when missing) driven over WebDriver.
+//!
+//! Live: `quadform fly mission/demo.toml --view` on the embedded simulator over loopback UDP.
+//! From the page itself (`window.quadformView`): five vehicles, drawn where their telemetry put
+//! them (each drawn position matched with the `LOCAL_POSITION_NED` of the same vehicle and
+//! `time_boot_ms` in the commander's .tlog, within 1 cm), moving, the phase names the flight's
+//! summary.json lists, and the event of a vehicle cut off mid-flight (its MAVLink signal failed
+//! by MAV_CMD_INJECT_FAILURE from the ground-station port, as fly_failures.rs does). Then
+//! `quadform view` of that .tlog: the slider moves the drawn vehicles to the positions the log
+//! has at that time. Screenshots of both go to the test's target folder.
+//!
+//! Bad input, without a browser: a truncated .tlog (said, replayed up to its end, exit 2), a
+//! folder without trajectory.csv and a file that is neither (said, exit 2 at once).
+
+mod common;
+
+use std::collections::BTreeMap;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+use common::browser::{http, Browser};
+use mavlink::dialects::common::MavMessage;
+use quadform_sim::link::codec::Inbound;
+use quadform_sim::link::PortPlan;
+use serde_json::Value;
+
+fn dir_for(test: &str) -> PathBuf {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("view-{test}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::create_dir_all(&dir);
+    dir
+}
+
+fn port_args(plan: &PortPlan) -> Vec<String> {
+    vec![
+        "--offboard-bind-base".into(),
+        plan.offboard_bind_base.to_string(),
+        "--offboard-remote-base".into(),
+        plan.offboard_remote_base.to_string(),
+        "--gcs-bind-base".into(),
+        plan.gcs_bind_base.to_string(),
+        "--gcs-remote-port".into(),
+        plan.gcs_remote_port.to_string(),
+    ]
+}
+
+/// A child process killed when the test ends, however it ends.
+struct Guard(Child);
+
+impl Drop for Guard {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Start `quadform ARGS` with stdout read line by line and stderr to `stderr`; wait (20 s at
+/// most) for its "view        http://…/" line; the child and the page's URL.
+fn start_serving(args: &[String], stderr: &Path) -> (Guard, String) {
+    let err = std::fs::File::create(stderr).unwrap_or_else(|e| panic!("create {}: {e}", stderr.display()));
+    let mut child = Command::new(env!("CARGO_BIN_EXE_quadform"))
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(err)
+        .spawn()
+        .unwrap_or_else(|e| panic!("cannot start quadform: {e}"));
+    let (tx, rx) = std::sync::mpsc::channel();
+    if let Some(stdout) = child.stdout.take() {
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+                if tx.send(line).is_err() {
+                    return;
+                }
+            }
+        });
+    }
+    let guard = Guard(child);
+    let start = Instant::now();
+    while start.elapsed() < Duration::from_secs(20) {
+        match rx.recv_timeout(Duration::from_millis(100)) {
+            Ok(line) => {
+                if let Some(url) = line.strip_prefix("view        ").and_then(|l| l.split_whitespace().next()) {
+                    // Keep reading stdout so that the child never blocks on a full pipe.
+                    std::thread::spawn(move || while rx.recv().is_ok() {});
+                    return (guard, url.to_string());
+                }
+            }
+            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {}
+            Err(_) => break,
+        }
+    }
+    panic!("quadform {args:?} printed no view URL: {}", std::fs::read_to_string(stderr).unwrap_or_default());
+}
+
+fn wait_for(child: &mut Child, limit: Duration) -> Option<ExitStatus> {
+    let start = Instant::now();
+    while start.elapsed() < limit {
+        match child.try_wait() {
+            Ok(Some(status)) => return Some(status),
+            Ok(None) => std::thread::sleep(Duration::from_millis(50)),
+            Err(e) => panic!("cannot wait for the child: {e}"),
+        }
+    }
+    None
+}
+
+fn sigint(pid: u32) {
+    let status = Command::new("kill").args(["-INT", &pid.to_string()]).status();
+    assert!(matches!(status, Ok(s) if s.success()), "kill -INT {pid} failed: {status:?}");
+}
+
+/// One MAVLink message from a test ground station (system 254) to `to`.
+fn send_as_gcs(socket: &std::net::UdpSocket, to: std::net::SocketAddr, message: &MavMessage) {
+    let mut bytes = Vec::new();
+    quadform_sim::link::codec::encode(
+        mavlink::MavHeader { system_id: 254, component_id: 190, sequence: 0 },
+        message,
+        &mut bytes,
+    );
+    let _ = socket.send_to(&bytes, to);
+}
+
+/// Every LOCAL_POSITION_NED of a .tlog: by (system id, time_boot_ms), its record time (s since
+/// the epoch) and position.
+fn positions(tlog: &Path) -> BTreeMap<(u32, u32), (f64, [f64; 3])> {
+    let mut out = BTreeMap::new();
+    for (t, f) in common::tlog_frames(tlog) {
+        let Inbound::Message { header, message, .. } = f else { continue };
+        if let MavMessage::LOCAL_POSITION_NED(p) = *message {
+            out.insert(
+                (header.system_id, p.time_boot_ms),
+                (t, [f64::from(p.x), f64::from(p.y), f64::from(p.z)]),
+            );
+        }
+    }
+    out
+}
+
+/// What the page shows now, from `window.quadformView`.
+const MODEL: &str = "const v = window.quadformView; return JSON.parse(JSON.stringify({mode: v.mode, \
+     stage: v.stage, t_s: v.t_s, connected: v.connected, frames: v.frames_received, drawn: v.drawn || [], \
+     phases: v.phase_names || [], events: v.events_shown || [], error: v.error, \
+     mission_t_s: v.frame ? v.frame.mission_t_s : null, vehicles: v.scene ? v.scene.vehicle_ids.length : 0}));";
+
+fn drawn_of(model: &Value) -> Vec<(u32, Option<u32>, [f64; 3])> {
+    model["drawn"]
+        .as_array()
+        .map(|a| {
+            a.iter()
+                .map(|d| {
+                    let p = |k: usize| d["drawn_m"][k].as_f64().unwrap_or(f64::NAN);
+                    (
+                        d["id"].as_u64().unwrap_or(0) as u32,
+                        d["telemetry_ms"].as_u64().map(|t| t as u32),
+                        [p(0), p(1), p(2)],
+                    )
+                })
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+fn distance(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+#[test]
+fn the_live_view_and_the_replay_show_the_flight_in_a_real_browser() {
+    let dir = dir_for("browser");
+    let plan = common::free_plan(5);
+    // The block's last ports: the view's HTTP and chromedriver's (the vehicles use base..base+160).
+    let (view_port, driver_port) = (plan.offboard_bind_base + 190, plan.offboard_bind_base + 191);
+    let mission = common::repo().join("mission/demo.toml");
+    let tlog = dir.join("flight.tlog");
+    let out = dir.join("out");
+    let mut args: Vec<String> = vec!["fly".into(), mission.display().to_string(), "--view".into()];
+    args.push(format!("127.0.0.1:{view_port}"));
+    args.extend(["--log".into(), tlog.display().to_string(), "--out".into(), out.display().to_string()]);
+    args.extend(port_args(&plan));
+    let browser = Browser::start(driver_port);
+    let (mut fly, url) = start_serving(&args, &dir.join("fly.stderr"));
+    assert_eq!(url, format!("http://127.0.0.1:{view_port}/"));
+    // The vehicle to cut off: vehicle 3 accepts injected failures from its ground-station port.
+    let gcs = std::net::UdpSocket::bind(("127.0.0.1", 0)).unwrap_or_else(|e| panic!("bind: {e}"));
+    let victim = plan.vehicle(2).gcs_bind;
+    send_as_gcs(
+        &gcs,
+        victim,
+        &MavMessage::PARAM_SET(mavlink::dialects::common::PARAM_SET_DATA {
+            param_value: 1.0,
+            target_system: 3,
+            target_component: 1,
+            param_id: "SYS_FAILURE_EN".into(),
+            param_type: mavlink::dialects::common::MavParamType::MAV_PARAM_TYPE_REAL32,
+        }),
+    );
+    let signal = |off: bool| {
+        MavMessage::COMMAND_LONG(mavlink::dialects::common::COMMAND_LONG_DATA {
+            target_system: 3,
+            target_component: 1,
+            command: mavlink::dialects::common::MavCmd::MAV_CMD_INJECT_FAILURE,
+            param1: 105.0,
+            param2: if off { 1.0 } else { 0.0 },
+            ..Default::default()
+        })
+    };
+    browser.goto(&url);
+    let started = Instant::now();
+    let mut samples: Vec<Value> = Vec::new();
+    let mut cut_at: Option<Instant> = None;
+    let mut restored = false;
+    let mut event_seen = None;
+    // Sample the page every 0.25 s through the formation phase.
+    while started.elapsed() < Duration::from_secs(60) {
+        std::thread::sleep(Duration::from_millis(250));
+        let m = browser.eval(MODEL);
+        assert!(m["error"].is_null(), "the page failed: {m}");
+        let mission_t = m["mission_t_s"].as_f64().unwrap_or(-1.0);
+        if m["stage"] == "formation" {
+            samples.push(m.clone());
+        }
+        if cut_at.is_none() && m["stage"] == "formation" && mission_t > 8.0 {
+            send_as_gcs(&gcs, victim, &signal(true));
+            cut_at = Some(Instant::now());
+        }
+        let left = m["events"].as_array().is_some_and(|e| {
+            e.iter().any(|t| t.as_str().is_some_and(|t| t.contains("vehicle 3: ") && t.contains("left the formation")))
+        });
+        if left && event_seen.is_none() {
+            event_seen = cut_at.map(|c| c.elapsed());
+            browser.screenshot(&dir.join("view-live.png"));
+        }
+        if let Some(c) = cut_at {
+            if !restored && c.elapsed() > Duration::from_millis(2500) {
+                send_as_gcs(&gcs, victim, &signal(false));
+                restored = true;
+            }
+        }
+        if m["stage"] == "land" || (!m["connected"].as_bool().unwrap_or(true) && m["frames"].as_u64() > Some(0)) {
+            break;
+        }
+    }
+    let last_model = browser.eval(MODEL);
+    let status = wait_for(&mut fly.0, Duration::from_secs(60));
+    let stderr = std::fs::read_to_string(dir.join("fly.stderr")).unwrap_or_default();
+    assert_eq!(status.and_then(|s| s.code()), Some(0), "the flight failed: {stderr}");
+    let first = samples.first().cloned().unwrap_or(Value::Null);
+    assert_eq!(first["vehicles"], 5, "{first}");
+    assert!(samples.len() > 20, "only {} samples of the formation phase", samples.len());
+    let frames = last_model["frames"].as_u64().unwrap_or(0);
+    eprintln!("{} samples of the page, {frames} frames received, the cut-off event after {event_seen:?}", samples.len());
+    // The event of the cut-off, within 3 s (the commander drops it after 0.5 s of silence).
+    let seen = event_seen.unwrap_or_else(|| panic!("no 'left the formation' event for vehicle 3: {last_model}"));
+    assert!(seen < Duration::from_secs(3), "the event came {seen:?} after the cut");
+    // Every drawn position is a position vehicle 3's and the others' telemetry reported.
+    let reported = positions(&tlog);
+    let mut checked = 0;
+    let mut worst: f64 = 0.0;
+    for s in &samples {
+        let drawn = drawn_of(s);
+        assert_eq!(drawn.len(), 5, "not 5 vehicles drawn: {s}");
+        for (id, ms, p) in drawn {
+            let Some(ms) = ms else { continue };
+            let Some((_, q)) = reported.get(&(id, ms)) else {
+                panic!("vehicle {id} drawn at its time {ms} ms, which its telemetry never had")
+            };
+            worst = worst.max(distance(&p, q));
+            checked += 1;
+        }
+    }
+    eprintln!("{checked} drawn positions against the telemetry: worst {:.2e} m", worst);
+    assert!(checked >= 5 * 20, "only {checked} drawn positions checked");
+    assert!(worst < 0.01, "a drawn position is {worst} m from its telemetry");
+    // They move: the leader flies a 2 m circle at 0.5 rad/s from mission time 5 s.
+    let moved = drawn_of(&samples[0]).iter().zip(drawn_of(&samples[samples.len() - 1])).any(|(a, b)| distance(&a.2, &b.2) > 0.5);
+    assert!(moved, "the drawn vehicles did not move: {} → {}", samples[0], samples[samples.len() - 1]);
+    // The phases the page names are the flight's (summary.json), in order, up to the formation.
+    let summary: Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap_or_default())
+        .unwrap_or(Value::Null);
+    let flown: Vec<String> = summary["phases"]
+        .as_array()
+        .map(|a| a.iter().filter_map(|p| p["name"].as_str().map(str::to_string)).collect())
+        .unwrap_or_default();
+    let shown: Vec<String> = samples[samples.len() - 1]["phases"]
+        .as_array()
+        .map(|a| a.iter().filter_map(|p| p.as_str().map(str::to_string)).collect())
+        .unwrap_or_default();
+    assert!(shown.iter().any(|p| p == "formation") && shown.iter().any(|p| p == "arm"), "{shown:?}");
+    assert!(flown.starts_with(&shown), "the page's phases {shown:?} are not the flight's {flown:?}");
+
+    // The replay of the same flight's .tlog: the slider moves the vehicles to that time.
+    let replay_port = plan.offboard_bind_base + 192;
+    let args: Vec<String> =
+        vec!["view".into(), tlog.display().to_string(), "--addr".into(), format!("127.0.0.1:{replay_port}")];
+    let (mut view, url) = start_serving(&args, &dir.join("view.stderr"));
+    browser.goto(&url);
+    let loaded = Instant::now();
+    while browser.eval(MODEL)["mode"] != "replay" {
+        assert!(loaded.elapsed() < Duration::from_secs(20), "the replay did not load");
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    let t0 = reported.values().map(|(t, _)| *t).fold(f64::INFINITY, f64::min);
+    let records = common::tlog_frames(&tlog);
+    let log_t0 = records.first().map_or(t0, |r| r.0);
+    let mut at_slider = Vec::new();
+    for t in [6.0, 14.5] {
+        let script = format!(
+            "const s = document.getElementById('slider'); s.value = '{t}'; \
+             s.dispatchEvent(new Event('input')); {MODEL}"
+        );
+        let m = browser.eval(&script);
+        let shown_t = m["t_s"].as_f64().unwrap_or(f64::NAN);
+        assert!((shown_t - t).abs() < 0.051, "slider at {t} s shows {shown_t} s");
+        let drawn = drawn_of(&m);
+        assert_eq!(drawn.len(), 5, "{m}");
+        for (id, _, p) in &drawn {
+            // The log's last position of this vehicle at or before that time.
+            let expected = reported
+                .iter()
+                .filter(|((sys, _), (rt, _))| sys == id && *rt - log_t0 <= shown_t + 1e-6)
+                .max_by(|a, b| a.1 .0.total_cmp(&b.1 .0).then(a.0 .1.cmp(&b.0 .1)))
+                .map(|(_, (_, q))| *q)
+                .unwrap_or_else(|| panic!("vehicle {id} has no position before {shown_t} s"));
+            assert!(distance(p, &expected) < 0.01, "vehicle {id} at {shown_t} s drawn at {p:?}, logged {expected:?}");
+        }
+        at_slider.push(drawn);
+        if t > 10.0 {
+            browser.screenshot(&dir.join("view-replay.png"));
+        }
+    }
+    assert!(
+        at_slider[0].iter().zip(&at_slider[1]).any(|(a, b)| distance(&a.2, &b.2) > 0.5),
+        "moving the slider did not move the vehicles"
+    );
+    sigint(view.0.id());
+    let status = wait_for(&mut view.0, Duration::from_secs(10));
+    assert_eq!(status.and_then(|s| s.code()), Some(0), "view of a whole .tlog: {status:?}");
+    eprintln!("screenshots: {}", dir.display());
+}
+
+/// A small .tlog made here: vehicle 1 moving north for 2 s, 20 positions a second.
+fn small_tlog() -> Vec<u8> {
+    let mut w = quadform::record::tlog::TlogWriter::new(Vec::new());
+    for k in 0..40u32 {
+        let m = MavMessage::LOCAL_POSITION_NED(mavlink::dialects::common::LOCAL_POSITION_NED_DATA {
+            time_boot_ms: k * 50,
+            x: k as f32 * 0.05,
+            z: -2.0,
+            ..Default::default()
+        });
+        let mut bytes = Vec::new();
+        quadform_sim::link::codec::encode(
+            mavlink::MavHeader { system_id: 1, component_id: 1, sequence: k as u8 },
+            &m,
+            &mut bytes,
+        );
+        let _ = w.record_frame(1_700_000_000_000_000 + u64::from(k) * 50_000, &bytes);
+    }
+    w.into_inner().unwrap_or_default()
+}
+
+fn run_view(path: &Path) -> (Option<i32>, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_quadform"))
+        .args(["view", "--addr", "127.0.0.1:0"])
+        .arg(path)
+        .stdin(Stdio::null())
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run quadform view: {e}"));
+    (out.status.code(), String::from_utf8_lossy(&out.stderr).to_string())
+}
+
+#[test]
+fn bad_input_to_view_is_named_and_exits_2() {
+    let dir = dir_for("bad-input");
+    // A folder without trajectory.csv.
+    let empty = dir.join("empty");
+    let _ = std::fs::create_dir_all(&empty);
+    let (code, err) = run_view(&empty);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("without a readable trajectory.csv"), "{err}");
+    // A file that is neither.
+    let text = dir.join("notes.txt");
+    let _ = std::fs::write(&text, "these are notes, not a flight log\n");
+    let (code, err) = run_view(&text);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("is not a .tlog") && err.contains("nor an output folder"), "{err}");
+    // A file that is not there.
+    let (code, err) = run_view(&dir.join("missing.tlog"));
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("cannot read"), "{err}");
+    // A truncated .tlog: said at once, replayed up to where it ends, exit 2 when stopped.
+    let log = small_tlog();
+    let cut = dir.join("cut.tlog");
+    let _ = std::fs::write(&cut, &log[..log.len() - 9]);
+    let args: Vec<String> = vec!["view".into(), cut.display().to_string(), "--addr".into(), "127.0.0.1:0".into()];
+    let (mut view, url) = start_serving(&args, &dir.join("cut.stderr"));
+    let port: u16 = url.trim_end_matches('/').rsplit(':').next().and_then(|p| p.parse().ok()).unwrap_or(0);
+    let (status, body) = http(port, "GET", "/replay.json", None);
+    assert_eq!(status, 200);
+    let replay: Value = serde_json::from_str(&body).unwrap_or(Value::Null);
+    let frames = replay["frames"].as_array().map_or(0, Vec::len);
+    let last_x = replay["frames"][frames.saturating_sub(1)]["vehicles"][0]["position_m"][0].as_f64();
+    // 39 of the 40 records: 1.9 s at 20 Hz, the last position 38 × 5 cm north.
+    assert_eq!(frames, 39, "{body}");
+    assert!(last_x.is_some_and(|x| (x - 1.9).abs() < 1e-5), "{last_x:?}");
+    assert!(replay["warning"].as_str().is_some_and(|w| w.contains("truncated")), "{body}");
+    // The page and the script are served, and nothing but GET is.
+    let (status, page) = http(port, "GET", "/", None);
+    assert!(status == 200 && page.contains("/view.js"), "{status}");
+    let (status, _) = http(port, "POST", "/replay.json", Some(&serde_json::json!({})));
+    assert_eq!(status, 405, "a POST is refused");
+    sigint(view.0.id());
+    let status = wait_for(&mut view.0, Duration::from_secs(10));
+    let err = std::fs::read_to_string(dir.join("cut.stderr")).unwrap_or_default();
+    assert_eq!(status.and_then(|s| s.code()), Some(2), "{err}");
+    assert!(err.contains("truncated") && err.contains("replaying the 1.9 s up to there"), "{err}");
+}
