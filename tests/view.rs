@@ -131,10 +131,7 @@ fn positions(tlog: &Path) -> BTreeMap<(u32, u32), (f64, [f64; 3])> {
     for (t, f) in common::tlog_frames(tlog) {
         let Inbound::Message { header, message, .. } = f else { continue };
         if let MavMessage::LOCAL_POSITION_NED(p) = *message {
-            out.insert(
-                (header.system_id, p.time_boot_ms),
-                (t, [f64::from(p.x), f64::from(p.y), f64::from(p.z)]),
-            );
+            out.insert((header.system_id, p.time_boot_ms), (t, [f64::from(p.x), f64::from(p.y), f64::from(p.z)]));
         }
     }
     out
@@ -187,17 +184,14 @@ fn the_live_view_and_the_replay_show_the_flight_in_a_real_browser() {
     // The vehicle to cut off: vehicle 3 accepts injected failures from its ground-station port.
     let gcs = std::net::UdpSocket::bind(("127.0.0.1", 0)).unwrap_or_else(|e| panic!("bind: {e}"));
     let victim = plan.vehicle(2).gcs_bind;
-    send_as_gcs(
-        &gcs,
-        victim,
-        &MavMessage::PARAM_SET(mavlink::dialects::common::PARAM_SET_DATA {
-            param_value: 1.0,
-            target_system: 3,
-            target_component: 1,
-            param_id: "SYS_FAILURE_EN".into(),
-            param_type: mavlink::dialects::common::MavParamType::MAV_PARAM_TYPE_REAL32,
-        }),
-    );
+    // Sent once the vehicles fly (the embedded simulator starts after the view).
+    let allow_failures = MavMessage::PARAM_SET(mavlink::dialects::common::PARAM_SET_DATA {
+        param_value: 1.0,
+        target_system: 3,
+        target_component: 1,
+        param_id: "SYS_FAILURE_EN".into(),
+        param_type: mavlink::dialects::common::MavParamType::MAV_PARAM_TYPE_REAL32,
+    });
     let signal = |off: bool| {
         MavMessage::COMMAND_LONG(mavlink::dialects::common::COMMAND_LONG_DATA {
             target_system: 3,
@@ -221,6 +215,9 @@ fn the_live_view_and_the_replay_show_the_flight_in_a_real_browser() {
         assert!(m["error"].is_null(), "the page failed: {m}");
         let mission_t = m["mission_t_s"].as_f64().unwrap_or(-1.0);
         if m["stage"] == "formation" {
+            if samples.is_empty() {
+                send_as_gcs(&gcs, victim, &allow_failures);
+            }
             samples.push(m.clone());
         }
         if cut_at.is_none() && m["stage"] == "formation" && mission_t > 8.0 {
@@ -252,7 +249,10 @@ fn the_live_view_and_the_replay_show_the_flight_in_a_real_browser() {
     assert_eq!(first["vehicles"], 5, "{first}");
     assert!(samples.len() > 20, "only {} samples of the formation phase", samples.len());
     let frames = last_model["frames"].as_u64().unwrap_or(0);
-    eprintln!("{} samples of the page, {frames} frames received, the cut-off event after {event_seen:?}", samples.len());
+    eprintln!(
+        "{} samples of the page, {frames} frames received, the cut-off event after {event_seen:?}",
+        samples.len()
+    );
     // The event of the cut-off, within 3 s (the commander drops it after 0.5 s of silence).
     let seen = event_seen.unwrap_or_else(|| panic!("no 'left the formation' event for vehicle 3: {last_model}"));
     assert!(seen < Duration::from_secs(3), "the event came {seen:?} after the cut");
@@ -276,7 +276,10 @@ fn the_live_view_and_the_replay_show_the_flight_in_a_real_browser() {
     assert!(checked >= 5 * 20, "only {checked} drawn positions checked");
     assert!(worst < 0.01, "a drawn position is {worst} m from its telemetry");
     // They move: the leader flies a 2 m circle at 0.5 rad/s from mission time 5 s.
-    let moved = drawn_of(&samples[0]).iter().zip(drawn_of(&samples[samples.len() - 1])).any(|(a, b)| distance(&a.2, &b.2) > 0.5);
+    let moved = drawn_of(&samples[0])
+        .iter()
+        .zip(drawn_of(&samples[samples.len() - 1]))
+        .any(|(a, b)| distance(&a.2, &b.2) > 0.5);
     assert!(moved, "the drawn vehicles did not move: {} → {}", samples[0], samples[samples.len() - 1]);
     // The phases the page names are the flight's (summary.json), in order, up to the formation.
     let summary: Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap_or_default())

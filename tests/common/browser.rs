@@ -153,7 +153,11 @@ impl Browser {
 
     /// Run `script` (a function body: `return …`) in the page; what it returns.
     pub fn eval(&self, script: &str) -> Value {
-        self.call("POST", &format!("/session/{}/execute/sync", self.session), Some(&json!({"script": script, "args": []})))
+        self.call(
+            "POST",
+            &format!("/session/{}/execute/sync", self.session),
+            Some(&json!({"script": script, "args": []})),
+        )
     }
 
     /// Save a PNG of the page at `path`.

@@ -230,7 +230,7 @@ function panel() {
   document.getElementById("events").innerHTML = shown
     .map((e) => `<div><span class="t">${e.t_s.toFixed(1)} s</span>${e.vehicle ? `vehicle ${e.vehicle}: ` : ""}${escapeHtml(e.text)}</div>`)
     .join("") || '<span class="dim">none yet</span>';
-  view.events_shown = shown.map((e) => e.text);
+  view.events_shown = shown.map((e) => `${e.vehicle ? `vehicle ${e.vehicle}: ` : ""}${e.text}`);
   phaseBar();
   const clock = view.mode === "live"
     ? `t ${frame.t_s.toFixed(1)} s` + (frame.mission_t_s !== null && frame.mission_t_s !== undefined ? ` · mission ${frame.mission_t_s.toFixed(1)} / ${sc.duration_s.toFixed(1)} s` : "")
