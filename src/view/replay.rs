@@ -301,11 +301,17 @@ pub fn from_output(name: &str, csv: &str, summary: Option<&str>) -> Result<Repla
     let mut frames: Vec<Frame> = Vec::new();
     let mut closest = None;
     let mut k = 0;
+    // The next frame is the first sample at or after the next tick of a REPLAY_RATE_HZ grid.
+    let first_t = rows[0].0;
+    let mut tick = 0u32;
     while k < rows.len() {
         let t = rows[k].0;
         let end = rows[k..].iter().position(|r| r.0 != t).map_or(rows.len(), |n| k + n);
-        let due = frames.last().is_none_or(|f| t - f.t_s >= 1.0 / REPLAY_RATE_HZ - 1e-6);
+        let due = t + 1e-6 >= first_t + f64::from(tick) / REPLAY_RATE_HZ;
         if due {
+            while first_t + f64::from(tick) / REPLAY_RATE_HZ <= t + 1e-6 {
+                tick += 1;
+            }
             let vehicles: Vec<VehicleFrame> = ids
                 .iter()
                 .map(|id| {
