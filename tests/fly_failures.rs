@@ -8,12 +8,14 @@ use std::collections::BTreeMap;
 use std::ffi::OsStr;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use mavlink::dialects::common::{MavLandedState, MavMessage, MavModeFlag, MavState, MavSysStatusSensor};
 use quadform_sim::link::codec::{decode_datagram, Inbound};
 use quadform_sim::link::PortPlan;
+
+use common::process::{mavlink_signal, param_set, port_args, send_as_gcs, sigint, wait_for, Guard};
 
 /// A fresh folder for one test, with the mission written into it.
 fn setup(test: &str, duration_s: f64) -> (PathBuf, PathBuf) {
@@ -23,29 +25,6 @@ fn setup(test: &str, duration_s: f64) -> (PathBuf, PathBuf) {
     let mission = dir.join("mission.toml");
     let _ = std::fs::write(&mission, common::three_vehicle_mission("fly-failures", duration_s));
     (dir, mission)
-}
-
-fn port_args(plan: &PortPlan) -> Vec<String> {
-    vec![
-        "--offboard-bind-base".into(),
-        plan.offboard_bind_base.to_string(),
-        "--offboard-remote-base".into(),
-        plan.offboard_remote_base.to_string(),
-        "--gcs-bind-base".into(),
-        plan.gcs_bind_base.to_string(),
-        "--gcs-remote-port".into(),
-        plan.gcs_remote_port.to_string(),
-    ]
-}
-
-/// A child process that is killed (by its handle) when the test ends, however it ends.
-struct Guard(Child);
-
-impl Drop for Guard {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
 }
 
 /// `quadform sim` with `extra` arguments on `plan`, for 60 s at most.
@@ -62,25 +41,6 @@ fn start_sim(plan: &PortPlan, extra: &[&str]) -> Guard {
         Ok(c) => Guard(c),
         Err(e) => panic!("cannot start quadform sim: {e}"),
     }
-}
-
-/// Wait for `child` to exit, at most `limit`; None if it is still running then.
-fn wait_for(child: &mut Child, limit: Duration) -> Option<ExitStatus> {
-    let start = Instant::now();
-    while start.elapsed() < limit {
-        match child.try_wait() {
-            Ok(Some(status)) => return Some(status),
-            Ok(None) => std::thread::sleep(Duration::from_millis(20)),
-            Err(e) => panic!("cannot wait for the child: {e}"),
-        }
-    }
-    None
-}
-
-/// SIGINT to `pid`, as Ctrl-C in a terminal sends it.
-fn sigint(pid: u32) {
-    let status = Command::new("kill").args(["-INT", &pid.to_string()]).status();
-    assert!(matches!(status, Ok(s) if s.success()), "kill -INT {pid} failed: {status:?}");
 }
 
 /// What a .tlog says about each vehicle at its end: the last HEARTBEAT, the last landed state,
@@ -580,41 +540,6 @@ fn wait_all_armed(log: &Path) {
             return;
         }
     }
-}
-
-/// PARAM_SET of `name` = `value` (REAL32 on the wire, as PX4's C cast) for vehicle `system`.
-fn param_set(system: u8, name: &str, value: f32) -> MavMessage {
-    MavMessage::PARAM_SET(mavlink::dialects::common::PARAM_SET_DATA {
-        param_value: value,
-        target_system: system,
-        target_component: 1,
-        param_id: name.into(),
-        param_type: mavlink::dialects::common::MavParamType::MAV_PARAM_TYPE_REAL32,
-    })
-}
-
-/// One MAVLink message from a test ground station (system 254) to `to`.
-fn send_as_gcs(socket: &std::net::UdpSocket, to: std::net::SocketAddr, message: &MavMessage) {
-    let mut bytes = Vec::new();
-    quadform_sim::link::codec::encode(
-        mavlink::MavHeader { system_id: 254, component_id: 190, sequence: 0 },
-        message,
-        &mut bytes,
-    );
-    let _ = socket.send_to(&bytes, to);
-}
-
-/// MAV_CMD_INJECT_FAILURE of the MAVLink signal (FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL, 105), `off`
-/// (FAILURE_TYPE_OFF) or ok, for vehicle `system`.
-fn mavlink_signal(system: u8, off: bool) -> MavMessage {
-    MavMessage::COMMAND_LONG(mavlink::dialects::common::COMMAND_LONG_DATA {
-        target_system: system,
-        target_component: 1,
-        command: mavlink::dialects::common::MavCmd::MAV_CMD_INJECT_FAILURE,
-        param1: 105.0,
-        param2: if off { 1.0 } else { 0.0 },
-        ..Default::default()
-    })
 }
 
 /// Over real UDP, two processes: vehicle 2's offboard link is blacked out for 2.5 s in

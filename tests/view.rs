@@ -18,13 +18,13 @@ mod common;
 use std::collections::BTreeMap;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use common::browser::{http, Browser};
+use common::process::{mavlink_signal, param_set, port_args, send_as_gcs, sigint, wait_for, Guard};
 use mavlink::dialects::common::MavMessage;
 use quadform_sim::link::codec::Inbound;
-use quadform_sim::link::PortPlan;
 use serde_json::Value;
 
 fn dir_for(test: &str) -> PathBuf {
@@ -32,29 +32,6 @@ fn dir_for(test: &str) -> PathBuf {
     let _ = std::fs::remove_dir_all(&dir);
     let _ = std::fs::create_dir_all(&dir);
     dir
-}
-
-fn port_args(plan: &PortPlan) -> Vec<String> {
-    vec![
-        "--offboard-bind-base".into(),
-        plan.offboard_bind_base.to_string(),
-        "--offboard-remote-base".into(),
-        plan.offboard_remote_base.to_string(),
-        "--gcs-bind-base".into(),
-        plan.gcs_bind_base.to_string(),
-        "--gcs-remote-port".into(),
-        plan.gcs_remote_port.to_string(),
-    ]
-}
-
-/// A child process killed when the test ends, however it ends.
-struct Guard(Child);
-
-impl Drop for Guard {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
 }
 
 /// Start `quadform ARGS` with stdout read line by line and stderr to `stderr`; wait (20 s at
@@ -94,34 +71,6 @@ fn start_serving(args: &[String], stderr: &Path) -> (Guard, String) {
         }
     }
     panic!("quadform {args:?} printed no view URL: {}", std::fs::read_to_string(stderr).unwrap_or_default());
-}
-
-fn wait_for(child: &mut Child, limit: Duration) -> Option<ExitStatus> {
-    let start = Instant::now();
-    while start.elapsed() < limit {
-        match child.try_wait() {
-            Ok(Some(status)) => return Some(status),
-            Ok(None) => std::thread::sleep(Duration::from_millis(50)),
-            Err(e) => panic!("cannot wait for the child: {e}"),
-        }
-    }
-    None
-}
-
-fn sigint(pid: u32) {
-    let status = Command::new("kill").args(["-INT", &pid.to_string()]).status();
-    assert!(matches!(status, Ok(s) if s.success()), "kill -INT {pid} failed: {status:?}");
-}
-
-/// One MAVLink message from a test ground station (system 254) to `to`.
-fn send_as_gcs(socket: &std::net::UdpSocket, to: std::net::SocketAddr, message: &MavMessage) {
-    let mut bytes = Vec::new();
-    quadform_sim::link::codec::encode(
-        mavlink::MavHeader { system_id: 254, component_id: 190, sequence: 0 },
-        message,
-        &mut bytes,
-    );
-    let _ = socket.send_to(&bytes, to);
 }
 
 /// Every LOCAL_POSITION_NED of a .tlog: by (system id, time_boot_ms), its record time (s since
@@ -185,23 +134,8 @@ fn the_live_view_and_the_replay_show_the_flight_in_a_real_browser() {
     let gcs = std::net::UdpSocket::bind(("127.0.0.1", 0)).unwrap_or_else(|e| panic!("bind: {e}"));
     let victim = plan.vehicle(2).gcs_bind;
     // Sent once the vehicles fly (the embedded simulator starts after the view).
-    let allow_failures = MavMessage::PARAM_SET(mavlink::dialects::common::PARAM_SET_DATA {
-        param_value: 1.0,
-        target_system: 3,
-        target_component: 1,
-        param_id: "SYS_FAILURE_EN".into(),
-        param_type: mavlink::dialects::common::MavParamType::MAV_PARAM_TYPE_REAL32,
-    });
-    let signal = |off: bool| {
-        MavMessage::COMMAND_LONG(mavlink::dialects::common::COMMAND_LONG_DATA {
-            target_system: 3,
-            target_component: 1,
-            command: mavlink::dialects::common::MavCmd::MAV_CMD_INJECT_FAILURE,
-            param1: 105.0,
-            param2: if off { 1.0 } else { 0.0 },
-            ..Default::default()
-        })
-    };
+    let allow_failures = param_set(3, "SYS_FAILURE_EN", 1.0);
+    let signal = |off: bool| mavlink_signal(3, off);
     browser.goto(&url);
     let started = Instant::now();
     let mut samples: Vec<Value> = Vec::new();

@@ -180,17 +180,7 @@ pub fn from_tlog(name: &str, bytes: &[u8]) -> Result<Replay, ReplayError> {
             })
             .collect();
         closest = closest_so_far(closest, t_s, &vehicles);
-        out.push(Frame {
-            t_s,
-            mission_t_s: None,
-            stage: "replay".to_string(),
-            formation_error_m: None,
-            centre_m: None,
-            closest,
-            vehicles,
-            phases: Vec::new(),
-            events: Vec::new(),
-        });
+        out.push(Frame { t_s, stage: "replay".to_string(), closest, vehicles, ..Frame::default() });
     }
     let warning = read.stop.map(|(at, why)| {
         let what = match why {
@@ -342,17 +332,7 @@ pub fn from_output(name: &str, csv: &str, summary: Option<&str>) -> Result<Repla
                 .rev()
                 .find(|p| p.start_s <= t + 1e-9)
                 .map_or_else(|| "formation".to_string(), |p| p.name.clone());
-            frames.push(Frame {
-                t_s: t,
-                mission_t_s: Some(t),
-                stage,
-                formation_error_m: None,
-                centre_m: None,
-                closest,
-                vehicles,
-                phases: Vec::new(),
-                events: Vec::new(),
-            });
+            frames.push(Frame { t_s: t, mission_t_s: Some(t), stage, closest, vehicles, ..Frame::default() });
         }
         k = end;
     }

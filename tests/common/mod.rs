@@ -12,6 +12,7 @@ use quadform_sim::link::PortPlan;
 
 pub mod browser;
 pub mod clients;
+pub mod process;
 
 /// Ports per block of [`reserve_port_block`].
 pub const BLOCK_PORTS: u16 = 200;
