@@ -6,7 +6,6 @@ mod common;
 
 use std::collections::BTreeMap;
 use std::ffi::OsStr;
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -15,7 +14,7 @@ use mavlink::dialects::common::{MavLandedState, MavMessage, MavModeFlag, MavStat
 use quadform_sim::link::codec::{decode_datagram, Inbound};
 use quadform_sim::link::PortPlan;
 
-use common::process::{mavlink_signal, param_set, port_args, send_as_gcs, sigint, wait_for, Guard};
+use common::process::{mavlink_signal, param_set, port_args, send_as_gcs, sigint, stdout_lines, wait_for, Guard};
 
 /// A fresh folder for one test, with the mission written into it.
 fn setup(test: &str, duration_s: f64) -> (PathBuf, PathBuf) {
@@ -220,16 +219,7 @@ fn start_fly(dir: &Path, mission: &Path, plan: &PortPlan) -> (Guard, std::sync::
         Ok(c) => c,
         Err(e) => panic!("cannot start quadform fly: {e}"),
     };
-    let (tx, rx) = std::sync::mpsc::channel();
-    if let Some(stdout) = child.stdout.take() {
-        std::thread::spawn(move || {
-            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-                if tx.send(line).is_err() {
-                    return;
-                }
-            }
-        });
-    }
+    let rx = stdout_lines(&mut child);
     (Guard(child), rx)
 }
 

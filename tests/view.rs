@@ -16,13 +16,12 @@
 mod common;
 
 use std::collections::BTreeMap;
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use common::browser::{http, Browser};
-use common::process::{mavlink_signal, param_set, port_args, send_as_gcs, sigint, wait_for, Guard};
+use common::process::{mavlink_signal, param_set, port_args, send_as_gcs, sigint, stdout_lines, wait_for, Guard};
 use mavlink::dialects::common::MavMessage;
 use quadform_sim::link::codec::Inbound;
 use serde_json::Value;
@@ -45,16 +44,7 @@ fn start_serving(args: &[String], stderr: &Path) -> (Guard, String) {
         .stderr(err)
         .spawn()
         .unwrap_or_else(|e| panic!("cannot start quadform: {e}"));
-    let (tx, rx) = std::sync::mpsc::channel();
-    if let Some(stdout) = child.stdout.take() {
-        std::thread::spawn(move || {
-            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-                if tx.send(line).is_err() {
-                    return;
-                }
-            }
-        });
-    }
+    let rx = stdout_lines(&mut child);
     let guard = Guard(child);
     let start = Instant::now();
     while start.elapsed() < Duration::from_secs(20) {

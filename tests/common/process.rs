@@ -1,6 +1,7 @@
 //! Running the real binary from a test: port options for a [`PortPlan`], a child killed when
 //! the test ends, waiting with a limit, Ctrl-C, and a test ground station's datagram.
 
+use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, ExitStatus};
 use std::time::{Duration, Instant};
 
@@ -83,4 +84,19 @@ pub fn mavlink_signal(system: u8, off: bool) -> MavMessage {
         param2: if off { 1.0 } else { 0.0 },
         ..Default::default()
     })
+}
+
+/// Each line `child` prints on its (piped) stdout, as it prints it, from a thread of its own.
+pub fn stdout_lines(child: &mut Child) -> std::sync::mpsc::Receiver<String> {
+    let (tx, rx) = std::sync::mpsc::channel();
+    if let Some(stdout) = child.stdout.take() {
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+                if tx.send(line).is_err() {
+                    return;
+                }
+            }
+        });
+    }
+    rx
 }

@@ -48,6 +48,12 @@ function project(ned) {
 function fit() {
   const ps = [];
   for (const v of view.vehicles) if (v.position_m) ps.push(v.position_m);
+  // A replay is framed on the whole flight (every tenth frame is enough).
+  if (view.replay) {
+    view.replay.frames.forEach((f, k) => {
+      if (k % 10 === 0) for (const v of f.vehicles) if (v.position_m) ps.push(v.position_m);
+    });
+  }
   if (view.frame) for (const v of view.frame.vehicles) if (v.slot_m) ps.push(v.slot_m);
   if (!ps.length) return;
   const lo = [0, 1, 2].map((k) => Math.min(...ps.map((p) => p[k])));
