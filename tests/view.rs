@@ -126,6 +126,9 @@ fn the_live_view_and_the_replay_show_the_flight_in_a_real_browser() {
     // Sent once the vehicles fly (the embedded simulator starts after the view).
     let allow_failures = param_set(3, "SYS_FAILURE_EN", 1.0);
     let signal = |off: bool| mavlink_signal(3, off);
+    // A second watcher that opens the WebSocket and never reads: a stalled browser. The page
+    // must still get its frames at 20 Hz or more, and the flight must not notice.
+    let stalled = open_websocket(view_port);
     browser.goto(&url);
     let started = Instant::now();
     let mut samples: Vec<Value> = Vec::new();
@@ -169,6 +172,7 @@ fn the_live_view_and_the_replay_show_the_flight_in_a_real_browser() {
     let status = wait_for(&mut fly.0, Duration::from_secs(60));
     let stderr = std::fs::read_to_string(dir.join("fly.stderr")).unwrap_or_default();
     assert_eq!(status.and_then(|s| s.code()), Some(0), "the flight failed: {stderr}");
+    drop(stalled);
     let first = samples.first().cloned().unwrap_or(Value::Null);
     assert_eq!(first["vehicles"], 5, "{first}");
     assert!(samples.len() > 20, "only {} samples of the formation phase", samples.len());
@@ -177,6 +181,12 @@ fn the_live_view_and_the_replay_show_the_flight_in_a_real_browser() {
         "{} samples of the page, {frames} frames received, the cut-off event after {event_seen:?}",
         samples.len()
     );
+    // Frames at 20 Hz or more through the formation phase, by the commander's clock.
+    let (a, b) = (&samples[0], &samples[samples.len() - 1]);
+    let span_s = b["t_s"].as_f64().unwrap_or(0.0) - a["t_s"].as_f64().unwrap_or(0.0);
+    let rate_hz = (b["frames"].as_f64().unwrap_or(0.0) - a["frames"].as_f64().unwrap_or(0.0)) / span_s;
+    eprintln!("the page got {rate_hz:.1} frames/s over {span_s:.1} s of the formation phase");
+    assert!(rate_hz >= 20.0, "the page got {rate_hz:.1} frames/s");
     // The event of the cut-off, within 3 s (the commander drops it after 0.5 s of silence).
     let seen = event_seen.unwrap_or_else(|| panic!("no 'left the formation' event for vehicle 3: {last_model}"));
     assert!(seen < Duration::from_secs(3), "the event came {seen:?} after the cut");
@@ -267,6 +277,28 @@ fn the_live_view_and_the_replay_show_the_flight_in_a_real_browser() {
     let status = wait_for(&mut view.0, Duration::from_secs(10));
     assert_eq!(status.and_then(|s| s.code()), Some(0), "view of a whole .tlog: {status:?}");
     eprintln!("screenshots: {}", dir.display());
+}
+
+/// A WebSocket to the view on `port`, opened (the 101 read) and then left unread.
+fn open_websocket(port: u16) -> std::net::TcpStream {
+    use std::io::{Read, Write};
+    let mut s = std::net::TcpStream::connect(("127.0.0.1", port)).unwrap_or_else(|e| panic!("connect: {e}"));
+    let request = format!(
+        "GET /ws HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n\
+         Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\r\n"
+    );
+    s.write_all(request.as_bytes()).unwrap_or_else(|e| panic!("send: {e}"));
+    let mut head = Vec::new();
+    let mut byte = [0u8; 1];
+    while !head.ends_with(b"\r\n\r\n") && head.len() < 4096 {
+        match s.read(&mut byte) {
+            Ok(1) => head.push(byte[0]),
+            _ => break,
+        }
+    }
+    let head = String::from_utf8_lossy(&head);
+    assert!(head.starts_with("HTTP/1.1 101"), "no WebSocket upgrade: {head}");
+    s
 }
 
 /// A small .tlog made here: vehicle 1 moving north for 2 s, 20 positions a second.

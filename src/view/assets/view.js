@@ -289,8 +289,18 @@ function apply(frame) {
     }
   }
   draw();
-  panel();
+  // The panel's tables are rebuilt at most every 150 ms live (they cost more than the canvas),
+  // and at once on a new stage or event.
+  const now = performance.now();
+  const news = frame.stage !== panelState.stage || view.events.size !== panelState.events;
+  if (view.mode !== "live" || news || now - panelState.at > 150) {
+    panel();
+    panelState.at = now;
+    panelState.stage = frame.stage;
+    panelState.events = view.events.size;
+  }
 }
+const panelState = { at: -Infinity, stage: null, events: 0 };
 
 function connect() {
   const ws = new WebSocket(`ws://${location.host}/ws`);
