@@ -55,17 +55,27 @@ pub struct Server {
     /// The address it is bound to (the port resolved when 0 was asked for).
     pub addr: SocketAddr,
     stop: Option<tokio::sync::oneshot::Sender<()>>,
+    done: Option<std::sync::mpsc::Receiver<()>>,
     thread: Option<std::thread::JoinHandle<()>>,
 }
 
+/// How long [`Server::stop`] waits for open connections, s.
+pub const STOP_WAIT_S: f64 = 1.0;
+
 impl Server {
-    /// Stop serving and wait for the thread.
+    /// Stop serving: new connections are refused at once; open ones get up to
+    /// [`STOP_WAIT_S`] to finish, then the thread is left to end with the process (a browser
+    /// that never reads must not hold up a commander that has landed).
     pub fn stop(mut self) {
         if let Some(s) = self.stop.take() {
             let _ = s.send(());
         }
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
+        if let Some(done) = self.done.take() {
+            if done.recv_timeout(std::time::Duration::from_secs_f64(STOP_WAIT_S)).is_ok() {
+                if let Some(t) = self.thread.take() {
+                    let _ = t.join();
+                }
+            }
         }
     }
 
@@ -148,6 +158,7 @@ fn spawn(
         .route("/ws", get(live))
         .with_state(Arc::new(source));
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let (done_tx, done_rx) = std::sync::mpsc::channel::<()>();
     let thread = std::thread::Builder::new()
         .name("quadform-view".into())
         .spawn(move || {
@@ -162,9 +173,10 @@ fn spawn(
             if let Err(e) = served {
                 tracing::warn!("the view's server stopped: {e}");
             }
+            let _ = done_tx.send(());
         })
         .map_err(|e| format!("cannot start the view's thread: {e}"))?;
-    Ok(Server { addr: bound, stop: Some(stop_tx), thread: Some(thread) })
+    Ok(Server { addr: bound, stop: Some(stop_tx), done: Some(done_rx), thread: Some(thread) })
 }
 
 fn typed(kind: &'static str, body: String) -> Response {
@@ -230,6 +242,91 @@ async fn push(mut socket: WebSocket, mut frames: watch::Receiver<Option<Utf8Byte
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::view::model::VehicleFrame;
+    use std::io::{Read, Write};
+    use std::time::{Duration, Instant};
+
+    /// A WebSocket client over loopback: the upgrade, then frames read by hand.
+    fn websocket(addr: SocketAddr) -> std::net::TcpStream {
+        let mut s = std::net::TcpStream::connect(addr).unwrap_or_else(|e| panic!("{e}"));
+        let _ = s.set_read_timeout(Some(Duration::from_secs(5)));
+        let _ = write!(
+            s,
+            "GET /ws HTTP/1.1\r\nHost: {addr}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n\
+             Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\r\n"
+        );
+        let mut head = Vec::new();
+        let mut b = [0u8; 1];
+        while !head.ends_with(b"\r\n\r\n") {
+            assert_eq!(s.read(&mut b).unwrap_or(0), 1, "the upgrade's answer ended");
+            head.push(b[0]);
+        }
+        assert!(head.starts_with(b"HTTP/1.1 101"), "{}", String::from_utf8_lossy(&head));
+        s
+    }
+
+    /// One text message from the server (unmasked, unfragmented: what axum sends).
+    fn message(s: &mut std::net::TcpStream) -> String {
+        let mut h = [0u8; 2];
+        s.read_exact(&mut h).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(h[0], 0x81, "a final text frame");
+        let len = match h[1] & 0x7f {
+            126 => {
+                let mut l = [0u8; 2];
+                s.read_exact(&mut l).unwrap_or_else(|e| panic!("{e}"));
+                usize::from(u16::from_be_bytes(l))
+            }
+            127 => {
+                let mut l = [0u8; 8];
+                s.read_exact(&mut l).unwrap_or_else(|e| panic!("{e}"));
+                u64::from_be_bytes(l) as usize
+            }
+            n => usize::from(n),
+        };
+        let mut body = vec![0u8; len];
+        s.read_exact(&mut body).unwrap_or_else(|e| panic!("{e}"));
+        String::from_utf8(body).unwrap_or_default()
+    }
+
+    #[test]
+    fn a_stalled_watcher_never_holds_up_the_publisher_or_the_other_watchers() {
+        let scene = Scene { mode: "live", vehicle_ids: (1..=255).collect(), ..Scene::default() };
+        let (tap, server) = serve_live(SocketAddr::from(([127, 0, 0, 1], 0)), &scene).unwrap_or_else(|e| panic!("{e}"));
+        let vehicles: Vec<VehicleFrame> = (1..=255u8)
+            .map(|id| VehicleFrame {
+                id,
+                position_m: Some([1.0, 2.0, -3.0]),
+                mode: "OFFBOARD".into(),
+                ..Default::default()
+            })
+            .collect();
+        let mut reader = websocket(server.addr);
+        let _stalled = websocket(server.addr); // never read
+                                               // A swarm's frames (about 40 kB each) as fast as they come: 2000 publishes. None waits.
+        let mut slowest = Duration::ZERO;
+        for k in 0..2000 {
+            let frame = Frame { t_s: f64::from(k), vehicles: vehicles.clone(), ..Frame::default() };
+            let start = Instant::now();
+            tap.publish(frame);
+            slowest = slowest.max(start.elapsed());
+        }
+        // (A wait for the stalled socket would be forever; 50 ms is a preempted thread on a busy machine.)
+        assert!(slowest < Duration::from_millis(50), "a publish took {slowest:?}");
+        // The reader is sent the newest frame, having skipped what went stale.
+        let mut seen = 0;
+        let newest = loop {
+            let text = message(&mut reader);
+            seen += 1;
+            let t =
+                serde_json::from_str::<serde_json::Value>(&text).map_or(-1.0, |v| v["t_s"].as_f64().unwrap_or(-1.0));
+            if t == 1999.0 || seen > 2000 {
+                break t;
+            }
+        };
+        assert_eq!(newest, 1999.0);
+        assert!(seen < 2000, "every frame was queued ({seen}): nothing went stale");
+        server.stop();
+    }
 
     #[test]
     fn addresses_loopback_by_default_and_a_warning_otherwise() {
