@@ -68,6 +68,10 @@ pub struct ViewArgs {
     /// warning.
     #[arg(long = "addr", value_name = "ADDR:PORT", default_value = crate::view::server::DEFAULT_ADDR)]
     pub view: String,
+    /// The flight's mission: draws its topology's links and its limits, and lists the vehicles in
+    /// its order (a .tlog holds no mission).
+    #[arg(long, value_name = "MISSION")]
+    pub mission: Option<PathBuf>,
 }
 
 #[derive(Debug, clap::Args)]

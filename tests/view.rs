@@ -231,8 +231,14 @@ fn the_live_view_and_the_replay_show_the_flight_in_a_real_browser() {
 
     // The replay of the same flight's .tlog: the slider moves the vehicles to that time.
     let replay_port = plan.offboard_bind_base + 192;
-    let args: Vec<String> =
-        vec!["view".into(), tlog.display().to_string(), "--addr".into(), format!("127.0.0.1:{replay_port}")];
+    let args: Vec<String> = vec![
+        "view".into(),
+        tlog.display().to_string(),
+        "--addr".into(),
+        format!("127.0.0.1:{replay_port}"),
+        "--mission".into(),
+        mission.display().to_string(),
+    ];
     let (mut view, url) = start_serving(&args, &dir.join("view.stderr"));
     browser.goto(&url);
     let loaded = Instant::now();

@@ -9,12 +9,16 @@ use std::path::Path;
 
 use crate::cli::{Failure, ViewArgs};
 use crate::view::model::Replay;
-use crate::view::replay::{from_output, from_tlog};
+use crate::view::replay::{from_output, from_tlog, with_mission};
 use crate::view::server::{exposure_warning, parse_addr, serve_replay};
 
 pub fn run(args: &ViewArgs) -> Result<(), Failure> {
     let addr = parse_addr(&args.view).map_err(|e| Failure::input(e.replace("--view", "--addr")))?;
-    let replay = load(&args.path)?;
+    let mut replay = load(&args.path)?;
+    if let Some(path) = &args.mission {
+        let mission = crate::mission::Mission::load(path).map_err(|e| Failure::input(e.to_string()))?;
+        replay = with_mission(replay, &mission).map_err(|e| Failure::input(e.to_string()))?;
+    }
     if let Some(w) = &replay.warning {
         eprintln!("warning: {w}");
     }

@@ -358,6 +358,33 @@ pub fn from_output(name: &str, csv: &str, summary: Option<&str>) -> Result<Repla
     })
 }
 
+/// `replay` drawn with its `mission`'s scene: the topology's links, the leader and the limits,
+/// the vehicles in the mission's order (one the log never heard from is shown without a
+/// position). Err: a vehicle in the log that the mission does not have (the wrong mission).
+pub fn with_mission(mut replay: Replay, mission: &crate::mission::Mission) -> Result<Replay, ReplayError> {
+    let ids: Vec<u8> = mission.vehicles.iter().map(|v| v.id).collect();
+    if let Some(stranger) = replay.scene.vehicle_ids.iter().find(|id| !ids.contains(id)) {
+        return Err(ReplayError::NotATlog(format!(
+            "{}: vehicle {stranger} is in it but not in the mission {} (its ids: {ids:?}): is it the flight's mission?",
+            replay.scene.name, mission.name
+        )));
+    }
+    let mut scene = Scene::for_mission(mission, "replay", replay.scene.source.clone());
+    scene.duration_s = replay.scene.duration_s;
+    for f in &mut replay.frames {
+        let mut heard = std::mem::take(&mut f.vehicles);
+        f.vehicles = ids
+            .iter()
+            .map(|id| match heard.iter().position(|v| v.id == *id) {
+                Some(k) => heard.swap_remove(k),
+                None => VehicleFrame { id: *id, mode: "-".into(), ..VehicleFrame::default() },
+            })
+            .collect();
+    }
+    replay.scene = scene;
+    Ok(replay)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -413,6 +440,23 @@ mod tests {
         assert!(r.events.iter().any(|e| e.vehicle == Some(2) && e.text.contains("no telemetry")), "{:?}", r.events);
         let c = r.frames[0].closest.unwrap_or_else(|| panic!("no closest pair"));
         assert_eq!(c.ids, [1, 2]);
+    }
+
+    #[test]
+    fn with_its_mission_a_tlog_has_the_missions_links_limits_and_order() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("mission/demo.toml");
+        let mission = crate::mission::Mission::load(&path).unwrap_or_else(|e| panic!("{e}"));
+        let r = from_tlog("t.tlog", &log()).unwrap_or_else(|e| panic!("{e}"));
+        let r = with_mission(r, &mission).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(r.scene.links.len(), 10);
+        assert!(r.scene.thrust_max_n.is_some());
+        assert_eq!(r.frames[10].vehicles.iter().map(|v| v.id).collect::<Vec<_>>(), [1, 2, 3, 4, 5]);
+        assert!(r.frames[10].vehicles[2].position_m.is_none(), "vehicle 3 is not in the log");
+        assert!(r.frames[10].vehicles[1].position_m.is_some());
+        let mut one = mission.clone();
+        one.vehicles.truncate(1);
+        assert!(with_mission(from_tlog("t.tlog", &log()).unwrap_or_default(), &one)
+            .is_err_and(|e| e.to_string().contains("vehicle 2")));
     }
 
     #[test]
