@@ -58,3 +58,26 @@ impl<P: super::stages::Peer> Commander<P> {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use crate::commander::flight::{Commander, CommanderConfig};
+
+    #[test]
+    fn a_frame_of_255_vehicles_is_cheap_to_build() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("mission/swarm-255.toml");
+        let mission = crate::mission::Mission::load(&path).unwrap_or_else(|e| panic!("{e}"));
+        let c: Commander<u8> = Commander::new(&mission, CommanderConfig::for_mission(&mission), Vec::new());
+        let start = std::time::Instant::now();
+        let mut n = 0;
+        for k in 0..200 {
+            let f = c.view_frame(f64::from(k), c.status(f64::from(k)));
+            n += f.vehicles.len();
+        }
+        let per_frame_us = start.elapsed().as_secs_f64() / 200.0 * 1e6;
+        eprintln!("status + view frame of 255 vehicles: {per_frame_us:.0} µs");
+        assert_eq!(n, 200 * 255);
+        // 21 µs measured (debug build): against a 20 ms tick, a 1 ms bound only catches a blunder.
+        assert!(per_frame_us < 1000.0, "{per_frame_us} µs");
+    }
+}

@@ -26,6 +26,7 @@ window.quadformView = view;
 const colours = ["#4fb3ff", "#ffb347", "#7ee787", "#ff7eb6", "#c9a0ff", "#ffd866", "#5ee0d8", "#ff8f6b"];
 const colour = (i) => colours[i % colours.length];
 const TRAIL_S = 12;
+const TRAIL_STEP_S = 0.1;
 const trails = new Map(); // id → [[t, n, e, d]]
 
 // ---- camera -------------------------------------------------------------------------------
@@ -282,8 +283,10 @@ function apply(frame) {
     view.phases = frame.phases;
     for (const v of frame.vehicles) {
       if (!v.position_m) continue;
+      // A point every TRAIL_STEP_S is enough for a trail, and keeps a swarm's cheap to draw.
       const tr = trails.get(v.id) || [];
-      tr.push([frame.t_s, ...v.position_m]);
+      if (!tr.length || frame.t_s - tr[tr.length - 1][0] >= TRAIL_STEP_S) tr.push([frame.t_s, ...v.position_m]);
+      else tr[tr.length - 1] = [tr[tr.length - 1][0], ...v.position_m];
       while (tr.length && tr[0][0] < frame.t_s - TRAIL_S) tr.shift();
       trails.set(v.id, tr);
     }
@@ -334,7 +337,7 @@ function seek(t) {
   }
   // Trails: the positions of the last TRAIL_S before it.
   trails.clear();
-  for (let k = lo; k >= 0 && frames[k].t_s >= frames[lo].t_s - TRAIL_S; k--) {
+  for (let k = lo; k >= 0 && frames[k].t_s >= frames[lo].t_s - TRAIL_S; k -= k === lo ? 1 : 2) {
     for (const v of frames[k].vehicles) {
       if (!v.position_m) continue;
       const tr = trails.get(v.id) || [];
