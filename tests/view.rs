@@ -341,6 +341,23 @@ fn run_view(path: &Path) -> (Option<i32>, String) {
 #[test]
 fn bad_input_to_view_is_named_and_exits_2() {
     let dir = dir_for("bad-input");
+    // fly --view with something that is not an address, or one already taken: refused before
+    // anything flies.
+    let mission = common::repo().join("mission/demo.toml");
+    let taken = std::net::TcpListener::bind(("127.0.0.1", 0)).unwrap_or_else(|e| panic!("bind: {e}"));
+    let taken = taken.local_addr().map(|a| a.to_string()).unwrap_or_default();
+    for (addr, says) in [("nowhere", "not an address"), (taken.as_str(), "cannot serve the view on")] {
+        let out = Command::new(env!("CARGO_BIN_EXE_quadform"))
+            .arg("fly")
+            .arg(&mission)
+            .args(["--view", addr])
+            .stdin(Stdio::null())
+            .output()
+            .unwrap_or_else(|e| panic!("cannot run quadform fly: {e}"));
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "--view {addr}: {err}");
+        assert!(err.contains(says), "--view {addr}: {err}");
+    }
     // A folder without trajectory.csv.
     let empty = dir.join("empty");
     let _ = std::fs::create_dir_all(&empty);
