@@ -33,6 +33,7 @@ const trails = new Map(); // id → [[t, n, e, d]]
 const cam = { az: -0.6, el: 0.55, ppm: 40, target: [0, 0, -2], fitted: false };
 const canvas = document.getElementById("canvas");
 const ctx = canvas.getContext("2d");
+let canvasRect = null;
 
 function project(ned) {
   // To east, north, up relative to the target; turn about up by az; tilt by el.
@@ -84,9 +85,33 @@ function label(ned, text, style, dx, dy) {
   ctx.fillText(text, p[0] + (dx || 0), p[1] + (dy || 0));
 }
 
+// Many segments of one style as one path: one stroke, whatever their number (a swarm's links,
+// stalks and trails would otherwise be thousands of strokes a frame).
+function segments(pairs, style, width) {
+  if (!pairs.length) return;
+  ctx.strokeStyle = style;
+  ctx.lineWidth = width || 1;
+  ctx.beginPath();
+  for (const [a, b] of pairs) {
+    const p = project(a), q = project(b);
+    ctx.moveTo(p[0], p[1]);
+    ctx.lineTo(q[0], q[1]);
+  }
+  ctx.stroke();
+}
+
+// Above this many vehicles only the closest pair's and the lost ones' ids are written.
+const LABEL_ALL_UP_TO = 40;
+// More vehicles than this: the table lists the worst only.
+const TABLE_ROWS = 24;
+
 function draw() {
+  const t0 = performance.now();
   const dpr = window.devicePixelRatio || 1;
-  const rect = canvas.getBoundingClientRect();
+  // The canvas's size is read again only on a resize: reading it forces the page's layout,
+  // which with a swarm's table costs more than the drawing.
+  if (!canvasRect) canvasRect = canvas.getBoundingClientRect();
+  const rect = canvasRect;
   const w = Math.max(1, Math.round(rect.width * dpr)), h = Math.max(1, Math.round(rect.height * dpr));
   if (canvas.width !== w || canvas.height !== h) {
     canvas.width = w;
@@ -98,10 +123,12 @@ function draw() {
   ctx.font = `${12 * dpr}px system-ui, sans-serif`;
   // The ground grid (D = 0), 1 m squares around the target; north and east axes.
   const n0 = Math.round(cam.target[0]), e0 = Math.round(cam.target[1]), r = 12;
+  const grid = [];
   for (let k = -r; k <= r; k++) {
-    line([n0 + k, e0 - r, 0], [n0 + k, e0 + r, 0], "#1f2a36");
-    line([n0 - r, e0 + k, 0], [n0 + r, e0 + k, 0], "#1f2a36");
+    grid.push([[n0 + k, e0 - r, 0], [n0 + k, e0 + r, 0]]);
+    grid.push([[n0 - r, e0 + k, 0], [n0 + r, e0 + k, 0]]);
   }
+  segments(grid, "#1f2a36");
   line([0, 0, 0], [2, 0, 0], "#ff5d5d", 2);
   line([0, 0, 0], [0, 2, 0], "#7ee787", 2);
   line([0, 0, 0], [0, 0, -2], "#8899aa", 1);
@@ -115,33 +142,39 @@ function draw() {
   }
   const byIndex = frame.vehicles;
   // Topology links between vehicles that have a position.
+  const links = [];
   for (const [a, b] of view.scene.links || []) {
     const pa = byIndex[a] && byIndex[a].position_m, pb = byIndex[b] && byIndex[b].position_m;
-    if (pa && pb) line(pa, pb, "#2e4a66", 1);
+    if (pa && pb) links.push([pa, pb]);
   }
-  // Trails.
-  byIndex.forEach((v, i) => {
-    const tr = trails.get(v.id) || [];
-    ctx.strokeStyle = colour(i) + "99";
-    ctx.lineWidth = 1.5 * dpr;
+  segments(links, "#2e4a66");
+  // Trails, slots and the way to them, one path per colour.
+  for (let c = 0; c < colours.length; c++) {
+    ctx.strokeStyle = colours[c] + "99";
+    ctx.lineWidth = (byIndex.length > LABEL_ALL_UP_TO ? 1 : 1.5) * dpr;
     ctx.beginPath();
-    tr.forEach((p, k) => {
-      const s = project([p[1], p[2], p[3]]);
-      if (k === 0) ctx.moveTo(s[0], s[1]);
-      else ctx.lineTo(s[0], s[1]);
-    });
+    const boxes = [];
+    for (let i = c; i < byIndex.length; i += colours.length) {
+      const v = byIndex[i];
+      (trails.get(v.id) || []).forEach((p, k) => {
+        const s = project([p[1], p[2], p[3]]);
+        if (k === 0) ctx.moveTo(s[0], s[1]);
+        else ctx.lineTo(s[0], s[1]);
+      });
+      if (v.slot_m) boxes.push(project(v.slot_m));
+    }
     ctx.stroke();
-  });
-  // Slots, and each vehicle's way to its slot.
-  byIndex.forEach((v, i) => {
-    if (!v.slot_m) return;
-    const s = project(v.slot_m);
     const a = 5 * dpr;
-    ctx.strokeStyle = colour(i);
+    ctx.strokeStyle = colours[c];
     ctx.lineWidth = 1.2 * dpr;
-    ctx.strokeRect(s[0] - a, s[1] - a, 2 * a, 2 * a);
-    if (v.position_m) line(v.position_m, v.slot_m, colour(i) + "66", 1, [2, 3]);
-  });
+    ctx.beginPath();
+    for (const s of boxes) ctx.rect(s[0] - a, s[1] - a, 2 * a, 2 * a);
+    ctx.stroke();
+  }
+  const toSlot = byIndex.filter((v) => v.slot_m && v.position_m).map((v) => [v.position_m, v.slot_m]);
+  ctx.setLineDash([2, 3]);
+  segments(toSlot, "#ffffff44");
+  ctx.setLineDash([]);
   // The formation centre.
   if (frame.centre_m) {
     const c = project(frame.centre_m), a = 6 * dpr;
@@ -162,25 +195,49 @@ function draw() {
     label([(cl.a[0] + cl.b[0]) / 2, (cl.a[1] + cl.b[1]) / 2, (cl.a[2] + cl.b[2]) / 2], `${cl.d.toFixed(2)} m`, "#ffb347", 4, -4);
   }
   // Vehicles, far ones first; a stalk to the ground shows the altitude.
-  const order = byIndex.map((v, i) => [v, i]).filter(([v]) => v.position_m);
-  order.sort((p, q) => project(p[0].position_m)[2] - project(q[0].position_m)[2]);
+  const order = byIndex.map((v, i) => [v, i, v.position_m && project(v.position_m)]).filter((o) => o[2]);
+  order.sort((p, q) => p[2][2] - q[2][2]);
+  segments(order.map(([v]) => [v.position_m, [v.position_m[0], v.position_m[1], 0]]), "#ffffff18");
   const drawn = [];
-  for (const [v, i] of order) {
-    const p = v.position_m;
-    line(p, [p[0], p[1], 0], "#ffffff18");
-    const s = project(p);
+  const labelAll = order.length <= LABEL_ALL_UP_TO;
+  const disc = (s) => {
+    const rad = 6 * dpr * Math.max(0.6, s[2]);
+    ctx.moveTo(s[0] + rad, s[1]);
+    ctx.arc(s[0], s[1], rad, 0, 2 * Math.PI);
+  };
+  ctx.lineWidth = 1.5 * dpr;
+  if (labelAll) {
+    // Few: one at a time, far ones first, so that near ones cover them.
+    for (const [v, i, s] of order) {
+      ctx.beginPath();
+      disc(s);
+      ctx.fillStyle = v.present ? colour(i) : "#10151c";
+      ctx.strokeStyle = v.present ? "#ffffff" : "#ff5d5d";
+      ctx.fill();
+      ctx.stroke();
+    }
+  } else {
+    // A swarm: one path per colour (and one for the lost), a fill and a stroke each.
+    for (let c = 0; c < colours.length; c++) {
+      ctx.beginPath();
+      for (const [v, i, s] of order) if (v.present && i % colours.length === c) disc(s);
+      ctx.fillStyle = colours[c];
+      ctx.fill();
+    }
     ctx.beginPath();
-    ctx.arc(s[0], s[1], 6 * dpr * Math.max(0.6, s[2]), 0, 2 * Math.PI);
-    ctx.fillStyle = v.present ? colour(i) : "#10151c";
-    ctx.strokeStyle = v.present ? "#ffffff" : "#ff5d5d";
-    ctx.lineWidth = 1.5 * dpr;
-    ctx.fill();
+    for (const [v, , s] of order) if (!v.present) disc(s);
+    ctx.strokeStyle = "#ff5d5d";
     ctx.stroke();
-    ctx.fillStyle = "#d8e0ea";
-    ctx.fillText(String(v.id), s[0] + 8 * dpr, s[1] - 8 * dpr);
-    drawn.push({ id: v.id, drawn_m: p.slice(), screen_px: [s[0] / dpr, s[1] / dpr], telemetry_ms: v.telemetry_ms, present: v.present });
+  }
+  for (const [v, , s] of order) {
+    if (labelAll || !v.present || (cl && cl.ids.includes(v.id))) {
+      ctx.fillStyle = "#d8e0ea";
+      ctx.fillText(String(v.id), s[0] + 8 * dpr, s[1] - 8 * dpr);
+    }
+    drawn.push({ id: v.id, drawn_m: v.position_m.slice(), screen_px: [s[0] / dpr, s[1] / dpr], telemetry_ms: v.telemetry_ms, present: v.present });
   }
   view.drawn = drawn;
+  view.draw_ms = performance.now() - t0;
 }
 
 function closestNow(vs) {
@@ -210,7 +267,15 @@ function panel() {
   const frame = view.frame;
   if (!frame) return;
   const sc = view.scene;
-  const rows = frame.vehicles.map((v, i) => {
+  // A swarm's table lists only the TABLE_ROWS worst (out of the formation first, then by link
+  // age and error), as the terminal's status does; the 3-D view shows every vehicle.
+  let listed = frame.vehicles.map((v, i) => [v, i]);
+  if (listed.length > TABLE_ROWS) {
+    const badness = (v) => (v.present ? 0 : 1e6) + (v.link_age_s || 0) * 100 + (v.error_m || 0);
+    listed.sort((a, b) => badness(b[0]) - badness(a[0]));
+    listed = listed.slice(0, TABLE_ROWS);
+  }
+  const rows = listed.map(([v, i]) => {
     const thrust = v.thrust_n === null || v.thrust_n === undefined ? "–" : `${bar(v.thrust_n, sc.thrust_max_n)} ${v.thrust_n.toFixed(1)} N`;
     const tilt = v.tilt_deg === null || v.tilt_deg === undefined ? "–" : `${bar(v.tilt_deg, sc.tilt_max_deg)} ${v.tilt_deg.toFixed(0)}°`;
     const gone = v.present ? "" : ' class="gone" title="out of the formation"';
@@ -218,6 +283,10 @@ function panel() {
       `<td>${v.link_age_s === null || v.link_age_s === undefined ? "never" : Math.max(0, v.link_age_s * 1000).toFixed(0) + " ms"}</td>` +
       `<td>${fmt(v.error_m === null || v.error_m === undefined ? null : v.error_m * 100, 1, " cm")}</td><td>${thrust}</td><td>${tilt}</td></tr>`;
   });
+  if (frame.vehicles.length > TABLE_ROWS) {
+    const armed = frame.vehicles.filter((v) => v.armed).length, out = frame.vehicles.filter((v) => !v.present).length;
+    rows.push(`<tr><td colspan="6" class="dim">the ${TABLE_ROWS} worst of ${frame.vehicles.length} vehicles; ${armed} armed, ${out} out of the formation</td></tr>`);
+  }
   document.querySelector("#vehicles tbody").innerHTML = rows.join("");
   const cl = frame.closest;
   const now = closestNow(frame.vehicles);
@@ -341,10 +410,11 @@ function seek(t) {
     for (const v of frames[k].vehicles) {
       if (!v.position_m) continue;
       const tr = trails.get(v.id) || [];
-      tr.unshift([frames[k].t_s, ...v.position_m]);
+      tr.push([frames[k].t_s, ...v.position_m]);
       trails.set(v.id, tr);
     }
   }
+  for (const tr of trails.values()) tr.reverse();
   apply(frames[lo]);
   const slider = document.getElementById("slider");
   slider.value = String(frames[lo].t_s);
@@ -415,7 +485,10 @@ document.getElementById("fit").addEventListener("click", () => {
   fit();
   draw();
 });
-window.addEventListener("resize", draw);
+window.addEventListener("resize", () => {
+  canvasRect = null;
+  draw();
+});
 
 // ---- start --------------------------------------------------------------------------------
 async function start() {
