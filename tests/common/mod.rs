@@ -10,7 +10,9 @@ use quadform::metrics::formation_errors;
 use quadform::mission::Mission;
 use quadform_sim::link::PortPlan;
 
+pub mod browser;
 pub mod clients;
+pub mod process;
 
 /// Ports per block of [`reserve_port_block`].
 pub const BLOCK_PORTS: u16 = 200;
