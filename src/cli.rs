@@ -322,6 +322,13 @@ pub struct SimArgs {
     /// one with `head -c 32 /dev/urandom > key`; docs/simulator.md).
     #[arg(long, value_name = "FILE")]
     pub signing_key: Option<PathBuf>,
+    /// Serve a live web view of the simulated vehicles on ADDR:PORT (default 127.0.0.1:8090; a
+    /// bare PORT is on loopback): where each vehicle truly is, its attitude, thrust against its
+    /// limits, its autopilot's mode and arming, trails, the closest pair (docs/view.md). No slots
+    /// or centre: the simulator does not know them. Read-only. Anything but a loopback address
+    /// must be given and prints a warning.
+    #[arg(long, value_name = "ADDR:PORT", num_args = 0..=1, default_missing_value = crate::view::server::DEFAULT_ADDR)]
+    pub view: Option<String>,
     /// Home (local origin) latitude, degrees.
     #[arg(long, default_value_t = 47.397742, value_name = "DEG", allow_negative_numbers = true)]
     pub home_lat_deg: f64,

@@ -22,6 +22,12 @@
 //! is due into datagrams (so the unit impaired is the frame as the vehicle sent it, one
 //! datagram each before packing). Both links (offboard and ground station) share a vehicle's
 //! two streams: a ground station sees the same radio as the commander.
+//!
+//! An [`Observer`] ([`run_observed`]) is handed the vehicles, borrowed, every so many ticks,
+//! on the physics thread, after the tick's telemetry: how `quadform sim --view` sees them
+//! without this crate knowing of any web server. It is an `Option` checked once a tick, so a run
+//! without one costs a branch; an observer must return quickly (copy what it needs and hand it
+//! on without waiting), since the physics thread waits for it.
 
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -148,8 +154,28 @@ fn bind(ports: &PortPlan, stacks: &[FlightStack]) -> Result<Vec<(Sockets, UdpSoc
     Ok(out)
 }
 
+/// Something that looks at the vehicles while they fly: called on the physics thread every
+/// `every_ticks` physics ticks (and on the first), after the tick's step and telemetry, with the
+/// simulated time and the vehicles, borrowed.
+pub struct Observer<'a> {
+    /// Physics ticks between two calls (0 is taken as 1).
+    pub every_ticks: u64,
+    /// `(simulated time s, the vehicles)`; it must not block.
+    pub observe: &'a mut dyn FnMut(f64, &[VehicleNode]),
+}
+
 /// Run `nodes` until `stop` is set or the duration has passed.
-pub fn run(mut nodes: Vec<VehicleNode>, options: FleetOptions, stop: Arc<AtomicBool>) -> Result<FleetReport, String> {
+pub fn run(nodes: Vec<VehicleNode>, options: FleetOptions, stop: Arc<AtomicBool>) -> Result<FleetReport, String> {
+    run_observed(nodes, options, stop, None)
+}
+
+/// [`run`], with `observer` shown the vehicles as they fly.
+pub fn run_observed(
+    mut nodes: Vec<VehicleNode>,
+    options: FleetOptions,
+    stop: Arc<AtomicBool>,
+    mut observer: Option<Observer<'_>>,
+) -> Result<FleetReport, String> {
     let n = nodes.len();
     // Each vehicle binds by its own stack's plan (ArduPilot SITL's for `ardupilot`).
     let stacks: Vec<FlightStack> = nodes.iter().map(VehicleNode::stack).collect();
@@ -238,6 +264,11 @@ pub fn run(mut nodes: Vec<VehicleNode>, options: FleetOptions, stop: Arc<AtomicB
         for (i, node) in nodes.iter_mut().enumerate() {
             node.telemetry(now_s, &mut out);
             address(i, &remotes, node, &mut out, &mut batch);
+        }
+        if let Some(o) = &mut observer {
+            if (tick - 1) % o.every_ticks.max(1) == 0 {
+                (o.observe)(now_s, &nodes);
+            }
         }
         if let Some(imp) = &mut impaired {
             for d in batch.drain(..) {

@@ -1,7 +1,11 @@
 //! `quadform sim`: the simulated vehicles as PX4-SITL-style MAVLink endpoints over UDP.
 //!
 //! Builds the vehicles (from a mission, or a grid of landed vehicles) and hands them to the
-//! sim crate's fleet runner, which owns the sockets and the real-time loop.
+//! sim crate's fleet runner, which owns the sockets and the real-time loop. With `--view`, it
+//! also serves the live view (docs/view.md): the runner's observer is handed the vehicles every
+//! so many physics ticks (≤ 25 frames a wall-clock second at any speed factor), `view::fleet`
+//! makes a frame of them, and the frame is swapped into the view's latest-frame channel, which
+//! never waits; the JSON and the sockets are the server thread's.
 
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
@@ -26,6 +30,7 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
     if !(home.lat_deg.abs() < 89.0 && home.lon_deg.abs() <= 180.0 && home.alt_m.is_finite()) {
         return Err(Failure::input("--home-lat-deg must be within ±89°, --home-lon-deg within ±180°"));
     }
+    let mut scene_mission = None;
     let vehicles = match (&args.mission, args.vehicles) {
         (Some(path), None) => {
             if !args.disturbances.is_empty() {
@@ -37,7 +42,10 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
             if let Some(stack) = args.autopilot {
                 m.autopilot = stack;
             }
-            crate::lockstep::vehicles_for(&m).into_iter().zip(&m.vehicles).map(|(v, mv)| (mv.id, v)).collect::<Vec<_>>()
+            let vehicles =
+                crate::lockstep::vehicles_for(&m).into_iter().zip(&m.vehicles).map(|(v, mv)| (mv.id, v)).collect::<Vec<_>>();
+            scene_mission = Some(m);
+            vehicles
         }
         (None, Some(n)) => {
             if n == 0 || n > 255 {
@@ -101,6 +109,24 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
     let n = nodes.len();
     let stacks: Vec<quadform_sim::FlightStack> = nodes.iter().map(|node| node.stack()).collect();
     ports.check_stacks(&stacks).map_err(Failure::input)?;
+    let view = match &args.view {
+        Some(addr) => {
+            let addr = crate::view::server::parse_addr(addr).map_err(Failure::input)?;
+            let source = match &args.mission {
+                Some(path) => format!("quadform sim --mission {}", path.display()),
+                None => format!("quadform sim --vehicles {n}"),
+            };
+            let scene = crate::view::fleet::scene(&nodes, scene_mission.as_ref(), source);
+            let (tap, server) = crate::view::server::serve_live(addr, &scene).map_err(Failure::input)?;
+            if let Some(w) = crate::view::server::exposure_warning(&server.addr) {
+                eprintln!("{w}");
+            }
+            // Printed even with --quiet: the user asked for the page.
+            crate::say!("view        {} (read-only; served while the simulator runs)", server.url());
+            Some((tap, server))
+        }
+        None => None,
+    };
     if !args.quiet {
         let first = ports.vehicle_for(0, stack);
         let last = ports.vehicle_for(n - 1, stack);
@@ -154,7 +180,22 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
         link,
         ..FleetOptions::default()
     };
-    let report = fleet::run(nodes, options, Arc::new(AtomicBool::new(false))).map_err(Failure::input)?;
+    let stop = Arc::new(AtomicBool::new(false));
+    let report = match view {
+        None => fleet::run(nodes, options, stop),
+        Some((tap, server)) => {
+            let mut frames = crate::view::fleet::FleetView::default();
+            let mut publish = |now_s: f64, nodes: &[VehicleNode]| tap.publish(frames.frame(now_s, nodes));
+            let observer = fleet::Observer {
+                every_ticks: view_every_ticks(options.physics_dt_s, options.speed_factor),
+                observe: &mut publish,
+            };
+            let report = fleet::run_observed(nodes, options, stop, Some(observer));
+            server.stop();
+            report
+        }
+    }
+    .map_err(Failure::input)?;
     if !args.quiet {
         crate::say!(
             "ran {:.1} s of simulated time in {:.1} s: {} physics ticks, {:.3} % on time (worst {:.2} ms late), CPU {}",
@@ -193,6 +234,17 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
     Ok(())
 }
 
+/// Physics ticks between two view frames: at most [`crate::view::model::LIVE_RATE_HZ`] frames
+/// a wall-clock second, whatever the step and the speed factor (at 1 kHz and real time, 40).
+pub fn view_every_ticks(physics_dt_s: f64, speed_factor: f64) -> u64 {
+    let ticks = (speed_factor / (crate::view::model::LIVE_RATE_HZ * physics_dt_s)).ceil();
+    if ticks.is_finite() && ticks >= 1.0 {
+        ticks as u64
+    } else {
+        1
+    }
+}
+
 /// One line for an impairment: each direction's loss, delay ± jitter, duplication, reordering.
 pub fn describe_link(link: &quadform_sim::link::impair::LinkImpairment) -> String {
     let one = |c: &quadform_sim::link::impair::ImpairConfig| {
@@ -206,4 +258,16 @@ pub fn describe_link(link: &quadform_sim::link::impair::LinkImpairment) -> Strin
         )
     };
     format!("uplink {}; downlink {}; seed {}", one(&link.uplink), one(&link.downlink), link.seed)
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_view_gets_at_most_25_frames_a_wall_clock_second_at_any_speed() {
+        assert_eq!(super::view_every_ticks(0.001, 1.0), 40);
+        assert_eq!(super::view_every_ticks(0.001, 10.0), 400);
+        assert_eq!(super::view_every_ticks(0.001, 0.5), 20);
+        assert_eq!(super::view_every_ticks(0.1, 1.0), 1);
+        assert_eq!(super::view_every_ticks(0.0, 1.0), 1);
+    }
 }

@@ -200,6 +200,19 @@ impl Pacer {
     }
 }
 
+/// The closest pair of the positioned vehicles of one frame at `t_s`, if closer than `best`
+/// (a replay's frames and the simulator's live ones keep the closest so far this way).
+pub fn closest_so_far(best: Option<Closest>, t_s: f64, vehicles: &[VehicleFrame]) -> Option<Closest> {
+    let placed: Vec<(u8, nalgebra::Vector3<f64>)> =
+        vehicles.iter().filter_map(|v| v.position_m.map(|p| (v.id, nalgebra::Vector3::from(p)))).collect();
+    let points: Vec<nalgebra::Vector3<f64>> = placed.iter().map(|p| p.1).collect();
+    let (i, j, d) = crate::metrics::closest_pair_of(&points)?;
+    match best {
+        Some(b) if b.distance_m <= d => Some(b),
+        _ => Some(Closest { ids: [placed[i].0, placed[j].0], distance_m: d, t_s }),
+    }
+}
+
 /// Three components of a vector as an array.
 pub fn xyz(v: &nalgebra::Vector3<f64>) -> [f64; 3] {
     [v.x, v.y, v.z]

@@ -19,7 +19,7 @@ use mavlink::dialects::common::{MavMessage, MavModeFlag};
 use nalgebra::{UnitQuaternion, Vector3};
 use quadform_sim::link::codec::{decode_datagram, Inbound};
 
-use super::model::{Closest, EventLine, Frame, PhaseSpan, Replay, Scene, VehicleFrame};
+use super::model::{self, Closest, EventLine, Frame, PhaseSpan, Replay, Scene, VehicleFrame};
 use crate::commander::dialect::Dialect;
 use crate::record::tlog::{read_records, TlogStop};
 
@@ -179,7 +179,7 @@ pub fn from_tlog(name: &str, bytes: &[u8]) -> Result<Replay, ReplayError> {
                 }
             })
             .collect();
-        closest = closest_so_far(closest, t_s, &vehicles);
+        closest = model::closest_so_far(closest, t_s, &vehicles);
         out.push(Frame { t_s, stage: "replay".to_string(), closest, vehicles, ..Frame::default() });
     }
     let warning = read.stop.map(|(at, why)| {
@@ -203,18 +203,6 @@ pub fn from_tlog(name: &str, bytes: &[u8]) -> Result<Replay, ReplayError> {
         events,
         warning,
     })
-}
-
-/// The closest pair of the positioned vehicles of one frame, if closer than `best`.
-fn closest_so_far(best: Option<Closest>, t_s: f64, vehicles: &[VehicleFrame]) -> Option<Closest> {
-    let placed: Vec<(u8, Vector3<f64>)> =
-        vehicles.iter().filter_map(|v| v.position_m.map(|p| (v.id, Vector3::from(p)))).collect();
-    let points: Vec<Vector3<f64>> = placed.iter().map(|p| p.1).collect();
-    let (i, j, d) = crate::metrics::closest_pair_of(&points)?;
-    match best {
-        Some(b) if b.distance_m <= d => Some(b),
-        _ => Some(Closest { ids: [placed[i].0, placed[j].0], distance_m: d, t_s }),
-    }
 }
 
 /// Replay an output folder named `name`: its trajectory.csv text, and its summary.json text if
@@ -326,7 +314,7 @@ pub fn from_output(name: &str, csv: &str, summary: Option<&str>) -> Result<Repla
                     }
                 })
                 .collect();
-            closest = closest_so_far(closest, t, &vehicles);
+            closest = model::closest_so_far(closest, t, &vehicles);
             let stage = phases
                 .iter()
                 .rev()
