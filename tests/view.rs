@@ -10,6 +10,12 @@
 //! `quadform view` of that .tlog: the slider moves the drawn vehicles to the positions the log
 //! has at that time. Screenshots of both go to the test's target folder.
 //!
+//! The simulator's own view: `quadform sim --vehicles 3 --view`, vehicle 1 armed and sent up
+//! by a test ground station; from the page, three vehicles, each drawn where the
+//! `LOCAL_POSITION_NED` the simulator streams to its ground-station port puts it at that
+//! vehicle time (within 1 cm), vehicle 1 climbing, its mode and arming in the table, frames at
+//! 20 Hz or more while a second watcher never reads.
+//!
 //! Bad input, without a browser: a truncated .tlog (said, replayed up to its end, exit 2), a
 //! folder without trajectory.csv and a file that is neither (said, exit 2 at once).
 
@@ -400,4 +406,138 @@ fn bad_input_to_view_is_named_and_exits_2() {
     let err = std::fs::read_to_string(dir.join("cut.stderr")).unwrap_or_default();
     assert_eq!(status.and_then(|s| s.code()), Some(2), "{err}");
     assert!(err.contains("truncated") && err.contains("replaying the 1.9 s up to there"), "{err}");
+}
+
+/// LOCAL_POSITION_NED of each vehicle, by (system id, time_boot_ms), as a ground station hears
+/// them on `socket` until `stop` is set.
+fn listen_positions(
+    socket: std::net::UdpSocket,
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+) -> std::thread::JoinHandle<BTreeMap<(u32, u32), [f64; 3]>> {
+    std::thread::spawn(move || {
+        let _ = socket.set_read_timeout(Some(Duration::from_millis(100)));
+        let mut out = BTreeMap::new();
+        let mut buf = vec![0u8; 65536];
+        let mut frames = Vec::new();
+        while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+            let Ok((len, _)) = socket.recv_from(&mut buf) else { continue };
+            frames.clear();
+            quadform_sim::link::codec::decode_datagram(&buf[..len], &mut frames);
+            for f in frames.drain(..) {
+                let Inbound::Message { header, message, .. } = f else { continue };
+                if let MavMessage::LOCAL_POSITION_NED(p) = *message {
+                    out.insert((header.system_id, p.time_boot_ms), [f64::from(p.x), f64::from(p.y), f64::from(p.z)]);
+                }
+            }
+        }
+        out
+    })
+}
+
+/// Where vehicle `id`'s telemetry puts it at `ms`: the sample at `ms`, or the straight line
+/// between the samples either side (they come every few tens of ms; None outside them).
+fn reported_at(reported: &BTreeMap<(u32, u32), [f64; 3]>, id: u32, ms: u32) -> Option<[f64; 3]> {
+    let (&(_, t0), p0) = reported.range(..=(id, ms)).next_back().filter(|((i, _), _)| *i == id)?;
+    if t0 == ms {
+        return Some(*p0);
+    }
+    let (&(_, t1), p1) = reported.range((id, ms)..).next().filter(|((i, _), _)| *i == id)?;
+    let f = f64::from(ms - t0) / f64::from(t1 - t0);
+    Some([0, 1, 2].map(|k| p0[k] + f * (p1[k] - p0[k])))
+}
+
+#[test]
+fn the_sim_view_shows_the_simulators_own_vehicles_where_their_telemetry_puts_them() {
+    use mavlink::dialects::common::{MavCmd, COMMAND_LONG_DATA};
+    let dir = dir_for("sim");
+    let (plan, gcs) = common::free_plan_keeping_gcs(3);
+    let (view_port, driver_port) = (plan.offboard_bind_base + 190, plan.offboard_bind_base + 191);
+    let mut args: Vec<String> = vec!["sim".into(), "--vehicles".into(), "3".into(), "--duration-s".into(), "20".into()];
+    args.extend(["--view".into(), view_port.to_string()]);
+    args.extend(port_args(&plan));
+    let browser = Browser::start(driver_port);
+    let commands = gcs.try_clone().unwrap_or_else(|e| panic!("clone: {e}"));
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let listener = listen_positions(gcs, stop.clone());
+    let (mut sim, url) = start_serving(&args, &dir.join("sim.stderr"));
+    assert_eq!(url, format!("http://127.0.0.1:{view_port}/"), "a bare port is on loopback");
+    let stalled = open_websocket(view_port);
+    browser.goto(&url);
+    let command_to = |target_system: u8, command: MavCmd, param1: f32, param2: f32, param7: f32| {
+        MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            target_system,
+            target_component: 1,
+            command,
+            param1,
+            param2,
+            param7,
+            ..Default::default()
+        })
+    };
+    // LOCAL_POSITION_NED (32) at 50 Hz on the ground-station link, as a ground station asks.
+    for i in 0..3 {
+        let fast = command_to(i as u8 + 1, MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, 32.0, 20_000.0, 0.0);
+        send_as_gcs(&commands, plan.vehicle(i).gcs_bind, &fast);
+    }
+    let command = |command: MavCmd, param1: f32, param7: f32| command_to(1, command, param1, 0.0, param7);
+    let vehicle_1 = plan.vehicle(0).gcs_bind;
+    let started = Instant::now();
+    let mut samples: Vec<Value> = Vec::new();
+    let mut table = String::new();
+    while started.elapsed() < Duration::from_secs(8) {
+        std::thread::sleep(Duration::from_millis(250));
+        let m = browser.eval(MODEL);
+        assert!(m["error"].is_null(), "the page failed: {m}");
+        if m["frames"].as_u64().unwrap_or(0) == 0 {
+            continue;
+        }
+        if samples.is_empty() {
+            send_as_gcs(&commands, vehicle_1, &command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0));
+            send_as_gcs(&commands, vehicle_1, &command(MavCmd::MAV_CMD_NAV_TAKEOFF, 0.0, f32::NAN));
+        }
+        samples.push(m);
+        table = browser.eval("return document.getElementById('vehicles').innerText;").as_str().unwrap_or("").into();
+    }
+    browser.screenshot(&dir.join("view-sim.png"));
+    drop(stalled);
+    sigint(sim.0.id());
+    let status = wait_for(&mut sim.0, Duration::from_secs(10));
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let reported = listener.join().unwrap_or_default();
+    let stderr = std::fs::read_to_string(dir.join("sim.stderr")).unwrap_or_default();
+    assert_eq!(status.and_then(|s| s.code()), Some(0), "quadform sim --view failed: {stderr}");
+    assert!(samples.len() > 20, "only {} samples of the page", samples.len());
+    assert_eq!(samples[0]["vehicles"], 3, "{}", samples[0]);
+    assert_eq!(samples[0]["mode"], "live", "{}", samples[0]);
+    // Every drawn position is where the vehicle's own LOCAL_POSITION_NED put it at that time.
+    let (mut checked, mut worst) = (0, 0.0_f64);
+    for s in &samples {
+        let drawn = drawn_of(s);
+        assert_eq!(drawn.len(), 3, "not 3 vehicles drawn: {s}");
+        for (id, ms, p) in drawn {
+            let ms = ms.unwrap_or_else(|| panic!("vehicle {id} drawn without a time: {s}"));
+            let Some(q) = reported_at(&reported, id, ms) else { continue };
+            worst = worst.max(distance(&p, &q));
+            checked += 1;
+        }
+    }
+    eprintln!("{} samples, {checked} drawn positions against the telemetry: worst {worst:.2e} m", samples.len());
+    assert!(checked >= 3 * 15, "only {checked} drawn positions checked");
+    assert!(worst < 0.01, "a drawn position is {worst} m from its telemetry");
+    // Vehicle 1 took off (NED z up is negative); the others stayed on the ground, 2 m apart.
+    let last = drawn_of(&samples[samples.len() - 1]);
+    let z_of = |id: u32| last.iter().find(|d| d.0 == id).map_or(f64::NAN, |d| d.2[2]);
+    assert!(z_of(1) < -1.0, "vehicle 1 did not climb: {last:?}");
+    assert!(z_of(2).abs() < 0.05 && z_of(3).abs() < 0.05, "{last:?}");
+    // Its autopilot's mode and arming, as the simulator has them, in the table.
+    let row = |id: &str| table.lines().find(|l| l.trim_start_matches(['●', ' ']).starts_with(id)).unwrap_or("");
+    assert!(row("1").contains("Hold armed"), "vehicle 1's row: {:?} in {table:?}", row("1"));
+    assert!(row("2").contains("Position disarmed"), "vehicle 2's row: {:?} in {table:?}", row("2"));
+    let rate = {
+        let (a, b) = (&samples[0], &samples[samples.len() - 1]);
+        let span_s = b["t_s"].as_f64().unwrap_or(0.0) - a["t_s"].as_f64().unwrap_or(0.0);
+        (b["frames"].as_f64().unwrap_or(0.0) - a["frames"].as_f64().unwrap_or(0.0)) / span_s
+    };
+    eprintln!("the page got {rate:.1} frames/s; table:\n{table}");
+    assert!(rate >= 20.0 && rate <= 26.0, "the page got {rate:.1} frames/s");
 }

@@ -42,8 +42,11 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
             if let Some(stack) = args.autopilot {
                 m.autopilot = stack;
             }
-            let vehicles =
-                crate::lockstep::vehicles_for(&m).into_iter().zip(&m.vehicles).map(|(v, mv)| (mv.id, v)).collect::<Vec<_>>();
+            let vehicles = crate::lockstep::vehicles_for(&m)
+                .into_iter()
+                .zip(&m.vehicles)
+                .map(|(v, mv)| (mv.id, v))
+                .collect::<Vec<_>>();
             scene_mission = Some(m);
             vehicles
         }

@@ -5,9 +5,10 @@
 //! The sim crate hands the vehicles out, borrowed, through its loop's observer
 //! (`quadform_sim::fleet::Observer`) and knows nothing of the view; this module turns them into
 //! the model `fly --view` and a replay fill (`view::model`), so the page is the same page. It
-//! shows only what the simulator knows: no slots, no formation centre, no formation error and
-//! no link age (a simulator has no link to itself, and whatever flies its vehicles keeps its
-//! mission clock to itself); with `--mission`, the scene has that mission's links and limits.
+//! shows only what the simulator knows: no slots, no formation centre, no formation error
+//! (whatever flies its vehicles keeps its mission and its clock to itself); a vehicle's link age
+//! is that of the last HEARTBEAT it heard from a ground station or commander. With `--mission`,
+//! the scene has that mission's links and limits.
 //! Pure: vehicles in, a frame out; the shell (`commands::sim`) publishes it.
 
 use quadform_sim::autopilot::FlightMode;
@@ -73,7 +74,7 @@ impl FleetView {
                     slot_m: None,
                     mode: mode.name().to_string(),
                     armed,
-                    link_age_s: None,
+                    link_age_s: n.heard_heartbeat().map(|h| (now_s - h.at_s).max(0.0)),
                     error_m: None,
                     present: true,
                     thrust_n: Some(n.vehicle.wrench.thrust_n),
