@@ -539,5 +539,5 @@ fn the_sim_view_shows_the_simulators_own_vehicles_where_their_telemetry_puts_the
         (b["frames"].as_f64().unwrap_or(0.0) - a["frames"].as_f64().unwrap_or(0.0)) / span_s
     };
     eprintln!("the page got {rate:.1} frames/s; table:\n{table}");
-    assert!(rate >= 20.0 && rate <= 26.0, "the page got {rate:.1} frames/s");
+    assert!((20.0..=26.0).contains(&rate), "the page got {rate:.1} frames/s");
 }

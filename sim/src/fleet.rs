@@ -266,7 +266,7 @@ pub fn run_observed(
             address(i, &remotes, node, &mut out, &mut batch);
         }
         if let Some(o) = &mut observer {
-            if (tick - 1) % o.every_ticks.max(1) == 0 {
+            if (tick - 1).is_multiple_of(o.every_ticks.max(1)) {
                 (o.observe)(now_s, &nodes);
             }
         }
