@@ -352,17 +352,21 @@ fn bad_input_to_view_is_named_and_exits_2() {
     let mission = common::repo().join("mission/demo.toml");
     let taken = std::net::TcpListener::bind(("127.0.0.1", 0)).unwrap_or_else(|e| panic!("bind: {e}"));
     let taken = taken.local_addr().map(|a| a.to_string()).unwrap_or_default();
+    // The same for sim --view (the view is bound before any vehicle's port).
+    let fly: Vec<String> = vec!["fly".into(), mission.display().to_string()];
+    let sim: Vec<String> = vec!["sim".into(), "--vehicles".into(), "2".into()];
     for (addr, says) in [("nowhere", "not an address"), (taken.as_str(), "cannot serve the view on")] {
-        let out = Command::new(env!("CARGO_BIN_EXE_quadform"))
-            .arg("fly")
-            .arg(&mission)
-            .args(["--view", addr])
-            .stdin(Stdio::null())
-            .output()
-            .unwrap_or_else(|e| panic!("cannot run quadform fly: {e}"));
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(2), "--view {addr}: {err}");
-        assert!(err.contains(says), "--view {addr}: {err}");
+        for command in [&fly, &sim] {
+            let out = Command::new(env!("CARGO_BIN_EXE_quadform"))
+                .args(command)
+                .args(["--view", addr])
+                .stdin(Stdio::null())
+                .output()
+                .unwrap_or_else(|e| panic!("cannot run quadform {command:?}: {e}"));
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert_eq!(out.status.code(), Some(2), "{command:?} --view {addr}: {err}");
+            assert!(err.contains(says), "{command:?} --view {addr}: {err}");
+        }
     }
     // A folder without trajectory.csv.
     let empty = dir.join("empty");
