@@ -456,7 +456,7 @@ fn the_sim_view_shows_the_simulators_own_vehicles_where_their_telemetry_puts_the
     let dir = dir_for("sim");
     let (plan, gcs) = common::free_plan_keeping_gcs(3);
     let (view_port, driver_port) = (plan.offboard_bind_base + 190, plan.offboard_bind_base + 191);
-    let mut args: Vec<String> = vec!["sim".into(), "--vehicles".into(), "3".into(), "--duration-s".into(), "20".into()];
+    let mut args: Vec<String> = vec!["sim".into(), "--vehicles".into(), "3".into(), "--duration-s".into(), "60".into()];
     args.extend(["--view".into(), view_port.to_string()]);
     args.extend(port_args(&plan));
     let browser = Browser::start(driver_port);
@@ -487,8 +487,8 @@ fn the_sim_view_shows_the_simulators_own_vehicles_where_their_telemetry_puts_the
     let vehicle_1 = plan.vehicle(0).gcs_bind;
     let started = Instant::now();
     let mut samples: Vec<Value> = Vec::new();
-    let mut table = String::new();
-    while started.elapsed() < Duration::from_secs(8) {
+    // 8 s of the page at 4 samples a second (longer on a loaded machine, where an eval is slow).
+    while samples.len() < 32 && started.elapsed() < Duration::from_secs(30) {
         std::thread::sleep(Duration::from_millis(250));
         let m = browser.eval(MODEL);
         assert!(m["error"].is_null(), "the page failed: {m}");
@@ -500,8 +500,9 @@ fn the_sim_view_shows_the_simulators_own_vehicles_where_their_telemetry_puts_the
             send_as_gcs(&commands, vehicle_1, &command(MavCmd::MAV_CMD_NAV_TAKEOFF, 0.0, f32::NAN));
         }
         samples.push(m);
-        table = browser.eval("return document.getElementById('vehicles').innerText;").as_str().unwrap_or("").into();
     }
+    let table: String =
+        browser.eval("return document.getElementById('vehicles').innerText;").as_str().unwrap_or("").into();
     browser.screenshot(&dir.join("view-sim.png"));
     drop(stalled);
     sigint(sim.0.id());
@@ -510,7 +511,7 @@ fn the_sim_view_shows_the_simulators_own_vehicles_where_their_telemetry_puts_the
     let reported = listener.join().unwrap_or_default();
     let stderr = std::fs::read_to_string(dir.join("sim.stderr")).unwrap_or_default();
     assert_eq!(status.and_then(|s| s.code()), Some(0), "quadform sim --view failed: {stderr}");
-    assert!(samples.len() > 20, "only {} samples of the page", samples.len());
+    assert_eq!(samples.len(), 32, "only {} samples of the page in 30 s", samples.len());
     assert_eq!(samples[0]["vehicles"], 3, "{}", samples[0]);
     assert_eq!(samples[0]["mode"], "live", "{}", samples[0]);
     // Every drawn position is where the vehicle's own LOCAL_POSITION_NED put it at that time.
