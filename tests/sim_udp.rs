@@ -510,3 +510,24 @@ fn port_blocks_held_at_once_are_distinct() {
         }
     }
 }
+
+#[test]
+fn an_observer_is_shown_the_vehicles_every_n_ticks_on_simulated_time() {
+    let plan = free_plan(2);
+    // 0.5 s of simulated time at 4× real time, the observer every 40 ticks (25 Hz at 1 kHz).
+    let options = FleetOptions { ports: *plan, speed_factor: 4.0, duration_s: Some(0.5), ..FleetOptions::default() };
+    let mut seen: Vec<(f64, usize, f64)> = Vec::new();
+    let mut observe = |now_s: f64, nodes: &[VehicleNode]| {
+        seen.push((now_s, nodes.len(), nodes[1].vehicle.state.position_m.x));
+    };
+    let observer = fleet::Observer { every_ticks: 40, observe: &mut observe };
+    let report = fleet::run_observed(nodes(2), options, Arc::new(AtomicBool::new(false)), Some(observer))
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(report.ticks, 500);
+    // After ticks 1, 41, …, 481: 13 calls, 40 ms of simulated time apart, both vehicles each time.
+    assert_eq!(seen.len(), 13, "{seen:?}");
+    for (k, (t, n, x)) in seen.iter().enumerate() {
+        assert!((t - (0.001 + 0.04 * k as f64)).abs() < 1e-9, "call {k} at {t} s");
+        assert_eq!((*n, *x), (2, 2.0));
+    }
+}
