@@ -299,7 +299,7 @@ function panel() {
     (frame.mission_t_s !== null && frame.mission_t_s !== undefined ? ` · mission time ${frame.mission_t_s.toFixed(1)} s` : "") +
     `<br>formation error ${fmt(frame.formation_error_m === null || frame.formation_error_m === undefined ? null : frame.formation_error_m * 100, 1, " cm")}` +
     `<br>closest now ${now ? `${now.ids[0]}–${now.ids[1]} ${now.d.toFixed(2)} m` : "–"}` +
-    ` · so far (the commander's samples) ${cl ? `${cl.ids[0]}–${cl.ids[1]} ${cl.distance_m.toFixed(2)} m at ${cl.t_s.toFixed(1)} s` : "–"}` +
+    ` · so far (${frame.stage === "sim" ? "the view's frames" : "the commander's samples"}) ${cl ? `${cl.ids[0]}–${cl.ids[1]} ${cl.distance_m.toFixed(2)} m at ${cl.t_s.toFixed(1)} s` : "–"}` +
     (lims.length ? `<br><span class="dim">limits: ${lims.join(", ")}</span>` : "");
   const shown = [...view.events.values()].filter((e) => view.mode === "live" || e.t_s <= view.t_s + 1e-9);
   shown.sort((a, b) => b.seq - a.seq);
