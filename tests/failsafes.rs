@@ -21,6 +21,8 @@
 
 mod common;
 
+use common::process::port_args;
+
 use std::collections::BTreeMap;
 use std::net::{SocketAddr, UdpSocket};
 use std::path::Path;
@@ -149,19 +151,6 @@ impl Drop for Listener {
             let _ = t.join();
         }
     }
-}
-
-fn port_args(plan: &PortPlan) -> Vec<String> {
-    vec![
-        "--offboard-bind-base".into(),
-        plan.offboard_bind_base.to_string(),
-        "--offboard-remote-base".into(),
-        plan.offboard_remote_base.to_string(),
-        "--gcs-bind-base".into(),
-        plan.gcs_bind_base.to_string(),
-        "--gcs-remote-port".into(),
-        plan.gcs_remote_port.to_string(),
-    ]
 }
 
 /// A plan inside `base..base + 200` that both PX4's plan (`+ i`) and ArduPilot SITL's (`+ 10·i`)
