@@ -232,6 +232,10 @@ pub struct RunFigures {
     pub limits_exceeded: Vec<String>,
     /// A vehicle's state stopped being finite.
     pub diverged: bool,
+    /// The vehicles the separation filter kept from their slots for
+    /// [`crate::lockstep::BLOCKED_AFTER_S`] without a break (unreachable), as `id@t_s` (when the
+    /// stretch began), in id order.
+    pub blocked: Vec<String>,
     /// Why an in-process flight (a link range) failed, if it did (`fly`'s error).
     pub failure: Option<String>,
 }
@@ -289,6 +293,12 @@ impl RunFigures {
             .zip(&result.peaks)
             .flat_map(|(v, pk)| exceeded(&mission.profile, pk).into_iter().map(move |what| format!("{}:{what}", v.id)))
             .collect();
+        let blocked = mission
+            .vehicles
+            .iter()
+            .zip(&result.separation)
+            .filter_map(|(v, s)| s.blocked_since_s.map(|t| format!("{}@{t:.2}", v.id)))
+            .collect();
         Self {
             settling_time_5cm_s: result.settling_time(SETTLED_M),
             formation_error_p95_m: p95,
@@ -301,6 +311,7 @@ impl RunFigures {
             peak_tilt_deg: result.peaks.iter().map(|p| p.tilt_rad).fold(0.0, f64::max).to_degrees(),
             limits_exceeded,
             diverged,
+            blocked,
             failure: None,
         }
     }
@@ -357,7 +368,7 @@ pub struct RunRow {
 }
 
 /// sweep.csv's header.
-pub const CSV_HEADER: &str = "run,seed,settling_time_5cm_s,formation_error_p95_m,formation_error_max_m,closest_m,closest_pair,closest_t_s,peak_tilt_deg,within_limits,limits_exceeded,diverged,failure";
+pub const CSV_HEADER: &str = "run,seed,settling_time_5cm_s,formation_error_p95_m,formation_error_max_m,closest_m,closest_pair,closest_t_s,peak_tilt_deg,within_limits,limits_exceeded,diverged,failure,blocked";
 
 /// A number as sweep.csv writes it: exact (shortest round-trip), empty when absent.
 fn number(x: Option<f64>) -> String {
@@ -369,7 +380,7 @@ impl RunRow {
     pub fn csv(&self) -> String {
         let f = &self.figures;
         format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             self.run,
             self.seed,
             number(f.settling_time_5cm_s),
@@ -382,7 +393,8 @@ impl RunRow {
             f.within_limits(),
             f.limits_exceeded.join(" "),
             f.diverged,
-            f.failure.as_deref().map_or(String::new(), |w| w.replace([',', '\n', '\r'], ";"))
+            f.failure.as_deref().map_or(String::new(), |w| w.replace([',', '\n', '\r'], ";")),
+            f.blocked.join(" ")
         )
     }
 }
@@ -449,6 +461,8 @@ pub struct SweepSummary {
     pub diverged: usize,
     /// In-process flights (a link range) that failed.
     pub failed: usize,
+    /// Runs in which the separation filter kept some vehicle from its slot (`blocked`).
+    pub blocked: usize,
 }
 
 impl SweepSummary {
@@ -480,6 +494,7 @@ impl SweepSummary {
             limits_exceeded: rows.iter().filter(|r| !r.figures.within_limits()).count(),
             diverged: rows.iter().filter(|r| r.figures.diverged).count(),
             failed: rows.iter().filter(|r| r.figures.failure.is_some()).count(),
+            blocked: rows.iter().filter(|r| !r.figures.blocked.is_empty()).count(),
         }
     }
 }

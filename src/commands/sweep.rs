@@ -113,7 +113,7 @@ pub fn run(args: &SweepArgs) -> Result<(), Failure> {
         }
     }
     if !args.quiet {
-        report(&summary, &file, &out_dir);
+        report(&summary, &rows, &file, &out_dir);
     }
     Ok(())
 }
@@ -154,7 +154,10 @@ fn write_outputs(dir: &Path, rows: &[RunRow], summary: &SummaryFile) -> Result<(
     Ok(())
 }
 
-fn report(s: &SweepSummary, file: &SummaryFile, dir: &Path) {
+/// How many runs with a blocked vehicle the report names (sweep.csv has them all).
+const BLOCKED_LISTED: usize = 10;
+
+fn report(s: &SweepSummary, rows: &[RunRow], file: &SummaryFile, dir: &Path) {
     let line = |name: &str, spread: &Spread, scale: f64, unit: &str| {
         let v = |x: Option<f64>| x.map_or("-".to_string(), |x| format!("{:.3}", x * scale));
         crate::say!(
@@ -183,12 +186,22 @@ fn report(s: &SweepSummary, file: &SummaryFile, dir: &Path) {
     line("closest approach", &s.closest_m, 100.0, "cm");
     line("peak tilt", &s.peak_tilt_deg, 1.0, "°");
     crate::say!(
-        "runs        not settled {}, past a vehicle limit {}, diverged {}, flights failed {}",
+        "runs        not settled {}, past a vehicle limit {}, diverged {}, flights failed {}, a vehicle blocked {}",
         s.not_settled,
         s.limits_exceeded,
         s.diverged,
-        s.failed
+        s.failed,
+        s.blocked
     );
+    // The unreachable, by name (the first few): which run, which vehicle, since when.
+    for r in rows.iter().filter(|r| !r.figures.blocked.is_empty()).take(BLOCKED_LISTED) {
+        crate::say!(
+            "unreachable run {} (seed {}): vehicle(s) {} kept from their slots by the separation filter (id@s)",
+            r.run,
+            r.seed,
+            r.figures.blocked.join(" ")
+        );
+    }
     if let (Some(w), Some(cmd)) = (&s.worst_closest, &file.replay_worst_closest) {
         let d = w.value.map_or("-".to_string(), |d| format!("{:.3} cm", d * 100.0));
         crate::say!("worst       closest approach {d}: run {} (seed {}): {cmd}", w.run, w.seed);

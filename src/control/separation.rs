@@ -181,12 +181,15 @@ pub fn half_constraint(
     let a = relative_accel_mps2;
     let (tau, gamma) = (config.lag_s, config.gamma_per_s);
     // Cheap reject first: with S = ‖v‖ + τ‖a_c‖ (the closing speed the lag can reach),
-    // h ≥ d − D − τS − S²/(2A) ≥ d − D − S²/A − τ²A/2 (AM–GM), and S² ≤ 2‖v‖² + 2τ²‖a_c‖².
+    // h ≥ d − D − τS − S²/(2A) − ½τ²‖a_c‖ ≥ d − D − S²/A − τ²A/2 − ½τ²‖a_c‖ (AM–GM), and
+    // S² ≤ 2‖v‖² + 2τ²‖a_c‖².
     let d2 = p_m.norm_squared();
     let v2 = v_mps.norm_squared();
     let c2 = committed_mps2.iter().map(Vector3::norm_squared).fold(0.0, f64::max);
     let s2 = 2.0 * v2 + 2.0 * tau * tau * c2;
-    let reach = config.min_separation_m + config.margin_m + config.activation_m + s2 / a + 0.5 * tau * tau * a;
+    // The run-on's own distance, ½τ²‖a_c‖ ≤ τ²(‖a_c‖²/A + A)/4 (AM–GM again).
+    let run_on = 0.25 * tau * tau * (c2 / a + a);
+    let reach = config.min_separation_m + config.margin_m + config.activation_m + s2 / a + 0.5 * tau * tau * a + run_on;
     if !(d2.is_finite() && reach.is_finite()) || d2 > reach * reach {
         return None; // far apart (or NaN: nothing to say about a vehicle with no state)
     }
@@ -552,6 +555,40 @@ mod tests {
         let b = braking_accel_mps2(&l);
         assert!(b > 1.0 && b <= 0.5 * G * 35f64.to_radians().tan() + 1e-12, "{b}");
         assert_eq!(braking_accel_mps2(&ThrustLimits::unlimited(G)), UNLIMITED_BRAKE_MPS2);
+    }
+
+    /// The cheap reject (no square root) never drops a pair the exact barrier would keep.
+    #[test]
+    fn the_cheap_reject_is_conservative() {
+        let c = config();
+        let mut seed = 0x9e37_79b9_7f4a_7c15_u64;
+        let mut next = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        for _ in 0..20_000 {
+            let p = Vector3::new(next(), next(), next()) * 3.0;
+            let v = Vector3::new(next(), next(), next()) * 4.0;
+            let committed = [Vector3::new(next(), next(), next()) * 25.0];
+            let a = 2.0 + 10.0 * next().abs();
+            let exact = {
+                let d = p.norm();
+                let n = p / d;
+                let s = (-n.dot(&v)).max(0.0);
+                let a_c = (-n.dot(&committed[0])).max(0.0);
+                let s_lag = s + a_c * c.lag_s;
+                d - c.min_separation_m
+                    - c.margin_m
+                    - c.lag_s * s
+                    - 0.5 * a_c * c.lag_s.powi(2)
+                    - s_lag * s_lag / (2.0 * a)
+            };
+            if exact <= c.activation_m {
+                assert!(half_constraint(&c, a, &p, &v, &committed).is_some(), "h = {exact} at p {p:?} v {v:?}");
+            }
+        }
     }
 
     #[test]
