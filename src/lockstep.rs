@@ -548,6 +548,26 @@ mod tests {
         assert!(smooth < 0.5 * raw && smooth < 0.03, "hover p95 {raw} m raw, {smooth} m filtered");
     }
 
+    /// paper-udp.toml in a 3 m/s wind with 1 m/s gusts (seed 7), 50 Hz: after the form-up the
+    /// hover before the circle (4–8 s) holds within 1.5 cm p95. With the thrust-error fade from
+    /// 15° a follower sat 2.5 s in the small-signal pitch trap, 3 cm from its slot (3.18 cm p95;
+    /// 0.80 cm from 5°, docs/saturation.md section 4), and its integral wound up on it.
+    #[test]
+    fn a_windy_hover_after_the_form_up_holds_its_slots() {
+        let text = include_str!("../mission/paper-udp.toml").replace("duration_s = 32.0", "duration_s = 8.0");
+        let windy =
+            format!("{text}\n[world]\nwind_mps = [3.0, 0.0, 0.0]\ngust_std_mps = 1.0\ngust_time_s = 2.0\nseed = 7\n");
+        let m = Mission::parse(&windy, "m.toml").unwrap_or_else(|e| panic!("{e}"));
+        let r = run(&m, RunOptions { record_samples: false, ..RunOptions::default() }, &mut |_| {});
+        let mut e: Vec<f64> =
+            r.ticks.iter().filter(|t| (4.0..8.0).contains(&t.t_s)).map(|t| t.formation_error_m).collect();
+        e.sort_by(f64::total_cmp);
+        let p95 = e[(e.len() * 95).div_ceil(100) - 1];
+        assert!(p95 < 0.015, "windy hover p95 {p95} m");
+        let peak = r.peaks.iter().map(|p| p.tilt_rad).fold(0.0, f64::max);
+        assert!(peak < 60f64.to_radians(), "peak tilt {} deg", peak.to_degrees());
+    }
+
     /// paper-realistic.toml hovering, with position gains soft enough for a real autopilot's
     /// attitude loop (k1 = k2 = 2; the paper's 10 assume quadform's), on each stack: the
     /// setpoints reach PX4 and ArduPilot vehicles through their wire rules and the formation

@@ -845,8 +845,12 @@ impl FormationController {
 
 /// Below this angle between a vehicle's thrust axis (from its reported attitude) and the thrust
 /// direction it is commanded, the position law's predicted jerk enters its feed-forward body
-/// rates in full, rad.
-pub const THRUST_ERROR_FADE_START_RAD: f64 = 15.0 * std::f64::consts::PI / 180.0;
+/// rates in full, rad. The trap the fade undoes (docs/saturation.md, section 4) also has
+/// small-signal equilibria: in paper-udp's windy hover (gust seed 7) a follower sat 2.5 s at a
+/// 16° thrust error, 3 cm from its slot, its predicted 6 rad/s of pitch rate balanced by the
+/// attitude law's braking-limited return rate; from 15° the fade left 96 % of it (3.2 cm p95 in
+/// the 4–8 s hover), from 5° it leaves 56 % and the trap has no equilibrium (0.80 cm).
+pub const THRUST_ERROR_FADE_START_RAD: f64 = 5.0 * std::f64::consts::PI / 180.0;
 
 /// A thrust error must stand this long before the predicted jerk fades, s (two ticks at 50 Hz):
 /// the trap it undoes (docs/saturation.md, section 4) held for 2.5 s; a late attitude sample
@@ -857,7 +861,7 @@ pub const THRUST_ERROR_PERSIST_S: f64 = 0.04;
 
 /// From this thrust error on, the predicted jerk is dropped from the feed-forward, rad
 /// (linear in between; ArduCopter fades its rate feed-forward the same way, 30°–60°).
-pub const THRUST_ERROR_FADE_END_RAD: f64 = 45.0 * std::f64::consts::PI / 180.0;
+pub const THRUST_ERROR_FADE_END_RAD: f64 = 30.0 * std::f64::consts::PI / 180.0;
 
 /// How much of the feedback's predicted jerk to keep for a vehicle at `attitude` commanded the
 /// specific thrust `u` (NED, along the desired body z axis): 1 within
@@ -911,17 +915,20 @@ mod tests {
     use super::*;
     use quadform_sim::frame::STANDARD_GRAVITY_MPS2 as G;
 
-    /// The predicted jerk is kept whole while the thrust points within 15° of its demand, half
-    /// of it at 30°, none from 45°; a non-finite or zero demand keeps it (nothing to judge by).
+    /// The predicted jerk is kept whole while the thrust points within 5° of its demand, half
+    /// of it at 17.5°, none from 30°; a non-finite or zero demand keeps it (nothing to judge by).
+    /// At the 16° where paper-udp's windy hover was trapped (docs/saturation.md, section 4) at
+    /// most 60 % is left.
     #[test]
     fn the_predicted_jerk_fades_with_the_thrust_error() {
         use nalgebra::UnitQuaternion;
         let level = UnitQuaternion::identity();
         let tilted = |deg: f64| Vector3::new(deg.to_radians().sin(), 0.0, deg.to_radians().cos()) * G;
         assert_eq!(thrust_error_fade(&level, &Vector3::new(0.0, 0.0, G)), 1.0);
-        assert_eq!(thrust_error_fade(&level, &tilted(14.0)), 1.0);
-        assert!((thrust_error_fade(&level, &tilted(30.0)) - 0.5).abs() < 1e-12);
-        assert_eq!(thrust_error_fade(&level, &tilted(50.0)), 0.0);
+        assert_eq!(thrust_error_fade(&level, &tilted(4.9)), 1.0);
+        assert!((thrust_error_fade(&level, &tilted(17.5)) - 0.5).abs() < 1e-12);
+        assert!(thrust_error_fade(&level, &tilted(16.0)) < 0.6);
+        assert_eq!(thrust_error_fade(&level, &tilted(31.0)), 0.0);
         let pitched = UnitQuaternion::from_euler_angles(0.0, 50f64.to_radians(), 0.0);
         assert!((thrust_error_fade(&pitched, &tilted(50.0)) - 1.0).abs() < 1e-12, "aligned again");
         assert_eq!(thrust_error_fade(&level, &Vector3::zeros()), 1.0);
