@@ -8,7 +8,8 @@ xi_j - delta_j over every vehicle (src/metrics.rs); the offsets and the leader c
 summary.json beside trajectory.csv. Windows are [T0, T1) in the file's time, s; T1 may be
 "end". Default windows: the hover 4-8 s and 6-8 s (the leader holds the circle's first point
 until 8 s in mission/paper-udp.toml), the circle from 10 s to the end. The p95 is the nearest
-rank (numpy's "inverted_cdf"), as summary.rs's percentiles. Peak tilt is over every vehicle and
+rank (numpy's "inverted_cdf"). The centroid-to-leader distance ||c - xi_L|| (the consensus
+centre's bias, src/metrics.rs) is given for each window too. Peak tilt is over every vehicle and
 the whole file, degrees, from the attitude quaternion.
 """
 import csv
@@ -36,7 +37,7 @@ def load(path):
 def error_at(rows, offsets, leader):
     ids = sorted(rows)
     if len(ids) != len(offsets):
-        return None, {}
+        return None, {}, None
     centre = [0.0, 0.0, 0.0]
     for i in ids:
         for a, k in enumerate("xyz"):
@@ -47,7 +48,8 @@ def error_at(rows, offsets, leader):
         if i == leader:
             continue
         per[i] = math.sqrt(sum((float(rows[i][k]) - centre[a] - offsets[i][a]) ** 2 for a, k in enumerate("xyz")))
-    return max(per.values()), per
+    lead = math.sqrt(sum((centre[a] - float(rows[leader][k]) + offsets[leader][a]) ** 2 for a, k in enumerate("xyz")))
+    return max(per.values()), per, lead
 
 
 def tilt_deg(row):
@@ -83,16 +85,20 @@ def main(argv):
     samples, offsets, leader = load(path)
     series = []
     for t in sorted(samples):
-        e, per = error_at(samples[t], offsets, leader)
+        e, per, lead = error_at(samples[t], offsets, leader)
         if e is not None:
-            series.append((t, e, per))
+            series.append((t, e, per, lead))
     for name, t0, t1 in windows:
-        vals = [e for t, e, _ in series if t0 <= t < t1]
-        print(f"{name}: p95 {100 * nearest_rank(vals, 0.95):.2f} cm, max {100 * max(vals, default=float('nan')):.2f} cm ({len(vals)} samples)")
+        vals = [e for t, e, _, _ in series if t0 <= t < t1]
+        lead = [c for t, _, _, c in series if t0 <= t < t1]
+        print(
+            f"{name}: p95 {100 * nearest_rank(vals, 0.95):.2f} cm, max {100 * max(vals, default=float('nan')):.2f} cm"
+            f" ({len(vals)} samples); centroid to leader p95 {100 * nearest_rank(lead, 0.95):.2f} cm"
+        )
     tilt = max(tilt_deg(r) for rows in samples.values() for r in rows.values())
     print(f"peak tilt: {tilt:.1f} deg")
     if per_vehicle:
-        for t, e, per in series:
+        for t, e, per, _ in series:
             if windows[0][1] <= t < windows[0][2]:
                 print(f"{t:.3f} " + " ".join(f"{i}:{100 * v:.2f}" for i, v in sorted(per.items())))
     return 0

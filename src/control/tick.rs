@@ -856,7 +856,8 @@ pub const THRUST_ERROR_FADE_START_RAD: f64 = 5.0 * std::f64::consts::PI / 180.0;
 /// the trap it undoes (docs/saturation.md, section 4) held for 2.5 s; a late attitude sample
 /// over a lossy link passes sooner, and fading on every one took a vehicle past its tilt limit
 /// in the take-off (64° in `tests/link_impairment.rs`; 60.0° with this). Longer lets the trap
-/// begin: 0.06 s left 2.0 cm in the windy hover, 0.1 s 3.4 cm (0.83 cm with this).
+/// begin: 0.06 s left 2.0 cm in the windy hover, 0.1 s 3.4 cm (0.83 cm with this; measured
+/// with the fade from 15°).
 pub const THRUST_ERROR_PERSIST_S: f64 = 0.04;
 
 /// From this thrust error on, the predicted jerk is dropped from the feed-forward, rad
