@@ -10,6 +10,7 @@ use std::time::Instant;
 
 use nalgebra::{UnitQuaternion, Vector3};
 use quadform_sim::{Airframe, AttitudeGains, Profile, RigidBodyState};
+use rayon::prelude::*;
 
 use crate::control::{PositionGains, Topology};
 use crate::lockstep::{self, RunOptions};
@@ -47,7 +48,14 @@ pub fn synthetic_mission(n: usize, realistic: bool, duration_s: f64) -> Mission 
                 attitude: UnitQuaternion::identity(),
                 body_rate_radps: Vector3::zeros(),
             };
-            MissionVehicle { id: (i + 1).min(255) as u8, initial_state, offset_m: offset, slot_m: offset }
+            MissionVehicle {
+                id: (i + 1) as u32,
+                network: (i / 255) as u16,
+                system_id: (i % 255 + 1) as u8,
+                initial_state,
+                offset_m: offset,
+                slot_m: offset,
+            }
         })
         .collect();
     Mission {
@@ -167,11 +175,12 @@ pub fn time_ticks(mission: &Mission, ticks: usize) -> TickTiming {
         for (v, c) in vehicles.iter_mut().zip(commands) {
             v.command(c.setpoint);
         }
-        for _ in 0..steps {
-            for v in &mut vehicles {
+        // The physics between ticks is not timed: on every thread of the pool.
+        vehicles.par_iter_mut().with_min_len(64).for_each(|v| {
+            for _ in 0..steps {
                 v.step(mission.physics_dt_s);
             }
-        }
+        });
     }
     times.sort_by(f64::total_cmp);
     let at = |q: f64| times[((times.len() - 1) as f64 * q).round() as usize];

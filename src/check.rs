@@ -74,7 +74,7 @@ pub struct TopologyReport {
     /// Every follower hears the leader through some chain.
     pub all_reachable: bool,
     /// The followers that do not (ids).
-    pub unreachable: Vec<u8>,
+    pub unreachable: Vec<u32>,
     /// The longest of the shortest chains from the leader to a follower, links.
     pub max_hops: usize,
 }
@@ -288,8 +288,8 @@ pub struct Report {
     pub description: String,
     pub vehicles: usize,
     /// MAVLink system ids, in order.
-    pub ids: Vec<u8>,
-    pub leader: u8,
+    pub ids: Vec<u32>,
+    pub leader: u32,
     pub slots: SlotReport,
     pub topology: TopologyReport,
     pub trajectory: TrajectoryReport,
@@ -312,7 +312,7 @@ pub struct Report {
 /// A vehicle that stopped being finite, and when.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct Divergence {
-    pub vehicle: u8,
+    pub vehicle: u32,
     pub t_s: f64,
 }
 
@@ -326,17 +326,17 @@ pub struct QuickRun {
     pub wall_time_s: f64,
     pub peak_thrust_n: f64,
     /// The vehicle (id) that needed it.
-    pub peak_thrust_vehicle: u8,
+    pub peak_thrust_vehicle: u32,
     pub peak_tilt_deg: f64,
-    pub peak_tilt_vehicle: u8,
+    pub peak_tilt_vehicle: u32,
     /// Thrust, tilt, body rates and torques all within the profile's limits, every vehicle.
     pub within_limits: bool,
     /// The vehicles (ids) that went past a limit.
-    pub over_limits: Vec<u8>,
+    pub over_limits: Vec<u32>,
     /// Smallest distance between two vehicles over the recorded samples, m.
     pub min_pairwise_distance_m: f64,
     /// The two vehicles (ids) that came closest, and when, s.
-    pub closest_pair: Option<(u8, u8, f64)>,
+    pub closest_pair: Option<(u32, u32, f64)>,
     /// The separation the mission wants kept (`[limits]` or the timeline's
     /// `min_separation_m`), m: a closer approach in the rehearsal is warned about.
     pub separation_m: f64,
@@ -602,7 +602,7 @@ fn plural(n: usize) -> &'static str {
 }
 
 /// `1–5, 7, 9–10`.
-pub fn id_ranges(ids: &[u8]) -> String {
+pub fn id_ranges(ids: &[u32]) -> String {
     let mut sorted = ids.to_vec();
     sorted.sort_unstable();
     let mut parts = Vec::new();
@@ -621,7 +621,7 @@ pub fn id_ranges(ids: &[u8]) -> String {
 fn topology_report(mission: &Mission) -> TopologyReport {
     let n = mission.vehicle_count();
     let id = |i: usize| mission.vehicles[i].id;
-    let unreachable: Vec<u8> = mission.topology.unreachable_from(mission.leader, n).into_iter().map(id).collect();
+    let unreachable: Vec<u32> = mission.topology.unreachable_from(mission.leader, n).into_iter().map(id).collect();
     let (kind, edges, max_hops) = match &mission.topology {
         Topology::Complete => ("complete", n * n.saturating_sub(1), usize::from(n > 1)),
         Topology::Graph { neighbours } => {
@@ -634,6 +634,7 @@ fn topology_report(mission: &Mission) -> TopologyReport {
 /// Breadth-first from the leader along "i hears j": the largest number of links to a
 /// reachable follower.
 fn max_hops(neighbours: &[Vec<usize>], leader: usize) -> usize {
+    let listeners = crate::control::consensus::listeners_of(neighbours, neighbours.len());
     let mut depth = vec![usize::MAX; neighbours.len()];
     let Some(d) = depth.get_mut(leader) else { return 0 };
     *d = 0;
@@ -641,10 +642,12 @@ fn max_hops(neighbours: &[Vec<usize>], leader: usize) -> usize {
     let mut hops = 0;
     while !frontier.is_empty() {
         let mut next = Vec::new();
-        for (i, heard) in neighbours.iter().enumerate() {
-            if depth[i] == usize::MAX && heard.iter().any(|j| frontier.contains(j)) {
-                depth[i] = hops + 1;
-                next.push(i);
+        for &j in &frontier {
+            for &i in &listeners[j] {
+                if depth[i] == usize::MAX {
+                    depth[i] = hops + 1;
+                    next.push(i);
+                }
             }
         }
         if !next.is_empty() {

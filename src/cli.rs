@@ -364,6 +364,10 @@ pub struct SimulateArgs {
     /// Override the mission's physics step, in seconds (e.g. 0.0005 to check convergence).
     #[arg(long, value_name = "S")]
     pub physics_dt_s: Option<f64>,
+    /// Step the vehicles on N threads [default: every core]; the files are the same, bit for
+    /// bit, for any N (each vehicle's arithmetic is its own).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=4096))]
+    pub jobs: Option<u32>,
     /// With any of these, the mission is flown by the real commander and simulated MAVLink
     /// vehicles in one process on simulated time (as `fly` flies it), through the impaired
     /// link: deterministic for a seed.
@@ -767,6 +771,10 @@ pub struct BenchArgs {
     /// encoding the setpoints — everything but the sockets.
     #[arg(long, value_name = "MISSION")]
     pub commander: Option<PathBuf>,
+    /// Step the vehicles of the lockstep runs (and of --tick-vehicles' formation) on N threads
+    /// [default: every core]; the control tick itself runs on one.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=4096))]
+    pub jobs: Option<u32>,
 }
 
 fn parse_autopilot(s: &str) -> Result<quadform_sim::FlightStack, String> {

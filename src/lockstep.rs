@@ -358,6 +358,8 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
     let mut diverged = None;
     let mut closest = None;
     let mut separation = vec![SeparationActivity::default(); if controller.separation().is_some() { n } else { 0 }];
+    let mut sample_steps: Vec<usize> = Vec::with_capacity(steps_per_tick);
+    let mut tick_samples: Vec<Option<Sample>> = Vec::new();
     for tick in 0..ticks {
         let t = tick as f64 * control_dt;
         // The controller sees what the vehicles report; the error is measured on the truth.
@@ -410,25 +412,34 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
         if tick == 0 && options.record_samples {
             record(&mut samples, 0.0, &vehicles, &references);
         }
-        for _ in 0..steps_per_tick {
-            for (v, pk) in vehicles.iter_mut().zip(peaks.iter_mut()) {
-                v.step(dt);
-                pk.thrust_n = pk.thrust_n.max(v.wrench.thrust_n);
-                // cos(tilt) is the body z axis's world z component; acos once, at the end.
-                pk.min_cos_tilt = pk.min_cos_tilt.min(quadform_sim::frame::body_z_in_world(&v.state.attitude).z);
-                pk.body_rate_radps = pk.body_rate_radps.sup(&v.state.body_rate_radps.abs());
-                pk.torque_nm = pk.torque_nm.sup(&v.wrench.torque_nm.abs());
-            }
-            step += 1;
-            // Countdowns instead of `%`: an integer division per step is measurable here.
+        // The physics of the tick: which of its steps end on a sample (counted as before, one
+        // countdown), then every vehicle its steps, on the pool's threads, each alone.
+        sample_steps.clear();
+        for k in 1..=steps_per_tick {
             until_sample -= 1;
             if until_sample == 0 {
                 until_sample = steps_per_sample;
                 if options.record_samples {
-                    record(&mut samples, step as f64 * dt, &vehicles, &references);
+                    sample_steps.push(k);
                 }
             }
         }
+        let per_vehicle = sample_steps.len().max(1);
+        tick_samples.resize(n * per_vehicle, None);
+        step_vehicles(
+            &mut vehicles,
+            &mut peaks,
+            &mut tick_samples,
+            &sample_steps,
+            &references,
+            step,
+            dt,
+            steps_per_tick,
+        );
+        for m in 0..sample_steps.len() {
+            samples.extend((0..n).filter_map(|i| tick_samples[i * per_vehicle + m].take()));
+        }
+        step += steps_per_tick;
         until_progress -= 1;
         if until_progress == 0 {
             until_progress = progress_every;
@@ -467,6 +478,67 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
         timeline_events,
         closest,
         separation,
+    }
+}
+
+/// Vehicles per rayon task in [`step_vehicles`]: below twice this the vehicles step on the
+/// calling thread (a small formation's tick is too short to share).
+const VEHICLES_PER_TASK: usize = 64;
+
+/// One tick's physics: every vehicle steps `steps_per_tick` times (its peaks kept), and at the
+/// tick's steps in `sample_steps` (1-based) writes its sample into its own
+/// `tick_samples[i * max(1, sample_steps.len()) + m]`. The first step of the tick is run
+/// step `first_step + 1`. Each vehicle's arithmetic is its own and the same whoever runs it, so
+/// the result does not depend on the number of threads, bit for bit; the threads are the
+/// current rayon pool's (`simulate --jobs`).
+#[allow(clippy::too_many_arguments)]
+fn step_vehicles(
+    vehicles: &mut [Vehicle],
+    peaks: &mut [Peaks],
+    tick_samples: &mut [Option<Sample>],
+    sample_steps: &[usize],
+    references: &[Vector3<f64>],
+    first_step: usize,
+    dt: f64,
+    steps_per_tick: usize,
+) {
+    use rayon::prelude::*;
+    let per_vehicle = sample_steps.len().max(1);
+    let one = |i: usize, v: &mut Vehicle, pk: &mut Peaks, out: &mut [Option<Sample>]| {
+        let mut next = 0;
+        for k in 1..=steps_per_tick {
+            v.step(dt);
+            pk.thrust_n = pk.thrust_n.max(v.wrench.thrust_n);
+            // cos(tilt) is the body z axis's world z component; acos once, at the end.
+            pk.min_cos_tilt = pk.min_cos_tilt.min(quadform_sim::frame::body_z_in_world(&v.state.attitude).z);
+            pk.body_rate_radps = pk.body_rate_radps.sup(&v.state.body_rate_radps.abs());
+            pk.torque_nm = pk.torque_nm.sup(&v.wrench.torque_nm.abs());
+            if sample_steps.get(next) == Some(&k) {
+                out[next] = Some(Sample {
+                    t_s: (first_step + k) as f64 * dt,
+                    index: i,
+                    state: v.state,
+                    thrust_n: v.wrench.thrust_n,
+                    reference_m: references[i],
+                });
+                next += 1;
+            }
+        }
+    };
+    if vehicles.len() < 2 * VEHICLES_PER_TASK {
+        for (i, ((v, pk), out)) in
+            vehicles.iter_mut().zip(peaks.iter_mut()).zip(tick_samples.chunks_mut(per_vehicle)).enumerate()
+        {
+            one(i, v, pk, out);
+        }
+    } else {
+        vehicles
+            .par_iter_mut()
+            .zip(peaks.par_iter_mut())
+            .zip(tick_samples.par_chunks_mut(per_vehicle))
+            .enumerate()
+            .with_min_len(VEHICLES_PER_TASK)
+            .for_each(|(i, ((v, pk), out))| one(i, v, pk, out));
     }
 }
 
@@ -568,5 +640,58 @@ mod tests {
             let end = r.ticks.last().map_or(f64::INFINITY, |t| t.formation_error_m);
             assert!(end < 0.01, "{stack}: formation error {end} m at the end");
         }
+    }
+
+    /// 600 vehicles on a ring (a sparse topology with the solved feed-forward, the tightest
+    /// coupling), in gusts (each vehicle's own random stream, drawn as it steps) and sensor
+    /// noise, taking off from the ground: stepped on one thread and on four, the run is the
+    /// same bit for bit (trajectory.csv's bytes, every state's bits, every tick's figures).
+    #[test]
+    fn a_run_is_the_same_on_one_thread_and_on_several() {
+        let text = include_str!("../mission/shape-wedge.toml");
+        let (head, _) = text.split_once("[formation]").unwrap_or((text, ""));
+        let head = head.replace("duration_s = 24.0", "duration_s = 2.0");
+        let text = format!(
+            "{head}[formation]\nleader = 300\ntopology = \"ring\"\nshape = \"grid\"\nspacing_m = 2.0\n\n\
+             [leader_trajectory]\nkind = \"hover\"\nposition_m = [0.0, 0.0, -3.0]\n\n[ground]\nz_m = 0.0\n\n\
+             [vehicles]\ncount = 600\nstart = \"shape\"\n\n\
+             [world]\nwind_mps = [1.0, 0.5, 0.0]\ngust_std_mps = 0.5\ngust_time_s = 1.0\nseed = 3\n\n\
+             [sensors]\nposition_noise_m = 0.01\nseed = 5\n"
+        )
+        .replace("physics_dt_s = 0.001", "physics_dt_s = 0.002")
+        .replace("k4 = 30.0", "k4 = 16.0");
+        let m = Mission::parse(&text, "m.toml").unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!((m.vehicle_count(), m.network_count()), (600, 3));
+        let on = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap_or_else(|e| panic!("{e}"));
+            let r = pool
+                .install(|| run(&m, RunOptions { sample_rate_hz: Some(10.0), ..RunOptions::default() }, &mut |_| {}));
+            let mut csv = Vec::new();
+            crate::record::csv::write(&mut csv, &r.samples, &m.vehicles).unwrap_or_else(|e| panic!("{e}"));
+            (r, csv)
+        };
+        let ((one, one_csv), (four, four_csv)) = (on(1), on(4));
+        assert!(one.diverged.is_none() && one.samples.len() == 600 * 21, "{} samples", one.samples.len());
+        assert!(one_csv == four_csv, "trajectory.csv differs between one thread and four");
+        let bits = |r: &RunResult| -> Vec<u64> {
+            let states = r.final_states.iter().flat_map(|s| {
+                let q = s.attitude.into_inner();
+                [s.position_m, s.velocity_mps, s.body_rate_radps]
+                    .into_iter()
+                    .flat_map(|v| [v.x, v.y, v.z])
+                    .chain([q.w, q.i, q.j, q.k])
+            });
+            let ticks = r.ticks.iter().flat_map(|t| [t.formation_error_m, t.centroid_to_leader_m]);
+            let peaks = r.peaks.iter().flat_map(|p| [p.thrust_n, p.tilt_rad]);
+            states.chain(ticks).chain(peaks).map(f64::to_bits).collect()
+        };
+        assert!(bits(&one) == bits(&four), "the states, figures or peaks differ between one thread and four");
+        let header =
+            String::from_utf8_lossy(&one_csv[..one_csv.iter().position(|&b| b == b'\n').unwrap_or(0)]).to_string();
+        assert_eq!(header, crate::record::csv::HEADER_NETWORKS);
+        assert!(
+            String::from_utf8_lossy(&one_csv).contains("\n0.0000,256,1,1,"),
+            "vehicle 256 is system 1 of network 1"
+        );
     }
 }

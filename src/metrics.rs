@@ -43,13 +43,58 @@ pub fn min_pairwise_distance(positions: &[Vector3<f64>]) -> f64 {
 }
 
 /// The two closest of `points`: their indices (`i < j`) and their distance, m; `None` with
-/// fewer than two. O(N²): for the formations quadform flies (≤ a few hundred vehicles).
+/// fewer than two. See [`closest_pair_of`].
 pub fn closest_pair(points: impl Iterator<Item = Vector3<f64>>) -> Option<(usize, usize, f64)> {
     closest_pair_of(&points.collect::<Vec<_>>())
 }
 
-/// [`closest_pair`] of a slice, allocating nothing (what the per-tick figures use).
+/// [`closest_pair`] of a slice: exactly the pair the all-pairs loop finds (the smallest
+/// distance, the first pair `(i, j)` in index order on a tie), but by a sweep along the
+/// coordinate axis the points spread most on: sorted on it, a point is compared only with the
+/// ones less than the best distance so far further on that axis. A formation's slots are about
+/// evenly spread, so that is a few neighbours each, O(N log N) instead of O(N²) — what lets the
+/// per-tick figures and `check` run over 10,000 vehicles. Up to [`ALL_PAIRS_UP_TO`] points it
+/// is the all-pairs loop, allocating nothing (the per-tick figures of today's formations).
 pub fn closest_pair_of(p: &[Vector3<f64>]) -> Option<(usize, usize, f64)> {
+    if p.len() <= ALL_PAIRS_UP_TO {
+        return closest_pair_all_pairs(p);
+    }
+    // The axis of the largest extent (NaN coordinates make it the first axis; NaN distances
+    // never win, as in the loop; a NaN point is still seen if every distance is NaN: below).
+    let extent = |a: usize| {
+        let (lo, hi) = p.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), q| (lo.min(q[a]), hi.max(q[a])));
+        hi - lo
+    };
+    let axis = (0..3).fold(0, |best, a| if extent(a) > extent(best) { a } else { best });
+    let mut order: Vec<usize> = (0..p.len()).collect();
+    order.sort_by(|&a, &b| p[a][axis].total_cmp(&p[b][axis]).then(a.cmp(&b)));
+    let mut best: Option<(usize, usize, f64)> = None;
+    for (k, &a) in order.iter().enumerate() {
+        for &b in &order[k + 1..] {
+            let gap = p[b][axis] - p[a][axis];
+            if best.is_some_and(|x| gap > x.2) {
+                break; // sorted: every later point is further still on this axis
+            }
+            let (i, j) = if a < b { (a, b) } else { (b, a) };
+            let d = (p[i] - p[j]).norm();
+            let better = match best {
+                None => true,
+                Some((bi, bj, bd)) => d < bd || (d == bd && (i, j) < (bi, bj)),
+            };
+            if better && (best.is_some() || !d.is_nan()) {
+                best = Some((i, j, d));
+            }
+        }
+    }
+    // All-NaN distances: the loop keeps its first pair.
+    best.or_else(|| closest_pair_all_pairs(&p[..2]))
+}
+
+/// Up to this many points [`closest_pair_of`] compares all pairs.
+pub const ALL_PAIRS_UP_TO: usize = 256;
+
+/// The all-pairs loop [`closest_pair_of`] is defined by.
+pub fn closest_pair_all_pairs(p: &[Vector3<f64>]) -> Option<(usize, usize, f64)> {
     let mut best: Option<(usize, usize, f64)> = None;
     for i in 0..p.len() {
         for j in i + 1..p.len() {
@@ -116,6 +161,25 @@ mod tests {
         best = ClosestApproach::update(best, 2.0, &far);
         assert_eq!(best, Some(ClosestApproach { pair: (1, 2), distance_m: 0.5, t_s: 1.0 }));
         assert_eq!(ClosestApproach::update(None, 0.0, &far[..1]), None);
+    }
+
+    /// The sweep finds the all-pairs loop's pair, ties and all, on grids (many equal
+    /// distances), on a line along one axis and on scattered points.
+    #[test]
+    fn the_sweep_finds_the_pair_the_all_pairs_loop_finds() {
+        let mut state = 12345u64;
+        let mut rnd = || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let grid: Vec<_> = (0..900).map(|k| Vector3::new((k / 30) as f64 * 2.0, (k % 30) as f64 * 2.0, -5.0)).collect();
+        let line: Vec<_> = (0..400).map(|k| Vector3::new(0.0, k as f64 * 1.5, 0.0)).collect();
+        let scattered: Vec<_> = (0..700).map(|_| Vector3::new(rnd() * 50.0, rnd() * 50.0, rnd() * 3.0)).collect();
+        let mut nudged = grid.clone();
+        nudged[417].x += 0.3;
+        for points in [grid, line, scattered, nudged] {
+            assert_eq!(closest_pair_of(&points), closest_pair_all_pairs(&points));
+        }
     }
 
     #[test]

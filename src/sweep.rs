@@ -208,7 +208,7 @@ fn swap_starts(m: &mut Mission, config: &SweepConfig, seed: u64) {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct Closest {
     /// The two vehicles' MAVLink ids.
-    pub pair: (u8, u8),
+    pub pair: (u32, u32),
     pub distance_m: f64,
     pub t_s: f64,
 }

@@ -99,7 +99,7 @@ fn a_quick_run_reports_its_peaks_and_the_limits() {
     let q = QuickRun::new(&m, &result, &plan, 0.1);
     let thrust = result.peaks.iter().map(|p| p.thrust_n).fold(0.0, f64::max);
     assert_eq!(q.peak_thrust_n, thrust);
-    assert_eq!(result.peaks[usize::from(q.peak_thrust_vehicle) - 1].thrust_n, thrust);
+    assert_eq!(result.peaks[q.peak_thrust_vehicle as usize - 1].thrust_n, thrust);
     assert!(q.within_limits && q.over_limits.is_empty() && q.diverged.is_none(), "{q:?}");
     assert!(q.min_pairwise_distance_m > 0.0 && q.min_pairwise_distance_m.is_finite());
     let mut report = Report::new(&m);

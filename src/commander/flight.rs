@@ -459,7 +459,7 @@ impl<P: super::stages::Peer> Commander<P> {
             .iter()
             .enumerate()
             .map(|(i, v)| Slot {
-                session: VehicleSession::new(v.id),
+                session: VehicleSession::new(v.system_id),
                 ours: match config.agent {
                     None => !(mission.trajectory.is_external() && i == mission.leader),
                     Some(a) => i == a.own && !(mission.trajectory.is_external() && i == mission.leader),
@@ -498,7 +498,7 @@ impl<P: super::stages::Peer> Commander<P> {
         controller.set_separation_known(&observed);
         let mut by_system_id = vec![None; 256];
         for (i, v) in mission.vehicles.iter().enumerate() {
-            by_system_id[usize::from(v.id)] = Some(i);
+            by_system_id[usize::from(v.system_id)] = Some(i);
         }
         Self {
             mission: mission.clone(),

@@ -96,7 +96,7 @@ pub fn nodes_for(m: &Mission, vehicles: usize, gains: AttitudeGains) -> Vec<Vehi
         .take(vehicles)
         .map(|(vehicle, v)| {
             let autopilot = Autopilot::for_stack(vehicle.stack(), &m.airframe, &m.profile, gains);
-            VehicleNode::new(v.id, vehicle, autopilot, GeoPoint::default(), 0.0)
+            VehicleNode::new(v.system_id, vehicle, autopilot, GeoPoint::default(), 0.0)
         })
         .collect()
 }

@@ -8,6 +8,10 @@ use crate::mission::Mission;
 use crate::record::summary::Percentiles;
 
 pub fn run(args: &BenchArgs) -> Result<(), Failure> {
+    super::pool(args.jobs)?.install(|| bench(args))
+}
+
+fn bench(args: &BenchArgs) -> Result<(), Failure> {
     let realistic = match args.profile.as_str() {
         "ideal" => false,
         "realistic" => true,
@@ -33,6 +37,9 @@ pub fn run(args: &BenchArgs) -> Result<(), Failure> {
     }
     if let Some(path) = &args.commander {
         let mission = Mission::load(path).map_err(|e| Failure::input(e.to_string()))?;
+        if let Some(problem) = mission.multi_network_problem() {
+            return Err(Failure::input(format!("{}: {problem}", path.display())));
+        }
         crate::say!(
             "commander   flying {} ({} vehicles) in-process on simulated time: decode, sequence, control core, encode…",
             mission.name,

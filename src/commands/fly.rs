@@ -23,6 +23,9 @@ pub fn run(args: &FlyArgs) -> Result<(), Failure> {
     if let Some(problem) = mission.stack_problem() {
         return Err(Failure::input(format!("{}: {problem}", args.mission.display())));
     }
+    if let Some(problem) = mission.multi_network_problem() {
+        return Err(Failure::input(format!("{}: {problem}", args.mission.display())));
+    }
     if mission.control_rate_hz > MAX_RATE_HZ {
         return Err(Failure::input(format!(
             "{}: control_rate_hz = {} is more than quadform fly streams (at most {MAX_RATE_HZ} Hz of setpoints per vehicle); \
@@ -54,7 +57,7 @@ pub fn run(args: &FlyArgs) -> Result<(), Failure> {
     }
     let agent = match &args.agent {
         Some(a) => {
-            let Some(own) = mission.vehicles.iter().position(|v| v.id == a.id) else {
+            let Some(own) = mission.vehicles.iter().position(|v| v.system_id == a.id) else {
                 let ids: Vec<String> = mission.vehicles.iter().map(|v| v.id.to_string()).collect();
                 return Err(Failure::input(format!(
                     "--id {}: {} has no such vehicle (its ids: {})",
@@ -110,7 +113,7 @@ pub fn run(args: &FlyArgs) -> Result<(), Failure> {
         link,
         view,
     };
-    if mission.vehicles.iter().any(|v| v.id == args.gcs_system_id) && !args.quiet {
+    if mission.vehicles.iter().any(|v| v.system_id == args.gcs_system_id) && !args.quiet {
         crate::say!(
             "note: vehicle {0} has the commander's system id {0}; vehicles tell them apart by component \
              (quadform's simulator does; give another with --gcs-system-id if yours do not)",
@@ -194,7 +197,8 @@ fn write_outputs(args: &FlyArgs, mission: &Mission, outcome: &Outcome, wall_s: f
     let csv_path = dir.join("trajectory.csv");
     let mut file =
         std::fs::File::create(&csv_path).map_err(|e| Failure::run(format!("{}: {e}", csv_path.display())))?;
-    csv::write(&mut file, &flight.result.samples).map_err(|e| Failure::run(format!("{}: {e}", csv_path.display())))?;
+    csv::write(&mut file, &flight.result.samples, &mission.vehicles)
+        .map_err(|e| Failure::run(format!("{}: {e}", csv_path.display())))?;
     let text = serde_json::to_string_pretty(&summary).map_err(|e| Failure::run(e.to_string()))?;
     std::fs::write(dir.join("summary.json"), text + "\n").map_err(|e| Failure::run(e.to_string()))?;
     if args.plot && !flight.result.samples.is_empty() {

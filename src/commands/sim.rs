@@ -42,10 +42,13 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
             if let Some(stack) = args.autopilot {
                 m.autopilot = stack;
             }
+            if let Some(problem) = m.multi_network_problem() {
+                return Err(Failure::input(format!("{}: {problem}", path.display())));
+            }
             let vehicles = crate::lockstep::vehicles_for(&m)
                 .into_iter()
                 .zip(&m.vehicles)
-                .map(|(v, mv)| (mv.id, v))
+                .map(|(v, mv)| (mv.system_id, v))
                 .collect::<Vec<_>>();
             scene_mission = Some(m);
             vehicles

@@ -83,6 +83,12 @@ pub fn run(args: &SimulateArgs) -> Result<(), Failure> {
 
     let sweep_link = replay.as_ref().and_then(|(seed, config)| crate::sweep::link_of(config, *seed));
     if args.link.any() || sweep_link.is_some() {
+        if let Some(problem) = mission.multi_network_problem() {
+            return Err(Failure::input(format!(
+                "{}: the --link-* options fly the commander: {problem}",
+                args.mission.display()
+            )));
+        }
         let link = match sweep_link {
             Some(link) => link,
             None => args.link.impairment().map_err(Failure::input)?,
@@ -108,14 +114,15 @@ pub fn run(args: &SimulateArgs) -> Result<(), Failure> {
         });
         b.set_position((fraction * 1000.0) as u64);
     };
-    let result = lockstep::run(&mission, options, &mut progress);
+    let pool = super::pool(args.jobs)?;
+    let result = pool.install(|| lockstep::run(&mission, options, &mut progress));
     let wall = started.elapsed().as_secs_f64();
     if let Some(b) = bar {
         b.finish_and_clear();
     }
 
     let summary = Summary::new(&mission, &result, wall);
-    write_outputs(&out_dir, &result, &summary)?;
+    write_outputs(&out_dir, &result, &summary, &mission.vehicles)?;
     if let Some((seed, config)) = &replay {
         write_sweep_row(&out_dir, &mission, (*seed, config), &result, None, quiet)?;
     }
@@ -171,11 +178,16 @@ fn write_sweep_row(
     Ok(())
 }
 
-fn write_outputs(dir: &Path, result: &lockstep::RunResult, summary: &Summary) -> Result<(), Failure> {
+fn write_outputs(
+    dir: &Path,
+    result: &lockstep::RunResult,
+    summary: &Summary,
+    vehicles: &[crate::mission::MissionVehicle],
+) -> Result<(), Failure> {
     let io = |path: &Path, e: std::io::Error| Failure::run(format!("cannot write {}: {e}", path.display()));
     let csv_path = dir.join("trajectory.csv");
     let mut file = fs::File::create(&csv_path).map_err(|e| io(&csv_path, e))?;
-    csv::write(&mut file, &result.samples).map_err(|e| io(&csv_path, e))?;
+    csv::write(&mut file, &result.samples, vehicles).map_err(|e| io(&csv_path, e))?;
     let json_path = dir.join("summary.json");
     let text =
         serde_json::to_string_pretty(summary).map_err(|e| Failure::run(format!("cannot encode summary.json: {e}")))?;
@@ -280,7 +292,7 @@ fn run_linked(
     let mut commander = CommanderSummary::new(&flight, &stats, mission.control_rate_hz);
     commander.link = swarm.link_stats().map(|l| crate::record::summary::LinkSummary::new(link, &l));
     summary.commander = Some(commander);
-    write_outputs(out_dir, &flight.result, &summary)?;
+    write_outputs(out_dir, &flight.result, &summary, &mission.vehicles)?;
     if let Some((seed, config)) = replay {
         write_sweep_row(out_dir, &mission, (*seed, config), &flight.result, failure.clone(), args.quiet)?;
     }

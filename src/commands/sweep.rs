@@ -53,6 +53,9 @@ pub fn run(args: &SweepArgs) -> Result<(), Failure> {
             crate::commands::fly::MAX_RATE_HZ
         )));
     }
+    if let (true, Some(problem)) = (config.draws_link(), mission.multi_network_problem()) {
+        return Err(Failure::input(format!("{}: a link range flies the commander: {problem}", args.mission.display())));
+    }
     // A sweep whose starts cannot be placed is refused before anything runs.
     derive(&mission, &config, config.run_seed(0))
         .map_err(|e| Failure::input(format!("{}: {e}", args.mission.display())))?;

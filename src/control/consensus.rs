@@ -73,15 +73,17 @@ impl Topology {
         let Topology::Graph { neighbours } = self else {
             return Vec::new();
         };
-        // Information flows from j to i when j ∈ neighbours[i]; walk it forwards from the leader.
+        // Information flows from j to i when j ∈ neighbours[i]; walk it forwards from the leader,
+        // over the listeners of each vehicle (built once: O(edges), not O(N · edges)).
+        let listeners = listeners_of(neighbours, vehicle_count);
         let mut reached = vec![false; vehicle_count];
         let mut stack = vec![leader];
         if leader < vehicle_count {
             reached[leader] = true;
         }
         while let Some(j) = stack.pop() {
-            for (i, n) in neighbours.iter().enumerate() {
-                if !reached[i] && n.contains(&j) {
+            for &i in listeners.get(j).map_or(&[][..], Vec::as_slice) {
+                if !reached[i] {
                     reached[i] = true;
                     stack.push(i);
                 }
@@ -154,6 +156,20 @@ impl Topology {
             }
         }
     }
+}
+
+/// `listeners[j]`: the vehicles `i < vehicle_count` that hear `j` (`j ∈ neighbours[i]`), in
+/// increasing `i`: the graph walked the way information flows.
+pub fn listeners_of(neighbours: &[Vec<usize>], vehicle_count: usize) -> Vec<Vec<usize>> {
+    let mut listeners = vec![Vec::new(); vehicle_count];
+    for (i, heard) in neighbours.iter().enumerate().take(vehicle_count) {
+        for &j in heard {
+            if let Some(l) = listeners.get_mut(j) {
+                l.push(i);
+            }
+        }
+    }
+    listeners
 }
 
 /// How a vehicle takes part in the consensus this tick.
@@ -608,5 +624,97 @@ mod tests {
         let alone = Topology::from_edges(2, &[]);
         centre_estimates(&alone, &[v(1.0, 0.0, 0.0), v(5.0, 6.0, 7.0)], &mut out);
         assert_eq!(out[1], v(5.0, 6.0, 7.0));
+    }
+
+    /// A little deterministic generator for the tests below.
+    fn lcg(state: &mut u64) -> f64 {
+        *state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (*state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+    }
+
+    /// The means over neighbour lists (O(edges)) and the complete graph's from one sum (O(N))
+    /// are the naive mean over every pair that hears: on a ring, a random sparse graph with
+    /// vehicles gone, and the complete graph against its N² explicit edges.
+    #[test]
+    fn the_fast_means_are_the_naive_ones() {
+        let n = 300;
+        let mut seed = 7;
+        let values: Vec<_> = (0..n).map(|_| v(lcg(&mut seed) * 40.0, lcg(&mut seed) * 40.0, lcg(&mut seed))).collect();
+        let ring: Vec<_> = (0..n).flat_map(|i| [(i, (i + 1) % n), ((i + 1) % n, i)]).collect();
+        let random: Vec<_> = (0..4 * n)
+            .map(|_| {
+                (((lcg(&mut seed) + 0.5) * n as f64) as usize % n, ((lcg(&mut seed) + 0.5) * n as f64) as usize % n)
+            })
+            .collect();
+        let all: Vec<_> = (0..n).flat_map(|a| (0..n).map(move |b| (a, b))).collect();
+        let present: Vec<bool> = (0..n).map(|i| i % 17 != 5).collect();
+        for (topology, edges) in [
+            (Topology::from_edges(n, &ring), ring.clone()),
+            (Topology::from_edges(n, &random), random.clone()),
+            (Topology::Complete, all.clone()),
+        ] {
+            for mask in [vec![true; n], present.clone()] {
+                let mut membership = vec![Membership::Joined; n];
+                topology.memberships(0, &mask, &mut membership);
+                let mut fast = vec![Vector3::zeros(); n];
+                centre_estimates_among(&topology, &membership, &values, &mut fast);
+                for i in (0..n).filter(|&i| mask[i] || i == 0) {
+                    // Naive: i itself and every heard j with an edge (j, i), once each.
+                    let mut heard: Vec<usize> = edges
+                        .iter()
+                        .filter(|&&(from, to)| to == i && from != i && mask[from])
+                        .map(|&(from, _)| from)
+                        .collect();
+                    heard.sort_unstable();
+                    heard.dedup();
+                    let naive =
+                        (values[i] + heard.iter().map(|&j| values[j]).sum::<Vector3<f64>>()) / (heard.len() + 1) as f64;
+                    assert!(
+                        (fast[i] - naive).norm() <= 1e-12 * (1.0 + naive.norm()),
+                        "{i}: {:?} vs {naive:?}",
+                        fast[i]
+                    );
+                }
+            }
+        }
+    }
+
+    /// The feed-forward solve on the complete graph (closed form, O(N) a pass) is the solve on
+    /// its N² explicit edges, limited vehicles and all; on a sparse graph its answer satisfies
+    /// the naive equations x_i = mean over i and its neighbours of y_j.
+    #[test]
+    fn the_fast_feedforward_is_the_naive_one() {
+        let n = 120;
+        let mut seed = 11;
+        let f: Vec<_> = (0..n).map(|_| v(lcg(&mut seed), lcg(&mut seed), lcg(&mut seed))).collect();
+        let lead = v(0.3, -0.2, 0.1);
+        let contribution = |j: usize, x: &Vector3<f64>| {
+            if j % 9 == 4 {
+                Contribution::Fixed(v(0.5, 0.0, 0.0))
+            } else if x.norm() > 50.0 {
+                Contribution::Fixed(Vector3::zeros())
+            } else {
+                Contribution::Linear(f[j])
+            }
+        };
+        let all: Vec<_> = (0..n).flat_map(|a| (0..n).map(move |b| (a, b))).collect();
+        let (mut xa, mut ya) = (vec![Vector3::zeros(); n], vec![Vector3::zeros(); n]);
+        solve_centre_derivative(&Topology::Complete, 0, lead, contribution, &mut xa, &mut ya);
+        let (mut xb, mut yb) = (vec![Vector3::zeros(); n], vec![Vector3::zeros(); n]);
+        solve_centre_derivative(&Topology::from_edges(n, &all), 0, lead, contribution, &mut xb, &mut yb);
+        for i in 1..n {
+            assert!((xa[i] - xb[i]).norm() < 1e-8, "{i}: {:?} vs {:?}", xa[i], xb[i]);
+        }
+        let ring: Vec<_> = (0..n).flat_map(|i| [(i, (i + 1) % n), ((i + 1) % n, i), (0, i)]).collect();
+        let t = Topology::from_edges(n, &ring);
+        let (mut x, mut y) = (vec![Vector3::zeros(); n], vec![Vector3::zeros(); n]);
+        solve_centre_derivative(&t, 0, lead, contribution, &mut x, &mut y);
+        let Topology::Graph { neighbours } = &t else { return };
+        for i in 1..n {
+            let y_of = |j: usize| if j == 0 { lead } else { contribution(j, &x[j]).value(&x[j]) };
+            let naive = (y_of(i) + neighbours[i].iter().map(|&j| y_of(j)).sum::<Vector3<f64>>())
+                / (neighbours[i].len() + 1) as f64;
+            assert!((x[i] - naive).norm() < 1e-8, "{i}: {:?} vs {naive:?}", x[i]);
+        }
     }
 }

@@ -169,6 +169,12 @@ pub struct GroundSection {
 #[serde(deny_unknown_fields)]
 pub struct VehicleSection {
     pub id: S<i64>,
+    /// The MAVLink network it is on (0 the first); all or none of the tables give it.
+    #[serde(default)]
+    pub network: Option<S<i64>>,
+    /// Its MAVLink system id on that network (1–255) [default: derived, docs/missions.md].
+    #[serde(default)]
+    pub system_id: Option<S<i64>>,
     pub position_m: Option<S<Vec3>>,
     pub velocity_mps: Option<S<Vec3>>,
     pub yaw_deg: Option<S<f64>>,
@@ -184,6 +190,9 @@ pub struct VehiclesSection {
     pub count: Option<S<i64>>,
     #[serde(default)]
     pub first_id: Option<S<i64>>,
+    /// How many vehicles each MAVLink network holds when quadform places them (1–255, 255).
+    #[serde(default)]
+    pub per_network: Option<S<i64>>,
     #[serde(default)]
     pub start: Option<S<String>>,
     #[serde(default)]
@@ -200,6 +209,7 @@ impl VehiclesSection {
     pub fn only_autopilot(&self) -> bool {
         self.count.is_none()
             && self.first_id.is_none()
+            && self.per_network.is_none()
             && self.start.is_none()
             && self.start_spacing_m.is_none()
             && self.assign.is_none()

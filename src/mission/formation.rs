@@ -22,6 +22,12 @@ use crate::trajectory::Trajectory;
 /// otherwise (`frame_min_speed_mps`), m/s.
 pub const DEFAULT_FRAME_MIN_SPEED_MPS: f64 = 0.02;
 
+/// The most vehicles a mission may hold (lockstep runs them; `fly` at most 255).
+pub const MAX_VEHICLES: usize = 100_000;
+
+/// The most vehicles one MAVLink network holds: system ids are 8-bit, 0 is no one.
+pub const NETWORK_SIZE: usize = 255;
+
 /// The wedge's default half-angle (`angle_deg`), degrees.
 pub const DEFAULT_WEDGE_ANGLE_DEG: f64 = 45.0;
 
@@ -124,11 +130,11 @@ pub(super) fn formation(f: &MissionFile, loc: &Locator, cx: &Context) -> Result<
                     ),
                 ));
             }
-            if n > 255 {
+            if n > MAX_VEHICLES {
                 return Err(loc.error(
-                    tables[255].span(),
-                    format!("{n} vehicles: MAVLink system ids are 8-bit, so at most 255 vehicles can share a network"),
-                    Some("split the swarm into missions of at most 255 vehicles".to_string()),
+                    tables[MAX_VEHICLES].span(),
+                    format!("{n} vehicles: a mission holds at most {MAX_VEHICLES}"),
+                    Some("split the swarm into several missions".to_string()),
                 ));
             }
             (n, 1usize)
@@ -143,19 +149,24 @@ pub(super) fn formation(f: &MissionFile, loc: &Locator, cx: &Context) -> Result<
                 ));
             };
             let count = *count_key.get_ref();
-            if !(2..=255).contains(&count) {
+            if !(2..=MAX_VEHICLES as i64).contains(&count) {
                 return Err(loc.error(
                     count_key.span(),
-                    format!("count = {count}: a formation has from 2 to 255 vehicles"),
-                    Some("MAVLink system ids are 8-bit, so at most 255 vehicles can share a network".to_string()),
+                    format!("count = {count}: a formation has from 2 to {MAX_VEHICLES} vehicles"),
+                    Some(
+                        "past 255 the vehicles are placed on several MAVLink networks (docs/missions.md, \"Networks\")"
+                            .to_string(),
+                    ),
                 ));
             }
             let first = match &b.first_id {
                 Some(v) => *v.get_ref(),
                 None => 1,
             };
-            let last = first + count - 1;
-            if first < 1 || last > 255 {
+            let last = first.saturating_add(count - 1);
+            // On one network the ids are the system ids; past it any first id from 1 will do.
+            let id_max = if count <= 255 { 255 } else { i64::from(u32::MAX) };
+            if first < 1 || last > id_max {
                 let span = b.first_id.as_ref().map_or(count_key.span(), |v| v.span());
                 return Err(loc.error(
                     span,
@@ -218,29 +229,163 @@ pub(super) fn formation(f: &MissionFile, loc: &Locator, cx: &Context) -> Result<
         }
         List::Compact(block) => vehicles_from_block(loc, block, first_id, n, leader, &shape, &slots, &offsets, cx)?,
     };
-    for i in 0..n {
-        for j in (i + 1)..n {
-            if (vehicles[i].offset_m - vehicles[j].offset_m).norm() < 1e-6 {
-                let span = match list {
-                    List::Tables(tables) => tables
-                        .iter()
-                        .map(|v| v.get_ref())
-                        .find(|v| *v.id.get_ref() as usize == j + 1)
-                        .map_or(0..0, |v| v.offset_m.as_ref().map_or(v.id.span(), |o| o.span())),
-                    List::Compact(block) => block.span(),
-                };
-                return Err(loc.error(
-                    span,
-                    format!("vehicles {} and {} have the same slot (offset_m)", i + first_id, j + first_id),
-                    Some("two vehicles cannot hold one slot; give each its own offset_m".to_string()),
-                ));
-            }
-        }
+    if let Some((i, j)) = same_slots(&vehicles) {
+        let span = match list {
+            List::Tables(tables) => tables
+                .iter()
+                .map(|v| v.get_ref())
+                .find(|v| *v.id.get_ref() as usize == j + 1)
+                .map_or(0..0, |v| v.offset_m.as_ref().map_or(v.id.span(), |o| o.span())),
+            List::Compact(block) => block.span(),
+        };
+        return Err(loc.error(
+            span,
+            format!("vehicles {} and {} have the same slot (offset_m)", i + first_id, j + first_id),
+            Some("two vehicles cannot hold one slot; give each its own offset_m".to_string()),
+        ));
     }
 
+    let mut vehicles = vehicles;
+    place_on_networks(loc, &list, &mut vehicles)?;
     let topology = topology(loc, fs, n, first_id, leader)?;
     check_reachable(loc, fs, &topology, leader, n, first_id)?;
     Ok(Formation { leader, vehicles, topology, frame, assign })
+}
+
+/// The first two vehicles (in index order) that share a slot, if any: every pair for a
+/// formation that fits one network, the closest pair beyond (the all-pairs loop is 50 million
+/// pairs at 10,000 vehicles).
+fn same_slots(vehicles: &[MissionVehicle]) -> Option<(usize, usize)> {
+    let n = vehicles.len();
+    let same = |i: usize, j: usize| (vehicles[i].offset_m - vehicles[j].offset_m).norm() < 1e-6;
+    if n <= NETWORK_SIZE {
+        return (0..n).flat_map(|i| (i + 1..n).map(move |j| (i, j))).find(|&(i, j)| same(i, j));
+    }
+    let offsets: Vec<Vector3<f64>> = vehicles.iter().map(|v| v.offset_m).collect();
+    crate::metrics::closest_pair_of(&offsets).filter(|&(i, j, _)| same(i, j)).map(|(i, j, _)| (i, j))
+}
+
+/// Each vehicle's MAVLink address, `(network, system id)` (docs/missions.md, "Networks"):
+/// - the networks: every `[[vehicle]]` table's `network`, or none (then quadform places them:
+///   in id order, `[vehicles] per_network` (255) to a network, from network 0);
+/// - the system ids: a table's `system_id`, else its id when every vehicle is on network 0
+///   with an id of at most 255 (today's missions: the id is the system id), else its rank on
+///   its network in id order (1, 2, …).
+///
+/// Refused: some tables with a network and some without, a network or system id out of range,
+/// more than 255 vehicles on one network, two vehicles with the same `(network, system id)`.
+fn place_on_networks(loc: &Locator, list: &List, vehicles: &mut [MissionVehicle]) -> Result<(), MissionError> {
+    let n = vehicles.len();
+    // Each vehicle's table (by index, as `vehicles`), for the keys an error points at.
+    let tables: Vec<Option<&super::file::VehicleSection>> = match list {
+        List::Tables(t) => {
+            let mut by_index = vec![None; n];
+            for v in t.iter().map(S::get_ref) {
+                if let Some(slot) = usize::try_from(*v.id.get_ref() - 1).ok().and_then(|i| by_index.get_mut(i)) {
+                    *slot = Some(v);
+                }
+            }
+            by_index
+        }
+        List::Compact(_) => vec![None; n],
+    };
+    let id_span = |i: usize| match (list, tables[i]) {
+        (_, Some(t)) => t.id.span(),
+        (List::Compact(b), None) => b.span(),
+        (List::Tables(_), None) => 0..0,
+    };
+    let per_network = match list {
+        List::Compact(b) => match &b.get_ref().per_network {
+            Some(k) if !(1..=NETWORK_SIZE as i64).contains(k.get_ref()) => {
+                return Err(loc.error(
+                    k.span(),
+                    format!("per_network = {}: a MAVLink network holds from 1 to 255 vehicles", k.get_ref()),
+                    Some("leave it out for 255 (system ids are 8-bit)".to_string()),
+                ))
+            }
+            Some(k) => *k.get_ref() as usize,
+            None => NETWORK_SIZE,
+        },
+        List::Tables(_) => NETWORK_SIZE,
+    };
+    let given = tables.iter().filter(|t| t.is_some_and(|t| t.network.is_some())).count();
+    if given > 0 && given < n {
+        let i = (0..n).find(|&i| tables[i].is_some_and(|t| t.network.is_none())).unwrap_or(0);
+        return Err(loc.error(
+            id_span(i),
+            format!("vehicle {} gives no network, and {given} other vehicles do", vehicles[i].id),
+            Some(
+                "give every [[vehicle]] its network, or none (quadform then places them: 255 to a network in id order)"
+                    .to_string(),
+            ),
+        ));
+    }
+    for i in 0..n {
+        let network = match tables[i].and_then(|t| t.network.as_ref()) {
+            Some(k) => {
+                let Ok(network) = u16::try_from(*k.get_ref()) else {
+                    return Err(loc.error(
+                        k.span(),
+                        format!("network = {} is out of range", k.get_ref()),
+                        Some("networks are numbered from 0 (the first) to 65535".to_string()),
+                    ));
+                };
+                network
+            }
+            None => (i / per_network) as u16,
+        };
+        vehicles[i].network = network;
+    }
+    let one_network = vehicles.iter().all(|v| v.network == 0 && v.id <= NETWORK_SIZE as u32);
+    let mut on_network = vec![0usize; usize::from(vehicles.iter().map(|v| v.network).max().unwrap_or(0)) + 1];
+    let mut taken = std::collections::HashMap::with_capacity(n);
+    for i in 0..n {
+        let network = vehicles[i].network;
+        let rank = &mut on_network[usize::from(network)];
+        *rank += 1;
+        if *rank > NETWORK_SIZE {
+            let span = tables[i].and_then(|t| t.network.as_ref()).map_or(id_span(i), |k| k.span());
+            return Err(loc.error(
+                span,
+                format!(
+                    "vehicle {} is the 256th on network {network}: a MAVLink network holds at most 255 vehicles",
+                    vehicles[i].id
+                ),
+                Some("move some of them to another network (network = …); system ids are 8-bit".to_string()),
+            ));
+        }
+        let key = tables[i].and_then(|t| t.system_id.as_ref());
+        let system_id = match key {
+            Some(k) => match u8::try_from(*k.get_ref()) {
+                Ok(s) if s >= 1 => s,
+                _ => {
+                    return Err(loc.error(
+                        k.span(),
+                        format!("system_id = {} is not a MAVLink system id", k.get_ref()),
+                        Some("system ids run from 1 to 255".to_string()),
+                    ))
+                }
+            },
+            None if one_network => vehicles[i].id as u8,
+            None => *rank as u8,
+        };
+        vehicles[i].system_id = system_id;
+        if let Some(other) = taken.insert((network, system_id), i) {
+            let span = key.map_or(id_span(i), |k| k.span());
+            return Err(loc.error(
+                span,
+                format!(
+                    "vehicles {} and {} are both system {system_id} on network {network}",
+                    vehicles[other].id, vehicles[i].id
+                ),
+                Some(
+                    "each (network, system id) names one vehicle: give one of them another system_id or network"
+                        .to_string(),
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// The shape keys of `[formation]` or of a `[[phase]]`.
@@ -490,7 +635,9 @@ fn vehicles_from_tables(
             }
         }
         vehicles[index] = Some(MissionVehicle {
-            id: id as u8,
+            id: id as u32,
+            network: 0,
+            system_id: 0,
             initial_state: at_rest(position_m, velocity_mps, yaw),
             offset_m: offsets[index],
             slot_m: slots[index],
@@ -573,7 +720,9 @@ fn vehicles_from_block(
     };
     let vehicles = (0..n)
         .map(|i| MissionVehicle {
-            id: (first_id + i) as u8,
+            id: (first_id + i) as u32,
+            network: 0,
+            system_id: 0,
             initial_state: at_rest(positions[i], Vector3::zeros(), cx.yaw_rad),
             offset_m: offsets[slot_of[i]],
             slot_m: slots[slot_of[i]],

@@ -37,8 +37,13 @@ use crate::trajectory::Trajectory;
 /// One vehicle of a mission.
 #[derive(Clone, Debug, PartialEq)]
 pub struct MissionVehicle {
-    /// MAVLink system id (1-based).
-    pub id: u8,
+    /// Its id in the mission: what `leader`, `edges` and the reports name it by. On a mission
+    /// that fits one MAVLink network it is also its MAVLink system id.
+    pub id: u32,
+    /// The MAVLink network it is on (0: the first; docs/missions.md, "Networks").
+    pub network: u16,
+    /// Its MAVLink system id on that network (1–255).
+    pub system_id: u8,
     /// Where and how it starts.
     pub initial_state: RigidBodyState,
     /// Its slot: offset from the formation centre, m (NED; at t = 0 for a turning frame).
@@ -159,6 +164,30 @@ impl Mission {
     /// Number of vehicles.
     pub fn vehicle_count(&self) -> usize {
         self.vehicles.len()
+    }
+
+    /// How many MAVLink networks the vehicles are on (the largest network number + 1).
+    pub fn network_count(&self) -> usize {
+        self.vehicles.iter().map(|v| usize::from(v.network) + 1).max().unwrap_or(1)
+    }
+
+    /// True when every vehicle is on network 0 (every mission of at most 255 vehicles unless it
+    /// says otherwise): its system ids are its ids, and the outputs keep their one-network
+    /// columns.
+    pub fn fits_one_network(&self) -> bool {
+        self.vehicles.iter().all(|v| v.network == 0)
+    }
+
+    /// Why `fly`, `sim`, `agent` and the in-process commander cannot fly this mission, if they
+    /// cannot: its vehicles are on more than one MAVLink network (only lockstep flies them).
+    pub fn multi_network_problem(&self) -> Option<String> {
+        (!self.fits_one_network()).then(|| {
+            format!(
+                "its {} vehicles are on {} MAVLink networks, and flight over several networks is not built yet: over MAVLink a mission holds at most 255 vehicles, on network 0; run it in lockstep with `quadform simulate` (docs/missions.md, \"Networks\")",
+                self.vehicle_count(),
+                self.network_count()
+            )
+        })
     }
 
     /// Physics steps per control tick.

@@ -484,7 +484,7 @@ fn the_compact_vehicle_list_numbers_and_places_the_vehicles() {
     // start = "grid" with first_id: a square grid in id order, centred on the leader's start.
     let line = include_str!("../../mission/shape-line.toml");
     let m = ok(&line.replace("count = 7\n", "count = 7\nfirst_id = 11\n").replace("leader = 1\n", "leader = 14\n"));
-    assert_eq!(m.vehicles.iter().map(|v| v.id).collect::<Vec<_>>(), (11..=17).collect::<Vec<u8>>());
+    assert_eq!(m.vehicles.iter().map(|v| v.id).collect::<Vec<_>>(), (11..=17).collect::<Vec<u32>>());
     assert_eq!(m.leader, 3);
     // 7 vehicles: 3 columns, 3 rows, 3 m apart, centred on (4, 0); the first row is the northern one.
     assert!((m.vehicles[0].initial_state.position_m - Vector3::new(7.0, -3.0, 0.0)).norm() < 1e-12);
@@ -547,9 +547,9 @@ fn malformed_frames_are_refused() {
 
 #[test]
 fn malformed_vehicle_counts_and_ids_are_refused() {
-    for bad in ["0", "1", "256", "-3"] {
+    for bad in ["0", "1", "100001", "-3"] {
         let (t, line) = edit_in(WEDGE, "count = ", &format!("count = {bad}"));
-        refused(&t, line, "from 2 to 255 vehicles");
+        refused(&t, line, "from 2 to 100000 vehicles");
     }
     let (t, line) = edit_in(WEDGE, "count = ", "count = 7\nfirst_id = 250");
     let e = refused(&t, line + 1, "ids 250 to 256 are not all MAVLink system ids");
@@ -1034,4 +1034,93 @@ fn the_telemetry_filter_takes_both_noises_or_none() {
     refused(&t, line + 2, "telemetry_velocity_noise_mps must be positive");
     let (t, line) = edit_in(PAPER, "k4 = ", "k4 = 30.0\ntelemetry_accel_uncertainty_mps2 = 2.0");
     refused(&t, line + 1, "without the telemetry filter's noises");
+}
+
+/// Past 255 vehicles quadform places them on networks, 255 to a network in id order; a mission
+/// that fits one keeps its ids as system ids on network 0 (docs/missions.md, "Networks").
+#[test]
+fn vehicles_are_placed_on_networks_in_id_order() {
+    let addresses = |m: &Mission| m.vehicles.iter().map(|v| (v.id, v.network, v.system_id)).collect::<Vec<_>>();
+    let m = ok(&WEDGE.replace("count = 7", "count = 7\nfirst_id = 11").replace("leader = 1\n", "leader = 11\n"));
+    assert!(m.fits_one_network() && m.multi_network_problem().is_none());
+    assert_eq!(addresses(&m)[0], (11, 0, 11));
+    let (t, _) = edit_in(WEDGE, "count = ", "count = 600");
+    let m = ok(&t);
+    let a = addresses(&m);
+    assert_eq!(
+        (a[0], a[254], a[255], a[509], a[510], a[599]),
+        ((1, 0, 1), (255, 0, 255), (256, 1, 1), (510, 1, 255), (511, 2, 1), (600, 2, 90))
+    );
+    assert_eq!(m.network_count(), 3);
+    assert!(m.multi_network_problem().is_some_and(|p| p.contains("not built yet")));
+    let (t, _) = edit_in(WEDGE, "count = ", "count = 7\nper_network = 3");
+    let a = addresses(&ok(&t));
+    assert_eq!(
+        a.iter().map(|x| (x.1, x.2)).collect::<Vec<_>>(),
+        [(0, 1), (0, 2), (0, 3), (1, 1), (1, 2), (1, 3), (2, 1)]
+    );
+    let (t, line) = edit_in(WEDGE, "count = ", "count = 7\nper_network = 256");
+    refused(&t, line + 1, "a MAVLink network holds from 1 to 255 vehicles");
+}
+
+/// `[[vehicle]]` tables may say their network (and system id): all or none, at most 255 to a
+/// network, one vehicle per (network, system id).
+#[test]
+fn vehicle_tables_name_their_networks() {
+    let with_networks = |networks: &[&str]| {
+        let mut k = 0;
+        PAPER
+            .lines()
+            .map(|l| {
+                if l.starts_with("id = ") && k < networks.len() {
+                    k += 1;
+                    format!("{l}\n{}\n", networks[k - 1])
+                } else {
+                    format!("{l}\n")
+                }
+            })
+            .collect::<String>()
+    };
+    let m = ok(&with_networks(&["network = 0", "network = 1", "network = 1", "network = 2", "network = 2"]));
+    let a: Vec<_> = m.vehicles.iter().map(|v| (v.network, v.system_id)).collect();
+    assert_eq!(a, [(0, 1), (1, 1), (1, 2), (2, 1), (2, 2)]);
+    let m = ok(&with_networks(&["network = 0", "network = 0", "network = 0", "network = 0", "network = 0"]));
+    assert!(m.fits_one_network() && m.vehicles.iter().all(|v| u32::from(v.system_id) == v.id));
+    let t = with_networks(&[
+        "network = 0",
+        "network = 1\nsystem_id = 7",
+        "network = 1\nsystem_id = 7",
+        "network = 2",
+        "network = 2",
+    ]);
+    let line = t.lines().enumerate().filter(|(_, l)| l.starts_with("system_id = 7")).nth(1).map_or(0, |(i, _)| i + 1);
+    let e = refused(&t, line, "are both system 7 on network 1");
+    assert!(e.hint.as_deref().is_some_and(|h| h.contains("(network, system id)")));
+    let t = with_networks(&["network = 0", "network = 1"]);
+    let line = t.lines().position(|l| l == "id = 3").map_or(0, |i| i + 1);
+    refused(&t, line, "vehicle 3 gives no network, and 2 other vehicles do");
+    let t = with_networks(&["network = 0", "network = -1", "network = 0", "network = 0", "network = 0"]);
+    refused(&t, line_of(&t, "network = -1"), "network = -1 is out of range");
+    let t = with_networks(&["network = 0\nsystem_id = 0", "network = 0", "network = 0", "network = 0", "network = 0"]);
+    refused(&t, line_of(&t, "system_id = 0"), "system_id = 0 is not a MAVLink system id");
+}
+
+/// 256 tables on one network: the 256th is refused at its network key.
+#[test]
+fn a_network_holds_at_most_255_vehicles() {
+    let (head, _) = PAPER.split_once("[[vehicle]]").unwrap_or((PAPER, ""));
+    let head = head.replace("topology = \"complete\"", "topology = \"star\"");
+    let mut t = head.to_string();
+    for id in 1..=257 {
+        let network = if id == 257 { 1 } else { 0 };
+        t.push_str(&format!(
+            "[[vehicle]]\nid = {id}\nnetwork = {network}\nposition_m = [{}.0, 0.0, -1.0]\noffset_m = [{}.0, 0.0, 0.0]\n\n",
+            id * 2,
+            id * 2
+        ));
+    }
+    let t = t.replace("leader = 5", "leader = 1");
+    let line = t.lines().enumerate().filter(|(_, l)| l.starts_with("network = ")).nth(255).map_or(0, |(i, _)| i + 1);
+    let e = refused(&t, line, "vehicle 256 is the 256th on network 0");
+    assert!(e.hint.as_deref().is_some_and(|h| h.contains("another network")));
 }

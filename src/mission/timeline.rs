@@ -108,6 +108,12 @@ pub(super) struct Context {
     pub trajectory_kind: String,
 }
 
+/// The closest two of slots that do not move: `(distance, i, j)` as [`closest_approach`] of
+/// the slots with themselves gives it, without comparing every pair (10,000-vehicle missions).
+fn still_closest(slots: &[Vector3<f64>]) -> (f64, usize, usize) {
+    crate::metrics::closest_pair_of(slots).map_or((f64::INFINITY, 0, 0), |(i, j, d)| (d, i, j))
+}
+
 pub(super) fn timeline(
     loc: &Locator,
     fs: &FormationSection,
@@ -135,7 +141,7 @@ pub(super) fn timeline(
     }
     let n = cx.offsets.len();
     // The starting shape must respect it too.
-    let (d, i, j, _) = closest_approach(&cx.offsets, &cx.offsets);
+    let (d, i, j) = still_closest(&cx.offsets);
     if d < min_separation_m - 1e-9 {
         let span = fs.spacing_m.as_ref().or(separation).map_or(fs.leader.span(), |s| s.span());
         return Err(loc.error(
@@ -292,7 +298,7 @@ pub(super) fn timeline(
                     None => duration_for(&current, &to, DEFAULT_TRANSITION_SPEED_MPS, MIN_TRANSITION_S),
                 };
                 // The new shape itself first, then the way there.
-                let (d, i, j, _) = closest_approach(&to, &to);
+                let (d, i, j) = still_closest(&to);
                 if d < min_separation_m - 1e-9 {
                     return Err(loc.error(
                         p.spacing_m.as_ref().map_or(key.span(), |s| s.span()),

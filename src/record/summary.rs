@@ -47,7 +47,12 @@ pub struct Limits {
 pub struct Summary {
     pub mission: String,
     pub vehicles: usize,
-    pub leader: u8,
+    pub leader: u32,
+    /// On a mission of several MAVLink networks (docs/missions.md, "Networks"): each
+    /// vehicle's `[network, system id]` by its mission id, the key of every per-vehicle map
+    /// here. Absent for a mission that fits one network (its ids are its system ids).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub addresses: Option<BTreeMap<String, [u32; 2]>>,
     pub offsets: BTreeMap<String, [f64; 3]>,
     pub duration_s: f64,
     pub control_rate_hz: f64,
@@ -88,7 +93,7 @@ pub struct Summary {
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct ClosestApproachSummary {
     /// The two vehicles' ids.
-    pub pair: [u8; 2],
+    pub pair: [u32; 2],
     pub distance_m: f64,
     pub t_s: f64,
 }
@@ -324,6 +329,13 @@ impl Summary {
             mission: mission.name.clone(),
             vehicles: mission.vehicle_count(),
             leader: mission.vehicles[mission.leader].id,
+            addresses: (!mission.fits_one_network()).then(|| {
+                mission
+                    .vehicles
+                    .iter()
+                    .map(|v| (v.id.to_string(), [u32::from(v.network), u32::from(v.system_id)]))
+                    .collect()
+            }),
             offsets: mission
                 .vehicles
                 .iter()

@@ -154,7 +154,7 @@ impl Scene {
             name: mission.name.clone(),
             source,
             duration_s: mission.duration_s,
-            vehicle_ids: mission.vehicles.iter().map(|v| v.id).collect(),
+            vehicle_ids: mission.vehicles.iter().map(|v| v.system_id).collect(),
             leader: Some(mission.leader),
             links,
             thrust_max_n: finite(mission.profile.thrust_max_n),

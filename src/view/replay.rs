@@ -350,7 +350,7 @@ pub fn from_output(name: &str, csv: &str, summary: Option<&str>) -> Result<Repla
 /// the vehicles in the mission's order (one the log never heard from is shown without a
 /// position). Err: a vehicle in the log that the mission does not have (the wrong mission).
 pub fn with_mission(mut replay: Replay, mission: &crate::mission::Mission) -> Result<Replay, ReplayError> {
-    let ids: Vec<u8> = mission.vehicles.iter().map(|v| v.id).collect();
+    let ids: Vec<u8> = mission.vehicles.iter().map(|v| v.system_id).collect();
     if let Some(stranger) = replay.scene.vehicle_ids.iter().find(|id| !ids.contains(id)) {
         return Err(ReplayError::NotATlog(format!(
             "{}: vehicle {stranger} is in it but not in the mission {} (its ids: {ids:?}): is it the flight's mission?",
