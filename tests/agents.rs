@@ -162,7 +162,7 @@ fn a_killed_agent_leaves_its_vehicle_to_its_failsafe_and_the_others_fly_on() {
         let e = flight
             .events
             .iter()
-            .find(|e| e.vehicle == Some(m.vehicles[victim].id))
+            .find(|e| e.vehicle == Some(m.vehicles[victim].system_id))
             .unwrap_or_else(|| panic!("agent {} never noticed: {:?}", i + 1, flight.events));
         noticed.push((e.t_s - killed_s, e.text.clone()));
     }
@@ -367,7 +367,7 @@ fn union_errors(dir: &std::path::Path, m: &Mission) -> Vec<(f64, f64)> {
         let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         for line in text.lines().skip(1) {
             let f: Vec<&str> = line.split(',').collect();
-            let (Ok(t), Ok(id)) = (f[0].parse::<f64>(), f[1].parse::<u8>()) else { continue };
+            let (Ok(t), Ok(id)) = (f[0].parse::<f64>(), f[1].parse::<u32>()) else { continue };
             if id != v.id {
                 continue;
             }

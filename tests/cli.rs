@@ -172,6 +172,37 @@ fn fly_refuses_what_it_cannot_fly_before_opening_anything() {
     let out = bin().args(["fly", "--gcs-system-id", "0"]).arg(mission("demo.toml")).output();
     let Ok(out) = out else { panic!("could not run quadform") };
     assert_eq!(out.status.code(), Some(2), "{}", String::from_utf8_lossy(&out.stderr));
+    // A mission on several MAVLink networks: lockstep only, for now (fly, sim, agent, --link-*).
+    let many = mission("swarm-1000.toml");
+    let now_s = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs());
+    let start = (now_s + 60).to_string();
+    let runs: [&[&str]; 4] = [
+        &["fly", "--quiet"],
+        &["sim", "--mission"],
+        &[
+            "agent",
+            "--id",
+            "1",
+            "--start-at",
+            start.as_str(),
+            "--vehicle",
+            "udpin:127.0.0.1:1",
+            "--swarm",
+            "udpin:127.0.0.1:2",
+        ],
+        &["simulate", "--link-loss", "0.1", "--out"],
+    ];
+    for args in runs {
+        let mut command = bin();
+        command.args(args);
+        if args[0] == "simulate" {
+            command.arg(dir.join("linked"));
+        }
+        let Ok(out) = command.arg(&many).output() else { panic!("could not run quadform") };
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(stderr.contains("on 4 MAVLink networks") && stderr.contains("not built yet"), "{args:?}: {stderr}");
+    }
 }
 
 #[test]

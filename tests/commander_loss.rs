@@ -302,7 +302,7 @@ fn a_killed_vehicle_is_noticed_and_the_others_re_centre(victim: usize) -> (f64, 
     let (flight, failure) = s.commander.finish(s.now_s);
     assert_eq!(failure, None, "the others finish the mission: {:?}", flight.events);
     let killed_s = killed_s.unwrap_or_else(|| panic!("never killed"));
-    let id = m.vehicles[victim].id;
+    let id = m.vehicles[victim].system_id;
     let event = flight
         .events
         .iter()
@@ -382,7 +382,7 @@ struct Blackout {
 fn blackout(victim: usize, from_s: f64, for_s: f64, config: CommanderConfig) -> Blackout {
     let m = paper_udp();
     let mut s = InProcess::new(&m, nodes_for(&m, m.vehicle_count(), m.attitude_gains), config);
-    let id = m.vehicles[victim].id;
+    let id = m.vehicles[victim].system_id;
     let (mut others_m, mut others_back_m, mut jump_deg) = (0.0f64, 0.0f64, 0.0f64);
     let (mut accel_start_mps2, mut accel_mps2, mut on_slot_m) = (0.0f64, 0.0f64, 0.0f64);
     let mut taken_back = false;
@@ -461,7 +461,7 @@ fn blackout(victim: usize, from_s: f64, for_s: f64, config: CommanderConfig) -> 
 fn a_follower_whose_link_comes_back_is_taken_back_into_its_slot_without_a_jump() {
     let m = paper_udp();
     let victim = 1;
-    let id = m.vehicles[victim].id;
+    let id = m.vehicles[victim].system_id;
     // 2 s of radio silence on the circle: it fails safe (COM_OF_LOSS_T 0.3 s) and holds.
     let b = blackout(victim, 10.0, 2.0, CommanderConfig::for_mission(&m));
     assert_eq!(b.failure, None, "{:?}", b.flight.events);
@@ -499,7 +499,7 @@ fn a_follower_whose_link_comes_back_is_taken_back_into_its_slot_without_a_jump()
 fn with_no_rejoin_a_follower_whose_link_comes_back_is_left_in_hold() {
     let m = paper_udp();
     let victim = 1;
-    let id = m.vehicles[victim].id;
+    let id = m.vehicles[victim].system_id;
     let config = CommanderConfig { rejoin_after_s: None, ..CommanderConfig::for_mission(&m) };
     let b = blackout(victim, 10.0, 2.0, config);
     assert_eq!(b.failure, None, "{:?}", b.flight.events);

@@ -163,7 +163,7 @@ fn fly(mission: &Path, dir: &Path, seed: u64) -> Measured {
     assert_eq!(log.len(), m.vehicle_count(), "every vehicle's positions are in the .tlog");
     // One frame for all (the embedded simulator's): each starts where the mission starts it.
     for v in &m.vehicles {
-        let first = log[&u32::from(v.id)][0].1;
+        let first = log[&u32::from(v.system_id)][0].1;
         let p = v.initial_state.position_m;
         let d = ((first[0] - p.x).powi(2) + (first[1] - p.y).powi(2)).sqrt();
         assert!(d < 0.1, "vehicle {} starts {d:.2} m from its mission start: frames differ", v.id);
