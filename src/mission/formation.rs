@@ -313,7 +313,11 @@ fn place_on_networks(loc: &Locator, list: &List, vehicles: &mut [MissionVehicle]
         let i = (0..n).find(|&i| tables[i].is_some_and(|t| t.network.is_none())).unwrap_or(0);
         return Err(loc.error(
             id_span(i),
-            format!("vehicle {} gives no network, and {given} other vehicles do", vehicles[i].id),
+            format!(
+                "vehicle {} gives no network, and {given} other {}",
+                vehicles[i].id,
+                if given == 1 { "vehicle does" } else { "vehicles do" }
+            ),
             Some(
                 "give every [[vehicle]] its network, or none (quadform then places them: 255 to a network in id order)"
                     .to_string(),
