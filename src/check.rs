@@ -287,9 +287,12 @@ pub struct Report {
     pub name: String,
     pub description: String,
     pub vehicles: usize,
-    /// MAVLink system ids, in order.
+    /// The vehicles' ids, in order (their MAVLink system ids on a mission that fits one network).
     pub ids: Vec<u32>,
     pub leader: u32,
+    /// How many MAVLink networks the vehicles are on (docs/missions.md, "Networks"); 1 for a
+    /// mission that fits network 0.
+    pub networks: usize,
     pub slots: SlotReport,
     pub topology: TopologyReport,
     pub trajectory: TrajectoryReport,
@@ -420,6 +423,7 @@ impl Report {
             vehicles: mission.vehicle_count(),
             ids: mission.vehicles.iter().map(|v| v.id).collect(),
             leader: mission.vehicles[mission.leader].id,
+            networks: mission.network_count(),
             slots: SlotReport {
                 offsets: BoundingBox::around(&offsets),
                 min_slot_distance_m: min_pairwise_distance(&offsets),
@@ -455,6 +459,13 @@ impl Report {
             let _ = writeln!(s, "  about       {}", self.description);
         }
         let _ = writeln!(s, "  vehicles    {} (ids {}), leader {}", self.vehicles, id_ranges(&self.ids), self.leader);
+        if self.networks > 1 {
+            let _ = writeln!(
+                s,
+                "  networks    {} MAVLink networks of up to 255 (lockstep only: fly and sim refuse it)",
+                self.networks
+            );
+        }
         let _ = writeln!(
             s,
             "  slots       {}; closest two {:.3} m apart",
