@@ -34,8 +34,8 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use mavlink::dialects::common::MavMessage;
-use mavlink::{MAVLinkMessageRaw, MavlinkReader};
-use quadform_sim::link::codec::frame_len;
+use mavlink::MAVLinkMessageRaw;
+use quadform_sim::link::codec::{frame_len, frame_reader};
 use tokio::net::{TcpStream, UdpSocket};
 use tokio::sync::mpsc;
 use tokio::task::JoinHandle;
@@ -468,7 +468,7 @@ impl FrameSplitter {
             }
             let candidate = frame_len(rest).filter(|&len| {
                 len > rest.len() || {
-                    let mut reader = MavlinkReader::new(&rest[..len]);
+                    let mut reader = frame_reader(&rest[..len]);
                     reader.read_any_raw_message::<MavMessage>().is_ok_and(|raw| raw_bytes(&raw) == &rest[..len])
                 }
             });

@@ -62,7 +62,7 @@ pub fn for_each_frame<'a>(bytes: &'a [u8], mut f: impl FnMut(&'a [u8], MAVLinkMe
     while at < bytes.len() {
         let rest = &bytes[at..];
         let frame = frame_len(rest).filter(|&len| len <= rest.len()).and_then(|len| {
-            let mut reader = MavlinkReader::new(&rest[..len]);
+            let mut reader = frame_reader(&rest[..len]);
             // The reader scans past a bad start for the next one: only a frame that starts here
             // (the whole candidate) counts, or a stray start byte would swallow the frames its
             // announced length covers.
@@ -84,6 +84,18 @@ pub fn for_each_frame<'a>(bytes: &'a [u8], mut f: impl FnMut(&'a [u8], MAVLinkMe
         }
     }
     skipped
+}
+
+/// A reader over one candidate frame, with a read-ahead buffer of one frame's size.
+///
+/// `MavlinkReader::new` gives every reader a zeroed 16 KiB buffer (mavlink-core's
+/// `DEFAULT_READ_BUFFER_CAPACITY`, for a stream); a frame needs at most 280 bytes. Every frame
+/// of every datagram is checked by a reader of its own, on both sides: a commander of 255
+/// vehicles decoded about 1,400 frames a tick, so the default buffer was about 23 MB allocated
+/// and zeroed per tick (a third of the in-process tick's work), and as much again per second
+/// on the simulator's side.
+pub fn frame_reader(frame: &[u8]) -> MavlinkReader<&[u8]> {
+    MavlinkReader::with_capacity(frame.len(), frame)
 }
 
 /// The length of a parsed frame, bytes (header, payload, CRC, signature).
