@@ -49,6 +49,9 @@ pub struct InProcess {
     pub ever_armed: Vec<bool>,
     /// Wall time of the commander's work at each tick, s, with the stage it ran in.
     pub tick_work_s: Vec<(Stage, f64)>,
+    /// The CPU time of that work (the thread's own, [`super::shell::thread_cpu_s`]), s, in the
+    /// same order: on a busy machine the wall time includes the preemptions, this does not.
+    pub tick_cpu_s: Vec<f64>,
     /// What the commander sent at the last tick, to whom.
     pub last_sent: Vec<(usize, mavlink::dialects::common::MavMessage)>,
     /// Values the commander heard that the dialect does not define, as the shell keeps them.
@@ -112,6 +115,7 @@ impl InProcess {
             silent: vec![false; nodes.len()],
             ever_armed: vec![false; nodes.len()],
             tick_work_s: Vec::new(),
+            tick_cpu_s: Vec::new(),
             last_sent: Vec::new(),
             unknown_values: UnknownLedger::default(),
             nodes,
@@ -224,6 +228,7 @@ impl InProcess {
         if self.now_s + 1e-9 >= self.next_tick_s {
             self.next_tick_s += self.period_s;
             let t0 = Instant::now();
+            let cpu0 = super::shell::thread_cpu_s();
             for (i, at_s, bytes) in self.inbox.drain(..) {
                 self.frames.clear();
                 let (signing, refused, commander) = (&mut self.signing, &mut self.refused, &mut self.commander);
@@ -248,6 +253,7 @@ impl InProcess {
                 encoded.push((i, self.bytes.clone()));
             }
             self.tick_work_s.push((self.commander.stage(), t0.elapsed().as_secs_f64()));
+            self.tick_cpu_s.push(super::shell::thread_cpu_s() - cpu0);
             std::mem::swap(&mut self.last_sent, &mut self.commands);
             for (i, bytes) in encoded {
                 if self.silent[i] {

@@ -79,6 +79,10 @@ pub struct ShellStats {
     /// Wall time of each control tick of the formation phase (the sequence, the control core,
     /// encoding and sending), s.
     pub tick_s: Vec<f64>,
+    /// The CPU time the tick's own thread spent on each of those ticks, s: the tick's own work,
+    /// without the time it waited or was preempted (`tick_s` minus this is what the machine
+    /// took from it).
+    pub tick_cpu_s: Vec<f64>,
     /// Ticks that started more than one period late.
     pub late_ticks: u64,
     /// Datagrams received and sent.
@@ -174,6 +178,20 @@ pub fn fly(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> Re
         }
     }
     result
+}
+
+/// The CPU time the calling thread has used, s (`CLOCK_THREAD_CPUTIME_ID`; NaN if the clock
+/// cannot be read). The difference of two readings on one thread is its own work between them,
+/// whatever else the machine runs.
+pub fn thread_cpu_s() -> f64 {
+    let mut t = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: clock_gettime writes one timespec through a pointer to a live local.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut t) };
+    if rc == 0 {
+        t.tv_sec as f64 + t.tv_nsec as f64 * 1e-9
+    } else {
+        f64::NAN
+    }
 }
 
 /// Append a datagram to the .tlog, if there is one, stamped with the Unix time now.
@@ -306,6 +324,7 @@ async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> 
     loop {
         interval.tick().await;
         let tick_start = Instant::now();
+        let tick_cpu_start = thread_cpu_s();
         if last_tick.is_some_and(|t| tick_start - t > period * 2) {
             stats.late_ticks += 1;
         }
@@ -359,6 +378,7 @@ async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> 
         }
         if commander.stage() == super::flight::Stage::Formation {
             stats.tick_s.push(tick_start.elapsed().as_secs_f64());
+            stats.tick_cpu_s.push(thread_cpu_s() - tick_cpu_start);
         }
         let status = commander.status(now);
         view.update(now, &status, commander.events());

@@ -48,9 +48,12 @@ pub fn run(args: &BenchArgs) -> Result<(), Failure> {
         if let Some(why) = failure {
             return Err(Failure::run(format!("the in-process flight failed: {why}")));
         }
+        let formation = swarm.tick_work_s.iter().map(|(stage, _)| *stage == Stage::Formation);
         let work: Vec<f64> =
             swarm.tick_work_s.iter().filter(|(stage, _)| *stage == Stage::Formation).map(|(_, s)| *s).collect();
+        let cpu: Vec<f64> = swarm.tick_cpu_s.iter().zip(formation).filter(|(_, f)| *f).map(|(s, _)| *s).collect();
         let p = Percentiles::of_seconds(&work);
+        let c = Percentiles::of_seconds(&cpu);
         let sent: u64 = flight.setpoints_sent.iter().sum();
         crate::say!(
             "commander tick, {} vehicles, {} formation ticks at {} Hz: p50 {:.1} µs, p95 {:.1} µs, p99 {:.1} µs, max {:.1} µs; {} setpoints",
@@ -62,6 +65,13 @@ pub fn run(args: &BenchArgs) -> Result<(), Failure> {
             p.p99,
             p.max,
             sent
+        );
+        crate::say!(
+            "commander tick's CPU time (its thread's own, without preemption): p50 {:.1} µs, p95 {:.1} µs, p99 {:.1} µs, max {:.1} µs",
+            c.p50,
+            c.p95,
+            c.p99,
+            c.max
         );
     }
     if let Some(n) = args.tick_vehicles {

@@ -221,10 +221,13 @@ fn report(summary: &Summary) {
     }
     if let Some(c) = &summary.commander {
         crate::say!(
-            "commander   tick p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs; setpoints {:.2} Hz per vehicle (lowest {:.2} Hz)",
+            "commander   tick p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs (its own CPU p50 {:.0} µs, p99 {:.0} µs); late ticks {}; setpoints {:.2} Hz per vehicle (lowest {:.2} Hz)",
             c.tick_us.p50,
             c.tick_us.p99,
             c.tick_us.max,
+            c.tick_cpu_us.p50,
+            c.tick_cpu_us.p99,
+            c.late_ticks,
             c.setpoint_rate_hz_mean,
             c.setpoint_rate_hz_min
         );

@@ -273,6 +273,13 @@ fn run_linked(
     let wall = started.elapsed().as_secs_f64();
     let stats = ShellStats {
         tick_s: swarm.tick_work_s.iter().filter(|(stage, _)| *stage == Stage::Formation).map(|&(_, s)| s).collect(),
+        tick_cpu_s: swarm
+            .tick_work_s
+            .iter()
+            .zip(&swarm.tick_cpu_s)
+            .filter(|((stage, _), _)| *stage == Stage::Formation)
+            .map(|(_, &c)| c)
+            .collect(),
         ..ShellStats::default()
     };
     let mut summary = Summary::new(&mission, &flight.result, wall);

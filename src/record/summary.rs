@@ -122,6 +122,9 @@ impl Percentiles {
 pub struct CommanderSummary {
     /// Wall time of one control tick (receive, sequence, control core, encode, send), µs.
     pub tick_us: Percentiles,
+    /// The CPU time of the tick's own thread in that tick, µs: its work without the time it
+    /// waited for a socket or was preempted (on a busy machine `tick_us` is mostly the latter).
+    pub tick_cpu_us: Percentiles,
     /// Ticks that started more than two periods after the previous one.
     pub late_ticks: u64,
     /// The configured command rate, Hz.
@@ -228,6 +231,7 @@ impl CommanderSummary {
         let ids = (0..flight.vehicle_ids.len()).filter(flown).map(|i| flight.vehicle_ids[i].to_string());
         Self {
             tick_us: Percentiles::of_seconds(&stats.tick_s),
+            tick_cpu_us: Percentiles::of_seconds(&stats.tick_cpu_s),
             late_ticks: stats.late_ticks,
             control_rate_hz,
             setpoint_rate_hz: ids.zip(rates.iter().copied()).collect(),
