@@ -91,9 +91,9 @@ pub fn for_each_frame<'a>(bytes: &'a [u8], mut f: impl FnMut(&'a [u8], MAVLinkMe
 /// `MavlinkReader::new` gives every reader a zeroed 16 KiB buffer (mavlink-core's
 /// `DEFAULT_READ_BUFFER_CAPACITY`, for a stream); a frame needs at most 280 bytes. Every frame
 /// of every datagram is checked by a reader of its own, on both sides: a commander of 255
-/// vehicles decoded about 1,400 frames a tick, so the default buffer was about 23 MB allocated
-/// and zeroed per tick (a third of the in-process tick's work), and as much again per second
-/// on the simulator's side.
+/// vehicles decodes about 1,400 frames a tick, and the default buffer made that about 23 MB
+/// allocated and zeroed per tick (`FrameDecoder::new` was 9.5 % of `bench --commander`'s CPU;
+/// docs/performance.md, issue 15).
 pub fn frame_reader(frame: &[u8]) -> MavlinkReader<&[u8]> {
     MavlinkReader::with_capacity(frame.len(), frame)
 }
