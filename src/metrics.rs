@@ -49,40 +49,73 @@ pub fn closest_pair(points: impl Iterator<Item = Vector3<f64>>) -> Option<(usize
 }
 
 /// [`closest_pair`] of a slice: exactly the pair the all-pairs loop finds (the smallest
-/// distance, the first pair `(i, j)` in index order on a tie), but by a sweep along the
-/// coordinate axis the points spread most on: sorted on it, a point is compared only with the
-/// ones less than the best distance so far further on that axis. A formation's slots are about
-/// evenly spread, so that is a few neighbours each, O(N log N) instead of O(N²) — what lets the
-/// per-tick figures and `check` run over 10,000 vehicles. Up to [`ALL_PAIRS_UP_TO`] points it
-/// is the all-pairs loop, allocating nothing (the per-tick figures of today's formations).
+/// distance, the first pair `(i, j)` in index order on a tie), without comparing every pair.
+/// Sorted along the axis the points spread most on, two neighbours in that order give an upper
+/// bound `d0` of the smallest distance; every pair at most `d0` apart then lies in the same or
+/// neighbouring cells of a grid of cells a little wider than `d0` on the two widest axes, so
+/// only those are compared: about O(N log N) for a formation's evenly spread slots, what lets
+/// the per-tick figures and `check` run over 10,000 vehicles. Up to [`ALL_PAIRS_UP_TO`] points
+/// it is the all-pairs loop, allocating nothing (the per-tick figures of today's formations).
 pub fn closest_pair_of(p: &[Vector3<f64>]) -> Option<(usize, usize, f64)> {
     if p.len() <= ALL_PAIRS_UP_TO {
         return closest_pair_all_pairs(p);
     }
-    // The axis of the largest extent (NaN coordinates make it the first axis; NaN distances
-    // never win, as in the loop; a NaN point is still seen if every distance is NaN: below).
+    // The axes by extent (NaN coordinates do not count; NaN distances never win, as in the loop).
     let extent = |a: usize| {
         let (lo, hi) = p.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), q| (lo.min(q[a]), hi.max(q[a])));
         hi - lo
     };
-    let axis = (0..3).fold(0, |best, a| if extent(a) > extent(best) { a } else { best });
+    let mut axes = [0usize, 1, 2];
+    axes.sort_by(|&a, &b| extent(b).total_cmp(&extent(a)));
+    let (a, b) = (axes[0], axes[1]);
     let mut order: Vec<usize> = (0..p.len()).collect();
-    order.sort_by(|&a, &b| p[a][axis].total_cmp(&p[b][axis]).then(a.cmp(&b)));
+    order.sort_by(|&i, &j| p[i][a].total_cmp(&p[j][a]).then(i.cmp(&j)));
+    let d0 = order.windows(2).map(|w| (p[w[0]] - p[w[1]]).norm()).filter(|d| !d.is_nan()).fold(f64::INFINITY, f64::min);
     let mut best: Option<(usize, usize, f64)> = None;
-    for (k, &a) in order.iter().enumerate() {
-        for &b in &order[k + 1..] {
-            let gap = p[b][axis] - p[a][axis];
-            if best.is_some_and(|x| gap > x.2) {
-                break; // sorted: every later point is further still on this axis
+    let consider = |best: &mut Option<(usize, usize, f64)>, i: usize, j: usize| {
+        let (i, j) = if i < j { (i, j) } else { (j, i) };
+        let d = (p[i] - p[j]).norm();
+        let better = match *best {
+            None => !d.is_nan(),
+            Some((bi, bj, bd)) => d < bd || (d == bd && (i, j) < (bi, bj)),
+        };
+        if better {
+            *best = Some((i, j, d));
+        }
+    };
+    if d0 > 0.0 && d0.is_finite() {
+        // Cells a hair wider than d0: two points at most d0 apart on an axis are at most one
+        // cell apart there, whatever the rounding of the division.
+        let h = d0 * (1.0 + 1e-6);
+        let cell = |q: &Vector3<f64>| ((q[a] / h).floor() as i64, (q[b] / h).floor() as i64);
+        let mut cells: Vec<((i64, i64), usize)> = p.iter().enumerate().map(|(i, q)| (cell(q), i)).collect();
+        cells.sort_unstable();
+        let run_of = |key: (i64, i64)| {
+            let lo = cells.partition_point(|c| c.0 < key);
+            let hi = cells.partition_point(|c| c.0 <= key);
+            lo..hi
+        };
+        for (k, &(key, i)) in cells.iter().enumerate() {
+            // The rest of its own cell, then the forward half of its neighbours (each neighbouring
+            // pair of cells once).
+            for &(_, j) in cells[k + 1..].iter().take_while(|c| c.0 == key) {
+                consider(&mut best, i, j);
             }
-            let (i, j) = if a < b { (a, b) } else { (b, a) };
-            let d = (p[i] - p[j]).norm();
-            let better = match best {
-                None => true,
-                Some((bi, bj, bd)) => d < bd || (d == bd && (i, j) < (bi, bj)),
-            };
-            if better && (best.is_some() || !d.is_nan()) {
-                best = Some((i, j, d));
+            for (dx, dy) in [(0, 1), (1, -1), (1, 0), (1, 1)] {
+                for &(_, j) in &cells[run_of((key.0.saturating_add(dx), key.1.saturating_add(dy)))] {
+                    consider(&mut best, i, j);
+                }
+            }
+        }
+    } else {
+        // Coincident points (d0 = 0) or no finite distance: the sweep along the widest axis,
+        // each point against those no further on it than the best so far.
+        for (k, &i) in order.iter().enumerate() {
+            for &j in &order[k + 1..] {
+                if best.is_some_and(|x| p[j][a] - p[i][a] > x.2) {
+                    break; // sorted: every later point is further still on this axis
+                }
+                consider(&mut best, i, j);
             }
         }
     }
@@ -177,7 +210,11 @@ mod tests {
         let scattered: Vec<_> = (0..700).map(|_| Vector3::new(rnd() * 50.0, rnd() * 50.0, rnd() * 3.0)).collect();
         let mut nudged = grid.clone();
         nudged[417].x += 0.3;
-        for points in [grid, line, scattered, nudged] {
+        let mut coincident = scattered.clone();
+        coincident[600] = coincident[3];
+        coincident[650] = coincident[2];
+        let tall: Vec<_> = (0..500).map(|_| Vector3::new(rnd(), rnd() * 0.5, rnd() * 80.0)).collect();
+        for points in [grid, line, scattered, nudged, coincident, tall] {
             assert_eq!(closest_pair_of(&points), closest_pair_all_pairs(&points));
         }
     }
