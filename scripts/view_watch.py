@@ -9,7 +9,9 @@ import json, os, sys, time, subprocess, urllib.request
 os.makedirs("/tmp/quadform-view-watch", exist_ok=True)
 os.chown("/tmp/quadform-view-watch", 65534, 65534)
 url, seconds = sys.argv[1], float(sys.argv[2])
-drv = subprocess.Popen(["runuser", "-u", "nobody", "--", "nice", "-n", "19", "chromedriver", "--port=9517"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+# Its own process group: killing runuser alone left chromedriver and Chromium running (orphaned,
+# still drawing) whenever the session failed to open.
+drv = subprocess.Popen(["runuser", "-u", "nobody", "--", "nice", "-n", "19", "chromedriver", "--port=9517"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
 time.sleep(1.0)
 def call(method, path, body=None):
     req = urllib.request.Request("http://127.0.0.1:9517" + path, method=method,
@@ -38,4 +40,8 @@ try:
         print(f"frames/s over the watch: {(v[0]-f0[1])/(time.time()-f0[0]):.1f}")
     call("DELETE", f"/session/{sid}")
 finally:
-    drv.kill()
+    try:
+        os.killpg(drv.pid, 15)
+    except ProcessLookupError:
+        pass
+    drv.wait()
