@@ -11,7 +11,10 @@ os.chown("/tmp/quadform-view-watch", 65534, 65534)
 url, seconds = sys.argv[1], float(sys.argv[2])
 # Its own process group: killing runuser alone left chromedriver and Chromium running (orphaned,
 # still drawing) whenever the session failed to open.
-drv = subprocess.Popen(["runuser", "-u", "nobody", "--", "nice", "-n", "19", "chromedriver", "--port=9517"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+# How the browser is scheduled: nice 19 by default; QF_WATCH_SCHED=idle runs it under
+# SCHED_IDLE (`chrt --idle 0`), which the kernel runs only when nothing else wants the core.
+SCHED = ["chrt", "--idle", "0"] if os.environ.get("QF_WATCH_SCHED") == "idle" else ["nice", "-n", "19"]
+drv = subprocess.Popen(["runuser", "-u", "nobody", "--"] + SCHED + ["chromedriver", "--port=9517"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
 time.sleep(1.0)
 def call(method, path, body=None):
     req = urllib.request.Request("http://127.0.0.1:9517" + path, method=method,

@@ -232,9 +232,10 @@ pub struct RunFigures {
     pub limits_exceeded: Vec<String>,
     /// A vehicle's state stopped being finite.
     pub diverged: bool,
-    /// The vehicles the separation filter kept from their slots for
-    /// [`crate::lockstep::BLOCKED_AFTER_S`] without a break (unreachable), as `id@t_s` (when the
-    /// stretch began), in id order.
+    /// The vehicles whose command the separation filter changed for
+    /// [`crate::lockstep::BLOCKED_AFTER_S`] without a break, as `id@t_s` (when the stretch
+    /// began), in id order. In a run that does not settle these are the unreachable; a slow
+    /// form-up can also be filtered that long and still form.
     pub blocked: Vec<String>,
     /// Why an in-process flight (a link range) failed, if it did (`fly`'s error).
     pub failure: Option<String>,
@@ -319,6 +320,13 @@ impl RunFigures {
     /// Within every vehicle's limits.
     pub fn within_limits(&self) -> bool {
         self.limits_exceeded.is_empty()
+    }
+
+    /// It never settled, and the separation filter held some vehicle for
+    /// [`crate::lockstep::BLOCKED_AFTER_S`] without a break: that vehicle could not reach its
+    /// slot.
+    pub fn unreachable(&self) -> bool {
+        self.settling_time_5cm_s.is_none() && !self.blocked.is_empty()
     }
 }
 
@@ -461,8 +469,9 @@ pub struct SweepSummary {
     pub diverged: usize,
     /// In-process flights (a link range) that failed.
     pub failed: usize,
-    /// Runs in which the separation filter kept some vehicle from its slot (`blocked`).
-    pub blocked: usize,
+    /// Runs that did not settle with some vehicle `blocked`: kept from its slot by the
+    /// separation filter (unreachable).
+    pub unreachable: usize,
 }
 
 impl SweepSummary {
@@ -494,7 +503,7 @@ impl SweepSummary {
             limits_exceeded: rows.iter().filter(|r| !r.figures.within_limits()).count(),
             diverged: rows.iter().filter(|r| r.figures.diverged).count(),
             failed: rows.iter().filter(|r| r.figures.failure.is_some()).count(),
-            blocked: rows.iter().filter(|r| !r.figures.blocked.is_empty()).count(),
+            unreachable: rows.iter().filter(|r| r.figures.unreachable()).count(),
         }
     }
 }

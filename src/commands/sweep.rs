@@ -157,7 +157,7 @@ fn write_outputs(dir: &Path, rows: &[RunRow], summary: &SummaryFile) -> Result<(
     Ok(())
 }
 
-/// How many runs with a blocked vehicle the report names (sweep.csv has them all).
+/// How many unreachable runs the report names (sweep.csv has them all).
 const BLOCKED_LISTED: usize = 10;
 
 fn report(s: &SweepSummary, rows: &[RunRow], file: &SummaryFile, dir: &Path) {
@@ -189,17 +189,17 @@ fn report(s: &SweepSummary, rows: &[RunRow], file: &SummaryFile, dir: &Path) {
     line("closest approach", &s.closest_m, 100.0, "cm");
     line("peak tilt", &s.peak_tilt_deg, 1.0, "°");
     crate::say!(
-        "runs        not settled {}, past a vehicle limit {}, diverged {}, flights failed {}, a vehicle blocked {}",
+        "runs        not settled {}, past a vehicle limit {}, diverged {}, flights failed {}, unreachable {}",
         s.not_settled,
         s.limits_exceeded,
         s.diverged,
         s.failed,
-        s.blocked
+        s.unreachable
     );
     // The unreachable, by name (the first few): which run, which vehicle, since when.
-    for r in rows.iter().filter(|r| !r.figures.blocked.is_empty()).take(BLOCKED_LISTED) {
+    for r in rows.iter().filter(|r| r.figures.unreachable()).take(BLOCKED_LISTED) {
         crate::say!(
-            "unreachable run {} (seed {}): vehicle(s) {} kept from their slots by the separation filter (id@s)",
+            "unreachable run {} (seed {}): never settled; vehicle(s) {} held by the separation filter from (id@s)",
             r.run,
             r.seed,
             r.figures.blocked.join(" ")
