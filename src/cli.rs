@@ -311,6 +311,8 @@ pub struct SimArgs {
     #[command(flatten)]
     pub link: LinkArgs,
     #[command(flatten)]
+    pub realtime: RealtimeArgs,
+    #[command(flatten)]
     pub disturbances: DisturbanceArgs,
     /// Fault injection: these vehicles (system ids) fail a preflight check, as a PX4 vehicle with
     /// an uncalibrated sensor does: every arm request is refused (TEMPORARILY_REJECTED, with a
@@ -459,6 +461,17 @@ impl DisturbanceArgs {
         noise.validate().map_err(|e| format!("--position-noise-m/--velocity-noise-mps/--attitude-noise-deg: {e}"))?;
         Ok((wind, noise))
     }
+}
+
+/// Real-time scheduling of the loops that keep a wall clock (docs/performance.md, "Real-time
+/// scheduling").
+#[derive(Debug, Clone, Copy, Default, clap::Args)]
+pub struct RealtimeArgs {
+    /// Run the control tick and the simulator's physics at normal priority. By default they run
+    /// under SCHED_FIFO when the machine permits it (root, CAP_SYS_NICE or an rtprio limit), so
+    /// that a browser or a build on the same cores cannot make them late.
+    #[arg(long)]
+    pub no_realtime: bool,
 }
 
 #[derive(Debug, Clone, Default, clap::Args)]
@@ -671,6 +684,8 @@ pub struct AgentArgs {
     /// partition merges; docs/agents.md).
     #[arg(long)]
     pub no_rejoin: bool,
+    #[command(flatten)]
+    pub realtime: RealtimeArgs,
     /// Print nothing but errors.
     #[arg(long, short)]
     pub quiet: bool,
@@ -741,6 +756,8 @@ pub struct FlyArgs {
     /// Impair the embedded simulator's links (not allowed with --external or --connect).
     #[command(flatten)]
     pub link: LinkArgs,
+    #[command(flatten)]
+    pub realtime: RealtimeArgs,
     #[command(flatten)]
     pub ports: PortArgs,
     /// Print nothing but errors.

@@ -23,6 +23,10 @@
 //! datagram each before packing). Both links (offboard and ground station) share a vehicle's
 //! two streams: a ground station sees the same radio as the commander.
 //!
+//! With [`FleetOptions::realtime`] (the default), the physics loop and the two datagram threads
+//! run under `SCHED_FIFO` when the machine permits it ([`crate::realtime`]): physics above the
+//! datagram threads, so that a browser or a compiler on the same cores cannot delay a tick.
+//!
 //! An [`Observer`] ([`run_observed`]) is handed the vehicles, borrowed, every so many ticks,
 //! on the physics thread, after the tick's telemetry: how `quadform sim --view` sees them
 //! without this crate knowing of any web server. It is an `Option` checked once a tick, so a run
@@ -37,11 +41,18 @@ use std::time::{Duration, Instant};
 
 use crate::link::impair::{Direction, Impairment, LinkImpairment, LinkStats};
 use crate::link::{LinkKind, Outgoing, PortPlan, VehicleNode};
+use crate::realtime::{self, Loop};
 use crate::stack::FlightStack;
 
 /// How far the physics may run ahead of the wall clock. An inbound message is applied at most
 /// one tick plus this much later than it would be with exact pacing.
 const LEAD: Duration = Duration::from_millis(5);
+
+/// The longest the physics loop runs without sleeping when it cannot keep up, and how long it
+/// then rests: under real-time scheduling a loop that never sleeps would hold its core (up to
+/// the kernel's 95 % throttle) against the datagram threads and the commander.
+const MAX_BUSY: Duration = Duration::from_millis(50);
+const REST: Duration = Duration::from_micros(500);
 
 /// How to run a fleet.
 #[derive(Clone, Copy, Debug)]
@@ -58,6 +69,9 @@ pub struct FleetOptions {
     pub handle_ctrl_c: bool,
     /// Impair every vehicle's links (nothing, by default).
     pub link: LinkImpairment,
+    /// Run the physics loop and the datagram threads under real-time scheduling when the
+    /// machine permits it ([`crate::realtime`]; on by default).
+    pub realtime: bool,
 }
 
 impl Default for FleetOptions {
@@ -69,6 +83,7 @@ impl Default for FleetOptions {
             physics_dt_s: 0.001,
             handle_ctrl_c: true,
             link: LinkImpairment::default(),
+            realtime: true,
         }
     }
 }
@@ -196,18 +211,26 @@ pub fn run_observed(
     let (batches, batch_rx) = mpsc::channel::<Vec<Datagram>>();
     let sender_thread = std::thread::Builder::new()
         .name("quadform-sim-tx".into())
-        .spawn(move || transmit(sockets, batch_rx))
+        .spawn(move || {
+            realtime::promote_if(options.realtime, Loop::Datagrams);
+            transmit(sockets, batch_rx)
+        })
         .map_err(|e| format!("cannot start the sending thread: {e}"))?;
     let stop_rx = stop.clone();
     let (ready_tx, ready_rx) = mpsc::channel::<()>();
     let receiver_thread = std::thread::Builder::new()
         .name("quadform-sim-rx".into())
-        .spawn(move || receive(receivers, tx, stop_rx, ready_tx, options.handle_ctrl_c))
+        .spawn(move || {
+            realtime::promote_if(options.realtime, Loop::Datagrams);
+            receive(receivers, tx, stop_rx, ready_tx, options.handle_ctrl_c)
+        })
         .map_err(|e| format!("cannot start the receiver thread: {e}"))?;
     // The clock starts once every socket is being listened to (registering 510 sockets takes a
     // while, and it should not count against the first ticks).
     let _ = ready_rx.recv_timeout(Duration::from_secs(10));
 
+    // This thread is the physics loop from here on; it goes back to normal when `run` returns.
+    let _realtime = realtime::scoped(options.realtime, Loop::Physics);
     tracing::info!(vehicles = n, speed = options.speed_factor, "simulator running");
     let dt = options.physics_dt_s;
     let wall_dt = Duration::from_secs_f64(dt / options.speed_factor);
@@ -224,6 +247,7 @@ pub fn run_observed(
         staged: Vec::new(),
     });
     let mut deadline = started;
+    let mut rested = started;
     while !stop.load(Ordering::Relaxed) {
         let now_s = tick as f64 * dt;
         if options.duration_s.is_some_and(|d| now_s >= d - 1e-9) {
@@ -294,9 +318,16 @@ pub fn run_observed(
             // percentile is over a millisecond) then eats into the lead, not into the next slot.
             if let Some(wait) = (deadline - now).checked_sub(LEAD) {
                 std::thread::sleep(wait);
+                rested = now;
             }
         } else {
             report.worst_lateness_s = report.worst_lateness_s.max((now - deadline).as_secs_f64());
+            if now - rested > MAX_BUSY {
+                // Behind for a while (more vehicles or more speed than the machine has): rest a
+                // moment anyway, so that a real-time loop never starves the threads it feeds.
+                std::thread::sleep(REST);
+                rested = Instant::now();
+            }
             if now - deadline > Duration::from_millis(100) {
                 // Far behind (a suspended process, an overloaded machine): re-anchor rather than
                 // run flat out to catch up.

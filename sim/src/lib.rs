@@ -25,6 +25,7 @@ pub mod fleet;
 pub mod frame;
 pub mod link;
 pub mod profile;
+pub mod realtime;
 pub mod rng;
 pub mod sensors;
 pub mod setpoint;

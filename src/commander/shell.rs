@@ -30,6 +30,7 @@ use quadform_sim::link::impair::{LinkImpairment, LinkStats};
 use quadform_sim::link::lenient::UnknownLedger;
 use quadform_sim::link::signing::{RefusalLog, Refusals, SecretKey, Signing};
 use quadform_sim::link::{GeoPoint, PortPlan};
+use quadform_sim::realtime::{self, Loop};
 
 use super::embedded::mission_nodes;
 use super::flight::{Commander, CommanderConfig, Flight, Step, AGENT_COMPONENT};
@@ -68,6 +69,9 @@ pub struct FlyOptions {
     pub link: LinkImpairment,
     /// Publish the live view's frames here (`--view`; the server is the caller's).
     pub view: Option<crate::view::server::Tap>,
+    /// Run the tick (and the embedded simulator's loops) under real-time scheduling when the
+    /// machine permits it (`quadform_sim::realtime`; `--no-realtime` turns it off).
+    pub realtime: bool,
 }
 
 /// The commander's component id: MAV_COMP_ID_MISSIONPLANNER, as ground stations use.
@@ -85,6 +89,8 @@ pub struct ShellStats {
     pub tick_cpu_s: Vec<f64>,
     /// Ticks that started more than one period late.
     pub late_ticks: u64,
+    /// Whether the tick ran under real-time scheduling (`--no-realtime`, or not permitted: no).
+    pub realtime: bool,
     /// Datagrams received and sent.
     pub received: u64,
     /// Datagrams sent.
@@ -149,22 +155,39 @@ pub fn fly(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> Re
             nodes = nodes.into_iter().map(|n| n.with_signing(key.clone(), epoch)).collect();
         }
         // The commander handles Ctrl-C (it lands the vehicles); the embedded fleet must not.
-        let fleet_options =
-            FleetOptions { ports: options.ports, handle_ctrl_c: false, link: options.link, ..FleetOptions::default() };
+        let fleet_options = FleetOptions {
+            ports: options.ports,
+            handle_ctrl_c: false,
+            link: options.link,
+            realtime: options.realtime,
+            ..FleetOptions::default()
+        };
         let s = fleet_stop.clone();
         Some(std::thread::spawn(move || fleet::run(nodes, fleet_options, s)))
     } else {
         None
     };
     // Two workers: the receive tasks run while the control tick works, so that a swarm's
-    // telemetry (255 vehicles ≈ 60,000 datagrams/s) never overflows a socket's buffer.
+    // telemetry (255 vehicles ≈ 60,000 datagrams/s) never overflows a socket's buffer. The tick
+    // itself runs on this thread (`block_on`). All three are real-time when permitted: a
+    // browser or a build on the same two cores then cannot make a tick late (the threads they
+    // start, the view's server among them, are not: SCHED_RESET_ON_FORK).
+    let realtime = options.realtime;
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_io()
         .enable_time()
+        .on_thread_start(move || {
+            realtime::promote_if(realtime, Loop::Commander);
+        })
         .build()
         .map_err(|e| format!("cannot start the commander's runtime: {e}"))?;
+    let tick_thread = realtime::scoped(realtime, Loop::Commander);
     let mut result = runtime.block_on(run(mission, options, stop));
+    if let Ok(outcome) = &mut result {
+        outcome.stats.realtime = tick_thread.is_active();
+    }
+    drop(tick_thread);
     fleet_stop.store(true, Ordering::Relaxed);
     if let Some(f) = fleet {
         match f.join() {

@@ -48,6 +48,7 @@ pub fn run(args: &AgentArgs) -> Result<(), Failure> {
         },
         signing_key: args.signing_key.clone(),
         link: LinkArgs::default(),
+        realtime: args.realtime,
         quiet: args.quiet,
     };
     super::fly::run(&fly)

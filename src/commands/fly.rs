@@ -112,6 +112,7 @@ pub fn run(args: &FlyArgs) -> Result<(), Failure> {
         start_at_unix_s: args.agent.as_ref().map(|a| a.start_at_unix_s),
         link,
         view,
+        realtime: !args.realtime.no_realtime,
     };
     if mission.vehicles.iter().any(|v| v.system_id == args.gcs_system_id) && !args.quiet {
         crate::say!(
@@ -225,13 +226,14 @@ fn report(summary: &Summary) {
     }
     if let Some(c) = &summary.commander {
         crate::say!(
-            "commander   tick p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs (its own CPU p50 {:.0} µs, p99 {:.0} µs); late ticks {}; setpoints {:.2} Hz per vehicle (lowest {:.2} Hz)",
+            "commander   tick p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs (its own CPU p50 {:.0} µs, p99 {:.0} µs); late ticks {}{}; setpoints {:.2} Hz per vehicle (lowest {:.2} Hz)",
             c.tick_us.p50,
             c.tick_us.p99,
             c.tick_us.max,
             c.tick_cpu_us.p50,
             c.tick_cpu_us.p99,
             c.late_ticks,
+            if c.realtime { " (real-time)" } else { "" },
             c.setpoint_rate_hz_mean,
             c.setpoint_rate_hz_min
         );

@@ -184,6 +184,7 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
         speed_factor: args.speed_factor,
         duration_s: args.duration_s,
         link,
+        realtime: !args.realtime.no_realtime,
         ..FleetOptions::default()
     };
     let stop = Arc::new(AtomicBool::new(false));

@@ -132,6 +132,8 @@ pub struct CommanderSummary {
     pub tick_cpu_us: Percentiles,
     /// Ticks that started more than two periods after the previous one.
     pub late_ticks: u64,
+    /// Whether the tick ran under real-time scheduling (SCHED_FIFO; docs/performance.md).
+    pub realtime: bool,
     /// The configured command rate, Hz.
     pub control_rate_hz: f64,
     /// SET_ATTITUDE_TARGET per second of formation flight, per vehicle id.
@@ -238,6 +240,7 @@ impl CommanderSummary {
             tick_us: Percentiles::of_seconds(&stats.tick_s),
             tick_cpu_us: Percentiles::of_seconds(&stats.tick_cpu_s),
             late_ticks: stats.late_ticks,
+            realtime: stats.realtime,
             control_rate_hz,
             setpoint_rate_hz: ids.zip(rates.iter().copied()).collect(),
             setpoint_rate_hz_mean: rates.iter().sum::<f64>() / rates.len().max(1) as f64,
