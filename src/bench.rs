@@ -152,6 +152,17 @@ pub struct TickTiming {
     pub p99_ns: f64,
     /// Worst, ns.
     pub max_ns: f64,
+    /// Threads the tick ran on (the current rayon pool's when the formation is big enough for
+    /// [`lockstep::PARALLEL_TICK_FROM`], else 1).
+    pub threads: usize,
+    /// CPU time of the whole process per tick (every thread's, so also the pool's share of
+    /// the tick), median and 99th percentile, ns: what the tick costs whatever the machine's
+    /// load; the physics between ticks is not counted.
+    pub cpu_p50_ns: f64,
+    /// 99th percentile of the process CPU time per tick, ns.
+    pub cpu_p99_ns: f64,
+    /// Mean iterations of the solved feed-forward loop per tick: acceleration, jerk.
+    pub solve_iterations: [f64; 2],
 }
 
 /// Time `FormationController::tick` alone for `mission`'s formation, flying it in lockstep so
@@ -159,20 +170,27 @@ pub struct TickTiming {
 /// mission's control rate.
 pub fn time_ticks(mission: &Mission, ticks: usize) -> TickTiming {
     let mut vehicles = lockstep::vehicles_for(mission);
-    let mut controller = lockstep::controller_for(mission);
+    let mut controller = lockstep::controller_for(mission).with_parallel_from(lockstep::PARALLEL_TICK_FROM);
     let control_dt = 1.0 / mission.control_rate_hz;
     let steps = ((control_dt / mission.physics_dt_s).round() as usize).max(1);
     let mut states: Vec<RigidBodyState> = vehicles.iter().map(|v| v.state).collect();
     let mut times = Vec::with_capacity(ticks);
+    let mut cpu = Vec::with_capacity(ticks);
+    let mut iterations = [0.0; 2];
     for k in 0..ticks {
         for (s, v) in states.iter_mut().zip(&vehicles) {
             *s = v.reported_state();
         }
         let leader = mission.trajectory.sample(k as f64 * control_dt);
+        let c0 = process_cpu_ns();
         let t0 = Instant::now();
-        let commands = controller.tick(&states, &leader, mission.yaw_rad);
+        controller.tick(&states, &leader, mission.yaw_rad);
         times.push(t0.elapsed().as_nanos() as f64);
-        for (v, c) in vehicles.iter_mut().zip(commands) {
+        cpu.push(process_cpu_ns() - c0);
+        let [a, j] = controller.solve_iterations();
+        iterations[0] += a as f64 / ticks as f64;
+        iterations[1] += j as f64 / ticks as f64;
+        for (v, c) in vehicles.iter_mut().zip(controller.commands()) {
             v.command(c.setpoint);
         }
         // The physics between ticks is not timed: on every thread of the pool.
@@ -183,8 +201,31 @@ pub fn time_ticks(mission: &Mission, ticks: usize) -> TickTiming {
         });
     }
     times.sort_by(f64::total_cmp);
-    let at = |q: f64| times[((times.len() - 1) as f64 * q).round() as usize];
-    TickTiming { vehicles: mission.vehicle_count(), ticks, p50_ns: at(0.5), p99_ns: at(0.99), max_ns: at(1.0) }
+    cpu.sort_by(f64::total_cmp);
+    let at = |v: &[f64], q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
+    let threads =
+        if mission.vehicle_count() >= lockstep::PARALLEL_TICK_FROM { rayon::current_num_threads() } else { 1 };
+    TickTiming {
+        vehicles: mission.vehicle_count(),
+        ticks,
+        p50_ns: at(&times, 0.5),
+        p99_ns: at(&times, 0.99),
+        max_ns: at(&times, 1.0),
+        threads,
+        cpu_p50_ns: at(&cpu, 0.5),
+        cpu_p99_ns: at(&cpu, 0.99),
+        solve_iterations: iterations,
+    }
+}
+
+/// This process's CPU time so far (every thread's), ns; 0 where the clock cannot be read.
+fn process_cpu_ns() -> f64 {
+    let mut t = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: clock_gettime writes one timespec through a valid pointer.
+    if unsafe { libc::clock_gettime(libc::CLOCK_PROCESS_CPUTIME_ID, &mut t) } != 0 {
+        return 0.0;
+    }
+    t.tv_sec as f64 * 1e9 + t.tv_nsec as f64
 }
 
 #[cfg(test)]

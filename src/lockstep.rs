@@ -325,7 +325,7 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
 
     let mut vehicles = vehicles_for(mission);
     take_off_in_guided(mission, &mut vehicles, dt, steps_per_tick);
-    let mut controller = controller_for(mission);
+    let mut controller = controller_for(mission).with_parallel_from(PARALLEL_TICK_FROM);
     let quadform_stack = mission.autopilot == FlightStack::Quadform;
     let mut adapters = adapters_for(mission, &vehicles);
     let mut states: Vec<RigidBodyState> = vehicles.iter().map(|v| v.state).collect();
@@ -363,10 +363,7 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
     for tick in 0..ticks {
         let t = tick as f64 * control_dt;
         // The controller sees what the vehicles report; the error is measured on the truth.
-        for ((s, p), v) in states.iter_mut().zip(positions.iter_mut()).zip(&vehicles) {
-            *s = v.reported_state();
-            *p = v.state.position_m;
-        }
+        gather_states(&vehicles, &mut states, &mut positions);
         for ((s, f), a) in states.iter_mut().zip(filters.iter_mut()).zip(&last_accel) {
             if let Some(f) = f {
                 *s = f.update(s, a);
@@ -389,14 +386,7 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
         for (c, a) in commands.iter().zip(last_accel.iter_mut()) {
             a.clone_from(&c.accel_cmd_mps2);
         }
-        for (((v, c), r), a) in vehicles.iter_mut().zip(commands).zip(references.iter_mut()).zip(adapters.iter_mut()) {
-            if quadform_stack {
-                v.command(c.setpoint);
-            } else {
-                command_as_over_mavlink(v, a, t, c);
-            }
-            *r = c.reference_position_m;
-        }
+        command_vehicles(&mut vehicles, commands, &mut references, &mut adapters, quadform_stack, t);
         // A turning formation is judged against the slots flown now.
         if turning {
             for (o, flown) in offsets.iter_mut().zip(controller.offsets()) {
@@ -445,7 +435,7 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
             until_progress = progress_every;
             progress(tick as f64 / ticks as f64);
         }
-        if let Some(i) = vehicles.iter().position(|v| !v.state.is_finite()) {
+        if let Some(i) = first_diverged(&vehicles) {
             diverged = Some((i, step as f64 * dt));
             break;
         }
@@ -481,9 +471,74 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
     }
 }
 
+/// From this many vehicles on, the control tick's per-vehicle steps run on the pool too
+/// ([`FormationController::with_parallel_from`]; the same commands bit for bit).
+pub const PARALLEL_TICK_FROM: usize = 512;
+
 /// Vehicles per rayon task in [`step_vehicles`]: below twice this the vehicles step on the
 /// calling thread (a small formation's tick is too short to share).
 const VEHICLES_PER_TASK: usize = 64;
+
+/// Each vehicle's reported state (what the controller sees) and true position (what the
+/// figures are judged on), on the pool's threads for a big formation: each vehicle's own.
+fn gather_states(vehicles: &[Vehicle], states: &mut [RigidBodyState], positions: &mut [Vector3<f64>]) {
+    use rayon::prelude::*;
+    let one = |(v, (s, p)): (&Vehicle, (&mut RigidBodyState, &mut Vector3<f64>))| {
+        *s = v.reported_state();
+        *p = v.state.position_m;
+    };
+    if vehicles.len() < 2 * VEHICLES_PER_TASK {
+        vehicles.iter().zip(states.iter_mut().zip(positions.iter_mut())).for_each(one);
+    } else {
+        vehicles
+            .par_iter()
+            .zip(states.par_iter_mut().zip(positions.par_iter_mut()))
+            .with_min_len(4 * VEHICLES_PER_TASK)
+            .for_each(one);
+    }
+}
+
+/// Hand each vehicle its command (through its stack's MAVLink rules unless it flies
+/// quadform's) and note the reference it tracks; on the pool's threads for a big formation,
+/// each vehicle (and its adapter) its own.
+fn command_vehicles(
+    vehicles: &mut [Vehicle],
+    commands: &[VehicleCommand],
+    references: &mut [Vector3<f64>],
+    adapters: &mut [VehicleAdapter],
+    quadform_stack: bool,
+    t_s: f64,
+) {
+    use rayon::prelude::*;
+    let one = |((v, c), (r, a)): ((&mut Vehicle, &VehicleCommand), (&mut Vector3<f64>, &mut VehicleAdapter))| {
+        if quadform_stack {
+            v.command(c.setpoint);
+        } else {
+            command_as_over_mavlink(v, a, t_s, c);
+        }
+        *r = c.reference_position_m;
+    };
+    if vehicles.len() < 2 * VEHICLES_PER_TASK {
+        vehicles.iter_mut().zip(commands).zip(references.iter_mut().zip(adapters.iter_mut())).for_each(one);
+    } else {
+        vehicles
+            .par_iter_mut()
+            .zip(commands.par_iter())
+            .zip(references.par_iter_mut().zip(adapters.par_iter_mut()))
+            .with_min_len(VEHICLES_PER_TASK)
+            .for_each(one);
+    }
+}
+
+/// The first vehicle (by index) whose state is no longer finite.
+fn first_diverged(vehicles: &[Vehicle]) -> Option<usize> {
+    use rayon::prelude::*;
+    if vehicles.len() < 2 * VEHICLES_PER_TASK {
+        vehicles.iter().position(|v| !v.state.is_finite())
+    } else {
+        vehicles.par_iter().with_min_len(4 * VEHICLES_PER_TASK).position_first(|v| !v.state.is_finite())
+    }
+}
 
 /// One tick's physics: every vehicle steps `steps_per_tick` times (its peaks kept), and at the
 /// tick's steps in `sample_steps` (1-based) writes its sample into its own

@@ -90,11 +90,17 @@ fn bench(args: &BenchArgs) -> Result<(), Failure> {
         mission.control_rate_hz = 50.0;
         let t = time_ticks(&mission, 500);
         crate::say!(
-            "control tick alone, {n} vehicles ({} profile), 500 ticks at 50 Hz: p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs",
+            "control tick alone, {n} vehicles ({} profile), 500 ticks at 50 Hz on {} thread{}: p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs; process CPU per tick p50 {:.1} µs, p99 {:.1} µs; feed-forward solve {:.2} + {:.2} iterations a tick",
             args.profile,
+            t.threads,
+            if t.threads == 1 { "" } else { "s" },
             t.p50_ns / 1e3,
             t.p99_ns / 1e3,
-            t.max_ns / 1e3
+            t.max_ns / 1e3,
+            t.cpu_p50_ns / 1e3,
+            t.cpu_p99_ns / 1e3,
+            t.solve_iterations[0],
+            t.solve_iterations[1]
         );
     }
     for &n in &args.vehicles {

@@ -286,6 +286,9 @@ impl Contribution {
     }
 }
 
+/// Vehicles per rayon task in [`solve_centre_derivative_pooled`].
+const POOL_TASK: usize = 256;
+
 /// Iteration limits of [`solve_centre_derivative`].
 const TOLERANCE: f64 = 1e-10;
 const MAX_ITERATIONS: usize = 200;
@@ -307,7 +310,7 @@ pub fn solve_centre_derivative<F>(
     y: &mut [Vector3<f64>],
 ) -> usize
 where
-    F: Fn(usize, &Vector3<f64>) -> Contribution,
+    F: Fn(usize, &Vector3<f64>) -> Contribution + Sync,
 {
     solve_centre_derivative_among(topology, &[], leader, leader_value, contribution, x, y)
 }
@@ -329,19 +332,60 @@ pub fn solve_centre_derivative_among<F>(
     y: &mut [Vector3<f64>],
 ) -> usize
 where
-    F: Fn(usize, &Vector3<f64>) -> Contribution,
+    F: Fn(usize, &Vector3<f64>) -> Contribution + Sync,
+{
+    solve_among(topology, membership, leader, leader_value, contribution, x, y, None)
+}
+
+/// [`solve_centre_derivative_among`] with the complete graph's contributions, the costly part
+/// of a limited formation's solve (each is a vehicle's limits), evaluated on the current rayon
+/// pool into `scratch` (one entry per vehicle) and then summed on this thread in index order:
+/// the same solution, bit for bit. A sparse graph's Gauss–Seidel sweep is sequential by nature
+/// and runs as in [`solve_centre_derivative_among`].
+#[allow(clippy::too_many_arguments)]
+pub fn solve_centre_derivative_pooled<F>(
+    topology: &Topology,
+    membership: &[Membership],
+    leader: usize,
+    leader_value: Vector3<f64>,
+    contribution: F,
+    x: &mut [Vector3<f64>],
+    y: &mut [Vector3<f64>],
+    scratch: &mut [Contribution],
+) -> usize
+where
+    F: Fn(usize, &Vector3<f64>) -> Contribution + Sync,
+{
+    solve_among(topology, membership, leader, leader_value, contribution, x, y, Some(scratch))
+}
+
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn solve_among<F>(
+    topology: &Topology,
+    membership: &[Membership],
+    leader: usize,
+    leader_value: Vector3<f64>,
+    contribution: F,
+    x: &mut [Vector3<f64>],
+    y: &mut [Vector3<f64>],
+    scratch: Option<&mut [Contribution]>,
+) -> usize
+where
+    F: Fn(usize, &Vector3<f64>) -> Contribution + Sync,
 {
     if membership.is_empty() {
-        solve(topology, |_| Membership::Joined, leader, leader_value, contribution, x, y)
+        solve(topology, |_| Membership::Joined, leader, leader_value, contribution, x, y, scratch)
     } else {
         let role = |j: usize| if j == leader { Membership::Joined } else { role_in(membership, j) };
-        solve(topology, role, leader, leader_value, contribution, x, y)
+        solve(topology, role, leader, leader_value, contribution, x, y, scratch)
     }
 }
 
 /// The solve of [`solve_centre_derivative_among`], with each vehicle's part from `role` (the
 /// leader's is [`Membership::Joined`]; a closure, so that the everyone-present case compiles
 /// without the checks).
+#[allow(clippy::too_many_arguments)]
 #[inline]
 fn solve<R, F>(
     topology: &Topology,
@@ -351,11 +395,13 @@ fn solve<R, F>(
     contribution: F,
     x: &mut [Vector3<f64>],
     y: &mut [Vector3<f64>],
+    mut scratch: Option<&mut [Contribution]>,
 ) -> usize
 where
-    R: Fn(usize) -> Membership,
-    F: Fn(usize, &Vector3<f64>) -> Contribution,
+    R: Fn(usize) -> Membership + Sync,
+    F: Fn(usize, &Vector3<f64>) -> Contribution + Sync,
 {
+    use rayon::prelude::*;
     let n = x.len();
     // Who is held, and at what: absent vehicles at zero (never read), cut-off ones at zero.
     for j in (0..n).filter(|&j| j != leader && role(j) != Membership::Joined) {
@@ -378,9 +424,18 @@ where
                 let mut linear_sum = Vector3::zeros();
                 let mut linear_count = 0usize;
                 let mut fixed_sum = leader_value;
+                if let Some(buffer) = scratch.as_deref_mut() {
+                    let at = xc;
+                    buffer.par_iter_mut().enumerate().with_min_len(POOL_TASK).for_each(|(j, c)| {
+                        if j != leader && role(j) == Membership::Joined {
+                            *c = contribution(j, &at);
+                        }
+                    });
+                }
+                let pooled = scratch.as_deref();
                 for j in (0..n).filter(|&j| j != leader) {
                     match role(j) {
-                        Membership::Joined => match contribution(j, &xc) {
+                        Membership::Joined => match pooled.map_or_else(|| contribution(j, &xc), |b| b[j]) {
                             Contribution::Linear(c) => {
                                 linear_sum += c;
                                 linear_count += 1;
@@ -398,13 +453,24 @@ where
                     break;
                 }
             }
-            for j in 0..n {
+            let settle = |j: usize, xj: &mut Vector3<f64>, yj: &mut Vector3<f64>| {
                 if j == leader {
-                    x[j] = leader_value;
-                    y[j] = leader_value;
+                    *xj = leader_value;
+                    *yj = leader_value;
                 } else if role(j) == Membership::Joined {
-                    x[j] = xc;
-                    y[j] = contribution(j, &xc).value(&xc);
+                    *xj = xc;
+                    *yj = contribution(j, &xc).value(&xc);
+                }
+            };
+            if scratch.is_some() {
+                x.par_iter_mut()
+                    .zip(y.par_iter_mut())
+                    .enumerate()
+                    .with_min_len(POOL_TASK)
+                    .for_each(|(j, (xj, yj))| settle(j, xj, yj));
+            } else {
+                for (j, (xj, yj)) in x.iter_mut().zip(y.iter_mut()).enumerate() {
+                    settle(j, xj, yj);
                 }
             }
             iterations

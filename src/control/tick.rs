@@ -47,7 +47,10 @@ use nalgebra::Vector3;
 use quadform_sim::{AttitudeSetpoint, RigidBodyState};
 
 use super::attitude_reference::attitude_reference;
-use super::consensus::{centre_estimates_among, solve_centre_derivative_among, Contribution, Membership, Topology};
+use super::consensus::{
+    centre_estimates_among, solve_centre_derivative_among, solve_centre_derivative_pooled, Contribution, Membership,
+    Topology,
+};
 use super::fence::{Clamp, Fence};
 use super::frame::{rotate, velocity_heading, FormationFrame, Heading};
 use super::position::{feedback, specific_thrust, PositionGains};
@@ -203,6 +206,13 @@ pub struct FormationController {
     separating: Vec<bool>,
     separating_ticks: Vec<u32>,
     separated: Vec<Vector3<f64>>,
+    // From this many vehicles on, the per-vehicle steps of a tick run on the current rayon pool
+    // (`with_parallel_from`; usize::MAX: never).
+    parallel_from: usize,
+    // Iterations of the last tick's solved feed-forward loop: acceleration, jerk (0: not solved).
+    solve_iterations: [usize; 2],
+    // The pooled solve's contributions, one per vehicle (sized by `with_parallel_from`).
+    contributions: Vec<Contribution>,
 }
 
 impl FormationController {
@@ -274,7 +284,30 @@ impl FormationController {
             separating: vec![false; n],
             separating_ticks: vec![0; n],
             separated: vec![Vector3::zeros(); n],
+            parallel_from: usize::MAX,
+            solve_iterations: [0; 2],
+            contributions: Vec::new(),
         }
+    }
+
+    /// How many iterations the last tick's solved feed-forward loop took for the acceleration
+    /// and for the jerk ([`CentreFeedforward::Solved`]; 0 for the other feed-forwards): on the
+    /// complete graph each is one pass over every vehicle's limits, the cost of a limited
+    /// formation's tick.
+    pub fn solve_iterations(&self) -> [usize; 2] {
+        self.solve_iterations
+    }
+
+    /// The same controller, running the per-vehicle steps of a tick of at least `vehicles`
+    /// vehicles (the position law, the limits, the thrust-error fade, the attitude reference)
+    /// on the current rayon pool, [`VEHICLES_PER_TASK`] vehicles to a task. Each vehicle's
+    /// arithmetic is its own and the sums over vehicles stay on the calling thread in index
+    /// order, so a tick gives the same commands, bit for bit, on any number of threads. Off by
+    /// default (every tick on the calling thread); `lockstep` and `bench` turn it on.
+    pub fn with_parallel_from(mut self, vehicles: usize) -> Self {
+        self.parallel_from = vehicles.max(1);
+        self.contributions = vec![Contribution::Fixed(Vector3::zeros()); self.vehicles.len()];
+        self
     }
 
     /// The same controller with the separation filter ([`super::separation`]) on every
@@ -482,6 +515,7 @@ impl FormationController {
         let n = self.vehicles.len();
         let leader = self.spec.leader;
         let g = self.gravity_mps2;
+        self.solve_iterations = [0; 2];
 
         // 0. The formation frame: turn the slots with the leader's direction (no-op when fixed).
         if let FormationFrame::Velocity { min_speed_mps, .. } = self.spec.frame {
@@ -520,39 +554,60 @@ impl FormationController {
         self.centre_pos[leader] = leader_ref.position_m;
         self.centre_vel[leader] = leader_ref.velocity_mps;
 
-        // 2. The position law's feedback around each reference (eq. 18).
-        for i in 0..n {
-            if !here(i) {
-                self.feedback[i] = Vector3::zeros();
-                self.feedback_jerk[i] = Vector3::zeros();
-                self.clamps[i] = None;
-                continue;
+        // 2. The position law's feedback around each reference (eq. 18), each vehicle its own
+        //    (on the pool's threads for a big formation: `with_parallel_from`).
+        let parallel = n >= self.parallel_from && rayon::current_num_threads() > 1;
+        let feedback_of = |start: usize,
+                           fb: &mut [Vector3<f64>],
+                           fj: &mut [Vector3<f64>],
+                           clamps: &mut [Option<Clamp>],
+                           outside: &mut [bool],
+                           position_error: &mut [Vector3<f64>]| {
+            for k in 0..fb.len() {
+                let i = start + k;
+                if !here(i) {
+                    fb[k] = Vector3::zeros();
+                    fj[k] = Vector3::zeros();
+                    clamps[k] = None;
+                    continue;
+                }
+                let o = if i == leader { &no_offset } else { &self.offsets[i] };
+                if let Some(fence) = &self.spec.fence {
+                    clamps[k] = fence.clamp(&(self.centre_pos[i] + o.position_m));
+                    outside[k] = !fence.contains(&states[i].position_m);
+                }
+                let (z1, e_dot) = match &clamps[k] {
+                    None => (
+                        states[i].position_m - self.centre_pos[i] - o.position_m,
+                        states[i].velocity_mps - self.centre_vel[i] - o.velocity_mps,
+                    ),
+                    // Held at the fence: the nearest point inside, no velocity out of it.
+                    Some(c) => (
+                        states[i].position_m - c.position_m,
+                        states[i].velocity_mps - c.project(&(self.centre_vel[i] + o.velocity_mps)),
+                    ),
+                };
+                let out = feedback(&self.gains, &z1, &e_dot);
+                fb[k] = out.feedback_accel_mps2;
+                fj[k] = out.feedback_jerk_mps3;
+                if self.integral_gain > 0.0 {
+                    position_error[k] = z1;
+                    fb[k] -= self.integral_gain * self.integral[i];
+                    fj[k] -= self.integral_gain * z1;
+                }
             }
-            let o = if i == leader { &no_offset } else { &self.offsets[i] };
-            if let Some(fence) = &self.spec.fence {
-                self.clamps[i] = fence.clamp(&(self.centre_pos[i] + o.position_m));
-                self.outside[i] = !fence.contains(&states[i].position_m);
-            }
-            let (z1, e_dot) = match &self.clamps[i] {
-                None => (
-                    states[i].position_m - self.centre_pos[i] - o.position_m,
-                    states[i].velocity_mps - self.centre_vel[i] - o.velocity_mps,
-                ),
-                // Held at the fence: the nearest point inside, no velocity out of it.
-                Some(c) => (
-                    states[i].position_m - c.position_m,
-                    states[i].velocity_mps - c.project(&(self.centre_vel[i] + o.velocity_mps)),
-                ),
-            };
-            let out = feedback(&self.gains, &z1, &e_dot);
-            self.feedback[i] = out.feedback_accel_mps2;
-            self.feedback_jerk[i] = out.feedback_jerk_mps3;
-            if self.integral_gain > 0.0 {
-                self.position_error[i] = z1;
-                self.feedback[i] -= self.integral_gain * self.integral[i];
-                self.feedback_jerk[i] -= self.integral_gain * z1;
-            }
-        }
+        };
+        chunked5(
+            parallel,
+            (
+                &mut self.feedback,
+                &mut self.feedback_jerk,
+                &mut self.clamps,
+                &mut self.outside,
+                &mut self.position_error,
+            ),
+            feedback_of,
+        );
 
         // 3. The leader's command, then the followers' centre acceleration c̈_i with every
         //    vehicle entering at the acceleration its limits allow.
@@ -611,39 +666,57 @@ impl FormationController {
                     Contribution::Linear(feedback[j])
                 }
             };
-            solve_centre_derivative_among(
-                &self.spec.topology,
-                membership,
-                leader,
-                leader_share,
-                contribution,
-                &mut self.centre_acc,
-                &mut self.realized,
-            );
+            self.solve_iterations[0] = if parallel {
+                solve_centre_derivative_pooled(
+                    &self.spec.topology,
+                    membership,
+                    leader,
+                    leader_share,
+                    contribution,
+                    &mut self.centre_acc,
+                    &mut self.realized,
+                    &mut self.contributions,
+                )
+            } else {
+                solve_centre_derivative_among(
+                    &self.spec.topology,
+                    membership,
+                    leader,
+                    leader_share,
+                    contribution,
+                    &mut self.centre_acc,
+                    &mut self.realized,
+                )
+            };
         }
         sanitize(&mut self.centre_acc);
         hold_unanchored(&mut self.centre_acc, membership, leader);
-        for j in 0..n {
-            if !here(j) {
-                // Nothing to command from: a level hover (never sent; the shell holds it).
-                self.demand[j] = Vector3::new(0.0, 0.0, g);
-                self.thrust[j] = self.demand[j];
-                self.limited[j] = false;
-                continue;
-            }
-            let wanted = if j == leader {
-                lead_ff + self.feedback[j]
-            } else if let Some(c) = &self.clamps[j] {
-                c.project(&(self.centre_acc[j] + self.offsets[j].accel_mps2)) + self.feedback[j]
-            } else {
-                self.centre_acc[j] + self.offsets[j].accel_mps2 + self.feedback[j]
+        let demand_of =
+            |start: usize, demand: &mut [Vector3<f64>], thrust: &mut [Vector3<f64>], limited: &mut [bool]| {
+                for k in 0..demand.len() {
+                    let j = start + k;
+                    if !here(j) {
+                        // Nothing to command from: a level hover (never sent; the shell holds it).
+                        demand[k] = Vector3::new(0.0, 0.0, g);
+                        thrust[k] = demand[k];
+                        limited[k] = false;
+                        continue;
+                    }
+                    let wanted = if j == leader {
+                        lead_ff + self.feedback[j]
+                    } else if let Some(c) = &self.clamps[j] {
+                        c.project(&(self.centre_acc[j] + self.offsets[j].accel_mps2)) + self.feedback[j]
+                    } else {
+                        self.centre_acc[j] + self.offsets[j].accel_mps2 + self.feedback[j]
+                    };
+                    demand[k] = specific_thrust(g, &wanted);
+                    let (u, is_limited) =
+                        if j == leader { (lead_u, lead_limited) } else { self.vehicles[j].limits.apply(&demand[k]) };
+                    thrust[k] = u;
+                    limited[k] = is_limited;
+                }
             };
-            self.demand[j] = specific_thrust(g, &wanted);
-            let (u, limited) =
-                if j == leader { (lead_u, lead_limited) } else { self.vehicles[j].limits.apply(&self.demand[j]) };
-            self.thrust[j] = u;
-            self.limited[j] = limited;
-        }
+        chunked3(parallel, (&mut self.demand, &mut self.thrust, &mut self.limited), demand_of);
 
         // 3b. The separation filter on the commands after their limits (each vehicle from the
         //     states alone: what a decentralised agent computes for itself).
@@ -715,17 +788,21 @@ impl FormationController {
         //     lossy link) keeps it. Off unless `with_thrust_error_fade`, and never for the
         //     paper's ideal vehicle (no limits), whose law is the paper's exactly.
         if self.fade_dt_s > 0.0 {
-            for i in 0..n {
-                if !here(i) || self.vehicles[i].limits.is_unlimited() {
-                    self.thrust_error_s[i] = 0.0;
-                    continue;
+            let fade_of = |start: usize, thrust_error_s: &mut [f64], fj: &mut [Vector3<f64>]| {
+                for k in 0..fj.len() {
+                    let i = start + k;
+                    if !here(i) || self.vehicles[i].limits.is_unlimited() {
+                        thrust_error_s[k] = 0.0;
+                        continue;
+                    }
+                    let fade = thrust_error_fade(&states[i].attitude, &self.thrust[i]);
+                    thrust_error_s[k] = if fade < 1.0 { thrust_error_s[k] + self.fade_dt_s } else { 0.0 };
+                    if fade < 1.0 && thrust_error_s[k] >= THRUST_ERROR_PERSIST_S {
+                        fj[k] *= fade;
+                    }
                 }
-                let fade = thrust_error_fade(&states[i].attitude, &self.thrust[i]);
-                self.thrust_error_s[i] = if fade < 1.0 { self.thrust_error_s[i] + self.fade_dt_s } else { 0.0 };
-                if fade < 1.0 && self.thrust_error_s[i] >= THRUST_ERROR_PERSIST_S {
-                    self.feedback_jerk[i] *= fade;
-                }
-            }
+            };
+            chunked2(parallel, (&mut self.thrust_error_s, &mut self.feedback_jerk), fade_of);
         }
 
         // 4. The same loop one derivative up, for the feed-forward body rates. A limited
@@ -759,87 +836,171 @@ impl FormationController {
             } else {
                 leader_ref.jerk_mps3 + self.feedback_jerk[leader] - lead_offset.jerk_mps3
             };
-            solve_centre_derivative_among(
-                &self.spec.topology,
-                membership,
-                leader,
-                leader_jerk,
-                contribution,
-                &mut self.centre_jerk,
-                &mut self.realized,
-            );
+            self.solve_iterations[1] = if parallel {
+                solve_centre_derivative_pooled(
+                    &self.spec.topology,
+                    membership,
+                    leader,
+                    leader_jerk,
+                    contribution,
+                    &mut self.centre_jerk,
+                    &mut self.realized,
+                    &mut self.contributions,
+                )
+            } else {
+                solve_centre_derivative_among(
+                    &self.spec.topology,
+                    membership,
+                    leader,
+                    leader_jerk,
+                    contribution,
+                    &mut self.centre_jerk,
+                    &mut self.realized,
+                )
+            };
         }
         sanitize(&mut self.centre_jerk);
         hold_unanchored(&mut self.centre_jerk, membership, leader);
 
         // 5. Thrust, direction and attitude setpoint for each vehicle (one call of the attitude
         //    law for present and gone vehicles alike).
-        for i in 0..n {
-            let here = here(i);
-            let o = if i == leader { &no_offset } else { &self.offsets[i] };
-            let u = self.thrust[i];
-            // Held at the fence: the reference's motion out of it is dropped.
-            let clamp = self.clamps[i].as_ref().filter(|_| here);
-            // A gone vehicle: a level hover, its thrust the hover demand of step 3.
-            let ref_jerk = if here {
-                let ref_jerk = if i == leader { leader_ref.jerk_mps3 } else { self.centre_jerk[i] + o.jerk_mps3 };
-                clamp.map_or(ref_jerk, |c| c.project(&ref_jerk))
-            } else {
-                Vector3::zeros()
-            };
-            // No feed-forward rates for a limited (or separated) command: the derivative of a
-            // saturated command sweeps along the tilt cone at rates a torque-limited vehicle
-            // cannot stop from where the sweep ends (form-up sweeps: 70-99 deg past a 55 deg
-            // cap; without it 62-63 deg, docs/saturation.md). The vehicle's own attitude law,
-            // which knows its torque, turns it from the attitude error alone.
-            let u_dot = if here && !self.separating[i] && !self.limited[i] {
-                self.vehicles[i].limits.rate_of_change(&self.demand[i], &-(ref_jerk + self.feedback_jerk[i]))
-            } else {
-                Vector3::zeros()
-            };
-            let att = attitude_reference(&u, &u_dot, yaw_rad, 0.0);
-            let reference_body_rate_radps = if self.reference_rates && here {
-                let u_dot_ref = self.vehicles[i].limits.rate_of_change(&self.demand[i], &-ref_jerk);
-                attitude_reference(&u, &u_dot_ref, yaw_rad, 0.0).body_rate_radps
-            } else {
-                Vector3::zeros()
-            };
-            self.commands[i] = if here {
-                let thrust_n = self.vehicles[i].mass_kg * u.norm();
-                VehicleCommand {
-                    setpoint: AttitudeSetpoint {
-                        attitude: att.attitude,
-                        body_rate_radps: att.body_rate_radps,
-                        thrust_n: if thrust_n.is_finite() { thrust_n } else { 0.0 },
-                    },
-                    reference_position_m: clamp.map_or(self.centre_pos[i] + o.position_m, |c| c.position_m),
-                    reference_velocity_mps: {
-                        let v = self.centre_vel[i] + o.velocity_mps;
-                        clamp.map_or(v, |c| c.project(&v))
-                    },
-                    accel_cmd_mps2: Vector3::new(-u.x, -u.y, g - u.z),
-                    limited: self.limited[i],
-                    present: true,
-                    reference_body_rate_radps,
-                }
-            } else {
-                // Its nominal slot around the mission's centre.
-                let slot = &self.offsets[i];
-                VehicleCommand {
-                    setpoint: AttitudeSetpoint {
-                        attitude: att.attitude,
-                        body_rate_radps: Vector3::zeros(),
-                        thrust_n: (self.vehicles[i].mass_kg * g).max(0.0),
-                    },
-                    reference_position_m: leader_ref.position_m - lead_offset.position_m + slot.position_m,
-                    reference_velocity_mps: leader_ref.velocity_mps - lead_offset.velocity_mps + slot.velocity_mps,
-                    accel_cmd_mps2: Vector3::zeros(),
-                    limited: false,
-                    present: false,
-                    reference_body_rate_radps,
-                }
-            };
-        }
+        let command_of = |start: usize, cmds: &mut [VehicleCommand]| {
+            for k in 0..cmds.len() {
+                let i = start + k;
+                let here = here(i);
+                let o = if i == leader { &no_offset } else { &self.offsets[i] };
+                let u = self.thrust[i];
+                // Held at the fence: the reference's motion out of it is dropped.
+                let clamp = self.clamps[i].as_ref().filter(|_| here);
+                // A gone vehicle: a level hover, its thrust the hover demand of step 3.
+                let ref_jerk = if here {
+                    let ref_jerk = if i == leader { leader_ref.jerk_mps3 } else { self.centre_jerk[i] + o.jerk_mps3 };
+                    clamp.map_or(ref_jerk, |c| c.project(&ref_jerk))
+                } else {
+                    Vector3::zeros()
+                };
+                // No feed-forward rates for a limited (or separated) command: the derivative of a
+                // saturated command sweeps along the tilt cone at rates a torque-limited vehicle
+                // cannot stop from where the sweep ends (form-up sweeps: 70-99 deg past a 55 deg
+                // cap; without it 62-63 deg, docs/saturation.md). The vehicle's own attitude law,
+                // which knows its torque, turns it from the attitude error alone.
+                let u_dot = if here && !self.separating[i] && !self.limited[i] {
+                    self.vehicles[i].limits.rate_of_change(&self.demand[i], &-(ref_jerk + self.feedback_jerk[i]))
+                } else {
+                    Vector3::zeros()
+                };
+                let att = attitude_reference(&u, &u_dot, yaw_rad, 0.0);
+                let reference_body_rate_radps = if self.reference_rates && here {
+                    let u_dot_ref = self.vehicles[i].limits.rate_of_change(&self.demand[i], &-ref_jerk);
+                    attitude_reference(&u, &u_dot_ref, yaw_rad, 0.0).body_rate_radps
+                } else {
+                    Vector3::zeros()
+                };
+                cmds[k] = if here {
+                    let thrust_n = self.vehicles[i].mass_kg * u.norm();
+                    VehicleCommand {
+                        setpoint: AttitudeSetpoint {
+                            attitude: att.attitude,
+                            body_rate_radps: att.body_rate_radps,
+                            thrust_n: if thrust_n.is_finite() { thrust_n } else { 0.0 },
+                        },
+                        reference_position_m: clamp.map_or(self.centre_pos[i] + o.position_m, |c| c.position_m),
+                        reference_velocity_mps: {
+                            let v = self.centre_vel[i] + o.velocity_mps;
+                            clamp.map_or(v, |c| c.project(&v))
+                        },
+                        accel_cmd_mps2: Vector3::new(-u.x, -u.y, g - u.z),
+                        limited: self.limited[i],
+                        present: true,
+                        reference_body_rate_radps,
+                    }
+                } else {
+                    // Its nominal slot around the mission's centre.
+                    let slot = &self.offsets[i];
+                    VehicleCommand {
+                        setpoint: AttitudeSetpoint {
+                            attitude: att.attitude,
+                            body_rate_radps: Vector3::zeros(),
+                            thrust_n: (self.vehicles[i].mass_kg * g).max(0.0),
+                        },
+                        reference_position_m: leader_ref.position_m - lead_offset.position_m + slot.position_m,
+                        reference_velocity_mps: leader_ref.velocity_mps - lead_offset.velocity_mps + slot.velocity_mps,
+                        accel_cmd_mps2: Vector3::zeros(),
+                        limited: false,
+                        present: false,
+                        reference_body_rate_radps,
+                    }
+                };
+            }
+        };
+        chunked(parallel, &mut self.commands, command_of);
+    }
+}
+
+/// Vehicles per rayon task when a tick runs on the pool ([`FormationController::with_parallel_from`]).
+const VEHICLES_PER_TASK: usize = 256;
+
+/// `body(start, part)` over `a` in parts of [`VEHICLES_PER_TASK`] vehicles on the current rayon
+/// pool when `parallel`, else once over the whole of it on this thread: each vehicle's
+/// arithmetic is the same either way, so the result is too, bit for bit.
+fn chunked<A: Send>(parallel: bool, a: &mut [A], body: impl Fn(usize, &mut [A]) + Sync) {
+    use rayon::prelude::*;
+    if parallel {
+        a.par_chunks_mut(VEHICLES_PER_TASK).enumerate().for_each(|(c, a)| body(c * VEHICLES_PER_TASK, a));
+    } else {
+        body(0, a);
+    }
+}
+
+/// [`chunked`] over two arrays of one entry per vehicle.
+fn chunked2<A: Send, B: Send>(
+    parallel: bool,
+    (a, b): (&mut [A], &mut [B]),
+    body: impl Fn(usize, &mut [A], &mut [B]) + Sync,
+) {
+    use rayon::prelude::*;
+    if parallel {
+        let k = VEHICLES_PER_TASK;
+        a.par_chunks_mut(k).zip(b.par_chunks_mut(k)).enumerate().for_each(|(c, (a, b))| body(c * k, a, b));
+    } else {
+        body(0, a, b);
+    }
+}
+
+/// [`chunked`] over three arrays of one entry per vehicle.
+fn chunked3<A: Send, B: Send, C: Send>(
+    parallel: bool,
+    (a, b, c): (&mut [A], &mut [B], &mut [C]),
+    body: impl Fn(usize, &mut [A], &mut [B], &mut [C]) + Sync,
+) {
+    use rayon::prelude::*;
+    if parallel {
+        let k = VEHICLES_PER_TASK;
+        (a.par_chunks_mut(k), b.par_chunks_mut(k), c.par_chunks_mut(k))
+            .into_par_iter()
+            .enumerate()
+            .for_each(|(n, (a, b, c))| body(n * k, a, b, c));
+    } else {
+        body(0, a, b, c);
+    }
+}
+
+/// [`chunked`] over five arrays of one entry per vehicle.
+#[allow(clippy::type_complexity)]
+fn chunked5<A: Send, B: Send, C: Send, D: Send, E: Send>(
+    parallel: bool,
+    (a, b, c, d, e): (&mut [A], &mut [B], &mut [C], &mut [D], &mut [E]),
+    body: impl Fn(usize, &mut [A], &mut [B], &mut [C], &mut [D], &mut [E]) + Sync,
+) {
+    use rayon::prelude::*;
+    if parallel {
+        let k = VEHICLES_PER_TASK;
+        (a.par_chunks_mut(k), b.par_chunks_mut(k), c.par_chunks_mut(k), d.par_chunks_mut(k), e.par_chunks_mut(k))
+            .into_par_iter()
+            .enumerate()
+            .for_each(|(n, (a, b, c, d, e))| body(n * k, a, b, c, d, e));
+    } else {
+        body(0, a, b, c, d, e);
     }
 }
 
