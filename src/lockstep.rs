@@ -393,17 +393,13 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
                 *o = flown.position_m;
             }
         }
-        let (err, lead) = formation_errors(&positions, &offsets, mission.leader);
-        tick_metrics.push(TickMetrics { t_s: t, formation_error_m: err, centroid_to_leader_m: lead });
-        closest = ClosestApproach::update(closest, t, &positions);
-        if timed {
-            timeline.observe(t, err, &leader_ref);
-        }
         if tick == 0 && options.record_samples {
             record(&mut samples, 0.0, &vehicles, &references);
         }
         // The physics of the tick: which of its steps end on a sample (counted as before, one
-        // countdown), then every vehicle its steps, on the pool's threads, each alone.
+        // countdown), then every vehicle its steps, on the pool's threads, each alone; beside
+        // it, the tick's figures on the true positions at its start (a copy: the same numbers
+        // whenever they are computed).
         sample_steps.clear();
         for k in 1..=steps_per_tick {
             until_sample -= 1;
@@ -416,16 +412,29 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
         }
         let per_vehicle = sample_steps.len().max(1);
         tick_samples.resize(n * per_vehicle, None);
-        step_vehicles(
-            &mut vehicles,
-            &mut peaks,
-            &mut tick_samples,
-            &sample_steps,
-            &references,
-            step,
-            dt,
-            steps_per_tick,
-        );
+        let figures = || {
+            let (err, lead) = formation_errors(&positions, &offsets, mission.leader);
+            (err, lead, ClosestApproach::update(closest, t, &positions))
+        };
+        let mut physics = || {
+            step_vehicles(
+                &mut vehicles,
+                &mut peaks,
+                &mut tick_samples,
+                &sample_steps,
+                &references,
+                step,
+                dt,
+                steps_per_tick,
+            )
+        };
+        let ((err, lead, now_closest), ()) =
+            if n < 2 * VEHICLES_PER_TASK { (figures(), physics()) } else { rayon::join(figures, physics) };
+        tick_metrics.push(TickMetrics { t_s: t, formation_error_m: err, centroid_to_leader_m: lead });
+        closest = now_closest;
+        if timed {
+            timeline.observe(t, err, &leader_ref);
+        }
         for m in 0..sample_steps.len() {
             samples.extend((0..n).filter_map(|i| tick_samples[i * per_vehicle + m].take()));
         }

@@ -100,7 +100,7 @@ pub fn closest_pair_of(p: &[Vector3<f64>]) -> Option<(usize, usize, f64)> {
 /// Non-finite coordinates take the full search.
 pub fn closest_pair_below(p: &[Vector3<f64>], bound: f64) -> Option<(usize, usize, f64)> {
     // NaN and ≤ 0 bounds: no distance is below them.
-    if !(bound > 0.0) {
+    if bound.is_nan() || bound <= 0.0 {
         return None;
     }
     let below = |c: Option<(usize, usize, f64)>| c.filter(|&(_, _, d)| d < bound);

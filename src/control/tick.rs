@@ -1408,6 +1408,52 @@ mod tests {
         }
     }
 
+    /// A big formation's tick on a pool of four threads (`with_parallel_from`) gives the commands
+    /// of the one-thread tick, bit for bit: 1,200 limited vehicles off their slots on the
+    /// complete graph (the pooled feed-forward solve) and on a ring, every feed-forward, with
+    /// integral action, the thrust-error fade and a vehicle gone, over ticks that warm-start.
+    #[test]
+    fn a_tick_on_the_pool_is_the_tick_on_one_thread() {
+        let n = 1200;
+        let offsets: Vec<_> = (0..n).map(|i| Vector3::new((i % 40) as f64 * 2.0, (i / 40) as f64 * 2.0, 0.0)).collect();
+        let states: Vec<_> = offsets
+            .iter()
+            .enumerate()
+            .map(|(i, o)| {
+                // Every third vehicle far off its slot (limited), the others near it.
+                let (k, far) = (i as f64, if i % 3 == 0 { 1.0 } else { 1e-3 });
+                let off = Vector3::new((k * 0.37).sin(), (k * 0.11).cos(), 0.2) * far;
+                let mut s = RigidBodyState::at_rest(o + off + Vector3::new(0.0, 0.0, -5.0));
+                s.velocity_mps = Vector3::new((k * 0.7).cos() * 2.0, 0.3, -0.1 * (k * 0.05).sin()) * far;
+                s
+            })
+            .collect();
+        let limits = ThrustLimits::new(2.5 * 0.6 * G, 0.6, 0.6, G);
+        let ring: Vec<_> = (0..n).map(|i| (i, (i + 1) % n)).collect();
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(4).build().unwrap_or_else(|e| panic!("{e}"));
+        for topology in [Topology::Complete, Topology::from_edges(n, &ring)] {
+            for ff in [CentreFeedforward::Solved, CentreFeedforward::Leader, CentreFeedforward::PreviousTick] {
+                let mut serial = controller(topology.clone(), offsets.clone()).with_integral(4.0, 0.02);
+                serial = serial.with_thrust_error_fade(0.02);
+                serial.spec.centre_feedforward = ff;
+                serial.vehicles.iter_mut().for_each(|v| v.limits = limits);
+                let mut pooled = serial.clone().with_parallel_from(1);
+                let mut present = vec![true; n];
+                for tick in 0..4 {
+                    if tick == 2 {
+                        present[7] = false;
+                        serial.set_present(&present);
+                        pooled.set_present(&present);
+                    }
+                    let a = serial.tick(&states, &moving_sample(), 0.3).to_vec();
+                    let b = pool.install(|| pooled.tick(&states, &moving_sample(), 0.3).to_vec());
+                    assert!(format!("{a:?}") == format!("{b:?}"), "{ff:?} tick {tick}");
+                    assert_eq!(serial.solve_iterations(), pooled.solve_iterations());
+                }
+            }
+        }
+    }
+
     /// A gone vehicle's NaN state never reaches anyone's command, whoever is gone, on every
     /// topology, limited or not.
     #[test]
