@@ -285,9 +285,15 @@ pub struct SimArgs {
     /// wind and sensor noise.
     #[arg(long, value_name = "MISSION")]
     pub mission: Option<PathBuf>,
-    /// Start N vehicles landed on a ground plane in a grid (1–255).
+    /// Start N vehicles landed on a ground plane in a grid. Past 255 (or --per-network) they
+    /// are on several MAVLink networks, each with system ids from 1 and its own ports: network
+    /// k's are network 0's (PX4 SITL's) plus k · --network-port-offset (docs/simulator.md).
     #[arg(long, value_name = "N")]
     pub vehicles: Option<usize>,
+    /// With --vehicles: how many vehicles each MAVLink network holds (1–255), in order: vehicle
+    /// i is system i mod K + 1 of network i div K.
+    #[arg(long, default_value_t = 255, value_name = "K", value_parser = clap::value_parser!(u8).range(1..))]
+    pub per_network: u8,
     /// Grid spacing for --vehicles, m.
     #[arg(long, default_value_t = 2.0, value_name = "M")]
     pub spacing_m: f64,
@@ -598,6 +604,12 @@ pub struct PortArgs {
     /// Every ground-station link sends here (QGroundControl: 14550).
     #[arg(long, default_value_t = 14550, value_name = "PORT")]
     pub gcs_remote_port: u16,
+    /// Several MAVLink networks (more than 255 vehicles): network k's ports are network 0's
+    /// plus k · this (network 1: offboard 15680…, sends to 15640–15649 and QGroundControl's
+    /// 15650; ground-station binds 19670…). 1100 keeps networks 0–42 clear of each other and of
+    /// PX4's and ArduPilot's usual ports.
+    #[arg(long, default_value_t = quadform_sim::link::NETWORK_PORT_OFFSET, value_name = "PORTS")]
+    pub network_port_offset: u16,
 }
 
 impl PortArgs {

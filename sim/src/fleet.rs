@@ -46,8 +46,10 @@ const LEAD: Duration = Duration::from_millis(5);
 /// How to run a fleet.
 #[derive(Clone, Copy, Debug)]
 pub struct FleetOptions {
-    /// The port plan.
+    /// The port plan (network 0's; network `k`'s adds `network_port_offset · k`).
     pub ports: PortPlan,
+    /// How far apart the networks' port plans are ([`crate::link::NETWORK_PORT_OFFSET`]).
+    pub network_port_offset: u16,
     /// Simulated seconds per wall-clock second (1 = real time).
     pub speed_factor: f64,
     /// Stop after this much simulated time (None: until stopped).
@@ -64,6 +66,7 @@ impl Default for FleetOptions {
     fn default() -> Self {
         Self {
             ports: PortPlan::default(),
+            network_port_offset: crate::link::NETWORK_PORT_OFFSET,
             speed_factor: 1.0,
             duration_s: None,
             physics_dt_s: 0.001,
@@ -130,15 +133,22 @@ struct Sockets {
     gcs_remote: SocketAddr,
 }
 
-/// Bind every vehicle's sockets (vehicle `i` by the port plan of `stacks[i]`); a port that is
-/// taken is reported with the vehicle and the port.
-fn bind(ports: &PortPlan, stacks: &[FlightStack]) -> Result<Vec<(Sockets, UdpSocket, UdpSocket)>, String> {
-    let mut out = Vec::with_capacity(stacks.len());
-    for (i, &stack) in stacks.iter().enumerate() {
-        let p = ports.vehicle_for(i, stack);
+/// Bind every vehicle's sockets (vehicle `i` at `ports[i]`); a port that is taken is reported
+/// with the vehicle and the port.
+fn bind(
+    ports: &[crate::link::port_plan::VehiclePorts],
+    nodes: &[VehicleNode],
+) -> Result<Vec<(Sockets, UdpSocket, UdpSocket)>, String> {
+    let mut out = Vec::with_capacity(ports.len());
+    for (i, (p, node)) in ports.iter().zip(nodes).enumerate() {
+        let name = if node.network == 0 {
+            format!("vehicle {}", i + 1)
+        } else {
+            format!("vehicle {} (system {} of network {})", i + 1, node.system_id, node.network)
+        };
         let open = |addr: SocketAddr, what: &str| {
             UdpSocket::bind(addr).map_err(|e| {
-                format!("vehicle {} cannot bind its {what} port {addr}: {e} (is another simulator or PX4 running? move the ports with --offboard-bind-base / --gcs-bind-base)", i + 1)
+                format!("{name} cannot bind its {what} port {addr}: {e} (is another simulator or PX4 running? move the ports with --offboard-bind-base / --gcs-bind-base)")
             })
         };
         let offboard = open(p.offboard_bind, "offboard")?;
@@ -177,13 +187,14 @@ pub fn run_observed(
     mut observer: Option<Observer<'_>>,
 ) -> Result<FleetReport, String> {
     let n = nodes.len();
-    // Each vehicle binds by its own stack's plan (ArduPilot SITL's for `ardupilot`).
-    let stacks: Vec<FlightStack> = nodes.iter().map(VehicleNode::stack).collect();
-    options.ports.check_stacks(&stacks)?;
+    // Each vehicle binds by its own stack's plan (ArduPilot SITL's for `ardupilot`), on its
+    // network's ports.
+    let members: Vec<(u16, FlightStack)> = nodes.iter().map(|v| (v.network, v.stack())).collect();
+    let ports = crate::link::fleet_ports(&options.ports, options.network_port_offset, &members)?;
     if !(options.speed_factor.is_finite() && options.speed_factor > 0.0) {
         return Err(format!("--speed-factor must be a positive number, got {}", options.speed_factor));
     }
-    let bound = bind(&options.ports, &stacks)?;
+    let bound = bind(&ports, &nodes)?;
     let (tx, rx) = mpsc::channel::<Arrival>();
     let mut sockets = Vec::with_capacity(n);
     let mut receivers = Vec::with_capacity(2 * n);

@@ -45,6 +45,7 @@ pub fn run(args: &AgentArgs) -> Result<(), Failure> {
             offboard_remote_base: 14540,
             gcs_bind_base: 18570,
             gcs_remote_port: 14550,
+            network_port_offset: quadform_sim::link::NETWORK_PORT_OFFSET,
         },
         signing_key: args.signing_key.clone(),
         link: LinkArgs::default(),

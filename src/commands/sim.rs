@@ -42,21 +42,21 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
             if let Some(stack) = args.autopilot {
                 m.autopilot = stack;
             }
-            if let Some(problem) = m.multi_network_problem() {
-                return Err(Failure::input(format!("{}: {problem}", path.display())));
-            }
             let vehicles = crate::lockstep::vehicles_for(&m)
                 .into_iter()
                 .zip(&m.vehicles)
-                .map(|(v, mv)| (mv.system_id, v))
+                .map(|(v, mv)| ((mv.network, mv.system_id), v))
                 .collect::<Vec<_>>();
             scene_mission = Some(m);
             vehicles
         }
         (None, Some(n)) => {
-            if n == 0 || n > 255 {
+            let per_network = usize::from(args.per_network);
+            if n == 0 || n.div_ceil(per_network) > usize::from(u16::MAX) + 1 {
                 return Err(Failure::input(format!(
-                    "--vehicles {n}: between 1 and 255 (MAVLink system ids are 8-bit)"
+                    "--vehicles {n}: between 1 and {} ({} networks of --per-network {per_network})",
+                    (usize::from(u16::MAX) + 1) * per_network,
+                    usize::from(u16::MAX) + 1
                 )));
             }
             if !(args.spacing_m.is_finite() && args.spacing_m > 0.0) {
@@ -81,7 +81,7 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
                     let mut s = RigidBodyState::at_rest(p);
                     s.attitude = UnitQuaternion::identity();
                     (
-                        (i + 1) as u8,
+                        ((i / per_network) as u16, (i % per_network + 1) as u8),
                         Vehicle::new(airframe, profile, AttitudeGains::default(), s, Some(Ground { z_m: 0.0 }))
                             .with_stack(args.autopilot.unwrap_or_default())
                             .with_wind(Wind::new(wind, i))
@@ -92,20 +92,20 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
         }
         _ => return Err(Failure::input("give either --mission MISSION or --vehicles N")),
     };
-    if let Some(id) = args.fail_preflight.iter().find(|id| !vehicles.iter().any(|(v, _)| v == *id)) {
-        return Err(Failure::input(format!("--fail-preflight {id}: there is no vehicle {id}")));
+    if let Some(id) = args.fail_preflight.iter().find(|id| !vehicles.iter().any(|(v, _)| *v == (0, **id))) {
+        return Err(Failure::input(format!("--fail-preflight {id}: there is no vehicle {id} on network 0")));
     }
     let stack = vehicles.first().map_or(quadform_sim::FlightStack::Quadform, |(_, v)| v.stack());
     // Simulated time 0 is the wall clock now: signing timestamps run on from it.
     let epoch = fleet::wall_signing_timestamp();
     let nodes: Vec<VehicleNode> = vehicles
         .into_iter()
-        .map(|(id, v)| {
+        .map(|((network, id), v)| {
             let mut ap = Autopilot::for_stack(v.stack(), &v.airframe, &v.profile, v.law.gains);
-            if args.fail_preflight.contains(&id) {
+            if network == 0 && args.fail_preflight.contains(&id) {
                 ap.fail_preflight_check(PREFLIGHT_FAULT);
             }
-            let node = VehicleNode::new(id, v, ap, home, 0.0);
+            let node = VehicleNode::new(id, v, ap, home, 0.0).on_network(network);
             match &key {
                 Some(k) => node.with_signing(k.clone(), epoch),
                 None => node,
@@ -113,8 +113,9 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
         })
         .collect();
     let n = nodes.len();
-    let stacks: Vec<quadform_sim::FlightStack> = nodes.iter().map(|node| node.stack()).collect();
-    ports.check_stacks(&stacks).map_err(Failure::input)?;
+    let members: Vec<(u16, quadform_sim::FlightStack)> = nodes.iter().map(|v| (v.network, v.stack())).collect();
+    let offset = args.ports.network_port_offset;
+    let plan = quadform_sim::link::fleet_ports(&ports, offset, &members).map_err(Failure::input)?;
     let view = match &args.view {
         Some(addr) => {
             let addr = crate::view::server::parse_addr(addr).map_err(Failure::input)?;
@@ -134,35 +135,59 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
         None => None,
     };
     if !args.quiet {
-        let first = ports.vehicle_for(0, stack);
-        let last = ports.vehicle_for(n - 1, stack);
+        let mut networks: Vec<u16> = members.iter().map(|m| m.0).collect();
+        networks.dedup();
+        let several = networks.len() > 1 || networks.first().is_some_and(|&k| k != 0);
         crate::say!(
-            "quadform sim: {n} vehicle{} (system ids 1–{n}), {stack} inner loop, {}× real time",
+            "quadform sim: {n} vehicle{}{}, {stack} inner loop, {}× real time",
             if n == 1 { "" } else { "s" },
+            if several {
+                format!(" on {} MAVLink networks (network k: network 0's ports + k · {offset})", networks.len())
+            } else {
+                format!(" (system ids 1–{n})")
+            },
             args.speed_factor
         );
-        crate::say!(
-            "  offboard links: bind {}–{}, send to {}–{}",
-            first.offboard_bind.port(),
-            last.offboard_bind.port(),
-            first.offboard_remote.port(),
-            last.offboard_remote.port()
-        );
-        if first.gcs_remote == last.gcs_remote {
+        networks.sort_unstable();
+        networks.dedup();
+        for &k in &networks {
+            let on_k: Vec<usize> = (0..n).filter(|&i| members[i].0 == k).collect();
+            let (Some(&a), Some(&b)) = (on_k.first(), on_k.last()) else { continue };
+            if several {
+                let ids: Vec<u8> = on_k.iter().map(|&i| nodes[i].system_id).collect();
+                crate::say!(
+                    "  network {k}: {} vehicle{} (system ids {}–{})",
+                    on_k.len(),
+                    if on_k.len() == 1 { "" } else { "s" },
+                    ids.iter().min().copied().unwrap_or(1),
+                    ids.iter().max().copied().unwrap_or(1)
+                );
+            }
+            let (first, last) = (plan[a], plan[b]);
+            let indent = if several { "    " } else { "  " };
             crate::say!(
-                "  ground-station links: bind {}–{}, send to {}",
-                first.gcs_bind.port(),
-                last.gcs_bind.port(),
-                first.gcs_remote
+                "{indent}offboard links: bind {}–{}, send to {}–{}",
+                first.offboard_bind.port(),
+                last.offboard_bind.port(),
+                first.offboard_remote.port(),
+                last.offboard_remote.port()
             );
-        } else {
-            crate::say!(
-                "  ground-station links: bind {}–{}, send to {}–{} (ArduPilot SITL's plan: instance N adds 10·N)",
-                first.gcs_bind.port(),
-                last.gcs_bind.port(),
-                first.gcs_remote.port(),
-                last.gcs_remote.port()
-            );
+            if first.gcs_remote == last.gcs_remote {
+                crate::say!(
+                    "{indent}ground-station links: bind {}–{}, send to {}",
+                    first.gcs_bind.port(),
+                    last.gcs_bind.port(),
+                    first.gcs_remote
+                );
+            } else {
+                crate::say!(
+                    "{indent}ground-station links: bind {}–{}, send to {}–{} (ArduPilot SITL's plan: instance N adds 10·N)",
+                    first.gcs_bind.port(),
+                    last.gcs_bind.port(),
+                    first.gcs_remote.port(),
+                    last.gcs_remote.port()
+                );
+            }
         }
         if let Some(path) = &args.signing_key {
             crate::say!(
@@ -181,6 +206,7 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
     }
     let options = FleetOptions {
         ports,
+        network_port_offset: offset,
         speed_factor: args.speed_factor,
         duration_s: args.duration_s,
         link,

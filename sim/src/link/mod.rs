@@ -12,5 +12,5 @@ pub mod signing;
 pub mod telemetry;
 
 pub use node::{GeoPoint, Outgoing, VehicleNode};
-pub use port_plan::PortPlan;
+pub use port_plan::{fleet_ports, PortPlan, NETWORK_PORT_OFFSET};
 pub use telemetry::LinkKind;

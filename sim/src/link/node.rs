@@ -157,8 +157,11 @@ struct Link {
 /// copy.
 #[derive(Clone)]
 pub struct VehicleNode {
-    /// MAVLink system id.
+    /// MAVLink system id (on its network).
     pub system_id: u8,
+    /// The MAVLink network it is on (0: the first; a fleet of more than 255 vehicles is several,
+    /// each with its own ports: `port_plan.rs`).
+    pub network: u16,
     /// The simulated vehicle.
     pub vehicle: Vehicle,
     /// Its autopilot.
@@ -214,6 +217,7 @@ impl VehicleNode {
         let link = |kind| Link { kind, telemetry: Telemetry::staggered(kind, now_s, phase), peer: None, sequence: 0 };
         Self {
             system_id,
+            network: 0,
             vehicle,
             autopilot,
             stats: NodeStats::default(),
@@ -248,6 +252,12 @@ impl VehicleNode {
         self.autopilot = ap;
         self.own_origin = stack != FlightStack::Quadform;
         self.last_heartbeat = None;
+        self
+    }
+
+    /// The same vehicle on MAVLink network `network` (its ports are that network's plan).
+    pub fn on_network(mut self, network: u16) -> Self {
+        self.network = network;
         self
     }
 

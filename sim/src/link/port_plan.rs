@@ -23,7 +23,23 @@
 //! two plans the same way. A plan whose bases were moved from PX4's defaults (as tests move them,
 //! to keep parallel runs apart) moves the ArduPilot ports with it: each of its four bases, plus
 //! `10·N`.
+//!
+//! **Several networks.** A MAVLink system id is 8 bits, so a fleet of more than 255 vehicles is
+//! several MAVLink networks, each an ordinary one with its own system ids 1 … 255 and its own
+//! ports: network `k`'s plan is network 0's with [`NETWORK_PORT_OFFSET`] · `k` (1100 · k by
+//! default, `--network-port-offset`) added to every base and to the ground-station port
+//! ([`PortPlan::on_network`]). Network 0 is PX4 SITL's plan, untouched; network 1 binds
+//! 15680…/19670… and sends to 15640–15649 and 15650 (its QGroundControl port); network 3 sends
+//! to 17950. 1100 is chosen so that no network's ports ever meet another's: PX4's plan spans
+//! 14540–14834 (offboard) and 18570–18824 (ground-station binds), 3736–4284 ports apart, and no
+//! multiple of 1100 falls in that gap (3300, 4400), so networks 0 … 42 fit below 65536; and it
+//! stays clear of PX4's other SITL ports (13030/13280, 14030/14280, all below 14540) and of
+//! ArduPilot SITL's first instances (5760 …, 14550–14651). [`fleet_ports`] checks a whole
+//! several-network fleet: every network's own plan as above, then no port bound twice across
+//! networks, none bound where another network sends, and no two networks sending to one port
+//! (a ground station there would see two networks' system ids mixed).
 
+use std::collections::HashMap;
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
 
 use crate::stack::FlightStack;
@@ -270,6 +286,85 @@ impl PortPlan {
     }
 }
 
+/// Network `k`'s ports are network 0's plus this · `k` (the module docs say why 1100).
+pub const NETWORK_PORT_OFFSET: u16 = 1100;
+
+impl PortPlan {
+    /// Network `network`'s plan: every base and the ground-station port moved up by
+    /// `offset · network` (network 0: this plan). Err when a port would pass 65535.
+    pub fn on_network(&self, network: u16, offset: u16) -> Result<PortPlan, String> {
+        let shift = usize::from(offset) * usize::from(network);
+        let moved = |base: u16, what: &str| {
+            u16::try_from(usize::from(base) + shift).map_err(|_| {
+                format!(
+                    "network {network}: its {what} {} (network 0's {base} + {network} · {offset}) is past 65535; use fewer networks, more vehicles per network, or a smaller --network-port-offset",
+                    usize::from(base) + shift
+                )
+            })
+        };
+        Ok(PortPlan {
+            host: self.host,
+            offboard_bind_base: moved(self.offboard_bind_base, "offboard bind base")?,
+            offboard_remote_base: moved(self.offboard_remote_base, "offboard remote base")?,
+            gcs_bind_base: moved(self.gcs_bind_base, "ground-station bind base")?,
+            gcs_remote_port: moved(self.gcs_remote_port, "ground-station port")?,
+        })
+    }
+}
+
+/// The ports of every vehicle of a fleet whose vehicle `i` is on network `members[i].0` and
+/// runs `members[i].1`, after checking them (module docs): on each network the vehicles are
+/// numbered 0, 1, … in fleet order (the PX4 instance index), on that network's plan
+/// ([`PortPlan::on_network`]). A fleet all on network 0 is [`PortPlan::check_stacks`] and
+/// [`PortPlan::vehicle_for`], exactly as before.
+pub fn fleet_ports(plan: &PortPlan, offset: u16, members: &[(u16, FlightStack)]) -> Result<Vec<VehiclePorts>, String> {
+    let mut networks: Vec<u16> = members.iter().map(|m| m.0).collect();
+    networks.sort_unstable();
+    networks.dedup();
+    let mut out = vec![plan.vehicle(0); members.len()];
+    for &k in &networks {
+        let on_k = plan.on_network(k, offset)?;
+        let stacks: Vec<FlightStack> = members.iter().filter(|m| m.0 == k).map(|m| m.1).collect();
+        on_k.check_stacks(&stacks).map_err(|e| if networks.len() > 1 { format!("network {k}: {e}") } else { e })?;
+        for (index, (slot, _)) in out.iter_mut().zip(members).filter(|(_, m)| m.0 == k).enumerate() {
+            *slot = on_k.vehicle_for(index, stacks[index]);
+        }
+    }
+    if networks.len() < 2 {
+        return Ok(out);
+    }
+    // Across networks: a port bound once; nothing bound where another network sends; no port
+    // sent to by two networks.
+    let mut bound: HashMap<u16, (u16, &str)> = HashMap::with_capacity(2 * members.len());
+    let mut sent: HashMap<u16, u16> = HashMap::new();
+    for (p, m) in out.iter().zip(members) {
+        for (port, what) in [(p.offboard_bind.port(), "offboard"), (p.gcs_bind.port(), "ground-station")] {
+            if let Some((other, _)) = bound.insert(port, (m.0, what)) {
+                return Err(format!(
+                    "networks {other} and {} would both bind port {port}; choose another --network-port-offset (now {offset}) or other bases",
+                    m.0
+                ));
+            }
+        }
+        for port in [p.offboard_remote.port(), p.gcs_remote.port()] {
+            if let Some(other) = sent.insert(port, m.0).filter(|&o| o != m.0) {
+                return Err(format!(
+                    "networks {other} and {} would both send to port {port}, and a client there would see them mixed; choose another --network-port-offset (now {offset})",
+                    m.0
+                ));
+            }
+        }
+    }
+    for (port, (net, what)) in &bound {
+        if let Some(other) = sent.get(port).filter(|&&o| o != *net) {
+            return Err(format!(
+                "network {net} would bind port {port} (a {what} link) where network {other} sends; choose another --network-port-offset (now {offset})"
+            ));
+        }
+    }
+    Ok(out)
+}
+
 /// ArduPilot SITL's port `base + 10·instance` (may exceed 65535: checked by the caller).
 fn ardupilot_port(base: u16, instance: usize) -> usize {
     base as usize + ARDUPILOT_INSTANCE_STRIDE * instance
@@ -278,6 +373,61 @@ fn ardupilot_port(base: u16, instance: usize) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn networks_past_the_first_are_px4s_plan_moved_1100_ports_a_network() {
+        let p = PortPlan::default();
+        let members: Vec<(u16, FlightStack)> = (0..258).map(|i| ((i / 255) as u16, FlightStack::Px4)).collect();
+        let ports = fleet_ports(&p, NETWORK_PORT_OFFSET, &members).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(ports[0], p.vehicle(0));
+        assert_eq!(ports[254], p.vehicle(254));
+        let second = ports[255];
+        assert_eq!(
+            (
+                second.offboard_bind.port(),
+                second.offboard_remote.port(),
+                second.gcs_bind.port(),
+                second.gcs_remote.port()
+            ),
+            (15680, 15640, 19670, 15650)
+        );
+        assert_eq!(ports[257].offboard_bind.port(), 15682);
+        // Every network of 255 from 0 to 42 fits, none meeting another; 43 does not exist.
+        let full: Vec<(u16, FlightStack)> = (0..43 * 255).map(|i| ((i / 255) as u16, FlightStack::Quadform)).collect();
+        assert!(fleet_ports(&p, NETWORK_PORT_OFFSET, &full).is_ok());
+        let over: Vec<(u16, FlightStack)> = (0..44 * 255).map(|i| ((i / 255) as u16, FlightStack::Quadform)).collect();
+        let e = fleet_ports(&p, NETWORK_PORT_OFFSET, &over).err().unwrap_or_default();
+        assert!(e.contains("network 43") && e.contains("past 65535"), "{e}");
+        // A fleet on network 0 alone is today's plan, checks and errors alike.
+        let one: Vec<(u16, FlightStack)> = (0..5).map(|_| (0, FlightStack::Px4)).collect();
+        assert_eq!(fleet_ports(&p, NETWORK_PORT_OFFSET, &one), Ok((0..5).map(|i| p.vehicle(i)).collect()));
+    }
+
+    #[test]
+    fn networks_that_would_meet_are_refused() {
+        let p = PortPlan::default();
+        let members: Vec<(u16, FlightStack)> = (0..510).map(|i| ((i / 255) as u16, FlightStack::Px4)).collect();
+        // 100 apart, network 1's offboard binds run into network 0's.
+        let e = fleet_ports(&p, 100, &members).err().unwrap_or_default();
+        assert!(e.contains("networks 0 and 1") && e.contains("--network-port-offset"), "{e}");
+        // 4000: network 1's offboard binds land on network 0's ground-station binds.
+        let e = fleet_ports(&p, 4000, &members).err().unwrap_or_default();
+        assert!(e.contains("--network-port-offset"), "{e}");
+        // Offset 0 puts both networks on the same ports.
+        assert!(fleet_ports(&p, 0, &members).is_err());
+        // A small fleet in a test's block: 3 a network, 50 apart.
+        let block = PortPlan {
+            offboard_bind_base: 20000,
+            offboard_remote_base: 20010,
+            gcs_bind_base: 20020,
+            gcs_remote_port: 20030,
+            ..p
+        };
+        let small: Vec<(u16, FlightStack)> = (0..7).map(|i| ((i / 3) as u16, FlightStack::Px4)).collect();
+        let ports = fleet_ports(&block, 50, &small).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!((ports[3].offboard_bind.port(), ports[3].gcs_remote.port()), (20050, 20080));
+        assert_eq!(ports[6].gcs_bind.port(), 20120);
+    }
 
     #[test]
     fn ardupilot_instances_add_ten_per_instance() {
