@@ -704,9 +704,12 @@ pub struct FlyArgs {
     pub external: bool,
     /// Fly the vehicles on this link instead (implies --external; repeat for several):
     /// udpin:HOST:PORT, udpout:HOST:PORT, tcpout:HOST:PORT, serial:DEVICE[:BAUD], as MAVProxy
-    /// spells them (see docs/connections.md). E.g. udpin:0.0.0.0:14540 for PX4 SITL.
-    #[arg(long, value_name = "URL", value_parser = parse_endpoint)]
-    pub connect: Vec<crate::commander::link::Endpoint>,
+    /// spells them (see docs/connections.md). E.g. udpin:0.0.0.0:14540 for PX4 SITL. On a
+    /// mission over several MAVLink networks, netK=URL says the link is network K's (a bare URL
+    /// is network 0's), e.g. net1=udpin:0.0.0.0:15640; every network needs a link, and a link
+    /// belongs to one network.
+    #[arg(long, value_name = "[netK=]URL", value_parser = crate::commander::networks::parse_connect)]
+    pub connect: Vec<crate::commander::networks::NetworkEndpoint>,
     /// The commander's own MAVLink system id (ground stations use 255; pick another if a
     /// vehicle or another ground station has it).
     #[arg(long, default_value_t = 255, value_name = "ID", value_parser = clap::value_parser!(u8).range(1..))]

@@ -172,13 +172,11 @@ fn fly_refuses_what_it_cannot_fly_before_opening_anything() {
     let out = bin().args(["fly", "--gcs-system-id", "0"]).arg(mission("demo.toml")).output();
     let Ok(out) = out else { panic!("could not run quadform") };
     assert_eq!(out.status.code(), Some(2), "{}", String::from_utf8_lossy(&out.stderr));
-    // A mission on several MAVLink networks: lockstep only, for now (fly, sim, agent, --link-*).
+    // A mission on several MAVLink networks: fly and sim take it; agent and --link-* not yet.
     let many = mission("swarm-1000.toml");
     let now_s = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs());
     let start = (now_s + 60).to_string();
-    let runs: [&[&str]; 4] = [
-        &["fly", "--quiet"],
-        &["sim", "--mission"],
+    let runs: [&[&str]; 2] = [
         &[
             "agent",
             "--id",
@@ -201,7 +199,33 @@ fn fly_refuses_what_it_cannot_fly_before_opening_anything() {
         let Ok(out) = command.arg(&many).output() else { panic!("could not run quadform") };
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
-        assert!(stderr.contains("on 4 MAVLink networks") && stderr.contains("not built yet"), "{args:?}: {stderr}");
+        assert!(stderr.contains("on 4 MAVLink networks") && stderr.contains("does not yet"), "{args:?}: {stderr}");
+    }
+    // Links over several networks: every network needs one, and a link belongs to one network
+    // (docs/connections.md); refused before anything opens.
+    let refusals: [(&[&str], &str); 4] = [
+        (&["--connect", "udpin:127.0.0.1:1"], "network 1's 255 vehicles have no link"),
+        (
+            &[
+                "--connect",
+                "udpin:127.0.0.1:1",
+                "--connect",
+                "net1=udpin:0.0.0.0:1",
+                "--connect",
+                "net2=udpin:127.0.0.1:2",
+            ],
+            "claimed by networks 0 and 1",
+        ),
+        (&["--connect", "net9=udpin:127.0.0.1:1"], "no vehicle on network 9 (its networks: 0, 1, 2, 3)"),
+        (&["--connect", "net1udpin:127.0.0.1:1"], "netK=URL"),
+    ];
+    for (args, why) in refusals {
+        let Ok(out) = bin().args(["fly", "--quiet"]).args(args).arg(&many).output() else {
+            panic!("could not run quadform")
+        };
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(stderr.contains(why), "{args:?}: {stderr}");
     }
 }
 

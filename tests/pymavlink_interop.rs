@@ -123,7 +123,7 @@ fn pymavlink_flies_a_simulated_vehicle() {
         "--offboard-port".to_string(),
         ports.offboard_remote.to_string(),
     ];
-    let stdout = run_script(&python, ports, "interop", &[], "tests/python/interop.py", &script_args);
+    let stdout = run_script(&python, ports, VEHICLES, "interop", &[], "tests/python/interop.py", &script_args);
     println!("{}", stdout.trim_end());
 }
 
@@ -141,17 +141,50 @@ fn pymavlink_checks_the_signatures_of_a_signing_vehicle() {
     let sim_extra = vec!["--signing-key".to_string(), key_path.display().to_string()];
     let script_args =
         vec!["--offboard-port".to_string(), ports.offboard_remote.to_string(), "--key-hex".to_string(), key_hex];
-    let stdout = run_script(&python, ports, "signing", &sim_extra, "tests/python/signing.py", &script_args);
+    let stdout = run_script(&python, ports, VEHICLES, "signing", &sim_extra, "tests/python/signing.py", &script_args);
     let _ = std::fs::remove_file(&key_path);
     println!("{}", stdout.trim_end());
     assert!(stdout.contains("PASS: "), "{stdout}");
 }
 
-/// Run `quadform sim` (two vehicles on `ports`, plus `sim_extra`) and `script` with
+/// A client on the second MAVLink network's ground-station port (tests/python/networks.py) of
+/// `quadform sim --vehicles 7 --per-network 3` sees that network's vehicles, system ids 1–3,
+/// each from its own port on that network (not network 0's 1–3), and one answers it; on the
+/// third network's port, system 1 alone. The networks are 50 ports apart in this test's block
+/// (`--network-port-offset 50`); docs/simulator.md has the real plan (1100 apart).
+#[test]
+fn pymavlink_on_the_second_network_sees_its_own_system_ids() {
+    const OFFSET: u16 = 50;
+    let python = setup_venv();
+    let block = common::reserve_port_block();
+    let base = block.base;
+    let ports = Ports { offboard_bind: base, offboard_remote: base + 10, gcs_bind: base + 20, gcs_remote: base + 30 };
+    assert!(ports.gcs_remote + 2 * OFFSET < base + common::BLOCK_PORTS);
+    let sim_extra: Vec<String> =
+        ["--per-network", "3", "--network-port-offset", &OFFSET.to_string()].iter().map(|s| s.to_string()).collect();
+    for (network, expect) in [(1u16, "1,2,3"), (2, "1")] {
+        let script_args = vec![
+            "--port".to_string(),
+            (ports.gcs_remote + network * OFFSET).to_string(),
+            "--expect".to_string(),
+            expect.to_string(),
+            "--from-base".to_string(),
+            (ports.gcs_bind + network * OFFSET).to_string(),
+        ];
+        let name = format!("networks-{network}");
+        let stdout = run_script(&python, ports, 7, &name, &sim_extra, "tests/python/networks.py", &script_args);
+        println!("{}", stdout.trim_end());
+        assert!(stdout.contains("PASS: "), "{stdout}");
+    }
+    drop(block);
+}
+
+/// Run `quadform sim` (`vehicles` vehicles on `ports`, plus `sim_extra`) and `script` with
 /// `script_args` against it; the script's stdout if it passed, else a panic with both logs.
 fn run_script(
     python: &Path,
     ports: Ports,
+    vehicles: u16,
     name: &str,
     sim_extra: &[String],
     script: &str,
@@ -164,7 +197,7 @@ fn run_script(
     let mut sim_args: Vec<String> = [
         "sim",
         "--vehicles",
-        &VEHICLES.to_string(),
+        &vehicles.to_string(),
         "--host",
         "127.0.0.1",
         "--offboard-bind-base",

@@ -16,7 +16,7 @@ pub fn mission_nodes(m: &Mission, home: GeoPoint) -> Vec<VehicleNode> {
         .zip(&m.vehicles)
         .map(|(vehicle, v)| {
             let autopilot = Autopilot::for_stack(vehicle.stack(), &m.airframe, &m.profile, m.attitude_gains);
-            VehicleNode::new(v.system_id, vehicle, autopilot, home, 0.0)
+            VehicleNode::new(v.system_id, vehicle, autopilot, home, 0.0).on_network(v.network)
         })
         .collect()
 }

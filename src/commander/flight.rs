@@ -290,8 +290,9 @@ pub struct Flight {
     pub phases: Vec<Phase>,
     /// What happened along the way (warnings, lost vehicles).
     pub events: Vec<Event>,
-    /// The vehicles' system ids, in mission order.
-    pub vehicle_ids: Vec<u8>,
+    /// The vehicles' mission ids, in mission order (what summary.json keys them by; on a
+    /// mission that fits one network, their system ids unless a table says otherwise).
+    pub vehicle_ids: Vec<u32>,
     /// SET_ATTITUDE_TARGET sent to each vehicle during the formation phase.
     pub setpoints_sent: Vec<u64>,
     /// Which vehicles this commander flew (not an external leader; an agent's own only).
@@ -389,7 +390,9 @@ pub struct Commander<P> {
     pub(super) mission: Mission,
     pub(super) config: CommanderConfig,
     pub(super) slots: Vec<Slot<P>>,
-    /// Slot index by system id.
+    /// The networks of the mission's vehicles, ascending (`[0]` for a mission on one network).
+    pub(super) networks: Vec<u16>,
+    /// Slot index by address: 256 entries (system ids 0–255) per network of `networks`, in order.
     pub(super) by_system_id: Vec<Option<usize>>,
     pub(super) hello: Vec<P>,
     pub(super) controller: FormationController,
@@ -496,14 +499,19 @@ impl<P: super::stages::Peer> Commander<P> {
         // the vehicles it does not hear must not push its own vehicle around.
         let observed: Vec<bool> = slots.iter().map(|s| s.observed).collect();
         controller.set_separation_known(&observed);
-        let mut by_system_id = vec![None; 256];
+        let mut networks: Vec<u16> = mission.vehicles.iter().map(|v| v.network).collect();
+        networks.sort_unstable();
+        networks.dedup();
+        let mut by_system_id = vec![None; 256 * networks.len().max(1)];
         for (i, v) in mission.vehicles.iter().enumerate() {
-            by_system_id[usize::from(v.system_id)] = Some(i);
+            let k = networks.binary_search(&v.network).unwrap_or(0);
+            by_system_id[256 * k + usize::from(v.system_id)] = Some(i);
         }
         Self {
             mission: mission.clone(),
             config,
             slots,
+            networks,
             by_system_id,
             hello,
             controller,
@@ -602,9 +610,20 @@ impl<P: super::stages::Peer> Commander<P> {
     /// counts it, and it never touches the signing state (a key holder on another address
     /// cannot push a vehicle's signing stream ahead and so have its real telemetry refused).
     pub fn could_take(&self, from: P, system_id: u32, component_id: u8) -> bool {
-        let index = usize::try_from(system_id).ok().and_then(|id| self.by_system_id.get(id)).copied().flatten();
+        let index = self.slot_at(from.network(), system_id);
         let slot = index.and_then(|i| self.slots.get(i));
         component_id == 1 && slot.is_some_and(|s| s.peer.is_none_or(|p| p == from))
+    }
+
+    /// The slot of the vehicle at `(network, system_id)`, if the mission has one: system ids
+    /// that collide across networks never mix.
+    fn slot_at(&self, network: u16, system_id: u32) -> Option<usize> {
+        let k = match self.networks.as_slice() {
+            [only] => (*only == network).then_some(0)?,
+            all => all.binary_search(&network).ok()?,
+        };
+        let id = usize::try_from(system_id).ok().filter(|&id| id < 256)?;
+        self.by_system_id.get(256 * k + id).copied().flatten()
     }
 
     /// The signature check for one frame from `from` that arrived when the signing clock read
@@ -645,7 +664,7 @@ impl<P: super::stages::Peer> Commander<P> {
     /// frames from a peer other than the one it was first heard on, and from a component
     /// other than its autopilot. Each is counted ([`Commander::rejected`]).
     pub fn on_message(&mut self, now_s: f64, from: P, header: &MavHeader, message: &MavMessage) {
-        let index = usize::try_from(header.system_id).ok().and_then(|id| self.by_system_id.get(id)).copied().flatten();
+        let index = self.slot_at(from.network(), header.system_id);
         let Some(slot) = index.and_then(|i| self.slots.get_mut(i)) else {
             self.rejected.unknown_system += 1;
             if header.system_id != 0 && self.unknown_systems.len() < 64 {
@@ -1462,7 +1481,7 @@ impl<P: super::stages::Peer> Commander<P> {
             },
             phases: std::mem::take(&mut self.phases),
             events: std::mem::take(&mut self.events),
-            vehicle_ids: self.slots.iter().map(|s| s.session.system_id).collect(),
+            vehicle_ids: self.mission.vehicles.iter().map(|v| v.id).collect(),
             setpoints_sent: self.slots.iter().map(|s| s.setpoints).collect(),
             flown: self.slots.iter().map(|s| s.ours).collect(),
             round_trip_s: self.slots.iter().map(|s| s.timesync.round_trip_s()).collect(),

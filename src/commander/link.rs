@@ -209,6 +209,16 @@ pub struct Peer {
     pub addr: Option<SocketAddr>,
 }
 
+/// A [`Peer`] and the MAVLink network its link belongs to (`fly --connect netK=URL`): what
+/// the commander keys a vehicle by, with its system id.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct NetPeer {
+    /// The network of the peer's link.
+    pub network: u16,
+    /// The link and address.
+    pub peer: Peer,
+}
+
 /// What arrived on a link.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Received {

@@ -27,6 +27,7 @@ pub mod embedded;
 pub mod flight;
 pub mod inprocess;
 pub mod link;
+pub mod networks;
 pub mod session;
 pub mod shell;
 pub mod stages;

@@ -17,8 +17,6 @@
 //! code as `quadform sim`) on loopback, and the commander listens on their offboard ports, as it
 //! would for PX4 SITL.
 
-use std::collections::BTreeSet;
-use std::net::SocketAddr;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -33,7 +31,8 @@ use quadform_sim::link::{GeoPoint, PortPlan};
 
 use super::embedded::mission_nodes;
 use super::flight::{Commander, CommanderConfig, Flight, Step, AGENT_COMPONENT};
-use super::link::{Endpoint, Links, Peer, Received};
+use super::link::{Endpoint, Links, NetPeer, Peer, Received};
+use super::networks::NetworkEndpoint;
 use super::status::StatusView;
 use crate::mission::Mission;
 use crate::record::tlog::TlogWriter;
@@ -51,8 +50,11 @@ pub struct FlyOptions {
     pub log: Option<std::path::PathBuf>,
     /// Timeouts of the sequence.
     pub config: CommanderConfig,
-    /// The links to fly over (`--connect`); empty: listen on the port plan's offboard ports.
-    pub connect: Vec<Endpoint>,
+    /// The links to fly over (`--connect`), each with its MAVLink network; empty: listen on
+    /// each network's offboard ports by the port plan.
+    pub connect: Vec<NetworkEndpoint>,
+    /// Network k's port plan is network 0's plus k · this (`--network-port-offset`).
+    pub network_port_offset: u16,
     /// The commander's own MAVLink system id (255, as QGroundControl and MAVProxy use).
     pub gcs_system_id: u8,
     /// An agent's swarm network (`quadform agent`): opened after the vehicle links; what the
@@ -101,7 +103,7 @@ pub struct ShellStats {
 /// Hand one decoded frame that arrived from `peer` at `at_s` to `commander`, noting (and, when
 /// new, logging) the values in it that the dialect does not define. The one receive step of the
 /// shell and the in-process runs. A command with an unknown number is not for a commander.
-pub fn deliver<P: Copy + PartialEq + std::fmt::Debug>(
+pub fn deliver<P: super::stages::Peer>(
     commander: &mut Commander<P>,
     unknown_values: &mut UnknownLedger,
     at_s: f64,
@@ -138,9 +140,10 @@ pub struct Outcome {
 /// Fly `mission`. `stop` asks for a landing (a second request is the caller's to handle).
 /// Err only when the flight could not start at all (a socket, the runtime).
 pub fn fly(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> Result<Outcome, String> {
-    let n = mission.vehicle_count();
-    // The stack's own plan (PX4's: `check`; ArduPilot's: its bases + 10·N).
-    options.ports.check_stacks(&vec![mission.autopilot; n])?;
+    // The stack's own plan (PX4's: `check`; ArduPilot's: its bases + 10·N), on each network.
+    let members: Vec<(u16, quadform_sim::FlightStack)> =
+        mission.vehicles.iter().map(|v| (v.network, mission.autopilot)).collect();
+    quadform_sim::link::fleet_ports(&options.ports, options.network_port_offset, &members)?;
     let fleet_stop = Arc::new(AtomicBool::new(false));
     let fleet = if options.embedded {
         let mut nodes = mission_nodes(mission, GeoPoint::default());
@@ -149,8 +152,13 @@ pub fn fly(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> Re
             nodes = nodes.into_iter().map(|n| n.with_signing(key.clone(), epoch)).collect();
         }
         // The commander handles Ctrl-C (it lands the vehicles); the embedded fleet must not.
-        let fleet_options =
-            FleetOptions { ports: options.ports, handle_ctrl_c: false, link: options.link, ..FleetOptions::default() };
+        let fleet_options = FleetOptions {
+            ports: options.ports,
+            network_port_offset: options.network_port_offset,
+            handle_ctrl_c: false,
+            link: options.link,
+            ..FleetOptions::default()
+        };
         let s = fleet_stop.clone();
         Some(std::thread::spawn(move || fleet::run(nodes, fleet_options, s)))
     } else {
@@ -194,9 +202,29 @@ pub fn thread_cpu_s() -> f64 {
     }
 }
 
-/// Append a datagram to the .tlog, if there is one, stamped with the Unix time now.
-fn log_datagram(tlog: &mut Option<TlogWriter<std::io::BufWriter<std::fs::File>>>, bytes: &[u8]) {
-    if let Some(t) = tlog {
+/// One .tlog per network: network `k`'s at index `k`'s place in the mission's networks.
+type Tlogs = Vec<TlogWriter<std::io::BufWriter<std::fs::File>>>;
+
+/// Where network `network`'s .tlog goes when the flight's log is `path`: `path` itself for
+/// network 0 (and for a mission on one network, whichever it is), else `path` with `.net<k>`
+/// before its extension (`flight.tlog` → `flight.net1.tlog`): each an ordinary MAVLink log of
+/// one network, which pymavlink and QGroundControl read as they read any.
+pub fn tlog_path(path: &std::path::Path, network: u16, one_network: bool) -> std::path::PathBuf {
+    if network == 0 || one_network {
+        return path.to_path_buf();
+    }
+    let stem = path.file_stem().map_or_else(|| "flight".into(), |s| s.to_string_lossy().into_owned());
+    let name = match path.extension() {
+        Some(ext) => format!("{stem}.net{network}.{}", ext.to_string_lossy()),
+        None => format!("{stem}.net{network}"),
+    };
+    path.with_file_name(name)
+}
+
+/// Append a datagram of network `networks[k]`'s to its .tlog, if there is one, stamped with
+/// the Unix time now.
+fn log_datagram(tlogs: &mut Tlogs, k: usize, bytes: &[u8]) {
+    if let Some(t) = tlogs.get_mut(k) {
         let unix_us =
             std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_micros() as u64);
         if let Err(e) = t.record_datagram(unix_us, bytes) {
@@ -251,20 +279,28 @@ fn forward_to_swarm(
     (rx, broadcast)
 }
 
-/// The links to open: `--connect`, or where PX4 SITL (and the embedded simulator) send their
-/// offboard traffic, 14540 + i capped at 14549 on the port plan's host (ArduPilot SITL's
-/// 14551 + 10·N for `ardupilot` vehicles).
-pub fn endpoints(options: &FlyOptions, vehicles: usize, stack: quadform_sim::FlightStack) -> Vec<Endpoint> {
-    if !options.connect.is_empty() {
-        return options.connect.clone();
-    }
-    let ports: BTreeSet<SocketAddr> =
-        (0..vehicles).map(|i| options.ports.vehicle_for(i, stack).offboard_remote).collect();
-    ports.into_iter().map(Endpoint::UdpIn).collect()
+/// The links to open, each with its network: `--connect`, or where PX4 SITL (and the embedded
+/// simulator) send each network's offboard traffic, 14540 + i capped at 14549 on the port
+/// plan's host, plus the network's offset (ArduPilot SITL's 14551 + 10·N for `ardupilot`
+/// vehicles): [`super::networks::endpoints`].
+pub fn endpoints(options: &FlyOptions, mission: &Mission) -> Result<Vec<NetworkEndpoint>, String> {
+    super::networks::endpoints(
+        mission,
+        &options.ports,
+        options.network_port_offset,
+        mission.autopilot,
+        &options.connect,
+    )
 }
 
 async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> Result<Outcome, String> {
-    let mut endpoints = endpoints(options, mission.vehicle_count(), mission.autopilot);
+    let networked = endpoints(options, mission)?;
+    let networks = super::networks::networks_of(mission);
+    // Each link's network, as an index into `networks` (for its .tlog) and as the network.
+    let link_network: Vec<(usize, u16)> =
+        networked.iter().map(|(k, _)| (networks.binary_search(k).unwrap_or(0), *k)).collect();
+    let net_peer = |peer: Peer| NetPeer { network: link_network.get(peer.link).map_or(0, |l| l.1), peer };
+    let mut endpoints: Vec<Endpoint> = networked.into_iter().map(|(_, e)| e).collect();
     // Links [0, vehicle_links) reach vehicles; the rest are an agent's swarm network.
     let vehicle_links = endpoints.len();
     endpoints.extend(options.swarm.iter().cloned());
@@ -279,9 +315,9 @@ async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> 
         (raw_rx, None)
     };
     for (i, e) in endpoints.iter().enumerate() {
-        tracing::info!(link = i, "listening on {e}");
+        tracing::info!(link = i, network = link_network.get(i).map_or(0, |l| l.1), "listening on {e}");
     }
-    let hello: Vec<Peer> = (0..vehicle_links).filter_map(|i| links.fixed_peer(i)).collect();
+    let hello: Vec<NetPeer> = (0..vehicle_links).filter_map(|i| links.fixed_peer(i)).map(net_peer).collect();
     // Ctrl-C: the first lands every vehicle, a second exits at once (the vehicles then fail safe).
     let ctrl_c_stop = stop.clone();
     tokio::spawn(async move {
@@ -294,12 +330,13 @@ async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> 
         }
     });
 
-    let mut tlog = match &options.log {
-        Some(path) => {
-            Some(TlogWriter::create(path).map_err(|e| format!("cannot create the log {}: {e}", path.display()))?)
+    let mut tlogs: Tlogs = Vec::new();
+    if let Some(path) = &options.log {
+        for &k in &networks {
+            let p = tlog_path(path, k, networks.len() == 1);
+            tlogs.push(TlogWriter::create(&p).map_err(|e| format!("cannot create the log {}: {e}", p.display()))?);
         }
-        None => None,
-    };
+    }
     let mut config = options.config.clone();
     let started = Instant::now();
     if let (Some(role), Some(start_unix_s)) = (&mut config.agent, options.start_at_unix_s) {
@@ -307,7 +344,7 @@ async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> 
             std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64());
         role.start_at_s = start_unix_s - now_unix_s;
     }
-    let mut commander: Commander<Peer> = Commander::new(mission, config, hello);
+    let mut commander: Commander<NetPeer> = Commander::new(mission, config, hello);
     let period = Duration::from_secs_f64(1.0 / mission.control_rate_hz);
     let mut interval = tokio::time::interval(period);
     interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
@@ -333,7 +370,9 @@ async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> 
         while let Ok(Received { peer, bytes: datagram, at }) = rx.try_recv() {
             let arrived_s = at.saturating_duration_since(started).as_secs_f64();
             stats.received += 1;
-            log_datagram(&mut tlog, &datagram);
+            // An agent's swarm links (past the vehicle links) log with network 0's.
+            log_datagram(&mut tlogs, link_network.get(peer.link).map_or(0, |l| l.0), &datagram);
+            let peer = net_peer(peer);
             frames.clear();
             let refused = &mut stats.signing_refused;
             let now_signing = fleet::wall_signing_timestamp();
@@ -358,11 +397,11 @@ async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> 
             );
             sequence = sequence.wrapping_add(1);
             if let Some(s) = &mut signing {
-                s.sign_with_link(fleet::wall_signing_timestamp(), &mut bytes, 0, peer.link as u8);
+                s.sign_with_link(fleet::wall_signing_timestamp(), &mut bytes, 0, peer.peer.link as u8);
             }
-            links.send_wait(peer, &bytes).await;
+            links.send_wait(peer.peer, &bytes).await;
             stats.sent += 1;
-            log_datagram(&mut tlog, &bytes);
+            log_datagram(&mut tlogs, link_network.get(peer.peer.link).map_or(0, |l| l.0), &bytes);
         }
         if let (Some(hb), Some(id)) = (commander.agent_heartbeat(now), commander.agent_system_id()) {
             bytes.clear();
@@ -374,7 +413,7 @@ async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> 
             if let Some(swarm) = &swarm {
                 let _ = swarm.send(bytes.clone());
             }
-            log_datagram(&mut tlog, &bytes);
+            log_datagram(&mut tlogs, 0, &bytes);
         }
         if commander.stage() == super::flight::Stage::Formation {
             stats.tick_s.push(tick_start.elapsed().as_secs_f64());
@@ -393,7 +432,7 @@ async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> 
         }
     }
     view.finish();
-    if let Some(t) = &mut tlog {
+    for t in &mut tlogs {
         t.flush().map_err(|e| format!("cannot write the log: {e}"))?;
     }
     stats.dropped = links.dropped();

@@ -67,7 +67,7 @@ mod tests {
     fn a_frame_of_255_vehicles_is_cheap_to_build() {
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("mission/swarm-255.toml");
         let mission = crate::mission::Mission::load(&path).unwrap_or_else(|e| panic!("{e}"));
-        let c: Commander<u8> = Commander::new(&mission, CommanderConfig::for_mission(&mission), Vec::new());
+        let c: Commander<usize> = Commander::new(&mission, CommanderConfig::for_mission(&mission), Vec::new());
         let start = std::time::Instant::now();
         let mut n = 0;
         for k in 0..200 {

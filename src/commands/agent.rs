@@ -29,7 +29,7 @@ pub fn run(args: &AgentArgs) -> Result<(), Failure> {
         mission: args.mission.clone(),
         autopilot: None,
         external: false,
-        connect: vec![args.vehicle.clone()],
+        connect: vec![(0, args.vehicle.clone())],
         gcs_system_id: args.gcs_system_id,
         out: args.out.clone(),
         plot: false,

@@ -23,9 +23,11 @@ pub fn run(args: &FlyArgs) -> Result<(), Failure> {
     if let Some(problem) = mission.stack_problem() {
         return Err(Failure::input(format!("{}: {problem}", args.mission.display())));
     }
-    if let Some(problem) = mission.multi_network_problem() {
+    if let (Some(problem), Some(_)) = (mission.multi_network_problem(), &args.agent) {
         return Err(Failure::input(format!("{}: {problem}", args.mission.display())));
     }
+    crate::commander::networks::check_connect(&mission, &args.connect)
+        .map_err(|e| Failure::input(format!("{}: {e}", args.mission.display())))?;
     if mission.control_rate_hz > MAX_RATE_HZ {
         return Err(Failure::input(format!(
             "{}: control_rate_hz = {} is more than quadform fly streams (at most {MAX_RATE_HZ} Hz of setpoints per vehicle); \
@@ -106,6 +108,7 @@ pub fn run(args: &FlyArgs) -> Result<(), Failure> {
         log: args.log.clone(),
         config,
         connect: args.connect.clone(),
+        network_port_offset: args.ports.network_port_offset,
         gcs_system_id: args.gcs_system_id,
         signing_key,
         swarm: args.agent.as_ref().map_or_else(Vec::new, |a| a.swarm.clone()),
@@ -121,12 +124,19 @@ pub fn run(args: &FlyArgs) -> Result<(), Failure> {
         );
     }
     if !args.quiet {
-        let links: Vec<String> =
-            crate::commander::shell::endpoints(&options, mission.vehicle_count(), mission.autopilot)
-                .iter()
-                .map(ToString::to_string)
-                .collect();
-        let where_ = if options.embedded {
+        let several = crate::commander::networks::networks_of(&mission).len() > 1;
+        let links: Vec<String> = crate::commander::shell::endpoints(&options, &mission)
+            .map_err(Failure::input)?
+            .iter()
+            .map(|(k, e)| if several { format!("net{k}={e}") } else { e.to_string() })
+            .collect();
+        let where_ = if options.embedded && several {
+            format!(
+                "the embedded simulator's {} MAVLink networks (network k: network 0's ports + k · {})",
+                crate::commander::networks::networks_of(&mission).len(),
+                options.network_port_offset
+            )
+        } else if options.embedded {
             "the embedded simulator".to_string()
         } else {
             format!("external vehicles on {}", links.join(", "))

@@ -183,7 +183,7 @@ impl Mission {
     pub fn multi_network_problem(&self) -> Option<String> {
         (!self.fits_one_network()).then(|| {
             format!(
-                "its {} vehicles are on {} MAVLink networks, and flight over several networks is not built yet: over MAVLink a mission holds at most 255 vehicles, on network 0; run it in lockstep with `quadform simulate` (docs/missions.md, \"Networks\")",
+                "its {} vehicles are on {} MAVLink networks: `quadform fly` and `sim` take that, but this command does not yet (agents and in-process links are on network 0 only); run it in lockstep with `quadform simulate` or fly it with `quadform fly` (docs/missions.md, \"Networks\")",
                 self.vehicle_count(),
                 self.network_count()
             )

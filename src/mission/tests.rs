@@ -1052,7 +1052,7 @@ fn vehicles_are_placed_on_networks_in_id_order() {
         ((1, 0, 1), (255, 0, 255), (256, 1, 1), (510, 1, 255), (511, 2, 1), (600, 2, 90))
     );
     assert_eq!(m.network_count(), 3);
-    assert!(m.multi_network_problem().is_some_and(|p| p.contains("not built yet")));
+    assert!(m.multi_network_problem().is_some_and(|p| p.contains("does not yet")));
     let (t, _) = edit_in(WEDGE, "count = ", "count = 7\nper_network = 3");
     let a = addresses(&ok(&t));
     assert_eq!(

@@ -43,9 +43,30 @@ use super::flight::Commander;
 use super::session::{CommandResult, VehicleSession};
 use crate::record::summary::Phase;
 
-/// What the commander uses to name a peer (a link and an address): stored and compared only.
-pub trait Peer: Copy + PartialEq + std::fmt::Debug {}
-impl<T: Copy + PartialEq + std::fmt::Debug> Peer for T {}
+/// What the commander uses to name a peer (a link and an address): stored and compared, and
+/// asked which MAVLink network it is on (a vehicle is known by its network and system id).
+pub trait Peer: Copy + PartialEq + std::fmt::Debug {
+    /// The MAVLink network the peer is on (0, the first, for every peer of a one-network flight).
+    fn network(&self) -> u16;
+}
+/// In-process runs (one network): a vehicle's index.
+impl Peer for usize {
+    fn network(&self) -> u16 {
+        0
+    }
+}
+/// A link and an address, of the one network.
+impl Peer for super::link::Peer {
+    fn network(&self) -> u16 {
+        0
+    }
+}
+/// A link and an address on a given network (`quadform fly` over several networks).
+impl Peer for super::link::NetPeer {
+    fn network(&self) -> u16 {
+        self.network
+    }
+}
 
 /// Where the sequence is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
