@@ -16,6 +16,7 @@ import os
 os.environ["MAVLINK20"] = "1"  # before pymavlink is imported
 
 import argparse  # noqa: E402
+import socket  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 
@@ -34,16 +35,26 @@ def main() -> int:
     ap.add_argument("--timeout", type=float, default=60.0)
     a = ap.parse_args()
     expect = sorted(int(x) for x in a.expect.split(","))
-    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{a.port}", source_system=255, source_component=190)
+    # A plain UDP socket and pymavlink's own parser: each datagram's sender is known exactly.
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", a.port))
+    sock.settimeout(0.5)
+    parser = mav.MAVLink(None, srcSystem=255, srcComponent=190)
     start = time.monotonic()
     seen = {}  # system id -> set of sender ports
     first_all = None
+
+    def receive():
+        try:
+            data, addr = sock.recvfrom(65536)
+        except socket.timeout:
+            return []
+        return [(m, addr) for m in (parser.parse_buffer(data) or [])]
+
     while time.monotonic() - start < a.timeout:
-        m = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
-        if m is None:
-            continue
-        sysid = m.get_srcSystem()
-        seen.setdefault(sysid, set()).add(conn.last_address[1])
+        for m, addr in receive():
+            if m.get_type() == "HEARTBEAT":
+                seen.setdefault(m.get_srcSystem(), set()).add(addr[1])
         if first_all is None and all(i in seen for i in expect):
             first_all = time.monotonic()
         if first_all is not None and time.monotonic() - first_all >= a.listen_s:
@@ -57,14 +68,14 @@ def main() -> int:
             print(f"FAIL: system {sysid} sent from ports {sorted(ports)}, expected {a.from_base + sysid - 1}")
             return 1
     target = expect[-1]
-    conn.last_address = ("127.0.0.1", a.from_base + target - 1)
+    to = ("127.0.0.1", a.from_base + target - 1)
     deadline = time.monotonic() + 10.0
     while time.monotonic() < deadline:
-        conn.mav.param_request_read_send(target, 1, b"COM_OF_LOSS_T", -1)
-        m = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=1.0)
-        if m is not None and m.get_srcSystem() == target:
-            print(f"PASS: system ids {expect} on port {a.port}; system {target} answered {m.param_id} = {m.param_value}")
-            return 0
+        sock.sendto(parser.param_request_read_encode(target, 1, b"COM_OF_LOSS_T", -1).pack(parser), to)
+        for m, addr in receive():
+            if m.get_type() == "PARAM_VALUE" and m.get_srcSystem() == target and addr == to:
+                print(f"PASS: system ids {expect} on port {a.port}; system {target} answered {m.param_id} = {m.param_value}")
+                return 0
     print(f"FAIL: system {target} did not answer PARAM_REQUEST_READ")
     return 1
 
