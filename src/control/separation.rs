@@ -75,6 +75,12 @@ pub struct SeparationConfig {
     pub share: f64,
     /// The share a vehicle takes of its pair with a squeezed neighbour (see [`Filter`]).
     pub squeeze_share: f64,
+    /// Whether each vehicle also counts its own nominal of this tick in the run-on `a_c`
+    /// (against its neighbour's flown and previous accelerations). Off by default: it ends the
+    /// take-off chatter (shape-line `id`: 0 runs in 1,000 below D instead of 14) but holds a
+    /// vehicle whose nominal pulls it back towards a neighbour (shape-grid `id`: 158 runs in
+    /// 1,000 not formed, 143 with the leader held), docs/separation.md.
+    pub own_nominal: bool,
 }
 
 impl SeparationConfig {
@@ -90,9 +96,16 @@ impl SeparationConfig {
             margin_m: DEFAULT_MARGIN_M,
             share: DEFAULT_SHARE,
             squeeze_share: DEFAULT_SQUEEZE_SHARE,
+            own_nominal: false,
         }
     }
 }
+
+/// How many candidates for each vehicle's acceleration over the lag [`Filter::vehicle`] takes:
+/// the one flown now, the one commanded at the previous tick, and the nominal of this tick
+/// (counted only by the vehicle itself, and only with [`SeparationConfig::own_nominal`]: see
+/// [`Filter::vehicle`]).
+pub const COMMITTED: usize = 3;
 
 /// `ε`, m.
 pub const DEFAULT_MARGIN_M: f64 = 0.05;
@@ -333,7 +346,9 @@ impl Filter {
 
     /// Filter vehicle `i`'s acceleration `nominal` against every other vehicle `j` with
     /// `known(j)`: `positions`, `velocities`, `committed` (the acceleration each is flying
-    /// now and the one it was commanded at the previous tick, which the lag lets run on) and
+    /// now, the one it was commanded at the previous tick, which its attitude loop is turning
+    /// it to, and its nominal of this tick, which runs on for the lag if let through: vehicle
+    /// `i` counts its own nominal against each neighbour's other two, never the neighbour's) and
     /// `brake` (each vehicle's [`braking_accel_mps2`])
     /// index by vehicle. `frame_accel_mps2` is the acceleration the two halves of every pair
     /// are split around (`a_0`): each vehicle keeps `n·(a_i − a_0) ≥ L/2`, so that a formation
@@ -347,7 +362,7 @@ impl Filter {
         frame_accel_mps2: &Vector3<f64>,
         positions: impl Fn(usize) -> Vector3<f64>,
         velocities: impl Fn(usize) -> Vector3<f64>,
-        committed: impl Fn(usize) -> [Vector3<f64>; 2],
+        committed: impl Fn(usize) -> [Vector3<f64>; COMMITTED],
         known: impl Fn(usize) -> bool,
         brake: impl Fn(usize) -> f64,
         n: usize,
@@ -357,12 +372,17 @@ impl Filter {
         self.constraints.clear();
         let config = &self.config;
         // The pair (j, k)'s full constraint on j's acceleration (bound unshared), if near.
-        let pair = |j: usize, k: usize| {
+        // `own`: j is the vehicle being filtered, which also counts its own nominal of this
+        // tick running on against k's flown and previous accelerations (each vehicle answers
+        // for its own nominal, not for its neighbour's, which that neighbour filters).
+        let pair = |j: usize, k: usize, own: bool| {
             let a = 2.0 * brake(j).min(brake(k));
             let p = positions(j) - positions(k);
             let v = velocities(j) - velocities(k);
             let (cj, ck) = (committed(j), committed(k));
-            let mut hs = half_constraint(config, a, &p, &v, &[cj[0] - ck[0], cj[1] - ck[1]])?;
+            let relative = [cj[0] - ck[0], cj[1] - ck[1], cj[2] - ck[0], cj[2] - ck[1]];
+            let mut hs =
+                half_constraint(config, a, &p, &v, &relative[..if own && config.own_nominal { 4 } else { 2 }])?;
             if p == Vector3::zeros() && j > k {
                 hs.normal = -hs.normal; // coincident: the pair pushes apart, not together
             }
@@ -373,7 +393,7 @@ impl Filter {
             if j == i || !known(j) {
                 continue;
             }
-            let Some(mut hs) = pair(i, j) else { continue };
+            let Some(mut hs) = pair(i, j, true) else { continue };
             // A squeeze: j is pushed away from i and, from roughly the other side, towards i
             // by a third vehicle k. j cannot take its half of both, so i takes all of the
             // pair's constraint (and k all of its own with j).
@@ -382,7 +402,8 @@ impl Filter {
                     k != i
                         && k != j
                         && known(k)
-                        && pair(j, k).is_some_and(|jk| jk.bound_mps2 > 0.0 && jk.normal.dot(&hs.normal) > SQUEEZE_COS)
+                        && pair(j, k, false)
+                            .is_some_and(|jk| jk.bound_mps2 > 0.0 && jk.normal.dot(&hs.normal) > SQUEEZE_COS)
                 });
             hs.bound_mps2 *= if squeezed { config.squeeze_share } else { config.share };
             hs.bound_mps2 += hs.normal.dot(frame_accel_mps2);
@@ -422,7 +443,7 @@ mod tests {
             &Vector3::zeros(),
             |k| pos[k],
             |k| vel[k],
-            |_| [Vector3::zeros(); 2],
+            |_| [Vector3::zeros(); COMMITTED],
             |_| true,
             |_| 2.5,
             2,
@@ -481,7 +502,7 @@ mod tests {
                 frame,
                 |k| pos[k],
                 |k| vel[k],
-                |_| [a0; 2],
+                |_| [a0; COMMITTED],
                 |_| true,
                 |_| 2.5,
                 2,
@@ -494,6 +515,57 @@ mod tests {
         assert_eq!(run(1, &a0), None);
         // Split around hover, the vehicle behind would be told to brake: the bug this prevents.
         assert!(run(0, &Vector3::zeros()).is_some());
+    }
+
+    /// A take-off pair at rest, 1.3 m apart (D = 0.5 m): vehicle 0's nominal tilts it hard at
+    /// vehicle 1 (14 m/s²), and nothing was flown or commanded before. Counting only what was
+    /// flown and commanded, the pair is outside the activation margin and the nominal would go
+    /// through whole — every other tick, once a filtered tick leaves a mild previous command
+    /// (the chatter that let take-off pairs in form-up sweeps close to 0.65 m). Counting its
+    /// own nominal, vehicle 0 is held back; vehicle 1, whose own nominal is hover, does not
+    /// answer for vehicle 0's.
+    #[test]
+    fn a_vehicle_counts_its_own_nominal_running_on_over_the_lag() {
+        let pos = [Vector3::zeros(), Vector3::new(1.3, 0.0, 0.0)];
+        let vel = [Vector3::zeros(); 2];
+        let nominal = [Vector3::new(14.0, 0.0, 0.0), Vector3::zeros()];
+        let run = |i: usize, counted: &dyn Fn(usize) -> Vector3<f64>| {
+            let mut f = Filter::new(SeparationConfig { own_nominal: true, ..config() }, 2);
+            f.vehicle(
+                i,
+                &Vector3::zeros(),
+                |k| pos[k],
+                |k| vel[k],
+                |k| [Vector3::zeros(), Vector3::zeros(), counted(k)],
+                |_| true,
+                |_| 2.5,
+                2,
+                &realistic(),
+                &nominal[i],
+            )
+        };
+        // The default (own_nominal off) does not count it: untouched, as the shipped filter.
+        let mut f = Filter::new(config(), 2);
+        let plain = f.vehicle(
+            0,
+            &Vector3::zeros(),
+            |k| pos[k],
+            |k| vel[k],
+            |k| [Vector3::zeros(), Vector3::zeros(), nominal[k]],
+            |_| true,
+            |_| 2.5,
+            2,
+            &realistic(),
+            &nominal[0],
+        );
+        assert_eq!(plain, None);
+        // Without the nominal (as if it were hover): untouched.
+        assert_eq!(run(0, &|_| Vector3::zeros()), None);
+        // With it: cut back along the line between them.
+        let a = run(0, &|k| nominal[k]).expect("held back");
+        assert!(a.x < 0.5 * nominal[0].x, "{a:?}");
+        // Vehicle 1 does not count vehicle 0's nominal: hovering, it is left alone.
+        assert_eq!(run(1, &|k| nominal[k]), None);
     }
 
     #[test]

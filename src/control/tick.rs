@@ -648,7 +648,8 @@ impl FormationController {
         // 3b. The separation filter on the commands after their limits (each vehicle from the
         //     states alone: what a decentralised agent computes for itself).
         if let Some(filter) = &mut self.separation {
-            let (known, brake, previous) = (&self.separation_known, &self.brake_mps2, &self.commands);
+            let (known, brake, previous, nominal) =
+                (&self.separation_known, &self.brake_mps2, &self.commands, &self.thrust);
             let readable = |k: usize| here(k) && known[k];
             for i in 0..n {
                 let u = self.thrust[i];
@@ -662,11 +663,19 @@ impl FormationController {
                         // along the body axis it has actually turned to), and what it was
                         // commanded, which its attitude loop is turning it to: a saturated
                         // take-off command tilts it within the lag, before the flown one shows.
+                        // And this tick's nominal (vehicle i counts its own, with
+                        // `SeparationConfig::own_nominal`, off by default), which runs on
+                        // for the lag if let through: a barrier that counted only the previous
+                        // command let every other tick's nominal through (a filtered tick
+                        // leaves a mild previous command, h rises out of the activation
+                        // margin) and a take-off pair flew half its nominal at each other
+                        // (docs/separation.md).
                         |k| {
                             let commanded = previous[k].accel_cmd_mps2;
                             let thrust = specific_thrust(g, &commanded).norm();
                             let z = quadform_sim::frame::body_z_in_world(&states[k].attitude);
-                            [Vector3::new(0.0, 0.0, g) - z * thrust, commanded]
+                            let u = nominal[k];
+                            [Vector3::new(0.0, 0.0, g) - z * thrust, commanded, Vector3::new(-u.x, -u.y, g - u.z)]
                         },
                         readable,
                         |k| brake[k],
