@@ -79,7 +79,7 @@ pub struct SeparationConfig {
     /// (against its neighbour's flown and previous accelerations). Off by default: it ends the
     /// take-off chatter (shape-line `id`: 0 runs in 1,000 below D instead of 14) but holds a
     /// vehicle whose nominal pulls it back towards a neighbour (shape-grid `id`: 158 runs in
-    /// 1,000 not formed, 143 with the leader held), docs/separation.md.
+    /// 1,000 not formed, 143 with the leader held; swap-8: 80 of 200 formed), docs/separation.md.
     pub own_nominal: bool,
 }
 
