@@ -266,7 +266,12 @@ fn hostile_telemetry_never_panics_the_commander_nor_reaches_a_setpoint() {
                     result: MavResult::MAV_RESULT_ACCEPTED,
                 }),
             };
-            s.commander.on_message(s.now_s, (header.system_id % 3) as usize, &header, &message);
+            s.commander.on_message(
+                s.now_s,
+                quadform::commander::inprocess::Indexed::on_first_network((header.system_id % 3) as usize),
+                &header,
+                &message,
+            );
         }
         for (_, m) in &s.last_sent {
             if let MavMessage::SET_ATTITUDE_TARGET(t) = m {

@@ -18,7 +18,7 @@ use arbitrary::{Arbitrary, Unstructured};
 use libfuzzer_sys::fuzz_target;
 use mavlink::dialects::common::MavMessage;
 use quadform::commander::flight::{CommanderConfig, Stage, Step};
-use quadform::commander::inprocess::{nodes_for, InProcess};
+use quadform::commander::inprocess::{nodes_for, InProcess, Indexed};
 use quadform::mission::Mission;
 use quadform_fuzz::{datagram, Chunk};
 use quadform::commander::shell;
@@ -121,7 +121,7 @@ fn deliver(s: &mut InProcess, at_s: f64, peer: usize, bytes: &[u8]) {
     let mut frames = Vec::new();
     decode_datagram(bytes, &mut frames);
     for f in &frames {
-        shell::deliver(&mut s.commander, &mut s.unknown_values, at_s, peer, f);
+        shell::deliver(&mut s.commander, &mut s.unknown_values, at_s, Indexed::on_first_network(peer), f);
     }
 }
 

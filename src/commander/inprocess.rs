@@ -33,16 +33,42 @@ use super::shell::deliver;
 use crate::lockstep::vehicles_for;
 use crate::mission::Mission;
 
-/// The commander and the vehicles; peers are vehicle indices. Clone: a fuzz target flies once
+/// A vehicle as the in-process commander's peer: its index in mission order and its MAVLink
+/// network, so that a mission on several networks flies in-process as `fly` flies it (a vehicle
+/// known by its network and system id).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Indexed {
+    /// The vehicle's index in mission order (or any other number, for a stranger).
+    pub index: usize,
+    /// Its network (0 for every vehicle of a one-network mission).
+    pub network: u16,
+}
+
+impl super::stages::Peer for Indexed {
+    fn network(&self) -> u16 {
+        self.network
+    }
+}
+
+impl Indexed {
+    /// Vehicle `index` of a one-network flight.
+    pub fn on_first_network(index: usize) -> Self {
+        Self { index, network: 0 }
+    }
+}
+
+/// The commander and the vehicles; peers are vehicle indices (with their networks). Clone: a fuzz target flies once
 /// to the formation and starts every input from a copy.
 #[derive(Clone)]
 pub struct InProcess {
     /// The flight sequence under test.
-    pub commander: Commander<usize>,
+    pub commander: Commander<Indexed>,
     /// The simulated vehicles, in mission order.
     pub nodes: Vec<VehicleNode>,
     /// Simulated time, s.
     pub now_s: f64,
+    /// Each vehicle's network, in mission order.
+    networks: Vec<u16>,
     /// Vehicles whose link is cut both ways.
     pub silent: Vec<bool>,
     /// Whether each vehicle was ever armed.
@@ -62,7 +88,7 @@ pub struct InProcess {
     sequence: u8,
     inbox: Vec<(usize, f64, Vec<u8>)>,
     frames: Vec<Inbound>,
-    commands: Vec<(usize, mavlink::dialects::common::MavMessage)>,
+    commands: Vec<(Indexed, mavlink::dialects::common::MavMessage)>,
     bytes: Vec<u8>,
     out: Vec<Outgoing>,
     signing: Option<Signing>,
@@ -99,7 +125,7 @@ pub fn nodes_for(m: &Mission, vehicles: usize, gains: AttitudeGains) -> Vec<Vehi
         .take(vehicles)
         .map(|(vehicle, v)| {
             let autopilot = Autopilot::for_stack(vehicle.stack(), &m.airframe, &m.profile, gains);
-            VehicleNode::new(v.system_id, vehicle, autopilot, GeoPoint::default(), 0.0)
+            VehicleNode::new(v.system_id, vehicle, autopilot, GeoPoint::default(), 0.0).on_network(v.network)
         })
         .collect()
 }
@@ -112,6 +138,7 @@ impl InProcess {
     pub fn new(m: &Mission, nodes: Vec<VehicleNode>, config: CommanderConfig) -> Self {
         Self {
             commander: Commander::new(m, config, Vec::new()),
+            networks: m.vehicles.iter().map(|v| v.network).collect(),
             silent: vec![false; nodes.len()],
             ever_armed: vec![false; nodes.len()],
             tick_work_s: Vec::new(),
@@ -230,20 +257,21 @@ impl InProcess {
             let t0 = Instant::now();
             let cpu0 = super::shell::thread_cpu_s();
             for (i, at_s, bytes) in self.inbox.drain(..) {
+                let peer = Indexed { index: i, network: self.networks.get(i).copied().unwrap_or(0) };
                 self.frames.clear();
                 let (signing, refused, commander) = (&mut self.signing, &mut self.refused, &mut self.commander);
                 decode_admitted(&bytes, &mut self.frames, |frame| {
-                    commander.admit(signing.as_mut(), refused, i, signing_now(at_s), frame)
+                    commander.admit(signing.as_mut(), refused, peer, signing_now(at_s), frame)
                 });
                 for f in self.frames.drain(..) {
-                    deliver(&mut self.commander, &mut self.unknown_values, at_s, i, &f);
+                    deliver(&mut self.commander, &mut self.unknown_values, at_s, peer, &f);
                 }
             }
             self.commands.clear();
             let step = self.commander.step(self.now_s, stop, &mut self.commands);
             let mut encoded = Vec::with_capacity(self.commands.len());
-            for (i, m) in &self.commands {
-                let (i, m) = (*i, m);
+            for (peer, m) in &self.commands {
+                let (i, m) = (peer.index, m);
                 self.bytes.clear();
                 encode(MavHeader { system_id: 255, component_id: 190, sequence: self.sequence }, m, &mut self.bytes);
                 self.sequence = self.sequence.wrapping_add(1);
@@ -254,7 +282,8 @@ impl InProcess {
             }
             self.tick_work_s.push((self.commander.stage(), t0.elapsed().as_secs_f64()));
             self.tick_cpu_s.push(super::shell::thread_cpu_s() - cpu0);
-            std::mem::swap(&mut self.last_sent, &mut self.commands);
+            self.last_sent.clear();
+            self.last_sent.extend(self.commands.drain(..).map(|(peer, m)| (peer.index, m)));
             for (i, bytes) in encoded {
                 if self.silent[i] {
                     continue;

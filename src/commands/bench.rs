@@ -37,9 +37,6 @@ fn bench(args: &BenchArgs) -> Result<(), Failure> {
     }
     if let Some(path) = &args.commander {
         let mission = Mission::load(path).map_err(|e| Failure::input(e.to_string()))?;
-        if let Some(problem) = mission.multi_network_problem() {
-            return Err(Failure::input(format!("{}: {problem}", path.display())));
-        }
         crate::say!(
             "commander   flying {} ({} vehicles) in-process on simulated time: decode, sequence, control core, encode…",
             mission.name,
