@@ -130,7 +130,8 @@ fn a_restarted_commander_takes_over_the_vehicles_in_the_air_without_a_jump() {
     assert!(sinking.iter().all(|&vz| vz > 0.5), "landing on the failsafe at the restart: {sinking:?}");
 
     // Without --resume a new commander refuses them, saying how to take them over.
-    let refusing: Commander<quadform::commander::inprocess::Indexed> = Commander::new(&m, CommanderConfig::for_mission(&m), Vec::new());
+    let refusing: Commander<quadform::commander::inprocess::Indexed> =
+        Commander::new(&m, CommanderConfig::for_mission(&m), Vec::new());
     let kept = std::mem::replace(&mut s.commander, refusing);
     s.silent.iter_mut().for_each(|x| *x = false);
     let t0 = s.now_s;

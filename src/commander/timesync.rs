@@ -80,6 +80,9 @@ pub struct TimeSync {
     /// The window's median round trip, s, kept as samples arrive: the control tick asks for it
     /// per vehicle per tick, samples come a few times a second.
     median_rtt_s: Option<f64>,
+    /// The window's smallest-round-trip sample ([`TimeSync::best`]), kept likewise: the clock
+    /// offset is asked for per vehicle per tick too.
+    best_sample: Option<Sample>,
 }
 
 impl Default for TimeSync {
@@ -104,6 +107,7 @@ impl TimeSync {
             head: 0,
             inconsistent: 0,
             median_rtt_s: None,
+            best_sample: None,
         }
     }
 
@@ -177,7 +181,7 @@ impl TimeSync {
     /// sample (`None` before the first sample). A vehicle stamp `t_v` is commander time
     /// `t_v − offset`.
     pub fn vehicle_clock_offset_s(&self) -> Option<f64> {
-        self.best().map(|s| s.offset_x2_ns as f64 * 0.5e-9)
+        self.best_sample.map(|s| s.offset_x2_ns as f64 * 0.5e-9)
     }
 
     /// How many samples the estimates rest on now (at most [`WINDOW`]).
@@ -219,6 +223,7 @@ impl TimeSync {
         self.head = (self.head + 1) % WINDOW;
         self.len = (self.len + 1).min(WINDOW);
         self.median_rtt_s = self.median_rtt();
+        self.best_sample = self.best();
     }
 
     /// Requests older than [`MAX_RTT_S`] will never be answered in time: free their slots.
