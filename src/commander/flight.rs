@@ -832,12 +832,14 @@ impl<P: super::stages::Peer> Commander<P> {
         self.scratch_accel.clear();
         match prediction {
             Prediction::Commanded => {
-                // Only what the prediction can reach: `state_at` looks back at most
-                // `stale_after_s`, and of the commands older than that only the newest, the
-                // one in force when that horizon begins, acts (the same result as the whole
-                // history, bit for bit, for a tenth of the copying at 1,000 vehicles).
-                let from =
-                    s.commanded.iter().rposition(|&(sent_s, _)| now_s - sent_s >= limits.stale_after_s).unwrap_or(0);
+                // Only what the prediction reaches: `state_at` looks back over its horizon (the
+                // newest sample's age, at most `stale_after_s`), and of the commands older than
+                // that only the newest, the one in force when the horizon begins, acts. The same
+                // result as the whole history, bit for bit, from two or three of its hundred
+                // entries (at 1,000 vehicles copying them all was half the control tick).
+                let horizon_s =
+                    now_ms.and_then(|t| s.session.track.position_horizon_s(t, &limits)).unwrap_or(limits.stale_after_s);
+                let from = s.commanded.iter().rposition(|&(sent_s, _)| now_s - sent_s >= horizon_s).unwrap_or(0);
                 let reach = s.commanded.get(from..).unwrap_or_default();
                 self.scratch_accel.extend(reach.iter().map(|&(sent_s, a)| (now_s - sent_s, a)));
             }

@@ -129,7 +129,7 @@ impl VehicleTrack {
     ) -> Option<(RigidBodyState, Freshness)> {
         let (tp, p, v) = self.position?;
         let (tq, q, w) = self.attitude?;
-        let age_s = |t: u32| f64::from(now_ms.saturating_sub(t)) * 1e-3;
+        let age_s = |t: u32| sample_age_s(now_ms, t);
         let (age_p, age_q) = (age_s(tp), age_s(tq));
         let age = age_p.max(age_q);
         let freshness = if age <= limits.predict_after_s {
@@ -146,6 +146,20 @@ impl VehicleTrack {
         let attitude = q * UnitQuaternion::from_scaled_axis(w * hq);
         Some((RigidBodyState { position_m, velocity_mps, attitude, body_rate_radps: w }, freshness))
     }
+}
+
+impl VehicleTrack {
+    /// How far [`VehicleTrack::state_at`] at `now_ms` advances the position (its horizon, s):
+    /// of its `commanded`, only the accelerations younger than this act, and the newest older
+    /// one (None: no position yet). The caller can hand `state_at` just those.
+    pub fn position_horizon_s(&self, now_ms: u32, limits: &TrackLimits) -> Option<f64> {
+        self.position.map(|(tp, _, _)| sample_age_s(now_ms, tp).min(limits.stale_after_s))
+    }
+}
+
+/// A sample's age at `now_ms`, s (0 for one from the future).
+fn sample_age_s(now_ms: u32, t: u32) -> f64 {
+    f64::from(now_ms.saturating_sub(t)) * 1e-3
 }
 
 /// Position and velocity `h` seconds on under the piecewise-constant accelerations `commanded`
@@ -195,6 +209,33 @@ mod tests {
         let (s, f) = t.state_at(10, &[], &TrackLimits::default()).unwrap_or_else(|| panic!("no state"));
         assert_eq!(f, Freshness::Fresh);
         assert_eq!(s.position_m, Vector3::new(1.0, 2.0, -3.0));
+    }
+
+    #[test]
+    fn the_commands_past_the_horizon_but_the_newest_change_nothing() {
+        // A hundred commands 20 ms apart (2 s, as the commander keeps them), ages from the
+        // prediction instant; the state from all of them and from the cut the commander hands
+        // over (the horizon's, and the newest older one) must be the same bits.
+        let limits = TrackLimits::default();
+        let mut t = VehicleTrack::new();
+        t.on_local_position(1000, [0.5, -1.0, -5.0], [1.5, -0.5, 0.25]);
+        t.on_attitude(1000, [1.0, 0.0, 0.0, 0.0], [0.1, 0.0, 0.0]);
+        let now_s = 7.0;
+        let sent: Vec<(f64, Vector3<f64>)> = (0..100)
+            .map(|k| {
+                let k = f64::from(k);
+                (now_s - 2.0 + 0.02 * k, Vector3::new((0.3 * k).sin(), (0.7 * k).cos(), 0.1 * k - 5.0))
+            })
+            .collect();
+        let ago = |c: &[(f64, Vector3<f64>)]| c.iter().map(|&(s, a)| (now_s - s, a)).collect::<Vec<_>>();
+        for now_ms in [1000, 1001, 1013, 1037, 1120, 1499, 1700] {
+            let h = t.position_horizon_s(now_ms, &limits).unwrap_or(f64::NAN);
+            let from = sent.iter().rposition(|&(s, _)| now_s - s >= h).unwrap_or(0);
+            assert!(sent.len() - from <= 30, "the cut keeps {} of 100 at {now_ms} ms", sent.len() - from);
+            let all = t.state_at(now_ms, &ago(&sent), &limits).map(|(s, _)| (s.position_m, s.velocity_mps));
+            let cut = t.state_at(now_ms, &ago(&sent[from..]), &limits).map(|(s, _)| (s.position_m, s.velocity_mps));
+            assert_eq!(all, cut, "at {now_ms} ms (horizon {h} s, from {from})");
+        }
     }
 
     #[test]
