@@ -337,11 +337,11 @@ where
     solve_among(topology, membership, leader, leader_value, contribution, x, y, None)
 }
 
-/// [`solve_centre_derivative_among`] with the complete graph's contributions, the costly part
-/// of a limited formation's solve (each is a vehicle's limits), evaluated on the current rayon
-/// pool into `scratch` (one entry per vehicle) and then summed on this thread in index order:
-/// the same solution, bit for bit. A sparse graph's Gauss–Seidel sweep is sequential by nature
-/// and runs as in [`solve_centre_derivative_among`].
+/// [`solve_centre_derivative_among`], with `scratch` (one entry per vehicle) the complete
+/// graph's contributions, the costly part of a limited formation's solve (each is a vehicle's
+/// limits), evaluated on the current rayon pool and then summed on this thread in index order:
+/// the same solution, bit for bit. Without `scratch`, or on a sparse graph (its Gauss–Seidel
+/// sweep is sequential by nature), exactly [`solve_centre_derivative_among`].
 #[allow(clippy::too_many_arguments)]
 pub fn solve_centre_derivative_pooled<F>(
     topology: &Topology,
@@ -351,12 +351,12 @@ pub fn solve_centre_derivative_pooled<F>(
     contribution: F,
     x: &mut [Vector3<f64>],
     y: &mut [Vector3<f64>],
-    scratch: &mut [Contribution],
+    scratch: Option<&mut [Contribution]>,
 ) -> usize
 where
     F: Fn(usize, &Vector3<f64>) -> Contribution + Sync,
 {
-    solve_among(topology, membership, leader, leader_value, contribution, x, y, Some(scratch))
+    solve_among(topology, membership, leader, leader_value, contribution, x, y, scratch)
 }
 
 #[allow(clippy::too_many_arguments)]

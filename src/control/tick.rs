@@ -666,28 +666,16 @@ impl FormationController {
                     Contribution::Linear(feedback[j])
                 }
             };
-            self.solve_iterations[0] = if parallel {
-                solve_centre_derivative_pooled(
-                    &self.spec.topology,
-                    membership,
-                    leader,
-                    leader_share,
-                    contribution,
-                    &mut self.centre_acc,
-                    &mut self.realized,
-                    &mut self.contributions,
-                )
-            } else {
-                solve_centre_derivative_among(
-                    &self.spec.topology,
-                    membership,
-                    leader,
-                    leader_share,
-                    contribution,
-                    &mut self.centre_acc,
-                    &mut self.realized,
-                )
-            };
+            self.solve_iterations[0] = solve_centre_derivative_pooled(
+                &self.spec.topology,
+                membership,
+                leader,
+                leader_share,
+                contribution,
+                &mut self.centre_acc,
+                &mut self.realized,
+                parallel.then_some(&mut self.contributions[..]),
+            );
         }
         sanitize(&mut self.centre_acc);
         hold_unanchored(&mut self.centre_acc, membership, leader);
@@ -845,28 +833,16 @@ impl FormationController {
             } else {
                 leader_ref.jerk_mps3 + self.feedback_jerk[leader] - lead_offset.jerk_mps3
             };
-            self.solve_iterations[1] = if parallel {
-                solve_centre_derivative_pooled(
-                    &self.spec.topology,
-                    membership,
-                    leader,
-                    leader_jerk,
-                    contribution,
-                    &mut self.centre_jerk,
-                    &mut self.realized,
-                    &mut self.contributions,
-                )
-            } else {
-                solve_centre_derivative_among(
-                    &self.spec.topology,
-                    membership,
-                    leader,
-                    leader_jerk,
-                    contribution,
-                    &mut self.centre_jerk,
-                    &mut self.realized,
-                )
-            };
+            self.solve_iterations[1] = solve_centre_derivative_pooled(
+                &self.spec.topology,
+                membership,
+                leader,
+                leader_jerk,
+                contribution,
+                &mut self.centre_jerk,
+                &mut self.realized,
+                parallel.then_some(&mut self.contributions[..]),
+            );
         }
         sanitize(&mut self.centre_jerk);
         hold_unanchored(&mut self.centre_jerk, membership, leader);
