@@ -13,34 +13,15 @@ use std::time::{Duration, Instant};
 
 use mavlink::dialects::common::*;
 use mavlink::MavHeader;
-use nalgebra::Vector3;
-use quadform_sim::autopilot::Autopilot;
 use quadform_sim::fleet::{self, FleetOptions};
 use quadform_sim::link::codec::{decode_datagram, encode, Inbound};
-use quadform_sim::link::{GeoPoint, PortPlan, VehicleNode};
-use quadform_sim::{Airframe, AttitudeGains, Ground, Profile, RigidBodyState, Vehicle};
+use quadform_sim::link::{PortPlan, VehicleNode};
 
 const OFFSET: u16 = 50;
 
 /// Vehicles at `(network, system id)`, in this order.
 fn nodes(addresses: &[(u16, u8)]) -> Vec<VehicleNode> {
-    let airframe = Airframe::paper();
-    let profile = Profile::realistic(&airframe, 2.5);
-    addresses
-        .iter()
-        .enumerate()
-        .map(|(i, &(network, id))| {
-            let v = Vehicle::new(
-                airframe,
-                profile,
-                AttitudeGains::default(),
-                RigidBodyState::at_rest(Vector3::new(2.0 * i as f64, 0.0, 0.0)),
-                Some(Ground { z_m: 0.0 }),
-            );
-            let ap = Autopilot::new(&airframe, &profile, AttitudeGains::default());
-            VehicleNode::new(id, v, ap, GeoPoint::default(), 0.0).on_network(network)
-        })
-        .collect()
+    common::landed_nodes(addresses)
 }
 
 /// System id → the ports its HEARTBEATs came from.

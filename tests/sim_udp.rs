@@ -15,30 +15,14 @@ use std::time::{Duration, Instant};
 
 use mavlink::dialects::common::*;
 use mavlink::MavHeader;
-use nalgebra::Vector3;
-use quadform_sim::autopilot::Autopilot;
 use quadform_sim::fleet::{self, FleetOptions, FleetReport};
 use quadform_sim::link::codec::{decode_datagram, encode, Inbound};
 use quadform_sim::link::impair::{ImpairConfig, LinkImpairment};
-use quadform_sim::link::{GeoPoint, VehicleNode};
-use quadform_sim::{Airframe, AttitudeGains, Ground, Profile, RigidBodyState, Vehicle};
+use quadform_sim::link::VehicleNode;
 
 fn nodes(n: usize) -> Vec<VehicleNode> {
-    let airframe = Airframe::paper();
-    let profile = Profile::realistic(&airframe, 2.5);
-    (0..n)
-        .map(|i| {
-            let v = Vehicle::new(
-                airframe,
-                profile,
-                AttitudeGains::default(),
-                RigidBodyState::at_rest(Vector3::new(2.0 * i as f64, 0.0, 0.0)),
-                Some(Ground { z_m: 0.0 }),
-            );
-            let ap = Autopilot::new(&airframe, &profile, AttitudeGains::default());
-            VehicleNode::new((i + 1) as u8, v, ap, GeoPoint::default(), 0.0)
-        })
-        .collect()
+    let addresses: Vec<(u16, u8)> = (1..=n).map(|i| (0, i as u8)).collect();
+    common::landed_nodes(&addresses)
 }
 
 struct Fleet {

@@ -321,3 +321,27 @@ pub fn tlog_frames(path: &Path) -> Vec<(f64, quadform_sim::link::codec::Inbound)
     }
     out
 }
+
+/// Landed simulated vehicles (paper airframe, realistic profile, quadform's attitude law) in a
+/// row 2 m apart along north, at the given `(network, system id)` addresses, in this order.
+pub fn landed_nodes(addresses: &[(u16, u8)]) -> Vec<quadform_sim::link::VehicleNode> {
+    use quadform_sim::{autopilot::Autopilot, link::GeoPoint, link::VehicleNode};
+    use quadform_sim::{Airframe, AttitudeGains, Ground, Profile, RigidBodyState, Vehicle};
+    let airframe = Airframe::paper();
+    let profile = Profile::realistic(&airframe, 2.5);
+    addresses
+        .iter()
+        .enumerate()
+        .map(|(i, &(network, id))| {
+            let v = Vehicle::new(
+                airframe,
+                profile,
+                AttitudeGains::default(),
+                RigidBodyState::at_rest(Vector3::new(2.0 * i as f64, 0.0, 0.0)),
+                Some(Ground { z_m: 0.0 }),
+            );
+            let ap = Autopilot::new(&airframe, &profile, AttitudeGains::default());
+            VehicleNode::new(id, v, ap, GeoPoint::default(), 0.0).on_network(network)
+        })
+        .collect()
+}
