@@ -71,12 +71,30 @@ fn start_serving(args: &[String], stderr: &Path) -> (Guard, String) {
 
 /// Every LOCAL_POSITION_NED of a .tlog: by (system id, time_boot_ms), its record time (s since
 /// the epoch) and position.
-fn positions(tlog: &Path) -> BTreeMap<(u32, u32), (f64, [f64; 3])> {
-    let mut out = BTreeMap::new();
+/// One LOCAL_POSITION_NED of the .tlog: its sender, its `time_boot_ms`, the record's Unix
+/// time (µs) and the position.
+#[derive(Clone, Copy, Debug)]
+struct Reported {
+    id: u32,
+    ms: u32,
+    at_us: u64,
+    p: [f64; 3],
+}
+
+/// Every vehicle position of the .tlog, in the log's order (a vehicle may repeat a
+/// `time_boot_ms`, so nothing is keyed by it alone).
+fn positions(tlog: &Path) -> Vec<Reported> {
+    let mut out = Vec::new();
     for (t, f) in common::tlog_frames(tlog) {
         let Inbound::Message { header, message, .. } = f else { continue };
         if let MavMessage::LOCAL_POSITION_NED(p) = *message {
-            out.insert((header.system_id, p.time_boot_ms), (t, [f64::from(p.x), f64::from(p.y), f64::from(p.z)]));
+            let at_us = (t * 1e6).round() as u64;
+            out.push(Reported {
+                id: header.system_id,
+                ms: p.time_boot_ms,
+                at_us,
+                p: [f64::from(p.x), f64::from(p.y), f64::from(p.z)],
+            });
         }
     }
     out
@@ -205,10 +223,12 @@ fn the_live_view_and_the_replay_show_the_flight_in_a_real_browser() {
         assert_eq!(drawn.len(), 5, "not 5 vehicles drawn: {s}");
         for (id, ms, p) in drawn {
             let Some(ms) = ms else { continue };
-            let Some((_, q)) = reported.get(&(id, ms)) else {
+            let nearest =
+                reported.iter().filter(|r| r.id == id && r.ms == ms).map(|r| distance(&p, &r.p)).min_by(f64::total_cmp);
+            let Some(d) = nearest else {
                 panic!("vehicle {id} drawn at its time {ms} ms, which its telemetry never had")
             };
-            worst = worst.max(distance(&p, q));
+            worst = worst.max(d);
             checked += 1;
         }
     }
@@ -252,9 +272,9 @@ fn the_live_view_and_the_replay_show_the_flight_in_a_real_browser() {
         assert!(loaded.elapsed() < Duration::from_secs(20), "the replay did not load");
         std::thread::sleep(Duration::from_millis(200));
     }
-    let t0 = reported.values().map(|(t, _)| *t).fold(f64::INFINITY, f64::min);
+    // The replay's clock starts at the log's first MAVLink record, in whole microseconds.
     let records = common::tlog_frames(&tlog);
-    let log_t0 = records.first().map_or(t0, |r| r.0);
+    let log_t0_us = records.first().map_or(0, |r| (r.0 * 1e6).round() as u64);
     let mut at_slider = Vec::new();
     for t in [6.0, 14.5] {
         let script = format!(
@@ -267,14 +287,25 @@ fn the_live_view_and_the_replay_show_the_flight_in_a_real_browser() {
         let drawn = drawn_of(&m);
         assert_eq!(drawn.len(), 5, "{m}");
         for (id, _, p) in &drawn {
-            // The log's last position of this vehicle at or before that time.
+            // The log's last position of this vehicle at or before that time, in the log's
+            // order: what the replay shows by its definition (docs/view.md).
+            let shown_us = (shown_t * 1e6).round() as u64;
+            let before = |r: &&Reported| r.id == *id && r.at_us.saturating_sub(log_t0_us) <= shown_us;
             let expected = reported
                 .iter()
-                .filter(|((sys, _), (rt, _))| sys == id && *rt - log_t0 <= shown_t + 1e-6)
-                .max_by(|a, b| a.1 .0.total_cmp(&b.1 .0).then(a.0 .1.cmp(&b.0 .1)))
-                .map(|(_, (_, q))| *q)
+                .rev()
+                .find(before)
                 .unwrap_or_else(|| panic!("vehicle {id} has no position before {shown_t} s"));
-            assert!(distance(p, &expected) < 0.01, "vehicle {id} at {shown_t} s drawn at {p:?}, logged {expected:?}");
+            let around: Vec<_> = reported
+                .iter()
+                .filter(|r| r.id == *id && r.at_us.abs_diff(log_t0_us + shown_us) < 40_000)
+                .map(|r| (r.at_us as i64 - (log_t0_us + shown_us) as i64, r.ms, r.p))
+                .collect();
+            assert!(
+                distance(p, &expected.p) < 0.01,
+                "vehicle {id} at {shown_t} s drawn at {p:?}, logged {expected:?}; the records around it \
+                 (µs from then, time_boot_ms, position): {around:?}"
+            );
         }
         at_slider.push(drawn);
         if t > 10.0 {
