@@ -25,7 +25,11 @@
 //!
 //! With [`FleetOptions::realtime`] (the default), the physics loop and the two datagram threads
 //! run under `SCHED_FIFO` when the machine permits it ([`crate::realtime`]): physics above the
-//! datagram threads, so that a browser or a compiler on the same cores cannot delay a tick.
+//! receiving thread above the sending one, so that a browser or a compiler on the same cores
+//! cannot delay a tick, and a sender with more to send than a core can (1,000 vehicles at PX4's
+//! default rates) cannot keep the commands from being received. Such a sender drops the
+//! streamed telemetry that has waited longer than [`MAX_SEND_LAG`] (never a reply) and rests
+//! [`SEND_REST`] in every [`SEND_MAX_BUSY`]; the report counts the frames it dropped.
 //!
 //! An [`Observer`] ([`run_observed`]) is handed the vehicles, borrowed, every so many ticks,
 //! on the physics thread, after the tick's telemetry: how `quadform sim --view` sees them
@@ -53,6 +57,13 @@ const LEAD: Duration = Duration::from_millis(5);
 /// the kernel's 95 % throttle) against the datagram threads and the commander.
 const MAX_BUSY: Duration = Duration::from_millis(50);
 const REST: Duration = Duration::from_micros(500);
+
+/// The same for the sending thread, whose work (the send syscalls) can exceed a core: 2 ms of
+/// every 22 leaves 9 % of its core to others, more than the kernel's real-time throttling
+/// reserves (5 %), so that the throttle, which would stop the physics loop with it, never
+/// engages.
+const SEND_MAX_BUSY: Duration = Duration::from_millis(20);
+const SEND_REST: Duration = Duration::from_millis(2);
 
 /// How to run a fleet.
 #[derive(Clone, Copy, Debug)]
@@ -116,8 +127,15 @@ pub struct FleetReport {
     pub refused_in: crate::link::signing::Refusals,
     /// Frames sent.
     pub frames_out: u64,
+    /// Datagrams sent (several frames each, where a vehicle's frames of one step go to one
+    /// place).
+    pub datagrams_out: u64,
     /// Datagrams the OS refused to send.
     pub send_errors: u64,
+    /// Frames the sending thread dropped because it had fallen more than [`MAX_SEND_LAG`]
+    /// behind (more telemetry than the machine can send; PX4 drops what its transmit buffer
+    /// has no room for in the same way).
+    pub shed_frames: u64,
     /// What the link impairment did, summed over the vehicles (None: not impaired).
     pub link: Option<LinkStats>,
 }
@@ -219,7 +237,7 @@ pub fn run_observed(
         receivers.push((i, LinkKind::Gcs, rg));
     }
     let remotes: Vec<(SocketAddr, SocketAddr)> = sockets.iter().map(|s| (s.offboard_remote, s.gcs_remote)).collect();
-    let (batches, batch_rx) = mpsc::channel::<Vec<Datagram>>();
+    let (batches, batch_rx) = mpsc::channel::<(Instant, Vec<Datagram>)>();
     let sender_thread = std::thread::Builder::new()
         .name("quadform-sim-tx".into())
         .spawn(move || {
@@ -232,7 +250,7 @@ pub fn run_observed(
     let receiver_thread = std::thread::Builder::new()
         .name("quadform-sim-rx".into())
         .spawn(move || {
-            realtime::promote_if(options.realtime, Loop::Datagrams);
+            realtime::promote_if(options.realtime, Loop::Inbound);
             receive(receivers, tx, stop_rx, ready_tx, options.handle_ctrl_c)
         })
         .map_err(|e| format!("cannot start the receiver thread: {e}"))?;
@@ -268,7 +286,7 @@ pub fn run_observed(
         let mut deliver = |a: Arrival, out: &mut Vec<Outgoing>, batch: &mut Vec<Datagram>| {
             if let Some(node) = nodes.get_mut(a.vehicle) {
                 node.on_datagram(now_s, a.link, a.from, &a.bytes, out);
-                address(a.vehicle, &remotes, node, out, batch);
+                address(a.vehicle, &remotes, node, out, batch, false);
             }
         };
         match &mut impaired {
@@ -298,7 +316,7 @@ pub fn run_observed(
         let now_s = tick as f64 * dt;
         for (i, node) in nodes.iter_mut().enumerate() {
             node.telemetry(now_s, &mut out);
-            address(i, &remotes, node, &mut out, &mut batch);
+            address(i, &remotes, node, &mut out, &mut batch, true);
         }
         if let Some(o) = &mut observer {
             if (tick - 1).is_multiple_of(o.every_ticks.max(1)) {
@@ -317,7 +335,7 @@ pub fn run_observed(
                 batch.append(&mut imp.staged);
             }
         }
-        if !batch.is_empty() && batches.send(batch).is_err() {
+        if !batch.is_empty() && batches.send((Instant::now(), batch)).is_err() {
             return Err("the sending thread stopped".to_string());
         }
         report.ticks = tick;
@@ -358,7 +376,10 @@ pub fn run_observed(
     stop.store(true, Ordering::Relaxed);
     let _ = receiver_thread.join();
     drop(batches);
-    report.send_errors = sender_thread.join().unwrap_or(0);
+    let sent = sender_thread.join().unwrap_or_default();
+    report.send_errors = sent.errors;
+    report.datagrams_out = sent.datagrams;
+    report.shed_frames = sent.shed_frames;
     report.sim_time_s = tick as f64 * dt;
     report.wall_time_s = started.elapsed().as_secs_f64();
     report.cpu_time_s = match (cpu0, process_cpu_time_s()) {
@@ -395,17 +416,22 @@ struct Datagram {
     link: LinkKind,
     to: SocketAddr,
     bytes: Vec<u8>,
+    /// Streamed telemetry (the next sample replaces it), not a reply to a request: only
+    /// these are dropped by a sender that is behind.
+    stream: bool,
 }
 
 /// Move one vehicle's frames from `out` into `batch`, resolving where each goes: a frame for
 /// "everyone on the link" goes to the link's default remote and to the last peer that talked
-/// to it, if that is someone else.
+/// to it, if that is someone else. `stream`: the frames are the vehicle's streamed telemetry
+/// (not replies to what arrived).
 fn address(
     vehicle: usize,
     remotes: &[(SocketAddr, SocketAddr)],
     node: &VehicleNode,
     out: &mut Vec<Outgoing>,
     batch: &mut Vec<Datagram>,
+    stream: bool,
 ) {
     let (offboard_remote, gcs_remote) = remotes[vehicle];
     for o in out.drain(..) {
@@ -414,12 +440,12 @@ fn address(
             LinkKind::Gcs => gcs_remote,
         };
         match o.to {
-            Some(to) => batch.push(Datagram { vehicle, link: o.link, to, bytes: o.bytes }),
+            Some(to) => batch.push(Datagram { vehicle, link: o.link, to, bytes: o.bytes, stream }),
             None => {
                 if let Some(peer) = node.peer(o.link).filter(|p| *p != remote) {
-                    batch.push(Datagram { vehicle, link: o.link, to: peer, bytes: o.bytes.clone() });
+                    batch.push(Datagram { vehicle, link: o.link, to: peer, bytes: o.bytes.clone(), stream });
                 }
-                batch.push(Datagram { vehicle, link: o.link, to: remote, bytes: o.bytes });
+                batch.push(Datagram { vehicle, link: o.link, to: remote, bytes: o.bytes, stream });
             }
         }
     }
@@ -428,42 +454,101 @@ fn address(
 /// The largest datagram the sender builds by packing frames, bytes: under any Ethernet MTU.
 pub const MAX_DATAGRAM_BYTES: usize = 1400;
 
+/// A step's streamed telemetry that reaches the sending thread later than this after the
+/// physics made it is dropped (replies to requests are not): telemetry that late is worth less
+/// than the time to send it, and a sender that cannot keep up must not build a queue without
+/// end (at 1,000 vehicles at PX4's default rates it could not: docs/performance.md).
+pub const MAX_SEND_LAG: Duration = Duration::from_millis(50);
+
+/// What the sending thread did.
+#[derive(Clone, Copy, Debug, Default)]
+struct Sent {
+    datagrams: u64,
+    errors: u64,
+    shed_frames: u64,
+}
+
 /// The sending thread: the syscalls of a tick's datagrams run on the other core, so the
 /// physics thread keeps its slack. A vehicle's frames of one step for the same destination go
 /// out packed in one datagram (up to [`MAX_DATAGRAM_BYTES`]), as mavlink-router packs them:
 /// MAVLink is a byte stream, every client parses several frames from one datagram, and a
-/// 255-vehicle swarm's syscalls are the simulator's largest cost. Returns the number of sends
-/// the OS refused.
-fn transmit(sockets: Vec<Sockets>, batches: mpsc::Receiver<Vec<Datagram>>) -> u64 {
-    let mut errors = 0;
-    let mut send = |d: &Datagram| {
+/// 255-vehicle swarm's syscalls are the simulator's largest cost (the streams of a link share
+/// one time grid so that a step holds several: `link/telemetry.rs`). A step's datagrams that
+/// come later than [`MAX_SEND_LAG`] are dropped and counted, and a sender that has been busy
+/// for [`SEND_MAX_BUSY`] rests [`SEND_REST`], as the physics loop does, so that under
+/// real-time scheduling it never holds its core.
+fn transmit(sockets: Vec<Sockets>, batches: mpsc::Receiver<(Instant, Vec<Datagram>)>) -> Sent {
+    let mut sent = Sent::default();
+    let send = |d: &Datagram, sent: &mut Sent| {
         let Some(s) = sockets.get(d.vehicle) else { return };
         let socket = match d.link {
             LinkKind::Offboard => &s.offboard,
             LinkKind::Gcs => &s.gcs,
         };
+        sent.datagrams += 1;
         // Nobody listening is normal for a simulator (ICMP refusals): not an error.
         if let Err(e) = socket.send_to(&d.bytes, d.to) {
             if e.kind() != std::io::ErrorKind::ConnectionRefused {
-                errors += 1;
+                sent.errors += 1;
             }
         }
     };
     let mut open: Vec<Datagram> = Vec::new();
-    for batch in batches {
+    // When the sender last found its queue empty: it has been busy since.
+    let mut idle_at = Instant::now();
+    loop {
+        let (made, batch) = match batches.try_recv() {
+            Ok(b) => b,
+            Err(mpsc::TryRecvError::Empty) => match batches.recv() {
+                Ok(b) => {
+                    idle_at = Instant::now();
+                    b
+                }
+                Err(_) => break,
+            },
+            Err(mpsc::TryRecvError::Disconnected) => break,
+        };
+        if idle_at.elapsed() > SEND_MAX_BUSY {
+            std::thread::sleep(SEND_REST);
+            idle_at = Instant::now();
+        }
+        // Behind: the step's telemetry is dropped (the next sample replaces it); its replies
+        // (acknowledgements, parameters, the origin) are sent, late, since someone waits for them.
+        let late = made.elapsed() > MAX_SEND_LAG;
         for d in batch {
+            if late && d.stream {
+                sent.shed_frames += frames_in(&d.bytes);
+                continue;
+            }
             if open.first().is_some_and(|o| o.vehicle != d.vehicle) {
-                open.drain(..).for_each(|o| send(&o));
+                open.drain(..).for_each(|o| send(&o, &mut sent));
             }
             match open.iter_mut().find(|o| o.link == d.link && o.to == d.to) {
                 Some(o) if o.bytes.len() + d.bytes.len() <= MAX_DATAGRAM_BYTES => o.bytes.extend_from_slice(&d.bytes),
-                Some(o) => send(&std::mem::replace(o, d)),
+                Some(o) => send(&std::mem::replace(o, d), &mut sent),
                 None => open.push(d),
             }
         }
-        open.drain(..).for_each(|o| send(&o));
+        open.drain(..).for_each(|o| send(&o, &mut sent));
     }
-    errors
+    sent
+}
+
+/// The MAVLink frames in `bytes` (one datagram's worth, packed), counted by their headers.
+fn frames_in(bytes: &[u8]) -> u64 {
+    let (mut n, mut at) = (0, 0);
+    while at + 2 <= bytes.len() {
+        let len = match bytes[at] {
+            0xFD => {
+                12 + usize::from(bytes[at + 1]) + if bytes.get(at + 2).is_some_and(|f| f & 1 == 1) { 13 } else { 0 }
+            }
+            0xFE => 8 + usize::from(bytes[at + 1]),
+            _ => break,
+        };
+        n += 1;
+        at += len;
+    }
+    n.max(1)
 }
 
 /// The receiving thread: one task per socket, each forwarding datagrams to the physics thread.

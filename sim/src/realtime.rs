@@ -14,7 +14,9 @@
 //! normal scheduling (the view's server, a spawned tool). The order is physics over commander
 //! over the simulator's datagram threads: the simulated world must not be delayed by the
 //! commander that flies in it, and the commander's tick is short and bounded (a few ms of a
-//! 20 ms period). Every promoted loop sleeps or blocks for most of its period, and the
+//! 20 ms period). The simulator's receiving thread is above its sending one: at equal FIFO
+//! priority a sender that is behind never yields, and the commands it does not receive are
+//! never answered. Every promoted loop sleeps or blocks for most of its period, and the
 //! kernel's real-time throttling (`/proc/sys/kernel/sched_rt_runtime_us`, 95 % by default)
 //! keeps the machine responsive even if one did not.
 //!
@@ -29,7 +31,10 @@ pub enum Loop {
     Physics,
     /// The commander's tick (and the runtime that receives its telemetry).
     Commander,
-    /// The simulator's threads that send and receive its datagrams.
+    /// The simulator's thread that receives its datagrams (commands and setpoints: few, and
+    /// each awaited by someone), above the one that sends.
+    Inbound,
+    /// The simulator's thread that sends its datagrams (the telemetry: the bulk of its work).
     Datagrams,
 }
 
@@ -41,6 +46,7 @@ impl Loop {
         match self {
             Loop::Physics => 30,
             Loop::Commander => 20,
+            Loop::Inbound => 15,
             Loop::Datagrams => 10,
         }
     }
@@ -165,8 +171,11 @@ mod tests {
     #[test]
     fn physics_outranks_the_commander_which_outranks_the_datagram_threads() {
         assert!(Loop::Physics.priority() > Loop::Commander.priority());
-        assert!(Loop::Commander.priority() > Loop::Datagrams.priority());
-        for l in [Loop::Physics, Loop::Commander, Loop::Datagrams] {
+        assert!(Loop::Commander.priority() > Loop::Inbound.priority());
+        // A sender that is behind must not starve the receiver of the commands it waits for
+        // (at equal FIFO priority it would: 1,000 vehicles answered no command).
+        assert!(Loop::Inbound.priority() > Loop::Datagrams.priority());
+        for l in [Loop::Physics, Loop::Commander, Loop::Inbound, Loop::Datagrams] {
             assert!((1..=99).contains(&l.priority()));
         }
     }

@@ -475,6 +475,23 @@ impl VehicleSession {
         self.pending.is_some() || !self.queue.is_empty()
     }
 
+    /// What the session waits for, in words, for a timeout's message: the command in flight
+    /// (with its attempts and what is queued behind it) and the parameter writes not echoed.
+    pub fn waiting_for(&self) -> Option<String> {
+        let mut parts = Vec::new();
+        if let Some(p) = &self.pending {
+            parts.push(format!("the result of {:?} (sent {} times)", p.command, p.attempts));
+        }
+        if !self.queue.is_empty() {
+            parts.push(format!("{} queued command(s)", self.queue.len()));
+        }
+        let writes: Vec<&str> = self.writes.iter().filter(|w| w.result.is_none()).map(|w| w.name.as_str()).collect();
+        if !writes.is_empty() {
+            parts.push(format!("the echo of {}", writes.join(", ")));
+        }
+        (!parts.is_empty()).then(|| parts.join(", "))
+    }
+
     /// `PARAM_REQUEST_LIST` for this vehicle.
     pub fn request_parameters(&self) -> MavMessage {
         MavMessage::PARAM_REQUEST_LIST(PARAM_REQUEST_LIST_DATA { target_system: self.system_id, target_component: 1 })
@@ -546,3 +563,20 @@ impl VehicleSession {
 
 /// PX4's OFFBOARD custom mode.
 pub const PX4_OFFBOARD: u32 = 6 << 16;
+
+#[cfg(test)]
+#[test]
+fn what_a_session_waits_for_is_said_in_words() {
+    let mut s = VehicleSession::new(7);
+    assert_eq!(s.waiting_for(), None);
+    s.queue_command(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, [32.0, 20_000.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+    s.queue_command(MavCmd::MAV_CMD_REQUEST_MESSAGE, [49.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+    assert_eq!(s.waiting_for().as_deref(), Some("2 queued command(s)"));
+    let mut out = Vec::new();
+    s.poll(0.0, &mut out);
+    assert_eq!(out.len(), 1, "one command in flight at a time");
+    assert_eq!(
+        s.waiting_for().as_deref(),
+        Some("the result of MAV_CMD_SET_MESSAGE_INTERVAL (sent 1 times), 1 queued command(s)")
+    );
+}

@@ -244,12 +244,25 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
             )),
         );
         crate::say!(
-            "frames: {} in ({} dropped), {} out ({} send errors)",
+            "frames: {} in ({} dropped), {} out in {} datagrams ({:.0} a second; {} send errors)",
             report.frames_in,
             report.dropped_in,
             report.frames_out,
+            report.datagrams_out,
+            report.datagrams_out as f64 / report.wall_time_s.max(1e-9),
             report.send_errors
         );
+        if report.shed_frames > 0 {
+            tracing::warn!(
+                "the sending thread fell behind and dropped {} of {} frames ({:.2} %) more than {} ms old: \
+                 more telemetry than this machine sends (fewer vehicles, or a commander that asks for \
+                 fewer streams, with SET_MESSAGE_INTERVAL)",
+                report.shed_frames,
+                report.frames_out,
+                100.0 * report.shed_frames as f64 / report.frames_out.max(1) as f64,
+                quadform_sim::fleet::MAX_SEND_LAG.as_millis()
+            );
+        }
         if key.is_some() {
             let r = report.refused_in;
             crate::say!(

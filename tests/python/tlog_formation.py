@@ -13,8 +13,10 @@ instant, with ξ_i each vehicle's position and c = mean over all vehicles (leade
 ξ_j − δ_j, the largest ‖ξ_i − c − δ_i‖ over the followers. A non-finite position makes it NaN.
 
 Time: the vehicles' own clock, `time_boot_ms` of LOCAL_POSITION_NED, on a grid (default 50 Hz)
-from the start of form-up; at each grid instant every vehicle's freshest sample at or before it
-(an instant where some vehicle's freshest sample is over 100 ms old is skipped and counted).
+from the start of form-up; at each grid instant every vehicle's position interpolated linearly
+between its samples on either side (each vehicle's telemetry comes at its own phase, as PX4 SITL
+instances' do), or its freshest sample where the next is over 100 ms later (an instant where some
+vehicle's freshest sample is over 100 ms old is skipped and counted).
 
 Start of form-up (t = 0): the commander starts its mission clock on the tick at which the last
 vehicle's arming is confirmed (its COMMAND_ACK to MAV_CMD_COMPONENT_ARM_DISARM). In the .tlog that
@@ -218,7 +220,15 @@ def measure(tlog, mission, rate_hz=50.0, threshold_m=0.05):
             j = bisect.bisect_right(stamps[i], want + 1e-6) - 1
             if j < 0 or want - stamps[i][j] > MAX_AGE_MS:
                 break
-            at[i] = positions[i][stamps[i][j]]
+            a = stamps[i][j]
+            at[i] = positions[i][a]
+            # Between two samples: linear interpolation (the vehicles' telemetry comes at their
+            # own phases, so the freshest sample of each is of a different instant).
+            if j + 1 < len(stamps[i]) and want > a and stamps[i][j + 1] - a <= MAX_AGE_MS:
+                b = stamps[i][j + 1]
+                w = (want - a) / (b - a)
+                pa, pb = positions[i][a], positions[i][b]
+                at[i] = tuple(pa[c] + w * (pb[c] - pa[c]) for c in range(3))
         if len(at) == len(ids):
             times.append(k * period_ms / 1000.0)
             errors.append(formation_error(at, mission["offsets"], mission["leader"]))

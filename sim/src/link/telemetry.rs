@@ -4,6 +4,14 @@
 //! "onboard" mode, the ground-station link its "normal" mode) and any message's rate can be
 //! changed with `MAV_CMD_SET_MESSAGE_INTERVAL`. Time is simulated time, passed in: the
 //! scheduler is pure, and its output is the list of message ids due now.
+//!
+//! A link's streams share one time grid: message `k` is due at `epoch + n · interval_k`. Streams
+//! whose intervals divide one another (PX4's defaults: 100, 50, 10, 5 and 1 Hz) then come due
+//! in the same step, as PX4's streams do in one pass of its mavlink loop (they all start
+//! together), and leave in one datagram (`fleet.rs` packs a step's frames). With each
+//! stream's own phase, as before, a vehicle's 262 frames a second on the offboard link took
+//! 262 datagrams; on the grid they take 120 (`aligned_streams_share_their_steps`), and the
+//! datagrams are the simulator's largest cost at 1,000 vehicles (docs/performance.md).
 
 /// The two links every vehicle has.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -88,8 +96,24 @@ pub enum IntervalError {
 #[derive(Clone, Debug)]
 pub struct Telemetry {
     kind: LinkKind,
+    /// The grid's origin, s: every stream's due times are this plus whole intervals.
+    epoch_s: f64,
+    /// This link's share of [`PHASE_SPREAD_S`], s: where its grid sits among a fleet's.
+    spread_s: f64,
     interval_s: [f64; STREAMABLE.len()], // ∞ = off
     next_due_s: [f64; STREAMABLE.len()],
+}
+
+/// How far apart a fleet's vehicles' grids are spread, at most, s: the slowest common stream's
+/// interval (HEARTBEAT, 1 Hz), so that every stream's frames, the 10 Hz and 1 Hz ones too, are
+/// spread evenly over a fleet's steps (a spread of only 10 ms put every vehicle's 10 Hz frames
+/// into one 20 ms commander tick of five, and the tick's p99 up by a third).
+pub const PHASE_SPREAD_S: f64 = 1.0;
+
+/// The first time of the grid `epoch_s + n · interval_s` at or after `t_s` (n ≥ 0).
+fn grid_at_or_after(epoch_s: f64, interval_s: f64, t_s: f64) -> f64 {
+    let n = ((t_s - epoch_s) / interval_s - 1e-9).ceil();
+    epoch_s + n * interval_s
 }
 
 impl Telemetry {
@@ -98,17 +122,26 @@ impl Telemetry {
         Self::staggered(kind, now_s, 0.0)
     }
 
-    /// PX4's defaults for `kind`, each message's first time shifted by `phase` (0–1) of its
-    /// interval. A fleet gives each vehicle its own phase so that 255 vehicles do not all send
-    /// their 100 Hz ATTITUDE in the same millisecond.
+    /// PX4's defaults for `kind`, on a grid shifted by `phase` (0–1) of [`PHASE_SPREAD_S`]; every
+    /// stream starts at its first grid point from `now_s` on. A fleet gives each vehicle its
+    /// own phase so that 255 vehicles do not all send their 100 Hz ATTITUDE in the same
+    /// millisecond; a vehicle's own streams stay on one grid.
     pub fn staggered(kind: LinkKind, now_s: f64, phase: f64) -> Self {
         let phase = if phase.is_finite() { phase.rem_euclid(1.0) } else { 0.0 };
-        let mut t = Self { kind, interval_s: [f64::INFINITY; STREAMABLE.len()], next_due_s: [now_s; STREAMABLE.len()] };
+        let spread_s = phase * PHASE_SPREAD_S;
+        let epoch_s = now_s - spread_s;
+        let mut t = Self {
+            kind,
+            epoch_s,
+            spread_s,
+            interval_s: [f64::INFINITY; STREAMABLE.len()],
+            next_due_s: [now_s; STREAMABLE.len()],
+        };
         for (slot, &id) in STREAMABLE.iter().enumerate() {
             let interval = rate_to_interval(default_rate_hz(kind, id));
             t.interval_s[slot] = interval;
             if interval.is_finite() {
-                t.next_due_s[slot] = now_s + phase * interval;
+                t.next_due_s[slot] = grid_at_or_after(epoch_s, interval, now_s);
             }
         }
         t
@@ -129,7 +162,19 @@ impl Telemetry {
             return Err(IntervalError::BadInterval);
         };
         self.interval_s[slot] = interval;
-        self.next_due_s[slot] = now_s;
+        // The grid moves to the command's time: its origin goes back from now by the whole
+        // periods of the link's fastest stream nearest the link's spread. The fastest streams
+        // (those a commander sets to its control rate) are then due at once, as a commander
+        // expects; the slower ones (10 Hz, 1 Hz) stay spread over a fleet's instants even when
+        // every vehicle's rates were set at one instant; and every other stream joins the moved
+        // grid after its next frame, so the link's streams stay in step with one another.
+        let fastest = self.interval_s.iter().copied().filter(|i| i.is_finite()).fold(f64::INFINITY, f64::min);
+        if fastest.is_finite() {
+            self.epoch_s = now_s - (self.spread_s / fastest).round() * fastest;
+        }
+        if interval.is_finite() {
+            self.next_due_s[slot] = grid_at_or_after(self.epoch_s, interval, now_s);
+        }
         Ok(interval)
     }
 
@@ -144,8 +189,9 @@ impl Telemetry {
             let interval = self.interval_s[slot];
             if interval.is_finite() && now_s + 1e-9 >= self.next_due_s[slot] {
                 out.push(id);
-                // Keep the phase (no drift), but never fall more than one interval behind.
-                self.next_due_s[slot] = (self.next_due_s[slot] + interval).max(now_s + 0.5 * interval);
+                // The grid's next point after now: no drift, and a step that came late (a
+                // stream asked faster than the physics) skips what it missed.
+                self.next_due_s[slot] = grid_at_or_after(self.epoch_s, interval, now_s + 1e-6);
             }
         }
     }
@@ -182,6 +228,51 @@ mod tests {
         assert_eq!(count(&mut t, ids::HEARTBEAT, 2.0), 2);
         let mut t = Telemetry::new(LinkKind::Gcs, 0.0);
         assert_eq!(count(&mut t, ids::ATTITUDE, 2.0), 30);
+    }
+
+    /// The steps (of 1 ms) in which a link sends anything, over `seconds`.
+    fn busy_steps(t: &mut Telemetry, seconds: f64) -> usize {
+        let mut out = Vec::new();
+        (0..(seconds * 1000.0) as usize)
+            .filter(|k| {
+                out.clear();
+                t.due(*k as f64 * 1e-3, &mut out);
+                !out.is_empty()
+            })
+            .count()
+    }
+
+    #[test]
+    fn aligned_streams_share_their_steps() {
+        // PX4 onboard defaults: 262 frames a second, in 120 steps (100 Hz ATTITUDE's, and the
+        // 30 Hz LOCAL_POSITION_NED's that fall between them), at any phase.
+        for phase in [0.0, 0.37, 0.99] {
+            let mut t = Telemetry::staggered(LinkKind::Offboard, 0.0, phase);
+            let frames: usize = STREAMABLE.iter().map(|&id| count(&mut t.clone(), id, 10.0)).sum();
+            assert!((2610..=2630).contains(&frames), "{frames} frames in 10 s");
+            let steps = busy_steps(&mut t, 10.0);
+            assert!((1195..=1205).contains(&steps), "{steps} steps at phase {phase}");
+        }
+        // The ground-station link: 40 frames a second in 20 steps.
+        let mut t = Telemetry::staggered(LinkKind::Gcs, 0.0, 0.61);
+        let steps = busy_steps(&mut t, 10.0);
+        assert!((195..=205).contains(&steps), "{steps} ground-station steps");
+        // What a large swarm's commander keeps (flight.rs, `trim_streams`): 50 steps a second.
+        let mut t = Telemetry::staggered(LinkKind::Offboard, 0.0, 0.23);
+        for (id, us) in [(ids::LOCAL_POSITION_NED, 20_000.0), (ids::ATTITUDE_QUATERNION, 20_000.0)] {
+            let _ = t.set_interval(id, us, 0.0);
+        }
+        let _ = t.set_interval(ids::ATTITUDE, -1.0, 0.0);
+        let _ = t.set_interval(ids::GLOBAL_POSITION_INT, 500_000.0, 0.0);
+        let steps = busy_steps(&mut t, 10.0);
+        assert!((495..=505).contains(&steps), "{steps} trimmed offboard steps");
+        // A stream set anew moves the grid to its time and the others follow: 50 Hz next to
+        // 100 Hz adds no step.
+        let mut t = Telemetry::staggered(LinkKind::Offboard, 0.0, 0.5);
+        let _ = t.set_interval(ids::LOCAL_POSITION_NED, 20_000.0, 0.0);
+        assert_eq!(count(&mut t.clone(), ids::LOCAL_POSITION_NED, 1.0), 50);
+        let steps = busy_steps(&mut t, 10.0);
+        assert!((1000..=1002).contains(&steps), "{steps} steps");
     }
 
     #[test]

@@ -301,7 +301,35 @@ impl StageTask for Parameters {
             } else if !unanswered.is_empty() {
                 format!("{} within {} s", unanswered.join("; "), c.config.parameters_timeout_s)
             } else {
-                format!("the vehicles did not finish the parameter exchange within {} s", c.config.parameters_timeout_s)
+                // Name what each vehicle still waits for (the first few), so that a slow link
+                // or a vehicle that never answers one command is found without a debugger.
+                let waiting: Vec<String> = c
+                    .slots
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, s)| s.ours)
+                    .filter_map(|(k, s)| {
+                        let mut what = Vec::new();
+                        what.extend(s.session.waiting_for());
+                        if !s.exchange.done() {
+                            what.push("its parameter exchange".to_string());
+                        }
+                        if s.session.origin.is_none() && s.origin_requests < ORIGIN_REQUESTS {
+                            what.push(format!("GPS_GLOBAL_ORIGIN (asked {} times)", s.origin_requests));
+                        }
+                        (!what.is_empty())
+                            .then(|| format!("vehicle {} (system {}): {}", k + 1, s.session.system_id, what.join(", ")))
+                    })
+                    .collect();
+                let shown = waiting.iter().take(5).cloned().collect::<Vec<_>>().join("; ");
+                let more = waiting.len().saturating_sub(5);
+                let more = if more > 0 { format!(" and {more} more") } else { String::new() };
+                format!(
+                    "the vehicles did not finish the parameter exchange within {} s: {} of {} still wait ({shown}{more})",
+                    c.config.parameters_timeout_s,
+                    waiting.len(),
+                    c.slots.len()
+                )
             };
             return Next::Refuse(why);
         }
