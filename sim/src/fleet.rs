@@ -636,3 +636,23 @@ fn process_cpu_time_s() -> Option<f64> {
     let stime: f64 = fields.get(12)?.parse().ok()?;
     Some((utime + stime) / 100.0)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mavlink::dialects::common::{MavMessage, HEARTBEAT_DATA};
+
+    #[test]
+    fn the_frames_of_a_packed_datagram_are_counted_by_their_headers() {
+        let header = mavlink::MavHeader { system_id: 3, component_id: 1, sequence: 0 };
+        let mut bytes = Vec::new();
+        for _ in 0..3 {
+            crate::link::codec::encode(header, &MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()), &mut bytes);
+        }
+        assert_eq!(frames_in(&bytes), 3);
+        // A torn tail or bytes that are not MAVLink count as one (the datagram was sent).
+        assert_eq!(frames_in(&bytes[..bytes.len() - 3]), 3);
+        assert_eq!(frames_in(b"hello"), 1);
+        assert_eq!(frames_in(&[]), 1);
+    }
+}
