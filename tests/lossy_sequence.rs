@@ -380,3 +380,113 @@ fn in_process_twenty_seeds() {
         worst.0, worst.1, worst.2
     );
 }
+
+/// An instrument, not a check: in-process flights of `QF_MISSION` (default paper-udp.toml)
+/// through the impairment for seeds `QF_SEEDS` (`A-B`, default 1-10), each tick's true
+/// and predicted states and the separation filter's activity written to `QF_TRACE_DIR/S.csv`
+/// when set; per seed the closest true pair from take-off to touchdown, with its pair, time and
+/// stage, and the circle's p95:
+/// `QF_MISSION=FILE cargo test --release --test lossy_sequence in_process_trace -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn in_process_trace() {
+    use quadform::commander::flight::{CommanderConfig, Stage};
+    use quadform::commander::inprocess::{nodes_for, InProcess};
+    use quadform_sim::link::impair::{ImpairConfig, LinkImpairment};
+    use std::fmt::Write as _;
+    let path =
+        std::env::var("QF_MISSION").map_or_else(|_| common::repo().join("mission/paper-udp.toml"), PathBuf::from);
+    let m = Mission::load(&path).unwrap_or_else(|e| panic!("{e}"));
+    let seeds = std::env::var("QF_SEEDS").unwrap_or_else(|_| "1-10".into());
+    let (a, b) = seeds.split_once('-').unwrap_or((&seeds, &seeds));
+    let (a, b): (u64, u64) = (a.parse().unwrap_or(1), b.parse().unwrap_or(10));
+    let trace_dir = std::env::var("QF_TRACE_DIR").ok().map(PathBuf::from);
+    let ids: Vec<u32> = m.vehicles.iter().map(|v| u32::from(v.system_id)).collect();
+    let offsets: Vec<_> = m.vehicles.iter().map(|v| v.offset_m).collect();
+    let mut worst = f64::INFINITY;
+    for seed in a..=b {
+        let one = ImpairConfig { loss_probability: 0.2, delay_s: 0.05, jitter_s: 0.02, ..ImpairConfig::default() };
+        let link = LinkImpairment { uplink: one, downlink: one, seed };
+        let nodes = nodes_for(&m, m.vehicle_count(), m.attitude_gains);
+        let swarm = InProcess::new(&m, nodes, CommanderConfig::for_mission(&m)).with_link_impairment(&link);
+        let mut csv = String::new();
+        let mut best = (f64::INFINITY, 0, 0, 0.0, "", false, f64::NAN);
+        let mut errors = Vec::new();
+        let ran = swarm.run(200.0, |s| {
+            let positions: Vec<_> = s.nodes.iter().map(|n| n.vehicle.state.position_m).collect();
+            let t = s.commander.status(s.now_s).mission_t_s.unwrap_or(f64::NAN);
+            let stage = s.commander.stage();
+            if !matches!(stage, Stage::Formation | Stage::Land) {
+                return false;
+            }
+            let predicted = s.commander.control_states();
+            let sep = s.commander.separating();
+            if let Some(_dir) = &trace_dir {
+                let _ =
+                    write!(csv, "{:.3},{t:.3},{}", s.now_s, if stage == Stage::Land { "land" } else { "formation" });
+                for (k, n) in s.nodes.iter().enumerate() {
+                    let (p, v) = (n.vehicle.state.position_m, n.vehicle.state.velocity_mps);
+                    let (q, w) = (predicted[k].position_m, predicted[k].velocity_mps);
+                    let _ = write!(
+                        csv,
+                        ",{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{}",
+                        p.x,
+                        p.y,
+                        p.z,
+                        v.x,
+                        v.y,
+                        v.z,
+                        q.x,
+                        q.y,
+                        q.z,
+                        w.x,
+                        w.y,
+                        w.z,
+                        u8::from(sep[k])
+                    );
+                }
+                csv.push('\n');
+            }
+            if stage == Stage::Formation && t >= CIRCLE_FROM_S {
+                errors.push(quadform::metrics::formation_errors(&positions, &offsets, m.leader).0);
+            }
+            if !positions.iter().any(|p| -p.z > AIRBORNE_M) {
+                return false;
+            }
+            for (i, pa) in positions.iter().enumerate() {
+                for (j, pb) in positions.iter().enumerate().skip(i + 1) {
+                    let d = (pa - pb).norm();
+                    if d < best.0 {
+                        let window = match stage {
+                            Stage::Land => "landing",
+                            _ if t < CIRCLE_FROM_S - 2.0 => "form-up",
+                            _ => "circle",
+                        };
+                        let pd = (predicted[i].position_m - predicted[j].position_m).norm();
+                        best = (d, ids[i], ids[j], t, window, sep[i] || sep[j], pd);
+                    }
+                }
+            }
+            false
+        });
+        let Some((_, failure, _)) = ran else { panic!("seed {seed}: the flight did not end within 200 s") };
+        if let Some(dir) = &trace_dir {
+            let _ = std::fs::create_dir_all(dir);
+            let _ = std::fs::write(dir.join(format!("{seed}.csv")), &csv);
+        }
+        worst = worst.min(best.0);
+        eprintln!(
+            "seed {seed}: closest {:.3} m ({}–{} at {:.2} s, {}, filter active {}, predicted {:.3} m); p95 on the circle {:.2} cm; failure {:?}",
+            best.0,
+            best.1,
+            best.2,
+            best.3,
+            best.4,
+            best.5,
+            best.6,
+            100.0 * percentile(&errors, 0.95),
+            failure
+        );
+    }
+    eprintln!("closest over seeds {a}-{b}: {worst:.3} m");
+}

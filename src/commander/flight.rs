@@ -594,6 +594,18 @@ impl<P: super::stages::Peer> Commander<P> {
         self.slots.iter().map(|s| &s.session)
     }
 
+    /// The states the control core flew on at the last tick (each vehicle's telemetry, predicted
+    /// to when its setpoint arrives, and filtered), in mission order: what the separation
+    /// filter saw, for measuring it against the vehicles' true states.
+    pub fn control_states(&self) -> &[RigidBodyState] {
+        &self.states
+    }
+
+    /// Which vehicles the separation filter changed at the last tick (all false without it).
+    pub fn separating(&self) -> &[bool] {
+        self.controller.separating()
+    }
+
     /// Events so far.
     pub fn events(&self) -> &[Event] {
         &self.events
