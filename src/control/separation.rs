@@ -81,6 +81,13 @@ pub struct SeparationConfig {
     /// vehicle whose nominal pulls it back towards a neighbour (shape-grid `id`: 158 runs in
     /// 1,000 not formed, 143 with the leader held; swap-8: 80 of 200 formed), docs/separation.md.
     pub own_nominal: bool,
+    /// Whether the leader is the formation's anchor: not filtered, each follower taking the
+    /// whole of its pair with it and braking alone (see [`Filter::vehicle`]). Off by default
+    /// (lockstep, sweeps: the leader takes its half); the commander turns it on, whose states
+    /// are telemetry predicted over the link's delay: there a correction on the leader moved
+    /// every follower's slot with it and shook the formation (docs/separation.md, "Over a
+    /// lossy link").
+    pub anchor_leader: bool,
 }
 
 impl SeparationConfig {
@@ -97,6 +104,7 @@ impl SeparationConfig {
             share: DEFAULT_SHARE,
             squeeze_share: DEFAULT_SQUEEZE_SHARE,
             own_nominal: false,
+            anchor_leader: false,
         }
     }
 }
@@ -274,6 +282,29 @@ pub fn filter_limits(limits: &ThrustLimits) -> ThrustLimits {
     ThrustLimits { tan_tilt_max: cap.tan(), ..*limits }
 }
 
+/// [`filter_limits`] for a formation whose common acceleration is `frame_accel_mps2` (`a_0`,
+/// NED): the lowered tilt is never less than `a_0`'s own tilt plus
+/// [`FILTER_TILT_MARGIN_DEG`] (within the vehicle's limit). The margin is for a correction's
+/// swing away from what the formation flies; a formation accelerating as a whole tilts for
+/// that, and the swing is measured from there. paper-udp's circle (9.9 m/s² centripetal)
+/// flies at 45–55° of tilt: capped at the lowered 45°, a filtered command dropped part of the
+/// circle's acceleration on every filtered tick, which pushed the vehicle off its slot and
+/// into the next correction (docs/separation.md, "Over a lossy link"). A formation whose
+/// common acceleration is vertical or zero gets exactly [`filter_limits`].
+pub fn filter_limits_for(limits: &ThrustLimits, frame_accel_mps2: &Vector3<f64>) -> ThrustLimits {
+    let low = filter_limits(limits);
+    if (frame_accel_mps2.x == 0.0 && frame_accel_mps2.y == 0.0) || low.tan_tilt_max >= limits.tan_tilt_max {
+        return low;
+    }
+    let u = Vector3::new(-frame_accel_mps2.x, -frame_accel_mps2.y, limits.gravity_mps2 - frame_accel_mps2.z);
+    let frame_tilt = if u.z > 0.0 { (u.xy().norm() / u.z).atan() } else { std::f64::consts::FRAC_PI_2 };
+    let tilt = (frame_tilt + FILTER_TILT_MARGIN_DEG.to_radians()).min(limits.tan_tilt_max.atan());
+    if !tilt.is_finite() || tilt.tan() <= low.tan_tilt_max {
+        return low;
+    }
+    ThrustLimits { tan_tilt_max: tilt.tan(), ..low }
+}
+
 /// True when `a` satisfies every constraint to within 1 mm/s².
 fn satisfies(a: &Vector3<f64>, constraints: &[HalfSpace]) -> bool {
     constraints.iter().all(|hs| hs.normal.dot(a) >= hs.bound_mps2 - 1e-3)
@@ -292,7 +323,8 @@ pub fn filter(
 }
 
 /// [`filter`], with the nominal's share cut back towards `frame_accel_mps2` (the formation's
-/// common acceleration, see [`Filter::vehicle`]) instead of towards hover.
+/// common acceleration, see [`Filter::vehicle`]) instead of towards hover, in the lowered
+/// cone of [`filter_limits_for`] first.
 pub fn filter_around(
     config: &SeparationConfig,
     limits: &ThrustLimits,
@@ -306,7 +338,7 @@ pub fn filter_around(
     // Within the lowered tilt first; the vehicle's whole cone when that cannot satisfy them
     // (an emergency: already inside the braking distance).
     let mut best = *nominal;
-    for limits in [&filter_limits(limits), limits] {
+    for limits in [&filter_limits_for(limits, frame_accel_mps2), limits] {
         // The nominal's share: all of it first, then less while the limits leave no room.
         for share in [1.0, 0.5, 0.25, 0.0] {
             // Scaling what the law adds to the formation's common acceleration (hover, for a
@@ -354,7 +386,10 @@ impl Filter {
     /// are split around (`a_0`): each vehicle keeps `n·(a_i − a_0) ≥ L/2`, so that a formation
     /// accelerating as a whole (a circle's centripetal 10 m/s²) has nothing to undo; every
     /// vehicle must use the same one (the leader's reference, which every agent knows).
-    /// `None` when nothing changed.
+    /// `anchor` is the vehicle that keeps to its trajectory and takes no share (the
+    /// formation's leader, whose position every follower's slot is computed from: see
+    /// [`Filter`]); vehicle `i` takes the whole of its pair with it, braking alone. The caller
+    /// does not filter the anchor itself. `None` when nothing changed.
     #[allow(clippy::too_many_arguments)]
     pub fn vehicle(
         &mut self,
@@ -365,6 +400,7 @@ impl Filter {
         committed: impl Fn(usize) -> [Vector3<f64>; COMMITTED],
         known: impl Fn(usize) -> bool,
         brake: impl Fn(usize) -> f64,
+        anchor: Option<usize>,
         n: usize,
         limits: &ThrustLimits,
         nominal: &Vector3<f64>,
@@ -375,8 +411,11 @@ impl Filter {
         // `own`: j is the vehicle being filtered, which also counts its own nominal of this
         // tick running on against k's flown and previous accelerations (each vehicle answers
         // for its own nominal, not for its neighbour's, which that neighbour filters).
+        let anchored = |k: usize| anchor == Some(k);
         let pair = |j: usize, k: usize, own: bool| {
-            let a = 2.0 * brake(j).min(brake(k));
+            // An anchor does not brake for the pair: the other vehicle brakes alone.
+            let both = if anchored(j) || anchored(k) { 1.0 } else { 2.0 };
+            let a = both * brake(j).min(brake(k));
             let p = positions(j) - positions(k);
             let v = velocities(j) - velocities(k);
             let (cj, ck) = (committed(j), committed(k));
@@ -405,7 +444,14 @@ impl Filter {
                         && pair(j, k, false)
                             .is_some_and(|jk| jk.bound_mps2 > 0.0 && jk.normal.dot(&hs.normal) > SQUEEZE_COS)
                 });
-            hs.bound_mps2 *= if squeezed { config.squeeze_share } else { config.share };
+            // Against the anchor, vehicle i takes all of it (the anchor takes none).
+            hs.bound_mps2 *= if anchored(j) {
+                1.0
+            } else if squeezed {
+                config.squeeze_share
+            } else {
+                config.share
+            };
             hs.bound_mps2 += hs.normal.dot(frame_accel_mps2);
             self.constraints.push(hs);
         }
@@ -446,6 +492,7 @@ mod tests {
             |_| [Vector3::zeros(); COMMITTED],
             |_| true,
             |_| 2.5,
+            None,
             2,
             &realistic(),
             nominal,
@@ -505,6 +552,7 @@ mod tests {
                 |_| [a0; COMMITTED],
                 |_| true,
                 |_| 2.5,
+                None,
                 2,
                 &ThrustLimits::unlimited(G),
                 &a0,
@@ -539,6 +587,7 @@ mod tests {
                 |k| [Vector3::zeros(), Vector3::zeros(), counted(k)],
                 |_| true,
                 |_| 2.5,
+                None,
                 2,
                 &realistic(),
                 &nominal[i],
@@ -554,6 +603,7 @@ mod tests {
             |k| [Vector3::zeros(), Vector3::zeros(), nominal[k]],
             |_| true,
             |_| 2.5,
+            None,
             2,
             &realistic(),
             &nominal[0],

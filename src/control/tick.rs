@@ -321,6 +321,14 @@ impl FormationController {
         self
     }
 
+    /// Make the leader the separation filter's anchor ([`SeparationConfig::anchor_leader`]),
+    /// if the filter is on: what the commander does, on predicted states.
+    pub fn anchor_separation_on_leader(&mut self) {
+        if let Some(f) = &mut self.separation {
+            f.config.anchor_leader = true;
+        }
+    }
+
     /// The separation filter's tuning, if it is on.
     pub fn separation(&self) -> Option<&SeparationConfig> {
         self.separation.as_ref().map(|f| &f.config)
@@ -714,7 +722,15 @@ impl FormationController {
             let readable = |k: usize| here(k) && known[k];
             for i in 0..n {
                 let u = self.thrust[i];
+                // The leader is the formation's anchor: it keeps to its trajectory, and each
+                // follower takes the whole of its pair with it. Every follower's slot is the
+                // consensus centre, which holds the leader's position; a correction that moved
+                // the leader moved every slot with it, its followers after it and it back into
+                // them: over a late, lossy link the whole formation wandered at 1–2 m/s in the
+                // hover with the leader filtered alone (docs/separation.md, "Over a lossy link").
+                let anchor = filter.config.anchor_leader.then_some(leader);
                 let changed = readable(i)
+                    && anchor != Some(i)
                     && match filter.vehicle(
                         i,
                         &leader_ref.accel_mps2,
@@ -740,6 +756,7 @@ impl FormationController {
                         },
                         readable,
                         |k| brake[k],
+                        anchor,
                         n,
                         &self.vehicles[i].limits,
                         &Vector3::new(-u.x, -u.y, g - u.z),
