@@ -159,7 +159,12 @@ fn fly(mission: &Path, dir: &Path, seed: u64) -> Measured {
         .stdin(Stdio::null())
         .output()
         .unwrap_or_else(|e| panic!("cannot run quadform fly: {e}"));
-    let (log, ahead_s) = positions(&tlog);
+    measure(&m, &tlog, &dir.join("out"), out.status.success(), String::from_utf8_lossy(&out.stderr).into_owned())
+}
+
+/// The figures of a flight of `m` flown with `--log tlog --out out`.
+fn measure(m: &Mission, tlog: &Path, out: &Path, ok: bool, stderr: String) -> Measured {
+    let (log, ahead_s) = positions(tlog);
     assert_eq!(log.len(), m.vehicle_count(), "every vehicle's positions are in the .tlog");
     // One frame for all (the embedded simulator's): each starts where the mission starts it.
     for v in &m.vehicles {
@@ -168,12 +173,12 @@ fn fly(mission: &Path, dir: &Path, seed: u64) -> Measured {
         let d = ((first[0] - p.x).powi(2) + (first[1] - p.y).powi(2)).sqrt();
         assert!(d < 0.1, "vehicle {} starts {d:.2} m from its mission start: frames differ", v.id);
     }
-    let errors = common::csv_errors(&dir.join("out/trajectory.csv"), &m);
+    let errors = common::csv_errors(&out.join("trajectory.csv"), m);
     // On the circle (from 10 s of mission time) up to the landing, as docs/reliability.md has it.
     let e: Vec<f64> = errors.iter().filter(|(t, _)| *t >= CIRCLE_FROM_S).map(|(_, e)| *e).collect();
     // The phases (commander time) as vehicle time, ms.
     let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("out/summary.json")).unwrap_or_default())
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap_or_default())
             .unwrap_or(serde_json::Value::Null);
     let phases = summary["phases"].as_array().cloned().unwrap_or_default();
     let start = |name: &str| {
@@ -190,8 +195,8 @@ fn fly(mission: &Path, dir: &Path, seed: u64) -> Measured {
         landing: closest(&log, land, down),
         early_s: (f64::from(formation) - f64::from(up)) * 1e-3,
         p95_m: percentile(&e, 0.95),
-        ok: out.status.success(),
-        stderr: String::from_utf8_lossy(&out.stderr).into_owned(),
+        ok,
+        stderr,
     }
 }
 
@@ -258,6 +263,27 @@ fn twenty_seeds() {
     }
     eprintln!("closest over {seeds} seeds: {worst:.3} m");
     let _ = std::fs::remove_dir_all(&base);
+}
+
+/// The measurement of flights already flown, one folder each with `flight.tlog` (`--log`)
+/// and the `--out` files, named in `QF_FLOWN` (comma-separated; the mission `QF_MISSION`,
+/// default paper-udp.toml): the 20 flights of docs/separation.md, flown by the documented
+/// command (`quadform fly mission/paper-udp.toml --link-loss 0.2 --link-delay-ms 50
+/// --link-jitter-ms 20 --link-seed S --out /tmp/lossy-S --log /tmp/lossy-S/flight.tlog`),
+/// then `QF_FLOWN=/tmp/lossy-1,... cargo test --release --test lossy_sequence measure_flown
+/// -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn measure_flown() {
+    let path =
+        std::env::var("QF_MISSION").map_or_else(|_| common::repo().join("mission/paper-udp.toml"), PathBuf::from);
+    let m = Mission::load(&path).unwrap_or_else(|e| panic!("{e}"));
+    let dirs = std::env::var("QF_FLOWN").unwrap_or_default();
+    for dir in dirs.split(',').filter(|d| !d.is_empty()) {
+        let dir = Path::new(dir);
+        let r = measure(&m, &dir.join("flight.tlog"), dir, true, String::new());
+        eprintln!("{}: {}", dir.display(), report(0, &r));
+    }
 }
 
 /// The closest two vehicles of an in-process flight (the real commander and simulated vehicles
@@ -346,18 +372,25 @@ fn in_process_report(seed: u64, f: &InProcessFigures) -> String {
 }
 
 /// In-process, two seeds of the shortened mission: nothing leaves the ground before the
-/// formation, and the landing keeps every pair [`MIN_SEPARATION_M`] apart.
+/// formation, the landing keeps every pair [`MIN_SEPARATION_M`] apart, and from take-off to
+/// touchdown no pair comes closer than the mission's `min_separation_m` (the separation
+/// filter, with the leader as its anchor on the predicted states) while the formation holds
+/// (p95 ≤ 15 cm on the circle). Seed 2 is the one whose formation the filter broke before
+/// the anchor (the whole mission: circle p95 1.99 m, the hover wandering from 3 s).
 #[test]
 fn in_process_nothing_flies_before_the_formation_and_the_landing_keeps_them_apart() {
     let base = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("lossy-sequence-ip-{}", std::process::id()));
     let m = Mission::load(&paper_udp(&base, 16.0)).unwrap_or_else(|e| panic!("{e}"));
+    let limit = m.limits.min_separation_m.unwrap_or_else(|| panic!("paper-udp.toml has a min_separation_m"));
     for seed in [1, 2] {
         let f = fly_in_process(&m, seed);
         eprintln!("{}", in_process_report(seed, &f));
         assert_eq!(f.failure, None, "seed {seed}");
         assert!(f.highest_before_formation_m < AIRBORNE_M, "seed {seed}: {}", in_process_report(seed, &f));
-        // (A 6 s circle has no steady state for the p95: the 20 seeds measure it on the whole.)
         assert!(f.landing.0 >= MIN_SEPARATION_M, "seed {seed}: {}", in_process_report(seed, &f));
+        let closest = f.form_up.0.min(f.circle.0).min(f.landing.0);
+        assert!(closest >= limit, "seed {seed}: closer than {limit} m: {}", in_process_report(seed, &f));
+        assert!(f.p95_m <= P95_MAX_M, "seed {seed}: {}", in_process_report(seed, &f));
     }
     let _ = std::fs::remove_dir_all(&base);
 }

@@ -618,6 +618,70 @@ mod tests {
         assert_eq!(run(1, &|k| nominal[k]), None);
     }
 
+    /// Against the formation's anchor (the leader, on the commander's predicted states) a
+    /// vehicle takes the whole of the pair's constraint, with the relative braking of one
+    /// vehicle: the anchor does not brake for it. Without an anchor it takes half.
+    #[test]
+    fn against_the_anchor_a_vehicle_takes_all_of_the_pair_braking_alone() {
+        let c = config();
+        let pos = [Vector3::zeros(), Vector3::new(0.9, 0.0, 0.0)];
+        let vel = [Vector3::new(1.5, 0.0, 0.0), Vector3::zeros()];
+        let nominal = Vector3::zeros();
+        let run = |anchor: Option<usize>| {
+            let mut f = Filter::new(c, 2);
+            f.vehicle(
+                0,
+                &Vector3::zeros(),
+                |k| pos[k],
+                |k| vel[k],
+                |_| [Vector3::zeros(); COMMITTED],
+                |_| true,
+                |_| 2.5,
+                anchor,
+                2,
+                &ThrustLimits::unlimited(G),
+                &nominal,
+            )
+        };
+        let (p, v) = (pos[0] - pos[1], vel[0] - vel[1]);
+        let zeros = [Vector3::zeros(); 2];
+        // The pair's whole constraint with one vehicle braking (A = 2.5), and half of it with both (A = 5).
+        let alone = half_constraint(&c, 2.5, &p, &v, &zeros).expect("near").bound_mps2 / c.share;
+        let shared = half_constraint(&c, 5.0, &p, &v, &zeros).expect("near").bound_mps2;
+        assert!(alone > 2.0 * shared && shared > 0.0, "alone {alone}, shared {shared}");
+        let n = p / p.norm();
+        let a = run(Some(1)).expect("filtered");
+        assert!(n.dot(&a) >= alone - 1e-3, "{a:?}: {} < {alone}", n.dot(&a));
+        let b = run(None).expect("filtered");
+        assert!((n.dot(&b) - shared).abs() < 1e-3, "{b:?}: {} against half {shared}", n.dot(&b));
+    }
+
+    /// On a circle the formation's common acceleration tilts every vehicle (paper-udp: 9.9
+    /// m/s², 45°): the lowered cone is measured from there, so a filtered command keeps the
+    /// circle's acceleration. Capped at the vehicle's limit less 15° (40° here) it could not
+    /// (8.2 m/s²), and each filtered tick pushed the vehicle off the circle.
+    #[test]
+    fn the_lowered_cone_is_measured_from_the_formations_common_acceleration() {
+        let c = config();
+        let limits = ThrustLimits::new(2.5 * 0.6 * G, 0.6, 55f64.to_radians(), G);
+        // At rest, or accelerating vertically: the lowered cone as it was.
+        assert_eq!(filter_limits_for(&limits, &Vector3::zeros()), filter_limits(&limits));
+        assert_eq!(filter_limits_for(&limits, &Vector3::new(0.0, 0.0, -3.0)), filter_limits(&limits));
+        // On the circle: 45.2° + 15°, within the vehicle's 55°.
+        let a0 = Vector3::new(9.87, 0.0, 0.0);
+        let on_circle = filter_limits_for(&limits, &a0);
+        assert!((on_circle.tan_tilt_max - limits.tan_tilt_max).abs() < 1e-12, "{on_circle:?}");
+        // A neighbour beside it (+y) asks for 0.5 m/s² away; the nominal is the circle's
+        // acceleration and a little feedback towards the neighbour.
+        let hs = HalfSpace { normal: Vector3::new(0.0, -1.0, 0.0), bound_mps2: 0.5 };
+        let nominal = a0 + Vector3::new(0.0, 0.3, 0.0);
+        let a = filter_around(&c, &limits, &nominal, &a0, &[hs]).expect("filtered");
+        assert!(hs.normal.dot(&a) >= hs.bound_mps2 - 1e-3, "{a:?}");
+        assert!(a.x >= 9.0, "the circle's acceleration kept: {a:?}");
+        let low = filter_limits(&limits);
+        assert!(G * low.tan_tilt_max < 9.0, "the old cone could not: {}", G * low.tan_tilt_max);
+    }
+
     #[test]
     fn a_head_on_pair_both_sidestep_to_their_right() {
         // Vehicle 0 flies north at vehicle 1, which flies south: both are told to go on.
