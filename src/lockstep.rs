@@ -197,7 +197,10 @@ pub fn controller_for(mission: &Mission) -> FormationController {
     .with_integral(mission.integral_gain, control_dt)
     .with_thrust_error_fade(control_dt);
     let controller = match mission.limits.min_separation_m {
-        Some(d) => controller.with_separation(crate::control::SeparationConfig::new(d)),
+        Some(d) => controller.with_separation(crate::control::SeparationConfig {
+            anchor_leader: mission.limits.separation_anchor_leader,
+            ..crate::control::SeparationConfig::new(d)
+        }),
         None => controller,
     };
     if mission.autopilot == FlightStack::Quadform {

@@ -456,9 +456,6 @@ impl<P: super::stages::Peer> Commander<P> {
     pub fn new(mission: &Mission, config: CommanderConfig, hello: Vec<P>) -> Self {
         let n = mission.vehicle_count();
         let mut controller = crate::lockstep::controller_for(mission);
-        // On telemetry predicted over the link's delay the leader is the separation filter's
-        // anchor (docs/separation.md, "Over a lossy link").
-        controller.anchor_separation_on_leader();
         let mut filters = crate::lockstep::filters_for(mission);
         let slots: Vec<Slot<P>> = mission
             .vehicles

@@ -82,11 +82,12 @@ pub struct SeparationConfig {
     /// 1,000 not formed, 143 with the leader held; swap-8: 80 of 200 formed), docs/separation.md.
     pub own_nominal: bool,
     /// Whether the leader is the formation's anchor: not filtered, each follower taking the
-    /// whole of its pair with it and braking alone (see [`Filter::vehicle`]). Off by default
-    /// (lockstep, sweeps: the leader takes its half); the commander turns it on, whose states
-    /// are telemetry predicted over the link's delay: there a correction on the leader moved
-    /// every follower's slot with it and shook the formation (docs/separation.md, "Over a
-    /// lossy link").
+    /// whole of its pair with it and braking alone (see [`Filter::vehicle`]); the mission's
+    /// `[limits] separation_anchor_leader`, off by default (the leader takes its half). On for
+    /// a tight formation round its leader flown over a late link (paper-udp): there a
+    /// correction on the leader moved every follower's slot with it and shook the formation
+    /// (docs/separation.md, "Over a lossy link"); off for form-ups from random starts, where a
+    /// follower braking alone for the leader comes closer (the 200-run sweeps).
     pub anchor_leader: bool,
 }
 

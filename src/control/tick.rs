@@ -321,14 +321,6 @@ impl FormationController {
         self
     }
 
-    /// Make the leader the separation filter's anchor ([`SeparationConfig::anchor_leader`]),
-    /// if the filter is on: what the commander does, on predicted states.
-    pub fn anchor_separation_on_leader(&mut self) {
-        if let Some(f) = &mut self.separation {
-            f.config.anchor_leader = true;
-        }
-    }
-
     /// The separation filter's tuning, if it is on.
     pub fn separation(&self) -> Option<&SeparationConfig> {
         self.separation.as_ref().map(|f| &f.config)

@@ -3,6 +3,7 @@
 //! ```toml
 //! [limits]
 //! min_separation_m = 1.0      # no two slots, starts or shape changes closer; the filter keeps it
+//! separation_anchor_leader = true   # the filter leaves the leader to its trajectory (followers take its pairs)
 //! max_speed_mps = 4.0         # the leader's trajectory may not go faster
 //! max_tilt_deg = 35.0         # tightens the commander's tilt (realistic profile only)
 //! offboard_loss_timeout_s = 0.3   # COM_OF_LOSS_T, written to every vehicle before it arms
@@ -33,6 +34,8 @@ use crate::trajectory::Trajectory;
 pub struct LimitsSection {
     #[serde(default)]
     pub min_separation_m: Option<S<f64>>,
+    #[serde(default)]
+    pub separation_anchor_leader: Option<S<bool>>,
     #[serde(default)]
     pub max_speed_mps: Option<S<f64>>,
     #[serde(default)]
@@ -71,6 +74,10 @@ pub struct Limits {
     /// than this, m; in flight the separation filter ([`crate::control::separation`]) keeps
     /// every pair this far apart (None: the filter is off).
     pub min_separation_m: Option<f64>,
+    /// Whether the separation filter leaves the leader to its trajectory and each follower takes
+    /// the whole of its pair with the leader ([`crate::control::SeparationConfig::anchor_leader`];
+    /// needs `min_separation_m`).
+    pub separation_anchor_leader: bool,
     /// The leader's trajectory never faster than this, m/s.
     pub max_speed_mps: Option<f64>,
     /// The commander's tilt limit, rad (at most the profile's; tightens it).
@@ -149,6 +156,17 @@ pub(super) fn limits(
             ));
         }
         out.min_separation_m = Some(d_min);
+    }
+    if let Some(v) = &s.separation_anchor_leader {
+        if out.min_separation_m.is_none() && *v.get_ref() {
+            return Err(loc.error(
+                v.span(),
+                "separation_anchor_leader = true without min_separation_m: there is no separation filter to anchor"
+                    .to_string(),
+                Some("add min_separation_m, or remove separation_anchor_leader".to_string()),
+            ));
+        }
+        out.separation_anchor_leader = *v.get_ref();
     }
 
     if let Some(v) = &s.offboard_loss_timeout_s {
