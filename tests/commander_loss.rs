@@ -380,8 +380,8 @@ struct Blackout {
 /// Fly paper-udp and cut follower `victim`'s link both ways from mission time `from_s` for
 /// `for_s` (a radio blackout: it fails safe and holds, the commander drops it and sends it to
 /// Hold), with `config`.
-fn blackout(victim: usize, from_s: f64, for_s: f64, config: CommanderConfig) -> Blackout {
-    let m = paper_udp();
+fn blackout(m: &Mission, victim: usize, from_s: f64, for_s: f64, config: CommanderConfig) -> Blackout {
+    let m = m.clone();
     let mut s = InProcess::new(&m, nodes_for(&m, m.vehicle_count(), m.attitude_gains), config);
     let id = m.vehicles[victim].system_id;
     let (mut others_m, mut others_back_m, mut jump_deg) = (0.0f64, 0.0f64, 0.0f64);
@@ -460,11 +460,18 @@ fn blackout(victim: usize, from_s: f64, for_s: f64, config: CommanderConfig) -> 
 
 #[test]
 fn a_follower_whose_link_comes_back_is_taken_back_into_its_slot_without_a_jump() {
-    let m = paper_udp();
+    // The rejoin's own fade, without the separation filter: paper-udp's filter (min_separation_m
+    // 0.25 m) acts on the vehicle flying back 5.4 m into the circling formation and on the
+    // others it passes (with it: up to 12.2 m/s² on the way back, the others 11.6 cm out of
+    // formation; without: 9.87 m/s², 1.2 cm; docs/separation.md, "Over a lossy link"). What
+    // the filter does to a rejoin is not what this test measures.
+    let mut m = paper_udp();
+    m.limits.min_separation_m = None;
+    m.limits.separation_anchor_leader = false;
     let victim = 1;
     let id = m.vehicles[victim].system_id;
     // 2 s of radio silence on the circle: it fails safe (COM_OF_LOSS_T 0.3 s) and holds.
-    let b = blackout(victim, 10.0, 2.0, CommanderConfig::for_mission(&m));
+    let b = blackout(&m, victim, 10.0, 2.0, CommanderConfig::for_mission(&m));
     assert_eq!(b.failure, None, "{:?}", b.flight.events);
     let said: Vec<&str> = b.flight.events.iter().filter(|e| e.vehicle == Some(id)).map(|e| e.text.as_str()).collect();
     println!(
@@ -502,7 +509,7 @@ fn with_no_rejoin_a_follower_whose_link_comes_back_is_left_in_hold() {
     let victim = 1;
     let id = m.vehicles[victim].system_id;
     let config = CommanderConfig { rejoin_after_s: None, ..CommanderConfig::for_mission(&m) };
-    let b = blackout(victim, 10.0, 2.0, config);
+    let b = blackout(&m, victim, 10.0, 2.0, config);
     assert_eq!(b.failure, None, "{:?}", b.flight.events);
     let said: Vec<&str> = b.flight.events.iter().filter(|e| e.vehicle == Some(id)).map(|e| e.text.as_str()).collect();
     assert!(said.iter().any(|t| t.contains("left the formation, sent to Hold")), "{said:?}");
