@@ -81,6 +81,14 @@ pub struct SeparationConfig {
     /// vehicle whose nominal pulls it back towards a neighbour (shape-grid `id`: 158 runs in
     /// 1,000 not formed, 143 with the leader held; swap-8: 80 of 200 formed), docs/separation.md.
     pub own_nominal: bool,
+    /// Whether the leader is the formation's anchor: not filtered, each follower taking the
+    /// whole of its pair with it and braking alone (see [`Filter::vehicle`]); the mission's
+    /// `[limits] separation_anchor_leader`, off by default (the leader takes its half). On for
+    /// a tight formation round its leader flown over a late link (paper-udp): there a
+    /// correction on the leader moved every follower's slot with it and shook the formation
+    /// (docs/separation.md, "Over a lossy link"); off for form-ups from random starts, where a
+    /// follower braking alone for the leader comes closer (the 200-run sweeps).
+    pub anchor_leader: bool,
 }
 
 impl SeparationConfig {
@@ -97,6 +105,7 @@ impl SeparationConfig {
             share: DEFAULT_SHARE,
             squeeze_share: DEFAULT_SQUEEZE_SHARE,
             own_nominal: false,
+            anchor_leader: false,
         }
     }
 }
@@ -274,6 +283,29 @@ pub fn filter_limits(limits: &ThrustLimits) -> ThrustLimits {
     ThrustLimits { tan_tilt_max: cap.tan(), ..*limits }
 }
 
+/// [`filter_limits`] for a formation whose common acceleration is `frame_accel_mps2` (`a_0`,
+/// NED): the lowered tilt is never less than `a_0`'s own tilt plus
+/// [`FILTER_TILT_MARGIN_DEG`] (within the vehicle's limit). The margin is for a correction's
+/// swing away from what the formation flies; a formation accelerating as a whole tilts for
+/// that, and the swing is measured from there. paper-udp's circle (9.9 m/s² centripetal)
+/// flies at 45–55° of tilt: capped at the lowered 45°, a filtered command dropped part of the
+/// circle's acceleration on every filtered tick, which pushed the vehicle off its slot and
+/// into the next correction (docs/separation.md, "Over a lossy link"). A formation whose
+/// common acceleration is vertical or zero gets exactly [`filter_limits`].
+pub fn filter_limits_for(limits: &ThrustLimits, frame_accel_mps2: &Vector3<f64>) -> ThrustLimits {
+    let low = filter_limits(limits);
+    if (frame_accel_mps2.x == 0.0 && frame_accel_mps2.y == 0.0) || low.tan_tilt_max >= limits.tan_tilt_max {
+        return low;
+    }
+    let u = Vector3::new(-frame_accel_mps2.x, -frame_accel_mps2.y, limits.gravity_mps2 - frame_accel_mps2.z);
+    let frame_tilt = if u.z > 0.0 { (u.xy().norm() / u.z).atan() } else { std::f64::consts::FRAC_PI_2 };
+    let tilt = (frame_tilt + FILTER_TILT_MARGIN_DEG.to_radians()).min(limits.tan_tilt_max.atan());
+    if !tilt.is_finite() || tilt.tan() <= low.tan_tilt_max {
+        return low;
+    }
+    ThrustLimits { tan_tilt_max: tilt.tan(), ..low }
+}
+
 /// True when `a` satisfies every constraint to within 1 mm/s².
 fn satisfies(a: &Vector3<f64>, constraints: &[HalfSpace]) -> bool {
     constraints.iter().all(|hs| hs.normal.dot(a) >= hs.bound_mps2 - 1e-3)
@@ -292,7 +324,8 @@ pub fn filter(
 }
 
 /// [`filter`], with the nominal's share cut back towards `frame_accel_mps2` (the formation's
-/// common acceleration, see [`Filter::vehicle`]) instead of towards hover.
+/// common acceleration, see [`Filter::vehicle`]) instead of towards hover, in the lowered
+/// cone of [`filter_limits_for`] first.
 pub fn filter_around(
     config: &SeparationConfig,
     limits: &ThrustLimits,
@@ -306,7 +339,7 @@ pub fn filter_around(
     // Within the lowered tilt first; the vehicle's whole cone when that cannot satisfy them
     // (an emergency: already inside the braking distance).
     let mut best = *nominal;
-    for limits in [&filter_limits(limits), limits] {
+    for limits in [&filter_limits_for(limits, frame_accel_mps2), limits] {
         // The nominal's share: all of it first, then less while the limits leave no room.
         for share in [1.0, 0.5, 0.25, 0.0] {
             // Scaling what the law adds to the formation's common acceleration (hover, for a
@@ -354,7 +387,10 @@ impl Filter {
     /// are split around (`a_0`): each vehicle keeps `n·(a_i − a_0) ≥ L/2`, so that a formation
     /// accelerating as a whole (a circle's centripetal 10 m/s²) has nothing to undo; every
     /// vehicle must use the same one (the leader's reference, which every agent knows).
-    /// `None` when nothing changed.
+    /// `anchor` is the vehicle that keeps to its trajectory and takes no share (the
+    /// formation's leader, whose position every follower's slot is computed from: see
+    /// [`Filter`]); vehicle `i` takes the whole of its pair with it, braking alone. The caller
+    /// does not filter the anchor itself. `None` when nothing changed.
     #[allow(clippy::too_many_arguments)]
     pub fn vehicle(
         &mut self,
@@ -365,6 +401,7 @@ impl Filter {
         committed: impl Fn(usize) -> [Vector3<f64>; COMMITTED],
         known: impl Fn(usize) -> bool,
         brake: impl Fn(usize) -> f64,
+        anchor: Option<usize>,
         n: usize,
         limits: &ThrustLimits,
         nominal: &Vector3<f64>,
@@ -375,8 +412,11 @@ impl Filter {
         // `own`: j is the vehicle being filtered, which also counts its own nominal of this
         // tick running on against k's flown and previous accelerations (each vehicle answers
         // for its own nominal, not for its neighbour's, which that neighbour filters).
+        let anchored = |k: usize| anchor == Some(k);
         let pair = |j: usize, k: usize, own: bool| {
-            let a = 2.0 * brake(j).min(brake(k));
+            // An anchor does not brake for the pair: the other vehicle brakes alone.
+            let both = if anchored(j) || anchored(k) { 1.0 } else { 2.0 };
+            let a = both * brake(j).min(brake(k));
             let p = positions(j) - positions(k);
             let v = velocities(j) - velocities(k);
             let (cj, ck) = (committed(j), committed(k));
@@ -405,7 +445,14 @@ impl Filter {
                         && pair(j, k, false)
                             .is_some_and(|jk| jk.bound_mps2 > 0.0 && jk.normal.dot(&hs.normal) > SQUEEZE_COS)
                 });
-            hs.bound_mps2 *= if squeezed { config.squeeze_share } else { config.share };
+            // Against the anchor, vehicle i takes all of it (the anchor takes none).
+            hs.bound_mps2 *= if anchored(j) {
+                1.0
+            } else if squeezed {
+                config.squeeze_share
+            } else {
+                config.share
+            };
             hs.bound_mps2 += hs.normal.dot(frame_accel_mps2);
             self.constraints.push(hs);
         }
@@ -446,6 +493,7 @@ mod tests {
             |_| [Vector3::zeros(); COMMITTED],
             |_| true,
             |_| 2.5,
+            None,
             2,
             &realistic(),
             nominal,
@@ -505,6 +553,7 @@ mod tests {
                 |_| [a0; COMMITTED],
                 |_| true,
                 |_| 2.5,
+                None,
                 2,
                 &ThrustLimits::unlimited(G),
                 &a0,
@@ -539,6 +588,7 @@ mod tests {
                 |k| [Vector3::zeros(), Vector3::zeros(), counted(k)],
                 |_| true,
                 |_| 2.5,
+                None,
                 2,
                 &realistic(),
                 &nominal[i],
@@ -554,6 +604,7 @@ mod tests {
             |k| [Vector3::zeros(), Vector3::zeros(), nominal[k]],
             |_| true,
             |_| 2.5,
+            None,
             2,
             &realistic(),
             &nominal[0],
@@ -566,6 +617,70 @@ mod tests {
         assert!(a.x < 0.5 * nominal[0].x, "{a:?}");
         // Vehicle 1 does not count vehicle 0's nominal: hovering, it is left alone.
         assert_eq!(run(1, &|k| nominal[k]), None);
+    }
+
+    /// Against the formation's anchor (the leader, on the commander's predicted states) a
+    /// vehicle takes the whole of the pair's constraint, with the relative braking of one
+    /// vehicle: the anchor does not brake for it. Without an anchor it takes half.
+    #[test]
+    fn against_the_anchor_a_vehicle_takes_all_of_the_pair_braking_alone() {
+        let c = config();
+        let pos = [Vector3::zeros(), Vector3::new(0.9, 0.0, 0.0)];
+        let vel = [Vector3::new(1.5, 0.0, 0.0), Vector3::zeros()];
+        let nominal = Vector3::zeros();
+        let run = |anchor: Option<usize>| {
+            let mut f = Filter::new(c, 2);
+            f.vehicle(
+                0,
+                &Vector3::zeros(),
+                |k| pos[k],
+                |k| vel[k],
+                |_| [Vector3::zeros(); COMMITTED],
+                |_| true,
+                |_| 2.5,
+                anchor,
+                2,
+                &ThrustLimits::unlimited(G),
+                &nominal,
+            )
+        };
+        let (p, v) = (pos[0] - pos[1], vel[0] - vel[1]);
+        let zeros = [Vector3::zeros(); 2];
+        // The pair's whole constraint with one vehicle braking (A = 2.5), and half of it with both (A = 5).
+        let alone = half_constraint(&c, 2.5, &p, &v, &zeros).expect("near").bound_mps2 / c.share;
+        let shared = half_constraint(&c, 5.0, &p, &v, &zeros).expect("near").bound_mps2;
+        assert!(alone > 2.0 * shared && shared > 0.0, "alone {alone}, shared {shared}");
+        let n = p / p.norm();
+        let a = run(Some(1)).expect("filtered");
+        assert!(n.dot(&a) >= alone - 1e-3, "{a:?}: {} < {alone}", n.dot(&a));
+        let b = run(None).expect("filtered");
+        assert!((n.dot(&b) - shared).abs() < 1e-3, "{b:?}: {} against half {shared}", n.dot(&b));
+    }
+
+    /// On a circle the formation's common acceleration tilts every vehicle (paper-udp: 9.9
+    /// m/s², 45°): the lowered cone is measured from there, so a filtered command keeps the
+    /// circle's acceleration. Capped at the vehicle's limit less 15° (40° here) it could not
+    /// (8.2 m/s²), and each filtered tick pushed the vehicle off the circle.
+    #[test]
+    fn the_lowered_cone_is_measured_from_the_formations_common_acceleration() {
+        let c = config();
+        let limits = ThrustLimits::new(2.5 * 0.6 * G, 0.6, 55f64.to_radians(), G);
+        // At rest, or accelerating vertically: the lowered cone as it was.
+        assert_eq!(filter_limits_for(&limits, &Vector3::zeros()), filter_limits(&limits));
+        assert_eq!(filter_limits_for(&limits, &Vector3::new(0.0, 0.0, -3.0)), filter_limits(&limits));
+        // On the circle: 45.2° + 15°, within the vehicle's 55°.
+        let a0 = Vector3::new(9.87, 0.0, 0.0);
+        let on_circle = filter_limits_for(&limits, &a0);
+        assert!((on_circle.tan_tilt_max - limits.tan_tilt_max).abs() < 1e-12, "{on_circle:?}");
+        // A neighbour beside it (+y) asks for 0.5 m/s² away; the nominal is the circle's
+        // acceleration and a little feedback towards the neighbour.
+        let hs = HalfSpace { normal: Vector3::new(0.0, -1.0, 0.0), bound_mps2: 0.5 };
+        let nominal = a0 + Vector3::new(0.0, 0.3, 0.0);
+        let a = filter_around(&c, &limits, &nominal, &a0, &[hs]).expect("filtered");
+        assert!(hs.normal.dot(&a) >= hs.bound_mps2 - 1e-3, "{a:?}");
+        assert!(a.x >= 9.0, "the circle's acceleration kept: {a:?}");
+        let low = filter_limits(&limits);
+        assert!(G * low.tan_tilt_max < 9.0, "the old cone could not: {}", G * low.tan_tilt_max);
     }
 
     #[test]
