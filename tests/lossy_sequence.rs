@@ -241,7 +241,7 @@ fn no_two_vehicles_meet_from_take_off_to_touchdown_over_a_lossy_link() {
         // The landing keeps every vehicle commanded: before it did, a lost NAV_LAND brought pairs
         // to 0.035–0.17 m (median 0.17 m in 20 seeds in-process); since, 0.218–0.333 m over UDP in
         // 20 seeds, varying with the machine's load. What the circle itself keeps is the
-        // separation filter's, off in paper-udp.toml.
+        // separation filter's (paper-udp.toml's min_separation_m, docs/separation.md).
         assert!(r.landing.0 >= LANDING_MIN_M, "seed {seed}: landing under {LANDING_MIN_M} m: {}", report(seed, &r));
         assert!(r.p95_m <= P95_MAX_M, "seed {seed}: {}", report(seed, &r));
     }
