@@ -275,9 +275,7 @@ fn twenty_seeds() {
 #[test]
 #[ignore]
 fn measure_flown() {
-    let path =
-        std::env::var("QF_MISSION").map_or_else(|_| common::repo().join("mission/paper-udp.toml"), PathBuf::from);
-    let m = Mission::load(&path).unwrap_or_else(|e| panic!("{e}"));
+    let m = mission_from_env();
     let dirs = std::env::var("QF_FLOWN").unwrap_or_default();
     for dir in dirs.split(',').filter(|d| !d.is_empty()) {
         let dir = Path::new(dir);
@@ -427,9 +425,7 @@ fn in_process_trace() {
     use quadform::commander::inprocess::{nodes_for, InProcess};
     use quadform_sim::link::impair::{ImpairConfig, LinkImpairment};
     use std::fmt::Write as _;
-    let path =
-        std::env::var("QF_MISSION").map_or_else(|_| common::repo().join("mission/paper-udp.toml"), PathBuf::from);
-    let m = Mission::load(&path).unwrap_or_else(|e| panic!("{e}"));
+    let m = mission_from_env();
     let seeds = std::env::var("QF_SEEDS").unwrap_or_else(|_| "1-10".into());
     let (a, b) = seeds.split_once('-').unwrap_or((&seeds, &seeds));
     let (a, b): (u64, u64) = (a.parse().unwrap_or(1), b.parse().unwrap_or(10));
@@ -522,4 +518,11 @@ fn in_process_trace() {
         );
     }
     eprintln!("closest over seeds {a}-{b}: {worst:.3} m");
+}
+
+/// The mission of the measurements: `QF_MISSION`, else mission/paper-udp.toml.
+fn mission_from_env() -> Mission {
+    let path =
+        std::env::var("QF_MISSION").map_or_else(|_| common::repo().join("mission/paper-udp.toml"), PathBuf::from);
+    Mission::load(&path).unwrap_or_else(|e| panic!("{e}"))
 }

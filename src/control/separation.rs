@@ -484,6 +484,18 @@ mod tests {
         vel: &[Vector3<f64>; 2],
         nominal: &Vector3<f64>,
     ) -> Option<Vector3<f64>> {
+        filter_pair_with(i, pos, vel, nominal, None, &realistic())
+    }
+
+    /// [`filter_pair`] with an anchor and the vehicles' limits given.
+    fn filter_pair_with(
+        i: usize,
+        pos: &[Vector3<f64>; 2],
+        vel: &[Vector3<f64>; 2],
+        nominal: &Vector3<f64>,
+        anchor: Option<usize>,
+        limits: &ThrustLimits,
+    ) -> Option<Vector3<f64>> {
         let mut f = Filter::new(config(), 2);
         f.vehicle(
             i,
@@ -493,9 +505,9 @@ mod tests {
             |_| [Vector3::zeros(); COMMITTED],
             |_| true,
             |_| 2.5,
-            None,
+            anchor,
             2,
-            &realistic(),
+            limits,
             nominal,
         )
     }
@@ -628,22 +640,8 @@ mod tests {
         let pos = [Vector3::zeros(), Vector3::new(0.9, 0.0, 0.0)];
         let vel = [Vector3::new(1.5, 0.0, 0.0), Vector3::zeros()];
         let nominal = Vector3::zeros();
-        let run = |anchor: Option<usize>| {
-            let mut f = Filter::new(c, 2);
-            f.vehicle(
-                0,
-                &Vector3::zeros(),
-                |k| pos[k],
-                |k| vel[k],
-                |_| [Vector3::zeros(); COMMITTED],
-                |_| true,
-                |_| 2.5,
-                anchor,
-                2,
-                &ThrustLimits::unlimited(G),
-                &nominal,
-            )
-        };
+        let run =
+            |anchor: Option<usize>| filter_pair_with(0, &pos, &vel, &nominal, anchor, &ThrustLimits::unlimited(G));
         let (p, v) = (pos[0] - pos[1], vel[0] - vel[1]);
         let zeros = [Vector3::zeros(); 2];
         // The pair's whole constraint with one vehicle braking (A = 2.5), and half of it with both (A = 5).
