@@ -44,7 +44,7 @@
 //! vehicle leaves OFFBOARD, and holds its vehicle when it hears no neighbour at all
 //! (docs/agents.md). The control core is the same tick.
 
-use std::collections::BTreeSet;
+use std::collections::{BTreeSet, VecDeque};
 
 use mavlink::dialects::common::*;
 use mavlink::MavHeader;
@@ -340,7 +340,9 @@ pub(super) struct Slot<P> {
     pub(super) present: bool,
     /// The accelerations commanded, `(sent_s, accel)`, oldest first, over the last
     /// [`COMMAND_HISTORY_S`].
-    pub(super) commanded: Vec<(f64, Vector3<f64>)>,
+    /// A ring (`VecDeque`): the oldest leaves as the newest comes, one a tick; removing it from
+    /// the front of a `Vec` moved the other hundred, a third of a 1,000-vehicle control step.
+    pub(super) commanded: VecDeque<(f64, Vector3<f64>)>,
     /// The telemetry filter (`[control] telemetry_*`), as lockstep runs it.
     pub(super) filter: Option<crate::control::estimator::StateFilter>,
     pub(super) setpoints: u64,
@@ -478,7 +480,7 @@ impl<P: super::stages::Peer> Commander<P> {
                 exchange: Default::default(),
                 climb: None,
                 present: true,
-                commanded: Vec::new(),
+                commanded: VecDeque::new(),
                 filter: filters.get_mut(i).and_then(Option::take),
                 setpoints: 0,
                 error_m: None,
@@ -852,11 +854,11 @@ impl<P: super::stages::Peer> Commander<P> {
                 let horizon_s =
                     now_ms.and_then(|t| s.session.track.position_horizon_s(t, &limits)).unwrap_or(limits.stale_after_s);
                 let from = s.commanded.iter().rposition(|&(sent_s, _)| now_s - sent_s >= horizon_s).unwrap_or(0);
-                let reach = s.commanded.get(from..).unwrap_or_default();
-                self.scratch_accel.extend(reach.iter().map(|&(sent_s, a)| (now_s - sent_s, a)));
+                let reach = s.commanded.range(from.min(s.commanded.len())..);
+                self.scratch_accel.extend(reach.map(|&(sent_s, a)| (now_s - sent_s, a)));
             }
             Prediction::LastCommand => {
-                self.scratch_accel.extend(s.commanded.last().map(|&(_, a)| (f64::INFINITY, a)));
+                self.scratch_accel.extend(s.commanded.back().map(|&(_, a)| (f64::INFINITY, a)));
             }
             Prediction::Off => {}
         }
@@ -883,7 +885,7 @@ impl<P: super::stages::Peer> Commander<P> {
             match self.predict(i, now_s) {
                 Some(state) => {
                     let s = &mut self.slots[i];
-                    let accel = s.commanded.last().map_or(Vector3::zeros(), |&(_, a)| a);
+                    let accel = s.commanded.back().map_or(Vector3::zeros(), |&(_, a)| a);
                     // One on its way back starts its filter afresh when it rejoins.
                     self.states[i] = match &mut s.filter {
                         Some(f) if returning => {
@@ -1104,18 +1106,16 @@ impl<P: super::stages::Peer> Commander<P> {
         commands.extend_from_slice(self.controller.tick(&self.states, &leader_ref, self.mission.yaw_rad));
         let formation = self.stage == Stage::Formation;
         for (i, (s, c)) in self.slots.iter_mut().zip(&commands).enumerate() {
-            let keep_from = s
-                .commanded
-                .iter()
-                .skip(1)
-                .position(|&(t, _)| t >= now_s - COMMAND_HISTORY_S)
-                .unwrap_or(s.commanded.len().saturating_sub(1));
-            s.commanded.drain(..keep_from);
+            // Keep the window and the newest command before it (the one in force when the
+            // window opens): at most one leaves a tick, from the front.
+            while s.commanded.get(1).is_some_and(|&(t, _)| t < now_s - COMMAND_HISTORY_S) {
+                s.commanded.pop_front();
+            }
             // An idle vehicle (before an agent's start) is commanded nothing, nor is one out of
             // the formation or not yet flying our setpoints on its way back (its own autopilot
             // flies it: its prediction carries its velocity).
             let flies = s.present && c.present && !s.landing && s.rejoin.is_none_or(|r| r.flying);
-            s.commanded.push((now_s, if idle || !flies { Vector3::zeros() } else { c.accel_cmd_mps2 }));
+            s.commanded.push_back((now_s, if idle || !flies { Vector3::zeros() } else { c.accel_cmd_mps2 }));
             if !s.ours {
                 continue;
             }
@@ -1234,9 +1234,15 @@ impl<P: super::stages::Peer> Commander<P> {
                     reference_m: c.reference_position_m,
                 });
             }
-            if let Some(now) = crate::lockstep::closest_in_samples(&self.samples[first..]) {
-                if self.closest.is_none_or(|c| now.distance_m < c.distance_m) {
-                    self.closest = Some(now);
+            // Only a pair closer than the closest so far can change it: looked for among cells
+            // that wide (O(N), no sort), the full search's answer (`ClosestApproach::update`).
+            let rows = &self.samples[first..];
+            let positions: Vec<Vector3<f64>> = rows.iter().map(|r| r.state.position_m).collect();
+            if let Some(now) = crate::metrics::ClosestApproach::update(self.closest, t, &positions) {
+                if self.closest != Some(now) {
+                    let (a, b) = now.pair;
+                    self.closest =
+                        Some(crate::metrics::ClosestApproach { pair: (rows[a].index, rows[b].index), ..now });
                 }
             }
         }

@@ -78,6 +78,9 @@ pub struct InProcess {
     /// The CPU time of that work (the thread's own, [`super::shell::thread_cpu_s`]), s, in the
     /// same order: on a busy machine the wall time includes the preemptions, this does not.
     pub tick_cpu_s: Vec<f64>,
+    /// That CPU time in its three parts, s, in the same order: decoding and handing on what
+    /// arrived, the sequence and the control core (`Commander::step`), encoding the replies.
+    pub tick_cpu_parts_s: Vec<[f64; 3]>,
     /// What the commander sent at the last tick, to whom.
     pub last_sent: Vec<(usize, mavlink::dialects::common::MavMessage)>,
     /// Values the commander heard that the dialect does not define, as the shell keeps them.
@@ -143,6 +146,7 @@ impl InProcess {
             ever_armed: vec![false; nodes.len()],
             tick_work_s: Vec::new(),
             tick_cpu_s: Vec::new(),
+            tick_cpu_parts_s: Vec::new(),
             last_sent: Vec::new(),
             unknown_values: UnknownLedger::default(),
             nodes,
@@ -267,8 +271,10 @@ impl InProcess {
                     deliver(&mut self.commander, &mut self.unknown_values, at_s, peer, &f);
                 }
             }
+            let cpu1 = super::shell::thread_cpu_s();
             self.commands.clear();
             let step = self.commander.step(self.now_s, stop, &mut self.commands);
+            let cpu2 = super::shell::thread_cpu_s();
             let mut encoded = Vec::with_capacity(self.commands.len());
             for (peer, m) in &self.commands {
                 let (i, m) = (peer.index, m);
@@ -281,7 +287,9 @@ impl InProcess {
                 encoded.push((i, self.bytes.clone()));
             }
             self.tick_work_s.push((self.commander.stage(), t0.elapsed().as_secs_f64()));
-            self.tick_cpu_s.push(super::shell::thread_cpu_s() - cpu0);
+            let cpu3 = super::shell::thread_cpu_s();
+            self.tick_cpu_s.push(cpu3 - cpu0);
+            self.tick_cpu_parts_s.push([cpu1 - cpu0, cpu2 - cpu1, cpu3 - cpu2]);
             self.last_sent.clear();
             self.last_sent.extend(self.commands.drain(..).map(|(peer, m)| (peer.index, m)));
             for (i, bytes) in encoded {

@@ -33,9 +33,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
-use mavlink::dialects::common::MavMessage;
-use mavlink::MAVLinkMessageRaw;
-use quadform_sim::link::codec::{frame_len, frame_reader};
+use quadform_sim::link::codec::{frame_len, Frame};
 use tokio::net::{TcpStream, UdpSocket};
 use tokio::sync::mpsc;
 use tokio::task::JoinHandle;
@@ -476,12 +474,7 @@ impl FrameSplitter {
             if rest.len() < header_bytes {
                 break;
             }
-            let candidate = frame_len(rest).filter(|&len| {
-                len > rest.len() || {
-                    let mut reader = frame_reader(&rest[..len]);
-                    reader.read_any_raw_message::<MavMessage>().is_ok_and(|raw| raw_bytes(&raw) == &rest[..len])
-                }
-            });
+            let candidate = frame_len(rest).filter(|&len| len > rest.len() || Frame::checked(&rest[..len]).is_some());
             match candidate {
                 Some(len) if len > rest.len() => break, // the rest of the frame has not arrived yet
                 Some(len) => {
@@ -507,13 +500,6 @@ impl FrameSplitter {
     /// How many bytes wait for the rest of their frame.
     pub fn pending_bytes(&self) -> usize {
         self.buf.len()
-    }
-}
-
-fn raw_bytes(raw: &MAVLinkMessageRaw) -> &[u8] {
-    match raw {
-        MAVLinkMessageRaw::V1(m) => m.raw_bytes(),
-        MAVLinkMessageRaw::V2(m) => m.raw_bytes(),
     }
 }
 

@@ -52,10 +52,10 @@ fn bench(args: &BenchArgs) -> Result<(), Failure> {
         if let Some(why) = failure {
             return Err(Failure::run(format!("the in-process flight failed: {why}")));
         }
-        let formation = swarm.tick_work_s.iter().map(|(stage, _)| *stage == Stage::Formation);
+        let in_formation: Vec<bool> = swarm.tick_work_s.iter().map(|(stage, _)| *stage == Stage::Formation).collect();
         let work: Vec<f64> =
             swarm.tick_work_s.iter().filter(|(stage, _)| *stage == Stage::Formation).map(|(_, s)| *s).collect();
-        let cpu: Vec<f64> = swarm.tick_cpu_s.iter().zip(formation).filter(|(_, f)| *f).map(|(s, _)| *s).collect();
+        let cpu: Vec<f64> = swarm.tick_cpu_s.iter().zip(&in_formation).filter(|(_, f)| **f).map(|(s, _)| *s).collect();
         let p = Percentiles::of_seconds(&work);
         let c = Percentiles::of_seconds(&cpu);
         let sent: u64 = flight.setpoints_sent.iter().sum();
@@ -76,6 +76,21 @@ fn bench(args: &BenchArgs) -> Result<(), Failure> {
             c.p95,
             c.p99,
             c.max
+        );
+        let part = |k: usize| {
+            let v: Vec<f64> =
+                swarm.tick_cpu_parts_s.iter().zip(&in_formation).filter(|(_, f)| **f).map(|(p, _)| p[k]).collect();
+            Percentiles::of_seconds(&v)
+        };
+        let (decode, step, encode) = (part(0), part(1), part(2));
+        crate::say!(
+            "  of which: decode {:.1} / {:.1} µs, sequence and control core {:.1} / {:.1} µs, encode {:.1} / {:.1} µs (p50 / p99)",
+            decode.p50,
+            decode.p99,
+            step.p50,
+            step.p99,
+            encode.p50,
+            encode.p99
         );
     }
     if let Some(n) = args.tick_vehicles {

@@ -16,7 +16,7 @@
 //! by hand.
 
 use mavlink::dialects::common::MavMessage;
-use mavlink::{MAVLinkMessageRaw, MavHeader, MavlinkReader, MavlinkVersion, Message};
+use mavlink::{MavHeader, MavlinkVersion, Message};
 
 use super::lenient::{parse_lenient, raw_of, UnknownValue};
 
@@ -55,24 +55,18 @@ const COMMAND_ACK_ID: u32 = 77;
 /// header announces and checked alone, so a stray start byte whose length runs past the end of
 /// the datagram costs one byte, not every frame after it. The one splitter for the vehicle's
 /// decoding and the commander's .tlog.
-pub fn for_each_frame<'a>(bytes: &'a [u8], mut f: impl FnMut(&'a [u8], MAVLinkMessageRaw)) -> u64 {
+pub fn for_each_frame<'a>(bytes: &'a [u8], mut f: impl FnMut(&'a [u8], Frame<'a>)) -> u64 {
     let mut skipped = 0;
     let mut in_garbage = false;
     let mut at = 0;
     while at < bytes.len() {
         let rest = &bytes[at..];
-        let frame = frame_len(rest).filter(|&len| len <= rest.len()).and_then(|len| {
-            let mut reader = frame_reader(&rest[..len]);
-            // The reader scans past a bad start for the next one: only a frame that starts here
-            // (the whole candidate) counts, or a stray start byte would swallow the frames its
-            // announced length covers.
-            reader.read_any_raw_message::<MavMessage>().ok().filter(|raw| raw_len(raw) == len).map(|raw| (len, raw))
-        });
+        let frame = frame_len(rest).and_then(|len| rest.get(..len)).and_then(Frame::checked);
         match frame {
-            Some((len, raw)) => {
+            Some(frame) => {
                 in_garbage = false;
-                f(&rest[..len], raw);
-                at += len;
+                f(frame.bytes, frame);
+                at += frame.bytes.len();
             }
             None => {
                 if !in_garbage {
@@ -86,25 +80,152 @@ pub fn for_each_frame<'a>(bytes: &'a [u8], mut f: impl FnMut(&'a [u8], MAVLinkMe
     skipped
 }
 
-/// A reader over one candidate frame, with a read-ahead buffer of one frame's size.
+/// One CRC-valid frame, borrowed from the datagram it arrived in: the header's fields and the
+/// payload read in place.
 ///
-/// `MavlinkReader::new` gives every reader a zeroed 16 KiB buffer (mavlink-core's
-/// `DEFAULT_READ_BUFFER_CAPACITY`, for a stream); a frame needs at most 280 bytes. Every frame
-/// of every datagram is checked by a reader of its own, on both sides: a commander of 255
-/// vehicles decodes about 1,400 frames a tick, and the default buffer made that about 23 MB
-/// allocated and zeroed per tick (`FrameDecoder::new` was 9.5 % of `bench --commander`'s CPU;
-/// docs/performance.md, issue 15).
-pub fn frame_reader(frame: &[u8]) -> MavlinkReader<&[u8]> {
-    MavlinkReader::with_capacity(frame.len(), frame)
+/// **Why not rust-mavlink's reader.** `MavlinkReader` copies each frame into a 280-byte
+/// `MAVLinkMessageRaw` (moved by value twice more on the way out) after a buffer of its own,
+/// and its CRC (crc-any's generic digest) costs several times a plain table's. Every frame of
+/// every datagram passes here, on both sides: at 1,000 vehicles a commander checks about
+/// 2,700 frames a tick, and the reader was three quarters of decoding them
+/// (docs/performance.md). The checks are the reader's, in its order: a MAVLink 1 or 2 marker,
+/// incompatibility flags we can read ([`frame_len`]), the length the header announces, and the
+/// CRC with the message's extra byte (a message the dialect does not know has extra byte 0, as
+/// rust-mavlink's `StaticDialect` gives it).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Frame<'a> {
+    bytes: &'a [u8],
 }
 
-/// The length of a parsed frame, bytes (header, payload, CRC, signature).
-fn raw_len(raw: &MAVLinkMessageRaw) -> usize {
-    match raw {
-        MAVLinkMessageRaw::V1(r) => r.raw_bytes().len(),
-        MAVLinkMessageRaw::V2(r) => r.raw_bytes().len(),
+impl<'a> Frame<'a> {
+    /// `bytes` as one whole frame (nothing after it), if its CRC holds.
+    pub fn checked(bytes: &'a [u8]) -> Option<Self> {
+        let len = frame_len(bytes)?;
+        if len != bytes.len() {
+            return None;
+        }
+        let frame = Frame { bytes };
+        let crc_at = frame.payload_at() + frame.payload_len();
+        let sent = u16::from_le_bytes([*bytes.get(crc_at)?, *bytes.get(crc_at + 1)?]);
+        let id = frame.message_id();
+        (x25_crc(&bytes[1..crc_at], MavMessage::extra_crc(id)) == sent).then_some(frame)
+    }
+
+    fn is_v1(&self) -> bool {
+        self.bytes[0] == mavlink::MAV_STX
+    }
+
+    fn payload_at(&self) -> usize {
+        if self.is_v1() {
+            6
+        } else {
+            10
+        }
+    }
+
+    fn payload_len(&self) -> usize {
+        usize::from(self.bytes[1])
+    }
+
+    /// MAVLink 1 or 2.
+    pub fn version(&self) -> MavlinkVersion {
+        if self.is_v1() {
+            MavlinkVersion::V1
+        } else {
+            MavlinkVersion::V2
+        }
+    }
+
+    /// The frame's bytes, all of them (signature included).
+    pub fn bytes(&self) -> &'a [u8] {
+        self.bytes
+    }
+
+    /// The sender's system id.
+    pub fn system_id(&self) -> u8 {
+        self.bytes[if self.is_v1() { 3 } else { 5 }]
+    }
+
+    /// The sender's component id.
+    pub fn component_id(&self) -> u8 {
+        self.bytes[if self.is_v1() { 4 } else { 6 }]
+    }
+
+    /// The sender's sequence number.
+    pub fn sequence(&self) -> u8 {
+        self.bytes[if self.is_v1() { 2 } else { 4 }]
+    }
+
+    /// The message id (24 bits in MAVLink 2, 8 in MAVLink 1).
+    pub fn message_id(&self) -> u32 {
+        let b = self.bytes;
+        if self.is_v1() {
+            u32::from(b[5])
+        } else {
+            u32::from_le_bytes([b[7], b[8], b[9], 0])
+        }
+    }
+
+    /// The payload as it arrived (MAVLink 2 cuts its trailing zeros).
+    pub fn payload(&self) -> &'a [u8] {
+        let at = self.payload_at();
+        &self.bytes[at..at + self.payload_len()]
     }
 }
+
+/// The MAVLink checksum (CRC-16/MCRF4XX, "X.25") of `data` followed by `extra`, the same
+/// number as `mavlink::calculate_crc`. Eight bytes a step ("slicing by 8": eight tables, the
+/// k-th the effect of a byte followed by k zero bytes), so that the step's dependency on the
+/// previous one is paid once per eight bytes instead of once per byte; the rest a byte at a
+/// time.
+pub fn x25_crc(data: &[u8], extra: u8) -> u16 {
+    let t = &X25_TABLES;
+    let byte = |crc: u16, b: u8| (crc >> 8) ^ t[0][usize::from((crc as u8) ^ b)];
+    let mut crc: u16 = 0xFFFF;
+    let mut chunks = data.chunks_exact(8);
+    for c in &mut chunks {
+        let lo = (crc as u8) ^ c[0];
+        let hi = ((crc >> 8) as u8) ^ c[1];
+        crc = t[7][usize::from(lo)]
+            ^ t[6][usize::from(hi)]
+            ^ t[5][usize::from(c[2])]
+            ^ t[4][usize::from(c[3])]
+            ^ t[3][usize::from(c[4])]
+            ^ t[2][usize::from(c[5])]
+            ^ t[1][usize::from(c[6])]
+            ^ t[0][usize::from(c[7])];
+    }
+    let crc = chunks.remainder().iter().fold(crc, |crc, &b| byte(crc, b));
+    byte(crc, extra)
+}
+
+/// The CRC-16/MCRF4XX tables (reflected polynomial 0x8408): `[0]` the byte-at-a-time table,
+/// `[k]` a byte followed by `k` zero bytes.
+const X25_TABLES: [[u16; 256]; 8] = {
+    let mut t = [[0u16; 256]; 8];
+    let mut i = 0;
+    while i < 256 {
+        let mut crc = i as u16;
+        let mut bit = 0;
+        while bit < 8 {
+            crc = if crc & 1 != 0 { (crc >> 1) ^ 0x8408 } else { crc >> 1 };
+            bit += 1;
+        }
+        t[0][i] = crc;
+        i += 1;
+    }
+    let mut k = 1;
+    while k < 8 {
+        let mut i = 0;
+        while i < 256 {
+            let prev = t[k - 1][i];
+            t[k][i] = (prev >> 8) ^ t[0][(prev & 0xFF) as usize];
+            i += 1;
+        }
+        k += 1;
+    }
+    t
+};
 
 /// Decode every valid frame of `bytes` into `out`; returns how many frames or stretches of
 /// bytes were dropped (bad CRC, unknown message, malformed payload, garbage).
@@ -120,8 +241,11 @@ pub fn decode_admitted(bytes: &[u8], out: &mut Vec<Inbound>, mut admit: impl FnM
         if !admit(frame) {
             return;
         }
-        let header =
-            MavHeader { system_id: raw.system_id(), component_id: raw.component_id(), sequence: raw.sequence() };
+        let header = MavHeader {
+            system_id: u32::from(raw.system_id()),
+            component_id: raw.component_id(),
+            sequence: raw.sequence(),
+        };
         let id = raw.message_id();
         match parse_lenient(raw.version(), id, raw.payload()) {
             Ok(l) => match (&l.message, raw_of(&l.unknown, "MavCmd")) {
@@ -168,10 +292,19 @@ pub fn frame_source(frame: &[u8]) -> Option<(u8, u8)> {
     Some((*frame.get(at)?, *frame.get(at + 1)?))
 }
 
-/// Append the MAVLink 2 frame of `message` from `header` to `buf`.
+/// Append the MAVLink 2 frame of `message` from `header` to `buf`: the bytes
+/// `mavlink::write_v2_msg` writes (its payload serialiser, trailing zeros cut), framed here
+/// with the table CRC ([`x25_crc`]) and no 280-byte frame copied on the way (the vehicle
+/// encodes every frame it streams, a commander every setpoint).
 pub fn encode(header: MavHeader, message: &MavMessage, buf: &mut Vec<u8>) {
-    // Writing into a Vec cannot fail.
-    let _ = mavlink::write_v2_msg(buf, header, message);
+    if header.system_id > u32::from(u8::MAX) {
+        // A 32-bit system id (rust-mavlink's header extension), which none of ours is.
+        let _ = mavlink::write_v2_msg(buf, header, message);
+        return;
+    }
+    let mut payload = [0u8; 255];
+    let len = message.ser(MavlinkVersion::V2, &mut payload);
+    encode_raw(MavlinkVersion::V2, header, message.message_id(), &payload[..len], 0, buf);
 }
 
 /// A `COMMAND_ACK` for a command number the dialect does not know, built byte by byte.
@@ -219,7 +352,7 @@ pub fn encode_raw(
         }
     };
     buf.extend_from_slice(payload);
-    let crc = mavlink::calculate_crc(&buf[start + 1..], MavMessage::extra_crc(id));
+    let crc = x25_crc(&buf[start + 1..], MavMessage::extra_crc(id));
     buf.extend_from_slice(&crc.to_le_bytes());
 }
 
@@ -263,6 +396,34 @@ mod tests {
         let mut out = Vec::new();
         assert_eq!(decode_datagram(&buf, &mut out), 1);
         assert!(out.is_empty());
+    }
+
+    #[test]
+    fn encode_writes_what_rust_mavlink_writes() {
+        // Every message of the dialect (default fields: the payload cut to one byte), and
+        // non-trivial ones.
+        let mut messages: Vec<MavMessage> =
+            (0..=u32::from(u16::MAX)).filter_map(MavMessage::default_message_from_id).collect();
+        assert!(messages.len() > 200, "{}", messages.len());
+        messages.push(heartbeat());
+        messages.push(MavMessage::ATTITUDE_QUATERNION(ATTITUDE_QUATERNION_DATA {
+            time_boot_ms: 123_456,
+            q1: 0.9,
+            q2: -0.1,
+            q3: 0.2,
+            q4: 0.0,
+            rollspeed: 1.5,
+            ..Default::default()
+        }));
+        for m in &messages {
+            for sys in [0, 1, 255] {
+                let (mut ours, mut theirs) = (vec![9], vec![9]);
+                encode(MavHeader { system_id: sys, component_id: 1, sequence: 200 }, m, &mut ours);
+                let _ =
+                    mavlink::write_v2_msg(&mut theirs, MavHeader { system_id: sys, component_id: 1, sequence: 200 }, m);
+                assert_eq!(ours, theirs, "{}", m.message_name());
+            }
+        }
     }
 
     #[test]
@@ -330,7 +491,7 @@ mod tests {
             buf.extend_from_slice(f);
         }
         let mut seen = Vec::new();
-        let skipped = for_each_frame(&buf, |bytes, raw| seen.push((raw.system_id(), bytes.to_vec())));
+        let skipped = for_each_frame(&buf, |bytes, raw| seen.push((u32::from(raw.system_id()), bytes.to_vec())));
         let ids: Vec<u32> = seen.iter().map(|(id, _)| *id).collect();
         assert_eq!(ids, [1, 2, 3, 4], "every frame found");
         for ((_, bytes), f) in seen.iter().zip(&frames) {
@@ -383,8 +544,60 @@ mod tests {
             }
             other => panic!("{other:?}"),
         }
-        let mut reader = MavlinkReader::new(&ack[..]);
+        let mut reader = mavlink::MavlinkReader::new(&ack[..]);
         let raw = reader.read_any_raw_message::<MavMessage>();
         assert!(raw.is_ok_and(|r| r.message_id() == COMMAND_ACK_ID && r.payload()[2] == 3));
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig { cases: 3000, ..Default::default() })]
+
+        /// The table CRC is rust-mavlink's, and a frame is found exactly when rust-mavlink's
+        /// own reader finds it whole, with the same header fields and payload: random ids,
+        /// payloads, versions and signatures, intact or with one byte flipped.
+        #[test]
+        fn frames_are_checked_as_the_reader_checks_them(
+            v2 in proptest::bool::ANY,
+            signed in proptest::bool::ANY,
+            id in 0u32..400,
+            seq in proptest::prelude::any::<u8>(),
+            payload in proptest::collection::vec(proptest::prelude::any::<u8>(), 0..=255),
+            flip in proptest::option::of((0usize..300, 1u8..=255)),
+        ) {
+            let crc_data = payload.clone();
+            proptest::prop_assert_eq!(
+                x25_crc(&crc_data, 7),
+                mavlink::calculate_crc(&crc_data, 7)
+            );
+            let version = if v2 { MavlinkVersion::V2 } else { MavlinkVersion::V1 };
+            let signed = v2 && signed;
+            let mut buf = Vec::new();
+            let h = MavHeader { system_id: 3, component_id: 1, sequence: seq };
+            encode_raw(version, h, id, &payload, u8::from(signed), &mut buf);
+            if signed {
+                buf.extend_from_slice(&[0x5A; 13]);
+            }
+            if let Some((at, x)) = flip {
+                let at = at % buf.len();
+                buf[at] ^= x;
+            }
+            let ours = Frame::checked(&buf);
+            let theirs = mavlink::MavlinkReader::new(&buf[..])
+                .read_any_raw_message::<MavMessage>()
+                .ok()
+                .filter(|raw| match raw {
+                    mavlink::MAVLinkMessageRaw::V1(m) => m.raw_bytes() == &buf[..],
+                    mavlink::MAVLinkMessageRaw::V2(m) => m.raw_bytes() == &buf[..],
+                });
+            proptest::prop_assert_eq!(ours.is_some(), theirs.is_some());
+            if let (Some(f), Some(r)) = (ours, theirs) {
+                proptest::prop_assert_eq!(u32::from(f.system_id()), r.system_id());
+                proptest::prop_assert_eq!(f.component_id(), r.component_id());
+                proptest::prop_assert_eq!(f.sequence(), r.sequence());
+                proptest::prop_assert_eq!(f.message_id(), r.message_id());
+                proptest::prop_assert_eq!(f.payload(), r.payload());
+                proptest::prop_assert_eq!(f.version(), r.version());
+            }
+        }
     }
 }
