@@ -340,8 +340,9 @@ pub(super) struct Slot<P> {
     pub(super) present: bool,
     /// The accelerations commanded, `(sent_s, accel)`, oldest first, over the last
     /// [`COMMAND_HISTORY_S`].
-    /// A ring (`VecDeque`): the oldest leaves as the newest comes, one a tick; removing it from
-    /// the front of a `Vec` moved the other hundred, a third of a 1,000-vehicle control step.
+    /// A ring (`VecDeque`), trimmed from the front half a window at a time: removing the oldest
+    /// from the front of a `Vec` every tick moved the other hundred, a third of a 1,000-vehicle
+    /// control step.
     pub(super) commanded: VecDeque<(f64, Vector3<f64>)>,
     /// The telemetry filter (`[control] telemetry_*`), as lockstep runs it.
     pub(super) filter: Option<crate::control::estimator::StateFilter>,
@@ -1105,11 +1106,19 @@ impl<P: super::stages::Peer> Commander<P> {
         commands.clear();
         commands.extend_from_slice(self.controller.tick(&self.states, &leader_ref, self.mission.yaw_rad));
         let formation = self.stage == Stage::Formation;
+        // The history is trimmed to its window (and the newest command before it, the one in
+        // force when the window opens) half a window at a time: its front is read once in every
+        // half window of ticks instead of every tick (at 1,000 vehicles every read of it was a
+        // cache miss). The prediction reads back from the newest only as far as its horizon
+        // (at most `stale_after_s`, well inside the window), so the commands beyond the window
+        // change nothing.
+        let window_ticks = (COMMAND_HISTORY_S * self.mission.control_rate_hz).ceil() as usize;
+        let trim_above = window_ticks + window_ticks / 2;
         for (i, (s, c)) in self.slots.iter_mut().zip(&commands).enumerate() {
-            // Keep the window and the newest command before it (the one in force when the
-            // window opens): at most one leaves a tick, from the front.
-            while s.commanded.get(1).is_some_and(|&(t, _)| t < now_s - COMMAND_HISTORY_S) {
-                s.commanded.pop_front();
+            if s.commanded.len() > trim_above {
+                while s.commanded.get(1).is_some_and(|&(t, _)| t < now_s - COMMAND_HISTORY_S) {
+                    s.commanded.pop_front();
+                }
             }
             // An idle vehicle (before an agent's start) is commanded nothing, nor is one out of
             // the formation or not yet flying our setpoints on its way back (its own autopilot
