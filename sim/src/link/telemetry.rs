@@ -102,6 +102,9 @@ pub struct Telemetry {
     spread_s: f64,
     interval_s: [f64; STREAMABLE.len()], // ∞ = off
     next_due_s: [f64; STREAMABLE.len()],
+    /// The earliest of `next_due_s` over the streams that are on (∞ when none is): the physics
+    /// asks every millisecond, and most milliseconds nothing is due.
+    next_any_due_s: f64,
 }
 
 /// How far apart a fleet's vehicles' grids are spread, at most, s: the slowest common stream's
@@ -136,6 +139,7 @@ impl Telemetry {
             spread_s,
             interval_s: [f64::INFINITY; STREAMABLE.len()],
             next_due_s: [now_s; STREAMABLE.len()],
+            next_any_due_s: now_s,
         };
         for (slot, &id) in STREAMABLE.iter().enumerate() {
             let interval = rate_to_interval(default_rate_hz(kind, id));
@@ -144,7 +148,17 @@ impl Telemetry {
                 t.next_due_s[slot] = grid_at_or_after(epoch_s, interval, now_s);
             }
         }
+        t.refresh_next_any_due();
         t
+    }
+
+    fn refresh_next_any_due(&mut self) {
+        self.next_any_due_s = self
+            .interval_s
+            .iter()
+            .zip(&self.next_due_s)
+            .filter(|(interval, _)| interval.is_finite())
+            .fold(f64::INFINITY, |earliest, (_, &due)| earliest.min(due));
     }
 
     /// `MAV_CMD_SET_MESSAGE_INTERVAL`: `interval_us` −1 stops the message, 0 restores the
@@ -175,6 +189,7 @@ impl Telemetry {
         if interval.is_finite() {
             self.next_due_s[slot] = grid_at_or_after(self.epoch_s, interval, now_s);
         }
+        self.refresh_next_any_due();
         Ok(interval)
     }
 
@@ -185,6 +200,9 @@ impl Telemetry {
 
     /// Push the ids due at `now_s` into `out` and schedule their next time.
     pub fn due(&mut self, now_s: f64, out: &mut Vec<u32>) {
+        if now_s + 1e-9 < self.next_any_due_s {
+            return;
+        }
         for (slot, &id) in STREAMABLE.iter().enumerate() {
             let interval = self.interval_s[slot];
             if interval.is_finite() && now_s + 1e-9 >= self.next_due_s[slot] {
@@ -194,6 +212,7 @@ impl Telemetry {
                 self.next_due_s[slot] = grid_at_or_after(self.epoch_s, interval, now_s + 1e-6);
             }
         }
+        self.refresh_next_any_due();
     }
 }
 
