@@ -196,6 +196,13 @@ pub fn controller_for(mission: &Mission) -> FormationController {
     )
     .with_integral(mission.integral_gain, control_dt)
     .with_thrust_error_fade(control_dt);
+    // On a sparse topology, a torque-limited vehicle's feedback turns its thrust no further from
+    // the formation's nominal than its attitude can take back within the position loop's delay
+    // margin (docs/saturation.md §7; the complete graph's missions are flown as before).
+    let controller = match mission.angular_accel_max_radps2() {
+        Some(alpha) => controller.with_turn_limited_feedback(alpha),
+        None => controller,
+    };
     let controller = match mission.limits.min_separation_m {
         Some(d) => controller.with_separation(crate::control::SeparationConfig {
             anchor_leader: mission.limits.separation_anchor_leader,

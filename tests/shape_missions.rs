@@ -36,7 +36,9 @@ fn every_shape_mission_forms_and_holds_its_shape_within_limits() {
         ("shape-column.toml", 1.0),
         ("shape-wedge.toml", 4.0),
         ("shape-diamond.toml", 5.0),
-        ("shape-ring.toml", 1.0),
+        // The leader feed-forward (as line and grid): the take-off climb spreads round the ring
+        // through the positions alone; formed at 9.0 s (docs/separation.md, "Sweeps").
+        ("shape-ring.toml", 10.0),
         ("shape-grid.toml", 12.0),
         ("swarm-20.toml", 1.0),
     ] {

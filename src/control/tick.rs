@@ -53,7 +53,7 @@ use super::consensus::{
 };
 use super::fence::{Clamp, Fence};
 use super::frame::{rotate, velocity_heading, FormationFrame, Heading};
-use super::position::{feedback, specific_thrust, PositionGains};
+use super::position::{feedback_in_cone, feedback_tilt_max_rad, feedback_weighted, specific_thrust, PositionGains};
 use super::saturation::ThrustLimits;
 use super::separation::{braking_accel_mps2, Filter, SeparationConfig};
 use crate::trajectory::TrajectorySample;
@@ -211,6 +211,13 @@ pub struct FormationController {
     parallel_from: usize,
     // Iterations of the last tick's solved feed-forward loop: acceleration, jerk (0: not solved).
     solve_iterations: [usize; 2],
+    // Tan of the largest turn the feedback may give the thrust away from the formation's
+    // nominal (`with_turn_limited_feedback`; ∞: no bound).
+    feedback_tan_max: f64,
+    // Per vehicle, how much of its own motion moves its error z1: 1 − 1/m for a follower
+    // averaging itself with m − 1 heard neighbours on a sparse topology (the mission's), 1 for
+    // the leader and on the complete graph.
+    own_weight: Vec<f64>,
     // The pooled solve's contributions, one per vehicle (sized by `with_parallel_from`).
     contributions: Vec<Contribution>,
 }
@@ -226,6 +233,22 @@ impl FormationController {
         assert_eq!(spec.offsets.len(), n, "one offset per vehicle");
         assert!(spec.leader < n, "leader index in range");
         let zero = vec![Vector3::zeros(); n];
+        let own_weight: Vec<f64> = (0..n)
+            .map(|i| {
+                // Not on the complete graph, where a follower's own share of the centre is 1/N:
+                // there the correction is small, and measured it cost swap-8 ten formed runs
+                // in 200 (more vehicles held by the separation filter; docs/saturation.md §7).
+                let m = match &spec.topology {
+                    Topology::Complete => 1,
+                    Topology::Graph { neighbours } => 1 + neighbours[i].len(),
+                };
+                if i == spec.leader || m < 2 {
+                    1.0
+                } else {
+                    1.0 - 1.0 / m as f64
+                }
+            })
+            .collect();
         let idle = VehicleCommand {
             setpoint: AttitudeSetpoint::level(0.0),
             reference_position_m: Vector3::zeros(),
@@ -286,6 +309,8 @@ impl FormationController {
             separated: vec![Vector3::zeros(); n],
             parallel_from: usize::MAX,
             solve_iterations: [0; 2],
+            feedback_tan_max: f64::INFINITY,
+            own_weight,
             contributions: Vec::new(),
         }
     }
@@ -367,6 +392,28 @@ impl FormationController {
     /// `tick_dt_s`. Off by default; `lockstep::controller_for` turns it on for every mission.
     pub fn with_thrust_error_fade(mut self, tick_dt_s: f64) -> Self {
         self.fade_dt_s = if tick_dt_s.is_finite() && tick_dt_s > 0.0 { tick_dt_s } else { 0.0 };
+        self
+    }
+
+    /// The same controller with each vehicle's feedback bounded to turn its thrust at most
+    /// [`feedback_tilt_max_rad`] away from the formation's nominal (the leader's reference and its
+    /// slot's own motion: its own feedback and its neighbours' fed forward), for vehicles that turn at no more than
+    /// `angular_accel_max_radps2`: beyond it the torque-limited attitude is a delay past the
+    /// position loop's margin, and the loop falls into a limit cycle (docs/saturation.md §7).
+    /// The feedback is shortened along itself; a command so bounded counts as limited (no
+    /// feed-forward rates, no integration), as a saturated one does. Off by default (the
+    /// paper's law); `lockstep::controller_for` turns it on for vehicles with a torque limit.
+    ///
+    /// Only on a sparse topology ([`Topology::Graph`]): there the solved loop feeds every
+    /// vehicle's feedback to the vehicles after it and a chain follower's own loop is the
+    /// paper's full gain on its relative error. On the complete graph it is not applied: it
+    /// slowed `mission/paper-udp.toml`'s windy form-up (4–8 s hover p95 0.80 → 1.68–1.83 cm).
+    pub fn with_turn_limited_feedback(mut self, angular_accel_max_radps2: f64) -> Self {
+        if self.spec.topology == Topology::Complete {
+            return self;
+        }
+        let theta = feedback_tilt_max_rad(&self.gains, angular_accel_max_radps2);
+        self.feedback_tan_max = if theta < std::f64::consts::FRAC_PI_2 { theta.tan() } else { f64::INFINITY };
         self
     }
 
@@ -587,7 +634,7 @@ impl FormationController {
                         states[i].velocity_mps - c.project(&(self.centre_vel[i] + o.velocity_mps)),
                     ),
                 };
-                let out = feedback(&self.gains, &z1, &e_dot);
+                let out = feedback_weighted(&self.gains, &z1, &e_dot, self.own_weight[i]);
                 fb[k] = out.feedback_accel_mps2;
                 fj[k] = out.feedback_jerk_mps3;
                 if self.integral_gain > 0.0 {
@@ -612,8 +659,27 @@ impl FormationController {
         // 3. The leader's command, then the followers' centre acceleration c̈_i with every
         //    vehicle entering at the acceleration its limits allow.
         let lead_ff = self.clamps[leader].map_or(leader_ref.accel_mps2, |c| c.project(&leader_ref.accel_mps2));
-        let (lead_u, lead_limited) =
-            self.vehicles[leader].limits.apply(&specific_thrust(g, &(lead_ff + self.feedback[leader])));
+        let tan_f = self.feedback_tan_max;
+        // The formation's nominal acceleration for vehicle j: the leader's reference and the
+        // slot's own motion. The feedback is bounded around it, the vehicle's own and its
+        // neighbours' fed forward through c̈ alike (`with_turn_limited_feedback`).
+        let lead_nominal = leader_ref.accel_mps2 - self.offsets[leader].accel_mps2;
+        let offsets_now = &self.offsets;
+        let within_cone = move |j: usize, reference: &Vector3<f64>, f: &Vector3<f64>| -> (Vector3<f64>, bool) {
+            if tan_f == f64::INFINITY {
+                return (*f, false);
+            }
+            let nominal = lead_nominal + offsets_now[j].accel_mps2;
+            let (bounded, cut) = feedback_in_cone(g, &nominal, &(reference + f - nominal), tan_f);
+            if cut {
+                (nominal + bounded - reference, true)
+            } else {
+                (*f, false)
+            }
+        };
+        let (lead_fb, lead_coned) = feedback_in_cone(g, &lead_ff, &self.feedback[leader], tan_f);
+        let (lead_u, lead_saturated) = self.vehicles[leader].limits.apply(&specific_thrust(g, &(lead_ff + lead_fb)));
+        let lead_limited = lead_saturated || lead_coned;
         let lead_accel = Vector3::new(-lead_u.x, -lead_u.y, g - lead_u.z);
         // A virtual leader flies the reference exactly, without limits.
         let leader_share =
@@ -655,15 +721,20 @@ impl FormationController {
                 let d = offsets[j].accel_mps2;
                 if let Some(c) = &clamps[j] {
                     // Held at the fence: it flies what the clamp leaves of its feed-forward.
-                    let (u, _) = vehicles[j].limits.apply(&specific_thrust(g, &(c.project(&(x + d)) + feedback[j])));
+                    let r = c.project(&(x + d));
+                    let (f, _) = within_cone(j, &r, &feedback[j]);
+                    let (u, _) = vehicles[j].limits.apply(&specific_thrust(g, &(r + f)));
                     return Contribution::Fixed(Vector3::new(-u.x, -u.y, g - u.z) - d);
                 }
-                let wanted = x + d + feedback[j];
+                // The feedback within its cone around the formation's nominal; a vehicle so bounded
+                // enters at the value it will fly, as a saturated one does.
+                let (f, coned) = within_cone(j, &(x + d), &feedback[j]);
+                let wanted = x + d + f;
                 let (u, limited) = vehicles[j].limits.apply(&specific_thrust(g, &wanted));
-                if limited {
+                if limited || coned {
                     Contribution::Fixed(Vector3::new(-u.x, -u.y, g - u.z) - d)
                 } else {
-                    Contribution::Linear(feedback[j])
+                    Contribution::Linear(f)
                 }
             };
             self.solve_iterations[0] = solve_centre_derivative_pooled(
@@ -690,18 +761,22 @@ impl FormationController {
                         limited[k] = false;
                         continue;
                     }
-                    let wanted = if j == leader {
-                        lead_ff + self.feedback[j]
-                    } else if let Some(c) = &self.clamps[j] {
-                        c.project(&(self.centre_acc[j] + self.offsets[j].accel_mps2)) + self.feedback[j]
+                    let (wanted, coned) = if j == leader {
+                        (lead_ff + lead_fb, lead_coned)
                     } else {
-                        self.centre_acc[j] + self.offsets[j].accel_mps2 + self.feedback[j]
+                        let r = if let Some(c) = &self.clamps[j] {
+                            c.project(&(self.centre_acc[j] + self.offsets[j].accel_mps2))
+                        } else {
+                            self.centre_acc[j] + self.offsets[j].accel_mps2
+                        };
+                        let (f, coned) = within_cone(j, &r, &self.feedback[j]);
+                        (r + f, coned)
                     };
                     demand[k] = specific_thrust(g, &wanted);
                     let (u, is_limited) =
                         if j == leader { (lead_u, lead_limited) } else { self.vehicles[j].limits.apply(&demand[k]) };
                     thrust[k] = u;
-                    limited[k] = is_limited;
+                    limited[k] = is_limited || coned;
                 }
             };
         chunked3(parallel, (&mut self.demand, &mut self.thrust, &mut self.limited), demand_of);

@@ -230,6 +230,18 @@ impl Mission {
     }
 
     /// The per-vehicle constants the control core needs.
+    /// The least angular acceleration a vehicle of this mission can give itself about its roll
+    /// and pitch axes, rad/s² (torque limit over inertia); `None` for the ideal profile or an
+    /// unlimited torque.
+    pub fn angular_accel_max_radps2(&self) -> Option<f64> {
+        if self.profile.is_ideal() {
+            return None;
+        }
+        let (t, j) = (self.profile.torque_max_nm, self.airframe.inertia_kgm2);
+        let alpha = (t.x / j.x).min(t.y / j.y);
+        (alpha.is_finite() && alpha > 0.0).then_some(alpha)
+    }
+
     pub fn vehicle_models(&self) -> Vec<VehicleModel> {
         let limits = if self.profile.is_ideal() {
             ThrustLimits::unlimited(self.airframe.gravity_mps2)
