@@ -262,6 +262,7 @@ impl Links {
                         format!("cannot listen on {endpoint}: {e} (is another commander or ground station on it?)")
                     })?;
                     let local = socket.local_addr().map_err(|e| format!("{endpoint}: {e}"))?;
+                    widen_receive_buffer(&socket);
                     ready_to_send(&socket, endpoint).await?;
                     let socket = Arc::new(socket);
                     let name = format!("udpin:{local}");
@@ -277,6 +278,7 @@ impl Links {
                     let socket = UdpSocket::bind(any)
                         .await
                         .map_err(|e| format!("cannot open a UDP socket for {endpoint}: {e}"))?;
+                    widen_receive_buffer(&socket);
                     ready_to_send(&socket, endpoint).await?;
                     let socket = Arc::new(socket);
                     let name = endpoint.to_string();
@@ -394,6 +396,35 @@ async fn udp_send_wait(socket: &UdpSocket, bytes: &[u8], to: SocketAddr) -> bool
         Ok(_) => true,
         Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => socket.send_to(bytes, to).await.is_ok(),
         Err(_) => false,
+    }
+}
+
+/// The receive buffer asked of every UDP link, bytes (the kernel caps it at
+/// `net.core.rmem_max`, 4 MiB on this machine, and doubles it for its bookkeeping).
+pub const RECEIVE_BUFFER_BYTES: usize = 4 << 20;
+
+/// Ask for a receive buffer of [`RECEIVE_BUFFER_BYTES`] on `socket`. The default (about 208 KiB,
+/// `rmem_default`) holds only a few hundred datagrams: at 1,000 vehicles one socket of PX4's
+/// port plan (vehicles 9–254 of a network all send to 14549) takes 12,000 telemetry datagrams a
+/// second, and a receive task held up 20 ms while the tick runs overflowed it, the kernel
+/// dropping the same vehicles' telemetry every step until the commander declared them lost.
+/// Refused (no permission, another OS), the socket keeps its default: not an error.
+fn widen_receive_buffer(socket: &UdpSocket) {
+    use std::os::fd::AsRawFd;
+    let bytes = libc::c_int::try_from(RECEIVE_BUFFER_BYTES).unwrap_or(libc::c_int::MAX);
+    // SAFETY: setsockopt reads one c_int through a pointer to a live local, on a descriptor the
+    // socket owns for the length of the call.
+    let rc = unsafe {
+        libc::setsockopt(
+            socket.as_raw_fd(),
+            libc::SOL_SOCKET,
+            libc::SO_RCVBUF,
+            (&bytes as *const libc::c_int).cast(),
+            std::mem::size_of::<libc::c_int>() as libc::socklen_t,
+        )
+    };
+    if rc != 0 {
+        tracing::debug!("SO_RCVBUF {bytes}: {}", std::io::Error::last_os_error());
     }
 }
 

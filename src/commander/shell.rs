@@ -141,6 +141,8 @@ pub struct Outcome {
     pub stats: ShellStats,
     /// What the embedded simulator's link impairment did (None: not impaired).
     pub link: Option<LinkStats>,
+    /// The embedded simulator's own figures (None: external vehicles).
+    pub simulator: Option<fleet::FleetReport>,
 }
 
 /// Fly `mission`. `stop` asks for a landing (a second request is the caller's to handle).
@@ -198,6 +200,7 @@ pub fn fly(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> Re
             Ok(Ok(report)) => {
                 if let Ok(outcome) = &mut result {
                     outcome.link = report.link;
+                    outcome.simulator = Some(report);
                 }
             }
             Ok(Err(e)) => return Err(format!("the embedded simulator failed: {e}")),
@@ -456,5 +459,5 @@ async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> 
     }
     stats.dropped = links.dropped();
     let (flight, failure) = commander.finish(started.elapsed().as_secs_f64());
-    Ok(Outcome { flight, failure, stats, link: None })
+    Ok(Outcome { flight, failure, stats, link: None, simulator: None })
 }

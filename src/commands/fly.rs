@@ -203,6 +203,7 @@ fn write_outputs(args: &FlyArgs, mission: &Mission, outcome: &Outcome, wall_s: f
         commander.link = Some(crate::record::summary::LinkSummary::new(&link, stats));
     }
     summary.commander = Some(commander);
+    summary.simulator = outcome.simulator.as_ref().map(crate::record::summary::SimulatorSummary::new);
     let Some(dir) = &args.out else { return Ok(summary) };
     std::fs::create_dir_all(dir).map_err(|e| Failure::input(format!("cannot create {}: {e}", dir.display())))?;
     let csv_path = dir.join("trajectory.csv");
@@ -246,6 +247,18 @@ fn report(summary: &Summary) {
             if c.realtime { " (real-time)" } else { "" },
             c.setpoint_rate_hz_mean,
             c.setpoint_rate_hz_min
+        );
+    }
+    if let Some(s) = &summary.simulator {
+        crate::say!(
+            "simulator   {:.3} % of {} physics ticks on time (worst {:.1} ms late); {} datagrams sent ({:.0} a second), {} frames shed, {} send errors",
+            s.on_time_percent,
+            s.physics_ticks,
+            s.worst_late_ms,
+            s.datagrams_sent,
+            s.datagrams_per_s,
+            s.frames_shed,
+            s.send_errors
         );
     }
 }

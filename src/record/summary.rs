@@ -87,6 +87,46 @@ pub struct Summary {
     /// The commander's own figures (`fly` only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub commander: Option<CommanderSummary>,
+    /// The embedded simulator's figures (`fly` on the embedded simulator only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub simulator: Option<SimulatorSummary>,
+}
+
+/// What the embedded simulator of a `fly` did (`quadform sim` prints the same figures).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SimulatorSummary {
+    /// Physics ticks run (1 kHz).
+    pub physics_ticks: u64,
+    /// Of them, those that finished within their wall-clock slot, %.
+    pub on_time_percent: f64,
+    /// The latest a tick finished after its slot, ms.
+    pub worst_late_ms: f64,
+    /// Frames and datagrams sent (several frames to a datagram where a vehicle's frames of one
+    /// step go to one place).
+    pub frames_sent: u64,
+    pub datagrams_sent: u64,
+    /// Datagrams sent per second of wall time.
+    pub datagrams_per_s: f64,
+    /// Streamed frames the sending thread dropped for being more than 50 ms late.
+    pub frames_shed: u64,
+    /// Datagrams the OS refused.
+    pub send_errors: u64,
+}
+
+impl SimulatorSummary {
+    /// From the simulator's report.
+    pub fn new(r: &quadform_sim::fleet::FleetReport) -> Self {
+        Self {
+            physics_ticks: r.ticks,
+            on_time_percent: 100.0 * r.on_time_fraction(),
+            worst_late_ms: r.worst_lateness_s * 1e3,
+            frames_sent: r.frames_out,
+            datagrams_sent: r.datagrams_out,
+            datagrams_per_s: if r.wall_time_s > 0.0 { r.datagrams_out as f64 / r.wall_time_s } else { 0.0 },
+            frames_shed: r.shed_frames,
+            send_errors: r.send_errors,
+        }
+    }
 }
 
 /// The closest approach of a flight, for summary.json.
@@ -379,6 +419,7 @@ impl Summary {
             wall_time_s,
             phases: Vec::new(),
             commander: None,
+            simulator: None,
         }
     }
 }
@@ -436,5 +477,26 @@ mod tests {
         assert_eq!(separation_warning(Some(0.8), Some(&at)), None);
         assert_eq!(separation_warning(None, Some(&c)), None);
         assert_eq!(separation_warning(Some(0.8), None), None);
+    }
+
+    #[test]
+    fn the_simulator_block_gives_the_share_on_time_and_the_rate() {
+        let r = quadform_sim::fleet::FleetReport {
+            ticks: 60_000,
+            ticks_on_time: 59_946,
+            worst_lateness_s: 0.0123,
+            wall_time_s: 62.5,
+            frames_out: 9_000_000,
+            datagrams_out: 4_375_000,
+            shed_frames: 12,
+            ..Default::default()
+        };
+        let s = SimulatorSummary::new(&r);
+        assert!((s.on_time_percent - 99.91).abs() < 1e-9, "{}", s.on_time_percent);
+        assert!((s.worst_late_ms - 12.3).abs() < 1e-9);
+        assert!((s.datagrams_per_s - 70_000.0).abs() < 1e-9);
+        assert_eq!((s.physics_ticks, s.frames_sent, s.frames_shed), (60_000, 9_000_000, 12));
+        let json = serde_json::to_value(&s).unwrap_or_default();
+        assert_eq!(json["on_time_percent"], serde_json::json!(s.on_time_percent));
     }
 }

@@ -472,3 +472,37 @@ async fn opening_what_cannot_be_opened_is_refused_with_the_link_named() {
     let e = Links::open(&[], tx).await.err().unwrap_or_else(|| panic!("opened nothing"));
     assert_eq!(e, "no connection to open");
 }
+
+/// The kernel's receive buffer of `socket`, bytes (what it reports: twice what was granted).
+fn receive_buffer_bytes(socket: &UdpSocket) -> libc::c_int {
+    use std::os::fd::AsRawFd;
+    let mut bytes: libc::c_int = 0;
+    let mut len = std::mem::size_of::<libc::c_int>() as libc::socklen_t;
+    // SAFETY: getsockopt writes at most `len` bytes into a live local c_int.
+    let rc = unsafe {
+        libc::getsockopt(
+            socket.as_raw_fd(),
+            libc::SOL_SOCKET,
+            libc::SO_RCVBUF,
+            (&mut bytes as *mut libc::c_int).cast(),
+            &mut len,
+        )
+    };
+    assert_eq!(rc, 0, "{}", std::io::Error::last_os_error());
+    bytes
+}
+
+#[tokio::test]
+async fn udp_links_ask_for_a_wide_receive_buffer() {
+    let socket = UdpSocket::bind("127.0.0.1:0").await.unwrap_or_else(|e| panic!("{e}"));
+    let before = receive_buffer_bytes(&socket);
+    widen_receive_buffer(&socket);
+    let after = receive_buffer_bytes(&socket);
+    // The kernel grants min(asked, rmem_max), and reports twice that.
+    let max = std::fs::read_to_string("/proc/sys/net/core/rmem_max")
+        .ok()
+        .and_then(|s| s.trim().parse::<usize>().ok())
+        .unwrap_or(RECEIVE_BUFFER_BYTES);
+    let granted = RECEIVE_BUFFER_BYTES.min(max);
+    assert_eq!(after as usize, 2 * granted, "before {before}");
+}
