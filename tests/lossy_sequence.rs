@@ -414,9 +414,12 @@ fn in_process_twenty_seeds() {
 
 /// An instrument, not a check: in-process flights of `QF_MISSION` (default paper-udp.toml)
 /// through the impairment for seeds `QF_SEEDS` (`A-B`, default 1-10), each tick's true
-/// and predicted states and the separation filter's activity written to `QF_TRACE_DIR/S.csv`
-/// when set; per seed the closest true pair from take-off to touchdown, with its pair, time and
-/// stage, and the circle's p95:
+/// and predicted states, the separation filter's activity, whether a new setpoint reached each
+/// vehicle since the last tick, and the leader's reference written to `QF_TRACE_DIR/S.csv` when
+/// set (scripts/lossy_common_mode.py reads them); per seed the closest true pair from take-off
+/// to touchdown, with its pair, time and stage, and the circle's p95. `QF_LINK=loss,delay_s,jitter_s`
+/// replaces the impairment (default `0.2,0.05,0.02`) and `QF_LINK_WAY=up` or `down` applies it
+/// one way only, to take the link apart:
 /// `QF_MISSION=FILE cargo test --release --test lossy_sequence in_process_trace -- --ignored --nocapture`.
 #[test]
 #[ignore]
@@ -433,16 +436,34 @@ fn in_process_trace() {
     let ids: Vec<u32> = m.vehicles.iter().map(|v| u32::from(v.system_id)).collect();
     let offsets: Vec<_> = m.vehicles.iter().map(|v| v.offset_m).collect();
     let mut worst = f64::INFINITY;
+    // The impairment: the unless QF_LINK="loss,delay_s,jitter_s" says otherwise.
+    let link_env = std::env::var("QF_LINK").unwrap_or_else(|_| "0.2,0.05,0.02".into());
+    let link_of: Vec<f64> = link_env.split(',').filter_map(|x| x.parse().ok()).collect();
+    let [loss, delay, jitter] = link_of[..] else { panic!("QF_LINK={link_env}: want loss,delay_s,jitter_s") };
     for seed in a..=b {
-        let one = ImpairConfig { loss_probability: 0.2, delay_s: 0.05, jitter_s: 0.02, ..ImpairConfig::default() };
-        let link = LinkImpairment { uplink: one, downlink: one, seed };
+        let one = ImpairConfig { loss_probability: loss, delay_s: delay, jitter_s: jitter, ..ImpairConfig::default() };
+        let clean = ImpairConfig::default();
+        let (uplink, downlink) = match std::env::var("QF_LINK_WAY").as_deref() {
+            Ok("up") => (one, clean),
+            Ok("down") => (clean, one),
+            _ => (one, one),
+        };
+        let link = LinkImpairment { uplink, downlink, seed };
         let nodes = nodes_for(&m, m.vehicle_count(), m.attitude_gains);
         let swarm = InProcess::new(&m, nodes, CommanderConfig::for_mission(&m)).with_link_impairment(&link);
         let mut csv = String::new();
         let mut best = (f64::INFINITY, 0, 0, 0.0, "", false, f64::NAN);
         let mut errors = Vec::new();
+        // Each vehicle's setpoint at the previous tick: a tick without a new one held the old.
+        let mut held: Vec<Option<quadform_sim::AttitudeSetpoint>> = vec![None; ids.len()];
         let ran = swarm.run(200.0, |s| {
             let positions: Vec<_> = s.nodes.iter().map(|n| n.vehicle.state.position_m).collect();
+            let fresh: Vec<bool> = s
+                .nodes
+                .iter()
+                .zip(held.iter_mut())
+                .map(|(n, h)| h.replace(n.vehicle.setpoint) != Some(n.vehicle.setpoint))
+                .collect();
             let t = s.commander.status(s.now_s).mission_t_s.unwrap_or(f64::NAN);
             let stage = s.commander.stage();
             if !matches!(stage, Stage::Formation | Stage::Land) {
@@ -458,7 +479,7 @@ fn in_process_trace() {
                     let (q, w) = (predicted[k].position_m, predicted[k].velocity_mps);
                     let _ = write!(
                         csv,
-                        ",{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{}",
+                        ",{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{},{}",
                         p.x,
                         p.y,
                         p.z,
@@ -471,9 +492,12 @@ fn in_process_trace() {
                         w.x,
                         w.y,
                         w.z,
-                        u8::from(sep[k])
+                        u8::from(sep[k]),
+                        u8::from(fresh[k])
                     );
                 }
+                let r = m.trajectory.sample(t).position_m;
+                let _ = write!(csv, ",{:.4},{:.4},{:.4}", r.x, r.y, r.z);
                 csv.push('\n');
             }
             if stage == Stage::Formation && t >= CIRCLE_FROM_S {
