@@ -60,6 +60,7 @@ use super::timesync::TimeSync;
 use super::track::{Freshness, TrackLimits};
 use super::wire::{set_attitude_target, shaped_attitude_target, ThrustScale};
 use crate::control::adapter::VehicleAdapter;
+use crate::control::attitude_reference;
 use crate::control::handover::{self, Approach, Handover, Rejoin};
 use crate::control::{FormationController, FormationFrame};
 use crate::lockstep::{Peaks, RunResult, Sample, TickMetrics};
@@ -1134,8 +1135,19 @@ impl<P: super::stages::Peer> Commander<P> {
             };
             let message = match s.adapter.as_mut() {
                 // quadform's own vehicle (and a mission flown before the adapter exists): the
-                // setpoint as the tick computed it, thrust through the hover throttle.
-                None => set_attitude_target(&setpoint, scale, s.session.system_id, stamp),
+                // setpoint as the tick computed it, thrust through the hover throttle, its
+                // attitude led by the mission's `setpoint_lead_s` along its rates: over a lossy
+                // link the setpoint the vehicle holds is often older than the newest sent. (A
+                // PX4 or ArduPilot vehicle's adapter turns q_d ahead for its attitude loop
+                // already; the lead is not measured on those.)
+                None => {
+                    let mut led = setpoint;
+                    if !idle {
+                        let lead_s = self.mission.setpoint_lead_s;
+                        led.attitude = attitude_reference::led(&led.attitude, &led.body_rate_radps, lead_s);
+                    }
+                    set_attitude_target(&led, scale, s.session.system_id, stamp)
+                }
                 Some(a) => {
                     // Its newest measurements first (a PX4 hover throttle is measured in flight).
                     if let Some((t_ms, vz, cos_tilt)) = s.session.track.measured_vertical() {

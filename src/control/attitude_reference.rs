@@ -64,6 +64,22 @@ pub fn attitude_reference(
     AttitudeReference { attitude, body_rate_radps: Vector3::new(w1, w2, w3) }
 }
 
+/// The attitude `lead_s` on along its own feed-forward body rates: `q_d ⊗ exp(ω_d·lead_s)`
+/// (rates in the desired body frame). The commander sends this instead of `q_d` when the
+/// mission sets `[control] setpoint_lead_s`: an autopilot holds an attitude setpoint until the
+/// next one arrives (PX4 and quadform's own stack alike), and over a lossy, jittery link the
+/// one it flies is often older than the newest sent (the next was lost, or overtaken by an
+/// older one). On a turning thrust direction (paper-udp's circle) that age is a lag every
+/// vehicle shares; the lead is its feed-forward (docs/separation.md, "Over a lossy link").
+/// `lead_s` = 0, or non-finite rates or lead: `attitude` unchanged.
+pub fn led(attitude: &UnitQuaternion<f64>, body_rate_radps: &Vector3<f64>, lead_s: f64) -> UnitQuaternion<f64> {
+    let turn = body_rate_radps * lead_s;
+    if lead_s == 0.0 || !turn.iter().all(|x| x.is_finite()) {
+        return *attitude;
+    }
+    attitude * UnitQuaternion::from_scaled_axis(turn)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -113,5 +129,24 @@ mod tests {
             assert!(r.attitude.coords.iter().all(|v| v.is_finite()));
             assert!(r.body_rate_radps.iter().all(|v| v.is_finite()));
         }
+    }
+    #[test]
+    fn a_led_attitude_is_where_its_rates_take_it_and_no_lead_changes_nothing() {
+        let q = UnitQuaternion::from_euler_angles(0.3, -0.2, 0.1);
+        let w = Vector3::new(1.0, -2.0, 0.5);
+        assert_eq!(led(&q, &w, 0.0), q);
+        assert_eq!(led(&q, &Vector3::new(f64::NAN, 0.0, 0.0), 0.01), q);
+        assert_eq!(led(&q, &w, f64::INFINITY), q);
+        // 10 ms on: the same as integrating the body rates in small steps.
+        let mut stepped = q;
+        for _ in 0..1000 {
+            stepped *= UnitQuaternion::from_scaled_axis(w * 1e-5);
+        }
+        let l = led(&q, &w, 0.01);
+        assert!(l.angle_to(&stepped) < 1e-9, "{}", l.angle_to(&stepped));
+        // It turned by |w| · 10 ms from where it was, about the body axis along w.
+        assert!((l.angle_to(&q) - w.norm() * 0.01).abs() < 1e-12);
+        let axis = (q.inverse() * l).axis().map(|a| a.into_inner()).unwrap_or_else(Vector3::zeros);
+        assert!((axis - w.normalize()).norm() < 1e-9, "{axis:?}");
     }
 }

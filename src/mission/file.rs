@@ -98,6 +98,8 @@ pub struct ControlSection {
     #[serde(default)]
     pub ki: Option<S<f64>>,
     #[serde(default)]
+    pub setpoint_lead_s: Option<S<f64>>,
+    #[serde(default)]
     pub telemetry_position_noise_m: Option<S<f64>>,
     #[serde(default)]
     pub telemetry_velocity_noise_mps: Option<S<f64>>,

@@ -96,6 +96,10 @@ pub struct Mission {
     pub setpoint_mode: SetpointMode,
     /// `[control] ki`: integral action on the position error, 1/s³ (0: none, the paper's law).
     pub integral_gain: f64,
+    /// `[control] setpoint_lead_s`: each attitude setpoint `quadform fly` (and `agent`) sends
+    /// is led this far along its feed-forward body rates (`control::attitude_reference::led`),
+    /// s; 0 (default): as computed. Lockstep flies the tick's own setpoints.
+    pub setpoint_lead_s: f64,
     /// `[control] telemetry_*`: the commander's telemetry filter (`control::estimator`), off
     /// unless the noise of the vehicles' reports is given.
     pub telemetry_filter: Option<FilterConfig>,
@@ -445,6 +449,24 @@ fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
         }
     };
 
+    let setpoint_lead_s = match &c.setpoint_lead_s {
+        None => 0.0,
+        Some(v) => {
+            let lead = *v.get_ref();
+            let period_s = 1.0 / control_rate_hz;
+            if !(lead.is_finite() && (0.0..=period_s).contains(&lead)) {
+                return Err(loc.error(
+                    v.span(),
+                    format!("setpoint_lead_s = {lead} is not a lead within one control period"),
+                    Some(format!(
+                        "use 0 (none) up to the control period, {period_s} s: about the mean age of the setpoint a vehicle flies behind the newest sent, over a lossy link; see docs/separation.md"
+                    )),
+                ));
+            }
+            lead
+        }
+    };
+
     let telemetry_filter = telemetry_filter(loc, c)?;
 
     // [ground]
@@ -518,6 +540,7 @@ fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
         centre_feedforward,
         setpoint_mode,
         integral_gain,
+        setpoint_lead_s,
         telemetry_filter,
         timeline,
         limits,

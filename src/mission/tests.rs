@@ -1124,3 +1124,19 @@ fn a_network_holds_at_most_255_vehicles() {
     let e = refused(&t, line, "vehicle 256 is the 256th on network 0");
     assert!(e.hint.as_deref().is_some_and(|h| h.contains("another network")));
 }
+
+#[test]
+fn a_setpoint_lead_is_within_one_control_period() {
+    // paper.toml: 1 kHz control, a period of 1 ms. None given: no lead.
+    assert_eq!(parse(PAPER).map(|m| m.setpoint_lead_s).ok(), Some(0.0));
+    let with = |lead: &str| PAPER.replacen("[control]\n", &format!("[control]\nsetpoint_lead_s = {lead}\n"), 1);
+    assert_eq!(parse(&with("0.0005")).map(|m| m.setpoint_lead_s).ok(), Some(0.0005));
+    let line = PAPER.lines().position(|l| l == "[control]").map_or(0, |i| i + 2);
+    for bad in ["0.002", "-0.0001"] {
+        refused(&with(bad), line, "not a lead within one control period");
+    }
+    // paper-udp's, uncommented (docs/separation.md, "What took the room").
+    let udp =
+        include_str!("../../mission/paper-udp.toml").replace("# setpoint_lead_s = 0.01", "setpoint_lead_s = 0.01");
+    assert_eq!(parse(&udp).map(|m| m.setpoint_lead_s).ok(), Some(0.01));
+}

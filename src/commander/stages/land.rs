@@ -32,7 +32,7 @@ use crate::trajectory::TrajectorySample;
 /// The formation's reference brakes at this deceleration along its velocity, m/s².
 pub const LAND_BRAKE_MPS2: f64 = 2.0;
 /// Every vehicle flown is stopped once slower than this, m/s (measured).
-pub const STOPPED_MPS: f64 = 0.25;
+pub const STOPPED_MPS: f64 = 0.1;
 /// The brake lasts at least this long, s.
 pub const BRAKE_MIN_S: f64 = 0.5;
 /// ... and at most this long: NAV_LAND then goes out whatever the speeds, s.
