@@ -404,10 +404,10 @@ async fn udp_send_wait(socket: &UdpSocket, bytes: &[u8], to: SocketAddr) -> bool
 pub const RECEIVE_BUFFER_BYTES: usize = 4 << 20;
 
 /// Ask for a receive buffer of [`RECEIVE_BUFFER_BYTES`] on `socket`. The default (about 208 KiB,
-/// `rmem_default`) holds only a few hundred datagrams: at 1,000 vehicles one socket of PX4's
+/// `rmem_default`) holds only a few hundred datagrams, and at 1,000 vehicles one socket of PX4's
 /// port plan (vehicles 9–254 of a network all send to 14549) takes 12,000 telemetry datagrams a
-/// second, and a receive task held up 20 ms while the tick runs overflowed it, the kernel
-/// dropping the same vehicles' telemetry every step until the commander declared them lost.
+/// second: a receive task held up 20 ms would overflow it. A precaution: the flights measured
+/// (docs/performance.md, issue 14) counted no receive-buffer drops with either size.
 /// Refused (no permission, another OS), the socket keeps its default: not an error.
 fn widen_receive_buffer(socket: &UdpSocket) {
     use std::os::fd::AsRawFd;
