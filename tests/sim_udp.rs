@@ -188,6 +188,50 @@ fn every_vehicle_heartbeats_to_the_ground_station_as_a_px4_quadrotor() {
     assert!(report.ticks > 2000 && report.frames_out > 0);
 }
 
+/// Every datagram received within `timeout`, with when, decoded.
+fn datagrams(peer: &Peer, timeout: Duration) -> Vec<(Instant, Vec<MavMessage>)> {
+    let deadline = Instant::now() + timeout;
+    let (mut out, mut buf, mut frames) = (Vec::new(), [0u8; 4096], Vec::new());
+    while Instant::now() < deadline {
+        if let Ok((n, _)) = peer.socket.recv_from(&mut buf) {
+            frames.clear();
+            decode_datagram(&buf[..n], &mut frames);
+            let messages = frames
+                .drain(..)
+                .filter_map(|f| match f {
+                    Inbound::Message { message, .. } => Some(*message),
+                    Inbound::UnknownCommand { .. } => None,
+                })
+                .collect();
+            out.push((Instant::now(), messages));
+        }
+    }
+    out
+}
+
+#[test]
+fn a_port_nobody_listens_on_gets_only_heartbeats_until_someone_listens() {
+    let fleet = Fleet::start(1, 1.0);
+    // Nobody on the ground-station port for a while: the kernel refuses what is streamed there.
+    std::thread::sleep(Duration::from_millis(1500));
+    let gcs = Peer::listen(fleet.plan.gcs_remote_port);
+    let got = datagrams(&gcs, Duration::from_millis(3000));
+    let first = got.first().unwrap_or_else(|| panic!("nothing at all on the ground-station port"));
+    // The first datagram is the probe: the heartbeat alone.
+    assert!(
+        !first.1.is_empty() && first.1.iter().all(|m| matches!(m, MavMessage::HEARTBEAT(_))),
+        "first datagram: {:?}",
+        first.1
+    );
+    // Then, at once, the link's streams again.
+    let streaming = got.iter().find(|(_, ms)| ms.iter().any(|m| matches!(m, MavMessage::GLOBAL_POSITION_INT(_))));
+    let after_s = streaming.map_or(f64::INFINITY, |(t, _)| t.duration_since(first.0).as_secs_f64());
+    assert!(after_s < 0.2, "GLOBAL_POSITION_INT {after_s:.3} s after the probe");
+    let report = fleet.finish();
+    assert!(report.withheld_frames > 0, "nothing was withheld: {report:?}");
+    assert_eq!(report.send_errors, 0);
+}
+
 #[test]
 #[allow(deprecated)] // command 520, which MAVSDK still sends, and PING, which PX4 still answers
 fn commands_are_acknowledged_and_other_targets_ignored() {

@@ -45,6 +45,7 @@ use std::time::{Duration, Instant};
 
 use crate::link::impair::{Direction, Impairment, LinkImpairment, LinkStats};
 use crate::link::{LinkKind, Outgoing, PortPlan, VehicleNode};
+use crate::refusal;
 use crate::realtime::{self, Loop};
 use crate::stack::FlightStack;
 
@@ -136,6 +137,9 @@ pub struct FleetReport {
     /// behind (more telemetry than the machine can send; PX4 drops what its transmit buffer
     /// has no room for in the same way).
     pub shed_frames: u64,
+    /// Streamed frames withheld from a default remote that refuses them (nobody listens there:
+    /// [`crate::refusal`]; its heartbeat still goes).
+    pub withheld_frames: u64,
     /// What the link impairment did, summed over the vehicles (None: not impaired).
     pub link: Option<LinkStats>,
 }
@@ -164,6 +168,21 @@ struct Sockets {
     gcs: UdpSocket,
     offboard_remote: SocketAddr,
     gcs_remote: SocketAddr,
+}
+
+impl Sockets {
+    /// The socket and default remote of `link`.
+    fn link(&self, link: LinkKind) -> (&UdpSocket, SocketAddr) {
+        match link {
+            LinkKind::Offboard => (&self.offboard, self.offboard_remote),
+            LinkKind::Gcs => (&self.gcs, self.gcs_remote),
+        }
+    }
+}
+
+/// Link `link` of vehicle `vehicle`'s index in [`refusal::Quiet`].
+fn link_index(vehicle: usize, link: LinkKind) -> usize {
+    2 * vehicle + usize::from(link == LinkKind::Gcs)
 }
 
 /// Bind every vehicle's sockets (vehicle `i` at `ports[i]`); a port that is taken is reported
@@ -237,21 +256,28 @@ pub fn run_observed(
         receivers.push((i, LinkKind::Gcs, rg));
     }
     let remotes: Vec<(SocketAddr, SocketAddr)> = sockets.iter().map(|s| (s.offboard_remote, s.gcs_remote)).collect();
+    let capable = sockets
+        .iter()
+        .flat_map(|s| [refusal::report_refusals(&s.offboard), refusal::report_refusals(&s.gcs)])
+        .collect();
+    let quiet = refusal::Quiet::new(capable);
+    let heard = quiet.heard();
     let (batches, batch_rx) = mpsc::channel::<(Instant, Vec<Datagram>)>();
     let sender_thread = std::thread::Builder::new()
         .name("quadform-sim-tx".into())
         .spawn(move || {
             realtime::promote_if(options.realtime, Loop::Datagrams);
-            transmit(sockets, batch_rx)
+            transmit(sockets, batch_rx, quiet)
         })
         .map_err(|e| format!("cannot start the sending thread: {e}"))?;
     let stop_rx = stop.clone();
     let (ready_tx, ready_rx) = mpsc::channel::<()>();
+    let greeted = Greeted { remotes: remotes.clone(), heard };
     let receiver_thread = std::thread::Builder::new()
         .name("quadform-sim-rx".into())
         .spawn(move || {
             realtime::promote_if(options.realtime, Loop::Inbound);
-            receive(receivers, tx, stop_rx, ready_tx, options.handle_ctrl_c)
+            receive(receivers, tx, stop_rx, ready_tx, options.handle_ctrl_c, greeted)
         })
         .map_err(|e| format!("cannot start the receiver thread: {e}"))?;
     // The clock starts once every socket is being listened to (registering 510 sockets takes a
@@ -380,6 +406,7 @@ pub fn run_observed(
     report.send_errors = sent.errors;
     report.datagrams_out = sent.datagrams;
     report.shed_frames = sent.shed_frames;
+    report.withheld_frames = sent.withheld_frames;
     report.sim_time_s = tick as f64 * dt;
     report.wall_time_s = started.elapsed().as_secs_f64();
     report.cpu_time_s = match (cpu0, process_cpu_time_s()) {
@@ -466,6 +493,33 @@ struct Sent {
     datagrams: u64,
     errors: u64,
     shed_frames: u64,
+    withheld_frames: u64,
+}
+
+/// Send `d` on its vehicle's socket, keeping `quiet` (its link's refusals) up to date: a send
+/// the kernel fails for an earlier datagram's refusal (`IP_RECVERR` reports it on the next
+/// call) reads the error and is tried once more; a probe (to a quiet link's default remote)
+/// is followed by a read of the errors, which on loopback are there at once.
+fn send_one(sockets: &[Sockets], quiet: &mut refusal::Quiet, d: &Datagram, sent: &mut Sent) {
+    let Some(s) = sockets.get(d.vehicle) else { return };
+    let (socket, default) = s.link(d.link);
+    let k = link_index(d.vehicle, d.link);
+    let probe = d.to == default && quiet.is_quiet(k, Instant::now());
+    sent.datagrams += 1;
+    let mut result = socket.send_to(&d.bytes, d.to);
+    if result.as_ref().is_err_and(|e| e.kind() == std::io::ErrorKind::ConnectionRefused) {
+        refusal::read_errors(quiet, k, socket, default, Instant::now());
+        result = socket.send_to(&d.bytes, d.to);
+    }
+    // Nobody listening is normal for a simulator (ICMP refusals): not an error.
+    if let Err(e) = result {
+        if e.kind() != std::io::ErrorKind::ConnectionRefused {
+            sent.errors += 1;
+        }
+    }
+    if probe && !refusal::read_errors(quiet, k, socket, default, Instant::now()) {
+        quiet.answered(k);
+    }
 }
 
 /// The sending thread: the syscalls of a tick's datagrams run on the other core, so the
@@ -477,22 +531,8 @@ struct Sent {
 /// come later than [`MAX_SEND_LAG`] are dropped and counted, and a sender that has been busy
 /// for [`SEND_MAX_BUSY`] rests [`SEND_REST`], as the physics loop does, so that under
 /// real-time scheduling it never holds its core.
-fn transmit(sockets: Vec<Sockets>, batches: mpsc::Receiver<(Instant, Vec<Datagram>)>) -> Sent {
+fn transmit(sockets: Vec<Sockets>, batches: mpsc::Receiver<(Instant, Vec<Datagram>)>, mut quiet: refusal::Quiet) -> Sent {
     let mut sent = Sent::default();
-    let send = |d: &Datagram, sent: &mut Sent| {
-        let Some(s) = sockets.get(d.vehicle) else { return };
-        let socket = match d.link {
-            LinkKind::Offboard => &s.offboard,
-            LinkKind::Gcs => &s.gcs,
-        };
-        sent.datagrams += 1;
-        // Nobody listening is normal for a simulator (ICMP refusals): not an error.
-        if let Err(e) = socket.send_to(&d.bytes, d.to) {
-            if e.kind() != std::io::ErrorKind::ConnectionRefused {
-                sent.errors += 1;
-            }
-        }
-    };
     let mut open: Vec<Datagram> = Vec::new();
     // When the sender last found its queue empty: it has been busy since.
     let mut idle_at = Instant::now();
@@ -515,23 +555,50 @@ fn transmit(sockets: Vec<Sockets>, batches: mpsc::Receiver<(Instant, Vec<Datagra
         // Behind: the step's telemetry is dropped (the next sample replaces it); its replies
         // (acknowledgements, parameters, the origin) are sent, late, since someone waits for them.
         let late = made.elapsed() > MAX_SEND_LAG;
+        let now = Instant::now();
+        if quiet.sweep_due(now) {
+            for (i, s) in sockets.iter().enumerate() {
+                for link in [LinkKind::Offboard, LinkKind::Gcs] {
+                    let (socket, default) = s.link(link);
+                    let k = link_index(i, link);
+                    if quiet.capable(k) {
+                        refusal::read_errors(&mut quiet, k, socket, default, now);
+                    }
+                }
+            }
+        }
         for d in batch {
             if late && d.stream {
                 sent.shed_frames += frames_in(&d.bytes);
                 continue;
             }
+            if d.stream
+                && sockets.get(d.vehicle).is_some_and(|s| s.link(d.link).1 == d.to)
+                && quiet.is_quiet(link_index(d.vehicle, d.link), now)
+                && !refusal::has_heartbeat(&d.bytes)
+            {
+                sent.withheld_frames += frames_in(&d.bytes);
+                continue;
+            }
             if open.first().is_some_and(|o| o.vehicle != d.vehicle) {
-                open.drain(..).for_each(|o| send(&o, &mut sent));
+                open.drain(..).for_each(|o| send_one(&sockets, &mut quiet, &o, &mut sent));
             }
             match open.iter_mut().find(|o| o.link == d.link && o.to == d.to) {
                 Some(o) if o.bytes.len() + d.bytes.len() <= MAX_DATAGRAM_BYTES => o.bytes.extend_from_slice(&d.bytes),
-                Some(o) => send(&std::mem::replace(o, d), &mut sent),
+                Some(o) => send_one(&sockets, &mut quiet, &std::mem::replace(o, d), &mut sent),
                 None => open.push(d),
             }
         }
-        open.drain(..).for_each(|o| send(&o, &mut sent));
+        open.drain(..).for_each(|o| send_one(&sockets, &mut quiet, &o, &mut sent));
     }
     sent
+}
+
+/// What the receiving thread needs to tell the sender that a default remote is there: each
+/// vehicle's (offboard, ground-station) default remote and the flags to set.
+struct Greeted {
+    remotes: Vec<(SocketAddr, SocketAddr)>,
+    heard: Arc<Vec<std::sync::atomic::AtomicBool>>,
 }
 
 /// The MAVLink frames in `bytes` (one datagram's worth, packed), counted by their headers.
@@ -558,7 +625,9 @@ fn receive(
     stop: Arc<AtomicBool>,
     ready: mpsc::Sender<()>,
     handle_ctrl_c: bool,
+    greeted: Greeted,
 ) {
+    let greeted = Arc::new(greeted);
     let runtime = match tokio::runtime::Builder::new_current_thread().enable_io().enable_time().build() {
         Ok(rt) => rt,
         Err(e) => {
@@ -582,12 +651,20 @@ fn receive(
                 continue;
             };
             let tx = tx.clone();
+            let greeted = greeted.clone();
+            let k = link_index(vehicle, link);
+            let default = greeted.remotes.get(vehicle).map(|r| if link == LinkKind::Offboard { r.0 } else { r.1 });
             tokio::spawn(async move {
                 let mut buf = vec![0u8; 65536];
                 loop {
                     let Ok(mut ready) = socket.readable().await else { break };
                     match ready.try_io(|s| s.get_ref().recv_from(&mut buf)) {
                         Ok(Ok((len, from))) => {
+                            if Some(from) == default {
+                                if let Some(h) = greeted.heard.get(k) {
+                                    h.store(true, Ordering::Relaxed);
+                                }
+                            }
                             if tx.send(Arrival { vehicle, link, from, bytes: buf[..len].to_vec() }).is_err() {
                                 break;
                             }

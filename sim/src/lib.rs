@@ -26,6 +26,7 @@ pub mod frame;
 pub mod link;
 pub mod profile;
 pub mod realtime;
+pub mod refusal;
 pub mod rng;
 pub mod sensors;
 pub mod setpoint;

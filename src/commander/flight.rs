@@ -200,11 +200,13 @@ impl CommanderConfig {
     /// 50 Hz tick, so the prediction spans little) for up to [`FULL_RATE_VEHICLES`] vehicles;
     /// beyond, one sample per control tick and the streams it does not read trimmed, so that a
     /// 255-vehicle swarm's telemetry (and the simulator sending it) stays within one machine's
-    /// means.
+    /// means; beyond one network ([`HALF_RATE_VEHICLES`]), one sample every second tick.
     pub fn for_mission(mission: &Mission) -> Self {
         let mut c = Self::default();
         if mission.vehicle_count() > FULL_RATE_VEHICLES {
-            c.telemetry_interval_us = (1e6 / mission.control_rate_hz).max(c.telemetry_interval_us as f64) as f32;
+            let ticks = if mission.vehicle_count() > HALF_RATE_VEHICLES { 2.0 } else { 1.0 };
+            c.telemetry_interval_us =
+                (ticks * 1e6 / mission.control_rate_hz).max(c.telemetry_interval_us as f64) as f32;
             c.trim_streams = true;
         }
         c
@@ -220,11 +222,27 @@ pub const RESUME_FADE_MIN_S: f64 = 3.0;
 /// horizon (a stale sample, 0.5 s, plus a round trip clamped at 1 s).
 const COMMAND_HISTORY_S: f64 = 2.0;
 
+/// How long a vehicle still on the ground (preflight to the OFFBOARD request, nothing armed)
+/// may go without fresh telemetry before the flight is refused, s. The sequence waits for it
+/// meanwhile (the stream stage does not end while one is stale). A swarm's links are busiest
+/// in the first second, every vehicle at its stack's default rates until the parameter stage
+/// trims them: at 1,000 vehicles on two cores a vehicle's samples can stop for longer than
+/// [`TrackLimits::stale_after_s`] then, which is no danger on the ground. PX4's own data-link
+/// loss timeout (`COM_DL_LOSS_T`) is 10 s.
+pub const GROUND_SILENCE_S: f64 = 3.0;
+
 /// TIMESYNC exchanges before the vehicle's clock is read from its offset.
 const CLOCK_SAMPLES: usize = 4;
 
 /// Up to this many vehicles, telemetry is asked for at 100 Hz.
 pub const FULL_RATE_VEHICLES: usize = 32;
+
+/// Beyond this many vehicles (more than one MAVLink network holds), telemetry is asked for at
+/// half the control rate: at 1,000 vehicles on two cores the datagrams are the budget (each
+/// costs its sender and its receiver 5–10 µs through loopback: docs/performance.md), and the
+/// latency compensation carries a sample over two ticks (a 50 Hz formation gets 25 Hz
+/// samples, 40 ms apart).
+pub const HALF_RATE_VEHICLES: usize = 255;
 
 /// Something worth telling the user, with when it happened (s of commander time).
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -358,6 +376,8 @@ pub(super) struct Slot<P> {
     pub(super) agent_heard_s: Option<f64>,
     /// Out of the formation, since when its telemetry has been fresh again, s.
     pub(super) fresh_since_s: Option<f64>,
+    /// Since when its telemetry has been too old to fly on (None: fresh), s.
+    pub(super) stale_since_s: Option<f64>,
     /// Coming back into the formation.
     pub(super) rejoin: Option<Rejoining>,
     /// It was taken back once and would not fly OFFBOARD: it is left alone.
@@ -491,6 +511,7 @@ impl<P: super::stages::Peer> Commander<P> {
                 replies: Vec::new(),
                 agent_heard_s: None,
                 fresh_since_s: None,
+                stale_since_s: None,
                 rejoin: None,
                 rejoin_refused: false,
                 origin_requests: 0,
@@ -884,9 +905,11 @@ impl<P: super::stages::Peer> Commander<P> {
             if !s.observed || !(s.present || returning) || s.landing {
                 continue;
             }
-            match self.predict(i, now_s) {
+            let predicted = self.predict(i, now_s);
+            let s = &mut self.slots[i];
+            s.stale_since_s = if predicted.is_some() { None } else { Some(s.stale_since_s.unwrap_or(now_s)) };
+            match predicted {
                 Some(state) => {
-                    let s = &mut self.slots[i];
                     let accel = s.commanded.back().map_or(Vector3::zeros(), |&(_, a)| a);
                     // One on its way back starts its filter afresh when it rejoins.
                     self.states[i] = match &mut s.filter {
@@ -948,6 +971,10 @@ impl<P: super::stages::Peer> Commander<P> {
                 let id = s.session.system_id;
                 self.event(now_s, Some(id), "no telemetry while landing: left to its failsafe".to_string());
             }
+        }
+        if self.stage.on_the_ground() {
+            // Nothing flies yet: a gap is waited for, up to GROUND_SILENCE_S.
+            lost.retain(|&i| self.slots[i].stale_since_s.is_some_and(|t| now_s - t >= GROUND_SILENCE_S));
         }
         if !lost.is_empty() {
             if self.stage != Stage::Formation {

@@ -251,13 +251,14 @@ fn report(summary: &Summary) {
     }
     if let Some(s) = &summary.simulator {
         crate::say!(
-            "simulator   {:.3} % of {} physics ticks on time (worst {:.1} ms late); {} datagrams sent ({:.0} a second), {} frames shed, {} send errors",
+            "simulator   {:.3} % of {} physics ticks on time (worst {:.1} ms late); {} datagrams sent ({:.0} a second), {} frames shed, {} withheld from a port nobody listens on, {} send errors",
             s.on_time_percent,
             s.physics_ticks,
             s.worst_late_ms,
             s.datagrams_sent,
             s.datagrams_per_s,
             s.frames_shed,
+            s.frames_withheld,
             s.send_errors
         );
     }

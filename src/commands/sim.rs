@@ -252,6 +252,13 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
             report.datagrams_out as f64 / report.wall_time_s.max(1e-9),
             report.send_errors
         );
+        if report.withheld_frames > 0 {
+            crate::say!(
+                "{} streamed frames withheld from ports nobody listens on (their heartbeats still went; \
+                 the streams start within a second of someone listening: docs/simulator.md)",
+                report.withheld_frames
+            );
+        }
         if report.shed_frames > 0 {
             tracing::warn!(
                 "the sending thread fell behind and dropped {} of {} frames ({:.2} %) more than {} ms old: \

@@ -109,6 +109,9 @@ pub struct SimulatorSummary {
     pub datagrams_per_s: f64,
     /// Streamed frames the sending thread dropped for being more than 50 ms late.
     pub frames_shed: u64,
+    /// Streamed frames withheld from a default remote that refused them (nobody listening:
+    /// the ground-station port, in a `fly` without a ground station); its heartbeat still went.
+    pub frames_withheld: u64,
     /// Datagrams the OS refused.
     pub send_errors: u64,
 }
@@ -124,6 +127,7 @@ impl SimulatorSummary {
             datagrams_sent: r.datagrams_out,
             datagrams_per_s: if r.wall_time_s > 0.0 { r.datagrams_out as f64 / r.wall_time_s } else { 0.0 },
             frames_shed: r.shed_frames,
+            frames_withheld: r.withheld_frames,
             send_errors: r.send_errors,
         }
     }

@@ -91,6 +91,12 @@ pub enum Stage {
 }
 
 impl Stage {
+    /// Every vehicle is still on the ground and disarmed: up to the OFFBOARD (GUIDED) request,
+    /// before anything is armed.
+    pub fn on_the_ground(self) -> bool {
+        matches!(self, Stage::Preflight | Stage::Parameters | Stage::Stream | Stage::Offboard)
+    }
+
     /// The phase name in summary.json and the status.
     pub fn name(self) -> &'static str {
         match self {

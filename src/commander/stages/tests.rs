@@ -8,7 +8,7 @@ use nalgebra::Vector3;
 
 use super::Stage;
 use crate::commander::dialect::{ardupilot, px4, ParamEncoding};
-use crate::commander::flight::{Commander, CommanderConfig, Step};
+use crate::commander::flight::{Commander, CommanderConfig, Step, GROUND_SILENCE_S};
 use crate::mission::Mission;
 
 const MISSION: &str = r#"
@@ -860,4 +860,36 @@ fn a_lost_nav_land_is_resent_and_its_vehicle_held_on_setpoints_until_it_lands_ar
 fn a_vehicle_whose_every_nav_land_attempt_is_lost_is_held_and_asked_again() {
     // Eight attempts lost (4 s): the session gives up, the stage asks again, it is held meanwhile.
     land_with_lost_nav_land(true, 9);
+}
+
+/// `three(true)` with vehicle 2 silent for `silent_s` from the stream stage's start; the
+/// flight, its failure, when the silence began, and when vehicle 2 was first sent DO_SET_MODE
+/// (the OFFBOARD request).
+fn ground_gap(silent_s: f64) -> (crate::commander::flight::Flight, Option<String>, f64, Option<f64>) {
+    let (m, mut fakes) = three(true);
+    let mut from_s = f64::NAN;
+    let (flight, failure) = fly(&m, CommanderConfig::default(), &mut fakes, 40.0, |now_s, c, fakes| {
+        if from_s.is_nan() && c.stage() == Stage::Stream {
+            from_s = now_s;
+        }
+        fakes[1].silent = (from_s..from_s + silent_s).contains(&now_s);
+    });
+    let mode = first_got(&fakes[1], MavCmd::MAV_CMD_DO_SET_MODE);
+    (flight, failure, from_s, mode)
+}
+
+#[test]
+fn a_gap_in_a_grounded_vehicles_telemetry_is_waited_for_and_a_long_silence_refused() {
+    // A second's gap before anything is armed: the sequence waits for it, then flies.
+    let (flight, failure, from_s, mode_s) = ground_gap(1.5);
+    assert_eq!(failure, None, "{:?}", flight.events);
+    let mode_s = mode_s.unwrap_or(f64::NAN);
+    assert!(mode_s >= from_s + 1.5, "OFFBOARD was asked at {mode_s:.2} s, before vehicle 2's telemetry came back");
+    // Silent for good: refused once GROUND_SILENCE_S has passed, naming it.
+    let (flight, failure, from_s, mode_s) = ground_gap(f64::INFINITY);
+    let failure = failure.unwrap_or_default();
+    assert!(failure.contains("lost the telemetry of vehicle(s) 2 before take-off"), "{failure}");
+    let end_s = flight.phases.last().map_or(f64::NAN, |p| p.start_s);
+    assert!(end_s >= from_s + GROUND_SILENCE_S, "refused at {end_s:.2} s, silent since {from_s:.2} s");
+    assert_eq!(mode_s, None, "a silent vehicle was asked for OFFBOARD");
 }
