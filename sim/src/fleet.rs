@@ -45,8 +45,8 @@ use std::time::{Duration, Instant};
 
 use crate::link::impair::{Direction, Impairment, LinkImpairment, LinkStats};
 use crate::link::{LinkKind, Outgoing, PortPlan, VehicleNode};
-use crate::refusal;
 use crate::realtime::{self, Loop};
+use crate::refusal;
 use crate::stack::FlightStack;
 
 /// How far the physics may run ahead of the wall clock. An inbound message is applied at most
@@ -531,7 +531,11 @@ fn send_one(sockets: &[Sockets], quiet: &mut refusal::Quiet, d: &Datagram, sent:
 /// come later than [`MAX_SEND_LAG`] are dropped and counted, and a sender that has been busy
 /// for [`SEND_MAX_BUSY`] rests [`SEND_REST`], as the physics loop does, so that under
 /// real-time scheduling it never holds its core.
-fn transmit(sockets: Vec<Sockets>, batches: mpsc::Receiver<(Instant, Vec<Datagram>)>, mut quiet: refusal::Quiet) -> Sent {
+fn transmit(
+    sockets: Vec<Sockets>,
+    batches: mpsc::Receiver<(Instant, Vec<Datagram>)>,
+    mut quiet: refusal::Quiet,
+) -> Sent {
     let mut sent = Sent::default();
     let mut open: Vec<Datagram> = Vec::new();
     // When the sender last found its queue empty: it has been busy since.

@@ -244,6 +244,64 @@ pub const FULL_RATE_VEHICLES: usize = 32;
 /// samples, 40 ms apart).
 pub const HALF_RATE_VEHICLES: usize = 255;
 
+/// The accelerations commanded to every vehicle, one row per control tick (`rows[k][i]`:
+/// vehicle `i` at tick `sent_s[k]`), oldest first, over the last [`COMMAND_HISTORY_S`] and the
+/// newest row before it (the one in force when the window opens).
+///
+/// Every vehicle is commanded at the same ticks, so the rows share one time axis, and the
+/// prediction's few newest rows are read vehicle after vehicle, in order: a per-vehicle ring
+/// on the heap was a cache miss for every vehicle, a quarter of a 1,000-vehicle control step.
+/// Rows are trimmed half a window at a time and their buffers reused.
+#[derive(Clone, Debug, Default)]
+pub(super) struct CommandHistory {
+    sent_s: VecDeque<f64>,
+    rows: VecDeque<Vec<Vector3<f64>>>,
+    spare: Vec<Vec<Vector3<f64>>>,
+}
+
+impl CommandHistory {
+    /// An empty row for the tick at `now_s`, to be filled vehicle by vehicle and handed to
+    /// [`CommandHistory::finish_row`]; the window is trimmed first.
+    pub(super) fn start_row(&mut self, now_s: f64) -> Vec<Vector3<f64>> {
+        let window = self.sent_s.iter().rev().take_while(|&&t| now_s - t <= COMMAND_HISTORY_S).count();
+        if self.sent_s.len() > window + window / 2 + 1 {
+            while self.sent_s.get(1).is_some_and(|&t| t < now_s - COMMAND_HISTORY_S) {
+                self.sent_s.pop_front();
+                if let Some(r) = self.rows.pop_front() {
+                    self.spare.push(r);
+                }
+            }
+        }
+        let mut row = self.spare.pop().unwrap_or_default();
+        row.clear();
+        row
+    }
+
+    /// The row of the tick at `now_s`.
+    pub(super) fn finish_row(&mut self, now_s: f64, row: Vec<Vector3<f64>>) {
+        self.sent_s.push_back(now_s);
+        self.rows.push_back(row);
+    }
+
+    /// Vehicle `i`'s newest command.
+    pub(super) fn newest(&self, i: usize) -> Option<Vector3<f64>> {
+        self.rows.back().and_then(|r| r.get(i)).copied()
+    }
+
+    /// Vehicle `i`'s commands that a prediction over `horizon_s` at `now_s` reaches, as
+    /// `(age_s, accel)` into `out`: those younger than the horizon and the newest older one (in
+    /// force when the horizon begins), oldest first. The whole history gives the same
+    /// prediction, bit for bit ([`super::track::VehicleTrack::state_at`]).
+    pub(super) fn reach(&self, i: usize, now_s: f64, horizon_s: f64, out: &mut Vec<(f64, Vector3<f64>)>) {
+        let from = self.sent_s.iter().rposition(|&t| now_s - t >= horizon_s).unwrap_or(0);
+        for (t, row) in self.sent_s.range(from..).zip(self.rows.range(from..)) {
+            if let Some(a) = row.get(i) {
+                out.push((now_s - t, *a));
+            }
+        }
+    }
+}
+
 /// Something worth telling the user, with when it happened (s of commander time).
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Event {
@@ -357,12 +415,6 @@ pub(super) struct Slot<P> {
     /// Take-off (ArduPilot): the local `z` it climbs from and the height it climbs to, m.
     pub(super) climb: Option<(f64, f64)>,
     pub(super) present: bool,
-    /// The accelerations commanded, `(sent_s, accel)`, oldest first, over the last
-    /// [`COMMAND_HISTORY_S`].
-    /// A ring (`VecDeque`), trimmed from the front half a window at a time: removing the oldest
-    /// from the front of a `Vec` every tick moved the other hundred, a third of a 1,000-vehicle
-    /// control step.
-    pub(super) commanded: VecDeque<(f64, Vector3<f64>)>,
     /// The telemetry filter (`[control] telemetry_*`), as lockstep runs it.
     pub(super) filter: Option<crate::control::estimator::StateFilter>,
     pub(super) setpoints: u64,
@@ -442,6 +494,9 @@ pub struct Commander<P> {
     pub(super) commands: Vec<crate::control::VehicleCommand>,
     /// Scratch: one vehicle's commanded accelerations as `(ago_s, accel)` for its prediction.
     pub(super) scratch_accel: Vec<(f64, Vector3<f64>)>,
+    /// The accelerations commanded to every vehicle, tick by tick, over the last
+    /// [`COMMAND_HISTORY_S`].
+    pub(super) history: CommandHistory,
     /// The autopilot the flight speaks to (decided in preflight).
     pub(super) dialect: super::dialect::Dialect,
     pub(super) stage: Stage,
@@ -502,7 +557,6 @@ impl<P: super::stages::Peer> Commander<P> {
                 exchange: Default::default(),
                 climb: None,
                 present: true,
-                commanded: VecDeque::new(),
                 filter: filters.get_mut(i).and_then(Option::take),
                 setpoints: 0,
                 error_m: None,
@@ -544,6 +598,7 @@ impl<P: super::stages::Peer> Commander<P> {
             states: mission.vehicles.iter().map(|v| v.initial_state).collect(),
             commands: Vec::with_capacity(n),
             scratch_accel: Vec::new(),
+            history: CommandHistory::default(),
             present_positions: Vec::with_capacity(n),
             present_offsets: Vec::with_capacity(n),
             timeline: TimelineRunner::new(
@@ -876,12 +931,10 @@ impl<P: super::stages::Peer> Commander<P> {
                 // entries (at 1,000 vehicles copying them all was half the control tick).
                 let horizon_s =
                     now_ms.and_then(|t| s.session.track.position_horizon_s(t, &limits)).unwrap_or(limits.stale_after_s);
-                let from = s.commanded.iter().rposition(|&(sent_s, _)| now_s - sent_s >= horizon_s).unwrap_or(0);
-                let reach = s.commanded.range(from.min(s.commanded.len())..);
-                self.scratch_accel.extend(reach.map(|&(sent_s, a)| (now_s - sent_s, a)));
+                self.history.reach(i, now_s, horizon_s, &mut self.scratch_accel);
             }
             Prediction::LastCommand => {
-                self.scratch_accel.extend(s.commanded.back().map(|&(_, a)| (f64::INFINITY, a)));
+                self.scratch_accel.extend(self.history.newest(i).map(|a| (f64::INFINITY, a)));
             }
             Prediction::Off => {}
         }
@@ -910,7 +963,7 @@ impl<P: super::stages::Peer> Commander<P> {
             s.stale_since_s = if predicted.is_some() { None } else { Some(s.stale_since_s.unwrap_or(now_s)) };
             match predicted {
                 Some(state) => {
-                    let accel = s.commanded.back().map_or(Vector3::zeros(), |&(_, a)| a);
+                    let accel = self.history.newest(i).unwrap_or_else(Vector3::zeros);
                     // One on its way back starts its filter afresh when it rejoins.
                     self.states[i] = match &mut s.filter {
                         Some(f) if returning => {
@@ -1134,25 +1187,13 @@ impl<P: super::stages::Peer> Commander<P> {
         commands.clear();
         commands.extend_from_slice(self.controller.tick(&self.states, &leader_ref, self.mission.yaw_rad));
         let formation = self.stage == Stage::Formation;
-        // The history is trimmed to its window (and the newest command before it, the one in
-        // force when the window opens) half a window at a time: its front is read once in every
-        // half window of ticks instead of every tick (at 1,000 vehicles every read of it was a
-        // cache miss). The prediction reads back from the newest only as far as its horizon
-        // (at most `stale_after_s`, well inside the window), so the commands beyond the window
-        // change nothing.
-        let window_ticks = (COMMAND_HISTORY_S * self.mission.control_rate_hz).ceil() as usize;
-        let trim_above = window_ticks + window_ticks / 2;
+        let mut row = self.history.start_row(now_s);
         for (i, (s, c)) in self.slots.iter_mut().zip(&commands).enumerate() {
-            if s.commanded.len() > trim_above {
-                while s.commanded.get(1).is_some_and(|&(t, _)| t < now_s - COMMAND_HISTORY_S) {
-                    s.commanded.pop_front();
-                }
-            }
             // An idle vehicle (before an agent's start) is commanded nothing, nor is one out of
             // the formation or not yet flying our setpoints on its way back (its own autopilot
             // flies it: its prediction carries its velocity).
             let flies = s.present && c.present && !s.landing && s.rejoin.is_none_or(|r| r.flying);
-            s.commanded.push_back((now_s, if idle || !flies { Vector3::zeros() } else { c.accel_cmd_mps2 }));
+            row.push(if idle || !flies { Vector3::zeros() } else { c.accel_cmd_mps2 });
             if !s.ours {
                 continue;
             }
@@ -1208,6 +1249,7 @@ impl<P: super::stages::Peer> Commander<P> {
                 }
             }
         }
+        self.history.finish_row(now_s, row);
         if !formation {
             self.commands = commands;
             return;
