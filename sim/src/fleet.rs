@@ -487,6 +487,17 @@ pub const MAX_DATAGRAM_BYTES: usize = 1400;
 /// end (at 1,000 vehicles at PX4's default rates it could not: docs/performance.md).
 pub const MAX_SEND_LAG: Duration = Duration::from_millis(50);
 
+/// A sender that is behind still sends a link's streamed message when the link has not sent
+/// that message for this long: shedding whole steps is not fair (which vehicles' frames fall in the steps
+/// shed follows the vehicles' phases, and at 1,000 vehicles the same few dozen lost every
+/// sample for seconds while the rest lost a few), and a commander that gets a sample from
+/// every vehicle at least this often can still fly them all.
+pub const MAX_STREAM_GAP: Duration = Duration::from_millis(80);
+
+/// ... unless the step is this late: then its telemetry is worth nothing to anyone (a
+/// commander takes a sample this old for stale) and sending it only keeps the sender behind.
+pub const MAX_FAIR_LAG: Duration = Duration::from_millis(150);
+
 /// What the sending thread did.
 #[derive(Clone, Copy, Debug, Default)]
 struct Sent {
@@ -538,6 +549,8 @@ fn transmit(
 ) -> Sent {
     let mut sent = Sent::default();
     let mut open: Vec<Datagram> = Vec::new();
+    // When each link (`link_index`) last sent each message it streams.
+    let mut streamed: Vec<Vec<(u32, Instant)>> = vec![Vec::new(); 2 * sockets.len()];
     // When the sender last found its queue empty: it has been busy since.
     let mut idle_at = Instant::now();
     loop {
@@ -558,7 +571,9 @@ fn transmit(
         }
         // Behind: the step's telemetry is dropped (the next sample replaces it); its replies
         // (acknowledgements, parameters, the origin) are sent, late, since someone waits for them.
-        let late = made.elapsed() > MAX_SEND_LAG;
+        let lag = made.elapsed();
+        let late = lag > MAX_SEND_LAG;
+        let hopeless = lag > MAX_FAIR_LAG;
         let now = Instant::now();
         if quiet.sweep_due(now) {
             for (i, s) in sockets.iter().enumerate() {
@@ -572,17 +587,32 @@ fn transmit(
             }
         }
         for d in batch {
-            if late && d.stream {
-                sent.shed_frames += frames_in(&d.bytes);
-                continue;
-            }
+            let k = link_index(d.vehicle, d.link);
             if d.stream
                 && sockets.get(d.vehicle).is_some_and(|s| s.link(d.link).1 == d.to)
-                && quiet.is_quiet(link_index(d.vehicle, d.link), now)
+                && quiet.is_quiet(k, now)
                 && !refusal::has_heartbeat(&d.bytes)
             {
                 sent.withheld_frames += frames_in(&d.bytes);
                 continue;
+            }
+            if d.stream {
+                // One frame (the sender packs them below): shed if late and its message went out
+                // on this link less than MAX_STREAM_GAP ago.
+                let Some(last) = streamed.get_mut(k) else { continue };
+                let id = message_id(&d.bytes);
+                let at = match last.iter().position(|(m, _)| *m == id) {
+                    Some(at) => at,
+                    None => {
+                        last.push((id, now.checked_sub(MAX_STREAM_GAP).unwrap_or(now)));
+                        last.len() - 1
+                    }
+                };
+                if hopeless || (late && now.duration_since(last[at].1) < MAX_STREAM_GAP) {
+                    sent.shed_frames += frames_in(&d.bytes);
+                    continue;
+                }
+                last[at].1 = now;
             }
             if open.first().is_some_and(|o| o.vehicle != d.vehicle) {
                 open.drain(..).for_each(|o| send_one(&sockets, &mut quiet, &o, &mut sent));
@@ -605,6 +635,15 @@ struct Greeted {
     heard: Arc<Vec<std::sync::atomic::AtomicBool>>,
 }
 
+/// The message id of the frame `bytes` starts with (0 if it is not one).
+fn message_id(bytes: &[u8]) -> u32 {
+    match bytes {
+        [0xFD, _, _, _, _, _, _, a, b, c, ..] => u32::from_le_bytes([*a, *b, *c, 0]),
+        [0xFE, _, _, _, _, id, ..] => u32::from(*id),
+        _ => 0,
+    }
+}
+
 /// The MAVLink frames in `bytes` (one datagram's worth, packed), counted by their headers.
 fn frames_in(bytes: &[u8]) -> u64 {
     let (mut n, mut at) = (0, 0);
@@ -622,7 +661,14 @@ fn frames_in(bytes: &[u8]) -> u64 {
     n.max(1)
 }
 
-/// The receiving thread: one task per socket, each forwarding datagrams to the physics thread.
+/// The receiving thread: every socket in one `mio` poll, each readable socket read until it is
+/// empty, its datagrams forwarded to the physics thread.
+///
+/// After a wake-up that found datagrams it rests [`RECEIVE_BATCH`] before it polls again, so
+/// that what arrives meanwhile (a commander's tick sends a setpoint to every vehicle in one
+/// burst) is read in one wake-up: the physics thread takes arrivals once a millisecond anyway,
+/// and at 1,000 vehicles a wake-up per datagram (50,000 a second, each a context switch) was a
+/// tenth of the machine (docs/performance.md). The rest is a sleep, never a spin.
 fn receive(
     sockets: Vec<(usize, LinkKind, UdpSocket)>,
     tx: mpsc::Sender<Arrival>,
@@ -631,75 +677,95 @@ fn receive(
     handle_ctrl_c: bool,
     greeted: Greeted,
 ) {
-    let greeted = Arc::new(greeted);
-    let runtime = match tokio::runtime::Builder::new_current_thread().enable_io().enable_time().build() {
-        Ok(rt) => rt,
+    if handle_ctrl_c {
+        let stop = stop.clone();
+        let spawned = std::thread::Builder::new().name("quadform-sim-ctrl-c".into()).spawn(move || {
+            let Ok(rt) = tokio::runtime::Builder::new_current_thread().enable_io().enable_time().build() else {
+                return;
+            };
+            rt.block_on(async move {
+                loop {
+                    tokio::select! {
+                        r = tokio::signal::ctrl_c() => {
+                            if r.is_ok() {
+                                tracing::info!("Ctrl-C: stopping the simulator");
+                                stop.store(true, Ordering::Relaxed);
+                            }
+                            break;
+                        }
+                        _ = tokio::time::sleep(Duration::from_millis(50)) => {
+                            if stop.load(Ordering::Relaxed) { break; }
+                        }
+                    }
+                }
+            });
+        });
+        if let Err(e) = spawned {
+            tracing::warn!("cannot watch for Ctrl-C: {e}");
+        }
+    }
+    let mut poll = match mio::Poll::new() {
+        Ok(p) => p,
         Err(e) => {
-            tracing::error!("cannot start the receiver runtime: {e}");
+            tracing::error!("cannot start the receiver's poll: {e}");
             stop.store(true, Ordering::Relaxed);
             return;
         }
     };
-    runtime.block_on(async move {
-        for (vehicle, link, socket) in sockets {
-            if socket.set_nonblocking(true).is_err() {
-                continue;
-            }
-            // Readable interest only: the physics thread sends on the same socket, and a
-            // writable interest would wake this thread on every one of those sends.
-            // SAFETY: a `std::net::UdpSocket` owns its file descriptor, keeps the same one for
-            // its whole life and closes it only when dropped, which is when the AsyncFd drops it.
-            let registered =
-                unsafe { tokio::io::unix::AsyncFd::register_with_interest(socket, tokio::io::Interest::READABLE) };
-            let Ok(socket) = registered else {
-                continue;
-            };
-            let tx = tx.clone();
-            let greeted = greeted.clone();
-            let k = link_index(vehicle, link);
-            let default = greeted.remotes.get(vehicle).map(|r| if link == LinkKind::Offboard { r.0 } else { r.1 });
-            tokio::spawn(async move {
-                let mut buf = vec![0u8; 65536];
-                loop {
-                    let Ok(mut ready) = socket.readable().await else { break };
-                    match ready.try_io(|s| s.get_ref().recv_from(&mut buf)) {
-                        Ok(Ok((len, from))) => {
-                            if Some(from) == default {
-                                if let Some(h) = greeted.heard.get(k) {
-                                    h.store(true, Ordering::Relaxed);
-                                }
-                            }
-                            if tx.send(Arrival { vehicle, link, from, bytes: buf[..len].to_vec() }).is_err() {
-                                break;
+    let mut links = Vec::with_capacity(sockets.len());
+    for (vehicle, link, socket) in sockets {
+        if socket.set_nonblocking(true).is_err() {
+            continue;
+        }
+        let mut socket = mio::net::UdpSocket::from_std(socket);
+        // Readable interest only: the sending thread sends on the same socket.
+        if poll.registry().register(&mut socket, mio::Token(links.len()), mio::Interest::READABLE).is_err() {
+            continue;
+        }
+        let default = greeted.remotes.get(vehicle).map(|r| if link == LinkKind::Offboard { r.0 } else { r.1 });
+        links.push((vehicle, link, socket, default));
+    }
+    let _ = ready.send(());
+    let mut events = mio::Events::with_capacity(1024);
+    let mut buf = vec![0u8; 65536];
+    while !stop.load(Ordering::Relaxed) {
+        if poll.poll(&mut events, Some(Duration::from_millis(20))).is_err() {
+            // Interrupted by a signal, and the like: poll again.
+            continue;
+        }
+        let mut any = false;
+        for event in events.iter() {
+            let Some((vehicle, link, socket, default)) = links.get(event.token().0) else { continue };
+            // Edge-triggered: read until the socket is empty (or errs again and again).
+            let mut errors = 0;
+            while errors < 8 {
+                match socket.recv_from(&mut buf) {
+                    Ok((len, from)) => {
+                        any = true;
+                        if Some(from) == *default {
+                            if let Some(h) = greeted.heard.get(link_index(*vehicle, *link)) {
+                                h.store(true, Ordering::Relaxed);
                             }
                         }
-                        // ICMP port-unreachable from an earlier send, and the like: keep going.
-                        Ok(Err(_)) => continue,
-                        // Not ready after all (readiness is cleared by try_io): wait again.
-                        Err(_would_block) => continue,
+                        let arrival = Arrival { vehicle: *vehicle, link: *link, from, bytes: buf[..len].to_vec() };
+                        if tx.send(arrival).is_err() {
+                            return;
+                        }
                     }
-                }
-            });
-        }
-        // Let every task reach its first await (its socket registered and polled) before saying so.
-        tokio::task::yield_now().await;
-        let _ = ready.send(());
-        let ctrl_c = tokio::signal::ctrl_c();
-        tokio::pin!(ctrl_c);
-        loop {
-            tokio::select! {
-                _ = &mut ctrl_c, if handle_ctrl_c => {
-                    tracing::info!("Ctrl-C: stopping the simulator");
-                    stop.store(true, Ordering::Relaxed);
-                    break;
-                }
-                _ = tokio::time::sleep(Duration::from_millis(20)) => {
-                    if stop.load(Ordering::Relaxed) { break; }
+                    Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
+                    // ICMP port-unreachable from an earlier send, and the like: keep reading.
+                    Err(_) => errors += 1,
                 }
             }
         }
-    });
+        if any {
+            std::thread::sleep(RECEIVE_BATCH);
+        }
+    }
 }
+
+/// How long the receiving thread rests after a wake-up that found datagrams (see [`receive`]).
+pub const RECEIVE_BATCH: Duration = Duration::from_micros(500);
 
 /// The MAVLink signing timestamp now, by the wall clock (10 µs units since 2015-01-01): the
 /// epoch a signing vehicle's simulated time counts from, and the commander's signing clock.

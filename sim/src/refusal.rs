@@ -10,6 +10,8 @@
 //! - **finding out:** each socket asks for the kernel's ICMP errors (`IP_RECVERR`). An error
 //!   for the default remote (read from the socket's error queue, which names the destination)
 //!   makes the link *quiet* for [`QUIET_HOLD`];
+//! - **starting quiet:** every link starts so, until its first heartbeat (sent at once) is
+//!   answered or its remote greets it; a listened link so streams from its first milliseconds;
 //! - **quiet:** its streamed frames to the default remote are withheld, except a datagram that
 //!   holds a HEARTBEAT: the 1 Hz heartbeat is the probe. Replies, and anything to another peer,
 //!   always go out. A heartbeat that is not refused, or any datagram that arrives *from* the
@@ -74,10 +76,15 @@ pub struct Quiet {
 }
 
 impl Quiet {
-    /// `links` links, of which those `capable[k]` report refusals.
+    /// `links` links, of which those `capable[k]` report refusals. A capable link starts quiet
+    /// (for [`QUIET_HOLD`], unless its first heartbeat is answered or someone greets it first):
+    /// a fleet's first second is its busiest, every stream at its default rate, and a thousand
+    /// ground-station links' first datagrams to a closed port are not worth their cost.
     pub fn new(capable: Vec<bool>) -> Self {
         let heard = Arc::new((0..capable.len()).map(|_| AtomicBool::new(false)).collect());
-        Self { until: vec![None; capable.len()], heard, capable, last_sweep: Instant::now() }
+        let now = Instant::now();
+        let until = capable.iter().map(|&c| c.then_some(now + QUIET_HOLD)).collect();
+        Self { until, heard, capable, last_sweep: now }
     }
 
     /// The flags a receiver sets when a datagram arrives from link `k`'s default remote.
@@ -256,8 +263,12 @@ mod tests {
 
     #[test]
     fn a_link_is_quiet_from_a_refusal_until_it_is_answered_greeted_or_the_hold_ends() {
-        let mut q = Quiet::new(vec![true, true]);
+        let mut q = Quiet::new(vec![true, true, false]);
         let t0 = Instant::now();
+        assert!(q.is_quiet(0, t0), "a capable link starts quiet");
+        assert!(!q.is_quiet(2, t0), "one that cannot report refusals never is");
+        q.answered(0);
+        q.answered(1);
         assert!(!q.is_quiet(0, t0));
         q.refused(0, t0);
         assert!(q.is_quiet(0, t0 + Duration::from_millis(10)));

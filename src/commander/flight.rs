@@ -851,7 +851,10 @@ impl<P: super::stages::Peer> Commander<P> {
             }
         }
         // TIMESYNC: 10 Hz until the formation flies (a first estimate quickly), then 2 Hz.
-        let timesync_period_s = if matches!(self.stage, Stage::Formation | Stage::Land) { 0.5 } else { 0.1 };
+        // Beyond one network, 2 Hz throughout: 10 Hz to 1,000 vehicles and their answers were
+        // 20,000 datagrams a second on top of the setpoints, in the flight's busiest seconds.
+        let big = self.slots.len() > HALF_RATE_VEHICLES;
+        let timesync_period_s = if big || matches!(self.stage, Stage::Formation | Stage::Land) { 0.5 } else { 0.1 };
         let timesync_due = now_s - self.last_timesync_s >= timesync_period_s && now_s > 0.0;
         if timesync_due {
             self.last_timesync_s = now_s;

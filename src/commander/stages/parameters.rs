@@ -26,7 +26,9 @@ use mavlink::dialects::common::MavCmd;
 
 use super::{Next, Peer, Stage, StageTask};
 use crate::commander::dialect::{Dialect, ParamNeed, Want};
-use crate::commander::flight::{Commander, GAIN_PARAMS, ORIGIN_REQUEST, ORIGIN_REQUESTS, ORIGIN_RETRY_S};
+use crate::commander::flight::{
+    Commander, GAIN_PARAMS, HALF_RATE_VEHICLES, ORIGIN_REQUEST, ORIGIN_REQUESTS, ORIGIN_RETRY_S,
+};
 use crate::commander::session::{HoverSource, HoverThrottle, ParamWriteResult, VehicleSession, COMMAND_ATTEMPTS};
 use crate::commander::wire::ThrustScale;
 use crate::control::adapter::VehicleAdapter;
@@ -185,6 +187,7 @@ impl StageTask for Parameters {
         let gains = [c.mission.attitude_gains.k3 as f32, c.mission.attitude_gains.k4 as f32];
         let loss_timeout_s = c.mission.limits.offboard_loss_timeout_s;
         let weight_n = c.mission.airframe.weight_n();
+        let big = c.slots.len() > HALF_RATE_VEHICLES;
         for s in c.slots.iter_mut() {
             if !s.ours {
                 // Not ours: no parameter is read or written (no setpoint needs its thrust scale).
@@ -201,6 +204,12 @@ impl StageTask for Parameters {
                 // onboard: 100 Hz; ATTITUDE_QUATERNION carries it) off, GLOBAL_POSITION_INT
                 // (33, 50 Hz) down to 2 Hz.
                 intervals.extend([(30.0, -1.0), (33.0, 500_000.0)]);
+            }
+            if big {
+                // Beyond one network, also what the commander does not need at 10 Hz: the
+                // vehicle's own TIMESYNC requests (111, each owed an answer: 10,000 a second
+                // both ways at 1,000 vehicles) down to 1 Hz, ATTITUDE_TARGET (83) off.
+                intervals.extend([(111.0, 1_000_000.0), (83.0, -1.0)]);
             }
             for (id, us) in intervals {
                 s.session.queue_command(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, [id, us, 0.0, 0.0, 0.0, 0.0, 0.0]);
