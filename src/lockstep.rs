@@ -206,6 +206,8 @@ pub fn controller_for(mission: &Mission) -> FormationController {
     let controller = match mission.limits.min_separation_m {
         Some(d) => controller.with_separation(crate::control::SeparationConfig {
             anchor_leader: mission.limits.separation_anchor_leader,
+            // The barrier's vehicle model: how fast a tilted vehicle turns its thrust to brake.
+            turn_accel_radps2: separation_turn_accel(mission),
             ..crate::control::SeparationConfig::new(d)
         }),
         None => controller,
@@ -215,6 +217,19 @@ pub fn controller_for(mission: &Mission) -> FormationController {
     } else {
         controller.with_reference_rates()
     }
+}
+
+/// The turn rate the separation filter's vehicle model counts on: the vehicle's torque over its
+/// inertia (∞, no model, for a vehicle without a torque limit). Not with
+/// `separation_anchor_leader` (paper-udp's tight circle over a lossy link): there a longer lag
+/// made the filter fire on more of the circle's ticks and shook the formation
+/// (docs/separation.md, "Over a lossy link"), and its flights were not re-measured with the
+/// model, so its filter is left as it was.
+fn separation_turn_accel(mission: &Mission) -> f64 {
+    if mission.limits.separation_anchor_leader {
+        return f64::INFINITY;
+    }
+    mission.angular_accel_max_radps2().unwrap_or(f64::INFINITY)
 }
 
 /// One [`VehicleAdapter`] per vehicle, as `quadform fly` builds them for this mission's

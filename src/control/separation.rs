@@ -89,6 +89,16 @@ pub struct SeparationConfig {
     /// (docs/separation.md, "Over a lossy link"); off for form-ups from random starts, where a
     /// follower braking alone for the leader comes closer (the 200-run sweeps).
     pub anchor_leader: bool,
+    /// `α`, rad/s²: how fast the vehicle can turn its thrust axis (its torque over its
+    /// inertia about roll and pitch; ∞: at once, the lag `τ` alone). With it, a pair's lag is
+    /// `τ` plus the time the more tilted of the two needs beyond a level vehicle to swing its
+    /// thrust from where it points (or will point before it can stop turning) to its braking
+    /// direction ([`swing_lag_s`]): a vehicle tilted hard at its neighbour does not brake after
+    /// `τ` (docs/separation.md, "The vehicle model").
+    pub turn_accel_radps2: f64,
+    /// `κ`: the share of the swing's extra time counted as lag (1: the bang-bang swing's half,
+    /// the acceleration's mean crossing).
+    pub swing_factor: f64,
 }
 
 impl SeparationConfig {
@@ -106,15 +116,93 @@ impl SeparationConfig {
             squeeze_share: DEFAULT_SQUEEZE_SHARE,
             own_nominal: false,
             anchor_leader: false,
+            turn_accel_radps2: f64::INFINITY,
+            swing_factor: DEFAULT_SWING_FACTOR,
         }
     }
 }
 
 /// How many candidates for each vehicle's acceleration over the lag [`Filter::vehicle`] takes:
-/// the one flown now, the one commanded at the previous tick, and the nominal of this tick
+/// the one flown now, the one commanded at the previous tick, the nominal of this tick
 /// (counted only by the vehicle itself, and only with [`SeparationConfig::own_nominal`]: see
-/// [`Filter::vehicle`]).
-pub const COMMITTED: usize = 3;
+/// [`Filter::vehicle`]), and the one it will fly at the tilt it reaches before it can stop
+/// turning ([`stop_turn_accel`]; the flown one again for a vehicle that turns at once).
+pub const COMMITTED: usize = 4;
+
+/// `κ`.
+pub const DEFAULT_SWING_FACTOR: f64 = 1.0;
+
+/// The acceleration a vehicle flying `flown_mps2` (NED, its thrust along its body axis) will
+/// fly once it has stopped turning: its thrust axis turning at `axis_rate_radps` (the rate
+/// of the thrust direction, world frame, rad/s along the direction it turns to), braked at
+/// `turn_accel_radps2`, turns on by `ω²/(2α)` first. The thrust's size is kept. A vehicle
+/// that does not turn, or turns at once (α = ∞), keeps `flown_mps2`.
+pub fn stop_turn_accel(
+    flown_mps2: &Vector3<f64>,
+    axis_rate_radps: &Vector3<f64>,
+    turn_accel_radps2: f64,
+    gravity_mps2: f64,
+) -> Vector3<f64> {
+    let omega = axis_rate_radps.norm();
+    if !(turn_accel_radps2.is_finite() && turn_accel_radps2 > 0.0 && omega > 1e-9) {
+        return *flown_mps2;
+    }
+    // The thrust vector (m/s², "up"), from a = g·e3 − u.
+    let u = Vector3::new(-flown_mps2.x, -flown_mps2.y, gravity_mps2 - flown_mps2.z);
+    let size = u.norm();
+    if size.is_nan() || size <= 1e-9 {
+        return *flown_mps2;
+    }
+    let axis = u / size;
+    // The turn's direction, orthogonal to the axis.
+    let dir = axis_rate_radps - axis * axis.dot(axis_rate_radps);
+    let dn = dir.norm();
+    if dn.is_nan() || dn <= 1e-9 {
+        return *flown_mps2;
+    }
+    let phi = (omega * omega / (2.0 * turn_accel_radps2)).min(std::f64::consts::FRAC_PI_2);
+    let turned = (axis * phi.cos() + dir / dn * phi.sin()) * size;
+    Vector3::new(-turned.x, -turned.y, gravity_mps2 - turned.z)
+}
+
+/// The lag beyond `τ` a vehicle flying (or about to fly) `accel_mps2` needs before it brakes
+/// away from a neighbour along `n` (unit, from the neighbour to it) at `brake_mps2`, s: its
+/// thrust axis swings from where the acceleration points it to the braking one, bang-bang at
+/// `α`, in `2√(Δθ/α)`, and the acceleration crosses over half way (`√(Δθ/α)`). `τ` already
+/// holds a level vehicle's swing, so only what this one needs beyond it is counted:
+/// `κ (√(Δθ/α) − √(Δθ₀/α))`, `Δθ₀` the level vehicle's swing. 0 for a vehicle that turns at
+/// once.
+pub fn swing_lag_s(
+    config: &SeparationConfig,
+    accel_mps2: &Vector3<f64>,
+    n: &Vector3<f64>,
+    brake_mps2: f64,
+    gravity_mps2: f64,
+) -> f64 {
+    let alpha = config.turn_accel_radps2;
+    if !(alpha.is_finite() && alpha > 0.0) {
+        return 0.0;
+    }
+    let g = gravity_mps2;
+    let thrust = |a: &Vector3<f64>| Vector3::new(-a.x, -a.y, g - a.z);
+    let braking = thrust(&(n * brake_mps2));
+    let angle = |u: &Vector3<f64>| {
+        let (nu, nb) = (u.norm(), braking.norm());
+        if nu > 1e-9 && nb > 1e-9 {
+            (u.dot(&braking) / (nu * nb)).clamp(-1.0, 1.0).acos()
+        } else {
+            0.0
+        }
+    };
+    let swing = angle(&thrust(accel_mps2));
+    let level = angle(&Vector3::new(0.0, 0.0, g));
+    let extra = config.swing_factor * ((swing / alpha).sqrt() - (level / alpha).sqrt());
+    if extra.is_finite() {
+        extra.max(0.0)
+    } else {
+        0.0
+    }
+}
 
 /// `ε`, m.
 pub const DEFAULT_MARGIN_M: f64 = 0.05;
@@ -237,6 +325,69 @@ pub fn half_constraint(
         return None;
     }
     Some(HalfSpace { normal: n, bound_mps2: config.share * bound })
+}
+
+/// The largest relative closing acceleration `c` a pair may fly over the lag `lag_s` and still
+/// stop before `D + ε` at `relative_accel_mps2` (`A`): the root of
+/// `h(c) = (d − D − ε) − s·τ − c·τ²/2 − (s + c·τ)²/(2A) = 0`, 0 when the pair is already
+/// inside its braking distance with no closing acceleration (the barrier then brakes it).
+/// `p_m`, `v_mps`: this vehicle minus the other. `None` for a pair with no state.
+///
+/// The barrier's constraint counts the closing acceleration already flown or commanded; a
+/// command it lets through is counted only from the next tick on, and a saturated take-off
+/// command passed every other tick (the chatter, docs/separation.md). The cap is on the
+/// command itself: each vehicle keeps the closing part of its own command (relative to the
+/// formation's `a_0`) within half of `c`, so that whatever it issues now, held over the lag,
+/// leaves the pair its braking distance. It only ever limits a closing command: it never pushes
+/// a vehicle away (unlike counting the nominal in the barrier, which did, and held vehicles off
+/// their slots).
+pub fn run_on_cap(
+    config: &SeparationConfig,
+    relative_accel_mps2: f64,
+    p_m: &Vector3<f64>,
+    v_mps: &Vector3<f64>,
+    lag_s: f64,
+) -> Option<f64> {
+    let d = p_m.norm();
+    if !(d.is_finite() && v_mps.iter().all(|x| x.is_finite())) {
+        return None;
+    }
+    let a = relative_accel_mps2;
+    let tau = lag_s;
+    // Signed: a pair moving apart has that much more room before it closes.
+    let s = if d > 1e-9 { -p_m.dot(v_mps) / d } else { v_mps.norm() };
+    let room = d - config.min_separation_m - config.margin_m;
+    if s < 0.0 {
+        // Still opening at the end of the lag: no braking distance to count.
+        let linear = 2.0 * (room - s * tau) / (tau * tau);
+        if s + linear * tau <= 0.0 {
+            return linear.is_finite().then_some(linear.max(0.0));
+        }
+    }
+    let qa = tau * tau / (2.0 * a);
+    let qb = 0.5 * tau * tau + s * tau / a;
+    let qc = s * s / (2.0 * a) + s * tau - room;
+    if qc >= 0.0 {
+        return Some(0.0);
+    }
+    let c = (-qb + (qb * qb - 4.0 * qa * qc).sqrt()) / (2.0 * qa);
+    c.is_finite().then_some(c.max(0.0))
+}
+
+/// Beyond this distance the run-on cap cannot bind on a vehicle with `limits` (its
+/// largest closing acceleration, twice for the pair, flown over the longest lag), m.
+fn cap_reach_m(
+    config: &SeparationConfig,
+    relative_accel_mps2: f64,
+    limits: &ThrustLimits,
+    v_mps: &Vector3<f64>,
+) -> f64 {
+    let c = 2.0 * limits.accel_max_mps2.max(limits.gravity_mps2 * limits.tan_tilt_max);
+    let tau = config.lag_s
+        + config.swing_factor.max(0.0) * (std::f64::consts::PI / config.turn_accel_radps2.max(1e-9)).sqrt();
+    let v = v_mps.norm();
+    let sl = v + c * tau;
+    config.min_separation_m + config.margin_m + v * tau + 0.5 * c * tau * tau + sl * sl / (2.0 * relative_accel_mps2)
 }
 
 /// `v` turned by `angle_rad` about the world down axis (NED z): positive turns north to east.
@@ -368,13 +519,15 @@ pub fn filter_around(
 pub struct Filter {
     /// Its tuning.
     pub config: SeparationConfig,
+    /// The formation's leader, if it is one of the filtered vehicles.
+    pub leader: Option<usize>,
     constraints: Vec<HalfSpace>,
 }
 
 impl Filter {
     /// A filter for `vehicles` vehicles.
     pub fn new(config: SeparationConfig, vehicles: usize) -> Self {
-        Self { config, constraints: Vec::with_capacity(vehicles) }
+        Self { config, leader: None, constraints: Vec::with_capacity(vehicles) }
     }
 
     /// Filter vehicle `i`'s acceleration `nominal` against every other vehicle `j` with
@@ -413,6 +566,16 @@ impl Filter {
         // tick running on against k's flown and previous accelerations (each vehicle answers
         // for its own nominal, not for its neighbour's, which that neighbour filters).
         let anchored = |k: usize| anchor == Some(k);
+        // The vehicle model's parts (the swing in the lag, the run-on cap, the urgent
+        // constraint last, the leader's right of way) are on only with a turn rate: without
+        // one, the filter is what it was, bit for bit.
+        let modelled = config.turn_accel_radps2.is_finite();
+        // The longest lag a swing can add: a half turn.
+        let max_swing_lag = if config.turn_accel_radps2.is_finite() && config.turn_accel_radps2 > 0.0 {
+            config.swing_factor.max(0.0) * (std::f64::consts::PI / config.turn_accel_radps2).sqrt()
+        } else {
+            0.0
+        };
         let pair = |j: usize, k: usize, own: bool| {
             // An anchor does not brake for the pair: the other vehicle brakes alone.
             let both = if anchored(j) || anchored(k) { 1.0 } else { 2.0 };
@@ -420,9 +583,32 @@ impl Filter {
             let p = positions(j) - positions(k);
             let v = velocities(j) - velocities(k);
             let (cj, ck) = (committed(j), committed(k));
-            let relative = [cj[0] - ck[0], cj[1] - ck[1], cj[2] - ck[0], cj[2] - ck[1]];
-            let mut hs =
-                half_constraint(config, a, &p, &v, &relative[..if own && config.own_nominal { 4 } else { 2 }])?;
+            let with_own = own && config.own_nominal;
+            let relative = [cj[0] - ck[0], cj[1] - ck[1], cj[3] - ck[3], cj[2] - ck[0], cj[2] - ck[1], cj[2] - ck[3]];
+            let counted = &relative[..if with_own { 6 } else { 3 }];
+            let mut hs = if config.turn_accel_radps2.is_finite() {
+                // First with the longest lag a swing can add (h falls with the lag: a pair
+                // far apart with it is far apart with any), then with this pair's.
+                let longest = SeparationConfig { lag_s: config.lag_s + max_swing_lag, ..*config };
+                half_constraint(&longest, a, &p, &v, counted)?;
+                let d = p.norm();
+                let n = if d > 1e-9 { p / d } else { Vector3::x() };
+                let g = limits.gravity_mps2;
+                let swing = |c: &[Vector3<f64>; COMMITTED], own: bool, n: &Vector3<f64>, b: f64| {
+                    let last = if own { 3 } else { 2 };
+                    let mut worst = swing_lag_s(config, &c[0], n, b, g).max(swing_lag_s(config, &c[1], n, b, g));
+                    worst = worst.max(swing_lag_s(config, &c[3], n, b, g));
+                    if last == 3 {
+                        worst = worst.max(swing_lag_s(config, &c[2], n, b, g));
+                    }
+                    worst
+                };
+                let extra = swing(&cj, with_own, &n, brake(j)).max(swing(&ck, false, &-n, brake(k)));
+                let lagged = SeparationConfig { lag_s: config.lag_s + extra, ..*config };
+                half_constraint(&lagged, a, &p, &v, counted)?
+            } else {
+                half_constraint(config, a, &p, &v, counted)?
+            };
             if p == Vector3::zeros() && j > k {
                 hs.normal = -hs.normal; // coincident: the pair pushes apart, not together
             }
@@ -433,7 +619,46 @@ impl Filter {
             if j == i || !known(j) {
                 continue;
             }
-            let Some(mut hs) = pair(i, j, true) else { continue };
+            // The run-on cap: the command about to be issued, held over the lag, must leave
+            // the pair its braking distance (see [`run_on_cap`]).
+            let barrier = pair(i, j, true);
+            if modelled && anchor != Some(i) && self.leader != Some(i) && barrier.is_none() {
+                let g = limits.gravity_mps2;
+                let p = positions(i) - positions(j);
+                let v = velocities(i) - velocities(j);
+                let both = if anchored(j) { 1.0 } else { 2.0 };
+                let a = both * brake(i).min(brake(j));
+                let reach = cap_reach_m(config, a, limits, &v);
+                if p.norm_squared() <= reach * reach {
+                    let d = p.norm();
+                    let n = if d > 1e-9 { p / d } else { Vector3::x() };
+                    let cj = committed(j);
+                    // The lag: the larger swing of this vehicle's nominal and the neighbour's
+                    // candidates.
+                    let extra = swing_lag_s(config, nominal, &n, brake(i), g)
+                        .max(swing_lag_s(config, &cj[0], &-n, brake(j), g))
+                        .max(swing_lag_s(config, &cj[1], &-n, brake(j), g))
+                        .max(swing_lag_s(config, &cj[3], &-n, brake(j), g));
+                    let lag = config.lag_s + extra;
+                    // The neighbour's own closing (relative to a_0), for an anchor, which
+                    // does not share: this vehicle gets what it leaves.
+                    let yields = anchored(j) || self.leader == Some(j);
+                    let theirs = if yields {
+                        [cj[0], cj[1], cj[3]].iter().map(|c| n.dot(&(c - frame_accel_mps2))).fold(0.0, f64::max)
+                    } else {
+                        0.0
+                    };
+                    if let Some(c_max) = run_on_cap(config, a, &p, &v, lag) {
+                        // Never below what this vehicle was already commanded (the barrier
+                        // counts that run-on): the cap stops a fresh step, not a steady command.
+                        let before = -n.dot(&(committed(i)[1] - frame_accel_mps2));
+                        let share = if yields { (c_max - theirs).max(0.0) } else { 0.5 * c_max };
+                        let mine = share.max(before);
+                        self.constraints.push(HalfSpace { normal: n, bound_mps2: n.dot(frame_accel_mps2) - mine });
+                    }
+                }
+            }
+            let Some(mut hs) = barrier else { continue };
             // A squeeze: j is pushed away from i and, from roughly the other side, towards i
             // by a third vehicle k. j cannot take its half of both, so i takes all of the
             // pair's constraint (and k all of its own with j).
@@ -459,7 +684,14 @@ impl Filter {
         if self.constraints.is_empty() {
             return None;
         }
-        filter_around(&self.config, limits, nominal, frame_accel_mps2, &self.constraints)
+        let mut out = filter_around(&self.config, limits, nominal, frame_accel_mps2, &self.constraints);
+        if modelled && out.is_some_and(|a| !satisfies(&a, &self.constraints)) {
+            // They conflict (a vehicle between two others closing on it): the sequential
+            // projections end on the last, so the most demanding goes last.
+            self.constraints.sort_by(|a, b| a.bound_mps2.total_cmp(&b.bound_mps2));
+            out = filter_around(&self.config, limits, nominal, frame_accel_mps2, &self.constraints);
+        }
+        out
     }
 }
 
@@ -597,7 +829,7 @@ mod tests {
                 &Vector3::zeros(),
                 |k| pos[k],
                 |k| vel[k],
-                |k| [Vector3::zeros(), Vector3::zeros(), counted(k)],
+                |k| [Vector3::zeros(), Vector3::zeros(), counted(k), Vector3::zeros()],
                 |_| true,
                 |_| 2.5,
                 None,
@@ -613,7 +845,7 @@ mod tests {
             &Vector3::zeros(),
             |k| pos[k],
             |k| vel[k],
-            |k| [Vector3::zeros(), Vector3::zeros(), nominal[k]],
+            |k| [Vector3::zeros(), Vector3::zeros(), nominal[k], Vector3::zeros()],
             |_| true,
             |_| 2.5,
             None,
@@ -780,5 +1012,171 @@ mod tests {
     fn a_vehicle_with_no_state_is_never_a_constraint() {
         let c = config();
         assert_eq!(half_constraint(&c, 5.0, &Vector3::new(f64::NAN, 0.0, 0.0), &Vector3::zeros(), &[]), None);
+        assert_eq!(run_on_cap(&c, 5.0, &Vector3::new(f64::NAN, 0.0, 0.0), &Vector3::zeros(), 0.1), None);
+    }
+
+    /// The realistic vehicle's turn: 150 rad/s² (its torque over its inertia).
+    fn modelled() -> SeparationConfig {
+        SeparationConfig { turn_accel_radps2: 150.0, ..config() }
+    }
+
+    /// A level vehicle needs no more than `τ`; one tilted at its neighbour needs the extra time
+    /// its thrust takes to swing over to braking, growing with the tilt; one tilted away needs
+    /// less than a level one (none extra). Without a turn rate, never any.
+    #[test]
+    fn the_swing_lag_grows_with_the_tilt_towards_the_neighbour() {
+        let c = modelled();
+        let n = Vector3::new(-1.0, 0.0, 0.0); // the neighbour is north: braking is south
+        let b = braking_accel_mps2(&realistic());
+        assert_eq!(swing_lag_s(&c, &Vector3::zeros(), &n, b, G), 0.0);
+        let at = |deg: f64| swing_lag_s(&c, &Vector3::new(G * deg.to_radians().tan(), 0.0, 0.0), &n, b, G);
+        let (mild, hard) = (at(10.0), at(50.0));
+        assert!(mild > 0.0 && hard > mild, "{mild} {hard}");
+        // 50° at it: sqrt(Δθ/α) − sqrt(Δθ₀/α) with Δθ = 50° + the braking tilt.
+        let brake_tilt = (b / G).atan();
+        let expected = ((50f64.to_radians() + brake_tilt) / 150.0).sqrt() - (brake_tilt / 150.0).sqrt();
+        assert!((hard - expected).abs() < 1e-9, "{hard} against {expected}");
+        assert!(hard > 0.04 && hard < 0.08, "{hard}");
+        assert_eq!(at(-20.0), 0.0);
+        assert_eq!(swing_lag_s(&config(), &Vector3::new(10.0, 0.0, 0.0), &n, b, G), 0.0);
+    }
+
+    /// A vehicle turning keeps turning by ω²/(2α) before its torque stops it: the acceleration
+    /// counted is the one at that tilt, with the thrust's size kept.
+    #[test]
+    fn a_turning_vehicle_is_counted_at_the_tilt_it_cannot_stop_short_of() {
+        let hover = Vector3::zeros();
+        // Its thrust axis turning north at 6 rad/s: 36/300 = 0.12 rad more.
+        let rate = Vector3::new(-6.0, 0.0, 0.0); // body z (down) turning south: thrust tilts north
+        let a = stop_turn_accel(&hover, &rate, 150.0, G);
+        let tilt = (a.x / (G - a.z)).atan();
+        assert!((tilt - 0.12).abs() < 1e-9, "{a:?}");
+        assert!(a.x > 0.0, "accelerates north: {a:?}");
+        let size = Vector3::new(-a.x, -a.y, G - a.z).norm();
+        assert!((size - G).abs() < 1e-9);
+        // Not turning, or turning at once: what it flies.
+        assert_eq!(stop_turn_accel(&hover, &Vector3::zeros(), 150.0, G), hover);
+        assert_eq!(stop_turn_accel(&hover, &rate, f64::INFINITY, G), hover);
+    }
+
+    /// The run-on cap: the largest closing acceleration that, held over the lag, still stops
+    /// the pair before `D + ε`; 0 once the pair is inside its braking distance; more for a
+    /// pair moving apart.
+    #[test]
+    fn the_run_on_cap_leaves_exactly_the_braking_distance() {
+        let c = config();
+        let (a, tau) = (9.0, 0.14);
+        let p = Vector3::new(1.8, 0.0, 0.0);
+        let h = |c_mps2: f64, s: f64| {
+            let room = p.norm() - c.min_separation_m - c.margin_m;
+            room - s * tau - 0.5 * c_mps2 * tau * tau - (s + c_mps2 * tau).powi(2) / (2.0 * a)
+        };
+        let at_rest = run_on_cap(&c, a, &p, &Vector3::zeros(), tau).expect("a state");
+        assert!(at_rest > 0.0 && h(at_rest, 0.0).abs() < 1e-9, "{at_rest}: h {}", h(at_rest, 0.0));
+        let closing = run_on_cap(&c, a, &p, &Vector3::new(-2.0, 0.0, 0.0), tau).expect("a state");
+        assert!(closing < at_rest && h(closing, 2.0).abs() < 1e-9, "{closing}");
+        let opening = run_on_cap(&c, a, &p, &Vector3::new(1.0, 0.0, 0.0), tau).expect("a state");
+        assert!(opening > at_rest, "{opening} against {at_rest}");
+        // Inside the braking distance: nothing more may close (the barrier brakes).
+        assert_eq!(run_on_cap(&c, a, &p, &Vector3::new(-6.0, 0.0, 0.0), tau), Some(0.0));
+    }
+
+    /// Two realistic vehicles 1.45 m apart on a line, closing at 1.5 m/s.
+    fn closing_pair() -> ([Vector3<f64>; 2], [Vector3<f64>; 2]) {
+        (
+            [Vector3::zeros(), Vector3::new(1.45, 0.0, 0.0)],
+            [Vector3::new(0.75, 0.0, 0.0), Vector3::new(-0.75, 0.0, 0.0)],
+        )
+    }
+
+    /// Vehicle `i` of [`closing_pair`], filtered (nothing flown or commanded yet).
+    fn closing_pair_filtered(
+        config: SeparationConfig,
+        leader: Option<usize>,
+        i: usize,
+        nominal: &Vector3<f64>,
+    ) -> Option<Vector3<f64>> {
+        let (pos, vel) = closing_pair();
+        filtered_among(config, leader, &pos, &vel, i, nominal)
+    }
+
+    /// Vehicle `i` of realistic vehicles at `pos` moving at `vel`, filtered (nothing flown or
+    /// commanded yet).
+    fn filtered_among(
+        config: SeparationConfig,
+        leader: Option<usize>,
+        pos: &[Vector3<f64>],
+        vel: &[Vector3<f64>],
+        i: usize,
+        nominal: &Vector3<f64>,
+    ) -> Option<Vector3<f64>> {
+        let mut f = Filter::new(config, pos.len());
+        f.leader = leader;
+        f.vehicle(
+            i,
+            &Vector3::zeros(),
+            |k| pos[k],
+            |k| vel[k],
+            |_| [Vector3::zeros(); COMMITTED],
+            |_| true,
+            |_| braking_accel_mps2(&realistic()),
+            None,
+            pos.len(),
+            &realistic(),
+            nominal,
+        )
+    }
+
+    /// The take-off chatter closed without a push: two realistic vehicles 1.45 m apart closing
+    /// at 1.5 m/s (D = 0.5 m here), nothing flown or commanded yet, each with a saturated
+    /// nominal at the other. The barrier alone is inactive and lets both through whole; with the vehicle
+    /// model each is cut back to its half of the run-on cap, no further (never pushed away).
+    /// A nominal away from the neighbour, or a mild one, is untouched.
+    #[test]
+    fn a_fresh_saturated_command_at_a_neighbour_is_capped_not_reversed() {
+        let (pos, vel) = closing_pair();
+        let run = |config: SeparationConfig, nominal: Vector3<f64>| closing_pair_filtered(config, None, 0, &nominal);
+        let hard = Vector3::new(G * 34f64.to_radians().tan(), 0.0, 0.0);
+        assert_eq!(run(config(), hard), None, "the barrier alone lets it through");
+        let a = run(modelled(), hard).expect("capped");
+        assert!(a.x > 0.0 && a.x < hard.x, "cut back, still towards its slot: {a:?}");
+        // Within its half of the cap, with the lag of its own nominal's swing (and, a filtered
+        // command, within the lowered cone).
+        let b = braking_accel_mps2(&realistic());
+        let n = Vector3::new(-1.0, 0.0, 0.0);
+        let lag = modelled().lag_s + swing_lag_s(&modelled(), &hard, &n, b, G);
+        let cap = run_on_cap(&modelled(), 2.0 * b, &(pos[0] - pos[1]), &(vel[0] - vel[1]), lag).expect("a state");
+        assert!(a.x <= 0.5 * cap + 1e-3 && 0.5 * cap < hard.x, "{} against {}", a.x, 0.5 * cap);
+        let low = filter_limits(&realistic());
+        assert!(a.xy().norm() <= G * low.tan_tilt_max + 1e-6, "{a:?}");
+        assert_eq!(run(modelled(), -hard), None, "away from it: untouched");
+        assert_eq!(run(modelled(), Vector3::new(1.0, 0.0, 0.0)), None, "mild: untouched");
+    }
+
+    /// A vehicle between two neighbours closing on it from opposite sides cannot meet both
+    /// constraints; the projections then end on the more demanding one.
+    #[test]
+    fn a_squeezed_vehicle_meets_the_more_urgent_constraint() {
+        let pos = [Vector3::zeros(), Vector3::new(0.62, 0.0, 0.0), Vector3::new(-0.9, 0.0, 0.0)];
+        let vel = [Vector3::zeros(), Vector3::new(-1.5, 0.0, 0.0), Vector3::new(0.5, 0.0, 0.0)];
+        let a = filtered_among(modelled(), None, &pos, &vel, 0, &Vector3::zeros()).expect("filtered");
+        // Vehicle 1 (north, fast) is the urgent one: vehicle 0 moves south, away from it.
+        assert!(a.x < 0.0, "{a:?}");
+    }
+
+    /// The leader keeps its right of way under the cap: it is not capped, and a follower caps
+    /// itself by what the leader leaves it.
+    #[test]
+    fn the_leader_is_not_capped_and_a_follower_yields_to_it() {
+        let hard = Vector3::new(G * 34f64.to_radians().tan(), 0.0, 0.0);
+        let run = |i: usize, leader: Option<usize>, nominal: Vector3<f64>| {
+            closing_pair_filtered(modelled(), leader, i, &nominal)
+        };
+        assert_eq!(run(0, Some(0), hard), None, "the leader is not capped");
+        let shared = run(0, None, hard).expect("capped");
+        // Against a leader that flies nothing at it yet, the follower gets the whole cap (here
+        // more than its nominal asks).
+        let yielding = run(0, Some(1), hard).map_or(hard.x, |a| a.x);
+        assert!(yielding > shared.x, "{yielding} against {shared:?}");
     }
 }

@@ -55,7 +55,7 @@ use super::fence::{Clamp, Fence};
 use super::frame::{rotate, velocity_heading, FormationFrame, Heading};
 use super::position::{feedback_in_cone, feedback_tilt_max_rad, feedback_weighted, specific_thrust, PositionGains};
 use super::saturation::ThrustLimits;
-use super::separation::{braking_accel_mps2, Filter, SeparationConfig};
+use super::separation::{braking_accel_mps2, stop_turn_accel, Filter, SeparationConfig};
 use crate::trajectory::TrajectorySample;
 
 /// A vehicle's slot in the formation: its offset from the centre and the offset's rates.
@@ -787,6 +787,8 @@ impl FormationController {
             let (known, brake, previous, nominal) =
                 (&self.separation_known, &self.brake_mps2, &self.commands, &self.thrust);
             let readable = |k: usize| here(k) && known[k];
+            let turn_accel = filter.config.turn_accel_radps2;
+            filter.leader = Some(leader);
             for i in 0..n {
                 let u = self.thrust[i];
                 // The leader is the formation's anchor: it keeps to its trajectory, and each
@@ -814,12 +816,24 @@ impl FormationController {
                         // leaves a mild previous command, h rises out of the activation
                         // margin) and a take-off pair flew half its nominal at each other
                         // (docs/separation.md).
+                        // And what it will fly once it has stopped turning: its thrust axis,
+                        // turning at its body rates, turns on by ω²/(2α) before its torque can
+                        // stop it (`separation::stop_turn_accel`; the flown one again for a
+                        // vehicle that turns at once).
                         |k| {
                             let commanded = previous[k].accel_cmd_mps2;
                             let thrust = specific_thrust(g, &commanded).norm();
                             let z = quadform_sim::frame::body_z_in_world(&states[k].attitude);
+                            let flown = Vector3::new(0.0, 0.0, g) - z * thrust;
+                            let stop = if turn_accel.is_finite() {
+                                // The thrust axis (body z, g·e3 − a) turns at ω_world × z.
+                                let omega = states[k].attitude * states[k].body_rate_radps;
+                                stop_turn_accel(&flown, &omega.cross(&z), turn_accel, g)
+                            } else {
+                                flown
+                            };
                             let u = nominal[k];
-                            [Vector3::new(0.0, 0.0, g) - z * thrust, commanded, Vector3::new(-u.x, -u.y, g - u.z)]
+                            [flown, commanded, Vector3::new(-u.x, -u.y, g - u.z), stop]
                         },
                         readable,
                         |k| brake[k],
