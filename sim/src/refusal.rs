@@ -239,7 +239,7 @@ mod imp {
 mod tests {
     use super::*;
     use crate::link::codec::encode;
-    use mavlink::dialects::common::{MavMessage, HEARTBEAT_DATA, PING_DATA};
+    use mavlink::dialects::common::{MavMessage, HEARTBEAT_DATA, TIMESYNC_DATA};
     use mavlink::MavHeader;
 
     fn frame(m: &MavMessage) -> Vec<u8> {
@@ -251,7 +251,7 @@ mod tests {
     #[test]
     fn a_heartbeat_is_found_among_packed_frames_and_nowhere_else() {
         let hb = frame(&MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()));
-        let ping = frame(&MavMessage::PING(PING_DATA::default()));
+        let ping = frame(&MavMessage::TIMESYNC(TIMESYNC_DATA::default()));
         assert!(has_heartbeat(&hb));
         assert!(!has_heartbeat(&ping));
         assert!(has_heartbeat(&[ping.clone(), ping.clone(), hb.clone()].concat()));
