@@ -93,7 +93,9 @@ fn a_signed_fly_over_udp_flies_with_every_frame_signed() {
     let _ = std::fs::remove_dir_all(&dir);
     let _ = std::fs::create_dir_all(&dir);
     let mission = dir.join("fly-signed.toml");
-    let _ = std::fs::write(&mission, common::three_vehicle_mission("fly-signed", 3.0));
+    // 5 s of formation: the end error is then the settled one (after 3 s a follower could
+    // still be swinging in, 0.21 m once in CI), and this test is about the signing.
+    let _ = std::fs::write(&mission, common::three_vehicle_mission("fly-signed", 5.0));
     let key = dir.join("key");
     let _ = std::fs::write(&key, [0xC3u8; 32]);
     let summary = fly(&dir, &mission, &[OsStr::new("--signing-key"), key.as_os_str()]);
