@@ -588,10 +588,12 @@ fn transmit(
         }
         for d in batch {
             let k = link_index(d.vehicle, d.link);
+            // Only the periodic streams are withheld: a heartbeat (the probe) and an event
+            // (STATUSTEXT "offboard lost", a mode change's) always go.
             if d.stream
                 && sockets.get(d.vehicle).is_some_and(|s| s.link(d.link).1 == d.to)
                 && quiet.is_quiet(k, now)
-                && !refusal::has_heartbeat(&d.bytes)
+                && is_periodic(message_id(&d.bytes))
             {
                 sent.withheld_frames += frames_in(&d.bytes);
                 continue;
@@ -633,6 +635,11 @@ fn transmit(
 struct Greeted {
     remotes: Vec<(SocketAddr, SocketAddr)>,
     heard: Arc<Vec<std::sync::atomic::AtomicBool>>,
+}
+
+/// A message the vehicle streams periodically (not the heartbeat): what a quiet link withholds.
+fn is_periodic(id: u32) -> bool {
+    id != 0 && crate::link::telemetry::STREAMABLE.contains(&id)
 }
 
 /// The message id of the frame `bytes` starts with (0 if it is not one).
