@@ -43,6 +43,7 @@ use std::sync::mpsc;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use crate::handoff::Handoff;
 use crate::link::impair::{Direction, Impairment, LinkImpairment, LinkStats};
 use crate::link::{LinkKind, Outgoing, PortPlan, VehicleNode};
 use crate::realtime::{self, Loop};
@@ -247,7 +248,8 @@ pub fn run_observed(
         return Err(format!("--speed-factor must be a positive number, got {}", options.speed_factor));
     }
     let bound = bind(&ports, &nodes)?;
-    let (tx, rx) = mpsc::channel::<Arrival>();
+    let arrivals = Arc::new(Handoff::<Arrival>::new());
+    let tx = arrivals.clone();
     let mut sockets = Vec::with_capacity(n);
     let mut receivers = Vec::with_capacity(2 * n);
     for (i, (s, ro, rg)) in bound.into_iter().enumerate() {
@@ -262,7 +264,8 @@ pub fn run_observed(
         .collect();
     let quiet = refusal::Quiet::new(capable);
     let heard = quiet.heard();
-    let (batches, batch_rx) = mpsc::channel::<(Instant, Vec<Datagram>)>();
+    let outbox = Arc::new(Handoff::<(Instant, Vec<Datagram>)>::new());
+    let batch_rx = outbox.clone();
     let sender_thread = std::thread::Builder::new()
         .name("quadform-sim-tx".into())
         .spawn(move || {
@@ -303,6 +306,10 @@ pub fn run_observed(
     });
     let mut deadline = started;
     let mut rested = started;
+    // What the receiving thread handed over, and the batches the sending thread has not taken
+    // yet: the handoffs are only ever tried, never waited on (handoff.rs).
+    let mut inbox: Vec<Arrival> = Vec::new();
+    let mut unsent: Vec<(Instant, Vec<Datagram>)> = Vec::new();
     while !stop.load(Ordering::Relaxed) {
         let now_s = tick as f64 * dt;
         if options.duration_s.is_some_and(|d| now_s >= d - 1e-9) {
@@ -317,12 +324,14 @@ pub fn run_observed(
         };
         match &mut impaired {
             None => {
-                while let Ok(a) = rx.try_recv() {
+                arrivals.try_take_all(&mut inbox);
+                for a in inbox.drain(..) {
                     deliver(a, &mut out, &mut batch);
                 }
             }
             Some(imp) => {
-                while let Ok(a) = rx.try_recv() {
+                arrivals.try_take_all(&mut inbox);
+                for a in inbox.drain(..) {
                     if let Some(up) = imp.uplink.get_mut(a.vehicle) {
                         up.submit(now_s, a);
                     }
@@ -361,7 +370,10 @@ pub fn run_observed(
                 batch.append(&mut imp.staged);
             }
         }
-        if !batch.is_empty() && batches.send((Instant::now(), batch)).is_err() {
+        if !batch.is_empty() {
+            unsent.push((Instant::now(), batch));
+        }
+        if !outbox.try_push_all(&mut unsent) && sender_thread.is_finished() {
             return Err("the sending thread stopped".to_string());
         }
         report.ticks = tick;
@@ -401,7 +413,8 @@ pub fn run_observed(
     }
     stop.store(true, Ordering::Relaxed);
     let _ = receiver_thread.join();
-    drop(batches);
+    outbox.push_all(&mut unsent);
+    outbox.close();
     let sent = sender_thread.join().unwrap_or_default();
     report.send_errors = sent.errors;
     report.datagrams_out = sent.datagrams;
@@ -542,29 +555,27 @@ fn send_one(sockets: &[Sockets], quiet: &mut refusal::Quiet, d: &Datagram, sent:
 /// come later than [`MAX_SEND_LAG`] are dropped and counted, and a sender that has been busy
 /// for [`SEND_MAX_BUSY`] rests [`SEND_REST`], as the physics loop does, so that under
 /// real-time scheduling it never holds its core.
-fn transmit(
-    sockets: Vec<Sockets>,
-    batches: mpsc::Receiver<(Instant, Vec<Datagram>)>,
-    mut quiet: refusal::Quiet,
-) -> Sent {
+fn transmit(sockets: Vec<Sockets>, batches: Arc<Handoff<(Instant, Vec<Datagram>)>>, mut quiet: refusal::Quiet) -> Sent {
     let mut sent = Sent::default();
     let mut open: Vec<Datagram> = Vec::new();
     // When each link (`link_index`) last sent each message it streams.
     let mut streamed: Vec<Vec<(u32, Instant)>> = vec![Vec::new(); 2 * sockets.len()];
     // When the sender last found its queue empty: it has been busy since.
     let mut idle_at = Instant::now();
+    let mut taken: std::collections::VecDeque<(Instant, Vec<Datagram>)> = Default::default();
+    let mut handed: Vec<(Instant, Vec<Datagram>)> = Vec::new();
     loop {
-        let (made, batch) = match batches.try_recv() {
-            Ok(b) => b,
-            Err(mpsc::TryRecvError::Empty) => match batches.recv() {
-                Ok(b) => {
-                    idle_at = Instant::now();
-                    b
+        if taken.is_empty() {
+            if !batches.try_take_all(&mut handed) || handed.is_empty() {
+                // Nothing there (or the physics loop is handing over): wait for it.
+                if !batches.take_all_wait(&mut handed, Duration::from_millis(20)) {
+                    break;
                 }
-                Err(_) => break,
-            },
-            Err(mpsc::TryRecvError::Disconnected) => break,
-        };
+                idle_at = Instant::now();
+            }
+            taken.extend(handed.drain(..));
+        }
+        let Some((made, batch)) = taken.pop_front() else { continue };
         if idle_at.elapsed() > SEND_MAX_BUSY {
             std::thread::sleep(SEND_REST);
             idle_at = Instant::now();
@@ -678,7 +689,7 @@ fn frames_in(bytes: &[u8]) -> u64 {
 /// tenth of the machine (docs/performance.md). The rest is a sleep, never a spin.
 fn receive(
     sockets: Vec<(usize, LinkKind, UdpSocket)>,
-    tx: mpsc::Sender<Arrival>,
+    tx: Arc<Handoff<Arrival>>,
     stop: Arc<AtomicBool>,
     ready: mpsc::Sender<()>,
     handle_ctrl_c: bool,
@@ -735,6 +746,7 @@ fn receive(
     let _ = ready.send(());
     let mut events = mio::Events::with_capacity(1024);
     let mut buf = vec![0u8; 65536];
+    let mut arrived: Vec<Arrival> = Vec::new();
     while !stop.load(Ordering::Relaxed) {
         if poll.poll(&mut events, Some(Duration::from_millis(20))).is_err() {
             // Interrupted by a signal, and the like: poll again.
@@ -754,10 +766,7 @@ fn receive(
                                 h.store(true, Ordering::Relaxed);
                             }
                         }
-                        let arrival = Arrival { vehicle: *vehicle, link: *link, from, bytes: buf[..len].to_vec() };
-                        if tx.send(arrival).is_err() {
-                            return;
-                        }
+                        arrived.push(Arrival { vehicle: *vehicle, link: *link, from, bytes: buf[..len].to_vec() });
                     }
                     Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
                     // ICMP port-unreachable from an earlier send, and the like: keep reading.
@@ -765,6 +774,8 @@ fn receive(
                 }
             }
         }
+        // One handoff per wake-up (the physics loop takes them at its next tick anyway).
+        tx.push_all(&mut arrived);
         if any {
             std::thread::sleep(RECEIVE_BATCH);
         }

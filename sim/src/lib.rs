@@ -23,6 +23,7 @@ pub mod autopilot;
 pub mod dynamics;
 pub mod fleet;
 pub mod frame;
+pub mod handoff;
 pub mod link;
 pub mod profile;
 pub mod realtime;

@@ -244,6 +244,25 @@ pub const FULL_RATE_VEHICLES: usize = 32;
 /// samples, 40 ms apart).
 pub const HALF_RATE_VEHICLES: usize = 255;
 
+/// Time beyond the mission's duration that [`sample_capacity`] makes room for: the stages
+/// before the mission clock starts and the landing after it, s.
+const SAMPLE_RESERVE_EXTRA_S: f64 = 30.0;
+/// The most samples reserved ahead (1.2 GB): a longer flight grows its buffer as it goes.
+const SAMPLE_RESERVE_MAX: usize = 8 << 20;
+
+/// Room for the samples of a whole flight of `vehicles`, reserved at the start. A `Vec` that
+/// doubles mid-flight copies everything so far in one tick: at 1,000 vehicles and 5 Hz the
+/// 54 MB copy (and the fresh pages it writes) took one tick 60 ms, three periods (`fly
+/// mission/swarm-1000.toml`, docs/performance.md). Reserved pages cost nothing until written.
+fn sample_capacity(mission: &Mission, vehicles: usize) -> usize {
+    let seconds = mission.duration_s.max(0.0) + SAMPLE_RESERVE_EXTRA_S;
+    let per_vehicle = (seconds * mission.sample_rate_hz.max(0.0)).ceil();
+    if !per_vehicle.is_finite() {
+        return 0;
+    }
+    (per_vehicle as usize).saturating_mul(vehicles).min(SAMPLE_RESERVE_MAX)
+}
+
 /// The accelerations commanded to every vehicle, one row per control tick (`rows[k][i]`:
 /// vehicle `i` at tick `sent_s[k]`), oldest first, over the last [`COMMAND_HISTORY_S`] and the
 /// newest row before it (the one in force when the window opens).
@@ -628,7 +647,7 @@ impl<P: super::stages::Peer> Commander<P> {
             rejected: Rejected::default(),
             failure: None,
             finished: false,
-            samples: Vec::new(),
+            samples: Vec::with_capacity(sample_capacity(mission, mission.vehicles.len())),
             closest: None,
             ticks: Vec::new(),
             peaks: vec![Peaks::new(); n],

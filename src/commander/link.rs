@@ -11,9 +11,15 @@
 //!   bytes are cut into whole MAVLink frames here (the same [`frame_len`] and CRC check as the
 //!   vehicle's decoder), skipping garbage, with a buffer that never holds more than one frame;
 //! - **sending** is [`Links::send`], a plain function: a UDP datagram goes straight to the
-//!   socket (`try_send_to`); a stream frame goes into a bounded queue that the link's task
-//!   writes out. If the OS buffer or the queue is full, the frame is dropped and counted
-//!   ([`Links::dropped`]): a late setpoint is worth less than the next one;
+//!   socket (a tick's datagrams in `sendmmsg` batches, [`Links::send_all_wait`]); a stream frame
+//!   goes into a bounded queue that the link's task writes out. If the OS buffer or the queue
+//!   is full, the frame is dropped and counted ([`Links::dropped`]): a late setpoint is worth
+//!   less than the next one;
+//! - **a UDP socket is registered with the reactor for reading only** ([`UdpLink`]). Linux
+//!   signals "writable" each time a sent datagram's buffer is freed, and a socket registered
+//!   for writing too (as tokio's `UdpSocket` is) woke the reactor's thread once per datagram
+//!   sent: at 1,000 vehicles, 50,000 wake-ups a second, and half the commander's send time
+//!   (docs/performance.md). A send that finds the buffer full waits in short sleeps instead;
 //! - **losing a connection** is not an error: a TCP link that is refused, or dropped by the
 //!   other end, and a serial device that goes away, are retried every second (with a warning),
 //!   while the vehicles' own failsafes deal with the silence. What cannot work at all (an address
@@ -34,7 +40,9 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use quadform_sim::link::codec::{frame_len, Frame};
-use tokio::net::{TcpStream, UdpSocket};
+use tokio::io::unix::AsyncFd;
+use tokio::io::Interest;
+use tokio::net::TcpStream;
 use tokio::sync::mpsc;
 use tokio::task::JoinHandle;
 
@@ -230,8 +238,8 @@ pub struct Received {
 }
 
 enum Link {
-    UdpIn { socket: Arc<UdpSocket> },
-    UdpOut { socket: Arc<UdpSocket>, to: SocketAddr },
+    UdpIn { socket: Arc<UdpLink> },
+    UdpOut { socket: Arc<UdpLink>, to: SocketAddr },
     Stream { outbound: mpsc::Sender<Vec<u8>> },
 }
 
@@ -258,12 +266,10 @@ impl Links {
         for (index, endpoint) in endpoints.iter().enumerate() {
             let (link, name, task) = match endpoint {
                 Endpoint::UdpIn(addr) => {
-                    let socket = UdpSocket::bind(addr).await.map_err(|e| {
+                    let socket = UdpLink::bind(*addr).map_err(|e| {
                         format!("cannot listen on {endpoint}: {e} (is another commander or ground station on it?)")
                     })?;
                     let local = socket.local_addr().map_err(|e| format!("{endpoint}: {e}"))?;
-                    widen_receive_buffer(&socket);
-                    ready_to_send(&socket, endpoint).await?;
                     let socket = Arc::new(socket);
                     let name = format!("udpin:{local}");
                     let task =
@@ -275,11 +281,8 @@ impl Links {
                         SocketAddr::V4(_) => (Ipv4Addr::UNSPECIFIED, 0).into(),
                         SocketAddr::V6(_) => (Ipv6Addr::UNSPECIFIED, 0).into(),
                     };
-                    let socket = UdpSocket::bind(any)
-                        .await
-                        .map_err(|e| format!("cannot open a UDP socket for {endpoint}: {e}"))?;
-                    widen_receive_buffer(&socket);
-                    ready_to_send(&socket, endpoint).await?;
+                    let socket =
+                        UdpLink::bind(any).map_err(|e| format!("cannot open a UDP socket for {endpoint}: {e}"))?;
                     let socket = Arc::new(socket);
                     let name = endpoint.to_string();
                     let task =
@@ -358,6 +361,56 @@ impl Links {
         }
     }
 
+    /// Send a tick's frames: frame `i` is `wire[spans[i].1]`, to `spans[i].0`, in order. As
+    /// [`send_wait`](Self::send_wait) frame by frame, but each run of frames on one UDP link goes
+    /// in `sendmmsg` calls of up to [`SEND_BATCH`] datagrams: at 1,000 vehicles a tick is 1,000
+    /// datagrams, and one system call per datagram was most of the commander's time
+    /// (docs/performance.md). Frames a full socket buffer refuses are waited for one by one.
+    pub async fn send_all_wait(&self, spans: &[(Peer, std::ops::Range<usize>)], wire: &[u8]) {
+        let mut at = 0;
+        while at < spans.len() {
+            let (peer, range) = &spans[at];
+            let Some(Link::UdpIn { socket } | Link::UdpOut { socket, .. }) = self.links.get(peer.link) else {
+                self.send(*peer, wire.get(range.clone()).unwrap_or_default());
+                at += 1;
+                continue;
+            };
+            // The run of frames on this link, up to SEND_BATCH, each with where it goes.
+            let mut run = Vec::with_capacity(SEND_BATCH);
+            let mut end = at;
+            while end < spans.len() && run.len() < SEND_BATCH && spans[end].0.link == peer.link {
+                let (p, r) = &spans[end];
+                let to = match self.links.get(p.link) {
+                    Some(Link::UdpOut { to, .. }) => Some(*to),
+                    _ => p.addr,
+                };
+                if let (Some(to), Some(bytes)) = (to, wire.get(r.clone())) {
+                    run.push((to, bytes));
+                }
+                end += 1;
+            }
+            let mut sent = 0;
+            while sent < run.len() {
+                match send_many(socket.socket(), &run[sent..]) {
+                    Ok(n) => sent += n.max(1),
+                    Err(e) if e.kind() == io::ErrorKind::WouldBlock => {
+                        let (to, bytes) = run[sent];
+                        if !udp_send_wait(socket, bytes, to).await {
+                            self.dropped.fetch_add(1, Ordering::Relaxed);
+                        }
+                        sent += 1;
+                    }
+                    Err(_) => {
+                        // The first datagram was refused (as sendto would have): drop it, go on.
+                        self.dropped.fetch_add(1, Ordering::Relaxed);
+                        sent += 1;
+                    }
+                }
+            }
+            at = end;
+        }
+    }
+
     /// For udpout/tcp/serial: the one peer of link `link` (so the shell can send heartbeats
     /// before anything was heard). None for udpin (its peers are whoever sends) and for an index
     /// past the last link.
@@ -390,13 +443,140 @@ impl Drop for Links {
     }
 }
 
-/// Send one datagram, waiting for room in the socket's buffer if it is full.
-async fn udp_send_wait(socket: &UdpSocket, bytes: &[u8], to: SocketAddr) -> bool {
-    match socket.try_send_to(bytes, to) {
-        Ok(_) => true,
-        Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => socket.send_to(bytes, to).await.is_ok(),
-        Err(_) => false,
+/// A UDP socket, non-blocking, registered with the tokio reactor for reading only (the module
+/// documentation says why). Sends are plain non-blocking system calls.
+pub struct UdpLink {
+    fd: AsyncFd<std::net::UdpSocket>,
+}
+
+impl UdpLink {
+    /// Bind `addr`, with the wide receive buffer ([`RECEIVE_BUFFER_BYTES`]). Inside a tokio
+    /// runtime with IO enabled.
+    pub fn bind(addr: SocketAddr) -> io::Result<UdpLink> {
+        let socket = std::net::UdpSocket::bind(addr)?;
+        socket.set_nonblocking(true)?;
+        widen_receive_buffer(&socket);
+        // SAFETY: a std UdpSocket owns its descriptor, keeps it open until it is dropped (with
+        // the AsyncFd that now owns it) and always returns the same one from `as_raw_fd`.
+        let fd = unsafe { AsyncFd::register_with_interest(socket, Interest::READABLE) }.map_err(io::Error::from)?;
+        Ok(UdpLink { fd })
     }
+
+    /// The socket, for sending and for its address.
+    pub fn socket(&self) -> &std::net::UdpSocket {
+        self.fd.get_ref()
+    }
+
+    /// The address bound.
+    pub fn local_addr(&self) -> io::Result<SocketAddr> {
+        self.socket().local_addr()
+    }
+
+    /// Send one datagram now, or fail (`WouldBlock` when the buffer is full).
+    pub fn try_send_to(&self, bytes: &[u8], to: SocketAddr) -> io::Result<usize> {
+        self.socket().send_to(bytes, to)
+    }
+
+    /// The next datagram and where it came from.
+    pub async fn recv_from(&self, buf: &mut [u8]) -> io::Result<(usize, SocketAddr)> {
+        loop {
+            let mut ready = self.fd.readable().await?;
+            match ready.try_io(|s| s.get_ref().recv_from(buf)) {
+                Ok(result) => return result,
+                Err(_would_block) => continue,
+            }
+        }
+    }
+}
+
+/// How many times, [`SEND_RETRY_S`] apart, a send to a full socket buffer is tried again.
+const SEND_RETRIES: u32 = 50;
+/// The pause between those tries, s.
+const SEND_RETRY_S: f64 = 0.000_2;
+
+/// Send one datagram, waiting for room in the socket's buffer if it is full (in short sleeps,
+/// up to about 50 ms: on loopback or a LAN a full buffer drains within microseconds).
+async fn udp_send_wait(socket: &UdpLink, bytes: &[u8], to: SocketAddr) -> bool {
+    for _ in 0..SEND_RETRIES {
+        match socket.try_send_to(bytes, to) {
+            Ok(_) => return true,
+            Err(e) if e.kind() == io::ErrorKind::WouldBlock => {
+                tokio::time::sleep(Duration::from_secs_f64(SEND_RETRY_S)).await;
+            }
+            Err(_) => return false,
+        }
+    }
+    false
+}
+
+/// The most datagrams one `sendmmsg` call sends ([`Links::send_all_wait`]).
+pub const SEND_BATCH: usize = 64;
+
+/// One `sendmmsg(2)` of `datagrams` (each to its own address) on `socket`: how many went (at
+/// least one), or the error of the first.
+fn send_many(socket: &std::net::UdpSocket, datagrams: &[(SocketAddr, &[u8])]) -> io::Result<usize> {
+    use std::os::fd::AsRawFd;
+    let n = datagrams.len().min(SEND_BATCH);
+    let mut names: Vec<(libc::sockaddr_storage, libc::socklen_t)> =
+        datagrams[..n].iter().map(|(to, _)| socket_address(to)).collect();
+    let mut iovecs: Vec<libc::iovec> = datagrams[..n]
+        .iter()
+        .map(|(_, bytes)| libc::iovec { iov_base: bytes.as_ptr() as *mut libc::c_void, iov_len: bytes.len() })
+        .collect();
+    let mut headers: Vec<libc::mmsghdr> = names
+        .iter_mut()
+        .zip(iovecs.iter_mut())
+        .map(|((name, len), iov)| {
+            // SAFETY: an all-zero msghdr is a valid empty one (no control data, no flags).
+            let mut h: libc::mmsghdr = unsafe { std::mem::zeroed() };
+            h.msg_hdr.msg_name = (name as *mut libc::sockaddr_storage).cast();
+            h.msg_hdr.msg_namelen = *len;
+            h.msg_hdr.msg_iov = iov;
+            h.msg_hdr.msg_iovlen = 1;
+            h
+        })
+        .collect();
+    // SAFETY: `headers` holds `n` initialised mmsghdr, each pointing at an address and an iovec
+    // that live until this function returns, and each iovec at bytes borrowed for as long; the
+    // descriptor is the socket's own.
+    let rc = unsafe { libc::sendmmsg(socket.as_raw_fd(), headers.as_mut_ptr(), n as libc::c_uint, libc::MSG_DONTWAIT) };
+    if rc < 0 {
+        Err(io::Error::last_os_error())
+    } else {
+        Ok(rc as usize)
+    }
+}
+
+/// `to` as a C socket address and its length.
+fn socket_address(to: &SocketAddr) -> (libc::sockaddr_storage, libc::socklen_t) {
+    // SAFETY: sockaddr_storage is plain data; all zeroes is a valid (unspecified) address.
+    let mut storage: libc::sockaddr_storage = unsafe { std::mem::zeroed() };
+    let len = match to {
+        SocketAddr::V4(a) => {
+            let sin = libc::sockaddr_in {
+                sin_family: libc::AF_INET as libc::sa_family_t,
+                sin_port: a.port().to_be(),
+                sin_addr: libc::in_addr { s_addr: u32::from_ne_bytes(a.ip().octets()) },
+                sin_zero: [0; 8],
+            };
+            // SAFETY: sockaddr_storage is larger than and aligned for sockaddr_in.
+            unsafe { std::ptr::write((&mut storage as *mut libc::sockaddr_storage).cast(), sin) };
+            std::mem::size_of::<libc::sockaddr_in>()
+        }
+        SocketAddr::V6(a) => {
+            let sin6 = libc::sockaddr_in6 {
+                sin6_family: libc::AF_INET6 as libc::sa_family_t,
+                sin6_port: a.port().to_be(),
+                sin6_flowinfo: a.flowinfo(),
+                sin6_addr: libc::in6_addr { s6_addr: a.ip().octets() },
+                sin6_scope_id: a.scope_id(),
+            };
+            // SAFETY: sockaddr_storage is larger than and aligned for sockaddr_in6.
+            unsafe { std::ptr::write((&mut storage as *mut libc::sockaddr_storage).cast(), sin6) };
+            std::mem::size_of::<libc::sockaddr_in6>()
+        }
+    };
+    (storage, len as libc::socklen_t)
 }
 
 /// The receive buffer asked of every UDP link, bytes (the kernel caps it at
@@ -409,7 +589,7 @@ pub const RECEIVE_BUFFER_BYTES: usize = 4 << 20;
 /// second: a receive task held up 20 ms would overflow it. A precaution: the flights measured
 /// (docs/performance.md, issue 14) counted no receive-buffer drops with either size.
 /// Refused (no permission, another OS), the socket keeps its default: not an error.
-fn widen_receive_buffer(socket: &UdpSocket) {
+fn widen_receive_buffer(socket: &std::net::UdpSocket) {
     use std::os::fd::AsRawFd;
     let bytes = libc::c_int::try_from(RECEIVE_BUFFER_BYTES).unwrap_or(libc::c_int::MAX);
     // SAFETY: setsockopt reads one c_int through a pointer to a live local, on a descriptor the
@@ -428,21 +608,9 @@ fn widen_receive_buffer(socket: &UdpSocket) {
     }
 }
 
-/// Wait until the reactor has seen `socket` writable. Tokio's `try_send_to` trusts the readiness
-/// the reactor last saw, and a new socket has none yet: without this the first frames sent (the
-/// first heartbeat) would be refused as if the buffer were full.
-async fn ready_to_send(socket: &UdpSocket, endpoint: &Endpoint) -> Result<(), String> {
-    let timeout = Duration::from_secs_f64(CONNECT_TIMEOUT_S);
-    match tokio::time::timeout(timeout, socket.writable()).await {
-        Ok(Ok(())) => Ok(()),
-        Ok(Err(e)) => Err(format!("{endpoint}: {e}")),
-        Err(_) => Err(format!("{endpoint}: the socket did not become writable")),
-    }
-}
-
 /// Receive datagrams until `inbound` is closed.
 async fn receive_datagrams(
-    socket: Arc<UdpSocket>,
+    socket: Arc<UdpLink>,
     link: usize,
     udpin: bool,
     name: String,

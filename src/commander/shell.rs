@@ -376,6 +376,8 @@ async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> 
     let mut frames = Vec::new();
     let mut out = Vec::new();
     let mut bytes = Vec::with_capacity(64);
+    let mut wire: Vec<u8> = Vec::new();
+    let mut spans = Vec::new();
     let mut sequence: u8 = 0;
     let mut last_tick: Option<Instant> = None;
     let mut signing = options.signing_key.clone().map(|k| Signing::new(k, 0));
@@ -410,6 +412,9 @@ async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> 
         }
         out.clear();
         let step = commander.step(now, stop.load(Ordering::Relaxed), &mut out);
+        // The tick's frames, encoded back to back into `wire`, then sent in batches.
+        wire.clear();
+        spans.clear();
         for (peer, m) in out.drain(..) {
             bytes.clear();
             encode(
@@ -421,10 +426,12 @@ async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> 
             if let Some(s) = &mut signing {
                 s.sign_with_link(fleet::wall_signing_timestamp(), &mut bytes, 0, peer.peer.link as u8);
             }
-            links.send_wait(peer.peer, &bytes).await;
-            stats.sent += 1;
             log_datagram(&mut tlogs, link_network.get(peer.peer.link).map_or(0, |l| l.0), &bytes);
+            spans.push((peer.peer, wire.len()..wire.len() + bytes.len()));
+            wire.extend_from_slice(&bytes);
         }
+        links.send_all_wait(&spans, &wire).await;
+        stats.sent += spans.len() as u64;
         if let (Some(hb), Some(id)) = (commander.agent_heartbeat(now), commander.agent_system_id()) {
             bytes.clear();
             encode(MavHeader { system_id: u32::from(id), component_id: AGENT_COMPONENT, sequence }, &hb, &mut bytes);
@@ -436,6 +443,14 @@ async fn run(mission: &Mission, options: &FlyOptions, stop: Arc<AtomicBool>) -> 
                 let _ = swarm.send(bytes.clone());
             }
             log_datagram(&mut tlogs, 0, &bytes);
+        }
+        if tick_start.elapsed() > period * 2 {
+            tracing::debug!(
+                at_s = now,
+                stage = commander.stage().name(),
+                tick_ms = tick_start.elapsed().as_secs_f64() * 1e3,
+                "slow tick"
+            );
         }
         if commander.stage() == super::flight::Stage::Formation {
             stats.tick_s.push(tick_start.elapsed().as_secs_f64());

@@ -8,6 +8,7 @@ use std::time::Duration;
 use mavlink::dialects::common::{MavAutopilot, MavMessage, MavModeFlag, MavState, MavType, HEARTBEAT_DATA};
 use mavlink::MavHeader;
 use quadform_sim::link::codec::{decode_datagram, encode, Inbound};
+use tokio::net::UdpSocket;
 use tokio::sync::mpsc;
 
 use super::*;
@@ -474,7 +475,7 @@ async fn opening_what_cannot_be_opened_is_refused_with_the_link_named() {
 }
 
 /// The kernel's receive buffer of `socket`, bytes (what it reports: twice what was granted).
-fn receive_buffer_bytes(socket: &UdpSocket) -> libc::c_int {
+fn receive_buffer_bytes(socket: &std::net::UdpSocket) -> libc::c_int {
     use std::os::fd::AsRawFd;
     let mut bytes: libc::c_int = 0;
     let mut len = std::mem::size_of::<libc::c_int>() as libc::socklen_t;
@@ -494,7 +495,7 @@ fn receive_buffer_bytes(socket: &UdpSocket) -> libc::c_int {
 
 #[tokio::test]
 async fn udp_links_ask_for_a_wide_receive_buffer() {
-    let socket = UdpSocket::bind("127.0.0.1:0").await.unwrap_or_else(|e| panic!("{e}"));
+    let socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap_or_else(|e| panic!("{e}"));
     let before = receive_buffer_bytes(&socket);
     widen_receive_buffer(&socket);
     let after = receive_buffer_bytes(&socket);
@@ -505,4 +506,61 @@ async fn udp_links_ask_for_a_wide_receive_buffer() {
         .unwrap_or(RECEIVE_BUFFER_BYTES);
     let granted = RECEIVE_BUFFER_BYTES.min(max);
     assert_eq!(after as usize, 2 * granted, "before {before}");
+}
+
+#[tokio::test]
+async fn a_ticks_frames_go_in_batches_to_each_peer_in_order_on_udpin_and_udpout() {
+    // Three vehicles talk to one udpin link; a fourth is a udpout link's address.
+    let port = free_udp_port();
+    let vehicle4 = UdpSocket::bind("127.0.0.1:0").await.unwrap_or_else(|e| panic!("{e}"));
+    let v4_addr = vehicle4.local_addr().unwrap_or_else(|e| panic!("{e}"));
+    let endpoints = [
+        parse(&format!("udpin:127.0.0.1:{port}")).unwrap_or_else(|e| panic!("{e}")),
+        parse(&format!("udpout:{v4_addr}")).unwrap_or_else(|e| panic!("{e}")),
+    ];
+    let (tx, mut rx) = mpsc::unbounded_channel();
+    let links = Links::open(&endpoints, tx).await.unwrap_or_else(|e| panic!("{e}"));
+    let mut vehicles = Vec::new();
+    let mut peers = Vec::new();
+    for id in 1..=3u32 {
+        let v = UdpSocket::bind("127.0.0.1:0").await.unwrap_or_else(|e| panic!("{e}"));
+        v.send_to(&frame(id, 0), v4(&format!("127.0.0.1:{port}"))).await.unwrap_or_else(|e| panic!("{e}"));
+        peers.push(next(&mut rx).await.peer);
+        vehicles.push(v);
+    }
+    peers.push(links.fixed_peer(1).unwrap_or_else(|| panic!("udpout has a fixed peer")));
+    vehicles.push(vehicle4);
+    // 100 frames to each, interleaved as a tick's are (more than one sendmmsg batch per link,
+    // and runs broken where the link changes), each frame naming its receiver and its order.
+    let (mut wire, mut spans) = (Vec::new(), Vec::new());
+    for k in 0..100u8 {
+        for (i, peer) in peers.iter().enumerate() {
+            let f = frame(10 + i as u32, k);
+            spans.push((*peer, wire.len()..wire.len() + f.len()));
+            wire.extend_from_slice(&f);
+        }
+    }
+    assert!(spans.len() > 2 * SEND_BATCH);
+    links.send_all_wait(&spans, &wire).await;
+    assert_eq!(links.dropped(), 0);
+    let mut buf = [0u8; 512];
+    for (i, v) in vehicles.iter().enumerate() {
+        for k in 0..100u8 {
+            let (n, _) = tokio::time::timeout(WAIT, v.recv_from(&mut buf))
+                .await
+                .unwrap_or_else(|_| panic!("vehicle {i} got {k} of 100"))
+                .unwrap_or_else(|e| panic!("{e}"));
+            assert_eq!(&buf[..n], frame(10 + i as u32, k).as_slice(), "vehicle {i}, frame {k}");
+        }
+    }
+    // A frame to a link that does not exist is counted, and the rest still go.
+    let f = frame(99, 0);
+    let spans = [(Peer { link: 9, addr: None }, 0..f.len()), (peers[0], 0..f.len())];
+    links.send_all_wait(&spans, &f).await;
+    assert_eq!(links.dropped(), 1);
+    let (n, _) = tokio::time::timeout(WAIT, vehicles[0].recv_from(&mut buf))
+        .await
+        .unwrap_or_else(|_| panic!("the frame after a bad one was lost"))
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(&buf[..n], f.as_slice());
 }
