@@ -194,6 +194,8 @@ pub struct VehicleSession {
     reads: Vec<String>,
     pending: Option<Pending>,
     queue: std::collections::VecDeque<(MavCmd, [f32; 7])>,
+    /// No queued command starts before this time, s ([`VehicleSession::hold_commands_until`]).
+    hold_until_s: f64,
     housekeeping: bool,
     result: Option<(MavCmd, CommandResult)>,
 }
@@ -221,6 +223,7 @@ impl VehicleSession {
             list_due: false,
             pending: None,
             queue: std::collections::VecDeque::new(),
+            hold_until_s: f64::NEG_INFINITY,
             housekeeping: false,
             result: None,
         }
@@ -346,6 +349,13 @@ impl VehicleSession {
         self.queue.push_back((command, params));
     }
 
+    /// Start no queued command before `t_s` (one in flight goes on). The commander delays
+    /// half of a large swarm's stream requests by a tick, so that their streams come in on
+    /// alternate ticks (stages/parameters.rs).
+    pub fn hold_commands_until(&mut self, t_s: f64) {
+        self.hold_until_s = t_s;
+    }
+
     /// Write parameter `name` (which the vehicle must have announced) = `value`: PARAM_SET at
     /// the next [`poll`](Self::poll), resent every [`COMMAND_TIMEOUT_S`] until the vehicle echoes
     /// the value in a PARAM_VALUE, at most [`COMMAND_ATTEMPTS`] times. The outcome is in
@@ -433,7 +443,7 @@ impl VehicleSession {
             w.attempts += 1;
             w.sent_s = now_s;
         }
-        if self.pending.is_none() && self.result.is_none() {
+        if self.pending.is_none() && self.result.is_none() && now_s >= self.hold_until_s {
             if let Some((command, params)) = self.queue.pop_front() {
                 self.pending = Some(Pending { command, params, sent_s: now_s - COMMAND_TIMEOUT_S, attempts: 0 });
                 self.housekeeping = true;

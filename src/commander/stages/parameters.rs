@@ -188,7 +188,8 @@ impl StageTask for Parameters {
         let loss_timeout_s = c.mission.limits.offboard_loss_timeout_s;
         let weight_n = c.mission.airframe.weight_n();
         let big = c.slots.len() > HALF_RATE_VEHICLES;
-        for s in c.slots.iter_mut() {
+        let period_s = 1.0 / c.mission.control_rate_hz;
+        for (k, s) in c.slots.iter_mut().enumerate() {
             if !s.ours {
                 // Not ours: no parameter is read or written (no setpoint needs its thrust scale).
                 s.scale.get_or_insert(ThrustScale { weight_n, hover_throttle: 0.5 });
@@ -213,6 +214,13 @@ impl StageTask for Parameters {
             }
             for (id, us) in intervals {
                 s.session.queue_command(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, [id, us, 0.0, 0.0, 0.0, 0.0, 0.0]);
+            }
+            if big && k % 2 == 1 {
+                // A vehicle's streams start on the grid of its last SET_MESSAGE_INTERVAL: half
+                // the vehicles a tick later, so that at half the control rate each tick decodes
+                // half the swarm's samples, not every second tick all of them (the tick's p99,
+                // docs/performance.md).
+                s.session.hold_commands_until(now_s + period_s);
             }
             // Where its local frame is (PX4: where its estimator started), to put every
             // vehicle in one frame.
