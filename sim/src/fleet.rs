@@ -373,9 +373,10 @@ pub fn run_observed(
         if !batch.is_empty() {
             unsent.push((Instant::now(), batch));
         }
-        if !outbox.try_push_all(&mut unsent) && sender_thread.is_finished() {
+        if sender_thread.is_finished() {
             return Err("the sending thread stopped".to_string());
         }
+        outbox.try_push_all(&mut unsent);
         report.ticks = tick;
         deadline += wall_dt;
         let now = Instant::now();
