@@ -343,29 +343,14 @@ impl Links {
         }
     }
 
-    /// As [`send`](Self::send), but a UDP socket whose buffer is full is waited on rather than
-    /// dropped: a burst to hundreds of vehicles (every parameter request of a 255-vehicle
-    /// swarm in one tick) overflows the OS buffer, and on loopback or a LAN it drains within
-    /// microseconds. A stream link's full queue still drops (a slow radio must not stall the tick).
-    pub async fn send_wait(&self, peer: Peer, bytes: &[u8]) {
-        let sent = match self.links.get(peer.link) {
-            Some(Link::UdpIn { socket }) => match peer.addr {
-                Some(to) => udp_send_wait(socket, bytes, to).await,
-                None => return,
-            },
-            Some(Link::UdpOut { socket, to }) => udp_send_wait(socket, bytes, *to).await,
-            _ => return self.send(peer, bytes),
-        };
-        if !sent {
-            self.dropped.fetch_add(1, Ordering::Relaxed);
-        }
-    }
-
-    /// Send a tick's frames: frame `i` is `wire[spans[i].1]`, to `spans[i].0`, in order. As
-    /// [`send_wait`](Self::send_wait) frame by frame, but each run of frames on one UDP link goes
-    /// in `sendmmsg` calls of up to [`SEND_BATCH`] datagrams: at 1,000 vehicles a tick is 1,000
-    /// datagrams, and one system call per datagram was most of the commander's time
-    /// (docs/performance.md). Frames a full socket buffer refuses are waited for one by one.
+    /// Send a tick's frames: frame `i` is `wire[spans[i].1]`, to `spans[i].0`, in order. Each run
+    /// of frames on one UDP link goes in `sendmmsg` calls of up to [`SEND_BATCH`] datagrams: at
+    /// 1,000 vehicles a tick is 1,000 datagrams, and one system call per datagram was most of
+    /// the commander's time (docs/performance.md). A frame a full socket buffer refuses is waited
+    /// for rather than dropped: a burst to hundreds of vehicles (every parameter request of a
+    /// 255-vehicle swarm in one tick) overflows the OS buffer, and on loopback or a LAN it drains
+    /// within microseconds. Stream links go through [`send`](Self::send): a full queue drops (a
+    /// slow radio must not stall the tick).
     pub async fn send_all_wait(&self, spans: &[(Peer, std::ops::Range<usize>)], wire: &[u8]) {
         let mut at = 0;
         while at < spans.len() {
