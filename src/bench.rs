@@ -83,6 +83,7 @@ pub fn synthetic_mission(n: usize, realistic: bool, duration_s: f64) -> Mission 
         centre_feedforward: crate::control::CentreFeedforward::Solved,
         setpoint_mode: crate::control::SetpointMode::Attitude,
         integral_gain: 0.0,
+        feedback_turn_bound: crate::mission::FeedbackTurnBound::Sparse,
         setpoint_lead_s: 0.0,
         telemetry_filter: None,
         timeline: crate::mission::Timeline::default(),

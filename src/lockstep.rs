@@ -25,6 +25,7 @@ use crate::control::Offset;
 use crate::control::{FormationController, VehicleCommand};
 use crate::metrics::{formation_errors, max_nan, ClosestApproach};
 use crate::mission::timeline::{PhaseEvent, TimelineRunner};
+use crate::mission::FeedbackTurnBound;
 use crate::mission::Mission;
 use quadform_sim::link::node::attitude_target_of;
 use quadform_sim::stack::TargetEffect;
@@ -113,6 +114,9 @@ pub struct RunResult {
     pub closest: Option<ClosestApproach>,
     /// What the separation filter did to each vehicle (empty when it is off).
     pub separation: Vec<SeparationActivity>,
+    /// Each vehicle's distance from its own reference (its slot, `c_i + δ_i`, or the leader's
+    /// trajectory) at the end, m, in index order (empty when not measured).
+    pub off_reference_m: Vec<f64>,
 }
 
 /// What the separation filter ([`crate::control::separation`]) did to one vehicle in a run.
@@ -196,18 +200,31 @@ pub fn controller_for(mission: &Mission) -> FormationController {
     )
     .with_integral(mission.integral_gain, control_dt)
     .with_thrust_error_fade(control_dt);
-    // On a sparse topology, a torque-limited vehicle's feedback turns its thrust no further from
-    // the formation's nominal than its attitude can take back within the position loop's delay
-    // margin (docs/saturation.md §7; the complete graph's missions are flown as before).
+    // A torque-limited vehicle's feedback turns its thrust no further from the formation's
+    // nominal than its attitude can take back within the position loop's delay margin
+    // (docs/saturation.md §7): on sparse topologies, or everywhere if the mission asks.
+    let bounded = match mission.feedback_turn_bound {
+        FeedbackTurnBound::Sparse => mission.topology != crate::control::Topology::Complete,
+        FeedbackTurnBound::Always => true,
+        FeedbackTurnBound::Off => false,
+    };
     let controller = match mission.angular_accel_max_radps2() {
-        Some(alpha) => controller.with_turn_limited_feedback(alpha),
-        None => controller,
+        Some(alpha) if bounded => controller.with_turn_limited_feedback(alpha),
+        _ => controller,
     };
     let controller = match mission.limits.min_separation_m {
         Some(d) => controller.with_separation(crate::control::SeparationConfig {
             anchor_leader: mission.limits.separation_anchor_leader,
             // The barrier's vehicle model: how fast a tilted vehicle turns its thrust to brake.
             turn_accel_radps2: separation_turn_accel(mission),
+            // The vertical tie-break opens jams of held vehicles; not with the anchor, whose
+            // lossy-link figures were measured with level corrections (as for the model).
+            vertical_tie_break: if mission.limits.separation_anchor_leader {
+                0.0
+            } else {
+                crate::control::separation::DEFAULT_VERTICAL_TIE_BREAK
+            },
+            vertical_after_ticks: (VERTICAL_AFTER_S * mission.control_rate_hz).round().max(1.0) as u32,
             ..crate::control::SeparationConfig::new(d)
         }),
         None => controller,
@@ -218,6 +235,10 @@ pub fn controller_for(mission: &Mission) -> FormationController {
         controller.with_reference_rates()
     }
 }
+
+/// How long a vehicle is held by the separation filter before its corrections take the
+/// vertical tie-break, s (`SeparationConfig::vertical_after_ticks`).
+const VERTICAL_AFTER_S: f64 = 0.8;
 
 /// The turn rate the separation filter's vehicle model counts on: the vehicle's torque over its
 /// inertia (∞, no model, for a vehicle without a torque limit). Not with
@@ -502,6 +523,7 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
         timeline_events,
         closest,
         separation,
+        off_reference_m: positions.iter().zip(&references).map(|(p, r)| (p - r).norm()).collect(),
     }
 }
 

@@ -237,6 +237,10 @@ pub struct RunFigures {
     /// began), in id order. In a run that does not settle these are the unreachable; a slow
     /// form-up can also be filtered that long and still form.
     pub blocked: Vec<String>,
+    /// In a run that never settled, the vehicles farther than 5 cm from their own reference at
+    /// the end, as `id:m` (the distance), in id order; empty for a run that settled. With
+    /// `blocked` these name the vehicles that did not reach their slots.
+    pub unformed: Vec<String>,
     /// Why an in-process flight (a link range) failed, if it did (`fly`'s error).
     pub failure: Option<String>,
 }
@@ -300,8 +304,20 @@ impl RunFigures {
             .zip(&result.separation)
             .filter_map(|(v, s)| s.blocked_since_s.map(|t| format!("{}@{t:.2}", v.id)))
             .collect();
+        let settling_time_5cm_s = result.settling_time(SETTLED_M);
+        let unformed = if settling_time_5cm_s.is_some() {
+            Vec::new()
+        } else {
+            mission
+                .vehicles
+                .iter()
+                .zip(&result.off_reference_m)
+                .filter(|(_, e)| e.is_nan() || **e > SETTLED_M)
+                .map(|(v, e)| format!("{}:{e:.3}", v.id))
+                .collect()
+        };
         Self {
-            settling_time_5cm_s: result.settling_time(SETTLED_M),
+            settling_time_5cm_s,
             formation_error_p95_m: p95,
             formation_error_max_m: max,
             closest: result.closest.map(|c| Closest {
@@ -313,6 +329,7 @@ impl RunFigures {
             limits_exceeded,
             diverged,
             blocked,
+            unformed,
             failure: None,
         }
     }
@@ -322,11 +339,11 @@ impl RunFigures {
         self.limits_exceeded.is_empty()
     }
 
-    /// It never settled, and the separation filter held some vehicle for
-    /// [`crate::lockstep::BLOCKED_AFTER_S`] without a break: that vehicle could not reach its
-    /// slot.
+    /// It never settled, and some vehicle is named as not having reached its slot: held by
+    /// the separation filter for [`crate::lockstep::BLOCKED_AFTER_S`] without a break
+    /// (`blocked`), or more than 5 cm from its reference at the end (`unformed`).
     pub fn unreachable(&self) -> bool {
-        self.settling_time_5cm_s.is_none() && !self.blocked.is_empty()
+        self.settling_time_5cm_s.is_none() && !(self.blocked.is_empty() && self.unformed.is_empty())
     }
 }
 
@@ -376,7 +393,7 @@ pub struct RunRow {
 }
 
 /// sweep.csv's header.
-pub const CSV_HEADER: &str = "run,seed,settling_time_5cm_s,formation_error_p95_m,formation_error_max_m,closest_m,closest_pair,closest_t_s,peak_tilt_deg,within_limits,limits_exceeded,diverged,failure,blocked";
+pub const CSV_HEADER: &str = "run,seed,settling_time_5cm_s,formation_error_p95_m,formation_error_max_m,closest_m,closest_pair,closest_t_s,peak_tilt_deg,within_limits,limits_exceeded,diverged,failure,blocked,unformed";
 
 /// A number as sweep.csv writes it: exact (shortest round-trip), empty when absent.
 fn number(x: Option<f64>) -> String {
@@ -388,7 +405,7 @@ impl RunRow {
     pub fn csv(&self) -> String {
         let f = &self.figures;
         format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             self.run,
             self.seed,
             number(f.settling_time_5cm_s),
@@ -402,7 +419,8 @@ impl RunRow {
             f.limits_exceeded.join(" "),
             f.diverged,
             f.failure.as_deref().map_or(String::new(), |w| w.replace([',', '\n', '\r'], ";")),
-            f.blocked.join(" ")
+            f.blocked.join(" "),
+            f.unformed.join(" ")
         )
     }
 }
@@ -469,8 +487,8 @@ pub struct SweepSummary {
     pub diverged: usize,
     /// In-process flights (a link range) that failed.
     pub failed: usize,
-    /// Runs that did not settle with some vehicle `blocked`: kept from its slot by the
-    /// separation filter (unreachable).
+    /// Runs that did not settle with some vehicle named (`blocked` or `unformed`): it did
+    /// not reach its slot (unreachable).
     pub unreachable: usize,
 }
 
@@ -749,5 +767,30 @@ mod tests {
         let row = rows[1].csv();
         assert_eq!(row.split(',').count(), CSV_HEADER.split(',').count(), "{row}");
         assert!(row.starts_with("1,11,,0.01,"), "{row}");
+    }
+
+    #[test]
+    fn a_run_that_never_settled_names_the_vehicles_off_their_slots() {
+        use crate::lockstep::TickMetrics;
+        let m = mission("paper.toml");
+        let n = m.vehicles.len();
+        let tick = |e: f64| TickMetrics { t_s: 0.0, formation_error_m: e, centroid_to_leader_m: 0.0 };
+        let mut off = vec![0.01; n];
+        off[1] = 0.3;
+        let mut result = RunResult {
+            ticks: vec![tick(0.3)],
+            peaks: vec![Peaks::new(); n],
+            off_reference_m: off,
+            ..RunResult::default()
+        };
+        let f = RunFigures::of(&m, &result, 0.0);
+        assert_eq!(f.settling_time_5cm_s, None);
+        assert_eq!(f.unformed, vec![format!("{}:0.300", m.vehicles[1].id)]);
+        assert!(f.blocked.is_empty() && f.unreachable(), "named, so unreachable: {f:?}");
+        assert!(RunRow { run: 0, seed: 1, figures: f }.csv().ends_with(&format!(",{}:0.300", m.vehicles[1].id)));
+        // A run that settled names nobody, whatever its vehicles' distances.
+        result.ticks = vec![tick(0.01)];
+        let f = RunFigures::of(&m, &result, 0.0);
+        assert!(f.settling_time_5cm_s.is_some() && f.unformed.is_empty() && !f.unreachable(), "{f:?}");
     }
 }

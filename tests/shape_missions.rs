@@ -39,9 +39,9 @@ fn every_shape_mission_forms_and_holds_its_shape_within_limits() {
         // The leader feed-forward (as line and grid): the take-off climb spreads round the ring
         // through the positions alone; formed at 9.0 s (docs/separation.md, "Sweeps").
         ("shape-ring.toml", 10.0),
-        // With the filter's vehicle model the leader, held off a follower on the grid's own
-        // start, reaches its slot later: formed at 13.5 s (10.7 s before; docs/separation.md).
-        ("shape-grid.toml", 14.0),
+        // With the feedback's turn bounded (`feedback_turn_bound = "always"`) the grid's own
+        // start forms at 6.5 s (13.5 s before, the leader held off a follower; docs/separation.md).
+        ("shape-grid.toml", 8.0),
         ("swarm-20.toml", 1.0),
     ] {
         let m = load(name);

@@ -223,10 +223,12 @@ fn a_port_nobody_listens_on_gets_only_heartbeats_until_someone_listens() {
         "first datagram: {:?}",
         first.1
     );
-    // Then, at once, the link's streams again.
+    // Then, at once, the link's streams again: GLOBAL_POSITION_INT's next frame, due within
+    // one period of its 5 Hz on a ground-station link (the probe can land just after one was
+    // withheld: 0.200 s was measured), with 50 ms for the threads.
     let streaming = got.iter().find(|(_, ms)| ms.iter().any(|m| matches!(m, MavMessage::GLOBAL_POSITION_INT(_))));
     let after_s = streaming.map_or(f64::INFINITY, |(t, _)| t.duration_since(first.0).as_secs_f64());
-    assert!(after_s < 0.2, "GLOBAL_POSITION_INT {after_s:.3} s after the probe");
+    assert!(after_s < 0.25, "GLOBAL_POSITION_INT {after_s:.3} s after the probe");
     let report = fleet.finish();
     assert!(report.withheld_frames > 0, "nothing was withheld: {report:?}");
     assert_eq!(report.send_errors, 0);

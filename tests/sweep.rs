@@ -102,8 +102,9 @@ fn a_sweep_with_a_link_range_flies_the_commander_in_process_and_replays_exactly(
     let csv = text(&out.join("sweep.csv"));
     let rows: Vec<&str> = csv.lines().collect();
     assert_eq!(rows.len(), 3, "{csv}");
-    // diverged, failure, blocked: false and empty.
-    assert!(rows[1..].iter().all(|r| r.ends_with(",false,,")), "no failure, no divergence: {csv}");
+    // diverged, failure, blocked, unformed: false and empty (an in-process flight measures no
+    // distance from the slots: `unformed` stays empty).
+    assert!(rows[1..].iter().all(|r| r.ends_with(",false,,,")), "no failure, no divergence: {csv}");
 
     let replay = dir.join("replay");
     let mut args = vec!["simulate", "-q", "--sweep-seed", "41", "--out", path(&replay), path(&m)];

@@ -1617,6 +1617,7 @@ impl<P: super::stages::Peer> Commander<P> {
                 timeline_events: Vec::new(),
                 closest,
                 separation: Vec::new(),
+                off_reference_m: Vec::new(),
             },
             phases: std::mem::take(&mut self.phases),
             events: std::mem::take(&mut self.events),

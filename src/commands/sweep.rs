@@ -198,12 +198,7 @@ fn report(s: &SweepSummary, rows: &[RunRow], file: &SummaryFile, dir: &Path) {
     );
     // The unreachable, by name (the first few): which run, which vehicle, since when.
     for r in rows.iter().filter(|r| r.figures.unreachable()).take(BLOCKED_LISTED) {
-        crate::say!(
-            "unreachable run {} (seed {}): never settled; vehicle(s) {} held by the separation filter from (id@s)",
-            r.run,
-            r.seed,
-            r.figures.blocked.join(" ")
-        );
+        crate::say!("unreachable run {} (seed {}): never settled; {}", r.run, r.seed, unreachable_names(&r.figures));
     }
     if let (Some(w), Some(cmd)) = (&s.worst_closest, &file.replay_worst_closest) {
         let d = w.value.map_or("-".to_string(), |d| format!("{:.3} cm", d * 100.0));
@@ -223,4 +218,16 @@ pub fn replay_config(mission: &Mission, flags: &crate::cli::SweepRangeArgs) -> R
         return Err(Failure::input(why));
     }
     Ok(config)
+}
+
+/// Who did not reach their slots in an unreachable run, for the terminal report.
+fn unreachable_names(f: &crate::sweep::RunFigures) -> String {
+    let mut parts = Vec::new();
+    if !f.blocked.is_empty() {
+        parts.push(format!("vehicle(s) {} held by the separation filter from (id@s)", f.blocked.join(" ")));
+    }
+    if !f.unformed.is_empty() {
+        parts.push(format!("vehicle(s) {} off their slots at the end (id:m)", f.unformed.join(" ")));
+    }
+    parts.join("; ")
 }

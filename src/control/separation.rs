@@ -99,6 +99,17 @@ pub struct SeparationConfig {
     /// `κ`: the share of the swing's extra time counted as lag (1: the bang-bang swing's half,
     /// the acceleration's mean crossing).
     pub swing_factor: f64,
+    /// The vertical tie-break: the tangent of the climb (for the lower index of a pair) or
+    /// descent (for the higher) added to each correction's direction once a vehicle has been
+    /// held by the filter for [`Self::vertical_after_ticks`] ticks in a row. A ring of vehicles
+    /// swapping across its centre jams level, each held by its two neighbours, and the
+    /// horizontal tie-break alone turns the jam round without opening it; pairs sliding
+    /// apart vertically do open it (docs/separation.md, "The vertical tie-break"). 0: off.
+    pub vertical_tie_break: f64,
+    /// Ticks a vehicle must have been held in a row before its corrections take the vertical
+    /// tie-break (a form-up's passing corrections do not: near the ground a descent costs the
+    /// climb its thrust).
+    pub vertical_after_ticks: u32,
 }
 
 impl SeparationConfig {
@@ -118,6 +129,8 @@ impl SeparationConfig {
             anchor_leader: false,
             turn_accel_radps2: f64::INFINITY,
             swing_factor: DEFAULT_SWING_FACTOR,
+            vertical_tie_break: DEFAULT_VERTICAL_TIE_BREAK,
+            vertical_after_ticks: DEFAULT_VERTICAL_AFTER_TICKS,
         }
     }
 }
@@ -224,6 +237,10 @@ pub const DEFAULT_ACTIVATION_M: f64 = 0.5;
 pub const DEFAULT_TIE_BREAK_DEG: f64 = 20.0;
 /// Projection passes.
 pub const DEFAULT_PASSES: usize = 4;
+/// The vertical tie-break's slope, tan(21.8°) ([`SeparationConfig::vertical_tie_break`]).
+pub const DEFAULT_VERTICAL_TIE_BREAK: f64 = 0.4;
+/// Held this many ticks in a row (0.8 s at 50 Hz) before the vertical tie-break.
+pub const DEFAULT_VERTICAL_AFTER_TICKS: u32 = 40;
 /// How much lower than the vehicle's tilt limit a filtered command's tilt is capped, degrees
 /// ([`filter_limits`]).
 pub const FILTER_TILT_MARGIN_DEG: f64 = 15.0;
@@ -260,6 +277,9 @@ pub struct HalfSpace {
     pub normal: Vector3<f64>,
     /// The least acceleration away from the other vehicle, m/s².
     pub bound_mps2: f64,
+    /// The vertical part of the correction's direction, per unit of its horizontal one
+    /// (negative: up, NED), [`SeparationConfig::vertical_tie_break`]; 0 for a level correction.
+    pub lift: f64,
 }
 
 /// The barrier `h` of a pair, m (see the module docs), from the relative position `p_m`
@@ -307,7 +327,11 @@ pub fn half_constraint(
     if d <= 1e-9 {
         // Coincident: no direction to push along; pick north deterministically by the order of
         // the caller (the other vehicle gets the opposite normal, −p).
-        return Some(HalfSpace { normal: Vector3::x(), bound_mps2: gamma * config.min_separation_m / tau.max(1e-3) });
+        return Some(HalfSpace {
+            normal: Vector3::x(),
+            bound_mps2: gamma * config.min_separation_m / tau.max(1e-3),
+            lift: 0.0,
+        });
     }
     let n = p_m / d;
     let d_dot = n.dot(v_mps);
@@ -324,7 +348,7 @@ pub fn half_constraint(
     if !bound.is_finite() {
         return None;
     }
-    Some(HalfSpace { normal: n, bound_mps2: config.share * bound })
+    Some(HalfSpace { normal: n, bound_mps2: config.share * bound, lift: 0.0 })
 }
 
 /// The largest relative closing acceleration `c` a pair may fly over the lag `lag_s` and still
@@ -404,7 +428,11 @@ pub fn project(a: &mut Vector3<f64>, hs: &HalfSpace, tie_break_rad: f64) -> bool
     if gap.is_nan() || gap <= 0.0 {
         return false;
     }
-    let m = turn_about_down(&hs.normal, tie_break_rad);
+    let mut m = turn_about_down(&hs.normal, tie_break_rad);
+    if hs.lift != 0.0 {
+        m.z += hs.lift;
+        m /= m.norm();
+    }
     let along = hs.normal.dot(&m);
     // ≥ cos(tie-break) for a horizontal normal, 1 for a vertical one.
     *a += m * (gap / along.max(1e-3));
@@ -521,13 +549,16 @@ pub struct Filter {
     pub config: SeparationConfig,
     /// The formation's leader, if it is one of the filtered vehicles.
     pub leader: Option<usize>,
+    /// How many ticks in a row the vehicle about to be filtered has been held (set by the
+    /// caller before [`Filter::vehicle`]; it turns on the vertical tie-break).
+    pub held_ticks: u32,
     constraints: Vec<HalfSpace>,
 }
 
 impl Filter {
     /// A filter for `vehicles` vehicles.
     pub fn new(config: SeparationConfig, vehicles: usize) -> Self {
-        Self { config, leader: None, constraints: Vec::with_capacity(vehicles) }
+        Self { config, leader: None, held_ticks: 0, constraints: Vec::with_capacity(vehicles) }
     }
 
     /// Filter vehicle `i`'s acceleration `nominal` against every other vehicle `j` with
@@ -654,7 +685,11 @@ impl Filter {
                         let before = -n.dot(&(committed(i)[1] - frame_accel_mps2));
                         let share = if yields { (c_max - theirs).max(0.0) } else { 0.5 * c_max };
                         let mine = share.max(before);
-                        self.constraints.push(HalfSpace { normal: n, bound_mps2: n.dot(frame_accel_mps2) - mine });
+                        self.constraints.push(HalfSpace {
+                            normal: n,
+                            bound_mps2: n.dot(frame_accel_mps2) - mine,
+                            lift: 0.0,
+                        });
                     }
                 }
             }
@@ -679,12 +714,22 @@ impl Filter {
                 config.share
             };
             hs.bound_mps2 += hs.normal.dot(frame_accel_mps2);
+            if self.held_ticks >= config.vertical_after_ticks {
+                // The lower index climbs, the higher descends: every pair opens the same way.
+                hs.lift = if i < j { -config.vertical_tie_break } else { config.vertical_tie_break };
+            }
             self.constraints.push(hs);
         }
         if self.constraints.is_empty() {
             return None;
         }
         let mut out = filter_around(&self.config, limits, nominal, frame_accel_mps2, &self.constraints);
+        if out.is_some_and(|a| !satisfies(&a, &self.constraints)) && self.constraints.iter().any(|c| c.lift != 0.0) {
+            // The vertical tie-break never costs the barrier: where its climb or descent took
+            // thrust the constraints needed (altitude first), the corrections go level.
+            self.constraints.iter_mut().for_each(|c| c.lift = 0.0);
+            out = filter_around(&self.config, limits, nominal, frame_accel_mps2, &self.constraints);
+        }
         if modelled && out.is_some_and(|a| !satisfies(&a, &self.constraints)) {
             // They conflict (a vehicle between two others closing on it): the sequential
             // projections end on the last, so the most demanding goes last.
@@ -728,7 +773,21 @@ mod tests {
         anchor: Option<usize>,
         limits: &ThrustLimits,
     ) -> Option<Vector3<f64>> {
+        filter_pair_held(i, pos, vel, nominal, anchor, limits, 0)
+    }
+
+    /// [`filter_pair_with`] for a vehicle the filter has held `held_ticks` ticks in a row.
+    fn filter_pair_held(
+        i: usize,
+        pos: &[Vector3<f64>; 2],
+        vel: &[Vector3<f64>; 2],
+        nominal: &Vector3<f64>,
+        anchor: Option<usize>,
+        limits: &ThrustLimits,
+        held_ticks: u32,
+    ) -> Option<Vector3<f64>> {
         let mut f = Filter::new(config(), 2);
+        f.held_ticks = held_ticks;
         f.vehicle(
             i,
             &Vector3::zeros(),
@@ -904,13 +963,36 @@ mod tests {
         assert!((on_circle.tan_tilt_max - limits.tan_tilt_max).abs() < 1e-12, "{on_circle:?}");
         // A neighbour beside it (+y) asks for 0.5 m/s² away; the nominal is the circle's
         // acceleration and a little feedback towards the neighbour.
-        let hs = HalfSpace { normal: Vector3::new(0.0, -1.0, 0.0), bound_mps2: 0.5 };
+        let hs = HalfSpace { normal: Vector3::new(0.0, -1.0, 0.0), bound_mps2: 0.5, lift: 0.0 };
         let nominal = a0 + Vector3::new(0.0, 0.3, 0.0);
         let a = filter_around(&c, &limits, &nominal, &a0, &[hs]).expect("filtered");
         assert!(hs.normal.dot(&a) >= hs.bound_mps2 - 1e-3, "{a:?}");
         assert!(a.x >= 9.0, "the circle's acceleration kept: {a:?}");
         let low = filter_limits(&limits);
         assert!(G * low.tan_tilt_max < 9.0, "the old cone could not: {}", G * low.tan_tilt_max);
+    }
+
+    #[test]
+    fn a_pair_held_long_opens_vertically_the_lower_index_climbing() {
+        // The head-on pair above, held: each vehicle's filter has held it for some ticks.
+        let pos = [Vector3::zeros(), Vector3::new(1.0, 0.0, 0.0)];
+        let vel = [Vector3::new(1.0, 0.0, 0.0), Vector3::new(-1.0, 0.0, 0.0)];
+        let nominal = [Vector3::new(2.0, 0.0, 0.0), Vector3::new(-2.0, 0.0, 0.0)];
+        let run = |held: u32| -> Vec<Vector3<f64>> {
+            (0..2)
+                .map(|i| filter_pair_held(i, &pos, &vel, &nominal[i], None, &realistic(), held).expect("active"))
+                .collect()
+        };
+        let after = config().vertical_after_ticks;
+        let (level, opened) = (run(after - 1), run(after));
+        // Before: level corrections, exactly the horizontal tie-break's.
+        assert!(level.iter().all(|a| a.z.abs() < 1e-12), "{level:?}");
+        assert_eq!(level[0], filter_pair(0, &pos, &vel, &nominal[0]).expect("active"));
+        // Held long enough: vehicle 0 climbs (−z, NED) and vehicle 1 descends (not mirror
+        // images: the thrust limits are altitude first), and each still brakes at least as
+        // hard along the pair as it did level.
+        assert!(opened[0].z < -0.1 && opened[1].z > 0.1, "{opened:?}");
+        assert!(opened[0].x <= level[0].x + 1e-9 && opened[1].x >= level[1].x - 1e-9, "{opened:?} {level:?}");
     }
 
     #[test]

@@ -404,14 +404,14 @@ impl FormationController {
     /// feed-forward rates, no integration), as a saturated one does. Off by default (the
     /// paper's law); `lockstep::controller_for` turns it on for vehicles with a torque limit.
     ///
-    /// Only on a sparse topology ([`Topology::Graph`]): there the solved loop feeds every
-    /// vehicle's feedback to the vehicles after it and a chain follower's own loop is the
-    /// paper's full gain on its relative error. On the complete graph it is not applied: it
-    /// slowed `mission/paper-udp.toml`'s windy form-up (4–8 s hover p95 0.80 → 1.68–1.83 cm).
+    /// On any topology: the mission's `[control] feedback_turn_bound` says where (sparse
+    /// topologies by default, where a chain follower's own loop is the paper's full gain on
+    /// its relative error). Form-ups from random starts on the complete graph fall into the
+    /// same limit cycle, and the shape and swap missions ask for it everywhere
+    /// (docs/separation.md, "The feedback's turn bounded on the complete graph"). It slows a
+    /// form-up from far (demo.toml would settle at 2.4 s instead of 1.96 s) and paper-udp's
+    /// windy hover (4–8 s p95 0.80 → 2.07 cm), which keep the default.
     pub fn with_turn_limited_feedback(mut self, angular_accel_max_radps2: f64) -> Self {
-        if self.spec.topology == Topology::Complete {
-            return self;
-        }
         let theta = feedback_tilt_max_rad(&self.gains, angular_accel_max_radps2);
         self.feedback_tan_max = if theta < std::f64::consts::FRAC_PI_2 { theta.tan() } else { f64::INFINITY };
         self
@@ -798,6 +798,7 @@ impl FormationController {
                 // them: over a late, lossy link the whole formation wandered at 1–2 m/s in the
                 // hover with the leader filtered alone (docs/separation.md, "Over a lossy link").
                 let anchor = filter.config.anchor_leader.then_some(leader);
+                filter.held_ticks = self.separating_ticks[i];
                 let changed = readable(i)
                     && anchor != Some(i)
                     && match filter.vehicle(

@@ -100,6 +100,8 @@ pub struct ControlSection {
     #[serde(default)]
     pub setpoint_lead_s: Option<S<f64>>,
     #[serde(default)]
+    pub feedback_turn_bound: Option<S<String>>,
+    #[serde(default)]
     pub telemetry_position_noise_m: Option<S<f64>>,
     #[serde(default)]
     pub telemetry_velocity_noise_mps: Option<S<f64>>,

@@ -34,6 +34,21 @@ use crate::control::{
 };
 use crate::trajectory::Trajectory;
 
+/// Where the feedback's turn is bounded (`[control] feedback_turn_bound`, docs/saturation.md
+/// §7): a torque-limited vehicle's feedback turns its thrust no further from the formation's
+/// nominal than its attitude can take back within the position loop's delay margin. Nothing
+/// changes for a vehicle without a torque limit.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FeedbackTurnBound {
+    /// On sparse topologies only (the default): the complete graph's missions fly as they did.
+    Sparse,
+    /// On every topology: form-ups from random starts on the complete graph fall into the
+    /// same limit cycle (docs/separation.md, "The feedback's turn bounded on the complete graph").
+    Always,
+    /// Nowhere.
+    Off,
+}
+
 /// One vehicle of a mission.
 #[derive(Clone, Debug, PartialEq)]
 pub struct MissionVehicle {
@@ -96,6 +111,9 @@ pub struct Mission {
     pub setpoint_mode: SetpointMode,
     /// `[control] ki`: integral action on the position error, 1/s³ (0: none, the paper's law).
     pub integral_gain: f64,
+    /// `[control] feedback_turn_bound`: where a torque-limited vehicle's feedback is bounded
+    /// to the turn its attitude can take back within the position loop's delay margin.
+    pub feedback_turn_bound: FeedbackTurnBound,
     /// `[control] setpoint_lead_s`: each attitude setpoint `quadform fly` (and `agent`) sends
     /// is led this far along its feed-forward body rates (`control::attitude_reference::led`),
     /// s; 0 (default): as computed. Lockstep flies the tick's own setpoints.
@@ -406,6 +424,22 @@ fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
         None => f64::INFINITY,
     };
 
+    let feedback_turn_bound = match &c.feedback_turn_bound {
+        None => FeedbackTurnBound::Sparse,
+        Some(v) => match v.get_ref().as_str() {
+            "sparse" => FeedbackTurnBound::Sparse,
+            "always" => FeedbackTurnBound::Always,
+            "off" => FeedbackTurnBound::Off,
+            other => {
+                return Err(loc.error(
+                    v.span(),
+                    format!("unknown feedback_turn_bound \"{other}\""),
+                    Some("use \"sparse\" (default), \"always\" or \"off\"; see docs/saturation.md §7".to_string()),
+                ))
+            }
+        },
+    };
+
     let centre_feedforward =
         match &c.centre_feedforward {
             None => CentreFeedforward::Solved,
@@ -552,6 +586,7 @@ fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
         centre_feedforward,
         setpoint_mode,
         integral_gain,
+        feedback_turn_bound,
         setpoint_lead_s,
         telemetry_filter,
         timeline,

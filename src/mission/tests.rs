@@ -1140,3 +1140,18 @@ fn a_setpoint_lead_is_within_one_control_period() {
         include_str!("../../mission/paper-udp.toml").replace("# setpoint_lead_s = 0.01", "setpoint_lead_s = 0.01");
     assert_eq!(parse(&udp).map(|m| m.setpoint_lead_s).ok(), Some(0.01));
 }
+
+#[test]
+fn the_feedback_turn_bound_is_sparse_by_default_and_a_bad_value_is_refused() {
+    use crate::mission::FeedbackTurnBound;
+    assert_eq!(parse(PAPER).map(|m| m.feedback_turn_bound).ok(), Some(FeedbackTurnBound::Sparse));
+    let with = |v: &str| PAPER.replacen("[control]\n", &format!("[control]\nfeedback_turn_bound = {v}\n"), 1);
+    assert_eq!(parse(&with("\"always\"")).map(|m| m.feedback_turn_bound).ok(), Some(FeedbackTurnBound::Always));
+    assert_eq!(parse(&with("\"off\"")).map(|m| m.feedback_turn_bound).ok(), Some(FeedbackTurnBound::Off));
+    let line = PAPER.lines().position(|l| l == "[control]").map_or(0, |i| i + 2);
+    refused(&with("\"everywhere\""), line, "unknown feedback_turn_bound \"everywhere\"");
+    // The shape and swap missions on the complete graph ask for it (docs/separation.md).
+    for text in [include_str!("../../mission/shape-line.toml"), include_str!("../../mission/swap-8.toml")] {
+        assert_eq!(parse(text).map(|m| m.feedback_turn_bound).ok(), Some(FeedbackTurnBound::Always));
+    }
+}
