@@ -761,22 +761,11 @@ mod tests {
         vel: &[Vector3<f64>; 2],
         nominal: &Vector3<f64>,
     ) -> Option<Vector3<f64>> {
-        filter_pair_with(i, pos, vel, nominal, None, &realistic())
+        filter_pair_held(i, pos, vel, nominal, None, &realistic(), 0)
     }
 
-    /// [`filter_pair`] with an anchor and the vehicles' limits given.
-    fn filter_pair_with(
-        i: usize,
-        pos: &[Vector3<f64>; 2],
-        vel: &[Vector3<f64>; 2],
-        nominal: &Vector3<f64>,
-        anchor: Option<usize>,
-        limits: &ThrustLimits,
-    ) -> Option<Vector3<f64>> {
-        filter_pair_held(i, pos, vel, nominal, anchor, limits, 0)
-    }
-
-    /// [`filter_pair_with`] for a vehicle the filter has held `held_ticks` ticks in a row.
+    /// [`filter_pair`] with an anchor and the vehicles' limits given, for a vehicle the filter
+    /// has held `held_ticks` ticks in a row.
     fn filter_pair_held(
         i: usize,
         pos: &[Vector3<f64>; 2],
@@ -932,7 +921,7 @@ mod tests {
         let vel = [Vector3::new(1.5, 0.0, 0.0), Vector3::zeros()];
         let nominal = Vector3::zeros();
         let run =
-            |anchor: Option<usize>| filter_pair_with(0, &pos, &vel, &nominal, anchor, &ThrustLimits::unlimited(G));
+            |anchor: Option<usize>| filter_pair_held(0, &pos, &vel, &nominal, anchor, &ThrustLimits::unlimited(G), 0);
         let (p, v) = (pos[0] - pos[1], vel[0] - vel[1]);
         let zeros = [Vector3::zeros(); 2];
         // The pair's whole constraint with one vehicle braking (A = 2.5), and half of it with both (A = 5).
