@@ -114,8 +114,9 @@ pub struct RunResult {
     pub closest: Option<ClosestApproach>,
     /// What the separation filter did to each vehicle (empty when it is off).
     pub separation: Vec<SeparationActivity>,
-    /// Each vehicle's distance from its own reference (its slot, `c_i + δ_i`, or the leader's
-    /// trajectory) at the end, m, in index order (empty when not measured).
+    /// Each vehicle's distance from its slot at the end, m, in index order (empty when not
+    /// measured): the larger of its distance from its own reference (`c_i + δ_i`, or the
+    /// leader's trajectory) and its formation error (`‖ξ_i − c − δ_i‖`, followers).
     pub off_reference_m: Vec<f64>,
 }
 
@@ -225,6 +226,7 @@ pub fn controller_for(mission: &Mission) -> FormationController {
                 crate::control::separation::DEFAULT_VERTICAL_TIE_BREAK
             },
             vertical_after_ticks: (VERTICAL_AFTER_S * mission.control_rate_hz).round().max(1.0) as u32,
+            ground_z_m: mission.ground.map(|g| g.z_m),
             ..crate::control::SeparationConfig::new(d)
         }),
         None => controller,
@@ -523,7 +525,19 @@ pub fn run(mission: &Mission, options: RunOptions, progress: &mut dyn FnMut(f64)
         timeline_events,
         closest,
         separation,
-        off_reference_m: positions.iter().zip(&references).map(|(p, r)| (p - r).norm()).collect(),
+        off_reference_m: {
+            // Off its own reference, or off its slot in the formation the others fly (the
+            // formation error's term): a ring whose centre estimates never agreed tracks every
+            // reference to centimetres and is still not formed (shape-ring `id` seed 927).
+            let c = crate::metrics::formation_centroid(&positions, &offsets);
+            (0..n)
+                .map(|i| {
+                    let own = (positions[i] - references[i]).norm();
+                    let slot = if i == mission.leader { 0.0 } else { (positions[i] - c - offsets[i]).norm() };
+                    crate::metrics::max_nan(own, slot)
+                })
+                .collect()
+        },
     }
 }
 

@@ -122,11 +122,8 @@ impl AttitudeLaw {
         }
         let z4 = w - rate_ref;
         let jw = j.component_mul(&w);
-        let mut tau = w.cross(&jw) + j.component_mul(&rate_ref_dot) - k4 * z4 - z3;
-        for i in 0..3 {
-            let lim = self.torque_max_nm[i];
-            tau[i] = tau[i].clamp(-lim, lim);
-        }
+        let tau = w.cross(&jw) + j.component_mul(&rate_ref_dot) - k4 * z4 - z3;
+        let tau = crate::mixer::desaturate(&tau, &self.torque_max_nm);
         let lyapunov = 2.0 * (1.0 - eta) + 0.5 * z4.dot(&j.component_mul(&z4));
         (tau, AttitudeError { eta, z3, z4, lyapunov })
     }

@@ -25,6 +25,7 @@ pub mod fleet;
 pub mod frame;
 pub mod handoff;
 pub mod link;
+pub mod mixer;
 pub mod profile;
 pub mod realtime;
 pub mod refusal;

@@ -110,6 +110,11 @@ pub struct SeparationConfig {
     /// tie-break (a form-up's passing corrections do not: near the ground a descent costs the
     /// climb its thrust).
     pub vertical_after_ticks: u32,
+    /// The ground's NED `z`, m (the mission's `[ground] z_m`; `None`: no ground). A vehicle
+    /// lower than [`DESCENT_CLEARANCE_M`] above it keeps its tie-break corrections level
+    /// instead of descending: one that touches down stops dead, against the filter's model
+    /// of it moving on (shape-ring `id` seed 118, 0.729 m, docs/separation.md).
+    pub ground_z_m: Option<f64>,
 }
 
 impl SeparationConfig {
@@ -131,6 +136,7 @@ impl SeparationConfig {
             swing_factor: DEFAULT_SWING_FACTOR,
             vertical_tie_break: DEFAULT_VERTICAL_TIE_BREAK,
             vertical_after_ticks: DEFAULT_VERTICAL_AFTER_TICKS,
+            ground_z_m: None,
         }
     }
 }
@@ -241,6 +247,9 @@ pub const DEFAULT_PASSES: usize = 4;
 pub const DEFAULT_VERTICAL_TIE_BREAK: f64 = 0.4;
 /// Held this many ticks in a row (0.8 s at 50 Hz) before the vertical tie-break.
 pub const DEFAULT_VERTICAL_AFTER_TICKS: u32 = 40;
+/// Height above the ground below which the vertical tie-break does not descend, m
+/// ([`SeparationConfig::ground_z_m`]).
+pub const DESCENT_CLEARANCE_M: f64 = 1.0;
 /// How much lower than the vehicle's tilt limit a filtered command's tilt is capped, degrees
 /// ([`filter_limits`]).
 pub const FILTER_TILT_MARGIN_DEG: f64 = 15.0;
@@ -716,7 +725,20 @@ impl Filter {
             hs.bound_mps2 += hs.normal.dot(frame_accel_mps2);
             if self.held_ticks >= config.vertical_after_ticks {
                 // The lower index climbs, the higher descends: every pair opens the same way.
-                hs.lift = if i < j { -config.vertical_tie_break } else { config.vertical_tie_break };
+                // Near the ground the higher index stays level: the lower one's climb opens it.
+                let clear = config.ground_z_m.is_none_or(|g| g - positions(i).z >= DESCENT_CLEARANCE_M);
+                // Which of the pair climbs: of two indices of different parity the even one
+                // (ids 1, 3, 5, …), else the lower. A vehicle thus climbs against every
+                // neighbour of the other parity: a ring of eight numbered round it opens at
+                // every pair, where "the lower index" alone cancels out for all but the ends.
+                let climbs = if i % 2 != j % 2 { i % 2 == 0 } else { i < j };
+                hs.lift = if climbs {
+                    -config.vertical_tie_break
+                } else if clear {
+                    config.vertical_tie_break
+                } else {
+                    0.0
+                };
             }
             self.constraints.push(hs);
         }
@@ -761,12 +783,14 @@ mod tests {
         vel: &[Vector3<f64>; 2],
         nominal: &Vector3<f64>,
     ) -> Option<Vector3<f64>> {
-        filter_pair_held(i, pos, vel, nominal, None, &realistic(), 0)
+        filter_pair_held(config(), i, pos, vel, nominal, None, &realistic(), 0)
     }
 
     /// [`filter_pair`] with an anchor and the vehicles' limits given, for a vehicle the filter
     /// has held `held_ticks` ticks in a row.
+    #[allow(clippy::too_many_arguments)]
     fn filter_pair_held(
+        config: SeparationConfig,
         i: usize,
         pos: &[Vector3<f64>; 2],
         vel: &[Vector3<f64>; 2],
@@ -775,7 +799,7 @@ mod tests {
         limits: &ThrustLimits,
         held_ticks: u32,
     ) -> Option<Vector3<f64>> {
-        let mut f = Filter::new(config(), 2);
+        let mut f = Filter::new(config, 2);
         f.held_ticks = held_ticks;
         f.vehicle(
             i,
@@ -920,8 +944,9 @@ mod tests {
         let pos = [Vector3::zeros(), Vector3::new(0.9, 0.0, 0.0)];
         let vel = [Vector3::new(1.5, 0.0, 0.0), Vector3::zeros()];
         let nominal = Vector3::zeros();
-        let run =
-            |anchor: Option<usize>| filter_pair_held(0, &pos, &vel, &nominal, anchor, &ThrustLimits::unlimited(G), 0);
+        let run = |anchor: Option<usize>| {
+            filter_pair_held(config(), 0, &pos, &vel, &nominal, anchor, &ThrustLimits::unlimited(G), 0)
+        };
         let (p, v) = (pos[0] - pos[1], vel[0] - vel[1]);
         let zeros = [Vector3::zeros(); 2];
         // The pair's whole constraint with one vehicle braking (A = 2.5), and half of it with both (A = 5).
@@ -969,7 +994,9 @@ mod tests {
         let nominal = [Vector3::new(2.0, 0.0, 0.0), Vector3::new(-2.0, 0.0, 0.0)];
         let run = |held: u32| -> Vec<Vector3<f64>> {
             (0..2)
-                .map(|i| filter_pair_held(i, &pos, &vel, &nominal[i], None, &realistic(), held).expect("active"))
+                .map(|i| {
+                    filter_pair_held(config(), i, &pos, &vel, &nominal[i], None, &realistic(), held).expect("active")
+                })
                 .collect()
         };
         let after = config().vertical_after_ticks;
@@ -982,6 +1009,57 @@ mod tests {
         // hard along the pair as it did level.
         assert!(opened[0].z < -0.1 && opened[1].z > 0.1, "{opened:?}");
         assert!(opened[0].x <= level[0].x + 1e-9 && opened[1].x >= level[1].x - 1e-9, "{opened:?} {level:?}");
+    }
+
+    #[test]
+    fn near_the_ground_the_vertical_tie_break_does_not_descend() {
+        // The held head-on pair, 0.5 m above the ground (NED z = 0): vehicle 1, which would
+        // descend, stays level; vehicle 0 still climbs. At 4 m both open as before.
+        let run = |z_m: f64| -> Vec<Vector3<f64>> {
+            let pos = [Vector3::new(0.0, 0.0, z_m), Vector3::new(1.0, 0.0, z_m)];
+            let vel = [Vector3::new(1.0, 0.0, 0.0), Vector3::new(-1.0, 0.0, 0.0)];
+            let nominal = [Vector3::new(2.0, 0.0, 0.0), Vector3::new(-2.0, 0.0, 0.0)];
+            let c = SeparationConfig { ground_z_m: Some(0.0), ..config() };
+            let held = c.vertical_after_ticks;
+            (0..2)
+                .map(|i| filter_pair_held(c, i, &pos, &vel, &nominal[i], None, &realistic(), held).expect("active"))
+                .collect()
+        };
+        let low = run(-0.5);
+        assert!(low[0].z < -0.1 && low[1].z.abs() < 1e-12, "{low:?}");
+        let high = run(-4.0);
+        assert!(high[0].z < -0.1 && high[1].z > 0.1, "{high:?}");
+    }
+
+    #[test]
+    fn of_two_indices_of_different_parity_the_even_one_climbs() {
+        // Indices 1 and 2: the lower index would climb; by parity index 2 does.
+        let c = SeparationConfig::new(0.5);
+        let pos = [Vector3::zeros(), Vector3::new(1.0, 0.0, -4.0), Vector3::new(2.0, 0.0, -4.0)];
+        let vel = [Vector3::zeros(), Vector3::new(1.0, 0.0, 0.0), Vector3::new(-1.0, 0.0, 0.0)];
+        let lift_of = |i: usize, known: [bool; 3]| -> f64 {
+            let mut f = Filter::new(SeparationConfig { ground_z_m: None, ..c }, 3);
+            f.held_ticks = c.vertical_after_ticks;
+            let nominal = Vector3::new(if i == 1 { 2.0 } else { -2.0 }, 0.0, 0.0);
+            f.vehicle(
+                i,
+                &Vector3::zeros(),
+                |k| pos[k],
+                |k| vel[k],
+                |_| [Vector3::zeros(); COMMITTED],
+                |k| known[k],
+                |_| 2.5,
+                None,
+                3,
+                &realistic(),
+                &nominal,
+            )
+            .expect("active")
+            .z
+        };
+        // The pair 1–2 alone (vehicle 0 unknown): 2 climbs (−z), 1 descends.
+        assert!(lift_of(2, [false, true, true]) < -0.1);
+        assert!(lift_of(1, [false, true, true]) > 0.1);
     }
 
     #[test]

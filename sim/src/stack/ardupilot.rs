@@ -649,8 +649,10 @@ impl ArduPilotInnerLoop {
             let u = pid + ff;
             let u = if u.is_finite() { u } else { 0.0 };
             self.limit[i] = u.abs() >= 1.0;
-            self.torque_norm[i] = u.clamp(-1.0, 1.0);
+            self.torque_norm[i] = u;
         }
+        // AP_MotorsMatrix scales roll and pitch together (crate::mixer).
+        self.torque_norm = crate::mixer::desaturate(&self.torque_norm, &Vector3::repeat(1.0));
 
         let throttle = match command.thrust() {
             Collective::Newtons(t) => self.throttle_for(t),

@@ -557,7 +557,9 @@ impl Px4InnerLoop {
             let u = if u.is_finite() { u } else { 0.0 };
             self.saturated_positive[axis] = u > 1.0;
             self.saturated_negative[axis] = u < -1.0;
-            self.torque_norm[axis] = u.clamp(-1.0, 1.0);
+            self.torque_norm[axis] = u;
         }
+        // The allocator desaturates roll and pitch together (crate::mixer).
+        self.torque_norm = crate::mixer::desaturate(&self.torque_norm, &Vector3::repeat(1.0));
     }
 }
