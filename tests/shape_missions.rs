@@ -33,8 +33,7 @@ fn within_limits(m: &Mission, r: &RunResult) {
 fn every_shape_mission_forms_and_holds_its_shape_within_limits() {
     for (name, formed_s) in [
         ("shape-line.toml", 12.0),
-        // The leader feed-forward: its own start forms at 3.9 s (the solved loop's at once).
-        ("shape-column.toml", 4.5),
+        ("shape-column.toml", 1.0),
         ("shape-wedge.toml", 4.0),
         ("shape-diamond.toml", 5.0),
         // The leader feed-forward (as line and grid): the take-off climb spreads round the ring

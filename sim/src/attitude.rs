@@ -10,9 +10,10 @@
 //! ```
 //! With a rate-limited profile the rate reference `R̃ᵀ ω_d + α2` is clamped per axis to 90 %
 //! of the limit (as PX4 clamps its rate setpoint, with room for overshoot) and its derivative
-//! is dropped on a clamped axis; the torque is then clamped to the profile's torque limit. On
-//! a torque-limited profile `α2` is shaped so that the vehicle can always brake in time
-//! ([`AttitudeLaw::virtual_rate`]).
+//! is dropped on a clamped axis; the torque is then cut to the profile's torque limit as a
+//! motor mixer cuts it, roll and pitch together ([`crate::mixer`]). On a torque-limited
+//! profile `α2` is shaped so that the vehicle can always brake in time, roll and pitch as one
+//! vector ([`AttitudeLaw::virtual_rate`]).
 //!
 //! A law is a pure function of the state and the setpoint: it keeps no memory between calls.
 
@@ -72,6 +73,9 @@ pub struct AttitudeLaw {
     /// `τ_max/J` per axis, rad/s² (∞ = none): the angular acceleration the shaping of α2
     /// plans with.
     pub angular_accel_max_radps2: Vector3<f64>,
+    /// How a torque past the limit is cut, and so whether roll and pitch are shaped as one
+    /// vector (the mixer's) or axis by axis.
+    pub torque_saturation: crate::mixer::TorqueSaturation,
 }
 
 impl AttitudeLaw {
@@ -83,6 +87,7 @@ impl AttitudeLaw {
             body_rate_max_radps: profile.body_rate_max_radps,
             torque_max_nm: profile.torque_max_nm,
             angular_accel_max_radps2: profile.torque_max_nm.component_div(&airframe.inertia_kgm2),
+            torque_saturation: profile.torque_saturation,
         }
     }
 
@@ -108,8 +113,7 @@ impl AttitudeLaw {
         let w_err = w - wd_body; // ω̃
                                  // ż3 = ½ (η̃ I + S(z3)) ω̃
         let z3_dot = 0.5 * (eta * w_err + z3.cross(&w_err));
-        let (alpha2, slope) = self.virtual_rate(&z3);
-        let alpha2_dot = -slope.component_mul(&z3_dot);
+        let (alpha2, alpha2_dot) = self.virtual_rate(&z3, &z3_dot);
         // Rate reference and its derivative, clamped per axis on rate-limited vehicles.
         let mut rate_ref = wd_body + alpha2;
         let mut rate_ref_dot = r_err_t * body_accel_ff_radps2 - w_err.cross(&wd_body) + alpha2_dot;
@@ -123,41 +127,67 @@ impl AttitudeLaw {
         let z4 = w - rate_ref;
         let jw = j.component_mul(&w);
         let tau = w.cross(&jw) + j.component_mul(&rate_ref_dot) - k4 * z4 - z3;
-        let tau = crate::mixer::desaturate(&tau, &self.torque_max_nm);
+        let tau = crate::mixer::saturate(&tau, &self.torque_max_nm, self.torque_saturation);
         let lyapunov = 2.0 * (1.0 - eta) + 0.5 * z4.dot(&j.component_mul(&z4));
         (tau, AttitudeError { eta, z3, z4, lyapunov })
     }
 }
 
 impl AttitudeLaw {
-    /// The virtual control `α2(z3)` and its per-axis slope `−∂α2_i/∂z3_i`.
+    /// The virtual control `α2(z3)` and its rate `α̇2` for `ż3`.
     ///
     /// `α2 = −k3 z3` (the paper's law) while the braking it implies is within the torque
-    /// the vehicle has. On a torque-limited vehicle each axis is shaped like the position
-    /// law's approach: with `a = τ_max/J` and `r* = a/k3²`, beyond `r*` the rate asked for is
+    /// the vehicle has. On a torque-limited vehicle it is shaped like the position law's
+    /// approach: with `a = τ_max/J` and `r* = a/k3²`, beyond `r*` the rate asked for is
     /// `√(2a(|z3| − r*/2))` (C¹ at `r*`). Since the remaining angle is `θ ≈ 2|z3|`, that is
     /// `ω ≈ √(2 (a/2) θ)`: a rate the vehicle can stop from within the remaining angle using
     /// half its angular acceleration, the other half being kept for motor lag, gyroscopic
     /// torque and the other axes. `z3ᵀ α2 ≤ 0` still holds, so V̇ stays negative, and a large
     /// error no longer winds the rate up into an overshoot.
-    fn virtual_rate(&self, z3: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
+    ///
+    /// With [`crate::mixer::TorqueSaturation::Mixer`] roll and pitch are shaped together, on
+    /// the length of their part of `z3`, with the smaller of their two `a`: the mixer keeps a roll-and-pitch torque's direction and cuts
+    /// its size ([`crate::mixer`]), so a rate asked for along the error is braked along it. Shaped
+    /// axis by axis, a large roll error took the roll axis to its limit, the mixer scaled the
+    /// pitch torque down with it, and pitch, shaped for its full torque, overshot (paper-udp's
+    /// windy form-up: 60.4° against a 60° limit). Yaw is shaped alone.
+    fn virtual_rate(&self, z3: &Vector3<f64>, z3_dot: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
         let k3 = self.gains.k3;
-        let mut alpha = Vector3::zeros();
-        let mut slope = Vector3::zeros();
-        for i in 0..3 {
-            let a = self.angular_accel_max_radps2[i];
-            let r = z3[i].abs();
+        let shaped = |a: f64, r: f64| -> Option<(f64, f64)> {
+            // (φ(r), φ'(r)) beyond r*, None within it (the linear law).
             let r_star = a / (k3 * k3);
-            if r <= r_star || r.is_nan() {
-                alpha[i] = -k3 * z3[i];
-                slope[i] = k3;
-            } else {
+            (!(r <= r_star || r.is_nan())).then(|| {
                 let phi = (2.0 * a * (r - 0.5 * r_star)).sqrt();
+                (phi, a / phi)
+            })
+        };
+        let mut alpha = -k3 * z3;
+        let mut alpha_dot = -k3 * z3_dot;
+        let per_axis = self.torque_saturation == crate::mixer::TorqueSaturation::PerAxis;
+        for i in if per_axis { 0..3 } else { 2..3 } {
+            if let Some((phi, dphi)) = shaped(self.angular_accel_max_radps2[i], z3[i].abs()) {
                 alpha[i] = -phi * z3[i].signum();
-                slope[i] = a / phi;
+                alpha_dot[i] = -dphi * z3_dot[i];
             }
         }
-        (alpha, slope)
+        if per_axis {
+            return (alpha, alpha_dot);
+        }
+        let a_rp = self.angular_accel_max_radps2.x.min(self.angular_accel_max_radps2.y);
+        let rp = Vector3::new(z3.x, z3.y, 0.0);
+        let r = rp.norm();
+        if let Some((phi, dphi)) = shaped(a_rp, r) {
+            // α2 = −φ(r) ẑ; α̇2 = −(φ/r)(ż − ẑ(ẑ·ż)) − φ′ ẑ(ẑ·ż), in the roll-pitch plane.
+            let unit = rp / r;
+            let zd = Vector3::new(z3_dot.x, z3_dot.y, 0.0);
+            let along = unit.dot(&zd);
+            let rate = -(phi / r) * (zd - unit * along) - unit * (dphi * along);
+            alpha.x = -phi * unit.x;
+            alpha.y = -phi * unit.y;
+            alpha_dot.x = rate.x;
+            alpha_dot.y = rate.y;
+        }
+        (alpha, alpha_dot)
     }
 }
 
@@ -268,5 +298,25 @@ mod tests {
         for i in 0..3 {
             assert!(tau[i].abs() <= p.torque_max_nm[i] + 1e-12);
         }
+    }
+
+    #[test]
+    fn with_the_mixer_a_large_tilt_error_is_turned_along_itself_and_its_rate_matches_finite_differences() {
+        let a = Airframe::paper();
+        let mixer = Profile { torque_saturation: crate::mixer::TorqueSaturation::Mixer, ..Profile::realistic(&a, 2.5) };
+        let law = AttitudeLaw::new(&a, &mixer, AttitudeGains::default());
+        // 50° of roll and 20° of pitch to go, far past r*: the rate asked for points along the
+        // error in the roll-pitch plane (axis by axis it would be near 45°).
+        let z3 = Vector3::new(0.40, 0.15, 0.0);
+        let (alpha, _) = law.virtual_rate(&z3, &Vector3::zeros());
+        let cross = alpha.x * z3.y - alpha.y * z3.x;
+        assert!(cross.abs() < 1e-12 && alpha.x < 0.0, "{alpha:?}");
+        // And α̇2 is the derivative of α2 along ż3, radial and tangential parts alike.
+        let zd = Vector3::new(-0.3, 0.7, 0.2);
+        let h = 1e-6;
+        let (ahead, _) = law.virtual_rate(&(z3 + zd * h), &Vector3::zeros());
+        let (behind, _) = law.virtual_rate(&(z3 - zd * h), &Vector3::zeros());
+        let (_, rate) = law.virtual_rate(&z3, &zd);
+        assert!(((ahead - behind) / (2.0 * h) - rate).norm() < 1e-5, "{rate:?}");
     }
 }

@@ -1,4 +1,5 @@
-//! What a multirotor's motor mixer does with a torque its motors cannot give.
+//! What happens to a torque the motors cannot give: clipped axis by axis, or cut as a
+//! multirotor's motor mixer cuts it ([`TorqueSaturation`], the profile's choice).
 //!
 //! The vehicle model takes a wrench (collective thrust and body torque), not four motor
 //! commands, so saturation is modelled on the torque: each axis has its limit (the profile's
@@ -11,8 +12,22 @@
 //! (docs/simulator.md, "Torque saturation").
 //!
 //! Yaw, the weakest axis on a quadrotor and the first both stacks give up, is clamped alone.
+//!
+//! Per-axis clipping stays the default: every figure in docs/ was measured with it, and the
+//! mixer's sweeps (docs/separation.md, "A vehicle whose mixer keeps the direction") are not
+//! yet all within the separation line's bounds.
 
 use nalgebra::Vector3;
+
+pub use crate::profile::TorqueSaturation;
+
+/// `torque` within `limit`, cut the way `mode` says. A non-finite axis gives 0.
+pub fn saturate(torque: &Vector3<f64>, limit: &Vector3<f64>, mode: TorqueSaturation) -> Vector3<f64> {
+    match mode {
+        TorqueSaturation::PerAxis => torque.zip_map(limit, |t, m| if t.is_finite() { t.max(-m).min(m) } else { 0.0 }),
+        TorqueSaturation::Mixer => desaturate(torque, limit),
+    }
+}
 
 /// `torque` with roll and pitch scaled down together until both are within `limit`, and yaw
 /// clamped to its own. A non-finite axis gives 0 on that axis; an infinite limit is no limit.
@@ -44,6 +59,16 @@ mod tests {
         assert_eq!(desaturate(&t, &lim), t);
         let out = desaturate(&Vector3::new(0.5, 0.5, -3.0), &lim);
         assert_eq!(out, Vector3::new(0.5, 0.5, -0.2));
+    }
+
+    #[test]
+    fn per_axis_clips_each_axis_and_the_mixer_keeps_the_direction() {
+        let lim = Vector3::repeat(1.0);
+        let t = Vector3::new(4.0, 2.0, -3.0);
+        assert_eq!(saturate(&t, &lim, TorqueSaturation::PerAxis), Vector3::new(1.0, 1.0, -1.0));
+        assert_eq!(saturate(&t, &lim, TorqueSaturation::Mixer), Vector3::new(1.0, 0.5, -1.0));
+        let bad = Vector3::new(f64::NAN, 0.5, f64::INFINITY);
+        assert_eq!(saturate(&bad, &lim, TorqueSaturation::PerAxis), Vector3::new(0.0, 0.5, 0.0));
     }
 
     #[test]

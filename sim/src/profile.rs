@@ -32,6 +32,18 @@ impl Airframe {
     }
 }
 
+/// How a torque past the limit is cut ([`crate::mixer`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum TorqueSaturation {
+    /// Each axis clipped on its own (the simulator's model so far, and the default).
+    #[default]
+    PerAxis,
+    /// As a motor mixer does: roll and pitch scaled together, their direction kept (PX4's
+    /// allocation, ArduPilot's `rpy_scale`), yaw clipped alone; the onboard attitude law
+    /// then shapes its roll-and-pitch braking as one vector.
+    Mixer,
+}
+
 /// The limits of a vehicle. `f64::INFINITY` means "no limit"; a motor time constant of 0 means
 /// the motors follow their command at once.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -48,6 +60,8 @@ pub struct Profile {
     pub drag_coefficient_nspm: f64,
     /// Largest tilt the vehicle may be commanded to, rad (the commander's saturation honours it).
     pub tilt_max_rad: f64,
+    /// How a torque past `torque_max_nm` is cut (`[profile] torque_saturation`).
+    pub torque_saturation: TorqueSaturation,
 }
 
 impl Profile {
@@ -60,6 +74,7 @@ impl Profile {
             motor_time_constant_s: 0.0,
             drag_coefficient_nspm: 0.0,
             tilt_max_rad: f64::INFINITY,
+            torque_saturation: TorqueSaturation::PerAxis,
         }
     }
 
@@ -78,6 +93,7 @@ impl Profile {
             motor_time_constant_s: 0.015,
             drag_coefficient_nspm: 0.1 * airframe.mass_kg,
             tilt_max_rad: 60f64.to_radians(),
+            torque_saturation: TorqueSaturation::PerAxis,
         }
     }
 

@@ -314,7 +314,7 @@ impl Vehicle {
     /// The PX4 or ArduPilot inner loop's torque and thrust for this step (NaN-free, limited).
     fn step_stack(&mut self, dt_s: f64) -> (Vector3<f64>, f64) {
         let (torque, thrust) = self.inner.step(dt_s, &self.state, self.on_ground, &self.inner_command);
-        let torque = crate::mixer::desaturate(&torque, &self.profile.torque_max_nm);
+        let torque = crate::mixer::saturate(&torque, &self.profile.torque_max_nm, self.profile.torque_saturation);
         let thrust = if thrust.is_finite() { thrust.clamp(0.0, self.profile.thrust_max_n) } else { 0.0 };
         if let InnerCommand::Attitude { attitude, .. } = self.inner_command {
             let (eta, z3, _) = crate::attitude::error_quaternion(&self.state.attitude, &attitude);

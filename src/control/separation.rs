@@ -99,8 +99,8 @@ pub struct SeparationConfig {
     /// `κ`: the share of the swing's extra time counted as lag (1: the bang-bang swing's half,
     /// the acceleration's mean crossing).
     pub swing_factor: f64,
-    /// The vertical tie-break: the tangent of the climb (for the lower index of a pair) or
-    /// descent (for the higher) added to each correction's direction once a vehicle has been
+    /// The vertical tie-break: the tangent of the climb (for one of a pair: the even index of
+    /// two of different parity, else the lower) or descent (for the other) added to each correction's direction once a vehicle has been
     /// held by the filter for [`Self::vertical_after_ticks`] ticks in a row. A ring of vehicles
     /// swapping across its centre jams level, each held by its two neighbours, and the
     /// horizontal tie-break alone turns the jam round without opening it; pairs sliding
@@ -724,14 +724,15 @@ impl Filter {
             };
             hs.bound_mps2 += hs.normal.dot(frame_accel_mps2);
             if self.held_ticks >= config.vertical_after_ticks {
-                // The lower index climbs, the higher descends: every pair opens the same way.
-                // Near the ground the higher index stays level: the lower one's climb opens it.
+                // One of the pair climbs, the other descends: every pair opens the same way.
+                // Near the ground the one that would descend stays level: the climb opens it.
                 let clear = config.ground_z_m.is_none_or(|g| g - positions(i).z >= DESCENT_CLEARANCE_M);
                 // Which of the pair climbs: of two indices of different parity the even one
                 // (ids 1, 3, 5, …), else the lower. A vehicle thus climbs against every
                 // neighbour of the other parity: a ring of eight numbered round it opens at
                 // every pair, where "the lower index" alone cancels out for all but the ends.
-                let climbs = if i % 2 != j % 2 { i % 2 == 0 } else { i < j };
+                let (even_i, even_j) = (i.is_multiple_of(2), j.is_multiple_of(2));
+                let climbs = if even_i != even_j { even_i } else { i < j };
                 hs.lift = if climbs {
                     -config.vertical_tie_break
                 } else if clear {

@@ -78,6 +78,8 @@ pub struct ProfileSection {
     pub motor_time_constant_s: Option<S<f64>>,
     pub drag_coefficient_nspm: Option<S<f64>>,
     pub tilt_max_deg: Option<S<f64>>,
+    #[serde(default)]
+    pub torque_saturation: Option<S<String>>,
 }
 
 #[derive(Debug, Deserialize)]

@@ -652,6 +652,7 @@ fn profile(loc: &Locator, p: &S<file::ProfileSection>, airframe: &Airframe) -> R
                 s.motor_time_constant_s.is_some(),
                 s.drag_coefficient_nspm.is_some(),
                 s.tilt_max_deg.is_some(),
+                s.torque_saturation.is_some(),
             ];
             if extra.iter().any(|&e| e) {
                 return Err(loc.error(
@@ -733,6 +734,23 @@ fn profile(loc: &Locator, p: &S<file::ProfileSection>, airframe: &Airframe) -> R
                     ));
                 }
                 prof.tilt_max_rad = x.to_radians();
+            }
+            if let Some(v) = &s.torque_saturation {
+                prof.torque_saturation = match v.get_ref().as_str() {
+                    "axis" => quadform_sim::profile::TorqueSaturation::PerAxis,
+                    "mixer" => quadform_sim::profile::TorqueSaturation::Mixer,
+                    other => {
+                        return Err(loc.error(
+                            v.span(),
+                            format!("unknown torque_saturation \"{other}\""),
+                            Some(
+                                "use \"axis\" (each axis clipped alone, the default) or \"mixer\" (roll and \
+                                 pitch scaled together, as PX4's and ArduPilot's mixers do)"
+                                    .to_string(),
+                            ),
+                        ))
+                    }
+                };
             }
             Ok(prof)
         }

@@ -1155,3 +1155,21 @@ fn the_feedback_turn_bound_is_sparse_by_default_and_a_bad_value_is_refused() {
         assert_eq!(parse(text).map(|m| m.feedback_turn_bound).ok(), Some(FeedbackTurnBound::Always));
     }
 }
+
+#[test]
+fn torque_saturation_is_per_axis_by_default_the_mixer_on_request_and_a_bad_value_is_refused() {
+    use quadform_sim::profile::TorqueSaturation;
+    let base = include_str!("../../mission/shape-diamond.toml");
+    let with = |v: &str| {
+        base.replacen("kind = \"realistic\"\n", &format!("kind = \"realistic\"\ntorque_saturation = {v}\n"), 1)
+    };
+    let mode = |t: &str| parse(t).map(|m| m.profile.torque_saturation).ok();
+    assert_eq!(mode(base), Some(TorqueSaturation::PerAxis));
+    assert_eq!(mode(&with("\"axis\"")), Some(TorqueSaturation::PerAxis));
+    assert_eq!(mode(&with("\"mixer\"")), Some(TorqueSaturation::Mixer));
+    let line = base.lines().position(|l| l == "kind = \"realistic\"").map_or(0, |i| i + 2);
+    refused(&with("\"motors\""), line, "unknown torque_saturation \"motors\"");
+    // The ideal vehicle has no torque limit to cut.
+    let ideal = PAPER.replacen("kind = \"ideal\"\n", "kind = \"ideal\"\ntorque_saturation = \"mixer\"\n", 1);
+    assert!(parse(&ideal).is_err());
+}

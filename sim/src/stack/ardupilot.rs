@@ -413,6 +413,8 @@ pub struct ArduPilotInnerLoop {
     pub motor_thrust_expo: f64,
     /// Torque of a normalised ±1, N·m.
     pub torque_max_nm: Vector3<f64>,
+    /// How a torque past ±1 is cut (the profile's; `crate::mixer`).
+    pub torque_saturation: crate::mixer::TorqueSaturation,
     /// Thrust of a normalised 1, N.
     pub thrust_max_n: f64,
     /// Gravity, m/s² (the climb-rate loop).
@@ -452,6 +454,7 @@ impl ArduPilotInnerLoop {
             gains,
             motor_thrust_expo: gains.mot_thst_expo,
             torque_max_nm: super::torque_max_nm(airframe, profile),
+            torque_saturation: profile.torque_saturation,
             thrust_max_n,
             gravity_mps2: airframe.gravity_mps2,
             hover_throttle: 0.0,
@@ -651,8 +654,8 @@ impl ArduPilotInnerLoop {
             self.limit[i] = u.abs() >= 1.0;
             self.torque_norm[i] = u;
         }
-        // AP_MotorsMatrix scales roll and pitch together (crate::mixer).
-        self.torque_norm = crate::mixer::desaturate(&self.torque_norm, &Vector3::repeat(1.0));
+        // Per axis, or as AP_MotorsMatrix scales roll and pitch together (crate::mixer).
+        self.torque_norm = crate::mixer::saturate(&self.torque_norm, &Vector3::repeat(1.0), self.torque_saturation);
 
         let throttle = match command.thrust() {
             Collective::Newtons(t) => self.throttle_for(t),

@@ -306,6 +306,8 @@ pub struct Px4InnerLoop {
     pub motor_curve_factor: f64,
     /// Torque of a normalised ±1, N·m.
     pub torque_max_nm: Vector3<f64>,
+    /// How a torque past ±1 is cut (the profile's; `crate::mixer`).
+    pub torque_saturation: crate::mixer::TorqueSaturation,
     /// Thrust of a normalised 1, N.
     pub thrust_max_n: f64,
     /// The rate limit of the attitude loop: `MC_*RATE_MAX`, and the profile's limit, rad/s.
@@ -344,6 +346,7 @@ impl Px4InnerLoop {
             gains,
             motor_curve_factor: 0.0,
             torque_max_nm: super::torque_max_nm(airframe, profile),
+            torque_saturation: profile.torque_saturation,
             thrust_max_n: super::thrust_max_n(airframe, profile),
             rate_limit_radps: Self::rate_limit_of(&gains, &profile.body_rate_max_radps),
             profile_rate_max_radps: profile.body_rate_max_radps,
@@ -559,7 +562,7 @@ impl Px4InnerLoop {
             self.saturated_negative[axis] = u < -1.0;
             self.torque_norm[axis] = u;
         }
-        // The allocator desaturates roll and pitch together (crate::mixer).
-        self.torque_norm = crate::mixer::desaturate(&self.torque_norm, &Vector3::repeat(1.0));
+        // Per axis, or as the allocator desaturates roll and pitch together (crate::mixer).
+        self.torque_norm = crate::mixer::saturate(&self.torque_norm, &Vector3::repeat(1.0), self.torque_saturation);
     }
 }
