@@ -10,10 +10,11 @@
 //! ```
 //! With a rate-limited profile the rate reference `R̃ᵀ ω_d + α2` is clamped per axis to 90 %
 //! of the limit (as PX4 clamps its rate setpoint, with room for overshoot) and its derivative
-//! is dropped on a clamped axis; the torque is then cut to the profile's torque limit as a
-//! motor mixer cuts it, roll and pitch together ([`crate::mixer`]). On a torque-limited
-//! profile `α2` is shaped so that the vehicle can always brake in time, roll and pitch as one
-//! vector ([`AttitudeLaw::virtual_rate`]).
+//! is dropped on a clamped axis; the torque is then cut to the profile's torque limit, axis by
+//! axis or, with the profile's `torque_saturation = "mixer"`, roll and pitch together
+//! ([`crate::mixer`]). On a torque-limited profile `α2` is shaped so that the vehicle can
+//! always brake in time, per axis or (with the mixer) roll and pitch as one vector
+//! ([`AttitudeLaw::virtual_rate`]).
 //!
 //! A law is a pure function of the state and the setpoint: it keeps no memory between calls.
 
@@ -146,11 +147,12 @@ impl AttitudeLaw {
     /// error no longer winds the rate up into an overshoot.
     ///
     /// With [`crate::mixer::TorqueSaturation::Mixer`] roll and pitch are shaped together, on
-    /// the length of their part of `z3`, with the smaller of their two `a`: the mixer keeps a roll-and-pitch torque's direction and cuts
-    /// its size ([`crate::mixer`]), so a rate asked for along the error is braked along it. Shaped
-    /// axis by axis, a large roll error took the roll axis to its limit, the mixer scaled the
-    /// pitch torque down with it, and pitch, shaped for its full torque, overshot (paper-udp's
-    /// windy form-up: 60.4° against a 60° limit). Yaw is shaped alone.
+    /// the length of their part of `z3`, with the smaller of their two `a`: the mixer keeps a
+    /// roll-and-pitch torque's direction and cuts its size ([`crate::mixer`]), so a rate asked
+    /// for along the error is braked along it. Shaped axis by axis, a large roll error took the
+    /// roll axis to its limit, the mixer scaled the pitch torque down with it, and pitch, shaped
+    /// for its full torque, overshot (paper-udp's windy form-up: 60.4° against a 60° limit).
+    /// Yaw is shaped alone.
     fn virtual_rate(&self, z3: &Vector3<f64>, z3_dot: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
         let k3 = self.gains.k3;
         let shaped = |a: f64, r: f64| -> Option<(f64, f64)> {

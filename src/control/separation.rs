@@ -100,11 +100,12 @@ pub struct SeparationConfig {
     /// the acceleration's mean crossing).
     pub swing_factor: f64,
     /// The vertical tie-break: the tangent of the climb (for one of a pair: the even index of
-    /// two of different parity, else the lower) or descent (for the other) added to each correction's direction once a vehicle has been
-    /// held by the filter for [`Self::vertical_after_ticks`] ticks in a row. A ring of vehicles
-    /// swapping across its centre jams level, each held by its two neighbours, and the
-    /// horizontal tie-break alone turns the jam round without opening it; pairs sliding
-    /// apart vertically do open it (docs/separation.md, "The vertical tie-break"). 0: off.
+    /// two of different parity, else the lower) or descent (for the other) added to each
+    /// correction's direction once a vehicle has been held by the filter for
+    /// [`Self::vertical_after_ticks`] ticks in a row. A ring of vehicles swapping across its
+    /// centre jams level, each held by its two neighbours, and the horizontal tie-break alone
+    /// turns the jam round without opening it; pairs sliding apart vertically do open it
+    /// (docs/separation.md, "The vertical tie-break"). 0: off.
     pub vertical_tie_break: f64,
     /// Ticks a vehicle must have been held in a row before its corrections take the vertical
     /// tie-break (a form-up's passing corrections do not: near the ground a descent costs the
