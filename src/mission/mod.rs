@@ -280,6 +280,25 @@ impl Mission {
     }
 }
 
+/// A string key that names one of `words`: its value, `default` when the key is absent, and an
+/// unknown word refused at its place (`unknown WHAT "word"`, with `hint`).
+fn keyword<T: Copy>(
+    loc: &Locator,
+    v: Option<&S<String>>,
+    what: &str,
+    default: T,
+    words: &[(&str, T)],
+    hint: &str,
+) -> Result<T, MissionError> {
+    let Some(v) = v else { return Ok(default) };
+    let word = v.get_ref().as_str();
+    words
+        .iter()
+        .find(|(w, _)| *w == word)
+        .map(|&(_, t)| t)
+        .ok_or_else(|| loc.error(v.span(), format!("unknown {what} \"{word}\""), Some(hint.to_string())))
+}
+
 fn finite(loc: &Locator, v: &S<f64>, what: &str) -> Result<f64, MissionError> {
     let x = *v.get_ref();
     if x.is_finite() {
@@ -424,58 +443,41 @@ fn validate(f: MissionFile, loc: &Locator) -> Result<Mission, MissionError> {
         None => f64::INFINITY,
     };
 
-    let feedback_turn_bound = match &c.feedback_turn_bound {
-        None => FeedbackTurnBound::Sparse,
-        Some(v) => match v.get_ref().as_str() {
-            "sparse" => FeedbackTurnBound::Sparse,
-            "always" => FeedbackTurnBound::Always,
-            "off" => FeedbackTurnBound::Off,
-            other => {
-                return Err(loc.error(
-                    v.span(),
-                    format!("unknown feedback_turn_bound \"{other}\""),
-                    Some("use \"sparse\" (default), \"always\" or \"off\"; see docs/saturation.md §7".to_string()),
-                ))
-            }
-        },
-    };
+    let feedback_turn_bound = keyword(
+        loc,
+        c.feedback_turn_bound.as_ref(),
+        "feedback_turn_bound",
+        FeedbackTurnBound::Sparse,
+        &[
+            ("sparse", FeedbackTurnBound::Sparse),
+            ("always", FeedbackTurnBound::Always),
+            ("off", FeedbackTurnBound::Off),
+        ],
+        "use \"sparse\" (default), \"always\" or \"off\"; see docs/saturation.md §7",
+    )?;
 
-    let centre_feedforward =
-        match &c.centre_feedforward {
-            None => CentreFeedforward::Solved,
-            Some(v) => match v.get_ref().as_str() {
-                "solved" => CentreFeedforward::Solved,
-                "previous-tick" => CentreFeedforward::PreviousTick,
-                "leader" => CentreFeedforward::Leader,
-                "none" => CentreFeedforward::None,
-                other => return Err(loc.error(
-                    v.span(),
-                    format!("unknown centre_feedforward \"{other}\""),
-                    Some(
-                        "use \"solved\" (default), \"leader\", \"previous-tick\" or \"none\"; see docs/equations.md"
-                            .to_string(),
-                    ),
-                )),
-            },
-        };
+    let centre_feedforward = keyword(
+        loc,
+        c.centre_feedforward.as_ref(),
+        "centre_feedforward",
+        CentreFeedforward::Solved,
+        &[
+            ("solved", CentreFeedforward::Solved),
+            ("previous-tick", CentreFeedforward::PreviousTick),
+            ("leader", CentreFeedforward::Leader),
+            ("none", CentreFeedforward::None),
+        ],
+        "use \"solved\" (default), \"leader\", \"previous-tick\" or \"none\"; see docs/equations.md",
+    )?;
 
-    let setpoint_mode = match &c.setpoint {
-        None => SetpointMode::Attitude,
-        Some(v) => match v.get_ref().as_str() {
-            "attitude" => SetpointMode::Attitude,
-            "body_rate" => SetpointMode::BodyRate,
-            other => {
-                return Err(loc.error(
-                    v.span(),
-                    format!("unknown setpoint \"{other}\""),
-                    Some(
-                        "use \"attitude\" (default: the autopilot's attitude loop) or \"body_rate\" (the commander closes it); see docs/autopilots.md"
-                            .to_string(),
-                    ),
-                ))
-            }
-        },
-    };
+    let setpoint_mode = keyword(
+        loc,
+        c.setpoint.as_ref(),
+        "setpoint",
+        SetpointMode::Attitude,
+        &[("attitude", SetpointMode::Attitude), ("body_rate", SetpointMode::BodyRate)],
+        "use \"attitude\" (default: the autopilot's attitude loop) or \"body_rate\" (the commander closes it); see docs/autopilots.md",
+    )?;
 
     let integral_gain = match &c.ki {
         None => 0.0,
@@ -735,23 +737,16 @@ fn profile(loc: &Locator, p: &S<file::ProfileSection>, airframe: &Airframe) -> R
                 }
                 prof.tilt_max_rad = x.to_radians();
             }
-            if let Some(v) = &s.torque_saturation {
-                prof.torque_saturation = match v.get_ref().as_str() {
-                    "axis" => quadform_sim::profile::TorqueSaturation::PerAxis,
-                    "mixer" => quadform_sim::profile::TorqueSaturation::Mixer,
-                    other => {
-                        return Err(loc.error(
-                            v.span(),
-                            format!("unknown torque_saturation \"{other}\""),
-                            Some(
-                                "use \"axis\" (each axis clipped alone, the default) or \"mixer\" (roll and \
-                                 pitch scaled together, as PX4's and ArduPilot's mixers do)"
-                                    .to_string(),
-                            ),
-                        ))
-                    }
-                };
-            }
+            use quadform_sim::profile::TorqueSaturation;
+            prof.torque_saturation = keyword(
+                loc,
+                s.torque_saturation.as_ref(),
+                "torque_saturation",
+                TorqueSaturation::PerAxis,
+                &[("axis", TorqueSaturation::PerAxis), ("mixer", TorqueSaturation::Mixer)],
+                "use \"axis\" (each axis clipped alone, the default) or \"mixer\" (roll and pitch scaled \
+                 together, as PX4's and ArduPilot's mixers do)",
+            )?;
             Ok(prof)
         }
         other => Err(loc.error(
