@@ -62,6 +62,7 @@ use super::wire::{set_attitude_target, shaped_attitude_target, ThrustScale};
 use crate::control::adapter::VehicleAdapter;
 use crate::control::attitude_reference;
 use crate::control::handover::{self, Approach, Handover, Rejoin};
+use crate::control::inner_loop::link_latency_s;
 use crate::control::{FormationController, FormationFrame};
 use crate::lockstep::{Peaks, RunResult, Sample, TickMetrics};
 use crate::metrics::formation_centroid;
@@ -527,6 +528,8 @@ pub struct Commander<P> {
     pub(super) last_heartbeat_s: f64,
     pub(super) last_agent_heartbeat_s: f64,
     pub(super) last_timesync_s: f64,
+    /// The position gains were fitted to the measured link (at the formation's first tick).
+    pub(super) gains_fitted: bool,
     pub(super) present_mask: Vec<bool>,
     pub(super) unknown_systems: BTreeSet<u32>,
     /// System ids whose frames the shell refused for their signature (signing on), for the
@@ -641,6 +644,7 @@ impl<P: super::stages::Peer> Commander<P> {
             last_heartbeat_s: f64::NEG_INFINITY,
             last_agent_heartbeat_s: f64::NEG_INFINITY,
             last_timesync_s: f64::NEG_INFINITY,
+            gains_fitted: false,
             present_mask: vec![true; n],
             unknown_systems: BTreeSet::new(),
             unsigned_systems: BTreeSet::new(),
@@ -819,6 +823,35 @@ impl<P: super::stages::Peer> Commander<P> {
             }
         }
         slot.session.on_message(now_s, header, message);
+    }
+
+    /// Once, as the formation takes off: the position gains lowered (never raised) until the
+    /// loop keeps its margin over the link measured so far, a slow one-way delay and the
+    /// loss of the vehicles this commander flies (TIMESYNC; [`link_latency_s`]). A clean link
+    /// leaves the mission's gains as they are; lockstep has no link and never comes here.
+    fn fit_gains_to_link(&mut self, now_s: f64) {
+        let (mut slow_s, mut loss) = (0.0f64, 0.0f64);
+        for s in self.slots.iter().filter(|s| s.ours && s.present) {
+            slow_s = slow_s.max(s.timesync.slow_one_way_s().unwrap_or(0.0));
+            loss = loss.max(s.timesync.loss_fraction());
+        }
+        let dt_s = 1.0 / self.mission.control_rate_hz;
+        let latency_s = link_latency_s(slow_s, loss, dt_s);
+        let flown = self.controller.position_gains();
+        let fitted = self.mission.inner_loop_model().position_gains(self.mission.position_gains, dt_s, latency_s);
+        if fitted.k1 < flown.k1 && fitted.k2 < flown.k2 {
+            self.controller.set_position_gains(fitted);
+            let text = format!(
+                "position gains k1 {:.2} -> {:.2}, k2 {:.2} -> {:.2} for the link (slow one-way {:.0} ms, loss {:.0} %)",
+                flown.k1,
+                fitted.k1,
+                flown.k2,
+                fitted.k2,
+                slow_s * 1e3,
+                loss * 100.0
+            );
+            self.event(now_s, None, text);
+        }
     }
 
     pub(super) fn event(&mut self, now_s: f64, vehicle: Option<u8>, text: String) {
@@ -1205,6 +1238,10 @@ impl<P: super::stages::Peer> Commander<P> {
         // leaves the ground while another, whose arming was lost on the way, is still on it.
         let waiting = !self.config.resume && matches!(self.stage, Stage::Stream | Stage::Offboard | Stage::Arm);
         let idle = waiting || self.config.agent.is_some_and(|a| now_s < a.start_at_s);
+        if self.stage == Stage::Formation && !self.gains_fitted {
+            self.gains_fitted = true;
+            self.fit_gains_to_link(now_s);
+        }
         let mut commands = std::mem::take(&mut self.commands);
         commands.clear();
         commands.extend_from_slice(self.controller.tick(&self.states, &leader_ref, self.mission.yaw_rad));

@@ -83,6 +83,10 @@ pub struct TimeSync {
     /// The window's smallest-round-trip sample ([`TimeSync::best`]), kept likewise: the clock
     /// offset is asked for per vehicle per tick too.
     best_sample: Option<Sample>,
+    /// Requests answered, and requests given up on (overwritten or forgotten unanswered): the
+    /// link's loss, from exchanges that are over ([`TimeSync::loss_fraction`]).
+    answered: u64,
+    unanswered: u64,
 }
 
 impl Default for TimeSync {
@@ -108,6 +112,8 @@ impl TimeSync {
             inconsistent: 0,
             median_rtt_s: None,
             best_sample: None,
+            answered: 0,
+            unanswered: 0,
         }
     }
 
@@ -119,6 +125,9 @@ impl TimeSync {
         let ts1 = ns(now_s);
         self.forget_stale(i128::from(ts1));
         if ts1 > 0 && !self.pending.contains(&ts1) {
+            if self.pending[self.next_pending] != 0 {
+                self.unanswered += 1; // its answer never came: 16 requests later it is lost
+            }
             self.pending[self.next_pending] = ts1;
             self.next_pending = (self.next_pending + 1) % PENDING;
         }
@@ -142,6 +151,7 @@ impl TimeSync {
         }
         let slot = self.pending.iter().position(|&p| p == m.ts1)?;
         self.pending[slot] = 0; // answered: a duplicate of this reply is unknown from now on
+        self.answered += 1;
         let (t1, tc1) = (i128::from(m.ts1), i128::from(m.tc1));
         let rtt_ns = now_ns - t1;
         if !(0..=MAX_RTT_NS).contains(&rtt_ns) {
@@ -175,6 +185,38 @@ impl TimeSync {
     /// The one-way delay, s: half the round trip (the link is taken as symmetric).
     pub fn one_way_s(&self) -> Option<f64> {
         self.round_trip_s().map(|r| r / 2.0)
+    }
+
+    /// A slow one-way delay, s: half the window's 90th-percentile round trip (nearest rank:
+    /// the second slowest of 16), `None` before the first sample. What a command may take to
+    /// arrive, for a loop that must stay stable over the link
+    /// ([`crate::control::inner_loop::link_latency_s`]; the median is what the prediction
+    /// compensates). One spike, a loaded machine's, does not count.
+    pub fn slow_one_way_s(&self) -> Option<f64> {
+        if self.len == 0 {
+            return None;
+        }
+        let mut rtts = [0i128; WINDOW];
+        for (r, s) in rtts.iter_mut().zip(self.samples_oldest_first()) {
+            *r = s.rtt_ns;
+        }
+        let rtts = &mut rtts[..self.len];
+        rtts.sort_unstable();
+        let rank = (self.len * 9).div_ceil(10).clamp(1, self.len);
+        Some(rtts[rank - 1] as f64 * 0.5e-9)
+    }
+
+    /// The share of datagrams the link loses one way, from the exchanges that are over: a
+    /// round trip survives both ways, `1 − p_rt = (1 − p)²` (the link taken as symmetric).
+    /// 0 before any exchange is over. A request counts as lost once [`PENDING`] newer ones
+    /// have been sent (1.6 s at 10 Hz) or [`MAX_RTT_S`] has passed without its answer.
+    pub fn loss_fraction(&self) -> f64 {
+        let over = self.answered + self.unanswered;
+        if over == 0 {
+            return 0.0;
+        }
+        let survived = self.answered as f64 / over as f64;
+        (1.0 - survived.sqrt()).clamp(0.0, 1.0)
     }
 
     /// The vehicle's clock minus the commander's, s, from the window's smallest-round-trip
@@ -231,6 +273,7 @@ impl TimeSync {
         for p in &mut self.pending {
             if *p != 0 && now_ns - i128::from(*p) > MAX_RTT_NS {
                 *p = 0;
+                self.unanswered += 1;
             }
         }
     }
@@ -284,6 +327,46 @@ mod tests {
             let off = ts.vehicle_clock_offset_s().unwrap_or(f64::NAN);
             assert!((off - offset_s).abs() < 1e-6, "{off} vs {offset_s}");
         }
+    }
+
+    /// A link losing a fifth of its datagrams each way, 50 ± 20 ms: the loss is measured from
+    /// the exchanges that are over, a slow one-way delay is the window's second slowest round
+    /// trip halved, and a clean link reads 0 and its own delay.
+    #[test]
+    fn the_links_loss_and_slowest_delay_are_measured() {
+        let mut noise = Noise(0x2545_f491_4f6c_dd1d);
+        let mut ts = TimeSync::new();
+        assert_eq!(ts.loss_fraction(), 0.0);
+        assert!(ts.slow_one_way_s().is_none());
+        let mut t = 10.0;
+        let mut recent = Vec::new();
+        for _ in 0..4000 {
+            let request = ts.request(t);
+            let (up, down) = (0.03 + 0.04 * noise.next(), 0.03 + 0.04 * noise.next());
+            if noise.next() >= 0.2 && noise.next() >= 0.2 {
+                let reply = TIMESYNC_DATA { tc1: vehicle_nanos(t + up), ts1: request.ts1 };
+                assert!(ts.on_timesync(t + up + down, &reply).is_none());
+                recent.push(up + down);
+            }
+            t += 0.1;
+        }
+        let p = ts.loss_fraction();
+        assert!((p - 0.2).abs() < 0.02, "loss {p}");
+        let mut last: Vec<f64> = recent.iter().rev().take(WINDOW).copied().collect();
+        last.sort_by(f64::total_cmp);
+        let slow = last[WINDOW - 2] / 2.0; // the second slowest of 16
+        let measured = ts.slow_one_way_s().unwrap_or(f64::NAN);
+        assert!((measured - slow).abs() < 1e-6, "{measured} vs {slow}");
+        assert!(measured > 0.05 && measured <= 0.07, "{measured}");
+        let mut clean = TimeSync::new();
+        for k in 0..40 {
+            exchange(&mut clean, 1.0 + 0.1 * f64::from(k), 0.0001, 0.0001, 0.0);
+        }
+        assert_eq!(clean.loss_fraction(), 0.0);
+        assert!((clean.slow_one_way_s().unwrap_or(f64::NAN) - 0.0001).abs() < 1e-6);
+        // One spike among fast exchanges is not the link's delay.
+        exchange(&mut clean, 10.0, 0.2, 0.2, 0.0);
+        assert!((clean.slow_one_way_s().unwrap_or(f64::NAN) - 0.0001).abs() < 1e-6);
     }
 
     /// Jittery delays both ways: the offset is the fastest exchange's, so its error is that

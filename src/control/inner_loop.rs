@@ -42,6 +42,18 @@ use super::position::PositionGains;
 /// at 3 the oscillatory pole pair is damped to ζ ≈ 0.5 for the lags that occur here.
 pub const STABILITY_MARGIN: f64 = 3.0;
 
+/// The link's part of the position loop's lag, s, as the commander measures it: a slow
+/// one-way delay of the last round trips (`slow_one_way_s`, TIMESYNC's window's 90th
+/// percentile: a command may take that long to arrive) and the extra ticks a lost setpoint is held for, on average
+/// `p / (1 − p)` of a tick at a one-way loss `p`. The commander's prediction compensates the
+/// median delay in its model of the vehicle; the gains must still leave the loop its margin
+/// when a command is late or lost (docs/separation.md, "Gains for the link"). 0 on a clean
+/// link of no delay; never negative or non-finite.
+pub fn link_latency_s(slow_one_way_s: f64, loss_fraction: f64, control_dt_s: f64) -> f64 {
+    let p = finite_or_zero(loss_fraction).clamp(0.0, 0.9);
+    finite_or_zero(slow_one_way_s).max(0.0) + finite_or_zero(control_dt_s).max(0.0) * p / (1.0 - p)
+}
+
 /// Which setpoint the commander sends.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum SetpointMode {
@@ -170,12 +182,16 @@ impl InnerLoopModel {
     }
 
     /// The lag left in the position loop after the lead, with the setpoint held for
-    /// `control_dt_s` (half of it, on average) and a link of `latency_s`, s.
+    /// `control_dt_s` (half of it, on average) and a link of `latency_s`, s
+    /// ([`link_latency_s`]). quadform's own law with no link between it and the control core
+    /// (lockstep, `latency_s` 0) has none: the mission's gains are flown as they are, the
+    /// paper's exactly. Over a link it counts the hold and the link like any other stack.
     pub fn loop_lag_s(&self, control_dt_s: f64, latency_s: f64) -> f64 {
-        if self.stack == FlightStack::Quadform {
+        let link = finite_or_zero(latency_s).max(0.0);
+        if self.stack == FlightStack::Quadform && link == 0.0 {
             return 0.0;
         }
-        self.residual_lag_s + 0.5 * finite_or_zero(control_dt_s).max(0.0) + finite_or_zero(latency_s).max(0.0)
+        self.residual_lag_s + 0.5 * finite_or_zero(control_dt_s).max(0.0) + link
     }
 
     /// The mission's gains, lowered (their ratio kept) until the position loop with the lag
@@ -342,7 +358,30 @@ mod tests {
             thrust_n: 7.0,
         };
         assert_eq!(m.lead(&sp, &sp.body_rate_radps), sp);
+        assert_eq!(m.position_gains(paper_gains(), 0.02, 0.0), paper_gains());
+        // A short link leaves the paper's gains their margin too.
         assert_eq!(m.position_gains(paper_gains(), 0.02, 0.01), paper_gains());
+    }
+
+    /// Over the lossy link (20 % loss, 50 ± 20 ms: a slow one-way delay about 65 ms),
+    /// quadform's own vehicle gets gains that keep the Routh margin with the link's lag, the
+    /// paper's 10/10 lowered with their ratio; a clean link keeps them; garbage is no link.
+    #[test]
+    fn a_late_lossy_link_lowers_the_gains_to_keep_the_margin() {
+        let m = InnerLoopModel::quadform();
+        let latency = link_latency_s(0.065, 0.2, 0.02);
+        assert!((latency - 0.070).abs() < 1e-12, "{latency}");
+        let tau = m.loop_lag_s(0.02, latency);
+        assert!((tau - 0.080).abs() < 1e-12, "{tau}");
+        let g = m.position_gains(paper_gains(), 0.02, latency);
+        assert!(g.k1 < 9.0 && g.k1 > 7.5 && (g.k1 - g.k2).abs() < 1e-12, "{g:?}");
+        let margin = (g.k1 + g.k2) / (tau * (1.0 + g.k1 * g.k2));
+        assert!((margin - STABILITY_MARGIN).abs() < 1e-6, "{margin}");
+        assert_eq!(m.position_gains(paper_gains(), 0.02, link_latency_s(0.0002, 0.0, 0.02)), paper_gains());
+        for bad in [f64::NAN, f64::INFINITY, -1.0] {
+            assert_eq!(link_latency_s(bad, bad, 0.02), 0.0);
+        }
+        assert!(link_latency_s(0.0, 1.0, 0.02) <= 0.02 * 9.0 + 1e-12);
     }
 
     #[test]

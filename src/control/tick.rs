@@ -214,6 +214,9 @@ pub struct FormationController {
     // Tan of the largest turn the feedback may give the thrust away from the formation's
     // nominal (`with_turn_limited_feedback`; ∞: no bound).
     feedback_tan_max: f64,
+    // The angular acceleration that bound was computed for (`with_turn_limited_feedback`),
+    // to compute it again for new gains (`set_position_gains`).
+    feedback_turn_accel_radps2: Option<f64>,
     // Per vehicle, how much of its own motion moves its error z1: 1 − 1/m for a follower
     // averaging itself with m − 1 heard neighbours on a sparse topology (the mission's), 1 for
     // the leader and on the complete graph.
@@ -310,6 +313,7 @@ impl FormationController {
             parallel_from: usize::MAX,
             solve_iterations: [0; 2],
             feedback_tan_max: f64::INFINITY,
+            feedback_turn_accel_radps2: None,
             own_weight,
             contributions: Vec::new(),
         }
@@ -412,9 +416,32 @@ impl FormationController {
     /// form-up from far (demo.toml would settle at 2.4 s instead of 1.96 s) and paper-udp's
     /// windy hover (4–8 s p95 0.80 → 2.07 cm), which keep the default.
     pub fn with_turn_limited_feedback(mut self, angular_accel_max_radps2: f64) -> Self {
-        let theta = feedback_tilt_max_rad(&self.gains, angular_accel_max_radps2);
-        self.feedback_tan_max = if theta < std::f64::consts::FRAC_PI_2 { theta.tan() } else { f64::INFINITY };
+        self.feedback_turn_accel_radps2 = Some(angular_accel_max_radps2);
+        self.bound_feedback_turn();
         self
+    }
+
+    fn bound_feedback_turn(&mut self) {
+        if let Some(alpha) = self.feedback_turn_accel_radps2 {
+            let theta = feedback_tilt_max_rad(&self.gains, alpha);
+            self.feedback_tan_max = if theta < std::f64::consts::FRAC_PI_2 { theta.tan() } else { f64::INFINITY };
+        }
+    }
+
+    /// The position law's gains this controller flies.
+    pub fn position_gains(&self) -> PositionGains {
+        self.gains
+    }
+
+    /// Fly `gains` from the next tick on (the commander lowers them for its link once it has
+    /// measured it: [`super::inner_loop::link_latency_s`]); everything computed from the gains
+    /// (the feedback's turn bound) follows. Non-finite or non-positive gains are ignored.
+    pub fn set_position_gains(&mut self, gains: PositionGains) {
+        let ok = |k: f64| k.is_finite() && k > 0.0;
+        if ok(gains.k1) && ok(gains.k2) && !gains.approach_accel_mps2.is_nan() {
+            self.gains = gains;
+            self.bound_feedback_turn();
+        }
     }
 
     /// The same controller with integral action on each vehicle's position error: the
