@@ -393,6 +393,48 @@ fn in_process_nothing_flies_before_the_formation_and_the_landing_keeps_them_apar
     let _ = std::fs::remove_dir_all(&base);
 }
 
+/// The position gains the commander flew, from its event log (`None`: the mission's, unchanged).
+fn fitted_gain(m: &Mission, link: Option<f64>) -> Option<f64> {
+    use quadform::commander::flight::{CommanderConfig, Stage};
+    use quadform::commander::inprocess::{nodes_for, InProcess};
+    use quadform_sim::link::impair::{ImpairConfig, LinkImpairment};
+    let nodes = nodes_for(m, m.vehicle_count(), m.attitude_gains);
+    let mut swarm = InProcess::new(m, nodes, CommanderConfig::for_mission(m));
+    if let Some(loss) = link {
+        let one = ImpairConfig { loss_probability: loss, delay_s: 0.05, jitter_s: 0.02, ..ImpairConfig::default() };
+        swarm = swarm.with_link_impairment(&LinkImpairment { uplink: one, downlink: one, seed: 1 });
+    }
+    let mut gain = None;
+    let ran = swarm.run(200.0, |s| {
+        if s.commander.stage() != Stage::Formation {
+            return false;
+        }
+        gain = s.commander.events().iter().find_map(|e| {
+            let rest = e.text.strip_prefix("position gains k1 10.00 -> ")?;
+            rest.split(',').next()?.parse::<f64>().ok()
+        });
+        true // the gains are fitted at the formation's first tick
+    });
+    assert!(ran.is_some(), "the flight did not reach its formation");
+    gain
+}
+
+/// Over the late, lossy link the commander lowers the paper's gains (10, 10) to keep
+/// the position loop's margin with the link's lag (docs/separation.md, "Gains for the link":
+/// 0.203 m → 0.253 m and more over 120 in-process seeds); on the same delay without loss it
+/// lowers them less, and on a clean link it flies them as they are.
+#[test]
+fn in_process_the_gains_are_fitted_to_the_measured_link() {
+    let base = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("lossy-sequence-gains-{}", std::process::id()));
+    let m = Mission::load(&paper_udp(&base, 16.0)).unwrap_or_else(|e| panic!("{e}"));
+    let lossy = fitted_gain(&m, Some(0.2)).unwrap_or_else(|| panic!("no gains fitted over the lossy link"));
+    assert!((7.5..=9.0).contains(&lossy), "over the issue's link: {lossy}");
+    let late = fitted_gain(&m, Some(0.0)).unwrap_or_else(|| panic!("no gains fitted over the late link"));
+    assert!(late > lossy && late < 10.0, "50 ± 20 ms without loss: {late}, with: {lossy}");
+    assert_eq!(fitted_gain(&m, None), None, "a clean link keeps the mission's gains");
+    let _ = std::fs::remove_dir_all(&base);
+}
+
 /// The measurement for docs/reliability.md, in-process: the whole mission, 20 seeds:
 /// `cargo test --test lossy_sequence in_process_twenty_seeds -- --ignored --nocapture`.
 #[test]

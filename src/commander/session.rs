@@ -264,6 +264,15 @@ impl VehicleSession {
                 if let Some(d) = Dialect::recognise(h.autopilot) {
                     self.recognised = Some(d);
                 }
+                // An arming (or disarming) whose every ACK was lost, but which the vehicle's
+                // heartbeat shows done, is done: over a lossy link the command can arrive and
+                // its answers not (a 20 %-lossy flight gave up on an armed vehicle after 8).
+                if let Some(p) = self.pending.filter(|p| p.command == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM) {
+                    let armed = h.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
+                    if p.attempts > 0 && armed == (p.params[0] > 0.5) {
+                        self.finish(p.command, CommandResult::Accepted);
+                    }
+                }
             }
             MavMessage::EXTENDED_SYS_STATE(e) => self.landed_state = Some(e.landed_state),
             MavMessage::GPS_GLOBAL_ORIGIN(o) => {
@@ -589,4 +598,45 @@ fn what_a_session_waits_for_is_said_in_words() {
         s.waiting_for().as_deref(),
         Some("the result of MAV_CMD_SET_MESSAGE_INTERVAL (sent 1 times), 1 queued command(s)")
     );
+}
+
+/// Over a lossy link an ARM can arrive and every ACK of it be lost: the vehicle's heartbeat,
+/// showing it armed, finishes the command; one still disarmed, or an unrelated command, does
+/// not.
+#[cfg(test)]
+#[test]
+fn an_arming_the_heartbeat_shows_done_is_done_without_its_ack() {
+    let heartbeat = |armed: bool| {
+        let mut base_mode = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
+        if armed {
+            base_mode |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
+        }
+        MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: PX4_OFFBOARD,
+            mavtype: MavType::MAV_TYPE_QUADROTOR,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
+            base_mode,
+            system_status: MavState::MAV_STATE_STANDBY,
+            mavlink_version: 3,
+        })
+    };
+    let header = MavHeader { system_id: 7, component_id: 1, sequence: 0 };
+    let arm = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    let mut s = VehicleSession::new(7);
+    assert!(s.send_command(0.0, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, arm).is_ok());
+    // Not sent yet: a heartbeat from before says nothing about it.
+    s.on_message(0.0, &header, &heartbeat(true));
+    assert!(s.busy());
+    let mut out = Vec::new();
+    s.poll(0.0, &mut out);
+    s.on_message(0.3, &header, &heartbeat(false));
+    assert!(s.busy() && s.take_result().is_none());
+    s.on_message(1.3, &header, &heartbeat(true));
+    assert!(!s.busy());
+    assert_eq!(s.take_result(), Some((MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, CommandResult::Accepted)));
+    // Another command is not finished by a heartbeat.
+    assert!(s.send_command(2.0, MavCmd::MAV_CMD_NAV_LAND, [0.0; 7]).is_ok());
+    s.poll(2.0, &mut out);
+    s.on_message(2.5, &header, &heartbeat(true));
+    assert!(s.busy());
 }

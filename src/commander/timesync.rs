@@ -166,17 +166,23 @@ impl TimeSync {
         self.median_rtt_s
     }
 
+    /// The window's round trips, ns, smallest first (the first `len` of them; the rest 0).
+    fn sorted_rtts_ns(&self) -> [i128; WINDOW] {
+        let mut rtts = [0i128; WINDOW];
+        for (r, s) in rtts.iter_mut().zip(self.samples_oldest_first()) {
+            *r = s.rtt_ns;
+        }
+        rtts[..self.len].sort_unstable();
+        rtts
+    }
+
     /// The median of the window's round trips, s.
     fn median_rtt(&self) -> Option<f64> {
         if self.len == 0 {
             return None;
         }
-        let mut rtts = [0i128; WINDOW];
-        for (r, s) in rtts.iter_mut().zip(self.samples_oldest_first()) {
-            *r = s.rtt_ns;
-        }
-        let rtts = &mut rtts[..self.len];
-        rtts.sort_unstable();
+        let sorted = self.sorted_rtts_ns();
+        let rtts = &sorted[..self.len];
         let mid = self.len / 2;
         let median_ns = if self.len % 2 == 1 { rtts[mid] as f64 } else { (rtts[mid - 1] + rtts[mid]) as f64 / 2.0 };
         Some(median_ns * 1e-9)
@@ -196,12 +202,7 @@ impl TimeSync {
         if self.len == 0 {
             return None;
         }
-        let mut rtts = [0i128; WINDOW];
-        for (r, s) in rtts.iter_mut().zip(self.samples_oldest_first()) {
-            *r = s.rtt_ns;
-        }
-        let rtts = &mut rtts[..self.len];
-        rtts.sort_unstable();
+        let rtts = self.sorted_rtts_ns();
         let rank = (self.len * 9).div_ceil(10).clamp(1, self.len);
         Some(rtts[rank - 1] as f64 * 0.5e-9)
     }

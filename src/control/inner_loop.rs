@@ -23,14 +23,18 @@
 //! - **Gains** ([`InnerLoopModel::position_gains`]): what the lead does not cancel (the rate
 //!   loop, the motors, the hold and the link, [`InnerLoopModel::residual_lag_s`]) still has to
 //!   leave the third-order loop a stability margin ([`STABILITY_MARGIN`]); the mission's gains
-//!   are lowered, keeping their ratio, until it does. They are never raised.
+//!   are lowered, keeping their ratio, until it does. They are never raised. Over a MAVLink
+//!   link the commander adds the link's own lag once it has measured it ([`link_latency_s`]):
+//!   a late or lost setpoint is a delay the prediction does not remove, for quadform's own
+//!   vehicle too.
 //!
 //! The third remedy is to close the attitude loop in the commander and send body rates
 //! ([`SetpointMode::BodyRate`], [`body_rate_command`]): then only the vehicle's rate loop is
 //! in the way, as PX4's aggressive-flight users do.
 //!
-//! quadform's own vehicle needs none of this: [`InnerLoopModel::quadform`] has no lag to lead,
-//! uses every feed-forward rate, and leaves the setpoint bit for bit what the tick computed.
+//! quadform's own vehicle needs none of this with no link in the way: [`InnerLoopModel::quadform`]
+//! has no lag to lead, uses every feed-forward rate, and leaves the setpoint bit for bit what
+//! the tick computed.
 
 use nalgebra::{UnitQuaternion, Vector3};
 use quadform_sim::{AttitudeSetpoint, FlightStack};
