@@ -35,7 +35,9 @@
 //! a pairwise barrier on distance that counts the braking distance the limits allow, each
 //! vehicle taking half of each pair's correction, turned a little to the right so that
 //! symmetric swaps resolve. A filtered vehicle counts as limited (no integration, its command
-//! momentarily constant in the feed-forward rates). [`FormationController::separating`] and
+//! momentarily constant in the feed-forward rates), and at the next tick it enters the solved
+//! feed-forward at the acceleration the filter gave it, as a limited one enters at its limited
+//! value. [`FormationController::separating`] and
 //! [`FormationController::separating_ticks`] tell the shell who is being kept apart and for
 //! how long (a vehicle held off its slot for long is blocked). With no pair near, a tick is bit
 //! for bit what it was.
@@ -744,8 +746,18 @@ impl FormationController {
         }
         if self.spec.centre_feedforward == CentreFeedforward::Solved {
             let (vehicles, offsets, feedback, clamps) = (&self.vehicles, &self.offsets, &self.feedback, &self.clamps);
+            let (separating, separated) = (&self.separating, &self.separated);
             let contribution = |j: usize, x: &Vector3<f64>| {
                 let d = offsets[j].accel_mps2;
+                if separating[j] {
+                    // Held by the separation filter at the last tick: it enters at what it was
+                    // made to fly, not at its nominal, as a saturated vehicle enters at its
+                    // saturated value. Otherwise every follower downstream fed forward an
+                    // acceleration it did not fly, and on the column's chain the error grew
+                    // from follower to follower until a released vehicle swung past its tilt
+                    // limit (docs/separation.md, "A held vehicle in the feed-forward").
+                    return Contribution::Fixed(separated[j] - d);
+                }
                 if let Some(c) = &clamps[j] {
                     // Held at the fence: it flies what the clamp leaves of its feed-forward.
                     let r = c.project(&(x + d));
