@@ -1294,6 +1294,43 @@ mod tests {
         assert!(b[1].limited && b[2].limited);
     }
 
+    /// On a chain (leader 0 → 1 → 2 → 3 → 4) a follower held by the filter (1, closing on the
+    /// tail 4) enters the solved feed-forward at what the filter made it fly: at the first tick
+    /// (nobody held before) its successor's acceleration is the unfiltered controller's, at the
+    /// next the successor's acceleration moves with its predecessor's filtered one, not its
+    /// nominal (on the chain's solved loop, by as much: `c̈_2 = ẍ_1 + f_2`).
+    #[test]
+    fn a_held_vehicle_enters_the_solved_feedforward_at_what_it_flies() {
+        let offsets: Vec<_> = (0..5).map(|k| Vector3::new(-8.0 * k as f64, 0.0, 0.0)).collect();
+        let chain = Topology::from_edges(5, &[(0, 1), (1, 2), (2, 3), (3, 4)]);
+        let lead = Vector3::new(0.0, 0.0, -5.0);
+        let mut states: Vec<_> = offsets.iter().map(|o| RigidBodyState::at_rest(lead + o)).collect();
+        // Vehicles 1 and 4 within 0.9 m of each other, closing at 2 m/s along y (1 only 0.1 m
+        // from its slot: its successor's command is not saturated).
+        states[1].position_m = Vector3::new(-8.0, 0.1, -5.0);
+        states[4].position_m = Vector3::new(-8.0, -0.8, -5.0);
+        states[1].velocity_mps = Vector3::new(0.0, -1.0, 0.0);
+        states[4].velocity_mps = Vector3::new(0.0, 1.0, 0.0);
+        let mut plain = controller(chain, offsets);
+        let limits = ThrustLimits::new(2.5 * 0.6 * G, 0.6, 0.6, G);
+        plain.vehicles.iter_mut().for_each(|v| v.limits = limits);
+        let mut filtered = plain.clone().with_separation(super::SeparationConfig::new(1.0));
+        let a = plain.tick(&states, &hover_sample(lead), 0.0).to_vec();
+        let b = filtered.tick(&states, &hover_sample(lead), 0.0).to_vec();
+        assert!(filtered.separating()[1] && !filtered.separating()[2], "{:?}", filtered.separating());
+        assert_eq!(a[2].accel_cmd_mps2, b[2].accel_cmd_mps2, "nobody was held before");
+        let pushed = b[1].accel_cmd_mps2 - a[1].accel_cmd_mps2;
+        assert!(pushed.norm() > 1.0, "vehicle 1 pushed: {pushed:?}");
+        let a = plain.tick(&states, &hover_sample(lead), 0.0).to_vec();
+        let b = filtered.tick(&states, &hover_sample(lead), 0.0).to_vec();
+        assert!(!filtered.separating()[2], "{:?}", filtered.separating());
+        let followed = b[2].accel_cmd_mps2 - a[2].accel_cmd_mps2;
+        assert!(
+            followed.dot(&pushed) > 0.5 * pushed.norm_squared(),
+            "vehicle 2 follows its held predecessor: {followed:?} (pushed {pushed:?})"
+        );
+    }
+
     #[test]
     fn a_formed_hovering_formation_is_commanded_to_hover() {
         let offsets = vec![Vector3::zeros(), Vector3::new(1.0, 0.0, 0.0), Vector3::new(0.0, 1.0, 0.0)];
