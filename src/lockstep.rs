@@ -225,7 +225,7 @@ pub fn controller_for(mission: &Mission) -> FormationController {
             } else {
                 crate::control::separation::DEFAULT_VERTICAL_TIE_BREAK
             },
-            vertical_after_ticks: (VERTICAL_AFTER_S * mission.control_rate_hz).round().max(1.0) as u32,
+            vertical_after_ticks: crate::control::separation::vertical_after_ticks(mission.control_rate_hz),
             ground_z_m: mission.ground.map(|g| g.z_m),
             ..crate::control::SeparationConfig::new(d)
         }),
@@ -237,10 +237,6 @@ pub fn controller_for(mission: &Mission) -> FormationController {
         controller.with_reference_rates()
     }
 }
-
-/// How long a vehicle is held by the separation filter before its corrections take the
-/// vertical tie-break, s (`SeparationConfig::vertical_after_ticks`).
-const VERTICAL_AFTER_S: f64 = 0.8;
 
 /// The turn rate the separation filter's vehicle model counts on: the vehicle's torque over its
 /// inertia (∞, no model, for a vehicle without a torque limit). Not with

@@ -136,7 +136,7 @@ impl SeparationConfig {
             turn_accel_radps2: f64::INFINITY,
             swing_factor: DEFAULT_SWING_FACTOR,
             vertical_tie_break: DEFAULT_VERTICAL_TIE_BREAK,
-            vertical_after_ticks: DEFAULT_VERTICAL_AFTER_TICKS,
+            vertical_after_ticks: vertical_after_ticks(50.0),
             ground_z_m: None,
         }
     }
@@ -246,8 +246,19 @@ pub const DEFAULT_TIE_BREAK_DEG: f64 = 20.0;
 pub const DEFAULT_PASSES: usize = 4;
 /// The vertical tie-break's slope, tan(21.8°) ([`SeparationConfig::vertical_tie_break`]).
 pub const DEFAULT_VERTICAL_TIE_BREAK: f64 = 0.4;
-/// Held this many ticks in a row (0.8 s at 50 Hz) before the vertical tie-break.
-pub const DEFAULT_VERTICAL_AFTER_TICKS: u32 = 40;
+/// Held this long before the vertical tie-break, s ([`vertical_after_ticks`]).
+pub const DEFAULT_VERTICAL_AFTER_S: f64 = 0.8;
+
+/// [`DEFAULT_VERTICAL_AFTER_S`] in ticks of a tick rate, at least one
+/// ([`SeparationConfig::vertical_after_ticks`]; [`SeparationConfig::new`] takes 50 Hz).
+pub fn vertical_after_ticks(control_rate_hz: f64) -> u32 {
+    let ticks = (DEFAULT_VERTICAL_AFTER_S * control_rate_hz).round();
+    if ticks.is_finite() {
+        ticks.clamp(1.0, f64::from(u32::MAX)) as u32
+    } else {
+        1
+    }
+}
 /// Height above the ground below which the vertical tie-break does not descend, m
 /// ([`SeparationConfig::ground_z_m`]).
 pub const DESCENT_CLEARANCE_M: f64 = 1.0;

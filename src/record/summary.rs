@@ -40,6 +40,33 @@ pub struct Limits {
     pub tilt_max_deg: Option<f64>,
     pub body_rate_max_dps: Option<[f64; 3]>,
     pub torque_max_nm: Option<[f64; 3]>,
+    /// How a torque past `torque_max_nm` is cut (`[profile] torque_saturation`: `"axis"` or
+    /// `"mixer"`); null when the torque is unlimited.
+    pub torque_saturation: Option<&'static str>,
+}
+
+impl Limits {
+    /// The limits of `p` as summary.json reports them.
+    pub fn of(p: &quadform_sim::Profile) -> Self {
+        let rate_max = p.body_rate_max_radps;
+        Limits {
+            thrust_max_n: finite_or_none(p.thrust_max_n),
+            tilt_max_deg: finite_or_none(p.tilt_max_rad.to_degrees()),
+            body_rate_max_dps: rate_max
+                .iter()
+                .all(|x| x.is_finite())
+                .then(|| [rate_max.x.to_degrees(), rate_max.y.to_degrees(), rate_max.z.to_degrees()]),
+            torque_max_nm: p
+                .torque_max_nm
+                .iter()
+                .all(|x| x.is_finite())
+                .then(|| [p.torque_max_nm.x, p.torque_max_nm.y, p.torque_max_nm.z]),
+            torque_saturation: p.torque_max_nm.iter().all(|x| x.is_finite()).then_some(match p.torque_saturation {
+                quadform_sim::profile::TorqueSaturation::PerAxis => "axis",
+                quadform_sim::profile::TorqueSaturation::Mixer => "mixer",
+            }),
+        }
+    }
 }
 
 /// summary.json.
@@ -327,19 +354,7 @@ impl Summary {
     pub fn new(mission: &Mission, result: &RunResult, wall_time_s: f64) -> Self {
         let p = &mission.profile;
         let rate_max = p.body_rate_max_radps;
-        let limits = Limits {
-            thrust_max_n: finite_or_none(p.thrust_max_n),
-            tilt_max_deg: finite_or_none(p.tilt_max_rad.to_degrees()),
-            body_rate_max_dps: rate_max
-                .iter()
-                .all(|x| x.is_finite())
-                .then(|| [rate_max.x.to_degrees(), rate_max.y.to_degrees(), rate_max.z.to_degrees()]),
-            torque_max_nm: p
-                .torque_max_nm
-                .iter()
-                .all(|x| x.is_finite())
-                .then(|| [p.torque_max_nm.x, p.torque_max_nm.y, p.torque_max_nm.z]),
-        };
+        let limits = Limits::of(p);
         let mut per_vehicle = BTreeMap::new();
         let mut all_within = true;
         for (v, pk) in mission.vehicles.iter().zip(&result.peaks) {
@@ -481,6 +496,16 @@ mod tests {
         assert_eq!(separation_warning(Some(0.8), Some(&at)), None);
         assert_eq!(separation_warning(None, Some(&c)), None);
         assert_eq!(separation_warning(Some(0.8), None), None);
+    }
+
+    #[test]
+    fn the_limits_say_how_the_torque_is_cut() {
+        use quadform_sim::profile::TorqueSaturation;
+        let realistic = quadform_sim::Profile::realistic(&quadform_sim::Airframe::paper(), 2.5);
+        assert_eq!(Limits::of(&realistic).torque_saturation, Some("axis"));
+        let mixer = quadform_sim::Profile { torque_saturation: TorqueSaturation::Mixer, ..realistic };
+        assert_eq!(Limits::of(&mixer).torque_saturation, Some("mixer"));
+        assert_eq!(Limits::of(&quadform_sim::Profile::ideal()).torque_saturation, None);
     }
 
     #[test]
