@@ -231,6 +231,12 @@ pub fn controller_for(mission: &Mission) -> FormationController {
         }),
         None => controller,
     };
+    // PX4's take-off tilt limit for every vehicle near the ground (docs/separation.md, "The
+    // take-off tilt limit"); a mission with no ground has no take-off.
+    let controller = match mission.ground {
+        Some(g) => controller.with_takeoff_tilt(g.z_m),
+        None => controller,
+    };
     if mission.autopilot == FlightStack::Quadform {
         controller
     } else {

@@ -154,6 +154,14 @@ pub struct VehicleCommand {
     pub reference_body_rate_radps: Vector3<f64>,
 }
 
+/// The tilt a vehicle near the ground is asked for at most, degrees (PX4's `MPC_TILTMAX_LND`
+/// default; [`FormationController::with_takeoff_tilt`]).
+pub const TAKEOFF_TILT_DEG: f64 = 12.0;
+/// Below this height above the ground the take-off tilt cap holds whole, m.
+pub const TAKEOFF_CAPPED_M: f64 = 0.2;
+/// From this height on a vehicle has its own tilt limit again (linear from the cap), m.
+pub const TAKEOFF_FULL_TILT_M: f64 = 0.6;
+
 /// The control core for a formation.
 #[derive(Clone, Debug)]
 pub struct FormationController {
@@ -219,6 +227,10 @@ pub struct FormationController {
     // The angular acceleration that bound was computed for (`with_turn_limited_feedback`),
     // to compute it again for new gains (`set_position_gains`).
     feedback_turn_accel_radps2: Option<f64>,
+    // With `with_takeoff_tilt`: the ground's NED z, and each vehicle's own limits, of which the
+    // tick flies a lower tilt near the ground.
+    takeoff_ground_z_m: Option<f64>,
+    base_limits: Vec<ThrustLimits>,
     // Per vehicle, how much of its own motion moves its error z1: 1 − 1/m for a follower
     // averaging itself with m − 1 heard neighbours on a sparse topology (the mission's), 1 for
     // the leader and on the complete graph.
@@ -316,6 +328,8 @@ impl FormationController {
             solve_iterations: [0; 2],
             feedback_tan_max: f64::INFINITY,
             feedback_turn_accel_radps2: None,
+            takeoff_ground_z_m: None,
+            base_limits: Vec::new(),
             own_weight,
             contributions: Vec::new(),
         }
@@ -427,6 +441,44 @@ impl FormationController {
         if let Some(alpha) = self.feedback_turn_accel_radps2 {
             let theta = feedback_tilt_max_rad(&self.gains, alpha);
             self.feedback_tan_max = if theta < std::f64::consts::FRAC_PI_2 { theta.tan() } else { f64::INFINITY };
+        }
+    }
+
+    /// The same controller with PX4's take-off tilt limit: a vehicle less than
+    /// [`TAKEOFF_FULL_TILT_M`] above the ground at `ground_z_m` (NED) is asked for no more tilt
+    /// than [`TAKEOFF_TILT_DEG`] below [`TAKEOFF_CAPPED_M`], rising linearly to its own limit
+    /// at [`TAKEOFF_FULL_TILT_M`]; its separation filter brakes within the same. PX4 caps the
+    /// tilt at `MPC_TILTMAX_LND` (12°) until its take-off state reaches `flight`
+    /// (`MulticopterPositionControl.cpp`, the limit slewed): a vehicle leaving the ground does
+    /// not tilt hard at a neighbour before it is off it. Only vehicles with a tilt limit (the
+    /// paper's ideal vehicle flies as before); a vehicle that lands flies the same cap, as
+    /// PX4's does. Non-finite ground: off.
+    pub fn with_takeoff_tilt(mut self, ground_z_m: f64) -> Self {
+        if ground_z_m.is_finite() {
+            self.takeoff_ground_z_m = Some(ground_z_m);
+            self.base_limits = self.vehicles.iter().map(|v| v.limits).collect();
+        }
+        self
+    }
+
+    fn limit_takeoff_tilt(&mut self, states: &[RigidBodyState], ground_z_m: f64) {
+        let cap = TAKEOFF_TILT_DEG.to_radians();
+        for (i, base) in self.base_limits.iter().enumerate() {
+            let mut l = *base;
+            if base.tan_tilt_max.is_finite() {
+                let height = ground_z_m - states[i].position_m.z;
+                let w = ((height - TAKEOFF_CAPPED_M) / (TAKEOFF_FULL_TILT_M - TAKEOFF_CAPPED_M)).clamp(0.0, 1.0);
+                let full = base.tan_tilt_max.atan();
+                // NaN height (no state): the cap, the safer side.
+                let w = if w.is_nan() { 0.0 } else { w };
+                l.tan_tilt_max = (cap + (full - cap) * w).min(full).tan();
+            }
+            if l != self.vehicles[i].limits {
+                self.vehicles[i].limits = l;
+                if let Some(b) = self.brake_mps2.get_mut(i) {
+                    *b = braking_accel_mps2(&l);
+                }
+            }
         }
     }
 
@@ -571,6 +623,9 @@ impl FormationController {
         yaw_rad: f64,
     ) -> &[VehicleCommand] {
         assert_eq!(states.len(), self.vehicles.len(), "one state per vehicle");
+        if let Some(ground_z_m) = self.takeoff_ground_z_m {
+            self.limit_takeoff_tilt(states, ground_z_m);
+        }
         if self.all_joined {
             self.tick_among::<true>(states, leader_ref, yaw_rad);
         } else {
