@@ -1386,6 +1386,40 @@ mod tests {
         );
     }
 
+    /// PX4's take-off tilt limit: a vehicle on the ground whose slot is far to the side is asked
+    /// for at most 12°; from 0.6 m up it has its own limit again, and in between a tilt between
+    /// the two. The ideal vehicle (no tilt limit) is not capped; without a ground, nothing is.
+    #[test]
+    fn a_vehicle_near_the_ground_is_asked_for_no_more_than_the_take_off_tilt() {
+        let offsets = vec![Vector3::zeros(), Vector3::new(0.0, 20.0, 0.0)];
+        let limits = ThrustLimits::new(2.5 * 0.6 * G, 0.6, 60f64.to_radians(), G);
+        let tilt_at = |height_m: f64, limited: bool, ground: bool| {
+            let mut c = controller(Topology::Complete, offsets.clone());
+            if limited {
+                c.vehicles.iter_mut().for_each(|v| v.limits = limits);
+            }
+            if ground {
+                c = c.with_takeoff_tilt(0.0);
+            }
+            let lead = Vector3::new(0.0, 0.0, -height_m);
+            let states: Vec<_> = [Vector3::new(0.0, 0.0, -height_m), Vector3::new(0.0, 0.0, -height_m)]
+                .into_iter()
+                .map(RigidBodyState::at_rest)
+                .collect();
+            let cmd = c.tick(&states, &hover_sample(lead), 0.0)[1];
+            let z = cmd.setpoint.attitude * Vector3::z();
+            z.z.clamp(-1.0, 1.0).acos().to_degrees()
+        };
+        assert!((tilt_at(0.0, true, true) - TAKEOFF_TILT_DEG).abs() < 1e-6, "{}", tilt_at(0.0, true, true));
+        assert!((tilt_at(0.1, true, true) - TAKEOFF_TILT_DEG).abs() < 1e-6);
+        let between = tilt_at(0.4, true, true);
+        assert!(between > TAKEOFF_TILT_DEG + 1.0 && between < 59.0, "{between}");
+        assert!((tilt_at(1.0, true, true) - tilt_at(1.0, true, false)).abs() < 1e-9);
+        assert!(tilt_at(1.0, true, false) > 59.0, "{}", tilt_at(1.0, true, false));
+        assert!(tilt_at(0.0, true, false) > 59.0, "no ground, no cap");
+        assert!(tilt_at(0.0, false, true) > 60.0, "the ideal vehicle is not capped");
+    }
+
     #[test]
     fn a_formed_hovering_formation_is_commanded_to_hover() {
         let offsets = vec![Vector3::zeros(), Vector3::new(1.0, 0.0, 0.0), Vector3::new(0.0, 1.0, 0.0)];
